@@ -1,0 +1,87 @@
+"""Matching recorded paths to lanelets.
+
+A point is matched to a lanelet when the lanelet's polygon contains it and the lanelet's
+centerline direction there is within ``max_angle`` of the direction of travel (overlapping
+lanelets in a roundabout's junction are told apart by direction). Where several match,
+the one already being followed wins, then a successor of it (its centerline starts where
+the current one ends), then the first in map order.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .maps import Lane, RoadMap
+from .refpath import ReferencePath
+
+JOIN_TOLERANCE_M = 1.5
+
+
+def _lane_heading(lane: Lane, xy: np.ndarray) -> float:
+    c = lane.centerline
+    if len(c) < 2:
+        return 0.0
+    d = np.hypot(*(c - xy).T)
+    i = int(min(np.argmin(d), len(c) - 2))
+    v = c[i + 1] - c[i]
+    return float(np.arctan2(v[1], v[0]))
+
+
+def _angle_diff(a: float, b: float) -> float:
+    return abs((a - b + np.pi) % (2 * np.pi) - np.pi)
+
+
+def _is_successor(a: Lane, b: Lane) -> bool:
+    return float(np.hypot(*(a.centerline[-1] - b.centerline[0]))) < JOIN_TOLERANCE_M
+
+
+def match_points(road_map: RoadMap, xy: np.ndarray, heading: np.ndarray,
+                 max_angle: float = np.pi / 3) -> np.ndarray:
+    """Lanelet id for each point ``xy [n, 2]`` travelling at ``heading [n]``; -1 if none."""
+    inside = road_map.lanes_at(xy)
+    out = np.full(len(xy), -1, dtype=np.int64)
+    current: Lane | None = None
+    for i, p in enumerate(np.atleast_2d(xy)):
+        cands = [road_map.lanes[j] for j in np.flatnonzero(inside[i])
+                 if _angle_diff(_lane_heading(road_map.lanes[j], p), heading[i]) <= max_angle]
+        if not cands:
+            current = None
+            continue
+        pick = next((c for c in cands if current is not None and c.id == current.id), None)
+        if pick is None and current is not None:
+            pick = next((c for c in cands if _is_successor(current, c)), None)
+        current = pick or cands[0]
+        out[i] = current.id
+    return out
+
+
+def lane_sequence(ids: np.ndarray) -> list[int]:
+    """Distinct consecutive lanelet ids, unmatched points (-1) skipped."""
+    seq: list[int] = []
+    for i in ids:
+        if i >= 0 and (not seq or seq[-1] != i):
+            seq.append(int(i))
+    return seq
+
+
+def centerline_path(road_map: RoadMap, path: ReferencePath,
+                    spacing_m: float = 1.0) -> tuple[ReferencePath, list[int]] | None:
+    """The chain of lanelet centerlines a recorded ``path`` follows, or ``None``.
+
+    ``None`` when some stretch of the path is on no lanelet, the chain has a break (a
+    lane change or a lanelet missing from the map) or a lanelet repeats.
+    """
+    s = np.arange(0.0, path.length, spacing_m)
+    ids = match_points(road_map, path.xy(s), path.heading(s))
+    if np.any(ids < 0):
+        return None
+    seq = lane_sequence(ids)
+    if len(set(seq)) != len(seq):
+        return None
+    lanes = [road_map.lane(i) for i in seq]
+    if not all(_is_successor(a, b) for a, b in zip(lanes, lanes[1:])):
+        return None
+    pts = [lanes[0].centerline] + [b.centerline[1:] for b in lanes[1:]]
+    pts = np.concatenate(pts)
+    keep = np.concatenate([[True], np.hypot(*np.diff(pts, axis=0).T) > 1e-6])
+    return ReferencePath(pts[keep]), seq

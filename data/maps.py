@@ -1,0 +1,185 @@
+"""Lanelet2 maps as plain numpy data.
+
+:func:`load_map` reads an INTERACTION ``.osm`` with the ``lanelet2`` package, projecting
+lat/lon with ``UtmProjector(Origin(0, 0))`` so map x/y equal the track files' x/y, and
+copies what the project uses into a :class:`RoadMap`: lanelets (bounds, centerline),
+every line string with its type/subtype (for plots), right-of-way relations and the
+speed limit. :func:`write_osm` writes a :class:`RoadMap` back (the synthetic roundabout
+uses it to produce a map in the dataset's own format).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from matplotlib.path import Path as MplPath
+
+from .errors import MapError
+
+MPH = 0.44704
+KMH = 1 / 3.6
+
+
+@dataclass(frozen=True)
+class Lane:
+    """One lanelet: ``left [n, 2]``, ``right [m, 2]``, ``centerline [k, 2]`` in travel
+    direction; ``left_type``/``right_type`` are the bounds' line types."""
+
+    id: int
+    left: np.ndarray
+    right: np.ndarray
+    centerline: np.ndarray
+    left_type: str = "line_thin"
+    right_type: str = "line_thin"
+
+    @property
+    def polygon(self) -> np.ndarray:
+        """Closed outline ``[n + m, 2]``: left bound forward, right bound backward."""
+        return np.concatenate([self.left, self.right[::-1]])
+
+
+@dataclass(frozen=True)
+class MapLine:
+    """A line string ``points [n, 2]`` with its Lanelet2 ``type`` and ``subtype``."""
+
+    id: int
+    type: str
+    subtype: str
+    points: np.ndarray
+
+
+@dataclass(frozen=True)
+class RightOfWay:
+    """Lanelets with right of way and the lanelets that yield to them."""
+
+    right_of_way: tuple[int, ...]
+    yielding: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class RoadMap:
+    """A lane-level map in world x/y (metres)."""
+
+    lanes: tuple[Lane, ...]
+    lines: tuple[MapLine, ...] = ()
+    rules: tuple[RightOfWay, ...] = ()
+    speed_limit_mps: float | None = None
+    name: str = ""
+    _paths: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if not self.lanes:
+            raise MapError(f"map {self.name or '(unnamed)'} has no lanelets")
+
+    def lane(self, lane_id: int) -> Lane:
+        for lane in self.lanes:
+            if lane.id == lane_id:
+                return lane
+        raise KeyError(f"no lanelet {lane_id}")
+
+    @property
+    def yielding_ids(self) -> frozenset[int]:
+        return frozenset(i for r in self.rules for i in r.yielding)
+
+    def _mpl(self, lane: Lane) -> MplPath:
+        if lane.id not in self._paths:
+            self._paths[lane.id] = MplPath(lane.polygon)
+        return self._paths[lane.id]
+
+    def lanes_at(self, xy: np.ndarray) -> np.ndarray:
+        """Boolean ``[n_points, n_lanes]``: which lanelet polygons contain each point."""
+        pts = np.atleast_2d(np.asarray(xy, dtype=np.float64))
+        return np.stack([self._mpl(lane).contains_points(pts) for lane in self.lanes], axis=1)
+
+    def drivable(self, xy: np.ndarray) -> np.ndarray:
+        """Whether each point ``[n, 2]`` lies on some lanelet (the drivable area)."""
+        return self.lanes_at(xy).any(axis=1)
+
+    def bounds(self) -> tuple[float, float, float, float]:
+        pts = np.concatenate([lane.polygon for lane in self.lanes])
+        return (float(pts[:, 0].min()), float(pts[:, 0].max()),
+                float(pts[:, 1].min()), float(pts[:, 1].max()))
+
+
+def parse_speed_limit(sign: str) -> float | None:
+    """``'25mph'`` / ``'50kmh'`` -> m/s; ``None`` if the text is not a speed."""
+    m = re.fullmatch(r"\s*(\d+(?:\.\d+)?)\s*(mph|kmh|km/h|kph)\s*", sign.lower())
+    if not m:
+        return None
+    return float(m.group(1)) * (MPH if m.group(2) == "mph" else KMH)
+
+
+def _xy(ls) -> np.ndarray:
+    return np.array([[p.x, p.y] for p in ls], dtype=np.float64).reshape(-1, 2)
+
+
+def _attr(obj, key: str, default: str = "") -> str:
+    return obj.attributes[key] if key in obj.attributes else default
+
+
+def load_map(path: str | Path) -> RoadMap:
+    """Loads a Lanelet2 ``.osm`` (lat/lon around origin (0, 0)) as a :class:`RoadMap`."""
+    import lanelet2
+    from lanelet2.io import Origin
+    from lanelet2.projection import UtmProjector
+
+    path = Path(path)
+    if not path.is_file():
+        raise MapError(f"map file {path} not found")
+    try:
+        lmap, errors = lanelet2.io.loadRobust(str(path), UtmProjector(Origin(0, 0)))
+    except Exception as e:  # lanelet2 raises its own C++ exception types
+        raise MapError(f"{path}: cannot be read as a Lanelet2 map ({e})") from None
+    lanes = tuple(Lane(ll.id, _xy(ll.leftBound), _xy(ll.rightBound), _xy(ll.centerline),
+                       _attr(ll.leftBound, "type"), _attr(ll.rightBound, "type"))
+                  for ll in lmap.laneletLayer)
+    lines = tuple(MapLine(ls.id, _attr(ls, "type"), _attr(ls, "subtype"), _xy(ls))
+                  for ls in lmap.lineStringLayer)
+    rules, limit = [], None
+    for re_ in lmap.regulatoryElementLayer:
+        if hasattr(re_, "yieldLanelets"):
+            rules.append(RightOfWay(tuple(x.id for x in re_.rightOfWayLanelets()),
+                                    tuple(x.id for x in re_.yieldLanelets())))
+        sign = _attr(re_, "sign_type")
+        if _attr(re_, "subtype") == "speed_limit" and sign:
+            limit = parse_speed_limit(sign) or limit
+    if not lanes:
+        raise MapError(f"{path}: no lanelets ({len(errors)} load errors)")
+    return RoadMap(lanes, lines, tuple(rules), limit, name=path.stem)
+
+
+def write_osm(road_map: RoadMap, path: str | Path) -> None:
+    """Writes ``road_map`` as a Lanelet2 ``.osm`` (lat/lon, origin (0, 0)).
+
+    Ids are drawn afresh from lanelet2's id counter (so they never collide); geometry,
+    line types and right-of-way relations are kept.
+    """
+    import lanelet2
+    from lanelet2.core import (AttributeMap, Lanelet, LaneletMap, LineString3d, Point3d,
+                               getId)
+    from lanelet2.core import RightOfWay as LlRightOfWay
+    from lanelet2.io import Origin
+    from lanelet2.projection import UtmProjector
+
+    def line(points, kind):
+        pts = [Point3d(getId(), float(x), float(y), 0.0) for x, y in points]
+        return LineString3d(getId(), pts, AttributeMap({"type": kind}))
+
+    lmap, made = LaneletMap(), {}
+    for lane in road_map.lanes:
+        ll = Lanelet(getId(), line(lane.left, lane.left_type), line(lane.right, lane.right_type),
+                     AttributeMap({"type": "lanelet", "subtype": "road", "one_way": "yes"}))
+        made[lane.id] = ll
+    for rule in road_map.rules:
+        reg = LlRightOfWay(getId(), AttributeMap({"type": "regulatory_element",
+                                                  "subtype": "right_of_way"}),
+                           [made[i] for i in rule.right_of_way], [made[i] for i in rule.yielding])
+        for i in rule.yielding:
+            made[i].addRegulatoryElement(reg)
+    for ll in made.values():
+        lmap.add(ll)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    lanelet2.io.write(str(path), lmap, UtmProjector(Origin(0, 0)))

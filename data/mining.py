@@ -1,0 +1,247 @@
+"""Mining two-vehicle interaction scenes from a track file.
+
+For every pair of vehicles of one file (one case, for v1.2 files) that are recorded
+together long enough:
+
+1. **Conflict.** Each vehicle's path is its smoothed recorded path (every 0.5 m). The
+   paths conflict where they come within ``conflict_distance_m`` of each other after at
+   least ``min_approach_m`` of separate approach on *both* paths (so a vehicle following
+   another in its lane, or two vehicles that leave one lane in different directions, is
+   no conflict). The **interaction point** is the midpoint between the point of the first
+   close stretch of vehicle A's path that is nearest to B's path (searched over the
+   stretch's first ``ip_search_m``) and its projection on B's path. The conflict is a
+   ``merge`` when the paths stay within ``conflict_distance_m`` for the ``merge_length_m``
+   after the interaction point, else a ``cross``.
+2. **Timing.** Each vehicle's arrival is the first frame at which its arc length along its
+   path reaches the interaction point. The pair interacts when the arrivals are at most
+   ``max_arrival_gap_s`` apart.
+3. **Start frame.** The latest frame at least ``horizon_s`` before the first arrival at
+   which both vehicles have ``history_s`` of history (the start frame and the
+   ``history_s / 0.1`` frames before it) and are observed until the horizon's end.
+4. **Right of way.** The vehicle already circulating has priority over the entering one.
+   With a map: a vehicle is *entering* when its path in the ``yield_lookback_m`` before the
+   interaction point runs on a lanelet that yields under one of the map's right-of-way
+   regulatory elements; when exactly one of the two is entering, the other leads
+   (``rule = "map"``). Otherwise (no map, no such element, or both/neither yielding) the
+   vehicle that actually passed the interaction point first leads (``rule = "arrival"``).
+5. **Roles.** The ego is the leader by default (the paper's convention; ``ego="follower"``
+   swaps them).
+
+Pairs come out sorted by (file, case, start frame, ego id, opponent id).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .errors import DataError
+from .mapmatch import match_points
+from .maps import RoadMap
+from .refpath import ReferencePath, longitudinal_states, path_from_positions
+from .tracks import FRAME_DT, Track, TrackTable
+
+
+@dataclass(frozen=True)
+class MiningConfig:
+    """Thresholds of the scene miner (see the module docstring)."""
+
+    history_s: float = 1.0
+    horizon_s: float = 2.5
+    conflict_distance_m: float = 1.0
+    min_approach_m: float = 5.0
+    ip_search_m: float = 3.0
+    merge_length_m: float = 8.0
+    max_arrival_gap_s: float = 4.0
+    min_path_length_m: float = 10.0
+    yield_lookback_m: float = 20.0
+    ego: str = "leader"
+
+    def __post_init__(self) -> None:
+        for name, value in asdict(self).items():
+            if name != "ego" and not (np.isfinite(value) and value > 0):
+                raise DataError(f"MiningConfig.{name} must be positive, got {value}")
+        if self.ego not in ("leader", "follower"):
+            raise DataError(f"MiningConfig.ego must be 'leader' or 'follower', got {self.ego!r}")
+
+    @property
+    def history_frames(self) -> int:
+        return int(round(self.history_s / FRAME_DT))
+
+    @property
+    def horizon_frames(self) -> int:
+        return int(round(self.horizon_s / FRAME_DT))
+
+
+@dataclass(frozen=True)
+class InteractionPair:
+    """One mined scene: who, when, where. Distances and times are from the start frame."""
+
+    file: int
+    ego_id: int
+    opponent_id: int
+    frame: int
+    interaction_point: tuple[float, float]
+    leader: str
+    ego_distance_m: float
+    opponent_distance_m: float
+    ego_time_s: float
+    opponent_time_s: float
+    kind: str
+    rule: str
+    case_id: int | None = None
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        d["interaction_point"] = [round(v, 3) for v in self.interaction_point]
+        for k in ("ego_distance_m", "opponent_distance_m", "ego_time_s", "opponent_time_s"):
+            d[k] = round(d[k], 3)
+        if self.case_id is None:
+            del d["case_id"]
+        return d
+
+
+@dataclass(frozen=True)
+class _Agent:
+    track: Track
+    path: ReferencePath
+    s: np.ndarray  # arc length at each recorded frame [n]
+    tree: cKDTree
+
+
+def _prepare(track: Track, cfg: MiningConfig) -> _Agent | None:
+    try:
+        path = path_from_positions(track.xy)
+    except DataError:
+        return None
+    if path.length < cfg.min_path_length_m:
+        return None
+    s, _ = longitudinal_states(path, track.xy, track.vxy)
+    return _Agent(track, path, s, cKDTree(path.points))
+
+
+def _first_close(a: _Agent, b: _Agent, cfg: MiningConfig) -> int | None:
+    """Index on ``a``'s path of its interaction-point candidate against ``b``."""
+    d, _ = b.tree.query(a.path.points)
+    close = np.flatnonzero(d < cfg.conflict_distance_m)
+    if len(close) == 0 or a.path.s[close[0]] < cfg.min_approach_m:
+        return None
+    i0 = close[0]
+    stop = np.searchsorted(a.path.s, a.path.s[i0] + cfg.ip_search_m, side="right")
+    run = np.arange(i0, min(stop, len(d)))
+    run = run[d[run] < cfg.conflict_distance_m]
+    return int(run[np.argmin(d[run])])
+
+
+def _conflict(a: _Agent, b: _Agent, cfg: MiningConfig):
+    """``(ip [2], s_a, s_b, kind)`` of the first conflict of two paths, or ``None``."""
+    ia = _first_close(a, b, cfg)
+    ib = _first_close(b, a, cfg) if ia is not None else None
+    if ib is None:
+        return None
+    pa = a.path.points[ia]
+    sb, _ = b.path.project(pa)
+    if abs(float(sb) - b.path.s[ib]) > cfg.merge_length_m:
+        return None  # the two paths' first conflicts are different places
+    ip = 0.5 * (pa + b.path.xy(sb))
+    s_a = float(a.path.project(ip, s_hint=a.path.s[ia], window_m=2.0)[0])
+    s_b = float(b.path.project(ip, s_hint=float(sb), window_m=2.0)[0])
+    ahead = (a.path.s > s_a) & (a.path.s <= s_a + cfg.merge_length_m)
+    d_ahead, _ = b.tree.query(a.path.points[ahead]) if ahead.any() else (np.zeros(0), None)
+    kind = "cross" if np.any(d_ahead > cfg.conflict_distance_m) else "merge"
+    return ip, s_a, s_b, kind
+
+
+def _arrival(agent: _Agent, s_ip: float) -> int | None:
+    reached = np.flatnonzero(agent.s >= s_ip)
+    return int(agent.track.frames[reached[0]]) if len(reached) else None
+
+
+def _start_frame(a: Track, b: Track, first_arrival: int, cfg: MiningConfig) -> int | None:
+    start = first_arrival - cfg.horizon_frames
+    earliest = max(a.first_frame, b.first_frame) + cfg.history_frames
+    latest_end = min(a.last_frame, b.last_frame)
+    if start < earliest or start + cfg.horizon_frames > latest_end:
+        return None
+    return start
+
+
+def _entering(agent: _Agent, s_ip: float, road_map: RoadMap, cfg: MiningConfig) -> bool:
+    s = np.arange(max(0.0, s_ip - cfg.yield_lookback_m), s_ip + 1e-9, 1.0)
+    ids = match_points(road_map, agent.path.xy(s), agent.path.heading(s))
+    return bool(set(ids.tolist()) & road_map.yielding_ids)
+
+
+def _leader_first(a: _Agent, b: _Agent, sa: float, sb: float, fa: int, fb: int,
+                  road_map: RoadMap | None, cfg: MiningConfig) -> tuple[bool, str]:
+    """Whether ``a`` leads, and by which rule."""
+    if road_map is not None and road_map.yielding_ids:
+        ea, eb = _entering(a, sa, road_map, cfg), _entering(b, sb, road_map, cfg)
+        if ea != eb:
+            return eb, "map"
+    return (fa, a.track.track_id) <= (fb, b.track.track_id), "arrival"
+
+
+def _overlap_ok(a: Track, b: Track, cfg: MiningConfig) -> bool:
+    if a.case_id != b.case_id:
+        return False
+    common = min(a.last_frame, b.last_frame) - max(a.first_frame, b.first_frame)
+    return common >= cfg.history_frames + cfg.horizon_frames
+
+
+def _bbox_ok(a: _Agent, b: _Agent, margin: float) -> bool:
+    lo_a, hi_a = a.path.points.min(0), a.path.points.max(0)
+    lo_b, hi_b = b.path.points.min(0), b.path.points.max(0)
+    return bool(np.all(lo_a - margin <= hi_b) and np.all(lo_b - margin <= hi_a))
+
+
+def _pair(a: _Agent, b: _Agent, file: int, road_map: RoadMap | None,
+          cfg: MiningConfig) -> InteractionPair | None:
+    hit = _conflict(a, b, cfg)
+    if hit is None:
+        return None
+    ip, sa, sb, kind = hit
+    fa, fb = _arrival(a, sa), _arrival(b, sb)
+    if fa is None or fb is None or abs(fa - fb) * FRAME_DT > cfg.max_arrival_gap_s + 1e-9:
+        return None
+    start = _start_frame(a.track, b.track, min(fa, fb), cfg)
+    if start is None:
+        return None
+    a_leads, rule = _leader_first(a, b, sa, sb, fa, fb, road_map, cfg)
+    lead, follow = (a, b) if a_leads else (b, a)
+    ego, opp = (lead, follow) if cfg.ego == "leader" else (follow, lead)
+    s_ip = {id(a): sa, id(b): sb}
+    f_ip = {id(a): fa, id(b): fb}
+
+    def dist(x: _Agent) -> float:
+        return s_ip[id(x)] - float(x.s[x.track.index(start)])
+
+    return InteractionPair(
+        file=file, ego_id=ego.track.track_id, opponent_id=opp.track.track_id, frame=start,
+        interaction_point=(float(ip[0]), float(ip[1])),
+        leader="ego" if ego is lead else "opponent",
+        ego_distance_m=dist(ego), opponent_distance_m=dist(opp),
+        ego_time_s=round((f_ip[id(ego)] - start) * FRAME_DT, 6),
+        opponent_time_s=round((f_ip[id(opp)] - start) * FRAME_DT, 6),
+        kind=kind, rule=rule, case_id=ego.track.case_id)
+
+
+def mine_pairs(table: TrackTable, file: int = 0, road_map: RoadMap | None = None,
+               config: MiningConfig | None = None) -> list[InteractionPair]:
+    """All interaction pairs of one track file, in deterministic order."""
+    cfg = config or MiningConfig()
+    agents = [a for a in (_prepare(t, cfg) for t in table.tracks()) if a is not None]
+    pairs = []
+    for i, a in enumerate(agents):
+        for b in agents[i + 1:]:
+            if not _overlap_ok(a.track, b.track, cfg):
+                continue
+            if not _bbox_ok(a, b, cfg.conflict_distance_m):
+                continue
+            p = _pair(a, b, file, road_map, cfg)
+            if p is not None:
+                pairs.append(p)
+    pairs.sort(key=lambda p: (p.file, p.case_id or 0, p.frame, p.ego_id, p.opponent_id))
+    return pairs

@@ -1,0 +1,121 @@
+"""A mined pair turned into what the planner and plots consume.
+
+Each agent gets a reference path (``path_source``): ``"recorded"`` — its own smoothed
+recorded path (the route the driver took, with no speed information), ``"map"`` — the
+chain of Lanelet2 centerlines that route follows, or ``"auto"`` — the map chain where the
+map allows it (the whole route matches connected lanelets), else the recorded path.
+Longitudinal states ``(s, v)`` are the recorded states projected onto that path (paper
+Sec. VI); ``s`` is measured from the path's start.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import DataError
+from .mapmatch import centerline_path
+from .maps import RoadMap
+from .mining import InteractionPair
+from .refpath import ReferencePath, longitudinal_states, path_from_positions
+from .tracks import FRAME_DT, Track, TrackTable
+
+PATH_SOURCES = ("recorded", "map", "auto")
+DEFAULT_SPEED_LIMIT = 25 * 0.44704  # m/s, used when the map has no speed limit
+
+
+@dataclass(frozen=True)
+class AgentScene:
+    """One vehicle at the start frame.
+
+    ``history [H, 2]`` are the positions of the start frame's history (oldest first, the
+    start frame last), ``future [F, 2]`` the recorded positions after it, ``s [n]``/``v [n]``
+    the longitudinal states of the whole recording along ``path``, ``start`` the index of
+    the start frame in them.
+    """
+
+    track: Track
+    path: ReferencePath
+    path_source: str
+    s: np.ndarray
+    v: np.ndarray
+    start: int
+    s_ip: float
+    history: np.ndarray
+    future: np.ndarray
+
+    @property
+    def s0(self) -> float:
+        return float(self.s[self.start])
+
+    @property
+    def v0(self) -> float:
+        return float(self.v[self.start])
+
+    @property
+    def length(self) -> float:
+        return self.track.length
+
+    @property
+    def width(self) -> float:
+        return self.track.width
+
+
+@dataclass(frozen=True)
+class Scene:
+    pair: InteractionPair
+    ego: AgentScene
+    opponent: AgentScene
+    road_map: RoadMap | None
+    speed_limit_mps: float
+    dt: float = FRAME_DT
+
+    @property
+    def interaction_point(self) -> np.ndarray:
+        return np.asarray(self.pair.interaction_point)
+
+
+def _path(track: Track, road_map: RoadMap | None, source: str) -> tuple[ReferencePath, str]:
+    recorded = path_from_positions(track.xy)
+    if source == "recorded" or road_map is None:
+        if source == "map":
+            raise DataError("path_source 'map' needs a map")
+        return recorded, "recorded"
+    matched = centerline_path(road_map, recorded)
+    if matched is None:
+        if source == "map":
+            raise DataError(f"track {track.track_id}'s route does not follow connected "
+                            "lanelets of the map")
+        return recorded, "recorded"
+    return matched[0], "map"
+
+
+def _agent(track: Track, frame: int, ip: np.ndarray, ahead_m: float,
+           road_map: RoadMap | None, source: str, history_frames: int,
+           future_frames: int | None) -> AgentScene:
+    path, used = _path(track, road_map, source)
+    s, v = longitudinal_states(path, track.xy, track.vxy)
+    i = track.index(frame)
+    s_ip = float(path.project(ip, s_hint=float(s[i]) + ahead_m, window_m=5.0)[0])
+    stop = len(track.frames) if future_frames is None else min(len(track.frames),
+                                                              i + 1 + future_frames)
+    return AgentScene(track, path, used, s, v, i, s_ip,
+                      track.xy[max(0, i - history_frames):i + 1].copy(),
+                      track.xy[i + 1:stop].copy())
+
+
+def build_scene(table: TrackTable, pair: InteractionPair, road_map: RoadMap | None = None,
+                path_source: str = "recorded", history_frames: int = 10,
+                future_frames: int | None = None) -> Scene:
+    """The :class:`Scene` of ``pair`` from the file's tracks (and map)."""
+    if path_source not in PATH_SOURCES:
+        raise DataError(f"unknown path source {path_source!r} (choose from "
+                        f"{', '.join(PATH_SOURCES)})")
+    ip = np.asarray(pair.interaction_point)
+    agents = [_agent(table.by_id(i, pair.case_id), pair.frame, ip, ahead, road_map,
+                     path_source, history_frames, future_frames)
+              for i, ahead in ((pair.ego_id, pair.ego_distance_m),
+                               (pair.opponent_id, pair.opponent_distance_m))]
+    limit = road_map.speed_limit_mps if road_map and road_map.speed_limit_mps else None
+    return Scene(pair, agents[0], agents[1], road_map, limit or DEFAULT_SPEED_LIMIT)

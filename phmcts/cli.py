@@ -1,0 +1,175 @@
+"""The ``phmcts`` command line: the composition root that wires data, models and planner.
+
+Every bad input ends with exit code 2 and one line on stderr naming what is wrong.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from data.errors import DataError
+
+
+class UsageError(DataError):
+    """A bad command-line value."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2 (argparse prints usage too)
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {v}")
+    return v
+
+
+def _add_source(p: argparse.ArgumentParser, needs_root: bool) -> None:
+    p.add_argument("--data-root", required=needs_root, metavar="DIR",
+                   help="INTERACTION folder in the release layout")
+    p.add_argument("--scenario", metavar="NAME", help="scenario name, e.g. DR_USA_Roundabout_FT")
+
+
+def _scenes_args(sub) -> None:
+    p = sub.add_parser("scenes", help="list the interaction pairs mined from track files")
+    _add_source(p, needs_root=True)
+    p.add_argument("--files", metavar="LIST", help="file indices, e.g. 0,3,5-7 (default: all)")
+    p.add_argument("--ego-role", choices=("leader", "follower"), default="leader",
+                   help="which vehicle of a pair is the ego (default: the leader)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(run=_cmd_scenes)
+
+
+def _show_args(sub) -> None:
+    p = sub.add_parser("show", help="plot one mined pair (map, boxes, paths, history, future)")
+    _add_source(p, needs_root=False)
+    p.add_argument("--file", type=_non_negative_int, default=0, metavar="F")
+    p.add_argument("--pair", type=_non_negative_int, default=0, metavar="I",
+                   help="index into the file's mined pairs (see `phmcts scenes`)")
+    p.add_argument("--path-source", choices=("recorded", "map", "auto"), default="recorded")
+    p.add_argument("--seed", type=_non_negative_int, default=0,
+                   help="synthetic scene seed (without --data-root)")
+    p.add_argument("--out", required=True, metavar="PNG")
+    p.set_defaults(run=_cmd_show)
+
+
+def _synth_args(sub) -> None:
+    p = sub.add_parser("synth", help="write the synthetic roundabout in the release layout")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--seed", type=_non_negative_int, default=0)
+    p.set_defaults(run=_cmd_synth)
+
+
+def _demo_args(sub) -> None:
+    p = sub.add_parser("demo", help="the main job on the embedded synthetic roundabout")
+    p.add_argument("--out", default="phmcts-demo", metavar="DIR")
+    p.add_argument("--seed", type=_non_negative_int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_cmd_demo)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="phmcts", description="Prediction-heuristic game-tree MCTS "
+                     "planning on INTERACTION roundabouts.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for add in (_scenes_args, _show_args, _synth_args, _demo_args):
+        add(sub)
+    return parser
+
+
+def _file_data(args):
+    from . import sources
+    if args.data_root is None:
+        return sources.synthetic_file(args.seed)
+    if not args.scenario:
+        raise UsageError("--scenario is required with --data-root")
+    return sources.load_file(args.data_root, args.scenario, args.file)
+
+
+def _cmd_scenes(args) -> int:
+    from tqdm import tqdm
+
+    from data.dataset import Dataset, parse_file_list
+    from data.mining import MiningConfig
+
+    from . import sources
+    if not args.scenario:
+        raise UsageError("--scenario is required")
+    ds = Dataset.open(args.data_root)
+    available = ds.track_files(args.scenario)
+    files = parse_file_list(args.files) if args.files else list(available)
+    for f in files:
+        ds.track_file(args.scenario, f)  # fail before any work on a missing file
+    cfg = MiningConfig(ego=args.ego_role)
+    pairs = []
+    for f in tqdm(files, desc="mining", unit="file", disable=None, file=sys.stderr):
+        pairs += sources.mined(sources.load_file(args.data_root, args.scenario, f), cfg)
+    if args.json:
+        print(json.dumps({"scenario": args.scenario, "pairs": [p.to_json() for p in pairs]}))
+        return 0
+    print(f"{len(pairs)} pairs in {args.scenario} ({len(files)} files)")
+    print(f"{'file':>4} {'ego':>5} {'opp':>5} {'frame':>6} {'leader':>8} {'kind':>5} "
+          f"{'rule':>7} {'ego_m':>6} {'opp_m':>6} {'ego_s':>5} {'opp_s':>5}")
+    for p in pairs:
+        print(f"{p.file:>4} {p.ego_id:>5} {p.opponent_id:>5} {p.frame:>6} {p.leader:>8} "
+              f"{p.kind:>5} {p.rule:>7} {p.ego_distance_m:6.1f} {p.opponent_distance_m:6.1f} "
+              f"{p.ego_time_s:5.1f} {p.opponent_time_s:5.1f}")
+    return 0
+
+
+def _cmd_show(args) -> int:
+    from data.plotting import plot_scene, save
+
+    from . import sources
+    fd = _file_data(args)
+    scene = sources.scene_of(fd, args.pair, path_source=args.path_source)
+    out = save(plot_scene(scene), args.out)
+    print(f"wrote {out}")
+    return 0
+
+
+def _cmd_synth(args) -> int:
+    import numpy as np
+
+    from data.synthetic import generate
+    csv = generate(np.random.default_rng(args.seed)).write(args.out)
+    print(f"wrote {csv} and {Path(args.out) / 'maps'}")
+    return 0
+
+
+def _cmd_demo(args) -> int:
+    from .demo import run_demo
+    summary = run_demo(Path(args.out), args.seed)
+    print(json.dumps(summary, indent=2) if args.json else summary["text"])
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    t0 = time.perf_counter()
+    try:
+        args = build_parser().parse_args(argv)
+        return args.run(args)
+    except (DataError, FileNotFoundError, PermissionError, IsADirectoryError) as e:
+        msg = str(e) if isinstance(e, DataError) else f"{e.strerror}: {e.filename}"
+        print(f"phmcts: error: {msg}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # e.g. `phmcts scenes ... | head`
+        sys.stdout = open(os.devnull, "w")
+        return 0
+    except KeyboardInterrupt:
+        print(f"phmcts: interrupted after {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

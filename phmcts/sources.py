@@ -1,0 +1,60 @@
+"""Where scenes come from: a dataset folder or the embedded synthetic roundabout."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from data.dataset import Dataset
+from data.errors import DataError
+from data.maps import RoadMap, load_map
+from data.mining import InteractionPair, MiningConfig, mine_pairs
+from data.scene import Scene, build_scene
+from data.synthetic import generate
+from data.tracks import TrackTable, load_tracks
+
+
+@dataclass(frozen=True)
+class FileData:
+    """One track file with its scenario's map (``None`` where the map is absent)."""
+
+    scenario: str
+    file: int
+    tracks: TrackTable
+    road_map: RoadMap | None
+
+
+@lru_cache(maxsize=8)
+def _map(path: str) -> RoadMap:
+    return load_map(path)
+
+
+def load_file(data_root: str, scenario: str, file: int) -> FileData:
+    ds = Dataset.open(data_root)
+    ds.check_scenario(scenario)
+    tracks = load_tracks(ds.track_file(scenario, file))
+    map_path = ds.map_path(scenario)
+    return FileData(scenario, file, tracks, _map(str(map_path)) if map_path else None)
+
+
+def synthetic_file(seed: int) -> FileData:
+    scene = generate(np.random.default_rng(seed))
+    return FileData("synthetic", 0, scene.tracks(), scene.road_map)
+
+
+def mined(fd: FileData, config: MiningConfig | None = None) -> list[InteractionPair]:
+    return mine_pairs(fd.tracks, fd.file, fd.road_map, config)
+
+
+def scene_of(fd: FileData, pair_index: int, config: MiningConfig | None = None,
+             path_source: str = "recorded") -> Scene:
+    """The ``pair_index``-th mined pair of the file as a :class:`Scene`."""
+    pairs = mined(fd, config)
+    if not pairs:
+        raise DataError(f"no interaction pairs in {fd.scenario} file {fd.file:03d}")
+    if not 0 <= pair_index < len(pairs):
+        raise DataError(f"--pair {pair_index} out of range: {fd.scenario} file "
+                        f"{fd.file:03d} has {len(pairs)} pairs (0..{len(pairs) - 1})")
+    return build_scene(fd.tracks, pairs[pair_index], fd.road_map, path_source)
