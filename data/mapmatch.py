@@ -64,18 +64,34 @@ def lane_sequence(ids: np.ndarray) -> list[int]:
     return seq
 
 
-def centerline_path(road_map: RoadMap, path: ReferencePath,
-                    spacing_m: float = 1.0) -> tuple[ReferencePath, list[int]] | None:
+def _drop_detours(road_map: RoadMap, seq: list[int]) -> list[int]:
+    """Removes a lanelet that breaks the chain when its neighbours join without it (two
+    overlapping lanelets at a fork: the point matched the branch not taken)."""
+    out = list(seq)
+    i = 1
+    while i < len(out) - 1:
+        a, b, c = (road_map.lane(x) for x in out[i - 1:i + 2])
+        if not _is_successor(b, c) and _is_successor(a, c):
+            del out[i]
+        else:
+            i += 1
+    return out
+
+
+def centerline_path(road_map: RoadMap, path: ReferencePath, spacing_m: float = 1.0,
+                    end_slack_m: float = 3.0) -> tuple[ReferencePath, list[int]] | None:
     """The chain of lanelet centerlines a recorded ``path`` follows, or ``None``.
 
-    ``None`` when some stretch of the path is on no lanelet, the chain has a break (a
+    ``None`` when some stretch of the path (beyond ``end_slack_m`` at either end, where a
+    recording may start on a lanelet's edge) is on no lanelet, the chain has a break (a
     lane change or a lanelet missing from the map) or a lanelet repeats.
     """
     s = np.arange(0.0, path.length, spacing_m)
     ids = match_points(road_map, path.xy(s), path.heading(s))
-    if np.any(ids < 0):
+    inner = (s >= end_slack_m) & (s <= path.length - end_slack_m)
+    if not inner.any() or np.any(ids[inner] < 0):
         return None
-    seq = lane_sequence(ids)
+    seq = _drop_detours(road_map, lane_sequence(ids))
     if len(set(seq)) != len(seq):
         return None
     lanes = [road_map.lane(i) for i in seq]

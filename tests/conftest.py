@@ -1,0 +1,35 @@
+"""Shared fixtures. Real-data tests read ``INTERACTION_ROOT`` (CI sets it and fails when
+the folder is missing); without it they are reported as skipped, never silently passed."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from data.synthetic import generate
+
+
+@pytest.fixture(scope="session")
+def interaction_root() -> Path:
+    root = os.environ.get("INTERACTION_ROOT")
+    if not root:
+        pytest.skip("INTERACTION_ROOT is not set (real-data test)")
+    path = Path(root)
+    if not (path / "recorded_trackfiles").is_dir():
+        pytest.fail(f"INTERACTION_ROOT={root} has no recorded_trackfiles/")
+    return path
+
+
+@pytest.fixture(scope="session")
+def synthetic_scene():
+    return generate(np.random.default_rng(0))
+
+
+@pytest.fixture(scope="session")
+def synthetic_root(tmp_path_factory, synthetic_scene) -> Path:
+    root = tmp_path_factory.mktemp("synthetic")
+    synthetic_scene.write(root)
+    return root

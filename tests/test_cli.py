@@ -1,0 +1,120 @@
+"""The command line: outputs, and exit code 2 with one stderr line for every bad input."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from phmcts.cli import main
+
+
+def _run(args, capsys):
+    code = main(args)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_scenes_json_on_the_synthetic_dataset(synthetic_root, capsys):
+    code, out, _ = _run(["scenes", "--data-root", str(synthetic_root), "--scenario",
+                         "SYN_Roundabout", "--json"], capsys)
+    assert code == 0
+    doc = json.loads(out)
+    assert doc["scenario"] == "SYN_Roundabout"
+    (p,) = doc["pairs"]
+    assert set(p) >= {"file", "ego_id", "opponent_id", "frame", "interaction_point", "leader",
+                      "ego_distance_m", "opponent_distance_m"}
+    assert p["leader"] == "ego" and len(p["interaction_point"]) == 2
+
+
+def test_scenes_table(synthetic_root, capsys):
+    code, out, _ = _run(["scenes", "--data-root", str(synthetic_root), "--scenario",
+                         "SYN_Roundabout", "--files", "0"], capsys)
+    assert code == 0 and out.startswith("1 pairs in SYN_Roundabout")
+
+
+def test_show_and_synth_and_demo(tmp_path, capsys):
+    code, _, _ = _run(["synth", "--out", str(tmp_path / "syn"), "--seed", "3"], capsys)
+    assert code == 0
+    png = tmp_path / "scene.png"
+    code, _, _ = _run(["show", "--data-root", str(tmp_path / "syn"), "--scenario",
+                       "SYN_Roundabout", "--file", "0", "--pair", "0", "--out", str(png)],
+                      capsys)
+    assert code == 0 and png.stat().st_size > 10_000
+    code, out, _ = _run(["show", "--out", str(tmp_path / "s2.png")], capsys)  # synthetic
+    assert code == 0
+    code, out, _ = _run(["demo", "--out", str(tmp_path / "demo"), "--json"], capsys)
+    assert code == 0
+    doc = json.loads(out)
+    assert len(doc["pairs"]) == 1 and all((tmp_path / "demo").glob("*.png"))
+
+
+@pytest.fixture()
+def bad_csv_root(tmp_path, synthetic_scene):
+    synthetic_scene.write(tmp_path)
+    csv = tmp_path / "recorded_trackfiles" / "SYN_Roundabout" / "vehicle_tracks_000.csv"
+    lines = csv.read_text().splitlines()
+    lines[5] = lines[5].replace(",car,", ",car,oops,", 1).rsplit(",", 1)[0]
+    csv.write_text("\n".join(lines) + "\n")
+    return tmp_path
+
+
+def _bad_cases(synthetic_root, bad_csv_root, tmp_path):
+    root, bad = str(synthetic_root), str(bad_csv_root)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    return {
+        "missing root": (["scenes", "--data-root", str(tmp_path / "x"), "--scenario", "S"],
+                         "not a folder"),
+        "not a dataset": (["scenes", "--data-root", str(empty), "--scenario", "S"],
+                          "release layout"),
+        "unknown scenario": (["scenes", "--data-root", root, "--scenario", "Nope"],
+                             "unknown scenario 'Nope'"),
+        "missing file": (["scenes", "--data-root", root, "--scenario", "SYN_Roundabout",
+                          "--files", "4"], "no vehicle_tracks_004.csv"),
+        "bad file list": (["scenes", "--data-root", root, "--scenario", "SYN_Roundabout",
+                           "--files", "a"], "bad file list"),
+        "malformed csv": (["scenes", "--data-root", bad, "--scenario", "SYN_Roundabout"],
+                          "vehicle_tracks_000.csv, line 6, column 'x'"),
+        "no scenario": (["scenes", "--data-root", root], "--scenario is required"),
+        "bad flag value": (["show", "--pair", "x", "--out", "a.png"], "--pair"),
+        "negative value": (["show", "--pair", "-1", "--out", "a.png"], ">= 0"),
+        "pair out of range": (["show", "--pair", "5", "--out", str(tmp_path / "a.png")],
+                              "out of range"),
+        "unknown flag": (["scenes", "--data-root", root, "--scenario", "SYN_Roundabout",
+                          "--frobnicate"], "unrecognized arguments"),
+        "unknown command": (["fly"], "invalid choice"),
+        "bad choice": (["scenes", "--data-root", root, "--scenario", "SYN_Roundabout",
+                        "--ego-role", "boss"], "invalid choice"),
+    }
+
+
+@pytest.mark.parametrize("case", ["missing root", "not a dataset", "unknown scenario",
+                                  "missing file", "bad file list", "malformed csv",
+                                  "no scenario", "bad flag value", "negative value",
+                                  "pair out of range", "unknown flag", "unknown command",
+                                  "bad choice"])
+def test_bad_input_exits_2_with_one_line(case, synthetic_root, bad_csv_root, tmp_path,
+                                         capsys):
+    args, expected = _bad_cases(synthetic_root, bad_csv_root, tmp_path)[case]
+    code, out, err = _run(args, capsys)
+    assert code == 2
+    assert out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("phmcts")
+    assert expected in lines[0] and "Traceback" not in err
+    assert not (tmp_path / "a.png").exists()  # nothing half-written
+
+
+def test_console_script_entry_point(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "phmcts.cli", "scenes", "--data-root",
+                        str(tmp_path / "none"), "--scenario", "S"], capture_output=True,
+                       text=True)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+
+
+def test_real_scenes_json(interaction_root, capsys):
+    code, out, _ = _run(["scenes", "--data-root", str(interaction_root), "--scenario",
+                         "DR_USA_Roundabout_FT", "--files", "0", "--json"], capsys)
+    assert code == 0
+    assert len(json.loads(out)["pairs"]) >= 20
