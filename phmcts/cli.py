@@ -50,6 +50,13 @@ def _scenes_args(sub) -> None:
     p.set_defaults(run=_cmd_scenes)
 
 
+def _info_args(sub) -> None:
+    p = sub.add_parser("info", help="what a dataset folder holds (loads every track file)")
+    _add_source(p, needs_root=True)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_cmd_info)
+
+
 def _show_args(sub) -> None:
     p = sub.add_parser("show", help="plot one mined pair (map, boxes, paths, history, future)")
     _add_source(p, needs_root=False)
@@ -82,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="phmcts", description="Prediction-heuristic game-tree MCTS "
                      "planning on INTERACTION roundabouts.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for add in (_scenes_args, _show_args, _synth_args, _demo_args):
+    for add in (_info_args, _scenes_args, _show_args, _synth_args, _demo_args):
         add(sub)
     return parser
 
@@ -124,6 +131,34 @@ def _cmd_scenes(args) -> int:
         print(f"{p.file:>4} {p.ego_id:>5} {p.opponent_id:>5} {p.frame:>6} {p.leader:>8} "
               f"{p.kind:>5} {p.rule:>7} {p.ego_distance_m:6.1f} {p.opponent_distance_m:6.1f} "
               f"{p.ego_time_s:5.1f} {p.opponent_time_s:5.1f}")
+    return 0
+
+
+def _cmd_info(args) -> int:
+    from tqdm import tqdm
+
+    from data.dataset import Dataset, format_file_list
+    from data.tracks import load_tracks
+    ds = Dataset.open(args.data_root)
+    names = [ds.check_scenario(args.scenario)] if args.scenario else ds.scenarios()
+    rows = []
+    for name in names:
+        t0 = time.perf_counter()
+        files = ds.track_files(name)
+        tables = [load_tracks(p) for p in tqdm(files.values(), desc=name, unit="file",
+                                               disable=None, file=sys.stderr)]
+        frames = sum(t.n_rows for t in tables)
+        rows.append({"scenario": name, "files": len(files), "vehicles": sum(map(len, tables)),
+                     "rows": frames, "val_files": format_file_list(ds.validation_files(name)),
+                     "map": ds.map_path(name) is not None,
+                     "load_s": round(time.perf_counter() - t0, 3)})
+    if args.json:
+        print(json.dumps({"data_root": str(args.data_root), "scenarios": rows}))
+        return 0
+    for r in rows:
+        print(f"{r['scenario']}: {r['files']} files, {r['vehicles']} vehicles, {r['rows']} rows,"
+              f" map {'yes' if r['map'] else 'no'}, validation files {r['val_files']}; "
+              f"loaded and validated in {r['load_s']:.2f} s")
     return 0
 
 
