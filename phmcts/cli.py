@@ -34,6 +34,13 @@ def _non_negative_int(text: str) -> int:
     return v
 
 
+def _positive_int(text: str) -> int:
+    v = _non_negative_int(text)
+    if v == 0:
+        raise argparse.ArgumentTypeError("expected a number >= 1, got 0")
+    return v
+
+
 def _add_source(p: argparse.ArgumentParser, needs_root: bool) -> None:
     p.add_argument("--data-root", required=needs_root, metavar="DIR",
                    help="INTERACTION folder in the release layout")
@@ -91,6 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for add in (_info_args, _scenes_args, _show_args, _synth_args, _demo_args):
         add(sub)
+    from . import predict_cmds
+    predict_cmds.add_train(sub, _positive_int, _non_negative_int)
+    predict_cmds.add_evaluate(sub)
     return parser
 
 

@@ -1,0 +1,85 @@
+"""Ensemble checkpoints: state dicts + config + format version, never arbitrary pickles.
+
+A checkpoint is a dict of plain types and tensors, read with ``torch.load(...,
+weights_only=True)``::
+
+    {"format": "phmcts-ensemble", "version": 1, "config": NetConfig.to_dict(),
+     "members": [state_dict, ...], "meta": {...}, "resume": {...} (optional)}
+
+Writes are atomic (a temporary file in the same folder, then a rename), so a crash never
+leaves a truncated checkpoint behind. A corrupt, foreign or mismatched file raises
+:class:`CheckpointError` with one line naming it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import torch
+
+from data.errors import DataError
+
+from .net import NetConfig, TrajectoryNet
+
+FORMAT, VERSION = "phmcts-ensemble", 1
+
+
+class CheckpointError(DataError):
+    """A checkpoint that cannot be used."""
+
+
+def save_checkpoint(path: str | Path, cfg: NetConfig, members: list[dict], meta: dict,
+                    resume: dict | None = None) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    plain = json.loads(json.dumps(meta, default=str))  # only plain types go in
+    doc = {"format": FORMAT, "version": VERSION, "config": cfg.to_dict(),
+           "members": members, "meta": plain}
+    if resume is not None:
+        doc["resume"] = resume
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    torch.save(doc, tmp)
+    tmp.replace(path)
+    return path
+
+
+def read_checkpoint(path: str | Path) -> dict:
+    """The checkpoint's dict, validated (format, version, config)."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} not found")
+    try:
+        doc = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # torch raises many types for a bad file
+        raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file "
+                              f"({type(e).__name__})") from None
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise CheckpointError(f"{path} is not a phmcts ensemble checkpoint")
+    if doc.get("version") != VERSION:
+        raise CheckpointError(f"{path} has format version {doc.get('version')}, this "
+                              f"phmcts reads version {VERSION}")
+    try:
+        doc["net_config"] = NetConfig.from_dict(doc["config"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise CheckpointError(f"{path} has an invalid config ({e})") from None
+    return doc
+
+
+def load_members(path: str | Path) -> tuple[NetConfig, list[TrajectoryNet], dict]:
+    """The ensemble's networks (eval mode) and the checkpoint's metadata."""
+    doc = read_checkpoint(path)
+    cfg = doc["net_config"]
+    nets = []
+    for i, state in enumerate(doc["members"]):
+        net = TrajectoryNet(cfg)
+        try:
+            net.load_state_dict(state)
+        except (RuntimeError, KeyError, TypeError) as e:
+            raise CheckpointError(f"{path}: member {i} does not match its config "
+                                  f"({str(e).splitlines()[0]})") from None
+        nets.append(net.eval())
+    if not nets:
+        raise CheckpointError(f"{path} holds no trained member")
+    return cfg, nets, doc.get("meta", {})

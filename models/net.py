@@ -1,0 +1,152 @@
+"""The trajectory network: a small agent-centric encoder with attention over neighbours
+and lanes, decoding K modes of F steps with per-step bivariate Gaussians.
+
+Inputs are the sample dicts of :mod:`models.features` as tensors plus the lane bank's
+chunks; :func:`agent_frame` rotates and translates everything into the target's frame
+(x forward). Positions are scaled by 1/10 (so typical values are O(1)) on the way in.
+
+Architecture (``d`` = ``hidden``): target history MLP -> d; each neighbour's history MLP
+-> d; each lane piece: per-point MLP then max-pool -> d (PointNet); the target token
+attends (``heads`` heads) to neighbour and lane tokens; ``K`` learned mode queries added
+to the fused context, each through an MLP to ``F x 5`` (mean x, y, log sigma x, log
+sigma y, correlation) and a logit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+from .features import FeatureConfig
+
+SCALE = 0.1
+MIN_SIGMA = 0.03  # m
+MAX_RHO = 0.95
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    modes: int = 6
+    hidden: int = 96
+    heads: int = 4
+    cumulative: bool = True
+    features: FeatureConfig = FeatureConfig()
+
+    def __post_init__(self) -> None:
+        if self.modes < 1 or self.hidden < 8 or self.hidden % self.heads:
+            raise ValueError("NetConfig: modes >= 1, hidden >= 8 and divisible by heads")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "NetConfig":
+        d = dict(d)
+        d["features"] = FeatureConfig(**d["features"])
+        return cls(**d)
+
+
+def _mlp(i: int, h: int, o: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(i, h), nn.ReLU(), nn.Linear(h, o), nn.ReLU())
+
+
+def _rotate(v: torch.Tensor, c: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+    x, y = v[..., 0], v[..., 1]
+    return torch.stack([c * x + s * y, -s * x + c * y], dim=-1)
+
+
+def agent_frame(batch: dict, chunks: torch.Tensor) -> dict:
+    """Agent-centric, scaled inputs: ``hist [B, H, 5]``, ``nbr [B, N, H, 5]``,
+    ``lane [B, L, P, 5]`` (x, y, dx, dy or vx, vy, valid) and their token masks."""
+    o, h = batch["origin"], batch["heading"]
+    c, s = torch.cos(h), torch.sin(h)
+
+    def states(x, mask, cc, ss, oo):
+        pos = _rotate(x[..., :2] - oo, cc, ss) * SCALE
+        vel = _rotate(x[..., 2:4], cc, ss) * SCALE
+        return torch.cat([pos, vel, mask[..., None].float()], -1) * mask[..., None]
+
+    hist = states(batch["hist"], batch["hist_mask"], c[:, None], s[:, None], o[:, None])
+    nbr = states(batch["nbr"], batch["nbr_mask"], c[:, None, None], s[:, None, None],
+                 o[:, None, None])
+    idx = batch["lanes"].long()
+    lane_ok = idx >= 0
+    pts = chunks[idx.clamp(min=0)]  # [B, L, P, 2]
+    pos = _rotate(pts - o[:, None, None], c[:, None, None], s[:, None, None]) * SCALE
+    d = torch.diff(pos, dim=2, append=pos[:, :, -1:] * 2 - pos[:, :, -2:-1])
+    lane = torch.cat([pos, d, torch.ones_like(pos[..., :1])], -1) * lane_ok[..., None, None]
+    return {"hist": hist, "nbr": nbr, "nbr_ok": batch["nbr_mask"].any(-1), "lane": lane,
+            "lane_ok": lane_ok}
+
+
+class TrajectoryNet(nn.Module):
+    def __init__(self, cfg: NetConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        f, d = cfg.features, cfg.hidden
+        self.target = _mlp(f.history * 5, d, d)
+        self.neighbour = _mlp(f.history * 5, d, d)
+        self.lane_point = _mlp(5, d // 2, d)
+        self.lane = _mlp(d, d, d)
+        self.attn = nn.MultiheadAttention(d, cfg.heads, batch_first=True)
+        self.fuse = _mlp(2 * d, 2 * d, d)
+        self.queries = nn.Parameter(torch.randn(cfg.modes, d) * 0.1)
+        self.decode = nn.Sequential(nn.Linear(d, 2 * d), nn.ReLU(),
+                                    nn.Linear(2 * d, f.future * 5 + 1))
+
+    def forward(self, x: dict):
+        """``x`` from :func:`agent_frame`. Returns ``mu [B, K, F, 2]`` (m, agent frame),
+        ``sigma [B, K, F, 2]`` (m), ``rho [B, K, F]`` and ``logits [B, K]``."""
+        b = x["hist"].shape[0]
+        tgt = self.target(x["hist"].reshape(b, -1))
+        nbr = self.neighbour(x["nbr"].reshape(b, x["nbr"].shape[1], -1))
+        lane = self.lane(self.lane_point(x["lane"]).max(dim=2).values)
+        tokens = torch.cat([tgt[:, None], nbr, lane], 1)
+        ok = torch.cat([torch.ones(b, 1, dtype=torch.bool, device=tgt.device),
+                        x["nbr_ok"], x["lane_ok"]], 1)
+        ctx, _ = self.attn(tgt[:, None], tokens, tokens, key_padding_mask=~ok)
+        h = self.fuse(torch.cat([tgt, ctx[:, 0]], -1))
+        out = self.decode(h[:, None] + self.queries[None])  # [B, K, F*5 + 1]
+        f = self.cfg.features.future
+        traj = out[..., :-1].reshape(b, self.cfg.modes, f, 5)
+        mu = (torch.cumsum(traj[..., :2], dim=2) if self.cfg.cumulative else traj[..., :2]) \
+            / SCALE
+        sigma = nn.functional.softplus(traj[..., 2:4]) + MIN_SIGMA
+        rho = torch.tanh(traj[..., 4]) * MAX_RHO
+        return mu, sigma, rho, out[..., -1]
+
+
+def to_world(mu, sigma, rho, origin, heading):
+    """Means ``[B, K, F, 2]`` and covariances ``[B, K, F, 2, 2]`` in world coordinates."""
+    c, s = torch.cos(heading), torch.sin(heading)
+    rot = torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2)  # [B, 2, 2]
+    world = torch.einsum("bij,bkfj->bkfi", rot, mu) + origin[:, None, None]
+    sx, sy = sigma[..., 0], sigma[..., 1]
+    cov = torch.stack([torch.stack([sx * sx, rho * sx * sy], -1),
+                       torch.stack([rho * sx * sy, sy * sy], -1)], -2)
+    cov = torch.einsum("bij,bkfjl,bml->bkfim", rot, cov, rot)
+    return world, cov
+
+
+def loss(mu, sigma, rho, logits, fut_local, reg_weight: float = 0.5):
+    """Winner-takes-all: bivariate Gaussian NLL of the minADE mode + cross-entropy on its
+    index + ``reg_weight`` x Huber on its mean. ``fut_local [B, F, 2]`` (agent frame, m)."""
+    with torch.no_grad():
+        best = (mu - fut_local[:, None]).norm(dim=-1).mean(-1).argmin(1)
+    rows = torch.arange(len(best), device=mu.device)
+    m, sg, r = mu[rows, best], sigma[rows, best], rho[rows, best]
+    dx = (fut_local - m) / sg
+    one = 1 - r * r
+    z = (dx[..., 0] ** 2 - 2 * r * dx[..., 0] * dx[..., 1] + dx[..., 1] ** 2) / one
+    nll = (0.5 * z + torch.log(sg[..., 0] * sg[..., 1]) + 0.5 * torch.log(one)).mean(-1)
+    ce = nn.functional.cross_entropy(logits, best)
+    reg = nn.functional.huber_loss(m, fut_local, reduction="none").sum(-1).mean(-1)
+    return (nll + reg_weight * reg).mean() + ce
+
+
+def local_future(fut, origin, heading):
+    """Ground truth ``fut [B, F, 2]`` (world) in the agent frame."""
+    c, s = torch.cos(heading)[:, None], torch.sin(heading)[:, None]
+    return _rotate(fut - origin[:, None], c, s)

@@ -1,0 +1,180 @@
+"""``phmcts train`` and ``phmcts evaluate``: the predictor's commands."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+
+from data.dataset import Dataset
+from data.errors import DataError
+
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "ensemble_ft.pt"
+
+
+def add_train(sub, positive_int, non_negative_int) -> None:
+    p = sub.add_parser("train", help="train the predictor ensemble on INTERACTION tracks")
+    p.add_argument("--data-root", required=True, metavar="DIR")
+    p.add_argument("--scenario", required=True, metavar="NAME[,NAME...]")
+    p.add_argument("--out", required=True, metavar="PATH", help="checkpoint to write")
+    p.add_argument("--members", type=positive_int, default=5)
+    p.add_argument("--epochs", type=positive_int, default=10)
+    p.add_argument("--batch-size", type=positive_int, default=512)
+    p.add_argument("--lr", type=float, default=2e-3)
+    p.add_argument("--stride", type=positive_int, default=3, help="frames between windows")
+    p.add_argument("--hidden", type=positive_int, default=96)
+    p.add_argument("--direct", action="store_true",
+                   help="decode positions directly instead of summed steps")
+    p.add_argument("--seed", type=non_negative_int, default=0)
+    p.add_argument("--max-windows", type=non_negative_int, default=0,
+                   help="train on a random subset of this many windows (0: all)")
+    p.add_argument("--max-files", type=non_negative_int, default=0,
+                   help="use only the first N training files per scenario (0: all)")
+    p.add_argument("--dev-fraction", type=float, default=0.1)
+    p.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
+    p.add_argument("--cache-dir", metavar="DIR", help="feature cache (default ~/.cache/phmcts)")
+    p.add_argument("--log", metavar="CSV", help="per-epoch log (default: <out>.csv)")
+    p.add_argument("--tensorboard", metavar="DIR", help="also log to TensorBoard here")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.set_defaults(run=cmd_train)
+
+
+def add_evaluate(sub) -> None:
+    p = sub.add_parser("evaluate", help="score a predictor checkpoint on INTERACTION tracks")
+    p.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT), metavar="PATH")
+    p.add_argument("--data-root", required=True, metavar="DIR")
+    p.add_argument("--scenario", required=True, metavar="NAME")
+    p.add_argument("--split", choices=("val", "train", "all"), default="val")
+    p.add_argument("--files", metavar="LIST", help="only these file indices of the split")
+    p.add_argument("--members", metavar="LIST", help="evaluate only these members, e.g. 0")
+    p.add_argument("--cache-dir", metavar="DIR")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=cmd_evaluate)
+
+
+def _scenarios(ds: Dataset, text: str) -> list[str]:
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    if not names:
+        raise DataError("--scenario needs at least one name")
+    for s in names:
+        ds.check_scenario(s)
+    return names
+
+
+def _cache(args) -> Path:
+    from training.windows import default_cache_dir
+    return Path(args.cache_dir) if args.cache_dir else default_cache_dir()
+
+
+def cmd_train(args) -> int:
+    import numpy as np
+    import torch
+
+    from models.features import FeatureConfig
+    from models.net import NetConfig
+    from training.train import TrainConfig, maybe_init_distributed, split_train_dev, \
+        train_ensemble
+    from training.windows import build_windows
+
+    distributed = maybe_init_distributed()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    ds = Dataset.open(args.data_root)
+    scenarios = _scenarios(ds, args.scenario)
+    try:
+        cfg = TrainConfig(members=args.members, epochs=args.epochs, batch_size=args.batch_size,
+                          lr=args.lr, stride=args.stride, seed=args.seed,
+                          dev_fraction=args.dev_fraction, max_windows=args.max_windows)
+        net_cfg = NetConfig(hidden=args.hidden, cumulative=not args.direct,
+                            features=FeatureConfig())
+    except ValueError as e:
+        raise DataError(str(e)) from None
+    out = Path(args.out)
+    if out.exists() and not args.resume:
+        raise DataError(f"{out} exists: pass --resume to continue it, or choose another --out")
+    train_files, dev_files = split_train_dev(ds, scenarios, cfg.dev_fraction)
+    if args.max_files:
+        train_files = {s: f[:args.max_files] for s, f in train_files.items()}
+        dev_files = {s: f[:1] for s, f in dev_files.items()}
+    rank0 = not distributed or torch.distributed.get_rank() == 0
+    t0 = time.perf_counter()
+    train = build_windows(args.data_root, train_files, net_cfg.features, cfg.stride,
+                          _cache(args), progress=rank0)
+    if cfg.max_windows and cfg.max_windows < len(train):
+        pick = np.random.default_rng(cfg.seed).choice(len(train), cfg.max_windows, False)
+        train = train.subset(np.sort(pick))
+    dev = (build_windows(args.data_root, dev_files, net_cfg.features, 10, _cache(args),
+                         progress=rank0) if dev_files else None)
+    if rank0:
+        print(f"train: {len(train)} windows from {sum(map(len, train_files.values()))} files; "
+              f"dev: {len(dev) if dev else 0} windows; features in "
+              f"{time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    meta = {"command": "phmcts " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+            "scenarios": scenarios, "train_files": train_files, "dev_files": dev_files,
+            "train_windows": len(train), "torch": str(torch.__version__),
+            "world_size": torch.distributed.get_world_size() if distributed else 1}
+    log = Path(args.log) if args.log else out.with_suffix(".csv")
+    result = train_ensemble(train, dev, net_cfg, cfg, out, meta, args.resume, log,
+                            Path(args.tensorboard) if args.tensorboard else None)
+    if rank0:
+        print(f"wrote {out} ({cfg.members} members, {result['train_wall_s']:.0f} s training)")
+    if distributed:
+        torch.distributed.destroy_process_group()
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    import torch
+
+    from data.dataset import parse_file_list
+    from models.predictor import EnsemblePredictor
+    from training.evaluate import EVAL_STRIDE, constant_velocity, member_nll, round_floats, \
+        score
+    from training.windows import build_windows
+
+    ds = Dataset.open(args.data_root)
+    ds.check_scenario(args.scenario)
+    pred = EnsemblePredictor.load(args.checkpoint)
+    if args.members:
+        keep = parse_file_list(args.members)
+        if max(keep) >= len(pred.nets):
+            raise DataError(f"--members {args.members}: the ensemble has {len(pred.nets)}")
+        pred = EnsemblePredictor(pred.cfg, [pred.nets[i] for i in keep],
+                                 pred.meta if len(keep) == len(pred.nets) else {})
+    files = ds.split_files(args.scenario, args.split)
+    if args.files:
+        wanted = parse_file_list(args.files)
+        missing = sorted(set(wanted) - set(files))
+        if missing:
+            raise DataError(f"files {missing} are not in the {args.split} split of "
+                            f"{args.scenario}")
+        files = wanted
+    if not files:
+        raise DataError(f"the {args.split} split of {args.scenario} has no files")
+    t0 = time.perf_counter()
+    ws = build_windows(args.data_root, {args.scenario: files}, pred.cfg.features,
+                       EVAL_STRIDE, _cache(args))
+    raw = pred.members_raw(ws.samples, torch.from_numpy(ws.chunks))
+    modes, probs, covs = pred.combine(raw)
+    doc = {"windows": len(ws), "model": score(modes, probs, covs, ws.samples),
+           "constant_velocity": constant_velocity(ws.samples),
+           "member_nll": member_nll(raw, ws.samples), "members": len(pred.nets),
+           "files": files, "split": args.split, "scenario": args.scenario,
+           "wall_time_s": time.perf_counter() - t0}
+    doc = round_floats(doc)
+    if args.json:
+        print(json.dumps(doc))
+        return 0
+    m, cv = doc["model"], doc["constant_velocity"]
+    k = pred.cfg.modes
+    print(f"{args.scenario} {args.split} files {files}: {doc['windows']} windows")
+    print(f"model ({len(pred.nets)} members): minADE{k} {m[f'minADE{k}']:.3f}  minFDE{k} "
+          f"{m[f'minFDE{k}']:.3f}  MR{k} {m[f'MR{k}']:.3f}  ADE1 {m['ADE1']:.3f}  FDE1 "
+          f"{m['FDE1']:.3f}  NLL {m['NLL']:.3f}  coverage "
+          + " ".join(f"{lv}:{v:.3f}" for lv, v in m["coverage"].items()))
+    print(f"member NLL: {', '.join(f'{v:.3f}' for v in doc['member_nll'])}")
+    print(f"constant velocity: ADE {cv['ADE']:.3f}  FDE {cv['FDE']:.3f}  MR {cv['MR']:.3f}")
+    return 0

@@ -1,0 +1,58 @@
+"""Predictor evaluation: the protocol of ``phmcts evaluate``.
+
+Protocol: every vehicle with 40 consecutive frames (1 s history, 3 s future), windows
+starting every 10 frames from each track's first frame, over the chosen files. The model
+and constant velocity (the current velocity held for 3 s) are scored on the same windows.
+See :mod:`data.metrics` for the metric definitions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from data import metrics as M
+
+EVAL_STRIDE = 10
+
+
+def score(modes: np.ndarray, probs: np.ndarray, covs: np.ndarray, samples: dict) -> dict:
+    """Model metrics for ``modes [B, K, F, 2]`` etc. against ``samples['fut']``."""
+    gt = samples["fut"].astype(np.float64)
+    min_ade, min_fde, best = M.min_ade_fde(modes, gt)
+    top = np.argmax(probs, axis=1)
+    rows = np.arange(len(gt))
+    d1 = M.displacements(modes[rows, top][:, None], gt)[:, 0]
+    miss = M.misses(modes[:, :, -1], gt[:, -1], samples["fut_heading"].astype(np.float64),
+                    samples["fut_speed"].astype(np.float64))
+    k = modes.shape[1]
+    return {f"minADE{k}": float(min_ade.mean()), f"minFDE{k}": float(min_fde.mean()),
+            f"MR{k}": float(miss.mean()), "ADE1": float(d1.mean()),
+            "FDE1": float(d1[:, -1].mean()),
+            "NLL": float(M.mixture_nll(modes, probs, covs, gt).mean()),
+            "coverage": M.coverage(modes, covs, gt, best)}
+
+
+def constant_velocity(samples: dict, dt: float = 0.1) -> dict:
+    gt = samples["fut"].astype(np.float64)
+    cur = samples["hist"][:, -1].astype(np.float64)
+    cv = M.constant_velocity(cur[:, :2], cur[:, 2:4], gt.shape[1], dt)
+    d = M.displacements(cv[:, None], gt)[:, 0]
+    miss = M.misses(cv[:, None, -1], gt[:, -1], samples["fut_heading"].astype(np.float64),
+                    samples["fut_speed"].astype(np.float64))
+    return {"ADE": float(d.mean()), "FDE": float(d[:, -1].mean()), "MR": float(miss.mean())}
+
+
+def member_nll(raw: tuple, samples: dict) -> list[float]:
+    """Each member's NLL alone, from :meth:`EnsemblePredictor.members_raw` output."""
+    gt = samples["fut"].astype(np.float64)
+    modes, probs, covs = raw
+    return [float(M.mixture_nll(modes[m], probs[m], covs[m], gt).mean())
+            for m in range(len(modes))]
+
+
+def round_floats(d, digits: int = 4):
+    if isinstance(d, dict):
+        return {k: round_floats(v, digits) for k, v in d.items()}
+    if isinstance(d, list):
+        return [round_floats(v, digits) for v in d]
+    return round(d, digits) if isinstance(d, float) else d

@@ -1,0 +1,110 @@
+"""Window sets from INTERACTION track files, with an on-disk feature cache.
+
+A :class:`WindowSet` joins the windows of many files: their sample arrays (see
+:mod:`models.features`), one lane bank per scenario concatenated into ``chunks`` (each
+sample's lane indices offset into it), and ``source [n]`` naming each sample's
+``(scenario, file)`` through ``sources``.
+
+The features of one file are cached as ``.npz`` under ``cache_dir`` keyed by the file's
+path, size and modification time, the feature config, the stride and
+:data:`FEATURE_VERSION`; a second run over the same files starts without re-extracting.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from data.dataset import Dataset
+from data.maps import load_map
+from data.tracks import load_tracks
+from models.features import FeatureConfig, LaneBank, concat, windows
+
+FEATURE_VERSION = 2
+
+
+def default_cache_dir() -> Path:
+    return Path(os.environ.get("PHMCTS_CACHE", Path.home() / ".cache" / "phmcts"))
+
+
+@dataclass(frozen=True)
+class WindowSet:
+    samples: dict
+    chunks: np.ndarray
+    source: np.ndarray
+    sources: tuple
+
+    def __len__(self) -> int:
+        return len(self.samples["origin"])
+
+    def subset(self, idx: np.ndarray) -> "WindowSet":
+        return WindowSet({k: v[idx] for k, v in self.samples.items()}, self.chunks,
+                         self.source[idx], self.sources)
+
+
+def _cache_key(path: Path, cfg: FeatureConfig, stride: int, map_path: Path | None) -> str:
+    st = path.stat()
+    mst = map_path.stat() if map_path else None
+    doc = {"path": str(path.resolve()), "size": st.st_size, "mtime": st.st_mtime_ns,
+           "map": str(map_path.resolve()) if map_path else None,
+           "map_mtime": mst.st_mtime_ns if mst else None,
+           "cfg": asdict(cfg), "stride": stride, "version": FEATURE_VERSION}
+    return hashlib.sha1(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:20]
+
+
+def _file_windows(path: Path, bank: LaneBank | None, map_path: Path | None,
+                  cfg: FeatureConfig, stride: int, cache_dir: Path | None) -> dict:
+    target = None
+    if cache_dir is not None:
+        target = cache_dir / f"win_{_cache_key(path, cfg, stride, map_path)}.npz"
+        if target.is_file():
+            try:
+                with np.load(target) as z:
+                    return {k: z[k] for k in z.files}
+            except (OSError, ValueError):
+                pass  # a damaged cache entry is rebuilt
+    out = windows(load_tracks(path), bank, cfg, stride)
+    if target is not None:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp = target.with_name(f".{target.stem}.{os.getpid()}.tmp.npz")
+        np.savez(tmp, **out)
+        tmp.replace(target)
+    return out
+
+
+def build_windows(data_root: str | Path, files: dict[str, list[int]], cfg: FeatureConfig,
+                  stride: int, cache_dir: Path | None = None, progress: bool = True,
+                  ) -> WindowSet:
+    """Windows of ``files`` (``{scenario: [file index, ...]}``) every ``stride`` frames."""
+    ds = Dataset.open(data_root)
+    parts, banks, src, names = [], [], [], []
+    offset = 0
+    jobs = [(s, f) for s, fs in files.items() for f in fs]
+    bar = tqdm(jobs, desc="windows", unit="file", disable=not progress or None)
+    bank_of: dict[str, tuple[LaneBank | None, int, Path | None]] = {}
+    for scenario, f in bar:
+        if scenario not in bank_of:
+            mp = ds.map_path(scenario)
+            bank = LaneBank.from_map(load_map(mp), cfg) if mp else None
+            bank_of[scenario] = (bank, offset, mp)
+            if bank is not None:
+                banks.append(bank.chunks)
+                offset += len(bank.chunks)
+        bank, off, mp = bank_of[scenario]
+        w = _file_windows(ds.track_file(scenario, f), bank, mp, cfg, stride, cache_dir)
+        w["lanes"] = np.where(w["lanes"] >= 0, w["lanes"] + off, -1).astype(np.int32)
+        parts.append(w)
+        src.append(np.full(len(w["origin"]), len(names), np.int32))
+        names.append((scenario, f))
+    if not parts:
+        raise ValueError("no track files selected")
+    chunks = (np.concatenate(banks) if banks
+              else np.zeros((1, cfg.lane_points, 2), np.float32))
+    return WindowSet(concat(parts), chunks.astype(np.float32), np.concatenate(src),
+                     tuple(names))
