@@ -33,3 +33,21 @@ def synthetic_root(tmp_path_factory, synthetic_scene) -> Path:
     root = tmp_path_factory.mktemp("synthetic")
     synthetic_scene.write(root)
     return root
+
+
+@pytest.fixture(scope="session")
+def synthetic_dataset(tmp_path_factory) -> Path:
+    """Four synthetic files (seeds 0-3); file 003 is listed as validation."""
+    import shutil
+    root = tmp_path_factory.mktemp("synthetic_dataset")
+    for seed in range(4):
+        generate(np.random.default_rng(seed)).write(root / f"s{seed}")
+        src = root / f"s{seed}" / "recorded_trackfiles" / "SYN_Roundabout" / "vehicle_tracks_000.csv"
+        dst = root / "recorded_trackfiles" / "SYN_Roundabout" / f"vehicle_tracks_{seed:03d}.csv"
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(src, dst)
+    (root / "maps").mkdir()
+    shutil.copy(root / "s0" / "maps" / "SYN_Roundabout.osm", root / "maps")
+    (root / "recorded_trackfiles" / "validation-set-list_INTERACTION-dataset_v1.txt"
+     ).write_text("SYN_Roundabout\nvehicle_tracks_003\n")
+    return root

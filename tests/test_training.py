@@ -1,0 +1,113 @@
+"""A tiny end-to-end train/evaluate run, checkpoints, resume and multi-process training."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from models.checkpoint import CheckpointError, load_members, read_checkpoint
+from models.predictor import EnsemblePredictor
+from phmcts.cli import main
+
+TINY = ["--hidden", "16", "--epochs", "1", "--max-windows", "300", "--batch-size", "64",
+        "--threads", "1"]
+
+
+def _train(root, out, cache, *extra):
+    return main(["train", "--data-root", str(root), "--scenario", "SYN_Roundabout", "--out",
+                 str(out), "--cache-dir", str(cache), *TINY, *extra])
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(synthetic_dataset, tmp_path_factory):
+    d = tmp_path_factory.mktemp("ckpt")
+    assert _train(synthetic_dataset, d / "m.pt", d / "cache", "--members", "2") == 0
+    return d / "m.pt"
+
+
+def test_train_writes_a_loadable_checkpoint_and_log(tiny_checkpoint):
+    cfg, nets, meta = load_members(tiny_checkpoint)
+    assert len(nets) == 2 and cfg.hidden == 16
+    assert meta["train_files"] == {"SYN_Roundabout": [0, 1]}  # 002 is dev, 003 is val
+    assert meta["dev_files"] == {"SYN_Roundabout": [2]}
+    assert meta["cov_scale"] > 0 and "train_wall_s" in meta
+    assert "resume" not in read_checkpoint(tiny_checkpoint)
+    log = tiny_checkpoint.with_suffix(".csv").read_text().splitlines()
+    assert log[0].startswith("member,epoch,train_loss") and len(log) == 3
+
+
+def test_evaluate_json(tiny_checkpoint, synthetic_dataset, tmp_path, capsys):
+    code = main(["evaluate", "--checkpoint", str(tiny_checkpoint), "--data-root",
+                 str(synthetic_dataset), "--scenario", "SYN_Roundabout", "--json",
+                 "--cache-dir", str(tmp_path)])
+    assert code == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["windows"] > 10 and doc["files"] == [3]
+    assert set(doc["model"]) == {"minADE6", "minFDE6", "MR6", "ADE1", "FDE1", "NLL",
+                                 "coverage"}
+    assert set(doc["model"]["coverage"]) == {"0.5", "0.9", "0.95"}
+    assert set(doc["constant_velocity"]) == {"ADE", "FDE", "MR"}
+    assert len(doc["member_nll"]) == 2
+    assert doc["model"]["minFDE6"] <= doc["model"]["FDE1"] + 1e-9
+
+
+def test_checkpoint_round_trip_gives_identical_predictions(tiny_checkpoint, synthetic_scene):
+    from models.features import windows
+    a = EnsemblePredictor.load(tiny_checkpoint, synthetic_scene.road_map)
+    b = EnsemblePredictor.load(tiny_checkpoint, synthetic_scene.road_map)
+    s = windows(synthetic_scene.tracks(), a.bank, a.cfg.features, 20)
+    preds = a.predict(s, s["track_id"], s["frame"] * 0.1)
+    again = b.predict(s, s["track_id"], s["frame"] * 0.1)
+    assert len(preds) == len(s["origin"])
+    for p, q in zip(preds, again):
+        np.testing.assert_array_equal(p.modes, q.modes)
+        assert p.modes.shape == (6, 30, 2) and p.dt == pytest.approx(0.1)
+
+
+def test_corrupt_and_mismatched_checkpoints(tiny_checkpoint, tmp_path, capsys):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="corrupt"):
+        load_members(bad)
+    doc = torch.load(tiny_checkpoint, weights_only=True)
+    doc["config"]["hidden"] = 32
+    torch.save(doc, tmp_path / "mismatch.pt")
+    with pytest.raises(CheckpointError, match="does not match"):
+        load_members(tmp_path / "mismatch.pt")
+    doc["version"] = 99
+    torch.save(doc, tmp_path / "v99.pt")
+    with pytest.raises(CheckpointError, match="version 99"):
+        load_members(tmp_path / "v99.pt")
+    torch.save({"format": "other"}, tmp_path / "other.pt")
+    with pytest.raises(CheckpointError, match="not a phmcts"):
+        load_members(tmp_path / "other.pt")
+    code = main(["evaluate", "--checkpoint", str(bad), "--data-root", str(tmp_path),
+                 "--scenario", "X"])
+    assert code == 2 and "Traceback" not in capsys.readouterr().err
+
+
+def test_resume_continues_and_refuses_to_overwrite(synthetic_dataset, tmp_path):
+    out = tmp_path / "r.pt"
+    assert _train(synthetic_dataset, out, tmp_path / "c", "--members", "1") == 0
+    assert _train(synthetic_dataset, out, tmp_path / "c", "--members", "1") == 2
+    assert _train(synthetic_dataset, out, tmp_path / "c", "--members", "2", "--resume") == 0
+    cfg, nets, meta = load_members(out)
+    assert len(nets) == 2 and len(meta["member_metrics"]) == 2
+    assert list((tmp_path / "c").glob("win_*.npz"))  # features were cached
+
+
+def test_torchrun_two_processes(synthetic_dataset, tmp_path):
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2",
+           "--master_port", "29517", "-m", "phmcts.cli", "train", "--data-root",
+           str(synthetic_dataset), "--scenario", "SYN_Roundabout", "--out",
+           str(tmp_path / "ddp.pt"), "--cache-dir", str(tmp_path / "c"), "--members", "1",
+           *TINY]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    cfg, nets, meta = load_members(tmp_path / "ddp.pt")
+    assert meta["world_size"] == 2 and len(nets) == 1
