@@ -245,3 +245,45 @@ def mine_pairs(table: TrackTable, file: int = 0, road_map: RoadMap | None = None
                 pairs.append(p)
     pairs.sort(key=lambda p: (p.file, p.case_id or 0, p.frame, p.ego_id, p.opponent_id))
     return pairs
+
+
+def pair_for(table: TrackTable, ego_id: int, opponent_id: int, frame: int, file: int = 0,
+             road_map: RoadMap | None = None, config: MiningConfig | None = None,
+             case_id: int | None = None) -> InteractionPair:
+    """The pair of two named vehicles at a chosen start frame (ego as named).
+
+    Raises :class:`DataError` when a vehicle is unknown or not observed with its history
+    at ``frame``, or their paths do not conflict ahead of both.
+    """
+    cfg = config or MiningConfig()
+    agents = []
+    for tid in (ego_id, opponent_id):
+        try:
+            track = table.by_id(tid, case_id)
+        except KeyError:
+            raise DataError(f"no vehicle {tid} in {table.source}") from None
+        if not track.observed(frame - cfg.history_frames, frame):
+            raise DataError(f"vehicle {tid} is not observed at frames "
+                            f"{frame - cfg.history_frames}..{frame}")
+        agent = _prepare(track, cfg)
+        if agent is None:
+            raise DataError(f"vehicle {tid} barely moves: no reference path")
+        agents.append(agent)
+    ego, opp = agents
+    hit = _conflict(ego, opp, cfg)
+    if hit is None:
+        raise DataError(f"the paths of vehicles {ego_id} and {opponent_id} do not conflict")
+    ip, se, so, kind = hit
+    fe, fo = _arrival(ego, se), _arrival(opp, so)
+    if fe is None or fo is None or min(fe, fo) <= frame:
+        raise DataError(f"at frame {frame} a vehicle has already passed the interaction point")
+    ego_leads, rule = _leader_first(ego, opp, se, so, fe, fo, road_map, cfg)
+    return InteractionPair(
+        file=file, ego_id=ego_id, opponent_id=opponent_id, frame=frame,
+        interaction_point=(float(ip[0]), float(ip[1])),
+        leader="ego" if ego_leads else "opponent",
+        ego_distance_m=se - float(ego.s[ego.track.index(frame)]),
+        opponent_distance_m=so - float(opp.s[opp.track.index(frame)]),
+        ego_time_s=round((fe - frame) * FRAME_DT, 6),
+        opponent_time_s=round((fo - frame) * FRAME_DT, 6), kind=kind, rule=rule,
+        case_id=case_id)

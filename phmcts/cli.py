@@ -101,6 +101,9 @@ def build_parser() -> argparse.ArgumentParser:
     from . import predict_cmds
     predict_cmds.add_train(sub, _positive_int, _non_negative_int)
     predict_cmds.add_evaluate(sub)
+    from . import plan_cmds
+    plan_cmds.add_plan(sub, _positive_int, _non_negative_int)
+    plan_cmds.add_bench(sub, _positive_int)
     return parser
 
 

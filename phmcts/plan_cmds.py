@@ -1,0 +1,139 @@
+"""``phmcts plan`` and ``phmcts bench``."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+
+from data.errors import DataError
+
+
+def add_plan(sub, positive_int, non_negative_int) -> None:
+    p = sub.add_parser("plan", help="plan one scene with PH-MCTS, general MCTS or IBR")
+    p.add_argument("--data-root", metavar="DIR", help="INTERACTION folder (default: synthetic)")
+    p.add_argument("--scenario", metavar="NAME")
+    p.add_argument("--file", type=non_negative_int, default=0, metavar="F")
+    p.add_argument("--pair", type=non_negative_int, default=None, metavar="I")
+    p.add_argument("--ego", type=non_negative_int, metavar="ID")
+    p.add_argument("--opponent", type=non_negative_int, metavar="ID")
+    p.add_argument("--frame", type=non_negative_int, metavar="FR")
+    p.add_argument("--method", choices=("ph-mcts", "mcts", "ibr"), default="ph-mcts")
+    p.add_argument("--heuristic", choices=("learned", "noisy-gt", "none"), default="noisy-gt")
+    p.add_argument("--iterations", type=positive_int, default=30000)
+    p.add_argument("--seed", type=non_negative_int, default=0)
+    p.add_argument("--gamma-ego", type=float, default=0.5)
+    p.add_argument("--gamma-opponent", type=float, default=0.5)
+    p.add_argument("--range-space", choices=("sv", "xy"), default="sv")
+    p.add_argument("--checkpoint", metavar="PATH", help="predictor for --heuristic learned")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plot", metavar="PNG")
+    p.set_defaults(run=cmd_plan)
+
+
+def add_bench(sub, positive_int) -> None:
+    p = sub.add_parser("bench", help="planner speed on a fixed synthetic scene (K = 6)")
+    p.add_argument("--iterations", type=positive_int, default=30000)
+    p.add_argument("--repeats", type=positive_int, default=20)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=cmd_bench)
+
+
+def _scene(args):
+    from data.mining import pair_for
+    from data.scene import build_scene
+
+    from . import sources
+    if args.data_root is None:
+        fd = sources.synthetic_file(0)
+    elif not args.scenario:
+        raise DataError("--scenario is required with --data-root")
+    else:
+        fd = sources.load_file(args.data_root, args.scenario, args.file)
+    ids = (args.ego, args.opponent, args.frame)
+    if any(v is not None for v in ids):
+        if None in ids or args.pair is not None:
+            raise DataError("give --pair I, or all of --ego ID --opponent ID --frame FR")
+        pair = pair_for(fd.tracks, args.ego, args.opponent, args.frame, fd.file, fd.road_map)
+        return fd, build_scene(fd.tracks, pair, fd.road_map)
+    return fd, sources.scene_of(fd, args.pair or 0)
+
+
+def _check_gamma(*values) -> None:
+    for g in values:
+        if not (np.isfinite(g) and 0 <= g <= 1):
+            raise DataError(f"gamma must be in [0, 1], got {g}")
+
+
+def cmd_plan(args) -> int:
+    from planner.config import PlannerConfig
+    from planner.plan import plan
+
+    from . import planning
+    _check_gamma(args.gamma_ego, args.gamma_opponent)
+    fd, scene = _scene(args)
+    cfg = PlannerConfig(range_space=args.range_space)
+    ego, opp = planning.agents(scene, args.gamma_ego, args.gamma_opponent)
+    heuristic = "none" if args.method != "ph-mcts" else args.heuristic
+    pred = planning.heuristic_prediction(heuristic, fd, scene,
+                                         np.random.default_rng(args.seed), args.checkpoint)
+    ranges = planning.ranges_for(pred, opp, cfg)
+    res, tree = plan(ego, opp, cfg, args.method, ranges, heuristic, args.iterations,
+                     args.seed, return_tree=True)
+    if args.plot:
+        from data.plotting import save
+        from planner.plot import plot_search
+        if tree is None:
+            raise DataError("--plot shows a joint tree: use --method ph-mcts or mcts")
+        save(plot_search(tree, res, ranges, cfg).axes[0], args.plot)
+    if args.json:
+        print(json.dumps(res.to_json()))
+        return 0
+    print(f"{res.method} ({res.heuristic}) on pair {scene.pair.ego_id} vs "
+          f"{scene.pair.opponent_id} at frame {scene.pair.frame}, {res.iterations} iterations "
+          f"in {res.wall_time_s * 1000:.1f} ms")
+    print(f"ego actions {list(res.ego_actions)}  opponent actions {list(res.opponent_actions)}")
+    print(f"ego R {res.ego_reward:.3f}  opponent R {res.opponent_reward:.3f}  "
+          f"{'safe' if res.safe else 'UNSAFE (braking fallback)'}  max depth {res.max_depth}  "
+          f"nodes {res.nodes}")
+    if res.visits_by_layer:
+        print("V_max/V_other by layer: " + "  ".join(f"{a}/{b}" for a, b in res.visits_by_layer))
+    return 0
+
+
+def bench_problem():
+    """The fixed benchmark: synthetic scene seed 0, noisy-GT prediction (K = 6, seed 0)."""
+    from data.scene import build_scene
+    from planner.config import PlannerConfig
+
+    from . import planning, sources
+    fd = sources.synthetic_file(0)
+    scene = build_scene(fd.tracks, sources.mined(fd)[0], fd.road_map)
+    cfg = PlannerConfig()
+    ego, opp = planning.agents(scene, 0.5, 0.5)
+    ranges = planning.ranges_for(planning.noisy_gt(scene, np.random.default_rng(0)), opp, cfg)
+    return ego, opp, cfg, ranges
+
+
+def cmd_bench(args) -> int:
+    from planner.plan import plan
+    ego, opp, cfg, ranges = bench_problem()
+    plan(ego, opp, cfg, "ph-mcts", ranges, "noisy-gt", 200, 0)  # compile / load the cache
+    times = []
+    for r in range(args.repeats):
+        t0 = time.perf_counter()
+        plan(ego, opp, cfg, "ph-mcts", ranges, "noisy-gt", args.iterations, r)
+        times.append(time.perf_counter() - t0)
+    t = np.asarray(times)
+    doc = {"iterations": args.iterations, "repeats": args.repeats,
+           "iterations_per_s": round(float(args.iterations / np.median(t)), 1),
+           "plan_ms_median": round(float(np.median(t) * 1000), 3),
+           "plan_ms_p99": round(float(np.percentile(t, 99) * 1000), 3)}
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        print(f"{doc['iterations_per_s']:.0f} iterations/s; a {args.iterations}-iteration plan "
+              f"takes {doc['plan_ms_median']:.1f} ms (median), {doc['plan_ms_p99']:.1f} ms "
+              f"(p99) over {args.repeats} repeats")
+    return 0

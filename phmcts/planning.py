@@ -1,0 +1,82 @@
+"""Wiring scenes, heuristics and the planner (the composition root for planning).
+
+Heuristics about the opponent, all as a :class:`data.prediction.Prediction` at the start
+frame and then turned into the planner's confidence ranges:
+
+* ``noisy-gt`` — the paper's: the recorded future (3 s, or what is recorded up to it)
+  with N(0, 0.4^2) m noise per point, K = 6 samples, covariance 0.4^2 I;
+* ``learned`` — the shipped predictor ensemble on the opponent's recorded 1 s history,
+  its neighbours and the map;
+* ``none`` — no heuristic (general MCTS).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from data.errors import DataError
+from data.prediction import Prediction
+from data.scene import Scene
+from planner.config import PlannerConfig
+from planner.game import Agent, Ranges, ranges_from_prediction
+
+from .sources import FileData
+
+NOISE_M = 0.4
+K_NOISY = 6
+
+
+def agents(scene: Scene, gamma_ego: float, gamma_opponent: float) -> tuple[Agent, Agent]:
+    def make(a, gamma):
+        return Agent(a.path, float(np.clip(a.s0, 0, a.path.length)), a.v0, a.length, a.width,
+                     gamma, scene.speed_limit_mps)
+    return make(scene.ego, gamma_ego), make(scene.opponent, gamma_opponent)
+
+
+def noisy_gt(scene: Scene, rng: np.random.Generator, sigma_m: float = NOISE_M,
+             k: int = K_NOISY) -> Prediction:
+    fut = scene.opponent.future[:30]
+    if len(fut) < 25:
+        raise DataError("the opponent's recorded future is shorter than the 2.5 s horizon")
+    t0 = scene.pair.frame * scene.dt
+    return Prediction.from_ground_truth(fut, scene.dt, t0, scene.pair.opponent_id, rng, k,
+                                        sigma_m)
+
+
+_PREDICTORS: dict = {}
+
+
+def _predictor(checkpoint: str, road_map):
+    """The ensemble bound to ``road_map``, loaded once per (checkpoint, map) in a process."""
+    from models.predictor import EnsemblePredictor
+    key = (checkpoint, id(road_map))
+    if key not in _PREDICTORS:
+        _PREDICTORS[key] = (EnsemblePredictor.load(checkpoint, road_map), road_map)
+    return _PREDICTORS[key][0]
+
+
+def learned(fd: FileData, scene: Scene, checkpoint: str | Path) -> Prediction:
+    from models.features import sample_at
+    pred = _predictor(str(checkpoint), fd.road_map)
+    sample = sample_at(fd.tracks, scene.pair.opponent_id, scene.pair.frame, pred.bank,
+                       pred.cfg.features, scene.pair.case_id)
+    return pred.predict(sample, [scene.pair.opponent_id], [scene.pair.frame * scene.dt])[0]
+
+
+def heuristic_prediction(heuristic: str, fd: FileData, scene: Scene, rng: np.random.Generator,
+                         checkpoint: str | Path | None = None,
+                         noise_m: float = NOISE_M) -> Prediction | None:
+    if heuristic == "none":
+        return None
+    if heuristic == "noisy-gt":
+        return noisy_gt(scene, rng, noise_m)
+    if heuristic == "learned":
+        from .predict_cmds import DEFAULT_CHECKPOINT
+        return learned(fd, scene, checkpoint or DEFAULT_CHECKPOINT)
+    raise DataError(f"unknown heuristic {heuristic!r}")
+
+
+def ranges_for(pred: Prediction | None, opponent: Agent, cfg: PlannerConfig) -> Ranges | None:
+    return None if pred is None else ranges_from_prediction(pred, opponent, cfg)

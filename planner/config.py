@@ -1,0 +1,86 @@
+"""Planner configuration (validated, frozen) and its documented defaults.
+
+Reward (paper Sec. VI): for each agent ``R_egoism = theta . sum_t [exp(-alpha a_t^2),
+1 - exp(-beta v_{t+1}^2)]`` and ``R = gamma R_egoism(self) + (1 - gamma) R_egoism(other)``
+(``R_courtesy`` is the other agent's egoism). Defaults:
+
+* ``alpha = 0.1`` — comfort: a = -3 / -1 / 0 / 2 m/s^2 scores 0.41 / 0.90 / 1 / 0.67;
+* ``beta = 0.02`` — progress: v = 3 / 6 / 9 / 11 m/s scores 0.16 / 0.51 / 0.80 / 0.91, so
+  speed matters over the whole roundabout range and saturates near the 25 mph limit;
+* ``theta = (1, 1)`` — comfort and progress weigh the same.
+
+Each feature is at most 1 per step, so ``R`` lies in ``[0, N * sum(theta)]``; the search
+sees ``R / (N * sum(theta))`` in ``[0, 1]`` so that the UCT constant ``c`` means the same
+in every scene. ``c = 1/sqrt(2)`` (the classic UCT constant for rewards in [0, 1]), ``rho = 4.605``
+(the chi-square(2) 90% quantile: each confidence range is the prediction's 90% ellipse),
+``j_comf = 2 m/s^2`` per 0.5 s step (roll-outs change acceleration by at most two action
+levels), collision checked every ``substep_s = 0.1`` s with boxes grown by
+``collision_margin_m = 0.2`` m per side.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from data.errors import DataError
+
+METHODS = ("ph-mcts", "mcts", "ibr")
+HEURISTICS = ("learned", "noisy-gt", "none")
+RANGE_SPACES = ("sv", "xy")
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    alpha: float = 0.1
+    beta: float = 0.02
+    theta: tuple[float, float] = (1.0, 1.0)
+
+    def __post_init__(self) -> None:
+        if not (self.alpha > 0 and self.beta > 0):
+            raise DataError("reward alpha and beta must be positive")
+        if len(self.theta) != 2 or min(self.theta) < 0 or sum(self.theta) <= 0:
+            raise DataError("reward theta must be two non-negative weights, not both 0")
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    actions: tuple[float, ...] = (-3.0, -2.0, -1.0, 0.0, 1.0, 2.0)
+    dt: float = 0.5
+    horizon: int = 5
+    c: float = 0.7071
+    rho: float = 4.605
+    j_comf: float = 2.0
+    substep_s: float = 0.1
+    collision_margin_m: float = 0.2
+    range_space: str = "sv"
+    min_visit_share: float = 0.05
+    reward: RewardConfig = field(default_factory=RewardConfig)
+
+    def __post_init__(self) -> None:
+        a = np.asarray(self.actions, dtype=float)
+        if len(a) < 1 or len(a) > 8 or not np.all(np.isfinite(a)) or len(set(a)) != len(a):
+            raise DataError("actions must be 1 to 8 distinct finite accelerations")
+        if not (self.dt > 0 and 1 <= self.horizon <= 10):
+            raise DataError("dt must be > 0 and horizon between 1 and 10")
+        if not (self.c >= 0 and self.rho > 0 and self.j_comf >= 0):
+            raise DataError("c >= 0, rho > 0 and j_comf >= 0 are required")
+        if not (0 < self.substep_s <= self.dt and self.collision_margin_m >= 0):
+            raise DataError("0 < substep_s <= dt and collision_margin_m >= 0 are required")
+        if self.range_space not in RANGE_SPACES:
+            raise DataError(f"range_space must be one of {', '.join(RANGE_SPACES)}")
+        if not 0 <= self.min_visit_share < 1:
+            raise DataError("min_visit_share must be in [0, 1)")
+
+    @property
+    def n_actions(self) -> int:
+        return len(self.actions)
+
+    @property
+    def substeps(self) -> int:
+        return int(np.ceil(self.dt / self.substep_s - 1e-9))
+
+    @property
+    def reward_scale(self) -> float:
+        return self.horizon * float(sum(self.reward.theta))

@@ -1,0 +1,122 @@
+"""The two-agent game on reference paths, and confidence ranges from a prediction.
+
+Agent 0 is the ego (the leader: it moves first in every step of the tree), agent 1 the
+opponent. Each has a path, a longitudinal state ``(s0, v0)`` with ``v0`` clipped into
+``[0, vmax]``, a box size and its courtesy ``gamma``.
+
+**Confidence ranges** (paper Sec. III-A) ``G_t^i = {x : (x - y_t^i)^T Sigma_t^i^-1
+(x - y_t^i) <= rho}`` are built at the planner's steps ``t = 1..N`` from the prediction
+resampled to the planning grid, in one of two spaces (``PlannerConfig.range_space``):
+
+* ``"xy"``: the opponent's world position against the mode point and its covariance;
+* ``"sv"``: the opponent's (s, v) along its path. ``s_t^i`` is the mode point projected
+  on the path, ``v_t^i = (s_t^i - s_{t-1}^i) / dt`` (``s_0`` = the current s). With
+  ``sigma_t^2 = tau_t^T Sigma_t^i tau_t`` (variance along the path tangent ``tau_t``) and
+  independent steps, ``Var s = sigma_t^2``, ``Cov(s, v) = sigma_t^2 / dt``,
+  ``Var v = (sigma_t^2 + sigma_{t-1}^2) / dt^2 + V_FLOOR`` (``sigma_0 = 0``; the floor of
+  (0.25 m/s)^2 keeps the first step's range from being degenerate).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from data.errors import DataError
+from data.prediction import Prediction
+from data.refpath import ReferencePath
+
+from .config import PlannerConfig
+from .dynamics import uniform_path
+
+V_FLOOR = 0.25 ** 2
+
+
+@dataclass(frozen=True)
+class Agent:
+    path: ReferencePath
+    s0: float
+    v0: float
+    length: float
+    width: float
+    gamma: float
+    vmax: float
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.gamma <= 1:
+            raise DataError(f"gamma must be in [0, 1], got {self.gamma}")
+        if not (self.length > 0 and self.width > 0 and self.vmax > 0):
+            raise DataError("agent length, width and vmax must be positive")
+        if not 0 <= self.s0 <= self.path.length:
+            raise DataError(f"s0 = {self.s0:.2f} is off the path (length {self.path.length:.2f})")
+        object.__setattr__(self, "v0", float(np.clip(self.v0, 0.0, self.vmax)))
+
+
+@dataclass(frozen=True)
+class Ranges:
+    """``mean [K, N, 2]``, ``inv [K, N, 4]`` (flat inverse covariances), ``probs [K]``."""
+
+    mean: np.ndarray
+    inv: np.ndarray
+    probs: np.ndarray
+    space: str
+
+    @classmethod
+    def empty(cls, horizon: int, space: str = "sv") -> "Ranges":
+        return cls(np.zeros((0, horizon, 2)), np.zeros((0, horizon, 4)), np.zeros(0), space)
+
+    @property
+    def k(self) -> int:
+        return len(self.probs)
+
+
+def _inv_flat(cov: np.ndarray) -> np.ndarray:
+    return np.linalg.inv(cov).reshape(*cov.shape[:-2], 4)
+
+
+def ranges_from_prediction(pred: Prediction, opponent: Agent, cfg: PlannerConfig) -> Ranges:
+    """The prediction's confidence ranges on the planner's grid, in ``cfg.range_space``."""
+    p = pred.resample(cfg.dt, cfg.horizon)
+    if cfg.range_space == "xy":
+        return Ranges(p.modes.copy(), _inv_flat(p.covs), p.probs.copy(), "xy")
+    path = opponent.path
+    k, n = p.modes.shape[:2]
+    mean = np.zeros((k, n, 2))
+    cov = np.zeros((k, n, 2, 2))
+    for i in range(k):
+        s_prev, var_prev = opponent.s0, 0.0
+        for t in range(n):
+            s, _ = path.project(p.modes[i, t], s_hint=s_prev + opponent.v0 * cfg.dt,
+                                window_m=15.0)
+            h = float(path.heading(s))
+            tau = np.array([np.cos(h), np.sin(h)])
+            var = float(tau @ p.covs[i, t] @ tau)
+            mean[i, t] = (s, (s - s_prev) / cfg.dt)
+            cov[i, t] = [[var, var / cfg.dt],
+                         [var / cfg.dt, (var + var_prev) / cfg.dt ** 2 + V_FLOOR]]
+            s_prev, var_prev = float(s), var
+    return Ranges(mean, _inv_flat(cov), p.probs.copy(), "sv")
+
+
+@dataclass(frozen=True)
+class GameArrays:
+    """What the compiled search reads (see :func:`planner.dynamics.joint_step_safe`)."""
+
+    path_e: np.ndarray
+    path_o: np.ndarray
+    dims: np.ndarray
+    state0: np.ndarray  # [4] sE, vE, sO, vO
+    vmax: np.ndarray  # [2]
+    gamma: np.ndarray  # [2]
+
+
+def game_arrays(ego: Agent, opponent: Agent, cfg: PlannerConfig) -> GameArrays:
+    pe, dse, le = uniform_path(ego.path.points)
+    po, dso, lo = uniform_path(opponent.path.points)
+    m = cfg.collision_margin_m
+    dims = np.array([dse, dso, le, lo, ego.length / 2 + m, ego.width / 2 + m,
+                     opponent.length / 2 + m, opponent.width / 2 + m])
+    return GameArrays(np.ascontiguousarray(pe), np.ascontiguousarray(po), dims,
+                      np.array([ego.s0, ego.v0, opponent.s0, opponent.v0]),
+                      np.array([ego.vmax, opponent.vmax]), np.array([ego.gamma, opponent.gamma]))

@@ -1,0 +1,182 @@
+"""The compiled search (paper Algorithms 1 and 2) over a struct-of-arrays tree.
+
+Layers alternate: nodes at even depth ``2t`` are *ego nodes* (state ``x_t``, the ego to
+move), at odd depth ``2t + 1`` *opponent nodes* (the ego's step-t action chosen, the
+state still ``x_t``). An opponent action completes the joint step and creates the ego
+node at depth ``2t + 2`` with state ``x_{t+1}``. Depth ``2N`` is terminal.
+
+* **Selection**: UCT on the mover's searching reward, ``Q_s/C + c sqrt(2 ln C(parent) /
+  C)`` (``Q_s^E`` below ego nodes, ``Q_s^O`` below opponent nodes); rewards are in [0, 1].
+* **Expansion**: a random untried action of the mover; an unsafe child (ego leaving its
+  path; for opponent actions, a collision at any sub-step or either vehicle leaving its
+  path) is never created and the next untried action is tried (Algorithm 2). A node all
+  of whose actions are unsafe is *dead*; dead nodes are skipped by selection, and a
+  parent whose children are all dead dies too. A dead root means no safe plan exists.
+* **Roll-out** to the horizon with random actions changing by at most ``j_comf`` per
+  step; with a heuristic the opponent's actions are drawn among those that keep it inside
+  the confidence range of the node's mode (the mode drawn, with weights p_i, among the
+  ranges containing the node; for a node in none, a mode drawn by p_i), else the action
+  nearest (Mahalanobis) to that mode. An unsafe roll-out scores 0 for both (Algorithm 1).
+* **Back-propagation** of ``q`` and ``q_s = w_conf q`` where ``w_conf`` is the sum of the
+  p_i of the ranges containing the opponent at that node (ego nodes below the root; 1
+  elsewhere and without a heuristic). Every node keeps the best safe roll-out (by the
+  ego's reward) that passed through it, for completing a plan below the deepest node.
+
+``allowed [2, N, A]`` masks the actions each agent may take at each step (all for the
+joint search; a single fixed action for the other agent in a best-response search).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .dynamics import advance, joint_step_safe, mahalanobis2, pose
+
+# Indices into the parameter vector P.
+DT, C_UCT, RHO, JCOMF, ALPHA, BETA, TH0, TH1, RSCALE, SUBSTEPS, SPACE, HORIZON = range(12)
+N_PARAMS = 12
+
+
+def make_tree(capacity: int, n_actions: int, horizon: int) -> dict:
+    """Preallocated node arrays for ``capacity`` nodes."""
+    f8, i4 = np.float64, np.int32
+    return {
+        "parent": np.full(capacity, -1, i4), "depth": np.zeros(capacity, i4),
+        "act": np.full(capacity, -1, i4), "child": np.full((capacity, n_actions), -1, i4),
+        "ntried": np.zeros(capacity, i4), "nlive": np.zeros(capacity, i4),
+        "dead": np.zeros(capacity, np.bool_), "visits": np.zeros(capacity, i4),
+        "own": np.zeros(capacity, i4), "q": np.zeros((capacity, 2), f8),
+        "qs": np.zeros((capacity, 2), f8), "state": np.zeros((capacity, 4), f8),
+        "last": np.full((capacity, 2), np.nan, f8), "acc": np.zeros((capacity, 2), f8),
+        "mode": np.full(capacity, -1, i4), "wconf": np.ones(capacity, f8),
+        "best_q": np.full(capacity, -1.0, f8),
+        "best_seq": np.zeros((capacity, 2, horizon), np.int8),
+        "count": np.zeros(2, np.int64),  # [nodes used, iterations run]
+    }
+
+
+@njit(cache=True)
+def _features(a, v1, P):
+    return P[TH0] * math.exp(-P[ALPHA] * a * a) + P[TH1] * (1.0 - math.exp(-P[BETA] * v1 * v1))
+
+
+@njit(cache=True)
+def _rewards(accE, accO, gamma, P):
+    rs = P[RSCALE]
+    qe = (gamma[0] * accE + (1.0 - gamma[0]) * accO) / rs
+    qo = (gamma[1] * accO + (1.0 - gamma[1]) * accE) / rs
+    return qe, qo
+
+
+@njit(cache=True)
+def _range_pick(t, so, vo, path_o, ds_o, rmean, rinv, rprob, P):
+    """``(w_conf, mode)`` of an opponent state at step ``t`` (1-based); mode -1 if none."""
+    w, tot, chosen = 0.0, 0.0, -1
+    if rprob.shape[0] == 0:
+        return 1.0, -1
+    if P[SPACE] == 1.0:
+        x, y, _ = pose(path_o[0], path_o[1], path_o[2], ds_o, so)
+    else:
+        x, y = so, vo
+    for i in range(rprob.shape[0]):
+        if mahalanobis2(x - rmean[i, t - 1, 0], y - rmean[i, t - 1, 1], rinv[i, t - 1]) <= P[RHO]:
+            w += rprob[i]
+            tot += rprob[i]
+            if np.random.random() * tot < rprob[i]:
+                chosen = i
+    return w, chosen
+
+
+@njit(cache=True)
+def _draw_mode(rprob):
+    u, acc = np.random.random(), 0.0
+    for i in range(rprob.shape[0]):
+        acc += rprob[i]
+        if u <= acc:
+            return i
+    return rprob.shape[0] - 1
+
+
+@njit(cache=True)
+def _random_action(actions, allowed_row, last, jcomf):
+    """A random allowed action within ``jcomf`` of ``last`` (any allowed one if none is)."""
+    n, pick = 0, -1
+    for j in range(actions.shape[0]):
+        if allowed_row[j] and (math.isnan(last) or abs(actions[j] - last) <= jcomf + 1e-9):
+            n += 1
+            if np.random.random() * n < 1.0:
+                pick = j
+    if pick < 0:
+        for j in range(actions.shape[0]):
+            if allowed_row[j]:
+                n += 1
+                if np.random.random() * n < 1.0:
+                    pick = j
+    return pick
+
+
+@njit(cache=True)
+def _guided_action(t, so, vo, last, mode, actions, allowed_row, path_o, ds_o, vmax_o,
+                   rmean, rinv, P):
+    """An opponent action keeping it in range ``mode`` at step ``t + 1`` (0-based t)."""
+    n, pick, best, best_j = 0, -1, 1e300, -1
+    for j in range(actions.shape[0]):
+        if not allowed_row[j]:
+            continue
+        if not math.isnan(last) and abs(actions[j] - last) > P[JCOMF] + 1e-9:
+            continue
+        s1, v1 = advance(so, vo, actions[j], P[DT], vmax_o)
+        if P[SPACE] == 1.0:
+            x, y, _ = pose(path_o[0], path_o[1], path_o[2], ds_o, s1)
+        else:
+            x, y = s1, v1
+        m2 = mahalanobis2(x - rmean[mode, t, 0], y - rmean[mode, t, 1], rinv[mode, t])
+        if m2 <= P[RHO]:
+            n += 1
+            if np.random.random() * n < 1.0:
+                pick = j
+        if m2 < best:
+            best, best_j = m2, j
+    if pick >= 0:
+        return pick
+    if best_j >= 0:
+        return best_j
+    return _random_action(actions, allowed_row, last, P[JCOMF])
+
+
+@njit(cache=True)
+def _rollout(t0, pending, st, last, acc, mode, seq, g_pe, g_po, dims, vmax, gamma, actions,
+             allowed, rmean, rinv, rprob, P):
+    """Plays joint steps ``t0..N-1`` into ``seq [2, N]``; returns ``(safe, qE, qO)``."""
+    se, ve, so, vo = st[0], st[1], st[2], st[3]
+    le, lo = last[0], last[1]
+    accE, accO = acc[0], acc[1]
+    n = int(P[HORIZON])
+    guided = rprob.shape[0] > 0
+    if guided and mode < 0:
+        mode = _draw_mode(rprob)
+    for t in range(t0, n):
+        if t == t0 and pending >= 0:
+            je = pending
+        else:
+            je = _random_action(actions, allowed[0, t], le, P[JCOMF])
+        if guided:
+            jo = _guided_action(t, so, vo, lo, mode, actions, allowed[1, t], g_po, dims[1],
+                                vmax[1], rmean, rinv, P)
+        else:
+            jo = _random_action(actions, allowed[1, t], lo, P[JCOMF])
+        ae, ao = actions[je], actions[jo]
+        if not joint_step_safe(g_pe, g_po, dims, P[DT], int(P[SUBSTEPS]), vmax[0], vmax[1],
+                               se, ve, ae, so, vo, ao):
+            return False, 0.0, 0.0
+        se, ve = advance(se, ve, ae, P[DT], vmax[0])
+        so, vo = advance(so, vo, ao, P[DT], vmax[1])
+        accE += _features(ae, ve, P)
+        accO += _features(ao, vo, P)
+        seq[0, t], seq[1, t] = je, jo
+        le, lo = ae, ao
+    qe, qo = _rewards(accE, accO, gamma, P)
+    return True, qe, qo

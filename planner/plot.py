@@ -1,0 +1,56 @@
+"""The search, drawn like the paper's Fig. 1: explored states over time, coloured by
+visits, with the opponent's confidence ranges and the returned plan. Headless; each
+function takes an optional array of axes and returns the figure."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.colors import LogNorm  # noqa: E402
+
+
+def plot_search(tree, result, ranges=None, cfg=None, axes=None, max_points: int = 20000):
+    """Three panels: ego s(t), opponent s(t), opponent v(t) of every ego-layer node."""
+    if axes is None:
+        fig, axes = plt.subplots(1, 3, figsize=(15, 4.5), layout="constrained")
+    fig = axes[0].figure
+    a = tree.arrays
+    n = tree.nodes
+    d = a["depth"][:n]
+    sel = np.flatnonzero((d % 2 == 0) & (d > 0))
+    if len(sel) > max_points:  # the most visited nodes carry the picture
+        sel = sel[np.argsort(a["visits"][sel])[-max_points:]]
+    dt = cfg.dt if cfg is not None else 0.5
+    t = d[sel] // 2 * dt
+    rng = np.random.default_rng(0)
+    jitter = rng.uniform(-0.08, 0.08, len(sel)) * dt
+    st, vis = a["state"][sel], np.maximum(a["visits"][sel], 1)
+    s0 = result.states[0]
+    panels = ((st[:, 0] - s0[0], result.states[:, 0] - s0[0], "ego s - s0 [m]"),
+              (st[:, 2] - s0[2], result.states[:, 2] - s0[2], "opponent s - s0 [m]"),
+              (st[:, 3], result.states[:, 3], "opponent v [m/s]"))
+    norm = LogNorm(vmin=1, vmax=max(2, vis.max()))
+    tt = np.arange(len(result.states)) * dt
+    for ax, (y, plan_y, label) in zip(axes, panels):
+        sc = ax.scatter(t + jitter, y, c=vis, cmap="viridis", norm=norm, s=6, alpha=0.7)
+        ax.plot(tt, plan_y, "-o", color="crimson", linewidth=2, label="plan")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    if ranges is not None and ranges.k and ranges.space == "sv":
+        cov = np.linalg.inv(ranges.inv.reshape(*ranges.inv.shape[:2], 2, 2))
+        half = np.sqrt(cfg.rho * np.stack([cov[..., 0, 0], cov[..., 1, 1]], -1))
+        for i in range(ranges.k):
+            for col, ax, off in ((0, axes[1], s0[2]), (1, axes[2], 0.0)):
+                ax.errorbar(tt[1:] + 0.03 * (i - ranges.k / 2), ranges.mean[i, :, col] - off,
+                            yerr=half[i, :, col], fmt="none", ecolor="orange", alpha=0.8,
+                            capsize=2, label="confidence ranges" if i == 0 else None)
+    axes[1].legend(loc="upper left", fontsize=8)
+    fig.colorbar(sc, ax=list(axes), label="visits", shrink=0.85)
+    fig.suptitle(f"{result.method} ({result.heuristic}), {result.iterations} iterations: "
+                 f"max depth {result.max_depth}, {result.nodes} nodes, ego R "
+                 f"{result.ego_reward:.2f}, {'safe' if result.safe else 'UNSAFE'}")
+    return fig

@@ -1,0 +1,197 @@
+"""Hand-checkable planner tests: dynamics, collision, a tiny game with a known optimum,
+tree invariants, determinism, sub-step collisions, no safe plan, IBR, ranges."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from data.prediction import Prediction
+from data.refpath import ReferencePath
+from planner.config import PlannerConfig
+from planner.dynamics import advance, boxes_overlap, joint_step_safe
+from planner.game import Agent, game_arrays, ranges_from_prediction
+from planner.plan import plan
+from planner.search import search, simulate
+
+
+def _line(start, direction, length=200.0):
+    d = np.asarray(direction, float) / np.linalg.norm(direction)
+    return ReferencePath(np.asarray(start, float) + np.outer(np.linspace(0, length, 401), d))
+
+
+def _crossing(v_e=8.0, v_o=8.0, s_e=20.0, s_o=22.0, gamma=(0.5, 0.5), vmax=12.0):
+    """Ego eastward and opponent northward, crossing at the origin 40 m along each."""
+    ego = Agent(_line((-40, 0), (1, 0)), s_e, v_e, 4.6, 1.8, gamma[0], vmax)
+    opp = Agent(_line((0, -40), (0, 1)), s_o, v_o, 4.6, 1.8, gamma[1], vmax)
+    return ego, opp
+
+
+def test_advance_is_exact_at_the_speed_bounds():
+    assert advance(0.0, 2.0, -3.0, 1.0, 10.0) == pytest.approx((2.0 / 3.0, 0.0))
+    assert advance(0.0, 10.0, 2.0, 1.0, 11.0) == pytest.approx((10.75, 11.0))
+    assert advance(5.0, 4.0, 1.0, 0.5, 11.0) == pytest.approx((7.125, 4.5))
+
+
+def test_boxes_overlap():
+    assert boxes_overlap(0, 0, 0, 2.3, 0.9, 4.0, 0, 0, 2.3, 0.9)      # nose to tail, 0.6 m
+    assert not boxes_overlap(0, 0, 0, 2.3, 0.9, 4.8, 0, 0, 2.3, 0.9)
+    assert not boxes_overlap(0, 0, 0, 2.3, 0.9, 0, 1.9, 0, 2.3, 0.9)  # side by side
+    # Rotated: a box across the other's nose.
+    assert boxes_overlap(0, 0, 0, 2.3, 0.9, 3.0, 0, np.pi / 2, 2.3, 0.9)
+    assert not boxes_overlap(0, 0, 0, 2.3, 0.9, 3.3, 0, np.pi / 2, 2.3, 0.9)
+
+
+def test_a_crossing_between_steps_is_caught_only_by_substeps():
+    # Both 5 m before the crossing at 20 m/s: they meet at t = 0.25 s, apart at 0 and 0.5 s.
+    ego = Agent(_line((-40, 0), (1, 0)), 35.0, 20.0, 4.6, 1.8, 0.5, 25.0)
+    opp = Agent(_line((0, -40), (0, 1)), 35.0, 20.0, 4.6, 1.8, 0.5, 25.0)
+    coarse = PlannerConfig(substep_s=0.5, collision_margin_m=0.0)
+    fine = PlannerConfig(collision_margin_m=0.0)
+    for cfg, expect in ((coarse, True), (fine, False)):
+        g = game_arrays(ego, opp, cfg)
+        assert joint_step_safe(g.path_e, g.path_o, g.dims, cfg.dt, cfg.substeps, 25.0, 25.0,
+                               35.0, 20.0, 0.0, 35.0, 20.0, 0.0) is expect
+    g = game_arrays(ego, opp, fine)
+    keep = np.full(5, fine.actions.index(0.0))
+    assert not simulate(g, fine, keep, keep)[0]
+
+
+def _backward_induction(ego, opp, cfg):
+    """Subgame-perfect values of the alternating tree by brute force."""
+    g = game_arrays(ego, opp, cfg)
+    n, a = cfg.horizon, cfg.n_actions
+
+    def leaf(seq_e, seq_o):
+        safe, _, re, ro = simulate(g, cfg, seq_e, seq_o)
+        return (re, ro) if safe else (0.0, 0.0)
+
+    def value(seq_e, seq_o):
+        t = len(seq_o)
+        if t == n:
+            return leaf(seq_e, seq_o), (seq_e, seq_o)
+        who = 0 if len(seq_e) == t else 1
+        best = None
+        for j in range(a):
+            v, s = value(seq_e + [j], seq_o) if who == 0 else value(seq_e, seq_o + [j])
+            if best is None or v[who] > best[0][who] + 1e-12:
+                best = (v, s)
+        return best
+
+    return value([], [])
+
+
+def test_tiny_game_reaches_the_known_optimum():
+    cfg = PlannerConfig(actions=(-3.0, 0.0, 2.0), horizon=2, c=0.5, min_visit_share=0.2)
+    ego, opp = _crossing(v_e=9.0, v_o=9.0, s_e=28.0, s_o=30.0, gamma=(1.0, 1.0))
+    (ve, vo), (se, so) = _backward_induction(ego, opp, cfg)
+    res = plan(ego, opp, cfg, "mcts", iterations=20000, seed=3)
+    assert res.safe
+    assert res.ego_reward == pytest.approx(ve, abs=1e-9)
+    assert res.opponent_reward == pytest.approx(vo, abs=1e-9)
+
+
+def _tree(ranges=None, seed=0, iterations=5000):
+    cfg = PlannerConfig()
+    ego, opp = _crossing()
+    g = game_arrays(ego, opp, cfg)
+    return cfg, g, search(g, ranges, cfg, iterations, seed)
+
+
+def test_tree_invariants():
+    cfg = PlannerConfig()
+    ego, opp = _crossing()
+    traj = opp.path.xy(opp.s0 + opp.v0 * 0.1 * np.arange(1, 31))
+    pred = Prediction.from_ground_truth(traj, 0.1, 0, 1, np.random.default_rng(0))
+    for ranges in (None, ranges_from_prediction(pred, opp, cfg)):
+        _, _, t = _tree(ranges)
+        a, n = t.arrays, t.nodes
+        assert a["visits"][0] == t.iterations == 5000
+        for i in range(n):
+            kids = a["child"][i][a["child"][i] >= 0]
+            assert a["visits"][i] == a["visits"][kids].sum() + a["own"][i]
+        v = a["visits"][:n]
+        mean = a["q"][:n] / v[:, None]
+        assert np.all((mean >= 0) & (mean <= 1 + 1e-12))
+        assert np.all(a["qs"][:n] <= a["q"][:n] + 1e-9)
+        assert np.all((a["wconf"][:n] >= 0) & (a["wconf"][:n] <= 1 + 1e-9))
+        parents = a["parent"][1:n]
+        assert np.all(a["depth"][1:n] == a["depth"][parents] + 1)
+
+
+def test_same_seed_same_result_and_seeds_matter():
+    _, _, t1 = _tree(seed=4)
+    _, _, t2 = _tree(seed=4)
+    _, _, t3 = _tree(seed=5)
+    for k in ("visits", "q", "child", "state"):
+        np.testing.assert_array_equal(t1.arrays[k], t2.arrays[k])
+    assert not np.array_equal(t1.arrays["visits"], t3.arrays["visits"])
+    r1 = plan(*_crossing(), PlannerConfig(), "ibr", iterations=3000, seed=2)
+    r2 = plan(*_crossing(), PlannerConfig(), "ibr", iterations=3000, seed=2)
+    assert r1.to_json() | {"wall_time_s": 0} == r2.to_json() | {"wall_time_s": 0}
+
+
+def test_no_safe_plan_brakes_and_flags():
+    ego, opp = _crossing(s_e=40.0, s_o=40.0)  # overlapping at the crossing already
+    res = plan(ego, opp, PlannerConfig(), "ph-mcts", iterations=2000, seed=0)
+    assert not res.safe
+    assert res.ego_actions == (-3.0,) * 5 and res.opponent_actions == (-3.0,) * 5
+
+
+def test_full_plan_even_when_the_tree_is_shallow():
+    res = plan(*_crossing(), PlannerConfig(), "mcts", iterations=50, seed=0)
+    assert len(res.ego_actions) == 5 and len(res.opponent_actions) == 5
+    assert res.max_depth < 10 and res.safe
+
+
+def test_wall_time_budget_is_anytime():
+    res = plan(*_crossing(), PlannerConfig(), "ph-mcts", iterations=None, seed=0,
+               time_budget_s=0.05)
+    assert res.iterations > 1000 and len(res.ego_actions) == 5
+
+
+def test_ibr_spends_at_most_the_budget():
+    res = plan(*_crossing(), PlannerConfig(), "ibr", iterations=6000, seed=1)
+    assert 0 < res.iterations <= 6000 and res.method == "ibr"
+
+
+def test_sv_ranges_of_a_constant_speed_prediction():
+    cfg = PlannerConfig()
+    _, opp = _crossing()
+    traj = opp.path.xy(opp.s0 + 8.0 * 0.1 * np.arange(1, 31))
+    pred = Prediction(np.repeat(traj[None], 2, 0), np.array([0.5, 0.5]),
+                      np.broadcast_to(np.eye(2) * 0.16, (2, 30, 2, 2)).copy(), 0.1, 0, 1)
+    r = ranges_from_prediction(pred, opp, cfg)
+    np.testing.assert_allclose(r.mean[0, :, 0], opp.s0 + 4.0 * np.arange(1, 6), atol=1e-6)
+    np.testing.assert_allclose(r.mean[0, :, 1], 8.0, atol=1e-6)
+    xy = ranges_from_prediction(pred, opp, PlannerConfig(range_space="xy"))
+    np.testing.assert_allclose(xy.mean[1], traj[4:25:5])
+
+
+def _opponent_layer_share(tree):
+    """Share of the first opponent layer's visits that its most visited node holds."""
+    a = tree.arrays
+    kids = a["child"][0][a["child"][0] >= 0]
+    first = kids[np.argmax(a["visits"][kids])]
+    grand = a["child"][first][a["child"][first] >= 0]
+    return a["visits"][grand].max() / a["visits"][grand].sum()
+
+
+def test_heuristic_concentrates_opponent_layers():
+    """With the opponent's true behaviour as the heuristic, the first opponent layer
+    concentrates its visits (paper Table II)."""
+    cfg = PlannerConfig()
+    ego, opp = _crossing(s_o=10.0)
+    traj = opp.path.xy(opp.s0 + 8.0 * 0.1 * np.arange(1, 31))
+    pred = Prediction.from_ground_truth(traj, 0.1, 0, 1, np.random.default_rng(0))
+    ranges = ranges_from_prediction(pred, opp, cfg)
+    g = game_arrays(ego, opp, cfg)
+    guided = search(g, ranges, cfg, 20000, 0)
+    plain = search(g, None, cfg, 20000, 0)
+    assert _opponent_layer_share(guided) > _opponent_layer_share(plain) + 0.1
+
+
+def test_action_grid_enumeration_helper_is_consistent():
+    # The brute force above enumerates every sequence of the tiny game.
+    cfg = PlannerConfig(actions=(-3.0, 0.0, 2.0), horizon=2)
+    assert len(list(itertools.product(range(cfg.n_actions), repeat=2 * cfg.horizon))) == 81
