@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -104,6 +105,8 @@ def build_parser() -> argparse.ArgumentParser:
     from . import plan_cmds
     plan_cmds.add_plan(sub, _positive_int, _non_negative_int)
     plan_cmds.add_bench(sub, _positive_int)
+    from .experiments.cli import add_experiment
+    add_experiment(sub, _positive_int, _non_negative_int)
     return parser
 
 
@@ -205,7 +208,9 @@ def _cmd_demo(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     try:
+        argv = list(sys.argv[1:] if argv is None else argv)
         args = build_parser().parse_args(argv)
+        args.command_line = "phmcts " + " ".join(shlex.quote(a) for a in argv)
         return args.run(args)
     except (DataError, FileNotFoundError, PermissionError, IsADirectoryError) as e:
         msg = str(e) if isinstance(e, DataError) else f"{e.strerror}: {e.filename}"

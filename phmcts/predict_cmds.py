@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shlex
 import sys
 import time
 from pathlib import Path
@@ -112,7 +111,7 @@ def cmd_train(args) -> int:
         print(f"train: {len(train)} windows from {sum(map(len, train_files.values()))} files; "
               f"dev: {len(dev) if dev else 0} windows; features in "
               f"{time.perf_counter() - t0:.1f} s", file=sys.stderr)
-    meta = {"command": "phmcts " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+    meta = {"command": args.command_line,
             "scenarios": scenarios, "train_files": train_files, "dev_files": dev_files,
             "train_windows": len(train), "torch": str(torch.__version__),
             "world_size": torch.distributed.get_world_size() if distributed else 1}

@@ -118,3 +118,57 @@ def test_real_scenes_json(interaction_root, capsys):
                          "DR_USA_Roundabout_FT", "--files", "0", "--json"], capsys)
     assert code == 0
     assert len(json.loads(out)["pairs"]) >= 20
+
+
+def test_plan_json_and_plot_on_the_synthetic_scene(tmp_path, capsys):
+    png = tmp_path / "plan.png"
+    code, out, _ = _run(["plan", "--method", "ph-mcts", "--heuristic", "noisy-gt",
+                         "--iterations", "3000", "--seed", "1", "--json", "--plot", str(png)],
+                        capsys)
+    assert code == 0 and png.stat().st_size > 10_000
+    doc = json.loads(out)
+    assert set(doc) == {"method", "heuristic", "iterations", "seed", "ego_actions",
+                        "opponent_actions", "ego_reward", "opponent_reward", "safe",
+                        "max_depth", "nodes", "visits_by_layer", "wall_time_s"}
+    assert len(doc["ego_actions"]) == 5 and doc["iterations"] == 3000
+    assert all(len(v) == 2 for v in doc["visits_by_layer"])
+    code, out2, _ = _run(["plan", "--iterations", "3000", "--seed", "1", "--json"], capsys)
+    assert json.loads(out2)["ego_actions"] == doc["ego_actions"]  # deterministic
+    for method in ("mcts", "ibr"):
+        code, out, _ = _run(["plan", "--method", method, "--iterations", "2000", "--json"],
+                            capsys)
+        assert code == 0 and json.loads(out)["method"] == method
+
+
+def test_bench_json(capsys):
+    code, out, _ = _run(["bench", "--iterations", "2000", "--repeats", "3", "--json"], capsys)
+    doc = json.loads(out)
+    assert code == 0 and set(doc) == {"iterations", "repeats", "iterations_per_s",
+                                      "plan_ms_median", "plan_ms_p99"}
+    assert doc["iterations_per_s"] > 0 and doc["plan_ms_p99"] >= doc["plan_ms_median"]
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["plan", "--gamma-ego", "1.5"], "gamma must be in [0, 1]"),
+    (["plan", "--ego", "1"], "all of --ego ID --opponent ID --frame FR"),
+    (["plan", "--ego", "1", "--opponent", "2", "--frame", "5000"], "not observed"),
+    (["plan", "--method", "ibr", "--plot", "x.png"], "joint tree"),
+    (["plan", "--iterations", "0"], ">= 1"),
+    (["plan", "--heuristic", "psychic"], "invalid choice"),
+])
+def test_plan_bad_input(args, expected, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = _run(args, capsys)
+    assert code == 2 and out == "" and expected in err and len(err.strip().splitlines()) == 1
+    assert not list(tmp_path.iterdir())
+
+
+def test_plan_real_pair_by_ids(interaction_root, capsys):
+    code, out, _ = _run(["scenes", "--data-root", str(interaction_root), "--scenario",
+                         "DR_USA_Roundabout_FT", "--files", "0", "--json"], capsys)
+    p = json.loads(out)["pairs"][0]
+    code, out, _ = _run(["plan", "--data-root", str(interaction_root), "--scenario",
+                         "DR_USA_Roundabout_FT", "--file", "0", "--ego", str(p["ego_id"]),
+                         "--opponent", str(p["opponent_id"]), "--frame", str(p["frame"]),
+                         "--iterations", "5000", "--json"], capsys)
+    assert code == 0 and json.loads(out)["safe"]

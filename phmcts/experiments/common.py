@@ -1,0 +1,110 @@
+"""Shared machinery of ``phmcts experiment``: pair selection, sharding, workers, merging.
+
+A run is a sorted list of *jobs* (plain dicts). ``--shard i/n`` keeps the jobs whose
+position ``k`` in that list has ``k % n == i - 1``; every job is deterministic given its
+fields (seeds are part of the job), so shards merged with ``phmcts experiment merge``
+give the same ``results.json`` as one whole run.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from data.dataset import Dataset
+from data.errors import DataError
+from data.mining import InteractionPair
+
+from .. import sources
+
+
+def parse_shard(text: str | None) -> tuple[int, int]:
+    if text is None:
+        return 1, 1
+    m = re.fullmatch(r"(\d+)/(\d+)", text.strip())
+    if not m or not 1 <= int(m.group(1)) <= int(m.group(2)):
+        raise DataError(f"bad --shard {text!r}: expected i/n with 1 <= i <= n")
+    return int(m.group(1)), int(m.group(2))
+
+
+def shard(jobs: list[dict], spec: tuple[int, int]) -> list[dict]:
+    i, n = spec
+    return [j for k, j in enumerate(jobs) if k % n == i - 1]
+
+
+def select_pairs(data_root: str, scenario: str, split: str, n_pairs: int) -> list[dict]:
+    """``n_pairs`` mined pairs taken round-robin over the split's files (in file order,
+    each file's pairs in mining order), as JSON dicts with the scenario added."""
+    ds = Dataset.open(data_root)
+    files = ds.split_files(scenario, split)
+    if not files:
+        raise DataError(f"the {split} split of {scenario} has no files")
+    per_file = [sources.mined(sources.load_file(data_root, scenario, f))
+                for f in tqdm(files, desc="mining", unit="file", disable=None)]
+    chosen, k = [], 0
+    while len(chosen) < n_pairs and any(k < len(p) for p in per_file):
+        chosen += [p[k] for p in per_file if k < len(p)]
+        k += 1
+    if len(chosen) < n_pairs:
+        raise DataError(f"only {len(chosen)} pairs in the {split} split of {scenario}")
+    return [p.to_json() | {"scenario": scenario, "case_id": p.case_id}
+            for p in chosen[:n_pairs]]
+
+
+def pair_from_json(d: dict) -> InteractionPair:
+    keys = InteractionPair.__dataclass_fields__
+    fields = {k: d[k] for k in keys if k in d}
+    fields["interaction_point"] = tuple(d["interaction_point"])
+    return InteractionPair(**fields)
+
+
+def run_jobs(fn, jobs: list[dict], workers: int, desc: str) -> list[dict]:
+    """``fn(job) -> dict`` over the jobs, in job order, with a progress bar."""
+    if workers <= 1:
+        return [fn(j) for j in tqdm(jobs, desc=desc, unit="job", disable=None)]
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    with ProcessPoolExecutor(workers) as ex:
+        return list(tqdm(ex.map(fn, jobs, chunksize=max(1, len(jobs) // (workers * 8))),
+                         total=len(jobs), desc=desc, unit="job", disable=None))
+
+
+def mean_ci(values) -> dict:
+    """Mean and 95% normal interval half-width of ``values``."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if len(v) == 0:
+        return {"mean": None, "ci95": None, "n": 0}
+    half = 1.96 * v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else 0.0
+    return {"mean": float(v.mean()), "ci95": float(half), "n": int(len(v))}
+
+
+def write_json(path: Path, doc: dict) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(doc, indent=1, sort_keys=True))
+    tmp.replace(path)
+
+
+def load_results(paths: list[Path]) -> list[dict]:
+    docs = []
+    for p in paths:
+        f = p / "results.json" if p.is_dir() else p
+        if not f.is_file():
+            raise DataError(f"no results.json in {p}")
+        try:
+            docs.append(json.loads(f.read_text()))
+        except json.JSONDecodeError as e:
+            raise DataError(f"{f} is not valid JSON ({e.msg})") from None
+    kinds = {d.get("experiment") for d in docs}
+    if len(kinds) != 1:
+        raise DataError(f"cannot merge different experiments: {sorted(map(str, kinds))}")
+    settings = {json.dumps(d.get("settings"), sort_keys=True) for d in docs}
+    if len(settings) != 1:
+        raise DataError("cannot merge runs with different settings")
+    return docs

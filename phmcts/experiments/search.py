@@ -1,0 +1,151 @@
+"""``phmcts experiment search``: planning reward versus iterations, and the search's shape.
+
+For every selected pair, seed, method and iteration budget one plan is made from a fresh
+tree (gammas from ``--gamma-ego``/``--gamma-opponent``, default 0.5 each; the planner's
+default parameters, the same for every method). The noisy-GT heuristic of a (pair, seed) is drawn from ``Generator([seed,
+pair index])``, so every method and budget sees the same prediction. Reported: the ego
+reward of the returned joint plan (mean and 95% interval over pairs x seeds) per budget
+(paper Fig. rewards) and, at the largest budget, per layer the visits of the chosen node
+(V_Max) and of its most visited sibling (V_Other), the maximum depth and the wall time
+per plan (paper Table II). Layers a plan did not reach count as 0 visits.
+"""
+
+from __future__ import annotations
+
+import sys
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from data.plotting import save
+from data.scene import build_scene
+from planner.config import PlannerConfig
+from planner.plan import plan
+
+from .. import planning, sources
+from .common import mean_ci, pair_from_json
+
+DEFAULT_METHODS = ("ph-mcts/noisy-gt", "ph-mcts/learned", "mcts", "ibr")
+DEFAULT_ITERATIONS = (100, 300, 1000, 3000, 10000, 30000)
+QUICK_ITERATIONS = (100, 1000, 3000)
+
+
+def parse_method(spec: str) -> tuple[str, str, str]:
+    """``method[/heuristic[/range space]]`` -> (method, heuristic, space)."""
+    parts = spec.split("/")
+    method = parts[0]
+    heuristic = parts[1] if len(parts) > 1 else "none"
+    space = parts[2] if len(parts) > 2 else "sv"
+    return method, heuristic, space
+
+
+@lru_cache(maxsize=16)
+def _file(data_root: str, scenario: str, file: int):
+    return sources.load_file(data_root, scenario, file)
+
+
+def scene_for(job: dict):
+    pair = pair_from_json(job["pair"])
+    fd = _file(job["data_root"], job["pair"]["scenario"], pair.file)
+    return fd, build_scene(fd.tracks, pair, fd.road_map)
+
+
+def run_job(job: dict) -> dict:
+    import torch
+    torch.set_num_threads(1)
+    fd, scene = scene_for(job)
+    method, heuristic, space = parse_method(job["method"])
+    cfg = PlannerConfig(range_space=space)
+    ego, opp = planning.agents(scene, *job.get("gammas", (0.5, 0.5)))
+    rng = np.random.default_rng([job["seed"], job["pair_index"]])
+    pred = planning.heuristic_prediction(heuristic, fd, scene, rng, job.get("checkpoint"),
+                                         job.get("noise_m", planning.NOISE_M))
+    ranges = planning.ranges_for(pred, opp, cfg)
+    res = plan(ego, opp, cfg, method, ranges, heuristic, job["iterations"], job["seed"])
+    return {k: job[k] for k in ("pair_index", "seed", "method", "iterations")} | {
+        "ego_reward": res.ego_reward, "opponent_reward": res.opponent_reward,
+        "safe": res.safe, "max_depth": res.max_depth, "nodes": res.nodes,
+        "visits_by_layer": res.visits_by_layer, "wall_time_s": res.wall_time_s,
+        "iterations_used": res.iterations}
+
+
+def make_jobs(pairs: list[dict], seeds: int, methods, iterations, data_root: str,
+              checkpoint: str | None, gammas=(0.5, 0.5)) -> list[dict]:
+    return [{"pair": p, "pair_index": i, "seed": s, "method": m, "iterations": n,
+             "data_root": data_root, "checkpoint": checkpoint, "gammas": list(gammas)}
+            for i, p in enumerate(pairs) for s in range(seeds) for m in methods
+            for n in iterations]
+
+
+def aggregate(records: list[dict], methods, iterations, horizon: int = 5) -> dict:
+    top = max(iterations)
+    curves, table = {}, {}
+    for m in methods:
+        rows = [r for r in records if r["method"] == m]
+        curves[m] = {str(n): mean_ci([r["ego_reward"] for r in rows if r["iterations"] == n])
+                     for n in iterations}
+        final = [r for r in rows if r["iterations"] == top]
+        if not final:
+            continue
+        vis = np.zeros((len(final), 2 * horizon, 2))
+        for k, r in enumerate(final):
+            for layer, (a, b) in enumerate(r["visits_by_layer"][:2 * horizon]):
+                vis[k, layer] = a, b
+        table[m] = {"v_max": vis[:, :, 0].mean(0).round(1).tolist(),
+                    "v_other": vis[:, :, 1].mean(0).round(1).tolist(),
+                    "max_depth": mean_ci([r["max_depth"] for r in final]),
+                    "ego_reward": mean_ci([r["ego_reward"] for r in final]),
+                    "safe_share": float(np.mean([r["safe"] for r in final]))}
+    return {"reward_vs_iterations": curves, "at_max_iterations": table,
+            "max_iterations": top}
+
+
+def plot_rewards(summary: dict, iterations, ax=None):
+    from data.plotting import new_axes
+    ax = new_axes(ax, (7, 4.5))
+    for m, curve in summary["reward_vs_iterations"].items():
+        xs = [n for n in iterations if curve[str(n)]["n"]]
+        mu = np.array([curve[str(n)]["mean"] for n in xs])
+        ci = np.array([curve[str(n)]["ci95"] for n in xs])
+        ax.plot(xs, mu, "-o", label=m)
+        ax.fill_between(xs, mu - ci, mu + ci, alpha=0.2)
+    ax.set_xscale("log")
+    ax.set_xlabel("maximum iterations")
+    ax.set_ylabel("ego reward of the returned plan")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return ax
+
+
+def report(doc: dict, out: Path) -> str:
+    s = doc["summary"]
+    its = doc["settings"]["iterations"]
+    save(plot_rewards(s, its), out / "rewards.png")
+    lines = ["# Search experiment", "", f"Command: `{doc['command']}`", "",
+             f"{doc['settings']['n_pairs']} pairs of {doc['settings']['scenario']} "
+             f"({doc['settings']['split']} files) x {doc['settings']['seeds']} seeds; gamma "
+             f"ego {doc['settings']['gamma_ego']}, opponent {doc['settings']['gamma_opponent']}.",
+             "",
+             "## Ego reward of the returned plan (mean ± 95% interval)", "",
+             "| method | " + " | ".join(str(n) for n in its) + " |",
+             "| --- |" + " --- |" * len(its)]
+    for m, curve in s["reward_vs_iterations"].items():
+        cells = [f"{c['mean']:.3f} ± {c['ci95']:.3f}" if c["n"] else "–"
+                 for c in (curve[str(n)] for n in its)]
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    lines += ["", "![rewards](rewards.png)", "",
+              f"## At {s['max_iterations']} iterations (paper Table II)", "",
+              "| method | max depth | ego reward | safe | ms / plan | V_Max by layer | "
+              "V_Other by layer |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for m, t in s["at_max_iterations"].items():
+        lines.append(
+            f"| {m} | {t['max_depth']['mean']:.2f} ± {t['max_depth']['ci95']:.2f} | "
+            f"{t['ego_reward']['mean']:.3f} ± {t['ego_reward']['ci95']:.3f} | "
+            f"{t['safe_share']:.2f} | {t['wall_ms']['mean']:.1f} | "
+            f"{' / '.join(f'{v:.0f}' for v in t['v_max'])} | "
+            f"{' / '.join(f'{v:.0f}' for v in t['v_other'])} |")
+    text = "\n".join(lines) + "\n"
+    (out / "report.md").write_text(text)
+    print(text, file=sys.stderr)
+    return text
