@@ -55,12 +55,14 @@ class Agent:
 
 @dataclass(frozen=True)
 class Ranges:
-    """``mean [K, N, 2]``, ``inv [K, N, 4]`` (flat inverse covariances), ``probs [K]``."""
+    """``mean [K, N, 2]``, ``inv [K, N, 4]`` (flat inverse covariances), ``probs [K]``, about
+    agent ``agent`` (1: the opponent; 0: the ego, for the opponent's own planner)."""
 
     mean: np.ndarray
     inv: np.ndarray
     probs: np.ndarray
     space: str
+    agent: int = 1
 
     @classmethod
     def empty(cls, horizon: int, space: str = "sv") -> "Ranges":
@@ -75,11 +77,13 @@ def _inv_flat(cov: np.ndarray) -> np.ndarray:
     return np.linalg.inv(cov).reshape(*cov.shape[:-2], 4)
 
 
-def ranges_from_prediction(pred: Prediction, opponent: Agent, cfg: PlannerConfig) -> Ranges:
-    """The prediction's confidence ranges on the planner's grid, in ``cfg.range_space``."""
+def ranges_from_prediction(pred: Prediction, opponent: Agent, cfg: PlannerConfig,
+                           agent: int = 1) -> Ranges:
+    """The prediction's confidence ranges on the planner's grid, in ``cfg.range_space``;
+    ``opponent`` is the predicted agent (index ``agent`` in the game)."""
     p = pred.resample(cfg.dt, cfg.horizon)
     if cfg.range_space == "xy":
-        return Ranges(p.modes.copy(), _inv_flat(p.covs), p.probs.copy(), "xy")
+        return Ranges(p.modes.copy(), _inv_flat(p.covs), p.probs.copy(), "xy", agent)
     path = opponent.path
     k, n = p.modes.shape[:2]
     mean = np.zeros((k, n, 2))
@@ -96,7 +100,7 @@ def ranges_from_prediction(pred: Prediction, opponent: Agent, cfg: PlannerConfig
             cov[i, t] = [[var, var / cfg.dt],
                          [var / cfg.dt, (var + var_prev) / cfg.dt ** 2 + V_FLOOR]]
             s_prev, var_prev = float(s), var
-    return Ranges(mean, _inv_flat(cov), p.probs.copy(), "sv")
+    return Ranges(mean, _inv_flat(cov), p.probs.copy(), "sv", agent)
 
 
 @dataclass(frozen=True)

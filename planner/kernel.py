@@ -18,9 +18,14 @@ node at depth ``2t + 2`` with state ``x_{t+1}``. Depth ``2N`` is terminal.
   ranges containing the node; for a node in none, a mode drawn by p_i), else the action
   nearest (Mahalanobis) to that mode. An unsafe roll-out scores 0 for both (Algorithm 1).
 * **Back-propagation** of ``q`` and ``q_s = w_conf q`` where ``w_conf`` is the sum of the
-  p_i of the ranges containing the opponent at that node (ego nodes below the root; 1
-  elsewhere and without a heuristic). Every node keeps the best safe roll-out (by the
+  p_i of the ranges containing the guided agent at that node (the nodes its actions
+  reach; 1 elsewhere and without a heuristic). Every node keeps the best safe roll-out (by the
   ego's reward) that passed through it, for completing a plan below the deepest node.
+
+The confidence ranges describe one agent, ``P[GUIDED]`` (1: the opponent, the paper's
+case; 0: the ego, for the opponent's own planner): ``w_conf`` is computed at the nodes
+reached by that agent's actions (for the ego, from its state after its action) and the
+roll-out guidance applies to that agent.
 
 ``allowed [2, N, A]`` masks the actions each agent may take at each step (all for the
 joint search; a single fixed action for the other agent in a best-response search).
@@ -36,8 +41,9 @@ from numba import njit
 from .dynamics import advance, joint_step_safe, mahalanobis2, pose
 
 # Indices into the parameter vector P.
-DT, C_UCT, RHO, JCOMF, ALPHA, BETA, TH0, TH1, RSCALE, SUBSTEPS, SPACE, HORIZON = range(12)
-N_PARAMS = 12
+DT, C_UCT, RHO, JCOMF, ALPHA, BETA, TH0, TH1, RSCALE, SUBSTEPS, SPACE, HORIZON, GUIDED = \
+    range(13)
+N_PARAMS = 13
 
 
 def make_tree(capacity: int, n_actions: int, horizon: int) -> dict:
@@ -156,14 +162,18 @@ def _rollout(t0, pending, st, last, acc, mode, seq, g_pe, g_po, dims, vmax, gamm
     accE, accO = acc[0], acc[1]
     n = int(P[HORIZON])
     guided = rprob.shape[0] > 0
+    gi = int(P[GUIDED])
     if guided and mode < 0:
         mode = _draw_mode(rprob)
     for t in range(t0, n):
         if t == t0 and pending >= 0:
             je = pending
+        elif guided and gi == 0:
+            je = _guided_action(t, se, ve, le, mode, actions, allowed[0, t], g_pe, dims[0],
+                                vmax[0], rmean, rinv, P)
         else:
             je = _random_action(actions, allowed[0, t], le, P[JCOMF])
-        if guided:
+        if guided and gi == 1:
             jo = _guided_action(t, so, vo, lo, mode, actions, allowed[1, t], g_po, dims[1],
                                 vmax[1], rmean, rinv, P)
         else:

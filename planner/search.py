@@ -32,11 +32,11 @@ from .tree import run
 RANGE_CODES = {"sv": 0.0, "xy": 1.0}
 
 
-def params(cfg: PlannerConfig, space: str) -> np.ndarray:
+def params(cfg: PlannerConfig, space: str, guided: int = 1) -> np.ndarray:
     r = cfg.reward
     p = np.zeros(N_PARAMS)
     p[:] = [cfg.dt, cfg.c, cfg.rho, cfg.j_comf, r.alpha, r.beta, r.theta[0], r.theta[1],
-            cfg.reward_scale, cfg.substeps, RANGE_CODES[space], cfg.horizon]
+            cfg.reward_scale, cfg.substeps, RANGE_CODES[space], cfg.horizon, guided]
     return p
 
 
@@ -76,7 +76,7 @@ def search(g: GameArrays, ranges: Ranges | None, cfg: PlannerConfig, iterations:
     t["state"][0] = g.state0
     t["last"][0] = last_actions
     t["count"][0] = 1
-    P = params(cfg, rng.space)
+    P = params(cfg, rng.space, rng.agent)
     actions = np.asarray(cfg.actions, dtype=np.float64)
     args = (t["parent"], t["depth"], t["act"], t["child"], t["ntried"], t["nlive"],
             t["dead"], t["visits"], t["own"], t["q"], t["qs"], t["state"], t["last"],

@@ -13,7 +13,8 @@ import numpy as np
 from numba import njit
 
 from .dynamics import advance, joint_step_safe
-from .kernel import C_UCT, DT, HORIZON, SUBSTEPS, _features, _range_pick, _rewards, _rollout
+from .kernel import (C_UCT, DT, GUIDED, HORIZON, SUBSTEPS, _features, _range_pick, _rewards,
+                     _rollout)
 
 
 @njit(cache=True)
@@ -83,11 +84,18 @@ def _expand(node, T, g_pe, g_po, dims, vmax, actions, allowed, allowed_count, rm
         child[node, j] = c
         nlive[node] += 1
         parent[c], depth[c], act[c] = node, d + 1, j
+        wconf[c] = 1.0
         if who == 0:
             state[c] = state[node]
             last[c, 0], last[c, 1] = actions[j], last[node, 1]
             acc[c] = acc[node]
             mode[c] = mode[node]
+            if P[GUIDED] == 0.0:
+                v1 = advance(se, ve, actions[j], P[DT], vmax[0])[1]
+                w, m = _range_pick(t + 1, s1, v1, g_pe, dims[0], rmean, rinv, rprob, P)
+                wconf[c] = w
+                if m >= 0:
+                    mode[c] = m
         else:
             ae, ao = actions[act[node]], actions[j]
             ne_s, ne_v = advance(se, ve, ae, P[DT], vmax[0])
@@ -96,9 +104,12 @@ def _expand(node, T, g_pe, g_po, dims, vmax, actions, allowed, allowed_count, rm
             last[c, 0], last[c, 1] = ae, ao
             acc[c, 0] = acc[node, 0] + _features(ae, ne_v, P)
             acc[c, 1] = acc[node, 1] + _features(ao, no_v, P)
-            w, m = _range_pick(t + 1, no_s, no_v, g_po, dims[1], rmean, rinv, rprob, P)
-            wconf[c] = w
-            mode[c] = m if m >= 0 else mode[node]
+            mode[c] = mode[node]
+            if P[GUIDED] == 1.0:
+                w, m = _range_pick(t + 1, no_s, no_v, g_po, dims[1], rmean, rinv, rprob, P)
+                wconf[c] = w
+                if m >= 0:
+                    mode[c] = m
         return c
     return -1
 
@@ -125,7 +136,7 @@ def _backprop(leaf, qe, qo, safe, seq, parent, depth, visits, own, q, qs, wconf,
     n = leaf
     while n >= 0:
         visits[n] += 1
-        w = wconf[n] if (depth[n] % 2 == 0 and depth[n] > 0) else 1.0
+        w = wconf[n]  # 1 except at the nodes the guided agent's actions reach
         q[n, 0] += qe
         q[n, 1] += qo
         qs[n, 0] += w * qe

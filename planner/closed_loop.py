@@ -1,0 +1,173 @@
+"""Closed-loop simulation: both agents planned by PH-MCTS every simulation step.
+
+**Each agent's game.** Both plan the same Stackelberg game on their own reference paths:
+the ego (the vehicle with right of way) is the leader, moving first in every step of the
+tree, the opponent the follower — in the ego's tree and in the opponent's own tree.
+
+* The ego plans with its true gamma and its *current estimate* of the opponent's gamma
+  (:class:`~planner.inference.GammaEstimator`, updated every step from the opponent's
+  observed motion); its heuristic predicts the opponent (confidence ranges on the
+  opponent's layers, the paper's case).
+* The opponent plans knowing the ego's gamma and its own; its heuristic predicts the
+  ego (ranges on the ego's layers).
+
+Both execute the first planned acceleration for one step of ``sim_dt`` (0.1 s) and plan
+again. Heuristics (``heuristic``): a callable ``predict(who, history) -> Prediction``
+(the composition root passes the learned predictor run on the simulated histories), or
+``"noisy-plan"`` — the closed-loop analogue of the paper's noisy ground truth: the other
+agent's latest plan re-simulated from its current state, N(0, 0.4^2) m per point, K = 6
+(before any plan exists, constant velocity), or ``None``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from data.errors import DataError
+from data.prediction import Prediction
+
+from .config import PlannerConfig
+from .dynamics import advance, boxes_overlap, pose
+from .game import Agent, game_arrays, ranges_from_prediction
+from .inference import GammaEstimator, InferenceConfig, action_values, informative
+from .plan import plan
+
+PRESETS = {
+    "courteous-ego": (0.2, 0.9),       # a courteous ego against an egoistic opponent
+    "courteous-opponent": (0.9, 0.2),  # the reverse
+    "both-egoistic": (1.0, 0.8),       # both egoistic, the ego more so
+}
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    duration_s: float = 8.0
+    sim_dt: float = 0.1
+    iterations: int = 30000
+    noise_m: float = 0.4
+    inference: InferenceConfig = field(default_factory=InferenceConfig)
+
+    def __post_init__(self) -> None:
+        if not (self.duration_s > 0 and 0 < self.sim_dt <= 0.5 and self.iterations >= 1):
+            raise DataError("duration_s > 0, 0 < sim_dt <= 0.5 and iterations >= 1 required")
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """Per step ``t [n]``; ``s, v, a [n, 2]`` (ego, opponent); ``xy [n, 2, 2]``;
+    ``heading [n, 2]``; ``gamma_estimate [n]`` (the ego's estimate of the opponent)."""
+
+    t: np.ndarray
+    s: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    xy: np.ndarray
+    heading: np.ndarray
+    gamma_estimate: np.ndarray
+    gamma_ego: float
+    gamma_opponent: float
+    collision: bool
+    min_distance_m: float
+    first_through: str
+    s_ip: tuple[float, float]
+
+    def converged_at_s(self, tol: float = 0.1) -> float | None:
+        """First time from which the estimate stays within ``tol`` of the truth."""
+        ok = np.abs(self.gamma_estimate - self.gamma_opponent) <= tol + 1e-9
+        if not ok[-1]:
+            return None
+        bad = np.flatnonzero(~ok)
+        i = 0 if len(bad) == 0 else bad[-1] + 1
+        return float(self.t[i])
+
+
+def _pose(g, idx: int, s: float):
+    p, ds = (g.path_e, g.dims[0]) if idx == 0 else (g.path_o, g.dims[1])
+    return pose(p[0], p[1], p[2], ds, s)
+
+
+def _noisy_plan(g, cfg: PlannerConfig, who: int, st: np.ndarray, plan_actions, rng,
+                noise_m: float, t_now: float, agent_id: int) -> Prediction:
+    s, v = st[2 * who], st[2 * who + 1]
+    vmax = g.vmax[who]
+    acts = plan_actions if plan_actions is not None else np.zeros(cfg.horizon)
+    pts = []
+    for a in acts:
+        s, v = advance(s, v, a, cfg.dt, vmax)
+        pts.append(_pose(g, who, s)[:2])
+    return Prediction.from_ground_truth(np.asarray(pts), cfg.dt, t_now, agent_id, rng, 6,
+                                        noise_m)
+
+
+def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: PlannerConfig,
+             sim: SimConfig, heuristic=None, seed: int = 0, history=None) -> SimResult:
+    """Runs the closed loop from the agents' states. ``ego.gamma``/``opponent.gamma`` are
+    the true gammas; ``history`` (optional) is passed on to a callable heuristic."""
+    rng = np.random.default_rng(seed)
+    est = GammaEstimator(sim.inference)
+    g0 = game_arrays(ego, opponent, cfg)
+    st = g0.state0.copy()
+    steps = int(round(sim.duration_s / sim.sim_dt))
+    rec = {k: [] for k in ("t", "s", "v", "a", "xy", "heading", "gamma")}
+    plans = {0: None, 1: None}
+    decisions = []  # (state, ego plan) at each step, for the inference window
+    collision, first = False, "none"
+    hl = [(ego.length / 2, ego.width / 2), (opponent.length / 2, opponent.width / 2)]
+    for k in range(steps + 1):
+        t_now = k * sim.sim_dt
+        poses = [_pose(g0, 0, st[0]), _pose(g0, 1, st[2])]
+        rec["t"].append(t_now)
+        rec["s"].append(st[[0, 2]].copy())
+        rec["v"].append(st[[1, 3]].copy())
+        rec["xy"].append([p[:2] for p in poses])
+        rec["heading"].append([p[2] for p in poses])
+        rec["gamma"].append(est.estimate)
+        if boxes_overlap(*poses[0], *hl[0], *poses[1], *hl[1]):
+            collision = True
+        if first == "none" and (st[0] >= s_ip[0] or st[2] >= s_ip[1]):
+            first = "ego" if st[0] >= s_ip[0] else "opponent"
+        if k == steps or st[0] >= ego.path.length - 1 or st[2] >= opponent.path.length - 1:
+            rec["a"].append([0.0, 0.0])
+            break
+        acts = []
+        for who in (0, 1):
+            ge = ego.gamma
+            go = est.estimate if who == 0 else opponent.gamma
+            e = Agent(ego.path, float(st[0]), float(st[1]), ego.length, ego.width, ge, ego.vmax)
+            o = Agent(opponent.path, float(st[2]), float(st[3]), opponent.length,
+                      opponent.width, go, opponent.vmax)
+            other = 1 - who
+            if heuristic == "noisy-plan":
+                pred = _noisy_plan(g0, cfg, other, st, plans[other], rng, sim.noise_m, t_now,
+                                   other)
+            elif callable(heuristic):
+                pred = heuristic(other, rec, history)
+            else:
+                pred = None
+            predicted = o if other == 1 else e
+            ranges = (ranges_from_prediction(pred, predicted, cfg, agent=other)
+                      if pred is not None else None)
+            res = plan(e, o, cfg, "ph-mcts", ranges, "heuristic", sim.iterations,
+                       seed * 1_000_003 + 2 * k + who)
+            plans[who] = np.asarray(res.ego_actions if who == 0 else res.opponent_actions)
+            acts.append(plans[who][0])
+            if who == 0:
+                decisions.append((st.copy(), np.asarray(res.ego_actions)))
+        rec["a"].append(acts)
+        st[0], st[1] = advance(st[0], st[1], acts[0], sim.sim_dt, ego.vmax)
+        st[2], st[3] = advance(st[2], st[3], acts[1], sim.sim_dt, opponent.vmax)
+        r = sim.inference.window
+        if len(decisions) >= r:
+            x_dec, ego_plan = decisions[-r]
+            a_obs = (st[3] - x_dec[3]) / (r * sim.sim_dt)
+            values = action_values(g0, cfg, x_dec, ego_plan)
+            if informative(values):
+                est.update(est.likelihood(values, cfg.actions, a_obs))
+    xy = np.asarray(rec["xy"], dtype=float)
+    dist = np.hypot(*(xy[:, 0] - xy[:, 1]).T)
+    return SimResult(np.asarray(rec["t"]), np.asarray(rec["s"]), np.asarray(rec["v"]),
+                     np.asarray(rec["a"], dtype=float), xy, np.asarray(rec["heading"]),
+                     np.asarray(rec["gamma"]), ego.gamma, opponent.gamma, collision,
+                     float(dist.min()), first, s_ip)

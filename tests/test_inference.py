@@ -1,0 +1,91 @@
+"""Algorithm 3 on hand-made likelihoods, the soft action matching, and closed-loop
+invariants (time step, no teleporting, speeds within bounds)."""
+
+import numpy as np
+import pytest
+
+from data.errors import DataError
+from planner.closed_loop import PRESETS, SimConfig, simulate
+from planner.config import PlannerConfig
+from planner.inference import GammaEstimator, InferenceConfig, informative
+
+
+def _values(gamma_pref_brake: bool):
+    """[A, A, 2]: braking (action 0) helps the ego (E_E up) and costs the opponent."""
+    a = 6
+    v = np.zeros((a, a, 2))
+    v[..., 0] = 0.5
+    v[..., 1] = 0.5
+    v[0, :, 0] = 0.6   # the opponent brakes first: the ego gains
+    v[0, :, 1] = 0.45  # ... and the opponent loses a little
+    return v
+
+
+def test_posterior_concentrates_on_the_generating_gamma():
+    rng = np.random.default_rng(0)
+    cfg = InferenceConfig(temperature=0.01)
+    est = GammaEstimator(cfg)
+    values = _values(True)
+    actions = PlannerConfig().actions
+    for true_gamma in (0.2, 0.9):
+        est = GammaEstimator(cfg)
+        k = int(np.argmin(np.abs(est.gammas - true_gamma)))
+        for _ in range(60):
+            lik_all = np.stack([est.likelihood(values, actions, a) for a in actions], 1)
+            probs = lik_all[k] / lik_all[k].sum()  # the generating gamma's action law
+            a_obs = actions[rng.choice(len(actions), p=probs)] + rng.normal(0, 0.3)
+            est.update(est.likelihood(values, actions, a_obs))
+            assert est.weights.sum() == pytest.approx(1.0)
+        assert abs(est.estimate - true_gamma) < 0.15
+
+
+def test_observation_outside_the_action_set():
+    est = GammaEstimator()
+    values = _values(True)
+    lik = est.likelihood(values, PlannerConfig().actions, -9.0)  # far below -3
+    assert np.all(np.isfinite(lik)) and lik.max() > 0
+    before = est.estimate
+    est.update(lik)
+    assert est.estimate < before  # a hard brake reads as courtesy
+    assert est.weights.sum() == pytest.approx(1.0)
+
+
+def test_uninformative_observations_are_recognised():
+    v = np.full((6, 6, 2), 0.5)
+    assert not informative(v)
+    assert informative(_values(True))
+
+
+def test_bad_inference_inputs():
+    with pytest.raises(DataError):
+        InferenceConfig(candidates=(0.5,))
+    with pytest.raises(DataError):
+        InferenceConfig(prior=(1.0, 2.0))
+    est = GammaEstimator()
+    with pytest.raises(DataError):
+        est.update(np.ones(3))
+    with pytest.raises(DataError):
+        est.update(np.full(11, np.nan))
+
+
+def test_closed_loop_invariants(synthetic_scene):
+    from data.mining import mine_pairs
+    from data.scene import build_scene
+    from phmcts import planning
+    table = synthetic_scene.tracks()
+    scene = build_scene(table, mine_pairs(table, 0, synthetic_scene.road_map)[0],
+                        synthetic_scene.road_map)
+    ego, opp = planning.agents(scene, *PRESETS["both-egoistic"])
+    cfg = PlannerConfig()
+    sim = SimConfig(duration_s=2.0, iterations=1500)
+    r = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, "noisy-plan", 0)
+    np.testing.assert_allclose(np.diff(r.t), 0.1)
+    assert len(r.t) == 21
+    assert np.all((r.v >= 0) & (r.v <= scene.speed_limit_mps + 1e-9))
+    assert np.all(np.diff(r.s, axis=0) >= -1e-9)  # never backwards
+    step = np.hypot(*np.diff(r.xy, axis=0).transpose(2, 0, 1))
+    assert np.all(step <= scene.speed_limit_mps * 0.1 + 0.3)  # no teleporting
+    assert set(np.unique(r.a[:-1])) <= set(cfg.actions)
+    assert not r.collision and r.min_distance_m > 0
+    again = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, "noisy-plan", 0)
+    np.testing.assert_array_equal(again.s, r.s)
