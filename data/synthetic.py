@@ -8,8 +8,9 @@ so that every loader is exercised on it.
 
 Geometry: centre (1000, 1000) (the dataset's coordinate range), ring centerline radius
 ``ring_radius_m``, counter-clockwise (right-hand) traffic, four arms at 0/90/180/270 deg.
-Each arm has an entry lanelet merging tangentially into the ring ``junction_deg`` after the
-arm and an exit lanelet diverging ``junction_deg`` before it; every entry lanelet yields
+Each arm has an entry lanelet joining the ring ``junction_deg`` after the arm at
+``entry_angle_deg`` to it (so a vehicle waiting at the entry stays clear of the ring) and
+an exit lanelet leaving ``junction_deg`` before it at the same angle; every entry lanelet yields
 (a right-of-way regulatory element) to the ring lanelet it joins.
 
 Traffic: the circulating vehicle enters at the 270 deg arm and leaves at 90 deg; the
@@ -39,6 +40,7 @@ class SyntheticConfig:
     lane_width_m: float = 4.0
     arm_length_m: float = 70.0
     junction_deg: float = 25.0
+    entry_angle_deg: float = 30.0
     circulating_speed_mps: tuple[float, float] = (6.0, 7.5)
     entering_speed_mps: tuple[float, float] = (7.0, 9.0)
     gap_s: tuple[float, float] = (1.5, 2.5)
@@ -92,14 +94,17 @@ def _arm_lanes(cfg: SyntheticConfig, phi: float) -> tuple[np.ndarray, np.ndarray
         CENTER + near * radial + 0.5 * w * tangent
     merge = CENTER + r * _unit(phi + j)
     k = 0.45 * np.linalg.norm(merge - entry_near)
+    a = np.radians(cfg.entry_angle_deg)
+    arrive = _unit(phi + j + np.pi / 2 - a)  # the ring's direction turned outwards by a
     entry = np.concatenate([
         np.linspace(entry_far, entry_near, 20)[:-1],
-        _bezier(entry_near, entry_near - k * radial, merge - k * _unit(phi + j + np.pi / 2), merge)])
+        _bezier(entry_near, entry_near - k * radial, merge - k * arrive, merge)])
     diverge = CENTER + r * _unit(phi - j)
+    leave = _unit(phi - j + np.pi / 2 - a)
     exit_near, exit_far = CENTER + near * radial - 0.5 * w * tangent, \
         CENTER + far * radial - 0.5 * w * tangent
     exit_ = np.concatenate([
-        _bezier(diverge, diverge + k * _unit(phi - j + np.pi / 2), exit_near - k * radial, exit_near),
+        _bezier(diverge, diverge + k * leave, exit_near - k * radial, exit_near),
         np.linspace(exit_near, exit_far, 20)[1:]])
     return entry, exit_
 
