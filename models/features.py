@@ -199,6 +199,33 @@ def sample_at(table: TrackTable, track_id: int, frame: int, bank: LaneBank | Non
     return out
 
 
+def sample_from_history(target: np.ndarray, heading: float, others: list[np.ndarray],
+                        bank: LaneBank | None, cfg: FeatureConfig) -> dict[str, np.ndarray]:
+    """A sample (batch of one) from states ``target [h, 4]`` (x, y, vx, vy; oldest first,
+    the current state last) and the other vehicles' ``[h_i, 4]`` over the same frames
+    (ending at the current frame); shorter histories are padded at the front and masked.
+    Used for simulated histories in closed loop."""
+    out = empty_samples(1, cfg, with_future=False)
+    h = cfg.history
+
+    def put(dst, mask, states):
+        states = np.asarray(states, dtype=np.float32)[-h:]
+        dst[h - len(states):] = states
+        mask[h - len(states):] = True
+
+    put(out["hist"][0], out["hist_mask"][0], target)
+    cur = np.asarray(target[-1], dtype=np.float32)
+    out["origin"][0], out["heading"][0] = cur[:2], heading
+    near = sorted(others, key=lambda o: float(np.hypot(*(np.asarray(o)[-1, :2] - cur[:2]))))
+    near = [o for o in near if np.hypot(*(np.asarray(o)[-1, :2] - cur[:2]))
+            <= cfg.neighbour_radius_m][:cfg.neighbours]
+    for j, o in enumerate(near):
+        put(out["nbr"][0, j], out["nbr_mask"][0, j], o)
+    if bank is not None:
+        out["lanes"][0] = bank.select(lane_anchor(cur, heading, cfg), cfg.lanes)
+    return out
+
+
 def concat(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     """Joins sample dicts along the first axis."""
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}

@@ -105,6 +105,10 @@ def build_parser() -> argparse.ArgumentParser:
     from . import plan_cmds
     plan_cmds.add_plan(sub, _positive_int, _non_negative_int)
     plan_cmds.add_bench(sub, _positive_int)
+    plan_cmds.add_bench_predictor(sub, _positive_int)
+    from . import sim_cmds
+    sim_cmds.add_simulate(sub, _positive_int, _non_negative_int)
+    sim_cmds.add_evaluate_joint(sub, _positive_int, _non_negative_int)
     from .experiments.cli import add_experiment
     add_experiment(sub, _positive_int, _non_negative_int)
     return parser

@@ -137,3 +137,50 @@ def cmd_bench(args) -> int:
               f"takes {doc['plan_ms_median']:.1f} ms (median), {doc['plan_ms_p99']:.1f} ms "
               f"(p99) over {args.repeats} repeats")
     return 0
+
+
+def add_bench_predictor(sub, positive_int) -> None:
+    p = sub.add_parser("bench-predictor", help="predictor latency: one agent, and a batch")
+    p.add_argument("--checkpoint", metavar="PATH")
+    p.add_argument("--repeats", type=positive_int, default=50)
+    p.add_argument("--batch", type=positive_int, default=256)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=cmd_bench_predictor)
+
+
+def cmd_bench_predictor(args) -> int:
+    """Times ``EnsemblePredictor.predict`` (features given) on the synthetic scene."""
+    import torch
+
+    from models.features import windows
+    from models.predictor import EnsemblePredictor
+
+    from . import sources
+    from .predict_cmds import DEFAULT_CHECKPOINT
+    fd = sources.synthetic_file(0)
+    pred = EnsemblePredictor.load(args.checkpoint or DEFAULT_CHECKPOINT, fd.road_map)
+    s = windows(fd.tracks, pred.bank, pred.cfg.features, 1)
+    one = {k: v[:1] for k, v in s.items()}
+    idx = np.arange(args.batch) % len(s["origin"])
+    batch = {k: v[idx] for k, v in s.items()}
+    torch.set_num_threads(1)
+
+    def timed(sample, n):
+        pred.predict(sample, sample["track_id"], sample["frame"] * 0.1)
+        out = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            pred.predict(sample, sample["track_id"], sample["frame"] * 0.1)
+            out.append(time.perf_counter() - t0)
+        return np.asarray(out) * 1000
+    t1, tb = timed(one, args.repeats), timed(batch, max(3, args.repeats // 10))
+    doc = {"members": len(pred.nets), "threads": 1, "one_agent_ms_median": round(float(
+        np.median(t1)), 3), "one_agent_ms_p99": round(float(np.percentile(t1, 99)), 3),
+        "batch": args.batch, "batch_ms_median": round(float(np.median(tb)), 3)}
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        print(f"{doc['members']} members, 1 thread: one agent {doc['one_agent_ms_median']:.1f} ms"
+              f" (p99 {doc['one_agent_ms_p99']:.1f}); {args.batch} agents "
+              f"{doc['batch_ms_median']:.1f} ms")
+    return 0

@@ -108,46 +108,63 @@ def _draw_mode(rprob):
 
 @njit(cache=True)
 def _random_action(actions, allowed_row, last, jcomf):
-    """A random allowed action within ``jcomf`` of ``last`` (any allowed one if none is)."""
-    n, pick = 0, -1
+    """A random allowed action within ``jcomf`` of ``last`` (any allowed one if none is).
+
+    Counts the candidates, then draws once (one random number per call)."""
+    n = 0
     for j in range(actions.shape[0]):
         if allowed_row[j] and (math.isnan(last) or abs(actions[j] - last) <= jcomf + 1e-9):
             n += 1
-            if np.random.random() * n < 1.0:
-                pick = j
-    if pick < 0:
+    strict = n > 0
+    if not strict:
         for j in range(actions.shape[0]):
             if allowed_row[j]:
                 n += 1
-                if np.random.random() * n < 1.0:
-                    pick = j
-    return pick
+    r = int(np.random.random() * n)
+    for j in range(actions.shape[0]):
+        if allowed_row[j] and (not strict or math.isnan(last)
+                               or abs(actions[j] - last) <= jcomf + 1e-9):
+            if r == 0:
+                return j
+            r -= 1
+    return -1
+
+
+@njit(cache=True)
+def _guided_m2(t, so, vo, a, path_o, ds_o, vmax_o, rmean, rinv, mode, P):
+    s1, v1 = advance(so, vo, a, P[DT], vmax_o)
+    if P[SPACE] == 1.0:
+        x, y, _ = pose(path_o[0], path_o[1], path_o[2], ds_o, s1)
+    else:
+        x, y = s1, v1
+    return mahalanobis2(x - rmean[mode, t, 0], y - rmean[mode, t, 1], rinv[mode, t])
 
 
 @njit(cache=True)
 def _guided_action(t, so, vo, last, mode, actions, allowed_row, path_o, ds_o, vmax_o,
                    rmean, rinv, P):
-    """An opponent action keeping it in range ``mode`` at step ``t + 1`` (0-based t)."""
-    n, pick, best, best_j = 0, -1, 1e300, -1
+    """An action keeping the guided agent in range ``mode`` at step ``t + 1`` (0-based t):
+    a random one among those that do (jerk-feasible), else the nearest to the mode."""
+    n, best, best_j = 0, 1e300, -1
+    inside = 0  # bit mask of the candidates inside the range
     for j in range(actions.shape[0]):
         if not allowed_row[j]:
             continue
         if not math.isnan(last) and abs(actions[j] - last) > P[JCOMF] + 1e-9:
             continue
-        s1, v1 = advance(so, vo, actions[j], P[DT], vmax_o)
-        if P[SPACE] == 1.0:
-            x, y, _ = pose(path_o[0], path_o[1], path_o[2], ds_o, s1)
-        else:
-            x, y = s1, v1
-        m2 = mahalanobis2(x - rmean[mode, t, 0], y - rmean[mode, t, 1], rinv[mode, t])
+        m2 = _guided_m2(t, so, vo, actions[j], path_o, ds_o, vmax_o, rmean, rinv, mode, P)
         if m2 <= P[RHO]:
             n += 1
-            if np.random.random() * n < 1.0:
-                pick = j
+            inside |= 1 << j
         if m2 < best:
             best, best_j = m2, j
-    if pick >= 0:
-        return pick
+    if n > 0:
+        r = int(np.random.random() * n)
+        for j in range(actions.shape[0]):
+            if inside & (1 << j):
+                if r == 0:
+                    return j
+                r -= 1
     if best_j >= 0:
         return best_j
     return _random_action(actions, allowed_row, last, P[JCOMF])

@@ -172,3 +172,31 @@ def test_plan_real_pair_by_ids(interaction_root, capsys):
                          "--opponent", str(p["opponent_id"]), "--frame", str(p["frame"]),
                          "--iterations", "5000", "--json"], capsys)
     assert code == 0 and json.loads(out)["safe"]
+
+
+def test_simulate_json_plot_and_animation_headless(tmp_path, capsys):
+    png, gif = tmp_path / "cl.png", tmp_path / "cl.gif"
+    code, out, _ = _run(["simulate", "--synthetic", "--setting", "courteous-ego",
+                         "--heuristic", "noisy-gt", "--iterations", "1000", "--duration", "1",
+                         "--json", "--plot", str(png), "--animate", str(gif)], capsys)
+    assert code == 0
+    doc = json.loads(out)
+    assert {"gamma_ego", "gamma_opponent", "collision", "min_distance_m", "first_through",
+            "gamma_estimate", "converged_at_s", "steps", "wall_time_s"} <= set(doc)
+    assert doc["steps"] == 10 and len(doc["gamma_estimate"]) == 11
+    assert (doc["gamma_ego"], doc["gamma_opponent"]) == (0.2, 0.9)
+    assert png.stat().st_size > 10_000 and gif.read_bytes()[:3] == b"GIF"
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["simulate", "--synthetic"], "give --setting NAME"),
+    (["simulate", "--synthetic", "--setting", "both-egoistic", "--gamma-ego", "0.5"],
+     "not both"),
+    (["simulate", "--synthetic", "--gamma-ego", "2", "--gamma-opponent", "0.5"], "gamma"),
+    (["simulate", "--synthetic", "--setting", "both-egoistic", "--animate", "a.avi"], ".gif"),
+])
+def test_simulate_bad_input(args, expected, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = _run(args, capsys)
+    assert code == 2 and expected in err and len(err.strip().splitlines()) == 1
+    assert not list(tmp_path.iterdir())

@@ -1,0 +1,232 @@
+"""``phmcts simulate`` (closed loop) and ``phmcts evaluate-joint`` (planner as joint
+predictor), with the learned predictor wired in as the planners' heuristic."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+
+from data.errors import DataError
+
+SETTINGS = ("courteous-ego", "courteous-opponent", "both-egoistic")
+
+
+def add_simulate(sub, positive_int, non_negative_int) -> None:
+    p = sub.add_parser("simulate", help="closed loop: both agents planned by PH-MCTS")
+    p.add_argument("--data-root", metavar="DIR")
+    p.add_argument("--scenario", metavar="NAME")
+    p.add_argument("--file", type=non_negative_int, default=0, metavar="F")
+    p.add_argument("--pair", type=non_negative_int, default=0, metavar="I")
+    p.add_argument("--synthetic", action="store_true", help="the embedded synthetic scene")
+    p.add_argument("--setting", choices=SETTINGS)
+    p.add_argument("--gamma-ego", type=float)
+    p.add_argument("--gamma-opponent", type=float)
+    p.add_argument("--heuristic", choices=("learned", "noisy-gt", "none"), default="learned")
+    p.add_argument("--iterations", type=positive_int, default=30000)
+    p.add_argument("--duration", type=float, default=8.0, metavar="S")
+    p.add_argument("--checkpoint", metavar="PATH")
+    p.add_argument("--seed", type=non_negative_int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plot", metavar="PNG")
+    p.add_argument("--animate", metavar="GIF|MP4")
+    p.set_defaults(run=cmd_simulate)
+
+
+def add_evaluate_joint(sub, positive_int, non_negative_int) -> None:
+    p = sub.add_parser("evaluate-joint", help="the planner's inferred opponent trajectory "
+                       "versus the ground truth, beside the heuristic's own prediction")
+    p.add_argument("--data-root", required=True, metavar="DIR")
+    p.add_argument("--scenario", required=True, metavar="NAME")
+    p.add_argument("--files", metavar="LIST", help="default: the validation files")
+    p.add_argument("--pairs", type=positive_int, default=20)
+    p.add_argument("--heuristic", choices=("noisy-gt", "learned"), default="noisy-gt")
+    p.add_argument("--iterations", type=positive_int, default=30000)
+    p.add_argument("--checkpoint", metavar="PATH")
+    p.add_argument("--seed", type=non_negative_int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=cmd_evaluate_joint)
+
+
+def _gammas(args) -> tuple[float, float]:
+    from planner.closed_loop import PRESETS
+    if args.setting and (args.gamma_ego is not None or args.gamma_opponent is not None):
+        raise DataError("give --setting or --gamma-ego/--gamma-opponent, not both")
+    if args.setting:
+        return PRESETS[args.setting]
+    if args.gamma_ego is None or args.gamma_opponent is None:
+        raise DataError("give --setting NAME, or both --gamma-ego G and --gamma-opponent G")
+    for g in (args.gamma_ego, args.gamma_opponent):
+        if not (np.isfinite(g) and 0 <= g <= 1):
+            raise DataError(f"gamma must be in [0, 1], got {g}")
+    return args.gamma_ego, args.gamma_opponent
+
+
+def _states(track, frame: int, h: int) -> np.ndarray:
+    i = track.index(frame)
+    a = max(0, i - h + 1)
+    return np.concatenate([track.xy[a:i + 1], track.vxy[a:i + 1]], axis=1)
+
+
+def learned_heuristic(fd, scene, checkpoint):
+    """``predict(who, rec, _)`` for :func:`planner.closed_loop.simulate`: the ensemble on
+    the recorded history before the start frame followed by the simulated states."""
+    from models.features import sample_from_history
+
+    from .planning import _predictor
+    from .predict_cmds import DEFAULT_CHECKPOINT
+    pred = _predictor(str(checkpoint or DEFAULT_CHECKPOINT), fd.road_map)
+    h = pred.cfg.features.history
+    tracks = (scene.ego.track, scene.opponent.track)
+    recorded = [_states(t, scene.pair.frame, h)[:-1] for t in tracks]
+    ids = (scene.pair.ego_id, scene.pair.opponent_id)
+
+    def history(rec, a):
+        xy = np.asarray(rec["xy"])[:, a]
+        head = np.asarray(rec["heading"])[:, a]
+        v = np.asarray(rec["v"])[:, a]
+        sim = np.concatenate([xy, (v * np.cos(head))[:, None], (v * np.sin(head))[:, None]], 1)
+        return np.concatenate([recorded[a], sim])[-h:], float(head[-1])
+
+    def predict(who, rec, _):
+        target, heading = history(rec, who)
+        other, _ = history(rec, 1 - who)
+        sample = sample_from_history(target, heading, [other], pred.bank, pred.cfg.features)
+        t_now = scene.pair.frame * 0.1 + rec["t"][-1]
+        return pred.predict(sample, [ids[who]], [t_now])[0]
+
+    return predict
+
+
+def _sim_scene(args):
+    from . import sources
+    if args.synthetic or args.data_root is None:
+        if args.data_root is not None:
+            raise DataError("--synthetic and --data-root exclude each other")
+        fd = sources.synthetic_file(0)
+    else:
+        if not args.scenario:
+            raise DataError("--scenario is required with --data-root")
+        fd = sources.load_file(args.data_root, args.scenario, args.file)
+    return fd, sources.scene_of(fd, args.pair)
+
+
+def cmd_simulate(args) -> int:
+    from planner.closed_loop import SimConfig, simulate
+    from planner.config import PlannerConfig
+
+    from . import planning
+    ge, go = _gammas(args)
+    if not 0 < args.duration <= 60:
+        raise DataError("--duration must be in (0, 60] s")
+    for out in (args.plot, args.animate):
+        if out and not out.lower().endswith((".png", ".gif", ".mp4")):
+            raise DataError(f"{out}: expected a .png plot and a .gif or .mp4 animation")
+    fd, scene = _sim_scene(args)
+    ego, opp = planning.agents(scene, ge, go)
+    heuristic = {"none": None, "noisy-gt": "noisy-plan"}.get(args.heuristic)
+    if args.heuristic == "learned":
+        heuristic = learned_heuristic(fd, scene, args.checkpoint)
+    t0 = time.perf_counter()
+    res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(),
+                   SimConfig(duration_s=args.duration, iterations=args.iterations), heuristic,
+                   args.seed)
+    wall = time.perf_counter() - t0
+    sizes = ((ego.length, ego.width), (opp.length, opp.width))
+    if args.plot:
+        from data.plotting import save
+        from planner.sim_plot import plot_closed_loop
+        save(plot_closed_loop(res, sizes, fd.road_map).axes[0], args.plot)
+    if args.animate:
+        from planner.sim_plot import animate
+        animate(res, sizes, args.animate, fd.road_map)
+    doc = {"gamma_ego": ge, "gamma_opponent": go, "collision": res.collision,
+           "min_distance_m": round(res.min_distance_m, 3), "first_through": res.first_through,
+           "gamma_estimate": [[round(float(t), 2), round(float(g), 4)]
+                              for t, g in zip(res.t, res.gamma_estimate)],
+           "converged_at_s": res.converged_at_s(), "steps": int(len(res.t) - 1),
+           "wall_time_s": round(wall, 3), "heuristic": args.heuristic}
+    if args.json:
+        print(json.dumps(doc))
+        return 0
+    print(f"gamma ego {ge}, opponent {go} ({args.heuristic} heuristic), {doc['steps']} steps "
+          f"in {wall:.1f} s: {'COLLISION' if res.collision else 'no collision'}, min distance "
+          f"{res.min_distance_m:.2f} m, first through: {res.first_through}; gamma estimate "
+          f"{res.gamma_estimate[-1]:.2f} (converged at {doc['converged_at_s']} s)")
+    return 0
+
+
+def _ade_fde(traj: np.ndarray, gt: np.ndarray) -> tuple[float, float]:
+    d = np.hypot(*(traj - gt).T)
+    return float(d.mean()), float(d[-1])
+
+
+def joint_errors(fd, scene, heuristic: str, seed: int, pair_index: int, iterations: int,
+                 checkpoint=None) -> dict:
+    """ADE/FDE over the planning horizon of the inferred opponent trajectory and of the
+    heuristic's most probable mode, both against the recorded positions."""
+    from planner.config import PlannerConfig
+    from planner.plan import plan
+
+    from . import planning
+    cfg = PlannerConfig()
+    ego, opp = planning.agents(scene, 0.5, 0.5)
+    rng = np.random.default_rng([seed, pair_index])
+    pred = planning.heuristic_prediction(heuristic, fd, scene, rng, checkpoint)
+    ranges = planning.ranges_for(pred, opp, cfg)
+    res = plan(ego, opp, cfg, "ph-mcts", ranges, heuristic, iterations, seed)
+    k = int(round(cfg.dt / scene.dt))
+    gt = scene.opponent.future[k - 1::k][:cfg.horizon]
+    if len(gt) < cfg.horizon:
+        raise DataError("the opponent's recorded future is shorter than the horizon")
+    inferred = _ade_fde(res.opponent_xy[1:], gt)
+    predicted = _ade_fde(pred.resample(cfg.dt, cfg.horizon).most_likely(), gt)
+    return {"inferred": inferred, "prediction": predicted}
+
+
+def cmd_evaluate_joint(args) -> int:
+    from data.dataset import Dataset, parse_file_list
+    from data.scene import build_scene
+
+    from . import sources
+    from .experiments.common import pair_from_json, select_pairs
+    ds = Dataset.open(args.data_root)
+    ds.check_scenario(args.scenario)
+    if args.files:
+        pairs = []
+        for f in parse_file_list(args.files):
+            ds.track_file(args.scenario, f)
+            fd = sources.load_file(args.data_root, args.scenario, f)
+            pairs += [p.to_json() | {"scenario": args.scenario, "case_id": p.case_id}
+                      for p in sources.mined(fd)]
+        pairs = pairs[:args.pairs]
+        if not pairs:
+            raise DataError(f"no pairs in files {args.files} of {args.scenario}")
+    else:
+        pairs = select_pairs(args.data_root, args.scenario, "val", args.pairs)
+    t0 = time.perf_counter()
+    rows = []
+    for i, pj in enumerate(pairs):
+        pair = pair_from_json(pj)
+        fd = sources.load_file(args.data_root, args.scenario, pair.file)
+        scene = build_scene(fd.tracks, pair, fd.road_map)
+        rows.append(joint_errors(fd, scene, args.heuristic, args.seed, i, args.iterations,
+                                 args.checkpoint))
+    arr = {k: np.array([r[k] for r in rows]) for k in ("inferred", "prediction")}
+    doc = {"pairs": len(rows), "heuristic": args.heuristic, "seed": args.seed,
+           "inferred": {"ADE": round(float(arr["inferred"][:, 0].mean()), 4),
+                        "FDE": round(float(arr["inferred"][:, 1].mean()), 4)},
+           "prediction": {"ADE": round(float(arr["prediction"][:, 0].mean()), 4),
+                          "FDE": round(float(arr["prediction"][:, 1].mean()), 4)},
+           "inferred_better_ade_share": round(float(np.mean(arr["inferred"][:, 0]
+                                                            < arr["prediction"][:, 0])), 4),
+           "wall_time_s": round(time.perf_counter() - t0, 2)}
+    if args.json:
+        print(json.dumps(doc))
+        return 0
+    print(f"{doc['pairs']} pairs, {args.heuristic} heuristic: inferred ADE "
+          f"{doc['inferred']['ADE']:.3f} FDE {doc['inferred']['FDE']:.3f}; prediction ADE "
+          f"{doc['prediction']['ADE']:.3f} FDE {doc['prediction']['FDE']:.3f}; inferred better "
+          f"on {100 * doc['inferred_better_ade_share']:.0f}% of pairs")
+    return 0

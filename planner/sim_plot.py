@@ -1,0 +1,110 @@
+"""Closed-loop figures: a time-lapse of both cars (earlier steps more transparent), speed
+curves, and the gamma estimate against the truth; and a headless animation (GIF with
+Pillow, MP4 with the ffmpeg of ``imageio-ffmpeg``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Polygon  # noqa: E402
+
+COLORS = ("tab:blue", "tab:red")
+NAMES = ("ego", "opponent")
+
+
+def _box(x, y, h, length, width):
+    c, s = np.cos(h), np.sin(h)
+    half = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]]) * [length / 2, width / 2]
+    return np.array([x, y]) + half @ np.array([[c, s], [-s, c]])
+
+
+def _view(ax, res, margin=12.0):
+    pts = res.xy.reshape(-1, 2)
+    lo, hi = pts.min(0) - margin, pts.max(0) + margin
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+
+
+def plot_closed_loop(res, sizes, road_map=None, axes=None, every: int = 5):
+    """``sizes``: ((length, width) of ego, of opponent). Returns the figure."""
+    from data.plotting import plot_map
+    if axes is None:
+        fig = plt.figure(figsize=(15, 5), layout="constrained")
+        axes = [fig.add_subplot(1, 3, i + 1) for i in range(3)]
+    fig = axes[0].figure
+    ax = axes[0]
+    if road_map is not None:
+        plot_map(road_map, ax)
+    n = len(res.t)
+    for k in range(0, n, every):
+        alpha = 0.15 + 0.85 * k / max(1, n - 1)
+        for a in (0, 1):
+            ax.add_patch(Polygon(_box(*res.xy[k, a], res.heading[k, a], *sizes[a]),
+                                 closed=True, facecolor=COLORS[a], edgecolor="black",
+                                 alpha=alpha, zorder=20))
+    for a in (0, 1):
+        ax.plot(res.xy[:, a, 0], res.xy[:, a, 1], color=COLORS[a], lw=1, label=NAMES[a],
+                zorder=21)
+    _view(ax, res)
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(f"time-lapse (every {every * 0.1:.1f} s); first through: {res.first_through}")
+    for a in (0, 1):
+        axes[1].plot(res.t, res.v[:, a], color=COLORS[a], label=NAMES[a])
+    axes[1].set_xlabel("t [s]")
+    axes[1].set_ylabel("speed [m/s]")
+    axes[1].grid(alpha=0.3)
+    axes[1].legend()
+    axes[2].plot(res.t, res.gamma_estimate, color="tab:purple", label="estimate")
+    axes[2].axhline(res.gamma_opponent, color="black", ls="--", label="truth")
+    axes[2].set_ylim(-0.05, 1.05)
+    axes[2].set_xlabel("t [s]")
+    axes[2].set_ylabel("opponent gamma")
+    axes[2].grid(alpha=0.3)
+    axes[2].legend()
+    fig.suptitle(f"gamma ego {res.gamma_ego}, opponent {res.gamma_opponent}: "
+                 f"{'COLLISION' if res.collision else 'no collision'}, min distance "
+                 f"{res.min_distance_m:.1f} m")
+    return fig
+
+
+def animate(res, sizes, path: str | Path, road_map=None, fps: int = 10) -> Path:
+    """Writes an animation of the run (``.gif`` or ``.mp4``) atomically."""
+    from matplotlib import animation
+
+    from data.plotting import plot_map
+    path = Path(path)
+    fig, ax = plt.subplots(figsize=(6, 6))
+    if road_map is not None:
+        plot_map(road_map, ax)
+    _view(ax, res)
+    boxes = [ax.add_patch(Polygon(_box(*res.xy[0, a], res.heading[0, a], *sizes[a]),
+                                  closed=True, facecolor=COLORS[a], edgecolor="black",
+                                  zorder=20)) for a in (0, 1)]
+    label = ax.set_title("")
+
+    def draw(k):
+        for a in (0, 1):
+            boxes[a].set_xy(_box(*res.xy[k, a], res.heading[k, a], *sizes[a]))
+        label.set_text(f"t = {res.t[k]:.1f} s   v = {res.v[k, 0]:.1f} / {res.v[k, 1]:.1f} m/s"
+                       f"   gamma estimate {res.gamma_estimate[k]:.2f}")
+        return boxes
+
+    anim = animation.FuncAnimation(fig, draw, frames=len(res.t), blit=False)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    if path.suffix.lower() == ".mp4":
+        import imageio_ffmpeg
+        plt.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
+        writer = animation.FFMpegWriter(fps=fps)
+    else:
+        writer = animation.PillowWriter(fps=fps)
+    anim.save(str(tmp), writer=writer)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
