@@ -18,7 +18,8 @@ courtesy term is the same for every opponent action and cancels in the softmax. 
 ``R_j(gamma)`` is the value of the opponent taking action ``a_j`` at the decision state
 and then its best continuation: ``max_c [gamma E_O(j, c) + (1 - gamma) E_E(j, c)]`` over
 the continuations ``c`` that hold one acceleration of the action set for the rest of the
-horizon, with the ego following the plan it had made at the decision state. ``E_O``,
+horizon, with the ego responding by whichever of the plan it had made at the decision
+state or a held acceleration serves its own reward best. ``E_O``,
 ``E_E`` are the two agents' egoism rewards over the horizon (normalised like the
 search's), and a collision at any sub-step scores 0 for both. Observations at which
 the opponent's choice leaves the ego's egoism unchanged are skipped (:func:`informative`).
@@ -29,12 +30,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from data.errors import DataError
 
 from .config import PlannerConfig
 from .dynamics import advance, joint_step_safe
 from .game import GameArrays
+from .kernel import RSCALE, _features
 
 
 @dataclass(frozen=True)
@@ -66,31 +69,59 @@ def informative(values: np.ndarray, tol: float = 1e-6) -> bool:
     return bool(e.max() - e.min() > tol)
 
 
+@njit(cache=True)
+def _egoism(pe, po, dims, dt, substeps, vmax, state, ego_seq, opp_seq, P):
+    """Both agents' egoism over the horizon (normalised), 0 for both on a collision."""
+    se, ve, so, vo = state[0], state[1], state[2], state[3]
+    fe, fo = 0.0, 0.0
+    for t in range(ego_seq.shape[0]):
+        ae, ao = ego_seq[t], opp_seq[t]
+        if not joint_step_safe(pe, po, dims, dt, substeps, vmax[0], vmax[1], se, ve, ae,
+                               so, vo, ao):
+            return 0.0, 0.0
+        se, ve = advance(se, ve, ae, dt, vmax[0])
+        so, vo = advance(so, vo, ao, dt, vmax[1])
+        fe += _features(ae, ve, P)
+        fo += _features(ao, vo, P)
+    return fe / P[RSCALE], fo / P[RSCALE]
+
+
+@njit(cache=True)
+def _action_values(pe, po, dims, dt, substeps, vmax, state, actions, ego_plan, gamma_e, P):
+    n, a = ego_plan.shape[0], actions.shape[0]
+    out = np.zeros((a, a, 2))
+    opp = np.zeros(n)
+    ego = np.zeros(n)
+    for j in range(a):
+        for c in range(a):
+            opp[0] = actions[j]
+            opp[1:] = actions[c]
+            best, be, bo = -1.0, 0.0, 0.0
+            for e in range(a + 1):  # the ego's response: its plan or a held acceleration
+                if e == a:
+                    ego[:] = ego_plan
+                else:
+                    ego[:] = actions[e]
+                fe, fo = _egoism(pe, po, dims, dt, substeps, vmax, state, ego, opp, P)
+                r = gamma_e * fe + (1.0 - gamma_e) * fo
+                if r > best:
+                    best, be, bo = r, fe, fo
+            out[j, c, 0], out[j, c, 1] = be, bo
+    return out
+
+
 def action_values(g: GameArrays, cfg: PlannerConfig, state: np.ndarray,
                   ego_plan: np.ndarray) -> np.ndarray:
     """``E [A, A, 2]``: the (ego, opponent) egoism over the horizon, normalised to [0, 1],
-    when the opponent takes action j, then holds action c; the ego follows ``ego_plan
-    [N]`` (accelerations). Unsafe rows are 0."""
-    acts = np.asarray(cfg.actions, dtype=float)
-    r = cfg.reward
-    out = np.zeros((len(acts), len(acts), 2))
-    for j, aj in enumerate(acts):
-        for c, ac in enumerate(acts):
-            se, ve, so, vo = state
-            feat = np.zeros(2)
-            for t in range(cfg.horizon):
-                ae, ao = ego_plan[t], (aj if t == 0 else ac)
-                if not joint_step_safe(g.path_e, g.path_o, g.dims, cfg.dt, cfg.substeps,
-                                       g.vmax[0], g.vmax[1], se, ve, ae, so, vo, ao):
-                    feat[:] = 0.0
-                    break
-                se, ve = advance(se, ve, ae, cfg.dt, g.vmax[0])
-                so, vo = advance(so, vo, ao, cfg.dt, g.vmax[1])
-                for k, (a_, v_) in enumerate(((ae, ve), (ao, vo))):
-                    feat[k] += (r.theta[0] * np.exp(-r.alpha * a_ * a_)
-                                + r.theta[1] * (1.0 - np.exp(-r.beta * v_ * v_)))
-            out[j, c] = feat / cfg.reward_scale
-    return out
+    when the opponent takes action j and then holds action c, and the ego responds with
+    whichever of its plan ``ego_plan [N]`` or a held acceleration serves its own reward
+    best (so the opponent's choice changes what the ego can do). A collision scores 0."""
+    from .search import params
+    return _action_values(g.path_e, g.path_o, g.dims, cfg.dt, cfg.substeps, g.vmax,
+                          np.asarray(state, dtype=np.float64),
+                          np.asarray(cfg.actions, dtype=np.float64),
+                          np.asarray(ego_plan, dtype=np.float64), float(g.gamma[0]),
+                          params(cfg, "sv"))
 
 
 class GammaEstimator:
