@@ -49,12 +49,17 @@ def pose(px, py, ph, ds, s):
 @njit(cache=True)
 def boxes_overlap(x1, y1, h1, hl1, hw1, x2, y2, h2, hl2, hw2):
     """Whether two oriented boxes (centre, heading, half length, half width) overlap."""
+    return boxes_overlap_cs(x1, y1, math.cos(h1), math.sin(h1), hl1, hw1,
+                            x2, y2, math.cos(h2), math.sin(h2), hl2, hw2)
+
+
+@njit(cache=True)
+def boxes_overlap_cs(x1, y1, c1, s1, hl1, hw1, x2, y2, c2, s2, hl2, hw2):
+    """:func:`boxes_overlap` with headings given as cosine and sine."""
     dx, dy = x2 - x1, y2 - y1
-    r1 = math.sqrt(hl1 * hl1 + hw1 * hw1)
-    r2 = math.sqrt(hl2 * hl2 + hw2 * hw2)
-    if dx * dx + dy * dy > (r1 + r2) * (r1 + r2):
+    r = math.sqrt(hl1 * hl1 + hw1 * hw1) + math.sqrt(hl2 * hl2 + hw2 * hw2)
+    if dx * dx + dy * dy > r * r:
         return False
-    c1, s1, c2, s2 = math.cos(h1), math.sin(h1), math.cos(h2), math.sin(h2)
     for k in range(4):
         if k == 0:
             ax, ay = c1, s1
@@ -73,21 +78,52 @@ def boxes_overlap(x1, y1, h1, hl1, hw1, x2, y2, h2, hl2, hw2):
 
 
 @njit(cache=True)
+def pose_cs(p, ds, s):
+    """``(x, y, cos heading, sin heading)`` at ``s`` on a ``[5, n]`` uniform path."""
+    n = p.shape[1]
+    f = s / ds
+    if f <= 0.0:
+        return p[0, 0], p[1, 0], p[3, 0], p[4, 0]
+    i = int(f)
+    if i >= n - 1:
+        return p[0, n - 1], p[1, n - 1], p[3, n - 2], p[4, n - 2]
+    w = f - i
+    return p[0, i] * (1.0 - w) + p[0, i + 1] * w, p[1, i] * (1.0 - w) + p[1, i + 1] * w, \
+        p[3, i], p[4, i]
+
+
+@njit(cache=True)
 def joint_step_safe(pE, pO, dims, dt, substeps, vmax_e, vmax_o, sE, vE, aE, sO, vO, aO):
     """Collision-free over ``substeps`` sub-steps of ``dt`` and both still on their paths.
 
-    ``pE``/``pO``: ``[3, n]`` (x, y, heading) of each path at spacing ``dims[0]``/``dims[1]``;
-    ``dims``: ``[ds_e, ds_o, len_e, len_o, half_len_e, half_w_e, half_len_o, half_w_o]``.
+    ``pE``/``pO``: ``[5, n]`` (x, y, heading, cos, sin) of each path at spacing
+    ``dims[0]``/``dims[1]``;
+    ``dims``: ``[ds_e, ds_o, len_e, len_o, half_len_e, half_w_e, half_len_o, half_w_o,
+    sum of the two bounding-circle radii]``.
+    When the vehicles start the step further apart than their bounding circles plus the
+    path length both cover in it (a vehicle moves at most that far), no sub-step can
+    collide and the sub-steps are skipped.
     """
+    se1, _ = advance(sE, vE, aE, dt, vmax_e)
+    so1, _ = advance(sO, vO, aO, dt, vmax_o)
+    if se1 > dims[2] or so1 > dims[3]:
+        return False
+    xe, ye, ce, sne = pose_cs(pE, dims[0], sE)
+    xo, yo, co, sno = pose_cs(pO, dims[1], sO)
+    reach = dims[8] + (se1 - sE) + (so1 - sO)
+    dx, dy = xe - xo, ye - yo
+    if dx * dx + dy * dy > reach * reach:
+        return True
+    if boxes_overlap_cs(xe, ye, ce, sne, dims[4], dims[5], xo, yo, co, sno, dims[6], dims[7]):
+        return False
     for k in range(1, substeps + 1):
         tau = dt * k / substeps
         se, _ = advance(sE, vE, aE, tau, vmax_e)
         so, _ = advance(sO, vO, aO, tau, vmax_o)
-        if se > dims[2] or so > dims[3]:
-            return False
-        xe, ye, he = pose(pE[0], pE[1], pE[2], dims[0], se)
-        xo, yo, ho = pose(pO[0], pO[1], pO[2], dims[1], so)
-        if boxes_overlap(xe, ye, he, dims[4], dims[5], xo, yo, ho, dims[6], dims[7]):
+        xe, ye, ce, sne = pose_cs(pE, dims[0], se)
+        xo, yo, co, sno = pose_cs(pO, dims[1], so)
+        if boxes_overlap_cs(xe, ye, ce, sne, dims[4], dims[5], xo, yo, co, sno, dims[6],
+                            dims[7]):
             return False
     return True
 
@@ -99,7 +135,8 @@ def mahalanobis2(d0, d1, inv):
 
 
 def uniform_path(points: np.ndarray, ds: float = 0.25) -> tuple[np.ndarray, float, float]:
-    """Resamples a polyline ``[n, 2]`` every ``ds`` m: ``([3, m] x/y/heading, ds, length)``."""
+    """Resamples a polyline ``[n, 2]`` every ``ds`` m: ``([5, m] x/y/heading/cos/sin, ds,
+    length)``; the heading of point i is that of segment i (the last repeats)."""
     seg = np.hypot(*np.diff(points, axis=0).T)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     n = max(2, int(np.floor(s[-1] / ds)) + 1)
@@ -107,4 +144,4 @@ def uniform_path(points: np.ndarray, ds: float = 0.25) -> tuple[np.ndarray, floa
     x, y = np.interp(grid, s, points[:, 0]), np.interp(grid, s, points[:, 1])
     h = np.arctan2(np.diff(y), np.diff(x))
     h = np.concatenate([h, h[-1:]])
-    return np.stack([x, y, h]), ds, float(grid[-1])
+    return np.stack([x, y, h, np.cos(h), np.sin(h)]), ds, float(grid[-1])

@@ -119,8 +119,10 @@ def game_arrays(ego: Agent, opponent: Agent, cfg: PlannerConfig) -> GameArrays:
     pe, dse, le = uniform_path(ego.path.points)
     po, dso, lo = uniform_path(opponent.path.points)
     m = cfg.collision_margin_m
-    dims = np.array([dse, dso, le, lo, ego.length / 2 + m, ego.width / 2 + m,
-                     opponent.length / 2 + m, opponent.width / 2 + m])
+    hl_e, hw_e = ego.length / 2 + m, ego.width / 2 + m
+    hl_o, hw_o = opponent.length / 2 + m, opponent.width / 2 + m
+    dims = np.array([dse, dso, le, lo, hl_e, hw_e, hl_o, hw_o,
+                     np.hypot(hl_e, hw_e) + np.hypot(hl_o, hw_o)])
     return GameArrays(np.ascontiguousarray(pe), np.ascontiguousarray(po), dims,
                       np.array([ego.s0, ego.v0, opponent.s0, opponent.v0]),
                       np.array([ego.vmax, opponent.vmax]), np.array([ego.gamma, opponent.gamma]))

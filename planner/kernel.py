@@ -27,7 +27,9 @@ case; 0: the ego, for the opponent's own planner): ``w_conf`` is computed at the
 reached by that agent's actions (for the ego, from its state after its action) and the
 roll-out guidance applies to that agent.
 
-``allowed [2, N, A]`` masks the actions each agent may take at each step (all for the
+Roll-out actions come from candidate lists ``cand [2, N, A + 1, A]`` / ``ncand [2, N,
+A + 1]`` (per agent, step and previous action index + 1), precomputed from ``allowed``
+and ``j_comf`` by :func:`planner.search.candidates`. ``allowed [2, N, A]`` masks the actions each agent may take at each step (all for the
 joint search; a single fixed action for the other agent in a best-response search).
 """
 
@@ -56,7 +58,7 @@ def make_tree(capacity: int, n_actions: int, horizon: int) -> dict:
         "dead": np.zeros(capacity, np.bool_), "visits": np.zeros(capacity, i4),
         "own": np.zeros(capacity, i4), "q": np.zeros((capacity, 2), f8),
         "qs": np.zeros((capacity, 2), f8), "state": np.zeros((capacity, 4), f8),
-        "last": np.full((capacity, 2), np.nan, f8), "acc": np.zeros((capacity, 2), f8),
+        "last": np.full((capacity, 2), -1.0, f8), "acc": np.zeros((capacity, 2), f8),
         "mode": np.full(capacity, -1, i4), "wconf": np.ones(capacity, f8),
         "best_q": np.full(capacity, -1.0, f8),
         "best_seq": np.zeros((capacity, 2, horizon), np.int8),
@@ -107,75 +109,57 @@ def _draw_mode(rprob):
 
 
 @njit(cache=True)
-def _random_action(actions, allowed_row, last, jcomf):
-    """A random allowed action within ``jcomf`` of ``last`` (any allowed one if none is).
-
-    Counts the candidates, then draws once (one random number per call)."""
-    n = 0
-    for j in range(actions.shape[0]):
-        if allowed_row[j] and (math.isnan(last) or abs(actions[j] - last) <= jcomf + 1e-9):
-            n += 1
-    strict = n > 0
-    if not strict:
-        for j in range(actions.shape[0]):
-            if allowed_row[j]:
-                n += 1
-    r = int(np.random.random() * n)
-    for j in range(actions.shape[0]):
-        if allowed_row[j] and (not strict or math.isnan(last)
-                               or abs(actions[j] - last) <= jcomf + 1e-9):
-            if r == 0:
-                return j
-            r -= 1
-    return -1
+def _random_action(cand, ncand, agent, t, last):
+    """A random action of ``agent`` at step ``t`` after action index ``last`` (-1: none),
+    from the precomputed candidate lists (allowed and within ``j_comf`` of ``last``; any
+    allowed action where none is within it)."""
+    row = last + 1
+    return cand[agent, t, row, int(np.random.random() * ncand[agent, t, row])]
 
 
 @njit(cache=True)
-def _guided_m2(t, so, vo, a, path_o, ds_o, vmax_o, rmean, rinv, mode, P):
-    s1, v1 = advance(so, vo, a, P[DT], vmax_o)
+def _guided_m2(t, s, v, a, path, ds, vmax, rmean, rinv, mode, P):
+    s1, v1 = advance(s, v, a, P[DT], vmax)
     if P[SPACE] == 1.0:
-        x, y, _ = pose(path_o[0], path_o[1], path_o[2], ds_o, s1)
+        x, y, _ = pose(path[0], path[1], path[2], ds, s1)
     else:
         x, y = s1, v1
     return mahalanobis2(x - rmean[mode, t, 0], y - rmean[mode, t, 1], rinv[mode, t])
 
 
 @njit(cache=True)
-def _guided_action(t, so, vo, last, mode, actions, allowed_row, path_o, ds_o, vmax_o,
-                   rmean, rinv, P):
+def _guided_action(t, s, v, last, mode, agent, cand, ncand, actions, path, ds, vmax, rmean,
+                   rinv, P):
     """An action keeping the guided agent in range ``mode`` at step ``t + 1`` (0-based t):
-    a random one among those that do (jerk-feasible), else the nearest to the mode."""
-    n, best, best_j = 0, 1e300, -1
-    inside = 0  # bit mask of the candidates inside the range
-    for j in range(actions.shape[0]):
-        if not allowed_row[j]:
-            continue
-        if not math.isnan(last) and abs(actions[j] - last) > P[JCOMF] + 1e-9:
-            continue
-        m2 = _guided_m2(t, so, vo, actions[j], path_o, ds_o, vmax_o, rmean, rinv, mode, P)
+    a random one among the candidates that do, else the candidate nearest to the mode."""
+    row = last + 1
+    n, best, best_j, inside = 0, 1e300, -1, 0
+    for k in range(ncand[agent, t, row]):
+        j = cand[agent, t, row, k]
+        m2 = _guided_m2(t, s, v, actions[j], path, ds, vmax, rmean, rinv, mode, P)
         if m2 <= P[RHO]:
             n += 1
             inside |= 1 << j
         if m2 < best:
             best, best_j = m2, j
-    if n > 0:
-        r = int(np.random.random() * n)
-        for j in range(actions.shape[0]):
-            if inside & (1 << j):
-                if r == 0:
-                    return j
-                r -= 1
-    if best_j >= 0:
+    if n == 0:
         return best_j
-    return _random_action(actions, allowed_row, last, P[JCOMF])
+    r = int(np.random.random() * n)
+    for j in range(actions.shape[0]):
+        if inside & (1 << j):
+            if r == 0:
+                return j
+            r -= 1
+    return best_j
 
 
 @njit(cache=True)
 def _rollout(t0, pending, st, last, acc, mode, seq, g_pe, g_po, dims, vmax, gamma, actions,
-             allowed, rmean, rinv, rprob, P):
-    """Plays joint steps ``t0..N-1`` into ``seq [2, N]``; returns ``(safe, qE, qO)``."""
+             cand, ncand, rmean, rinv, rprob, P):
+    """Plays joint steps ``t0..N-1`` into ``seq [2, N]``; returns ``(safe, qE, qO)``.
+    ``last [2]`` holds the agents' previous action indices (-1: none)."""
     se, ve, so, vo = st[0], st[1], st[2], st[3]
-    le, lo = last[0], last[1]
+    le, lo = int(last[0]), int(last[1])
     accE, accO = acc[0], acc[1]
     n = int(P[HORIZON])
     guided = rprob.shape[0] > 0
@@ -186,15 +170,15 @@ def _rollout(t0, pending, st, last, acc, mode, seq, g_pe, g_po, dims, vmax, gamm
         if t == t0 and pending >= 0:
             je = pending
         elif guided and gi == 0:
-            je = _guided_action(t, se, ve, le, mode, actions, allowed[0, t], g_pe, dims[0],
+            je = _guided_action(t, se, ve, le, mode, 0, cand, ncand, actions, g_pe, dims[0],
                                 vmax[0], rmean, rinv, P)
         else:
-            je = _random_action(actions, allowed[0, t], le, P[JCOMF])
+            je = _random_action(cand, ncand, 0, t, le)
         if guided and gi == 1:
-            jo = _guided_action(t, so, vo, lo, mode, actions, allowed[1, t], g_po, dims[1],
+            jo = _guided_action(t, so, vo, lo, mode, 1, cand, ncand, actions, g_po, dims[1],
                                 vmax[1], rmean, rinv, P)
         else:
-            jo = _random_action(actions, allowed[1, t], lo, P[JCOMF])
+            jo = _random_action(cand, ncand, 1, t, lo)
         ae, ao = actions[je], actions[jo]
         if not joint_step_safe(g_pe, g_po, dims, P[DT], int(P[SUBSTEPS]), vmax[0], vmax[1],
                                se, ve, ae, so, vo, ao):
@@ -204,6 +188,6 @@ def _rollout(t0, pending, st, last, acc, mode, seq, g_pe, g_po, dims, vmax, gamm
         accE += _features(ae, ve, P)
         accO += _features(ao, vo, P)
         seq[0, t], seq[1, t] = je, jo
-        le, lo = ae, ao
+        le, lo = je, jo
     qe, qo = _rewards(accE, accO, gamma, P)
     return True, qe, qo

@@ -44,6 +44,29 @@ def full_mask(cfg: PlannerConfig) -> np.ndarray:
     return np.ones((2, cfg.horizon, cfg.n_actions), np.bool_)
 
 
+def candidates(cfg: PlannerConfig, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Roll-out candidate lists: ``cand [2, N, A + 1, A]`` action indices and their counts
+    ``[2, N, A + 1]``, per agent, step and previous action index + 1 (0: none). A list
+    holds the allowed actions within ``j_comf`` of the previous one, or every allowed
+    action where none is."""
+    acts = np.asarray(cfg.actions, dtype=float)
+    a = cfg.n_actions
+    cand = np.zeros((2, cfg.horizon, a + 1, a), np.int64)
+    count = np.zeros((2, cfg.horizon, a + 1), np.int64)
+    for agent in range(2):
+        for t in range(cfg.horizon):
+            for prev in range(-1, a):
+                ok = allowed[agent, t].copy()
+                if prev >= 0:
+                    ok &= np.abs(acts - acts[prev]) <= cfg.j_comf + 1e-9
+                if not ok.any():
+                    ok = allowed[agent, t]
+                idx = np.flatnonzero(ok)
+                cand[agent, t, prev + 1, :len(idx)] = idx
+                count[agent, t, prev + 1] = len(idx)
+    return cand, count
+
+
 @dataclass
 class Tree:
     arrays: dict
@@ -61,8 +84,9 @@ class Tree:
 
 def search(g: GameArrays, ranges: Ranges | None, cfg: PlannerConfig, iterations: int | None,
            seed: int, allowed: np.ndarray | None = None, time_budget_s: float | None = None,
-           chunk: int = 2000, last_actions=(np.nan, np.nan)) -> Tree:
-    """Builds the tree; exactly one of ``iterations`` / ``time_budget_s`` is needed."""
+           chunk: int = 2000, last_actions=(-1, -1)) -> Tree:
+    """Builds the tree; exactly one of ``iterations`` / ``time_budget_s`` is needed.
+    ``last_actions``: the agents' previous action indices for the jerk limit (-1: none)."""
     if (iterations is None) == (time_budget_s is None):
         raise DataError("give exactly one of iterations or time_budget_s")
     if iterations is not None and iterations < 1:
@@ -82,6 +106,7 @@ def search(g: GameArrays, ranges: Ranges | None, cfg: PlannerConfig, iterations:
             t["dead"], t["visits"], t["own"], t["q"], t["qs"], t["state"], t["last"],
             t["acc"], t["mode"], t["wconf"], t["best_q"], t["best_seq"], t["count"],
             g.path_e, g.path_o, g.dims, g.vmax, g.gamma, actions, allowed, counts,
+            *candidates(cfg, allowed),
             np.ascontiguousarray(rng.mean, dtype=np.float64),
             np.ascontiguousarray(rng.inv, dtype=np.float64),
             np.ascontiguousarray(rng.probs, dtype=np.float64), P)

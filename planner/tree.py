@@ -87,7 +87,7 @@ def _expand(node, T, g_pe, g_po, dims, vmax, actions, allowed, allowed_count, rm
         wconf[c] = 1.0
         if who == 0:
             state[c] = state[node]
-            last[c, 0], last[c, 1] = actions[j], last[node, 1]
+            last[c, 0], last[c, 1] = j, last[node, 1]
             acc[c] = acc[node]
             mode[c] = mode[node]
             if P[GUIDED] == 0.0:
@@ -101,7 +101,7 @@ def _expand(node, T, g_pe, g_po, dims, vmax, actions, allowed, allowed_count, rm
             ne_s, ne_v = advance(se, ve, ae, P[DT], vmax[0])
             no_s, no_v = advance(so, vo, ao, P[DT], vmax[1])
             state[c, 0], state[c, 1], state[c, 2], state[c, 3] = ne_s, ne_v, no_s, no_v
-            last[c, 0], last[c, 1] = ae, ao
+            last[c, 0], last[c, 1] = act[node], j
             acc[c, 0] = acc[node, 0] + _features(ae, ne_v, P)
             acc[c, 1] = acc[node, 1] + _features(ao, no_v, P)
             mode[c] = mode[node]
@@ -150,7 +150,7 @@ def _backprop(leaf, qe, qo, safe, seq, parent, depth, visits, own, q, qs, wconf,
 @njit(cache=True)
 def run(n_iter, parent, depth, act, child, ntried, nlive, dead, visits, own, q, qs, state,
         last, acc, mode, wconf, best_q, best_seq, count, g_pe, g_po, dims, vmax, gamma,
-        actions, allowed, allowed_count, rmean, rinv, rprob, P, seed):
+        actions, allowed, allowed_count, cand, ncand, rmean, rinv, rprob, P, seed):
     """Runs ``n_iter`` iterations (seeding numba's generator when ``seed >= 0``)."""
     if seed >= 0:
         np.random.seed(seed)
@@ -189,7 +189,7 @@ def run(n_iter, parent, depth, act, child, ntried, nlive, dead, visits, own, q, 
             pending = act[leaf] if d % 2 == 1 else -1
             safe, qe, qo = _rollout(d // 2, pending, state[leaf], last[leaf], acc[leaf],
                                     mode[leaf], seq, g_pe, g_po, dims, vmax, gamma, actions,
-                                    allowed, rmean, rinv, rprob, P)
+                                    cand, ncand, rmean, rinv, rprob, P)
         _backprop(leaf, qe, qo, safe, seq, parent, depth, visits, own, q, qs, wconf, best_q,
                   best_seq)
     return count[1]

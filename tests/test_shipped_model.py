@@ -1,0 +1,36 @@
+"""The shipped ensemble: loads safely, is small, and predicts well on a held-out real file."""
+
+import numpy as np
+import torch
+
+from models.checkpoint import read_checkpoint
+from models.predictor import EnsemblePredictor
+from phmcts.predict_cmds import DEFAULT_CHECKPOINT
+from training.evaluate import EVAL_STRIDE, constant_velocity, member_nll, score
+from training.windows import build_windows
+
+
+def test_shipped_checkpoint_is_small_and_complete():
+    assert DEFAULT_CHECKPOINT.stat().st_size < 20 * 2 ** 20
+    doc = read_checkpoint(DEFAULT_CHECKPOINT)
+    assert len(doc["members"]) == 5 and "resume" not in doc
+    meta = doc["meta"]
+    assert meta["cov_scale"] > 0 and meta["train_wall_s"] < 3600
+    val = {"DR_USA_Roundabout_FT": [3, 4, 10, 13, 18, 21, 29, 34, 40, 45]}
+    used = set(meta["train_files"]["DR_USA_Roundabout_FT"])
+    used |= set(meta["dev_files"]["DR_USA_Roundabout_FT"])
+    assert not used & set(val["DR_USA_Roundabout_FT"])  # validation files never trained on
+
+
+def test_shipped_model_on_a_validation_file(interaction_root, tmp_path):
+    pred = EnsemblePredictor.load(DEFAULT_CHECKPOINT)
+    ws = build_windows(interaction_root, {"DR_USA_Roundabout_FT": [3]}, pred.cfg.features,
+                       EVAL_STRIDE, tmp_path, progress=False)
+    raw = pred.members_raw(ws.samples, torch.from_numpy(ws.chunks))
+    m = score(*pred.combine(raw), ws.samples)
+    cv = constant_velocity(ws.samples)
+    assert m["minFDE6"] < 0.4 * cv["FDE"]
+    assert m["minADE6"] < m["ADE1"] and m["MR6"] < 0.4
+    assert 0.8 <= m["coverage"]["0.9"] <= 0.97
+    assert m["NLL"] < min(member_nll(raw, ws.samples))
+    assert np.isfinite(m["NLL"])
