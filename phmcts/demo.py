@@ -1,8 +1,10 @@
 """``phmcts demo``: the main job on the embedded default (the synthetic roundabout).
 
 Needs no dataset. It generates the synthetic roundabout, writes it in the INTERACTION
-release layout, loads it back through the same loaders as real data, mines the
-interaction pair, and writes the map and scene figures.
+release layout and loads it back through the same loaders as real data, mines the
+interaction pair, predicts the opponent with the shipped ensemble (confidence ranges on
+the plot), plans the pair with PH-MCTS (learned heuristic) and with general MCTS, and
+writes the figures.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from data.dataset import Dataset
 from data.maps import load_map
@@ -20,30 +23,87 @@ from data.plotting import plot_map, plot_scene, save
 from data.scene import build_scene
 from data.synthetic import NAME, generate
 from data.tracks import load_tracks
+from planner.config import PlannerConfig
+from planner.plan import plan
+from planner.plot import plot_search
+
+from . import planning
+from .sources import FileData
+
+ITERATIONS = 30000
+
+
+def _prediction_plot(scene, pred, ax=None):
+    ax = plot_scene(scene, ax)
+    for i in np.argsort(pred.probs)[::-1]:
+        m = pred.modes[i]
+        ax.plot(m[:, 0], m[:, 1], "-", color="darkorange", lw=1 + 4 * pred.probs[i],
+                alpha=0.9, zorder=18)
+        for t in range(4, pred.steps, 5):  # 90% ellipses every 0.5 s
+            w, v = np.linalg.eigh(pred.covs[i, t])
+            r = np.sqrt(4.605 * np.maximum(w, 0))
+            a = np.linspace(0, 2 * np.pi, 40)
+            e = m[t] + (v @ (r[:, None] * np.stack([np.cos(a), np.sin(a)]))).T
+            ax.plot(e[:, 0], e[:, 1], color="darkorange", lw=0.6, alpha=0.6, zorder=18)
+    ax.set_title(ax.get_title() + "\nlearned prediction: 6 modes (width = probability), "
+                 "90% ellipses", fontsize=9)
+    return ax
 
 
 def run_demo(out: Path, seed: int = 0) -> dict:
     t0 = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
+    steps = tqdm(total=5, desc="demo", unit="step", disable=None)
     with tempfile.TemporaryDirectory() as tmp:
         generate(np.random.default_rng(seed)).write(tmp)
         ds = Dataset.open(tmp)
         road_map = load_map(ds.map_path(NAME))
         tracks = load_tracks(ds.track_file(NAME, 0))
-    pairs = mine_pairs(tracks, 0, road_map)
+    pair = mine_pairs(tracks, 0, road_map)[0]
+    scene = build_scene(tracks, pair, road_map, "auto")
+    fd = FileData(NAME, 0, tracks, road_map)
     figures = [str(save(plot_map(road_map), out / "map.png"))]
-    lines = [f"synthetic roundabout (seed {seed}): {len(road_map.lanes)} lanelets, "
-             f"{len(tracks)} vehicles, {len(pairs)} interaction pair(s)"]
-    for k, pair in enumerate(pairs):
-        scene = build_scene(tracks, pair, road_map, "auto")
-        figures.append(str(save(plot_scene(scene), out / f"scene_{k}.png")))
-        lines.append(
-            f"pair {k}: ego #{pair.ego_id} ({pair.leader == 'ego' and 'leader' or 'follower'},"
-            f" {scene.ego.v0:.1f} m/s, {pair.ego_distance_m:.1f} m / {pair.ego_time_s:.1f} s to "
-            f"the interaction point) vs opponent #{pair.opponent_id} ({scene.opponent.v0:.1f} "
-            f"m/s, {pair.opponent_distance_m:.1f} m / {pair.opponent_time_s:.1f} s); "
-            f"{pair.kind}, right of way by {pair.rule}; paths from {scene.ego.path_source}")
+    steps.update()
+    pred = planning.learned(fd, scene, _checkpoint())
+    figures.append(str(save(_prediction_plot(scene, pred), out / "prediction.png")))
+    steps.update()
+    cfg = PlannerConfig()
+    ego, opp = planning.agents(scene, 0.5, 0.5)
+    ranges = planning.ranges_for(pred, opp, cfg)
+    results = {}
+    plan(ego, opp, cfg, "ph-mcts", ranges, "learned", 10, seed)  # load the compiled search
+    for name, method, rg in (("ph-mcts", "ph-mcts", ranges), ("mcts", "mcts", None)):
+        res, tree = plan(ego, opp, cfg, method, rg, "learned" if rg else "none", ITERATIONS,
+                         seed, return_tree=True)
+        results[name] = res
+        figures.append(str(save(plot_search(tree, res, rg, cfg).axes[0],
+                                out / f"search_{name}.png")))
+        steps.update()
+    steps.update()
+    steps.close()
     wall = time.perf_counter() - t0
-    lines.append(f"figures: {', '.join(figures)}  ({wall:.1f} s)")
-    return {"seed": seed, "pairs": [p.to_json() for p in pairs], "figures": figures,
+    ph, mc = results["ph-mcts"], results["mcts"]
+    lines = [
+        f"synthetic roundabout (seed {seed}): {len(road_map.lanes)} lanelets, {len(tracks)} "
+        f"vehicles; pair: ego #{pair.ego_id} (leader, {scene.ego.v0:.1f} m/s, "
+        f"{pair.ego_distance_m:.1f} m to the interaction point) vs opponent "
+        f"#{pair.opponent_id} ({scene.opponent.v0:.1f} m/s, {pair.opponent_distance_m:.1f} m);"
+        f" {pair.kind}, right of way by {pair.rule}",
+        f"learned prediction of the opponent: most probable mode p = {pred.probs.max():.2f}, "
+        f"end point {np.round(pred.most_likely()[-1], 1).tolist()}",
+        *(f"{k:8s} {ITERATIONS} iterations in {r.wall_time_s * 1000:.0f} ms: ego "
+          f"{list(r.ego_actions)}, opponent {list(r.opponent_actions)}, ego R "
+          f"{r.ego_reward:.3f}, max depth {r.max_depth}, "
+          f"{'safe' if r.safe else 'UNSAFE'}" for k, r in results.items()),
+        f"first opponent layer: V_max/V_other {ph.visits_by_layer[1][0]}/"
+        f"{ph.visits_by_layer[1][1]} with the heuristic, {mc.visits_by_layer[1][0]}/"
+        f"{mc.visits_by_layer[1][1]} without",
+        f"figures: {', '.join(figures)}  ({wall:.1f} s)"]
+    return {"seed": seed, "pair": pair.to_json(), "figures": figures,
+            "plans": {k: r.to_json() for k, r in results.items()},
             "wall_time_s": round(wall, 3), "text": "\n".join(lines)}
+
+
+def _checkpoint():
+    from .predict_cmds import DEFAULT_CHECKPOINT
+    return DEFAULT_CHECKPOINT

@@ -79,6 +79,7 @@ def cmd_plan(args) -> int:
     pred = planning.heuristic_prediction(heuristic, fd, scene,
                                          np.random.default_rng(args.seed), args.checkpoint)
     ranges = planning.ranges_for(pred, opp, cfg)
+    plan(ego, opp, cfg, args.method, ranges, heuristic, 10, args.seed)  # load compiled code
     res, tree = plan(ego, opp, cfg, args.method, ranges, heuristic, args.iterations,
                      args.seed, return_tree=True)
     if args.plot:

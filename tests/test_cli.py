@@ -46,7 +46,9 @@ def test_show_and_synth_and_demo(tmp_path, capsys):
     code, out, _ = _run(["demo", "--out", str(tmp_path / "demo"), "--json"], capsys)
     assert code == 0
     doc = json.loads(out)
-    assert len(doc["pairs"]) == 1 and all((tmp_path / "demo").glob("*.png"))
+    assert doc["pair"]["ego_id"] == 1 and set(doc["plans"]) == {"ph-mcts", "mcts"}
+    assert len(list((tmp_path / "demo").glob("*.png"))) == 4
+    assert all(p["safe"] and len(p["ego_actions"]) == 5 for p in doc["plans"].values())
 
 
 @pytest.fixture()
