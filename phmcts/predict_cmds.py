@@ -91,6 +91,12 @@ def cmd_train(args) -> int:
     except ValueError as e:
         raise DataError(str(e)) from None
     out = Path(args.out)
+    if args.tensorboard:
+        try:
+            import torch.utils.tensorboard  # noqa: F401  (fail before any work)
+        except ImportError:
+            raise DataError("--tensorboard needs the tensorboard package: "
+                            "pip install 'phmcts[tensorboard]'") from None
     if out.exists() and not args.resume:
         raise DataError(f"{out} exists: pass --resume to continue it, or choose another --out")
     train_files, dev_files = split_train_dev(ds, scenarios, cfg.dev_fraction)

@@ -35,6 +35,7 @@ import torch.distributed as dist
 from tqdm import tqdm
 
 from data.dataset import Dataset
+from data.errors import DataError
 from models.checkpoint import read_checkpoint, save_checkpoint
 from models.net import NetConfig, TrajectoryNet, agent_frame, local_future, loss
 from models.predictor import EnsemblePredictor
@@ -99,7 +100,11 @@ class _Log:
         self.path = path
         self.tb = None
         if tensorboard_dir is not None:
-            from torch.utils.tensorboard import SummaryWriter  # optional dependency
+            try:
+                from torch.utils.tensorboard import SummaryWriter  # optional dependency
+            except ImportError:
+                raise DataError("--tensorboard needs the tensorboard package: "
+                                "pip install 'phmcts[tensorboard]'") from None
             self.tb = SummaryWriter(str(tensorboard_dir))
 
     def write(self, row: dict) -> None:
