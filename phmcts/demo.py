@@ -3,8 +3,9 @@
 Needs no dataset. It generates the synthetic roundabout, writes it in the INTERACTION
 release layout and loads it back through the same loaders as real data, mines the
 interaction pair, predicts the opponent with the shipped ensemble (confidence ranges on
-the plot), plans the pair with PH-MCTS (learned heuristic) and with general MCTS, and
-writes the figures.
+the plot), plans the pair with PH-MCTS (learned heuristic) and with general MCTS, runs
+one closed loop (the ``both-egoistic`` setting, learned heuristics, gamma inference),
+and writes the figures and an animation.
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ def _prediction_plot(scene, pred, ax=None):
 def run_demo(out: Path, seed: int = 0) -> dict:
     t0 = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
-    steps = tqdm(total=5, desc="demo", unit="step", disable=None)
+    steps = tqdm(total=6, desc="demo", unit="step", disable=None)
     with tempfile.TemporaryDirectory() as tmp:
         generate(np.random.default_rng(seed)).write(tmp)
         ds = Dataset.open(tmp)
@@ -79,6 +80,7 @@ def run_demo(out: Path, seed: int = 0) -> dict:
         figures.append(str(save(plot_search(tree, res, rg, cfg).axes[0],
                                 out / f"search_{name}.png")))
         steps.update()
+    sim = _closed_loop(fd, scene, out, figures, seed)
     steps.update()
     steps.close()
     wall = time.perf_counter() - t0
@@ -98,10 +100,33 @@ def run_demo(out: Path, seed: int = 0) -> dict:
         f"first opponent layer: V_max/V_other {ph.visits_by_layer[1][0]}/"
         f"{ph.visits_by_layer[1][1]} with the heuristic, {mc.visits_by_layer[1][0]}/"
         f"{mc.visits_by_layer[1][1]} without",
+        f"closed loop (both-egoistic: gamma ego {sim.gamma_ego}, opponent {sim.gamma_opponent}"
+        f"): {'COLLISION' if sim.collision else 'no collision'}, min distance "
+        f"{sim.min_distance_m:.1f} m, first through: {sim.first_through}, gamma estimate "
+        f"{sim.gamma_estimate[-1]:.2f}",
         f"figures: {', '.join(figures)}  ({wall:.1f} s)"]
     return {"seed": seed, "pair": pair.to_json(), "figures": figures,
             "plans": {k: r.to_json() for k, r in results.items()},
+            "closed_loop": {"collision": sim.collision, "first_through": sim.first_through,
+                            "min_distance_m": round(sim.min_distance_m, 3),
+                            "gamma_estimate": round(float(sim.gamma_estimate[-1]), 4)},
             "wall_time_s": round(wall, 3), "text": "\n".join(lines)}
+
+
+def _closed_loop(fd, scene, out: Path, figures: list, seed: int):
+    from planner.closed_loop import PRESETS, SimConfig, simulate
+    from planner.sim_plot import animate, plot_closed_loop
+
+    from .sim_cmds import learned_heuristic
+    ego, opp = planning.agents(scene, *PRESETS["both-egoistic"])
+    res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(),
+                   SimConfig(duration_s=6.0, iterations=10000),
+                   learned_heuristic(fd, scene, _checkpoint()), seed)
+    sizes = ((ego.length, ego.width), (opp.length, opp.width))
+    figures.append(str(save(plot_closed_loop(res, sizes, fd.road_map).axes[0],
+                            out / "closed_loop.png")))
+    figures.append(str(animate(res, sizes, out / "closed_loop.gif", fd.road_map)))
+    return res
 
 
 def _checkpoint():

@@ -47,7 +47,9 @@ def test_show_and_synth_and_demo(tmp_path, capsys):
     assert code == 0
     doc = json.loads(out)
     assert doc["pair"]["ego_id"] == 1 and set(doc["plans"]) == {"ph-mcts", "mcts"}
-    assert len(list((tmp_path / "demo").glob("*.png"))) == 4
+    assert len(list((tmp_path / "demo").glob("*.png"))) == 5
+    assert (tmp_path / "demo" / "closed_loop.gif").read_bytes()[:3] == b"GIF"
+    assert doc["closed_loop"]["collision"] is False
     assert all(p["safe"] and len(p["ego_actions"]) == 5 for p in doc["plans"].values())
 
 
