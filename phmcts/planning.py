@@ -48,7 +48,7 @@ def noisy_gt(scene: Scene, rng: np.random.Generator, sigma_m: float = NOISE_M,
 _PREDICTORS: dict = {}
 
 
-def _predictor(checkpoint: str, road_map):
+def predictor_for(checkpoint: str, road_map):
     """The ensemble bound to ``road_map``, loaded once per (checkpoint, map) in a process."""
     from models.predictor import EnsemblePredictor
     key = (checkpoint, id(road_map))
@@ -59,7 +59,7 @@ def _predictor(checkpoint: str, road_map):
 
 def learned(fd: FileData, scene: Scene, checkpoint: str | Path) -> Prediction:
     from models.features import sample_at
-    pred = _predictor(str(checkpoint), fd.road_map)
+    pred = predictor_for(str(checkpoint), fd.road_map)
     sample = sample_at(fd.tracks, scene.pair.opponent_id, scene.pair.frame, pred.bank,
                        pred.cfg.features, scene.pair.case_id)
     return pred.predict(sample, [scene.pair.opponent_id], [scene.pair.frame * scene.dt])[0]

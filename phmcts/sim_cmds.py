@@ -74,9 +74,9 @@ def learned_heuristic(fd, scene, checkpoint):
     the recorded history before the start frame followed by the simulated states."""
     from models.features import sample_from_history
 
-    from .planning import _predictor
+    from .planning import predictor_for
     from .predict_cmds import DEFAULT_CHECKPOINT
-    pred = _predictor(str(checkpoint or DEFAULT_CHECKPOINT), fd.road_map)
+    pred = predictor_for(str(checkpoint or DEFAULT_CHECKPOINT), fd.road_map)
     h = pred.cfg.features.history
     tracks = (scene.ego.track, scene.opponent.track)
     recorded = [_states(t, scene.pair.frame, h)[:-1] for t in tracks]
