@@ -1,4 +1,5 @@
-"""Headless plots of maps and scenes (matplotlib, Agg).
+"""Plots of maps and scenes (matplotlib). They work headless: with no display matplotlib
+falls back to Agg, and the backend is never forced, so notebooks keep theirs.
 
 The map style follows the INTERACTION dataset's own visualiser: grey background,
 curbstones black, lane markings white (dashed where dashed), virtual lines blue dotted,
@@ -10,14 +11,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.patches import Polygon
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Polygon  # noqa: E402
-
-from .maps import RoadMap  # noqa: E402
+from .maps import RoadMap
 
 EGO_COLOR, OPPONENT_COLOR = "tab:blue", "tab:red"
 

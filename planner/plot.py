@@ -4,12 +4,9 @@ function takes an optional array of axes and returns the figure."""
 
 from __future__ import annotations
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.colors import LogNorm  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.colors import LogNorm
 
 
 def plot_search(tree, result, ranges=None, cfg=None, axes=None, max_points: int = 20000):
