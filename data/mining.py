@@ -210,22 +210,27 @@ def _pair(a: _Agent, b: _Agent, file: int, road_map: RoadMap | None,
     if start is None:
         return None
     a_leads, rule = _leader_first(a, b, sa, sb, fa, fb, road_map, cfg)
-    lead, follow = (a, b) if a_leads else (b, a)
-    ego, opp = (lead, follow) if cfg.ego == "leader" else (follow, lead)
-    s_ip = {id(a): sa, id(b): sb}
-    f_ip = {id(a): fa, id(b): fb}
+    a_is_ego = a_leads == (cfg.ego == "leader")
+    ego, opp = (a, b) if a_is_ego else (b, a)
+    s_ego, s_opp, f_ego, f_opp = (sa, sb, fa, fb) if a_is_ego else (sb, sa, fb, fa)
+    return _assemble(ego, opp, s_ego, s_opp, f_ego, f_opp, start, ip, a_leads == a_is_ego,
+                     kind, rule, file)
 
-    def dist(x: _Agent) -> float:
-        return s_ip[id(x)] - float(x.s[x.track.index(start)])
 
+def _assemble(ego: _Agent, opp: _Agent, s_ego: float, s_opp: float, f_ego: int, f_opp: int,
+              start: int, ip: np.ndarray, ego_leads: bool, kind: str, rule: str,
+              file: int) -> InteractionPair:
+    """The pair record: distances along each path and times from ``start`` to the
+    interaction point at arc lengths ``s_*`` reached at frames ``f_*``."""
     return InteractionPair(
         file=file, ego_id=ego.track.track_id, opponent_id=opp.track.track_id, frame=start,
         interaction_point=(float(ip[0]), float(ip[1])),
-        leader="ego" if ego is lead else "opponent",
-        ego_distance_m=dist(ego), opponent_distance_m=dist(opp),
-        ego_time_s=round((f_ip[id(ego)] - start) * FRAME_DT, 6),
-        opponent_time_s=round((f_ip[id(opp)] - start) * FRAME_DT, 6),
-        kind=kind, rule=rule, case_id=ego.track.case_id)
+        leader="ego" if ego_leads else "opponent",
+        ego_distance_m=s_ego - float(ego.s[ego.track.index(start)]),
+        opponent_distance_m=s_opp - float(opp.s[opp.track.index(start)]),
+        ego_time_s=round((f_ego - start) * FRAME_DT, 6),
+        opponent_time_s=round((f_opp - start) * FRAME_DT, 6), kind=kind, rule=rule,
+        case_id=ego.track.case_id)
 
 
 def mine_pairs(table: TrackTable, file: int = 0, road_map: RoadMap | None = None,
@@ -278,12 +283,4 @@ def pair_for(table: TrackTable, ego_id: int, opponent_id: int, frame: int, file:
     if fe is None or fo is None or min(fe, fo) <= frame:
         raise DataError(f"at frame {frame} a vehicle has already passed the interaction point")
     ego_leads, rule = _leader_first(ego, opp, se, so, fe, fo, road_map, cfg)
-    return InteractionPair(
-        file=file, ego_id=ego_id, opponent_id=opponent_id, frame=frame,
-        interaction_point=(float(ip[0]), float(ip[1])),
-        leader="ego" if ego_leads else "opponent",
-        ego_distance_m=se - float(ego.s[ego.track.index(frame)]),
-        opponent_distance_m=so - float(opp.s[opp.track.index(frame)]),
-        ego_time_s=round((fe - frame) * FRAME_DT, 6),
-        opponent_time_s=round((fo - frame) * FRAME_DT, 6), kind=kind, rule=rule,
-        case_id=case_id)
+    return _assemble(ego, opp, se, so, fe, fo, frame, ip, ego_leads, kind, rule, file)

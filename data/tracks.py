@@ -127,8 +127,8 @@ class TrackTable:
     def tracks(self) -> list[Track]:
         return [self.track(i) for i in range(len(self))]
 
-    def by_id(self, track_id: int, case_id: int | None = None) -> Track:
-        """The track with this id (and case, for v1.2 files)."""
+    def position(self, track_id: int, case_id: int | None = None) -> int:
+        """Sorted position of the track with this id (and case, for v1.2 files)."""
         starts = self.offsets[:-1]
         hit = self.columns["track_id"][starts] == track_id
         if self.case_id is not None and case_id is not None:
@@ -136,7 +136,16 @@ class TrackTable:
         found = np.flatnonzero(hit)
         if len(found) == 0:
             raise KeyError(f"no track {track_id} in {self.source}")
-        return self.track(int(found[0]))
+        return int(found[0])
+
+    def by_id(self, track_id: int, case_id: int | None = None) -> Track:
+        """The track with this id (and case, for v1.2 files)."""
+        return self.track(self.position(track_id, case_id))
+
+    def row_of(self, track_id: int, frame: int, case_id: int | None = None) -> int:
+        """Row (in sorted order) of a track's state at ``frame``; :class:`KeyError` if absent."""
+        i = self.position(track_id, case_id)
+        return int(self.offsets[i]) + self.track(i).index(frame)
 
 
 def _check_header(path: Path, header: list[str]) -> tuple[bool, list[str]]:

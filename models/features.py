@@ -187,15 +187,9 @@ def sample_at(table: TrackTable, track_id: int, frame: int, bank: LaneBank | Non
               cfg: FeatureConfig, case_id: int | None = None) -> dict[str, np.ndarray]:
     """The sample (batch of one) of vehicle ``track_id`` at ``frame``, from its recorded
     history and neighbours (shorter histories are masked)."""
-    track = table.by_id(track_id, case_id)
-    ix = _FrameIndex(table)
-    starts = table.offsets[:-1]
-    hit = table.columns["track_id"][starts] == track_id
-    if table.case_id is not None and case_id is not None:
-        hit &= table.case_id[starts] == case_id
-    row = int(starts[np.flatnonzero(hit)[0]]) + track.index(frame)
+    row = table.row_of(track_id, frame, case_id)
     out = empty_samples(1, cfg, with_future=False)
-    _fill(out, 0, ix, row, float(table.columns["psi_rad"][row]), bank, cfg)
+    _fill(out, 0, _FrameIndex(table), row, float(table.columns["psi_rad"][row]), bank, cfg)
     return out
 
 

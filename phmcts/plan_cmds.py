@@ -68,20 +68,20 @@ def _check_gamma(*values) -> None:
 
 def cmd_plan(args) -> int:
     from planner.config import PlannerConfig
-    from planner.plan import plan
 
     from . import planning
     _check_gamma(args.gamma_ego, args.gamma_opponent)
     fd, scene = _scene(args)
     cfg = PlannerConfig(range_space=args.range_space)
-    ego, opp = planning.agents(scene, args.gamma_ego, args.gamma_opponent)
     heuristic = "none" if args.method != "ph-mcts" else args.heuristic
-    pred = planning.heuristic_prediction(heuristic, fd, scene,
-                                         np.random.default_rng(args.seed), args.checkpoint)
-    ranges = planning.ranges_for(pred, opp, cfg)
-    plan(ego, opp, cfg, args.method, ranges, heuristic, 10, args.seed)  # load compiled code
-    res, tree = plan(ego, opp, cfg, args.method, ranges, heuristic, args.iterations,
-                     args.seed, return_tree=True)
+
+    def run(iterations):
+        return planning.plan_scene(fd, scene, cfg, args.method, heuristic, iterations,
+                                   args.seed, np.random.default_rng(args.seed),
+                                   (args.gamma_ego, args.gamma_opponent), args.checkpoint,
+                                   return_tree=True)
+    run(10)  # loads the compiled search, so the reported time is the search's
+    res, tree, _, ranges = run(args.iterations)
     if args.plot:
         from data.plotting import save
         from planner.plot import plot_search

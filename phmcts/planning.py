@@ -80,3 +80,19 @@ def heuristic_prediction(heuristic: str, fd: FileData, scene: Scene, rng: np.ran
 
 def ranges_for(pred: Prediction | None, opponent: Agent, cfg: PlannerConfig) -> Ranges | None:
     return None if pred is None else ranges_from_prediction(pred, opponent, cfg)
+
+
+def plan_scene(fd: FileData, scene: Scene, cfg: PlannerConfig, method: str, heuristic: str,
+               iterations: int, seed: int, rng: np.random.Generator,
+               gammas: tuple[float, float] = (0.5, 0.5), checkpoint=None,
+               noise_m: float = NOISE_M, return_tree: bool = False):
+    """Plans a mined scene: agents with ``gammas``, the heuristic's prediction (drawn from
+    ``rng`` for noisy GT) as confidence ranges, then :func:`planner.plan.plan`. Returns
+    ``(result, prediction, ranges)``, with the tree appended when ``return_tree``."""
+    from planner.plan import plan
+    ego, opp = agents(scene, *gammas)
+    pred = heuristic_prediction(heuristic, fd, scene, rng, checkpoint, noise_m)
+    ranges = ranges_for(pred, opp, cfg)
+    out = plan(ego, opp, cfg, method, ranges, heuristic, iterations, seed,
+               return_tree=return_tree)
+    return (*out, pred, ranges) if return_tree else (out, pred, ranges)

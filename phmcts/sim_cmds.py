@@ -70,7 +70,7 @@ def _states(track, frame: int, h: int) -> np.ndarray:
 
 
 def learned_heuristic(fd, scene, checkpoint):
-    """``predict(who, rec, _)`` for :func:`planner.closed_loop.simulate`: the ensemble on
+    """``predict(who, rec)`` for :func:`planner.closed_loop.simulate`: the ensemble on
     the recorded history before the start frame followed by the simulated states."""
     from models.features import sample_from_history
 
@@ -89,7 +89,7 @@ def learned_heuristic(fd, scene, checkpoint):
         sim = np.concatenate([xy, (v * np.cos(head))[:, None], (v * np.sin(head))[:, None]], 1)
         return np.concatenate([recorded[a], sim])[-h:], float(head[-1])
 
-    def predict(who, rec, _):
+    def predict(who, rec):
         target, heading = history(rec, who)
         other, _ = history(rec, 1 - who)
         sample = sample_from_history(target, heading, [other], pred.bank, pred.cfg.features)
@@ -167,15 +167,12 @@ def joint_errors(fd, scene, heuristic: str, seed: int, pair_index: int, iteratio
     """ADE/FDE over the planning horizon of the inferred opponent trajectory and of the
     heuristic's most probable mode, both against the recorded positions."""
     from planner.config import PlannerConfig
-    from planner.plan import plan
 
     from . import planning
     cfg = PlannerConfig()
-    ego, opp = planning.agents(scene, 0.5, 0.5)
-    rng = np.random.default_rng([seed, pair_index])
-    pred = planning.heuristic_prediction(heuristic, fd, scene, rng, checkpoint)
-    ranges = planning.ranges_for(pred, opp, cfg)
-    res = plan(ego, opp, cfg, "ph-mcts", ranges, heuristic, iterations, seed)
+    res, pred, _ = planning.plan_scene(fd, scene, cfg, "ph-mcts", heuristic, iterations, seed,
+                                       np.random.default_rng([seed, pair_index]),
+                                       checkpoint=checkpoint)
     k = int(round(cfg.dt / scene.dt))
     gt = scene.opponent.future[k - 1::k][:cfg.horizon]
     if len(gt) < cfg.horizon:

@@ -12,7 +12,7 @@ tree, the opponent the follower — in the ego's tree and in the opponent's own 
   ego (ranges on the ego's layers).
 
 Both execute the first planned acceleration for one step of ``sim_dt`` (0.1 s) and plan
-again. Heuristics (``heuristic``): a callable ``predict(who, history) -> Prediction``
+again. Heuristics (``heuristic``): a callable ``predict(who, record) -> Prediction``
 (the composition root passes the learned predictor run on the simulated histories), or
 ``"noisy-plan"`` — the closed-loop analogue of the paper's noisy ground truth: the other
 agent's latest plan re-simulated from its current state, N(0, 0.4^2) m per point, K = 6
@@ -85,7 +85,7 @@ class SimResult:
 
 def _pose(g, idx: int, s: float):
     p, ds = (g.path_e, g.dims[0]) if idx == 0 else (g.path_o, g.dims[1])
-    return pose(p[0], p[1], p[2], ds, s)
+    return pose(p, ds, s)
 
 
 def _noisy_plan(g, cfg: PlannerConfig, who: int, st: np.ndarray, plan_actions, rng,
@@ -102,9 +102,10 @@ def _noisy_plan(g, cfg: PlannerConfig, who: int, st: np.ndarray, plan_actions, r
 
 
 def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: PlannerConfig,
-             sim: SimConfig, heuristic=None, seed: int = 0, history=None) -> SimResult:
+             sim: SimConfig, heuristic=None, seed: int = 0) -> SimResult:
     """Runs the closed loop from the agents' states. ``ego.gamma``/``opponent.gamma`` are
-    the true gammas; ``history`` (optional) is passed on to a callable heuristic."""
+    the true gammas; a callable heuristic gets the record so far (lists ``t``, ``s``,
+    ``v``, ``xy``, ``heading`` per step)."""
     rng = np.random.default_rng(seed)
     est = GammaEstimator(sim.inference)
     g0 = game_arrays(ego, opponent, cfg)
@@ -143,7 +144,7 @@ def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Planne
                 pred = _noisy_plan(g0, cfg, other, st, plans[other], rng, sim.noise_m, t_now,
                                    other)
             elif callable(heuristic):
-                pred = heuristic(other, rec, history)
+                pred = heuristic(other, rec)
             else:
                 pred = None
             predicted = o if other == 1 else e
@@ -154,7 +155,7 @@ def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Planne
             plans[who] = np.asarray(res.ego_actions if who == 0 else res.opponent_actions)
             acts.append(plans[who][0])
             if who == 0:
-                decisions.append((st.copy(), np.asarray(res.ego_actions)))
+                decisions.append((st.copy(), plans[0]))
         rec["a"].append(acts)
         st[0], st[1] = advance(st[0], st[1], acts[0], sim.sim_dt, ego.vmax)
         st[2], st[3] = advance(st[2], st[3], acts[1], sim.sim_dt, opponent.vmax)

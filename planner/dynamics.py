@@ -5,8 +5,8 @@ All functions are ``numba.njit(cache=True)`` and callable from Python as well.
 * Motion along a path under constant acceleration ``a`` for ``tau`` seconds, with the
   speed kept in ``[0, vmax]`` exactly (a vehicle that brakes to a stop stays stopped; one
   that reaches ``vmax`` cruises).
-* Paths are resampled uniformly (spacing ``ds``): ``px, py [n]`` positions and
-  ``ph [n]`` segment headings; a pose is a linear interpolation.
+* Paths are resampled uniformly (spacing ``ds``) into ``[5, n]`` arrays: x, y, segment
+  heading and its cosine and sine; a pose is a linear interpolation.
 * Collision: separating-axis test of two oriented boxes grown by a margin, after a cheap
   bounding-circle rejection.
 """
@@ -33,31 +33,45 @@ def advance(s, v, a, tau, vmax):
 
 
 @njit(cache=True)
-def pose(px, py, ph, ds, s):
-    """``(x, y, heading)`` at arc length ``s`` (clamped to the path)."""
-    n = px.shape[0]
+def _locate(n, ds, s):
+    """Segment index and weight of arc length ``s`` on ``n`` points ``ds`` apart (clamped)."""
     f = s / ds
     if f <= 0.0:
-        return px[0], py[0], ph[0]
+        return 0, 0.0
     i = int(f)
     if i >= n - 1:
-        return px[n - 1], py[n - 1], ph[n - 2]
-    w = f - i
-    return px[i] * (1.0 - w) + px[i + 1] * w, py[i] * (1.0 - w) + py[i + 1] * w, ph[i]
+        return n - 2, 1.0
+    return i, f - i
+
+
+@njit(cache=True)
+def pose(p, ds, s):
+    """``(x, y, heading)`` at arc length ``s`` on a ``[5, n]`` uniform path (clamped)."""
+    i, w = _locate(p.shape[1], ds, s)
+    return p[0, i] * (1.0 - w) + p[0, i + 1] * w, p[1, i] * (1.0 - w) + p[1, i + 1] * w, p[2, i]
+
+
+@njit(cache=True)
+def pose_cs(p, ds, s):
+    """``(x, y, cos heading, sin heading)`` at ``s`` on a ``[5, n]`` uniform path."""
+    i, w = _locate(p.shape[1], ds, s)
+    return p[0, i] * (1.0 - w) + p[0, i + 1] * w, p[1, i] * (1.0 - w) + p[1, i + 1] * w, \
+        p[3, i], p[4, i]
 
 
 @njit(cache=True)
 def boxes_overlap(x1, y1, h1, hl1, hw1, x2, y2, h2, hl2, hw2):
     """Whether two oriented boxes (centre, heading, half length, half width) overlap."""
+    r = math.sqrt(hl1 * hl1 + hw1 * hw1) + math.sqrt(hl2 * hl2 + hw2 * hw2)
     return boxes_overlap_cs(x1, y1, math.cos(h1), math.sin(h1), hl1, hw1,
-                            x2, y2, math.cos(h2), math.sin(h2), hl2, hw2)
+                            x2, y2, math.cos(h2), math.sin(h2), hl2, hw2, r)
 
 
 @njit(cache=True)
-def boxes_overlap_cs(x1, y1, c1, s1, hl1, hw1, x2, y2, c2, s2, hl2, hw2):
-    """:func:`boxes_overlap` with headings given as cosine and sine."""
+def boxes_overlap_cs(x1, y1, c1, s1, hl1, hw1, x2, y2, c2, s2, hl2, hw2, r):
+    """:func:`boxes_overlap` with headings as cosine and sine and ``r`` the sum of the two
+    bounding-circle radii (precomputed once per game)."""
     dx, dy = x2 - x1, y2 - y1
-    r = math.sqrt(hl1 * hl1 + hw1 * hw1) + math.sqrt(hl2 * hl2 + hw2 * hw2)
     if dx * dx + dy * dy > r * r:
         return False
     for k in range(4):
@@ -75,21 +89,6 @@ def boxes_overlap_cs(x1, y1, c1, s1, hl1, hw1, x2, y2, c2, s2, hl2, hw2):
         if d > e1 + e2:
             return False
     return True
-
-
-@njit(cache=True)
-def pose_cs(p, ds, s):
-    """``(x, y, cos heading, sin heading)`` at ``s`` on a ``[5, n]`` uniform path."""
-    n = p.shape[1]
-    f = s / ds
-    if f <= 0.0:
-        return p[0, 0], p[1, 0], p[3, 0], p[4, 0]
-    i = int(f)
-    if i >= n - 1:
-        return p[0, n - 1], p[1, n - 1], p[3, n - 2], p[4, n - 2]
-    w = f - i
-    return p[0, i] * (1.0 - w) + p[0, i + 1] * w, p[1, i] * (1.0 - w) + p[1, i + 1] * w, \
-        p[3, i], p[4, i]
 
 
 @njit(cache=True)
@@ -114,7 +113,8 @@ def joint_step_safe(pE, pO, dims, dt, substeps, vmax_e, vmax_o, sE, vE, aE, sO, 
     dx, dy = xe - xo, ye - yo
     if dx * dx + dy * dy > reach * reach:
         return True
-    if boxes_overlap_cs(xe, ye, ce, sne, dims[4], dims[5], xo, yo, co, sno, dims[6], dims[7]):
+    if boxes_overlap_cs(xe, ye, ce, sne, dims[4], dims[5], xo, yo, co, sno, dims[6], dims[7],
+                        dims[8]):
         return False
     for k in range(1, substeps + 1):
         tau = dt * k / substeps
@@ -123,7 +123,7 @@ def joint_step_safe(pE, pO, dims, dt, substeps, vmax_e, vmax_o, sE, vE, aE, sO, 
         xe, ye, ce, sne = pose_cs(pE, dims[0], se)
         xo, yo, co, sno = pose_cs(pO, dims[1], so)
         if boxes_overlap_cs(xe, ye, ce, sne, dims[4], dims[5], xo, yo, co, sno, dims[6],
-                            dims[7]):
+                            dims[7], dims[8]):
             return False
     return True
 

@@ -35,9 +35,9 @@ from numba import njit
 from data.errors import DataError
 
 from .config import PlannerConfig
-from .dynamics import advance, joint_step_safe
 from .game import GameArrays
-from .kernel import RSCALE, _features
+from .kernel import RSCALE, play
+from .search import params
 
 
 @dataclass(frozen=True)
@@ -70,28 +70,12 @@ def informative(values: np.ndarray, tol: float = 1e-6) -> bool:
 
 
 @njit(cache=True)
-def _egoism(pe, po, dims, dt, substeps, vmax, state, ego_seq, opp_seq, P):
-    """Both agents' egoism over the horizon (normalised), 0 for both on a collision."""
-    se, ve, so, vo = state[0], state[1], state[2], state[3]
-    fe, fo = 0.0, 0.0
-    for t in range(ego_seq.shape[0]):
-        ae, ao = ego_seq[t], opp_seq[t]
-        if not joint_step_safe(pe, po, dims, dt, substeps, vmax[0], vmax[1], se, ve, ae,
-                               so, vo, ao):
-            return 0.0, 0.0
-        se, ve = advance(se, ve, ae, dt, vmax[0])
-        so, vo = advance(so, vo, ao, dt, vmax[1])
-        fe += _features(ae, ve, P)
-        fo += _features(ao, vo, P)
-    return fe / P[RSCALE], fo / P[RSCALE]
-
-
-@njit(cache=True)
-def _action_values(pe, po, dims, dt, substeps, vmax, state, actions, ego_plan, gamma_e, P):
+def _action_values(pe, po, dims, vmax, state, actions, ego_plan, gamma_e, P):
     n, a = ego_plan.shape[0], actions.shape[0]
     out = np.zeros((a, a, 2))
     opp = np.zeros(n)
     ego = np.zeros(n)
+    states = np.zeros((n + 1, 4))
     for j in range(a):
         for c in range(a):
             opp[0] = actions[j]
@@ -102,7 +86,11 @@ def _action_values(pe, po, dims, dt, substeps, vmax, state, actions, ego_plan, g
                     ego[:] = ego_plan
                 else:
                     ego[:] = actions[e]
-                fe, fo = _egoism(pe, po, dims, dt, substeps, vmax, state, ego, opp, P)
+                safe, fe, fo = play(pe, po, dims, vmax, state, ego, opp, P, states)
+                if safe:
+                    fe, fo = fe / P[RSCALE], fo / P[RSCALE]
+                else:
+                    fe, fo = 0.0, 0.0
                 r = gamma_e * fe + (1.0 - gamma_e) * fo
                 if r > best:
                     best, be, bo = r, fe, fo
@@ -116,8 +104,7 @@ def action_values(g: GameArrays, cfg: PlannerConfig, state: np.ndarray,
     when the opponent takes action j and then holds action c, and the ego responds with
     whichever of its plan ``ego_plan [N]`` or a held acceleration serves its own reward
     best (so the opponent's choice changes what the ego can do). A collision scores 0."""
-    from .search import params
-    return _action_values(g.path_e, g.path_o, g.dims, cfg.dt, cfg.substeps, g.vmax,
+    return _action_values(g.path_e, g.path_o, g.dims, g.vmax,
                           np.asarray(state, dtype=np.float64),
                           np.asarray(cfg.actions, dtype=np.float64),
                           np.asarray(ego_plan, dtype=np.float64), float(g.gamma[0]),

@@ -82,18 +82,17 @@ def _rewards(accE, accO, gamma, P):
 @njit(cache=True)
 def _range_pick(t, so, vo, path_o, ds_o, rmean, rinv, rprob, P):
     """``(w_conf, mode)`` of an opponent state at step ``t`` (1-based); mode -1 if none."""
-    w, tot, chosen = 0.0, 0.0, -1
+    w, chosen = 0.0, -1
     if rprob.shape[0] == 0:
         return 1.0, -1
     if P[SPACE] == 1.0:
-        x, y, _ = pose(path_o[0], path_o[1], path_o[2], ds_o, so)
+        x, y, _ = pose(path_o, ds_o, so)
     else:
         x, y = so, vo
     for i in range(rprob.shape[0]):
         if mahalanobis2(x - rmean[i, t - 1, 0], y - rmean[i, t - 1, 1], rinv[i, t - 1]) <= P[RHO]:
             w += rprob[i]
-            tot += rprob[i]
-            if np.random.random() * tot < rprob[i]:
+            if np.random.random() * w < rprob[i]:  # weighted reservoir draw
                 chosen = i
     return w, chosen
 
@@ -121,7 +120,7 @@ def _random_action(cand, ncand, agent, t, last):
 def _guided_m2(t, s, v, a, path, ds, vmax, rmean, rinv, mode, P):
     s1, v1 = advance(s, v, a, P[DT], vmax)
     if P[SPACE] == 1.0:
-        x, y, _ = pose(path[0], path[1], path[2], ds, s1)
+        x, y, _ = pose(path, ds, s1)
     else:
         x, y = s1, v1
     return mahalanobis2(x - rmean[mode, t, 0], y - rmean[mode, t, 1], rinv[mode, t])
@@ -191,3 +190,24 @@ def _rollout(t0, pending, st, last, acc, mode, seq, g_pe, g_po, dims, vmax, gamm
         le, lo = je, jo
     qe, qo = _rewards(accE, accO, gamma, P)
     return True, qe, qo
+
+
+@njit(cache=True)
+def play(g_pe, g_po, dims, vmax, state, ego_seq, opp_seq, P, states):
+    """Plays fixed acceleration sequences ``[N]`` from ``state [4]``, writing the states
+    into ``states [N + 1, 4]``; returns ``(safe, egoism_ego, egoism_opp)`` (raw sums, the
+    whole sequence played even after an unsafe step)."""
+    se, ve, so, vo = state[0], state[1], state[2], state[3]
+    states[0, 0], states[0, 1], states[0, 2], states[0, 3] = se, ve, so, vo
+    safe, fe, fo = True, 0.0, 0.0
+    for t in range(ego_seq.shape[0]):
+        ae, ao = ego_seq[t], opp_seq[t]
+        if not joint_step_safe(g_pe, g_po, dims, P[DT], int(P[SUBSTEPS]), vmax[0], vmax[1],
+                               se, ve, ae, so, vo, ao):
+            safe = False
+        se, ve = advance(se, ve, ae, P[DT], vmax[0])
+        so, vo = advance(so, vo, ao, P[DT], vmax[1])
+        fe += _features(ae, ve, P)
+        fo += _features(ao, vo, P)
+        states[t + 1, 0], states[t + 1, 1], states[t + 1, 2], states[t + 1, 3] = se, ve, so, vo
+    return safe, fe, fo

@@ -105,7 +105,7 @@ def _ibr(g: GameArrays, cfg: PlannerConfig, iterations: int, seed: int) -> PlanR
     rng = np.random.default_rng(seed)
     ue, uo = _random_sequence(rng, cfg), _random_sequence(rng, cfg)
     per = max(1, iterations // (2 * IBR_ROUNDS))
-    used, wall, depth, nodes, tree = 0, 0.0, 0, 0, None
+    used, wall, depth, nodes = 0, 0.0, 0, 0
     for r in range(IBR_ROUNDS):
         tree = search(g, None, cfg, per, seed * 1000 + 2 * r, allowed=_fixed(cfg, 1, uo))
         new_e = extract(tree, cfg)[0]

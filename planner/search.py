@@ -24,9 +24,9 @@ import numpy as np
 from data.errors import DataError
 
 from .config import PlannerConfig
-from .dynamics import advance, joint_step_safe, pose
+from .dynamics import pose
 from .game import GameArrays, Ranges
-from .kernel import N_PARAMS, make_tree
+from .kernel import N_PARAMS, make_tree, play
 from .tree import run
 
 RANGE_CODES = {"sv": 0.0, "xy": 1.0}
@@ -155,29 +155,16 @@ def simulate(g: GameArrays, cfg: PlannerConfig, ego_idx, opp_idx):
     """Re-simulates a joint plan: ``(safe, states [N + 1, 4], R_ego, R_opp)`` with ``R``
     each agent's reward ``gamma R_egoism(self) + (1 - gamma) R_egoism(other)``."""
     acts = np.asarray(cfg.actions, dtype=np.float64)
-    st = np.zeros((cfg.horizon + 1, 4))
-    st[0] = g.state0
-    safe, feat = True, np.zeros(2)
-    r = cfg.reward
-    for t in range(cfg.horizon):
-        se, ve, so, vo = st[t]
-        ae, ao = acts[ego_idx[t]], acts[opp_idx[t]]
-        if not joint_step_safe(g.path_e, g.path_o, g.dims, cfg.dt, cfg.substeps, g.vmax[0],
-                               g.vmax[1], se, ve, ae, so, vo, ao):
-            safe = False
-        st[t + 1, :2] = advance(se, ve, ae, cfg.dt, g.vmax[0])
-        st[t + 1, 2:] = advance(so, vo, ao, cfg.dt, g.vmax[1])
-        for k, (a_, v_) in enumerate(((ae, st[t + 1, 1]), (ao, st[t + 1, 3]))):
-            feat[k] += (r.theta[0] * np.exp(-r.alpha * a_ * a_)
-                        + r.theta[1] * (1 - np.exp(-r.beta * v_ * v_)))
+    states = np.zeros((cfg.horizon + 1, 4))
+    safe, fe, fo = play(g.path_e, g.path_o, g.dims, g.vmax, g.state0,
+                        acts[np.asarray(ego_idx)], acts[np.asarray(opp_idx)],
+                        params(cfg, cfg.range_space), states)
     ge, go = g.gamma
-    return safe, st, ge * feat[0] + (1 - ge) * feat[1], go * feat[1] + (1 - go) * feat[0]
+    return safe, states, ge * fe + (1 - ge) * fo, go * fo + (1 - go) * fe
 
 
 def positions(g: GameArrays, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """World positions ``[N + 1, 2]`` of ego and opponent along a state sequence."""
-    pe = np.array([pose(g.path_e[0], g.path_e[1], g.path_e[2], g.dims[0], s)[:2]
-                   for s in states[:, 0]])
-    po = np.array([pose(g.path_o[0], g.path_o[1], g.path_o[2], g.dims[1], s)[:2]
-                   for s in states[:, 2]])
+    pe = np.array([pose(g.path_e, g.dims[0], s)[:2] for s in states[:, 0]])
+    po = np.array([pose(g.path_o, g.dims[1], s)[:2] for s in states[:, 2]])
     return pe, po

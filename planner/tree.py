@@ -28,7 +28,7 @@ def _path_actions(node, parent, depth, act, seq):
 
 
 @njit(cache=True)
-def _kill(node, parent, child, dead, nlive, ntried, allowed_count, depth):
+def _kill(node, parent, dead, nlive, ntried, allowed_count, depth):
     """Marks ``node`` dead and propagates to ancestors left with no live child."""
     n = node
     while n >= 0:
@@ -69,12 +69,12 @@ def _expand(node, T, g_pe, g_po, dims, vmax, actions, allowed, allowed_count, rm
         ntried[node] += 1
         se, ve, so, vo = state[node, 0], state[node, 1], state[node, 2], state[node, 3]
         if who == 0:
-            s1, _ = advance(se, ve, actions[j], P[DT], vmax[0])
+            s1, v1 = advance(se, ve, actions[j], P[DT], vmax[0])
             if s1 > dims[2]:
                 child[node, j] = -2
                 continue
         else:
-            ae, ao = actions[act[node]], actions[j]
+            ae, ao = actions[act[node]], actions[j]  # the ego's action is this node's
             if not joint_step_safe(g_pe, g_po, dims, P[DT], int(P[SUBSTEPS]), vmax[0],
                                    vmax[1], se, ve, ae, so, vo, ao):
                 child[node, j] = -2
@@ -91,13 +91,11 @@ def _expand(node, T, g_pe, g_po, dims, vmax, actions, allowed, allowed_count, rm
             acc[c] = acc[node]
             mode[c] = mode[node]
             if P[GUIDED] == 0.0:
-                v1 = advance(se, ve, actions[j], P[DT], vmax[0])[1]
                 w, m = _range_pick(t + 1, s1, v1, g_pe, dims[0], rmean, rinv, rprob, P)
                 wconf[c] = w
                 if m >= 0:
                     mode[c] = m
         else:
-            ae, ao = actions[act[node]], actions[j]
             ne_s, ne_v = advance(se, ve, ae, P[DT], vmax[0])
             no_s, no_v = advance(so, vo, ao, P[DT], vmax[1])
             state[c, 0], state[c, 1], state[c, 2], state[c, 3] = ne_s, ne_v, no_s, no_v
@@ -174,7 +172,7 @@ def run(n_iter, parent, depth, act, child, ntried, nlive, dead, visits, own, q, 
                 if leaf >= 0:
                     break
             if nlive[node] == 0:
-                _kill(node, parent, child, dead, nlive, ntried, allowed_count, depth)
+                _kill(node, parent, dead, nlive, ntried, allowed_count, depth)
                 leaf = node
                 break
             node = _select_child(node, child, dead, visits, qs, depth, P[C_UCT])

@@ -21,7 +21,6 @@ import numpy as np
 from data.plotting import save
 from data.scene import build_scene
 from planner.config import PlannerConfig
-from planner.plan import plan
 
 from .. import planning, sources
 from .common import mean_ci, pair_from_json
@@ -56,13 +55,11 @@ def run_job(job: dict) -> dict:
     torch.set_num_threads(1)
     fd, scene = scene_for(job)
     method, heuristic, space = parse_method(job["method"])
-    cfg = PlannerConfig(range_space=space)
-    ego, opp = planning.agents(scene, *job.get("gammas", (0.5, 0.5)))
-    rng = np.random.default_rng([job["seed"], job["pair_index"]])
-    pred = planning.heuristic_prediction(heuristic, fd, scene, rng, job.get("checkpoint"),
-                                         job.get("noise_m", planning.NOISE_M))
-    ranges = planning.ranges_for(pred, opp, cfg)
-    res = plan(ego, opp, cfg, method, ranges, heuristic, job["iterations"], job["seed"])
+    res, _, _ = planning.plan_scene(
+        fd, scene, PlannerConfig(range_space=space), method, heuristic, job["iterations"],
+        job["seed"], np.random.default_rng([job["seed"], job["pair_index"]]),
+        tuple(job.get("gammas", (0.5, 0.5))), job.get("checkpoint"),
+        job.get("noise_m", planning.NOISE_M))
     return {k: job[k] for k in ("pair_index", "seed", "method", "iterations")} | {
         "ego_reward": res.ego_reward, "opponent_reward": res.opponent_reward,
         "safe": res.safe, "max_depth": res.max_depth, "nodes": res.nodes,
