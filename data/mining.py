@@ -284,3 +284,18 @@ def pair_for(table: TrackTable, ego_id: int, opponent_id: int, frame: int, file:
         raise DataError(f"at frame {frame} a vehicle has already passed the interaction point")
     ego_leads, rule = _leader_first(ego, opp, se, so, fe, fo, road_map, cfg)
     return _assemble(ego, opp, se, so, fe, fo, frame, ip, ego_leads, kind, rule, file)
+
+
+def constant_velocity_gap_s(pair: InteractionPair, table: TrackTable,
+                            min_speed_mps: float = 0.5) -> float:
+    """How much later the opponent than the ego would reach the interaction point if both
+    kept their start-frame speeds (``< 0``: the opponent first). Speeds below
+    ``min_speed_mps`` count as that speed. A pair with a small gap is *contested*: at
+    constant speed they would meet, so someone has to give way and the drivers' styles,
+    not the arrival order, can decide who does."""
+    def time_to_go(track_id: int, distance: float) -> float:
+        track = table.by_id(track_id, pair.case_id)
+        v = float(track.speed[track.index(pair.frame)])
+        return distance / max(v, min_speed_mps)
+    return (time_to_go(pair.opponent_id, pair.opponent_distance_m)
+            - time_to_go(pair.ego_id, pair.ego_distance_m))

@@ -96,3 +96,20 @@ def plan_scene(fd: FileData, scene: Scene, cfg: PlannerConfig, method: str, heur
     out = plan(ego, opp, cfg, method, ranges, heuristic, iterations, seed,
                return_tree=return_tree)
     return (*out, pred, ranges) if return_tree else (out, pred, ranges)
+
+
+def opponent_errors(res, pred: Prediction | None, scene: Scene,
+                    cfg: PlannerConfig) -> dict:
+    """The planner as a joint predictor: distances ``[N]`` at the planning steps between
+    the recorded opponent positions and (``inferred``) the opponent trajectory of the
+    returned joint plan, (``prediction``) the heuristic's most probable mode (absent
+    without a heuristic)."""
+    k = int(round(cfg.dt / scene.dt))
+    gt = scene.opponent.future[k - 1::k][:cfg.horizon]
+    if len(gt) < cfg.horizon:
+        raise DataError("the opponent's recorded future is shorter than the horizon")
+    out = {"inferred": np.hypot(*(res.opponent_xy[1:] - gt).T)}
+    if pred is not None:
+        out["prediction"] = np.hypot(*(pred.resample(cfg.dt, cfg.horizon).most_likely()
+                                       - gt).T)
+    return out

@@ -157,11 +157,6 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-def _ade_fde(traj: np.ndarray, gt: np.ndarray) -> tuple[float, float]:
-    d = np.hypot(*(traj - gt).T)
-    return float(d.mean()), float(d[-1])
-
-
 def joint_errors(fd, scene, heuristic: str, seed: int, pair_index: int, iterations: int,
                  checkpoint=None) -> dict:
     """ADE/FDE over the planning horizon of the inferred opponent trajectory and of the
@@ -173,13 +168,8 @@ def joint_errors(fd, scene, heuristic: str, seed: int, pair_index: int, iteratio
     res, pred, _ = planning.plan_scene(fd, scene, cfg, "ph-mcts", heuristic, iterations, seed,
                                        np.random.default_rng([seed, pair_index]),
                                        checkpoint=checkpoint)
-    k = int(round(cfg.dt / scene.dt))
-    gt = scene.opponent.future[k - 1::k][:cfg.horizon]
-    if len(gt) < cfg.horizon:
-        raise DataError("the opponent's recorded future is shorter than the horizon")
-    inferred = _ade_fde(res.opponent_xy[1:], gt)
-    predicted = _ade_fde(pred.resample(cfg.dt, cfg.horizon).most_likely(), gt)
-    return {"inferred": inferred, "prediction": predicted}
+    d = planning.opponent_errors(res, pred, scene, cfg)
+    return {k: (float(v.mean()), float(v[-1])) for k, v in d.items()}
 
 
 def cmd_evaluate_joint(args) -> int:

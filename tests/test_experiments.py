@@ -45,3 +45,102 @@ def test_bad_experiment_input(synthetic_dataset, tmp_path, capsys):
                  str(tmp_path / "m")]) == 2
     err = capsys.readouterr().err
     assert "bad --shard" in err and "no results.json" in err and "Traceback" not in err
+
+
+def _run(kind, root, out, *extra):
+    return main(["experiment", kind, "--data-root", str(root), "--scenario", "SYN_Roundabout",
+                 "--split", "all", "--out", str(out), *extra])
+
+
+def _row(report: str, first_cell: str) -> list[str]:
+    line = next(x for x in report.splitlines() if x.startswith(f"| {first_cell}"))
+    return [c.strip() for c in line.strip("|").split("|")]
+
+
+def _mean(cell: str) -> float:
+    return float(cell.split("±")[0])
+
+
+def test_closed_loop_quick_report_matches_results(synthetic_dataset, tmp_path):
+    out = tmp_path / "cl"
+    assert _run("closed-loop", synthetic_dataset, out, "--quick", "--max-cv-gap", "1.1") == 0
+    doc = json.loads((out / "results.json").read_text())
+    st = doc["settings"]
+    assert doc["experiment"] == "closed-loop" and st["n_pairs"] == 2 and st["duration_s"] == 3.0
+    assert len(doc["records"]) == 2 * 3 and st["n_jobs"] == 6
+    for r in doc["records"]:
+        assert r["first_through"] in ("ego", "opponent", "none")
+        assert abs(r["cv_gap_s"]) <= 1.1 and len(r["gamma_error"]) == 7
+        assert "wall_time_s" not in r
+    report = (out / "report.md").read_text()
+    for name, p in doc["summary"]["by_preset"].items():
+        cells = _row(report, name)
+        assert int(cells[1]) == p["runs"] == 2
+        assert _mean(cells[2]) == round(p["collision_rate"]["mean"], 2)
+        assert _mean(cells[3]) == round(p["as_expected"]["mean"], 2)
+        assert cells[4] == " / ".join(str(p["first"][w]) for w in ("ego", "opponent", "none"))
+        assert _mean(cells[6]) == round(p["min_distance_m"]["mean"], 2)
+        errs = _row(report.split("## Gamma-estimate")[1], name)[1:]
+        assert [_mean(c) for c in errs] == [round(c["mean"], 2) for c in p["gamma_error"]]
+    for png in ("gamma_error.png", "first_through.png"):
+        assert (out / png).stat().st_size > 10_000
+
+
+def test_closed_loop_keeps_only_contested_pairs(synthetic_dataset, tmp_path, capsys):
+    # the four synthetic files' constant-velocity gaps are 0.36, 0.6, 1.0 and 1.0 s
+    assert _run("closed-loop", synthetic_dataset, tmp_path / "x", "--quick", "--pairs", "2",
+                "--max-cv-gap", "0.5") == 2
+    assert "only 1 contested pairs" in capsys.readouterr().err
+
+
+def test_joint_quick_report_matches_results_and_merges(synthetic_dataset, tmp_path):
+    args = ("--pairs", "2", "--seeds", "2", "--iterations", "500")
+    assert _run("joint", synthetic_dataset, tmp_path / "whole", *args) == 0
+    assert _run("joint", synthetic_dataset, tmp_path / "s1", *args, "--shard", "1/3") == 0
+    assert _run("joint", synthetic_dataset, tmp_path / "s2", *args, "--shard", "2/3") == 0
+    assert _run("joint", synthetic_dataset, tmp_path / "s3", *args, "--shard", "3/3") == 0
+    assert main(["experiment", "merge", *(str(tmp_path / f"s{i}") for i in (1, 2, 3)),
+                 "--out", str(tmp_path / "merged")]) == 0
+    whole = (tmp_path / "whole" / "results.json").read_text()
+    assert whole == (tmp_path / "merged" / "results.json").read_text()
+    doc = json.loads(whole)
+    report = (tmp_path / "whole" / "report.md").read_text()
+    for h, s in doc["summary"]["by_heuristic"].items():
+        rows = [r for r in doc["records"] if r["heuristic"] == h]
+        assert s["rows"] == len(rows) == 4
+        ade = sum(sum(r["inferred_by_step"]) / 5 for r in rows) / len(rows)
+        assert abs(s["inferred"]["ADE"]["mean"] - ade) < 1e-9
+        cells = _row(report, h)
+        assert _mean(cells[2]) == round(s["inferred"]["ADE"]["mean"], 3)
+        assert _mean(cells[4]) == round(s["prediction"]["ADE"]["mean"], 3)
+
+
+def test_heuristics_quick_report_matches_results(synthetic_dataset, tmp_path):
+    out = tmp_path / "h"
+    assert _run("heuristics", synthetic_dataset, out, "--quick", "--pairs", "2",
+                "--seeds", "1") == 0
+    doc = json.loads((out / "results.json").read_text())
+    s = doc["summary"]
+    assert doc["settings"]["methods"] == ["learned", "noisy-gt@0.2", "noisy-gt@0.4",
+                                          "noisy-gt@0.8"]
+    report = (out / "report.md").read_text()
+    for v, curve in s["reward_vs_iterations"].items():
+        cells = _row(report, v)
+        assert [_mean(c) for c in cells[1:]] == [round(curve[str(n)]["mean"], 3)
+                                                 for n in (100, 1000, 3000)]
+    joint = report.split("Joint prediction")[1]
+    for v, e in s["joint_at_max_iterations"].items():
+        assert _mean(_row(joint, v)[4]) == round(e["prediction"]["ADE"]["mean"], 3)
+    # the noisy-GT draws share their random numbers: the prediction error scales with noise
+    pe = [s["joint_at_max_iterations"][f"noisy-gt@{n}"]["prediction"]["ADE"]["mean"]
+          for n in ("0.2", "0.4", "0.8")]
+    assert pe[0] < pe[1] < pe[2]
+
+
+def test_bad_new_experiment_input(synthetic_dataset, tmp_path, capsys):
+    assert _run("heuristics", synthetic_dataset, tmp_path / "a", "--variants", "noisy") == 2
+    assert _run("closed-loop", synthetic_dataset, tmp_path / "b", "--presets", "x") == 2
+    assert _run("joint", synthetic_dataset, tmp_path / "c", "--heuristics", "none") == 2
+    err = capsys.readouterr().err
+    assert "bad variant" in err and "bad --presets" in err and "bad --heuristics" in err
+    assert "Traceback" not in err and not (tmp_path / "a").exists()

@@ -108,3 +108,15 @@ def test_real_other_roundabout(interaction_root):
     assert len(pairs) >= 5
     for p in pairs:
         _check_pair(table, p)
+
+
+def test_constant_velocity_gap_by_hand(synthetic_scene):
+    from data.mining import constant_velocity_gap_s
+    table = synthetic_scene.tracks()
+    (p,) = mine_pairs(table, 0, synthetic_scene.road_map)
+    v = {i: float(table.by_id(i).speed[table.by_id(i).index(p.frame)]) for i in (1, 2)}
+    want = p.opponent_distance_m / v[2] - p.ego_distance_m / v[1]
+    assert constant_velocity_gap_s(p, table) == pytest.approx(want)
+    # a standing vehicle counts as moving at min_speed_mps, not as never arriving
+    slow = constant_velocity_gap_s(p, table, min_speed_mps=100.0)
+    assert slow == pytest.approx((p.opponent_distance_m - p.ego_distance_m) / 100.0)

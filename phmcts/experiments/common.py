@@ -39,21 +39,27 @@ def shard(jobs: list[dict], spec: tuple[int, int]) -> list[dict]:
     return [j for k, j in enumerate(jobs) if k % n == i - 1]
 
 
-def select_pairs(data_root: str, scenario: str, split: str, n_pairs: int) -> list[dict]:
+def select_pairs(data_root: str, scenario: str, split: str, n_pairs: int,
+                 keep=None, what: str = "pairs") -> list[dict]:
     """``n_pairs`` mined pairs taken round-robin over the split's files (in file order,
-    each file's pairs in mining order), as JSON dicts with the scenario added."""
+    each file's pairs in mining order), as JSON dicts with the scenario added.
+    ``keep(pair, tracks) -> bool`` filters the pairs first (``what`` names them in
+    the error raised when too few are left)."""
     ds = Dataset.open(data_root)
     files = ds.split_files(scenario, split)
     if not files:
         raise DataError(f"the {split} split of {scenario} has no files")
-    per_file = [sources.mined(sources.load_file(data_root, scenario, f))
-                for f in tqdm(files, desc="mining", unit="file", disable=None)]
+    per_file = []
+    for f in tqdm(files, desc="mining", unit="file", disable=None):
+        fd = sources.load_file(data_root, scenario, f)
+        per_file.append([p for p in sources.mined(fd) if keep is None or keep(p, fd.tracks)])
     chosen, k = [], 0
     while len(chosen) < n_pairs and any(k < len(p) for p in per_file):
         chosen += [p[k] for p in per_file if k < len(p)]
         k += 1
     if len(chosen) < n_pairs:
-        raise DataError(f"only {len(chosen)} pairs in the {split} split of {scenario}")
+        raise DataError(f"only {len(chosen)} {what} in the {split} split of {scenario} "
+                        f"({n_pairs} asked for)")
     return [p.to_json() | {"scenario": scenario, "case_id": p.case_id}
             for p in chosen[:n_pairs]]
 

@@ -22,9 +22,15 @@ from data.plotting import save
 from data.scene import build_scene
 from planner.config import PlannerConfig
 
-from .. import planning, sources
-from .common import mean_ci, pair_from_json
+from data.errors import DataError
 
+from .. import planning, sources
+from .common import mean_ci, pair_from_json, select_pairs
+
+HELP = "reward vs iterations, depth and visits per layer"
+QUICK_HELP = "4 pairs, 2 seeds, 3 budgets"
+DEFAULT_PAIRS = 20
+TIMING_KEYS = ("wall_time_s",)
 DEFAULT_METHODS = ("ph-mcts/noisy-gt", "ph-mcts/learned", "mcts", "ibr")
 DEFAULT_ITERATIONS = (100, 300, 1000, 3000, 10000, 30000)
 QUICK_ITERATIONS = (100, 1000, 3000)
@@ -67,6 +73,60 @@ def run_job(job: dict) -> dict:
         "iterations_used": res.iterations}
 
 
+def add_args(p, positive_int) -> None:
+    p.add_argument("--methods", default=",".join(DEFAULT_METHODS),
+                   help="comma list of method[/heuristic[/sv|xy]]")
+    p.add_argument("--iterations", default=",".join(map(str, DEFAULT_ITERATIONS)))
+    p.add_argument("--gamma-ego", type=float, default=0.5)
+    p.add_argument("--gamma-opponent", type=float, default=0.5)
+
+
+def parse_methods(text: str) -> list[str]:
+    out = []
+    for spec in (t.strip() for t in text.split(",") if t.strip()):
+        method, heuristic, space = parse_method(spec)
+        if method not in ("ph-mcts", "mcts", "ibr") or heuristic not in (
+                "noisy-gt", "learned", "none") or space not in ("sv", "xy"):
+            raise DataError(f"bad method {spec!r}: expected method[/heuristic[/sv|xy]]")
+        out.append(spec)
+    if not out:
+        raise DataError("--methods is empty")
+    return out
+
+
+def parse_iterations(text: str) -> list[int]:
+    try:
+        vals = sorted({int(t) for t in text.split(",") if t.strip()})
+    except ValueError:
+        raise DataError(f"bad --iterations {text!r}: expected numbers like 100,1000") from None
+    if not vals or vals[0] < 1:
+        raise DataError("--iterations needs positive numbers")
+    return vals
+
+
+def pair_settings(args, n_pairs: int, pairs: list[dict]) -> dict:
+    """The settings every experiment records about where its pairs come from."""
+    return {"scenario": args.scenario, "split": args.split, "n_pairs": n_pairs,
+            "seeds": args.seeds, "pairs": [{k: p[k] for k in ("file", "ego_id",
+                                                                "opponent_id", "frame")}
+                                           for p in pairs]}
+
+
+def build(args) -> tuple[dict, list[dict]]:
+    from .cli import check_gamma
+    methods, its = parse_methods(args.methods), parse_iterations(args.iterations)
+    gammas = (check_gamma(args.gamma_ego), check_gamma(args.gamma_opponent))
+    if args.quick:
+        args.pairs, args.seeds, its = min(args.pairs, 4), min(args.seeds, 2), \
+            list(QUICK_ITERATIONS)
+    pairs = select_pairs(args.data_root, args.scenario, args.split, args.pairs)
+    settings = pair_settings(args, args.pairs, pairs) | {
+        "methods": methods, "iterations": its, "gamma_ego": gammas[0],
+        "gamma_opponent": gammas[1]}
+    return settings, make_jobs(pairs, args.seeds, methods, its, args.data_root,
+                               args.checkpoint, gammas)
+
+
 def make_jobs(pairs: list[dict], seeds: int, methods, iterations, data_root: str,
               checkpoint: str | None, gammas=(0.5, 0.5)) -> list[dict]:
     return [{"pair": p, "pair_index": i, "seed": s, "method": m, "iterations": n,
@@ -75,7 +135,19 @@ def make_jobs(pairs: list[dict], seeds: int, methods, iterations, data_root: str
             for n in iterations]
 
 
-def aggregate(records: list[dict], methods, iterations, horizon: int = 5) -> dict:
+def aggregate(records: list[dict], settings: dict) -> dict:
+    return summarise(records, settings["methods"], settings["iterations"])
+
+
+def wall_ms(records: list[dict], timings: list[dict], method: str, iterations: int) -> dict:
+    """Mean wall time per plan of ``method`` at ``iterations``, from ``run.json``."""
+    wall = {t["job_index"]: t["wall_time_s"] for t in timings}
+    return mean_ci([1000 * wall[r["job_index"]] for r in records
+                    if r["method"] == method and r["iterations"] == iterations
+                    and r["job_index"] in wall])
+
+
+def summarise(records: list[dict], methods, iterations, horizon: int = 5) -> dict:
     top = max(iterations)
     curves, table = {}, {}
     for m in methods:
@@ -115,7 +187,7 @@ def plot_rewards(summary: dict, iterations, ax=None):
     return ax
 
 
-def report(doc: dict, out: Path) -> str:
+def report(doc: dict, timings: list[dict], out: Path) -> str:
     s = doc["summary"]
     its = doc["settings"]["iterations"]
     save(plot_rewards(s, its), out / "rewards.png")
@@ -136,10 +208,11 @@ def report(doc: dict, out: Path) -> str:
               "| method | max depth | ego reward | safe | ms / plan | V_Max by layer | "
               "V_Other by layer |", "| --- | --- | --- | --- | --- | --- | --- |"]
     for m, t in s["at_max_iterations"].items():
+        ms = wall_ms(doc["records"], timings, m, s["max_iterations"])["mean"]
         lines.append(
             f"| {m} | {t['max_depth']['mean']:.2f} ± {t['max_depth']['ci95']:.2f} | "
             f"{t['ego_reward']['mean']:.3f} ± {t['ego_reward']['ci95']:.3f} | "
-            f"{t['safe_share']:.2f} | {t['wall_ms']['mean']:.1f} | "
+            f"{t['safe_share']:.2f} | {'–' if ms is None else f'{ms:.1f}'} | "
             f"{' / '.join(f'{v:.0f}' for v in t['v_max'])} | "
             f"{' / '.join(f'{v:.0f}' for v in t['v_other'])} |")
     text = "\n".join(lines) + "\n"

@@ -1,0 +1,214 @@
+"""``phmcts experiment closed-loop``: the paper's three settings over many real pairs.
+
+Every job is one closed loop (:func:`planner.closed_loop.simulate`: both agents PH-MCTS
+every 0.1 s, the ego inferring the opponent's gamma) from a mined pair's start state,
+for one preset and seed (the loop's seed is ``Generator`` input ``seed * 10007 + pair
+index``). Heuristic: the learned predictor on the simulated histories (default) or
+``noisy-gt`` (each agent's latest plan re-simulated, 0.4 m noise).
+
+**Which pairs.** Only *contested* pairs: at their start-frame speeds the two would reach
+the interaction point within ``--max-cv-gap`` seconds (default 0.5) of each other
+(:func:`data.mining.constant_velocity_gap_s`). Elsewhere one of them clears the point
+long before the other arrives, nobody has to give way, and the gammas cannot decide who
+passes first. The rule reads only the start state, never an outcome.
+
+Reported per preset: the collision rate, who passed first against the preset's
+expectation (``courteous-ego``: the opponent; the others: the ego) and against the
+constant-velocity arrival order, the minimum distance, the absolute error of the gamma
+estimate every 0.5 s, and when it converged (stays within 0.1 of the truth).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from data.errors import DataError
+from data.mining import constant_velocity_gap_s
+from data.plotting import new_axes, save
+
+from .common import mean_ci, select_pairs
+from .search import pair_settings, scene_for
+
+HELP = "the three presets in closed loop: collisions, who passes first, gamma inference"
+QUICK_HELP = "2 pairs, 1 seed, 3 s loops of 2,000 iterations per plan"
+DEFAULT_PAIRS = 10
+TIMING_KEYS = ("wall_time_s",)
+EXPECTED = {"courteous-ego": "opponent", "courteous-opponent": "ego", "both-egoistic": "ego"}
+GRID_S = 0.5
+TOL = 0.1
+BY_S = 1.5
+
+
+def add_args(p, positive_int) -> None:
+    p.add_argument("--presets", default=",".join(EXPECTED), help="comma list of presets")
+    p.add_argument("--heuristic", choices=("learned", "noisy-gt"), default="learned")
+    p.add_argument("--iterations", type=positive_int, default=30000, help="per plan")
+    p.add_argument("--duration", type=float, default=8.0, metavar="S")
+    p.add_argument("--max-cv-gap", type=float, default=0.5, metavar="S",
+                   help="contested pairs only: constant-velocity arrival gap at most S")
+
+
+def build(args) -> tuple[dict, list[dict]]:
+    presets = [t.strip() for t in args.presets.split(",") if t.strip()]
+    bad = [p for p in presets if p not in EXPECTED]
+    if bad or not presets:
+        raise DataError(f"bad --presets {args.presets!r}: choose from {', '.join(EXPECTED)}")
+    if not 0 < args.duration <= 60 or not args.max_cv_gap > 0:
+        raise DataError("--duration must be in (0, 60] s and --max-cv-gap > 0")
+    duration, its = args.duration, args.iterations
+    if args.quick:
+        args.pairs, args.seeds, duration, its = min(args.pairs, 2), 1, min(duration, 3.0), \
+            min(its, 2000)
+    gap = args.max_cv_gap
+    pairs = select_pairs(args.data_root, args.scenario, args.split, args.pairs,
+                         keep=lambda p, t: abs(constant_velocity_gap_s(p, t)) <= gap,
+                         what=f"contested pairs (constant-velocity gap <= {gap} s)")
+    settings = pair_settings(args, args.pairs, pairs) | {
+        "presets": presets, "heuristic": args.heuristic, "iterations": its,
+        "duration_s": duration, "max_cv_gap_s": gap}
+    jobs = [{"pair": p, "pair_index": i, "seed": s, "preset": name, "data_root":
+             args.data_root, "checkpoint": args.checkpoint, "heuristic": args.heuristic,
+             "iterations": its, "duration_s": duration}
+            for i, p in enumerate(pairs) for s in range(args.seeds) for name in presets]
+    return settings, jobs
+
+
+def run_job(job: dict) -> dict:
+    import time
+
+    import torch
+
+    from planner.closed_loop import PRESETS, SimConfig, simulate
+    from planner.config import PlannerConfig
+
+    from .. import planning
+    from ..sim_cmds import learned_heuristic
+    torch.set_num_threads(1)
+    fd, scene = scene_for(job)
+    ge, go = PRESETS[job["preset"]]
+    ego, opp = planning.agents(scene, ge, go)
+    heuristic = (learned_heuristic(fd, scene, job["checkpoint"])
+                 if job["heuristic"] == "learned" else "noisy-plan")
+    t0 = time.perf_counter()
+    res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(),
+                   SimConfig(duration_s=job["duration_s"], iterations=job["iterations"]),
+                   heuristic, job["seed"] * 10007 + job["pair_index"])
+    wall = time.perf_counter() - t0
+    grid = np.arange(0.0, job["duration_s"] + 1e-9, GRID_S)
+    err = np.abs(np.interp(grid, res.t, res.gamma_estimate) - go)
+    err[grid > res.t[-1] + 1e-9] = np.nan  # the loop ended early (a path's end)
+    gap = constant_velocity_gap_s(scene.pair, fd.tracks)
+    return {k: job[k] for k in ("pair_index", "seed", "preset")} | {
+        "gamma_ego": ge, "gamma_opponent": go, "collision": bool(res.collision),
+        "min_distance_m": round(float(res.min_distance_m), 4),
+        "first_through": res.first_through, "expected_first": EXPECTED[job["preset"]],
+        "cv_first": "opponent" if gap < 0 else "ego", "cv_gap_s": round(float(gap), 4),
+        "converged_at_s": res.converged_at_s(TOL), "steps": int(len(res.t) - 1),
+        "gamma_error": [None if not np.isfinite(e) else round(float(e), 4) for e in err],
+        "final_estimate": round(float(res.gamma_estimate[-1]), 4), "wall_time_s": wall}
+
+
+def _share(rows, test) -> dict:
+    return mean_ci([float(test(r)) for r in rows])
+
+
+def aggregate(records: list[dict], settings: dict) -> dict:
+    out = {}
+    n_grid = int(round(settings["duration_s"] / GRID_S)) + 1
+    for name in settings["presets"]:
+        rows = [r for r in records if r["preset"] == name]
+        if not rows:
+            continue
+        err = np.array([[np.nan if e is None else e for e in r["gamma_error"][:n_grid]]
+                        for r in rows], dtype=float)
+        conv = [r["converged_at_s"] for r in rows if r["converged_at_s"] is not None]
+        out[name] = {
+            "runs": len(rows), "gammas": [rows[0]["gamma_ego"], rows[0]["gamma_opponent"]],
+            "expected_first": EXPECTED[name],
+            "collision_rate": _share(rows, lambda r: r["collision"]),
+            "as_expected": _share(rows, lambda r: r["first_through"] == r["expected_first"]),
+            "as_cv_order": _share(rows, lambda r: r["first_through"] == r["cv_first"]),
+            "first": {w: sum(r["first_through"] == w for r in rows)
+                      for w in ("ego", "opponent", "none")},
+            "min_distance_m": mean_ci([r["min_distance_m"] for r in rows]),
+            "gamma_error": [mean_ci(col) for col in err.T],
+            "converged_by_1_5_s": _share(rows, lambda r: r["converged_at_s"] is not None
+                                         and r["converged_at_s"] <= BY_S + 1e-9),
+            "converged_share": _share(rows, lambda r: r["converged_at_s"] is not None),
+            "convergence_time_s": mean_ci(conv)}
+    return {"by_preset": out, "grid_s": GRID_S}
+
+
+def plot_gamma_error(summary: dict, ax=None):
+    ax = new_axes(ax, (7, 4.5))
+    for name, s in summary["by_preset"].items():
+        t = np.arange(len(s["gamma_error"])) * summary["grid_s"]
+        mu = np.array([c["mean"] if c["n"] else np.nan for c in s["gamma_error"]], float)
+        ci = np.array([c["ci95"] if c["n"] else np.nan for c in s["gamma_error"]], float)
+        ax.plot(t, mu, "-o", ms=3, label=f"{name} (true {s['gammas'][1]})")
+        ax.fill_between(t, mu - ci, mu + ci, alpha=0.2)
+    ax.axhline(TOL, color="black", ls="--", lw=1, label=f"tolerance {TOL}")
+    ax.axvline(BY_S, color="grey", ls=":", lw=1)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("|gamma estimate - truth|")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return ax
+
+
+def plot_first(summary: dict, ax=None):
+    ax = new_axes(ax, (6, 4))
+    names = list(summary["by_preset"])
+    bottom = np.zeros(len(names))
+    for who, color in (("ego", "tab:blue"), ("opponent", "tab:red"), ("none", "grey")):
+        n = np.array([summary["by_preset"][m]["first"][who] for m in names], float)
+        ax.bar(names, n, bottom=bottom, color=color, label=f"{who} first")
+        bottom += n
+    ax.set_ylabel("runs")
+    ax.legend(fontsize=8)
+    return ax
+
+
+def _ci(c: dict, fmt: str = ".2f") -> str:
+    return "–" if not c["n"] else f"{c['mean']:{fmt}} ± {c['ci95']:{fmt}}"
+
+
+def report(doc: dict, timings: list[dict], out: Path) -> str:
+    s, st = doc["summary"], doc["settings"]
+    save(plot_gamma_error(s), out / "gamma_error.png")
+    save(plot_first(s), out / "first_through.png")
+    wall = mean_ci([t["wall_time_s"] for t in timings])
+    lines = ["# Closed-loop experiment", "", f"Command: `{doc['command']}`", "",
+             f"{st['n_pairs']} contested pairs of {st['scenario']} ({st['split']} files; "
+             f"constant-velocity arrival gap <= {st['max_cv_gap_s']} s) x {st['seeds']} "
+             f"seeds; {st['heuristic']} heuristic, {st['iterations']} iterations per plan, "
+             f"{st['duration_s']} s loops; {_ci(wall, '.1f')} s wall per loop.", "",
+             "| preset (gamma ego, opponent) | runs | collisions | first as expected | "
+             "ego / opponent / none first | first as the CV order | min distance [m] | "
+             f"converged by {BY_S} s | converged at all | convergence time [s] |",
+             "| --- |" + " --- |" * 9]
+    for name, p in s["by_preset"].items():
+        f = p["first"]
+        lines.append(
+            f"| {name} ({p['gammas'][0]}, {p['gammas'][1]}) | {p['runs']} | "
+            f"{_ci(p['collision_rate'])} | {_ci(p['as_expected'])} ({p['expected_first']}) | "
+            f"{f['ego']} / {f['opponent']} / {f['none']} | {_ci(p['as_cv_order'])} | "
+            f"{_ci(p['min_distance_m'])} | {_ci(p['converged_by_1_5_s'])} | "
+            f"{_ci(p['converged_share'])} | {_ci(p['convergence_time_s'])} |")
+    grid = [f"{k * s['grid_s']:g}" for k in range(0, 99)]
+    lines += ["", "![who passed first](first_through.png)", "",
+              "## Gamma-estimate error over time (mean ± 95% interval)", ""]
+    for name, p in s["by_preset"].items():
+        cells = [_ci(c) for c in p["gamma_error"]]
+        if name == next(iter(s["by_preset"])):
+            lines += ["| preset | " + " | ".join(f"{t} s" for t in grid[:len(cells)]) + " |",
+                      "| --- |" + " --- |" * len(cells)]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", "![gamma error](gamma_error.png)"]
+    text = "\n".join(lines) + "\n"
+    (out / "report.md").write_text(text)
+    print(text, file=sys.stderr)
+    return text
