@@ -4,8 +4,8 @@ Needs no dataset. It generates the synthetic roundabout, writes it in the INTERA
 release layout and loads it back through the same loaders as real data, mines the
 interaction pair, predicts the opponent with the shipped ensemble (confidence ranges on
 the plot), plans the pair with PH-MCTS (learned heuristic) and with general MCTS, runs
-one closed loop (the ``both-egoistic`` setting, learned heuristics, gamma inference),
-and writes the figures and an animation.
+one closed loop (the ``courteous-opponent`` setting on the contested variant of the
+scene, learned heuristics, gamma inference), and writes the figures and an animation.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ from . import planning
 from .sources import FileData
 
 ITERATIONS = 30000
+SETTING = "courteous-opponent"
 
 
 def _prediction_plot(scene, pred, ax=None):
@@ -80,7 +81,7 @@ def run_demo(out: Path, seed: int = 0) -> dict:
         figures.append(str(save(plot_search(tree, res, rg, cfg).axes[0],
                                 out / f"search_{name}.png")))
         steps.update()
-    sim = _closed_loop(fd, scene, out, figures, seed)
+    sim = _closed_loop(seed, out, figures)
     steps.update()
     steps.close()
     wall = time.perf_counter() - t0
@@ -100,25 +101,32 @@ def run_demo(out: Path, seed: int = 0) -> dict:
         f"first opponent layer: V_max/V_other {ph.visits_by_layer[1][0]}/"
         f"{ph.visits_by_layer[1][1]} with the heuristic, {mc.visits_by_layer[1][0]}/"
         f"{mc.visits_by_layer[1][1]} without",
-        f"closed loop (both-egoistic: gamma ego {sim.gamma_ego}, opponent {sim.gamma_opponent}"
-        f"): {'COLLISION' if sim.collision else 'no collision'}, min distance "
+        f"closed loop on the contested scene ({SETTING}: gamma ego {sim.gamma_ego}, opponent "
+        f"{sim.gamma_opponent}): {'COLLISION' if sim.collision else 'no collision'}, min distance "
         f"{sim.min_distance_m:.1f} m, first through: {sim.first_through}, gamma estimate "
-        f"{sim.gamma_estimate[-1]:.2f}",
+        f"{sim.gamma_estimate[-1]:.2f} (within 0.1 from {sim.converged_at_s()} s)",
         f"figures: {', '.join(figures)}  ({wall:.1f} s)"]
     return {"seed": seed, "pair": pair.to_json(), "figures": figures,
             "plans": {k: r.to_json() for k, r in results.items()},
             "closed_loop": {"collision": sim.collision, "first_through": sim.first_through,
                             "min_distance_m": round(sim.min_distance_m, 3),
-                            "gamma_estimate": round(float(sim.gamma_estimate[-1]), 4)},
+                            "setting": SETTING,
+                            "gamma_estimate": round(float(sim.gamma_estimate[-1]), 4),
+                            "converged_at_s": sim.converged_at_s()},
             "wall_time_s": round(wall, 3), "text": "\n".join(lines)}
 
 
-def _closed_loop(fd, scene, out: Path, figures: list, seed: int):
+def _closed_loop(seed: int, out: Path, figures: list):
+    """The ``courteous-opponent`` setting on the contested synthetic scene (generator seed
+    ``seed``), where the styles, not the arrival order, decide who goes first."""
     from planner.closed_loop import PRESETS, SimConfig, simulate
     from planner.sim_plot import animate, plot_closed_loop
 
     from .sim_cmds import learned_heuristic
-    ego, opp = planning.agents(scene, *PRESETS["both-egoistic"])
+    from .sources import scene_of, synthetic_file
+    fd = synthetic_file(seed, contested=True)
+    scene = scene_of(fd, 0)
+    ego, opp = planning.agents(scene, *PRESETS[SETTING])
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(),
                    SimConfig(duration_s=6.0, iterations=10000),
                    learned_heuristic(fd, scene, _checkpoint()), seed)

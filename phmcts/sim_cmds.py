@@ -19,7 +19,8 @@ def add_simulate(sub, positive_int, non_negative_int) -> None:
     p.add_argument("--scenario", metavar="NAME")
     p.add_argument("--file", type=non_negative_int, default=0, metavar="F")
     p.add_argument("--pair", type=non_negative_int, default=0, metavar="I")
-    p.add_argument("--synthetic", action="store_true", help="the embedded synthetic scene")
+    p.add_argument("--synthetic", action="store_true",
+                   help="the embedded synthetic roundabout (generator seed 0), contested")
     p.add_argument("--setting", choices=SETTINGS)
     p.add_argument("--gamma-ego", type=float)
     p.add_argument("--gamma-opponent", type=float)
@@ -104,7 +105,7 @@ def _sim_scene(args):
     if args.synthetic or args.data_root is None:
         if args.data_root is not None:
             raise DataError("--synthetic and --data-root exclude each other")
-        fd = sources.synthetic_file(0)
+        fd = sources.synthetic_file(0, contested=True)
     else:
         if not args.scenario:
             raise DataError("--scenario is required with --data-root")

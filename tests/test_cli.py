@@ -192,6 +192,27 @@ def test_simulate_json_plot_and_animation_headless(tmp_path, capsys):
     assert png.stat().st_size > 10_000 and gif.read_bytes()[:3] == b"GIF"
 
 
+def test_contested_synthetic_scene():
+    from data.mining import constant_velocity_gap_s
+    from phmcts import sources
+    for seed in range(4):
+        fd = sources.synthetic_file(seed, contested=True)
+        (pair,) = sources.mined(fd)
+        assert abs(constant_velocity_gap_s(pair, fd.tracks)) <= 0.15
+
+
+@pytest.mark.parametrize("setting, first", [("courteous-ego", "opponent"),
+                                            ("courteous-opponent", "ego"),
+                                            ("both-egoistic", "ego")])
+def test_simulate_synthetic_gives_the_papers_order(setting, first, capsys):
+    """On the contested synthetic merge, the styles decide who goes first (measured: the
+    same order at 30,000 iterations, 8 s, generator seeds 0-3)."""
+    code, out, _ = _run(["simulate", "--synthetic", "--setting", setting, "--iterations",
+                         "10000", "--duration", "5", "--json"], capsys)
+    doc = json.loads(out)
+    assert code == 0 and doc["collision"] is False and doc["first_through"] == first
+
+
 @pytest.mark.parametrize("args, expected", [
     (["simulate", "--synthetic"], "give --setting NAME"),
     (["simulate", "--synthetic", "--setting", "both-egoistic", "--gamma-ego", "0.5"],
