@@ -94,7 +94,7 @@ def test_closed_loop_keeps_only_contested_pairs(synthetic_dataset, tmp_path, cap
 
 
 def test_joint_quick_report_matches_results_and_merges(synthetic_dataset, tmp_path):
-    args = ("--pairs", "2", "--seeds", "2", "--iterations", "500")
+    args = ("--quick",)  # 4 pairs (all four files), 2 seeds, 3,000 iterations
     assert _run("joint", synthetic_dataset, tmp_path / "whole", *args) == 0
     assert _run("joint", synthetic_dataset, tmp_path / "s1", *args, "--shard", "1/3") == 0
     assert _run("joint", synthetic_dataset, tmp_path / "s2", *args, "--shard", "2/3") == 0
@@ -107,7 +107,7 @@ def test_joint_quick_report_matches_results_and_merges(synthetic_dataset, tmp_pa
     report = (tmp_path / "whole" / "report.md").read_text()
     for h, s in doc["summary"]["by_heuristic"].items():
         rows = [r for r in doc["records"] if r["heuristic"] == h]
-        assert s["rows"] == len(rows) == 4
+        assert s["rows"] == len(rows) == 8
         ade = sum(sum(r["inferred_by_step"]) / 5 for r in rows) / len(rows)
         assert abs(s["inferred"]["ADE"]["mean"] - ade) < 1e-9
         cells = _row(report, h)
