@@ -198,7 +198,7 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
             f"{f['ego']} / {f['opponent']} / {f['none']} | {_ci(p['as_cv_order'])} | "
             f"{_ci(p['min_distance_m'])} | {_ci(p['converged_by_1_5_s'])} | "
             f"{_ci(p['converged_share'])} | {_ci(p['convergence_time_s'])} |")
-    grid = [f"{k * s['grid_s']:g}" for k in range(0, 99)]
+    grid = [f"{k * s['grid_s']:g}" for k in range(99)]
     lines += ["", "![who passed first](first_through.png)", "",
               "## Gamma-estimate error over time (mean ± 95% interval)", ""]
     for name, p in s["by_preset"].items():

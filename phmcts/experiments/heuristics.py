@@ -20,8 +20,16 @@ from data.plotting import save
 
 from .common import select_pairs
 from .joint import error_rows, error_summary, errors_job, plot_errors
-from .search import (DEFAULT_ITERATIONS, QUICK_ITERATIONS, pair_settings, parse_iterations,
-                     plot_rewards, summarise, wall_ms)
+from .search import (
+    DEFAULT_ITERATIONS,
+    QUICK_ITERATIONS,
+    pair_settings,
+    parse_iterations,
+    plot_rewards,
+    reward_table,
+    summarise,
+    wall_ms,
+)
 
 HELP = "learned vs noisy-GT heuristics (0.2/0.4/0.8 m): reward, depth, joint error"
 QUICK_HELP = "4 pairs, 2 seeds, 3 budgets"
@@ -93,16 +101,10 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
     lines = ["# Heuristics experiment", "", f"Command: `{doc['command']}`", "",
              f"{st['n_pairs']} pairs of {st['scenario']} ({st['split']} files) x "
              f"{st['seeds']} seeds; PH-MCTS, gammas 0.5.", "",
-             "## Ego reward of the returned plan (mean ± 95% interval)", "",
-             "| heuristic | " + " | ".join(str(n) for n in its) + " |",
-             "| --- |" + " --- |" * len(its)]
-    for m, curve in s["reward_vs_iterations"].items():
-        cells = [f"{c['mean']:.3f} ± {c['ci95']:.3f}" if c["n"] else "–"
-                 for c in (curve[str(n)] for n in its)]
-        lines.append(f"| {m} | " + " | ".join(cells) + " |")
-    lines += ["", "![rewards](rewards.png)", "", f"## At {s['max_iterations']} iterations",
-              "", "| heuristic | max depth | layer-2 V_Max / V_Other | ms / plan |",
-              "| --- | --- | --- | --- |"]
+             *reward_table(s, its, "heuristic"), "", "![rewards](rewards.png)", "",
+             f"## At {s['max_iterations']} iterations", "",
+             "| heuristic | max depth | layer-2 V_Max / V_Other | ms / plan |",
+             "| --- | --- | --- | --- |"]
     for m, t in s["at_max_iterations"].items():
         ms = wall_ms(doc["records"], timings, m, s["max_iterations"])["mean"]
         lines.append(f"| {m} | {t['max_depth']['mean']:.2f} ± {t['max_depth']['ci95']:.2f} | "

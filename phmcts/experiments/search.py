@@ -18,11 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
+from data.errors import DataError
 from data.plotting import save
 from data.scene import build_scene
 from planner.config import PlannerConfig
-
-from data.errors import DataError
 
 from .. import planning, sources
 from .common import mean_ci, pair_from_json, select_pairs
@@ -187,6 +186,18 @@ def plot_rewards(summary: dict, iterations, ax=None):
     return ax
 
 
+def reward_table(summary: dict, iterations, first: str) -> list[str]:
+    """Markdown rows: the ego reward (mean ± 95% interval) per method and budget."""
+    lines = ["## Ego reward of the returned plan (mean ± 95% interval)", "",
+             f"| {first} | " + " | ".join(str(n) for n in iterations) + " |",
+             "| --- |" + " --- |" * len(iterations)]
+    for m, curve in summary["reward_vs_iterations"].items():
+        cells = [f"{c['mean']:.3f} ± {c['ci95']:.3f}" if c["n"] else "–"
+                 for c in (curve[str(n)] for n in iterations)]
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def report(doc: dict, timings: list[dict], out: Path) -> str:
     s = doc["summary"]
     its = doc["settings"]["iterations"]
@@ -195,18 +206,10 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
              f"{doc['settings']['n_pairs']} pairs of {doc['settings']['scenario']} "
              f"({doc['settings']['split']} files) x {doc['settings']['seeds']} seeds; gamma "
              f"ego {doc['settings']['gamma_ego']}, opponent {doc['settings']['gamma_opponent']}.",
-             "",
-             "## Ego reward of the returned plan (mean ± 95% interval)", "",
-             "| method | " + " | ".join(str(n) for n in its) + " |",
-             "| --- |" + " --- |" * len(its)]
-    for m, curve in s["reward_vs_iterations"].items():
-        cells = [f"{c['mean']:.3f} ± {c['ci95']:.3f}" if c["n"] else "–"
-                 for c in (curve[str(n)] for n in its)]
-        lines.append(f"| {m} | " + " | ".join(cells) + " |")
-    lines += ["", "![rewards](rewards.png)", "",
-              f"## At {s['max_iterations']} iterations (paper Table II)", "",
-              "| method | max depth | ego reward | safe | ms / plan | V_Max by layer | "
-              "V_Other by layer |", "| --- | --- | --- | --- | --- | --- | --- |"]
+             "", *reward_table(s, its, "method"), "", "![rewards](rewards.png)", "",
+             f"## At {s['max_iterations']} iterations (paper Table II)", "",
+             "| method | max depth | ego reward | safe | ms / plan | V_Max by layer | "
+             "V_Other by layer |", "| --- | --- | --- | --- | --- | --- | --- |"]
     for m, t in s["at_max_iterations"].items():
         ms = wall_ms(doc["records"], timings, m, s["max_iterations"])["mean"]
         lines.append(
