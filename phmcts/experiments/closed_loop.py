@@ -13,8 +13,9 @@ long before the other arrives, nobody has to give way, and the gammas cannot dec
 passes first. The rule reads only the start state, never an outcome.
 
 Reported per preset: the collision rate, who passed first against the preset's
-expectation (``courteous-ego``: the opponent; the others: the ego) and against the
-constant-velocity arrival order, the minimum distance, the absolute error of the gamma
+expectation (``courteous-ego``: the opponent; the others: the ego), against the
+constant-velocity arrival order and against the recorded order (who of the two humans
+reached the interaction point first), the minimum distance, the absolute error of the gamma
 estimate every 0.5 s, and when it converged (stays within 0.1 of the truth).
 """
 
@@ -106,6 +107,8 @@ def run_job(job: dict) -> dict:
         "min_distance_m": round(float(res.min_distance_m), 4),
         "first_through": res.first_through, "expected_first": EXPECTED[job["preset"]],
         "cv_first": "opponent" if gap < 0 else "ego", "cv_gap_s": round(float(gap), 4),
+        "recorded_first": ("ego" if scene.pair.ego_time_s <= scene.pair.opponent_time_s
+                           else "opponent"),
         "converged_at_s": res.converged_at_s(TOL), "steps": int(len(res.t) - 1),
         "gamma_error": [None if not np.isfinite(e) else round(float(e), 4) for e in err],
         "final_estimate": round(float(res.gamma_estimate[-1]), 4), "wall_time_s": wall}
@@ -131,6 +134,7 @@ def aggregate(records: list[dict], settings: dict) -> dict:
             "collision_rate": _share(rows, lambda r: r["collision"]),
             "as_expected": _share(rows, lambda r: r["first_through"] == r["expected_first"]),
             "as_cv_order": _share(rows, lambda r: r["first_through"] == r["cv_first"]),
+            "as_recorded": _share(rows, lambda r: r["first_through"] == r["recorded_first"]),
             "first": {w: sum(r["first_through"] == w for r in rows)
                       for w in ("ego", "opponent", "none")},
             "min_distance_m": mean_ci([r["min_distance_m"] for r in rows]),
@@ -187,15 +191,16 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
              f"seeds; {st['heuristic']} heuristic, {st['iterations']} iterations per plan, "
              f"{st['duration_s']} s loops; {_ci(wall, '.1f')} s wall per loop.", "",
              "| preset (gamma ego, opponent) | runs | collisions | first as expected | "
-             "ego / opponent / none first | first as the CV order | min distance [m] | "
-             f"converged by {BY_S} s | converged at all | convergence time [s] |",
-             "| --- |" + " --- |" * 9]
+             "ego / opponent / none first | first as the CV order | first as recorded | "
+             f"min distance [m] | converged by {BY_S} s | converged at all | "
+             "convergence time [s] |", "| --- |" + " --- |" * 10]
     for name, p in s["by_preset"].items():
         f = p["first"]
         lines.append(
             f"| {name} ({p['gammas'][0]}, {p['gammas'][1]}) | {p['runs']} | "
             f"{_ci(p['collision_rate'])} | {_ci(p['as_expected'])} ({p['expected_first']}) | "
             f"{f['ego']} / {f['opponent']} / {f['none']} | {_ci(p['as_cv_order'])} | "
+            f"{_ci(p['as_recorded'])} | "
             f"{_ci(p['min_distance_m'])} | {_ci(p['converged_by_1_5_s'])} | "
             f"{_ci(p['converged_share'])} | {_ci(p['convergence_time_s'])} |")
     grid = [f"{k * s['grid_s']:g}" for k in range(99)]
