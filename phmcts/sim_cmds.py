@@ -147,7 +147,8 @@ def cmd_simulate(args) -> int:
            "gamma_estimate": [[round(float(t), 2), round(float(g), 4)]
                               for t, g in zip(res.t, res.gamma_estimate)],
            "converged_at_s": res.converged_at_s(), "steps": int(len(res.t) - 1),
-           "wall_time_s": round(wall, 3), "heuristic": args.heuristic}
+           "wall_time_s": round(wall, 3), "heuristic": args.heuristic,
+           "joint": _loop_joint(res, PlannerConfig(), SimConfig().sim_dt)}
     if args.json:
         print(json.dumps(doc))
         return 0
@@ -156,6 +157,13 @@ def cmd_simulate(args) -> int:
           f"{res.min_distance_m:.2f} m, first through: {res.first_through}; gamma estimate "
           f"{res.gamma_estimate[-1]:.2f} (converged at {doc['converged_at_s']} s)")
     return 0
+
+
+def _loop_joint(res, cfg, sim_dt: float) -> dict:
+    """ADE/FDE of the ego's inferred and predicted opponent positions in the loop."""
+    d = res.joint_errors(int(round(cfg.dt / sim_dt)))
+    return {k: {"ADE": round(float(v.mean()), 4), "FDE": round(float(v[:, -1].mean()), 4)}
+            if len(v) else None for k, v in d.items()}
 
 
 def joint_errors(fd, scene, heuristic: str, seed: int, pair_index: int, iterations: int,

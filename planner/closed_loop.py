@@ -57,7 +57,10 @@ class SimConfig:
 @dataclass(frozen=True)
 class SimResult:
     """Per step ``t [n]``; ``s, v, a [n, 2]`` (ego, opponent); ``xy [n, 2, 2]``;
-    ``heading [n, 2]``; ``gamma_estimate [n]`` (the ego's estimate of the opponent)."""
+    ``heading [n, 2]``; ``gamma_estimate [n]`` (the ego's estimate of the opponent);
+    ``inferred_xy [n, N, 2]`` (the opponent's positions at the planning steps in the
+    ego's joint plan) and ``predicted_xy [n, N, 2]`` (the most probable mode of the ego's
+    heuristic about the opponent), NaN where there is none (the last step)."""
 
     t: np.ndarray
     s: np.ndarray
@@ -66,6 +69,8 @@ class SimResult:
     xy: np.ndarray
     heading: np.ndarray
     gamma_estimate: np.ndarray
+    inferred_xy: np.ndarray
+    predicted_xy: np.ndarray
     gamma_ego: float
     gamma_opponent: float
     collision: bool
@@ -81,6 +86,23 @@ class SimResult:
         bad = np.flatnonzero(~ok)
         i = 0 if len(bad) == 0 else bad[-1] + 1
         return float(self.t[i])
+
+
+    def joint_errors(self, stride: int) -> dict:
+        """The ego's planner as a joint predictor in the loop: distances ``[K, N]``
+        between the opponent's actual positions ``stride * j`` steps later (j = 1..N)
+        and the ``inferred`` / ``predicted`` ones, over the K steps whose whole horizon
+        was simulated and that had a prediction."""
+        n, horizon = self.inferred_xy.shape[:2]
+        ks = [k for k in range(n) if k + stride * horizon < len(self.t)
+              and np.isfinite(self.inferred_xy[k]).all()
+              and np.isfinite(self.predicted_xy[k]).all()]
+        out = {}
+        for name, arr in (("inferred", self.inferred_xy), ("prediction", self.predicted_xy)):
+            d = [np.hypot(*(arr[k] - self.xy[k + stride * np.arange(1, horizon + 1), 1]).T)
+                 for k in ks]
+            out[name] = np.asarray(d).reshape(len(ks), horizon)
+        return out
 
 
 def _pose(g, idx: int, s: float):
@@ -111,7 +133,9 @@ def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Planne
     g0 = game_arrays(ego, opponent, cfg)
     st = g0.state0.copy()
     steps = int(round(sim.duration_s / sim.sim_dt))
-    rec = {k: [] for k in ("t", "s", "v", "a", "xy", "heading", "gamma")}
+    rec = {k: [] for k in ("t", "s", "v", "a", "xy", "heading", "gamma", "inferred",
+                           "predicted")}
+    none = np.full((cfg.horizon, 2), np.nan)
     plans = {0: None, 1: None}
     decisions = []  # (state, ego plan) at each step, for the inference window
     collision, first = False, "none"
@@ -156,6 +180,9 @@ def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Planne
             acts.append(plans[who][0])
             if who == 0:
                 decisions.append((st.copy(), plans[0]))
+                rec["inferred"].append(res.opponent_xy[1:])
+                rec["predicted"].append(none if pred is None else
+                                        pred.resample(cfg.dt, cfg.horizon).most_likely())
         rec["a"].append(acts)
         st[0], st[1] = advance(st[0], st[1], acts[0], sim.sim_dt, ego.vmax)
         st[2], st[3] = advance(st[2], st[3], acts[1], sim.sim_dt, opponent.vmax)
@@ -168,7 +195,9 @@ def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Planne
                 est.update(est.likelihood(values, cfg.actions, a_obs))
     xy = np.asarray(rec["xy"], dtype=float)
     dist = np.hypot(*(xy[:, 0] - xy[:, 1]).T)
+    pad = [none] * (len(rec["t"]) - len(rec["inferred"]))
     return SimResult(np.asarray(rec["t"]), np.asarray(rec["s"]), np.asarray(rec["v"]),
                      np.asarray(rec["a"], dtype=float), xy, np.asarray(rec["heading"]),
-                     np.asarray(rec["gamma"]), ego.gamma, opponent.gamma, collision,
-                     float(dist.min()), first, s_ip)
+                     np.asarray(rec["gamma"]), np.asarray(rec["inferred"] + pad),
+                     np.asarray(rec["predicted"] + pad), ego.gamma, opponent.gamma,
+                     collision, float(dist.min()), first, s_ip)

@@ -188,6 +188,7 @@ def test_simulate_json_plot_and_animation_headless(tmp_path, capsys):
     assert {"gamma_ego", "gamma_opponent", "collision", "min_distance_m", "first_through",
             "gamma_estimate", "converged_at_s", "steps", "wall_time_s"} <= set(doc)
     assert doc["steps"] == 10 and len(doc["gamma_estimate"]) == 11
+    assert doc["joint"]["inferred"] is None  # 1 s is shorter than the 2.5 s horizon
     assert (doc["gamma_ego"], doc["gamma_opponent"]) == (0.2, 0.9)
     assert png.stat().st_size > 10_000 and gif.read_bytes()[:3] == b"GIF"
 

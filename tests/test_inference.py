@@ -89,3 +89,26 @@ def test_closed_loop_invariants(synthetic_scene):
     assert not r.collision and r.min_distance_m > 0
     again = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, "noisy-plan", 0)
     np.testing.assert_array_equal(again.s, r.s)
+    assert r.inferred_xy.shape == r.predicted_xy.shape == (21, cfg.horizon, 2)
+    assert np.isfinite(r.inferred_xy[:-1]).all() and np.isnan(r.inferred_xy[-1]).all()
+    # the ego's plan starts where the opponent is: its first inferred point is one
+    # planning step (0.5 s) of travel away at most
+    reach = np.hypot(*(r.inferred_xy[:-1, 0] - r.xy[:-1, 1]).T)
+    assert np.all(reach <= scene.speed_limit_mps * cfg.dt + 0.5)
+
+
+def test_joint_errors_in_the_loop_by_hand():
+    from planner.closed_loop import SimResult
+    n, horizon, stride = 12, 2, 5  # 1.1 s at 0.1 s; two 0.5 s planning steps
+    xy = np.zeros((n, 2, 2))
+    xy[:, 1, 0] = np.arange(n)  # the opponent moves 1 m per step along x
+    inferred = np.full((n, horizon, 2), np.nan)
+    predicted = np.full((n, horizon, 2), np.nan)
+    inferred[:2] = [[[5, 0], [10, 0]], [[6, 0], [11, 0]]]  # exact
+    predicted[:2] = [[[5, 3], [10, 4]], [[6, 3], [11, 4]]]  # 3 m, then 4 m off
+    z = np.zeros(n)
+    r = SimResult(np.arange(n) * 0.1, z, z, z, xy, z, z, inferred, predicted, 0.5, 0.5,
+                  False, 1.0, "ego", (0.0, 0.0))
+    d = r.joint_errors(stride)
+    np.testing.assert_allclose(d["inferred"], 0.0)
+    np.testing.assert_allclose(d["prediction"], [[3, 4], [3, 4]])

@@ -16,7 +16,9 @@ Reported per preset: the collision rate, who passed first against the preset's
 expectation (``courteous-ego``: the opponent; the others: the ego), against the
 constant-velocity arrival order and against the recorded order (who of the two humans
 reached the interaction point first), the minimum distance, the absolute error of the gamma
-estimate every 0.5 s, and when it converged (stays within 0.1 of the truth).
+estimate every 0.5 s, when it converged (stays within 0.1 of the truth), and the ego's
+planner as a joint predictor in the loop (:meth:`planner.closed_loop.SimResult.joint_errors`:
+the inferred and the predicted opponent positions against the simulated ones).
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ EXPECTED = {"courteous-ego": "opponent", "courteous-opponent": "ego", "both-egoi
 GRID_S = 0.5
 TOL = 0.1
 BY_S = 1.5
+JOINT_KEYS = ("inferred_ade", "inferred_fde", "prediction_ade", "prediction_fde")
 
 
 def add_args(p, positive_int) -> None:
@@ -102,6 +105,7 @@ def run_job(job: dict) -> dict:
     err = np.abs(np.interp(grid, res.t, res.gamma_estimate) - go)
     err[grid > res.t[-1] + 1e-9] = np.nan  # the loop ended early (a path's end)
     gap = constant_velocity_gap_s(scene.pair, fd.tracks)
+    joint = res.joint_errors(int(round(PlannerConfig().dt / SimConfig().sim_dt)))
     return {k: job[k] for k in ("pair_index", "seed", "preset")} | {
         "gamma_ego": ge, "gamma_opponent": go, "collision": bool(res.collision),
         "min_distance_m": round(float(res.min_distance_m), 4),
@@ -111,7 +115,10 @@ def run_job(job: dict) -> dict:
                            else "opponent"),
         "converged_at_s": res.converged_at_s(TOL), "steps": int(len(res.t) - 1),
         "gamma_error": [None if not np.isfinite(e) else round(float(e), 4) for e in err],
-        "final_estimate": round(float(res.gamma_estimate[-1]), 4), "wall_time_s": wall}
+        "final_estimate": round(float(res.gamma_estimate[-1]), 4), "wall_time_s": wall,
+        "joint": {f"{k}_{m}": round(float(f(d)), 4) if len(d) else None
+                  for k, d in joint.items()
+                  for m, f in (("ade", np.mean), ("fde", lambda x: x[:, -1].mean()))}}
 
 
 def _share(rows, test) -> dict:
@@ -142,7 +149,12 @@ def aggregate(records: list[dict], settings: dict) -> dict:
             "converged_by_1_5_s": _share(rows, lambda r: r["converged_at_s"] is not None
                                          and r["converged_at_s"] <= BY_S + 1e-9),
             "converged_share": _share(rows, lambda r: r["converged_at_s"] is not None),
-            "convergence_time_s": mean_ci(conv)}
+            "convergence_time_s": mean_ci(conv),
+            "joint": {k: mean_ci([r["joint"][k] for r in rows if r["joint"][k] is not None])
+                      for k in JOINT_KEYS},
+            "joint_inferred_better": _share(
+                [r for r in rows if r["joint"]["inferred_ade"] is not None],
+                lambda r: r["joint"]["inferred_ade"] < r["joint"]["prediction_ade"])}
     return {"by_preset": out, "grid_s": GRID_S}
 
 
@@ -212,7 +224,18 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
             lines += ["| preset | " + " | ".join(f"{t} s" for t in grid[:len(cells)]) + " |",
                       "| --- |" + " --- |" * len(cells)]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    lines += ["", "![gamma error](gamma_error.png)"]
+    lines += ["", "![gamma error](gamma_error.png)", "",
+              "## The ego's planner as a joint predictor in the loop", "",
+              "At every step, the opponent positions 0.5 ... 2.5 s ahead in the ego's joint "
+              "plan (*inferred*) and in its heuristic's most probable mode (*prediction*) "
+              "against where the simulated opponent then was; mean per loop, then mean ± "
+              "95% interval over loops.", "",
+              "| preset | inferred ADE | inferred FDE | prediction ADE | prediction FDE | "
+              "inferred better |", "| --- | --- | --- | --- | --- | --- |"]
+    for name, p in s["by_preset"].items():
+        j = p["joint"]
+        lines.append(f"| {name} | " + " | ".join(_ci(j[k], ".3f") for k in JOINT_KEYS)
+                     + f" | {_ci(p['joint_inferred_better'])} |")
     text = "\n".join(lines) + "\n"
     (out / "report.md").write_text(text)
     print(text, file=sys.stderr)
