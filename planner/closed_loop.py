@@ -17,6 +17,12 @@ again. Heuristics (``heuristic``): a callable ``predict(who, record) -> Predicti
 ``"noisy-plan"`` — the closed-loop analogue of the paper's noisy ground truth: the other
 agent's latest plan re-simulated from its current state, N(0, 0.4^2) m per point, K = 6
 (before any plan exists, constant velocity), or ``None``.
+
+**Joint prediction in the loop.** Every step records the opponent's positions at the
+planning steps in the ego's joint plan (the *inferred* trajectory) and the most probable
+mode of the ego's heuristic about the opponent (the *prediction*);
+:meth:`SimResult.joint_errors` compares both with where the simulated opponent then was
+(paper Fig. comparison, which was measured in closed loop).
 """
 
 from __future__ import annotations
