@@ -93,7 +93,6 @@ class SimResult:
         i = 0 if len(bad) == 0 else bad[-1] + 1
         return float(self.t[i])
 
-
     def joint_errors(self, stride: int) -> dict:
         """The ego's planner as a joint predictor in the loop: distances ``[K, N]``
         between the opponent's actual positions ``stride * j`` steps later (j = 1..N)

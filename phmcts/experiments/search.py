@@ -2,8 +2,9 @@
 
 For every selected pair, seed, method and iteration budget one plan is made from a fresh
 tree (gammas from ``--gamma-ego``/``--gamma-opponent``, default 0.5 each; the planner's
-default parameters, the same for every method). The noisy-GT heuristic of a (pair, seed) is drawn from ``Generator([seed,
-pair index])``, so every method and budget sees the same prediction. Reported: the ego
+default parameters, the same for every method). The noisy-GT heuristic of a (pair,
+seed) is drawn from ``Generator([seed, pair index])``, so every method and budget sees
+the same prediction. Reported: the ego
 reward of the returned joint plan (mean and 95% interval over pairs x seeds) per budget
 (paper Fig. rewards) and, at the largest budget, per layer the visits of the chosen node
 (V_Max) and of its most visited sibling (V_Other), the maximum depth and the wall time
