@@ -146,3 +146,16 @@ def test_bad_new_experiment_input(synthetic_dataset, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "bad variant" in err and "bad --presets" in err and "bad --heuristics" in err
     assert "Traceback" not in err and not (tmp_path / "a").exists()
+
+
+def test_closed_loop_sharded_and_merged_equals_whole(synthetic_dataset, tmp_path):
+    args = ("--quick", "--max-cv-gap", "1.1", "--presets", "both-egoistic")
+    assert _run("closed-loop", synthetic_dataset, tmp_path / "whole", *args) == 0
+    for i in (1, 2):
+        assert _run("closed-loop", synthetic_dataset, tmp_path / f"s{i}", *args,
+                    "--shard", f"{i}/2") == 0
+    assert main(["experiment", "merge", str(tmp_path / "s2"), str(tmp_path / "s1"),
+                 "--out", str(tmp_path / "merged")]) == 0
+    whole = (tmp_path / "whole" / "results.json").read_text()
+    assert whole == (tmp_path / "merged" / "results.json").read_text()
+    assert json.loads(whole)["records"][0]["joint"]["inferred_ade"] is not None
