@@ -156,6 +156,10 @@ def cmd_simulate(args) -> int:
           f"in {wall:.1f} s: {'COLLISION' if res.collision else 'no collision'}, min distance "
           f"{res.min_distance_m:.2f} m, first through: {res.first_through}; gamma estimate "
           f"{res.gamma_estimate[-1]:.2f} (converged at {doc['converged_at_s']} s)")
+    j = doc["joint"]
+    if j["inferred"] is not None:
+        print(f"joint prediction in the loop: inferred ADE {j['inferred']['ADE']:.3f} m, "
+              f"the heuristic's {j['prediction']['ADE']:.3f} m")
     return 0
 
 
