@@ -113,3 +113,16 @@ def opponent_errors(res, pred: Prediction | None, scene: Scene,
         out["prediction"] = np.hypot(*(pred.resample(cfg.dt, cfg.horizon).most_likely()
                                        - gt).T)
     return out
+
+
+def plan_errors(fd: FileData, scene: Scene, heuristic: str, iterations: int, seed: int,
+                pair_index: int, gammas: tuple[float, float] = (0.5, 0.5), checkpoint=None,
+                noise_m: float = NOISE_M):
+    """PH-MCTS on a mined scene with the default planner (the noisy-GT draw from
+    ``Generator([seed, pair_index])``), then :func:`opponent_errors`. Returns
+    ``(result, errors)``."""
+    cfg = PlannerConfig()
+    res, pred, _ = plan_scene(fd, scene, cfg, "ph-mcts", heuristic, iterations, seed,
+                              np.random.default_rng([seed, pair_index]), gammas, checkpoint,
+                              noise_m)
+    return res, opponent_errors(res, pred, scene, cfg)

@@ -114,7 +114,7 @@ def _sim_scene(args):
 
 
 def cmd_simulate(args) -> int:
-    from planner.closed_loop import SimConfig, simulate
+    from planner.closed_loop import SimConfig, loop_joint, simulate
     from planner.config import PlannerConfig
 
     from . import planning
@@ -130,8 +130,8 @@ def cmd_simulate(args) -> int:
     if args.heuristic == "learned":
         heuristic = learned_heuristic(fd, scene, args.checkpoint)
     t0 = time.perf_counter()
-    res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(),
-                   SimConfig(duration_s=args.duration, iterations=args.iterations), heuristic,
+    cfg, sim = PlannerConfig(), SimConfig(duration_s=args.duration, iterations=args.iterations)
+    res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, heuristic,
                    args.seed)
     wall = time.perf_counter() - t0
     sizes = ((ego.length, ego.width), (opp.length, opp.width))
@@ -148,7 +148,7 @@ def cmd_simulate(args) -> int:
                               for t, g in zip(res.t, res.gamma_estimate)],
            "converged_at_s": res.converged_at_s(), "steps": int(len(res.t) - 1),
            "wall_time_s": round(wall, 3), "heuristic": args.heuristic,
-           "joint": _loop_joint(res, PlannerConfig(), SimConfig().sim_dt)}
+           "joint": loop_joint(res, cfg, sim)}
     if args.json:
         print(json.dumps(doc))
         return 0
@@ -163,25 +163,13 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-def _loop_joint(res, cfg, sim_dt: float) -> dict:
-    """ADE/FDE of the ego's inferred and predicted opponent positions in the loop."""
-    d = res.joint_errors(int(round(cfg.dt / sim_dt)))
-    return {k: {"ADE": round(float(v.mean()), 4), "FDE": round(float(v[:, -1].mean()), 4)}
-            if len(v) else None for k, v in d.items()}
-
-
 def joint_errors(fd, scene, heuristic: str, seed: int, pair_index: int, iterations: int,
                  checkpoint=None) -> dict:
     """ADE/FDE over the planning horizon of the inferred opponent trajectory and of the
     heuristic's most probable mode, both against the recorded positions."""
-    from planner.config import PlannerConfig
-
     from . import planning
-    cfg = PlannerConfig()
-    res, pred, _ = planning.plan_scene(fd, scene, cfg, "ph-mcts", heuristic, iterations, seed,
-                                       np.random.default_rng([seed, pair_index]),
-                                       checkpoint=checkpoint)
-    d = planning.opponent_errors(res, pred, scene, cfg)
+    _, d = planning.plan_errors(fd, scene, heuristic, iterations, seed, pair_index,
+                                checkpoint=checkpoint)
     return {k: (float(v.mean()), float(v[-1])) for k, v in d.items()}
 
 

@@ -12,7 +12,7 @@ from data.errors import DataError
 from data.maps import RoadMap, load_map
 from data.mining import InteractionPair, MiningConfig, mine_pairs
 from data.scene import Scene, build_scene
-from data.synthetic import generate
+from data.synthetic import SyntheticConfig, generate
 from data.tracks import TrackTable, load_tracks
 
 
@@ -48,7 +48,6 @@ def synthetic_file(seed: int, contested: bool = False) -> FileData:
     two, at their start-frame speeds, within about 0.1 s of each other at the merge (see
     :func:`data.mining.constant_velocity_gap_s`): someone has to give way, so the closed
     loop's outcome can depend on the drivers' styles rather than on who arrives first."""
-    from data.synthetic import SyntheticConfig
     cfg = SyntheticConfig(gap_s=(CONTESTED_GAP_S, CONTESTED_GAP_S)) if contested else None
     scene = generate(np.random.default_rng(seed), cfg)
     return FileData("synthetic", 0, scene.tracks(), scene.road_map)

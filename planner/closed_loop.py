@@ -110,6 +110,14 @@ class SimResult:
         return out
 
 
+def loop_joint(res: SimResult, cfg: PlannerConfig, sim: SimConfig) -> dict:
+    """``{"inferred" | "prediction": {"ADE", "FDE"} or None}``: the means over the loop of
+    :meth:`SimResult.joint_errors` (``None`` when no step's horizon was simulated)."""
+    d = res.joint_errors(int(round(cfg.dt / sim.sim_dt)))
+    return {k: {"ADE": round(float(v.mean()), 4), "FDE": round(float(v[:, -1].mean()), 4)}
+            if len(v) else None for k, v in d.items()}
+
+
 def _pose(g, idx: int, s: float):
     p, ds = (g.path_e, g.dims[0]) if idx == 0 else (g.path_o, g.dims[1])
     return pose(p, ds, s)

@@ -55,12 +55,6 @@ def add_experiment(sub, positive_int, non_negative_int) -> None:
     m.set_defaults(run=cmd_merge)
 
 
-def check_gamma(g: float) -> float:
-    if not 0 <= g <= 1:
-        raise DataError(f"gamma must be in [0, 1], got {g}")
-    return g
-
-
 def _run_one(name: str, job: dict) -> dict:
     return EXPERIMENTS[name].run_job(job) | {"job_index": job["job_index"]}
 

@@ -32,8 +32,7 @@ from data.errors import DataError
 from data.mining import constant_velocity_gap_s
 from data.plotting import new_axes, save
 
-from .common import mean_ci, select_pairs
-from .search import pair_settings, scene_for
+from .common import mean_ci, pair_settings, scene_for, select_pairs
 
 HELP = "the three presets in closed loop: collisions, who passes first, gamma inference"
 QUICK_HELP = "2 pairs, 1 seed, 3 s loops of 2,000 iterations per plan"
@@ -85,7 +84,7 @@ def run_job(job: dict) -> dict:
 
     import torch
 
-    from planner.closed_loop import PRESETS, SimConfig, simulate
+    from planner.closed_loop import PRESETS, SimConfig, loop_joint, simulate
     from planner.config import PlannerConfig
 
     from .. import planning
@@ -97,15 +96,16 @@ def run_job(job: dict) -> dict:
     heuristic = (learned_heuristic(fd, scene, job["checkpoint"])
                  if job["heuristic"] == "learned" else "noisy-plan")
     t0 = time.perf_counter()
-    res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(),
-                   SimConfig(duration_s=job["duration_s"], iterations=job["iterations"]),
-                   heuristic, job["seed"] * 10007 + job["pair_index"])
+    cfg = PlannerConfig()
+    sim = SimConfig(duration_s=job["duration_s"], iterations=job["iterations"])
+    res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, heuristic,
+                   job["seed"] * 10007 + job["pair_index"])
     wall = time.perf_counter() - t0
     grid = np.arange(0.0, job["duration_s"] + 1e-9, GRID_S)
     err = np.abs(np.interp(grid, res.t, res.gamma_estimate) - go)
     err[grid > res.t[-1] + 1e-9] = np.nan  # the loop ended early (a path's end)
     gap = constant_velocity_gap_s(scene.pair, fd.tracks)
-    joint = res.joint_errors(int(round(PlannerConfig().dt / SimConfig().sim_dt)))
+    joint = loop_joint(res, cfg, sim)
     return {k: job[k] for k in ("pair_index", "seed", "preset")} | {
         "gamma_ego": ge, "gamma_opponent": go, "collision": bool(res.collision),
         "min_distance_m": round(float(res.min_distance_m), 4),
@@ -116,9 +116,8 @@ def run_job(job: dict) -> dict:
         "converged_at_s": res.converged_at_s(TOL), "steps": int(len(res.t) - 1),
         "gamma_error": [None if not np.isfinite(e) else round(float(e), 4) for e in err],
         "final_estimate": round(float(res.gamma_estimate[-1]), 4), "wall_time_s": wall,
-        "joint": {f"{k}_{m}": round(float(f(d)), 4) if len(d) else None
-                  for k, d in joint.items()
-                  for m, f in (("ade", np.mean), ("fde", lambda x: x[:, -1].mean()))}}
+        "joint": {f"{k}_{m.lower()}": None if v is None else v[m]
+                  for k, v in joint.items() for m in ("ADE", "FDE")}}
 
 
 def _share(rows, test) -> dict:
@@ -215,13 +214,13 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
             f"{_ci(p['as_recorded'])} | "
             f"{_ci(p['min_distance_m'])} | {_ci(p['converged_by_1_5_s'])} | "
             f"{_ci(p['converged_share'])} | {_ci(p['convergence_time_s'])} |")
-    grid = [f"{k * s['grid_s']:g}" for k in range(99)]
     lines += ["", "![who passed first](first_through.png)", "",
               "## Gamma-estimate error over time (mean ± 95% interval)", ""]
     for name, p in s["by_preset"].items():
         cells = [_ci(c) for c in p["gamma_error"]]
         if name == next(iter(s["by_preset"])):
-            lines += ["| preset | " + " | ".join(f"{t} s" for t in grid[:len(cells)]) + " |",
+            times = (f"{k * s['grid_s']:g} s" for k in range(len(cells)))
+            lines += ["| preset | " + " | ".join(times) + " |",
                       "| --- |" + " --- |" * len(cells)]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines += ["", "![gamma error](gamma_error.png)", "",

@@ -13,6 +13,7 @@ import math
 import os
 import re
 from concurrent.futures import ProcessPoolExecutor
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,7 @@ from tqdm import tqdm
 from data.dataset import Dataset
 from data.errors import DataError
 from data.mining import InteractionPair
+from data.scene import build_scene
 
 from .. import sources
 
@@ -69,6 +71,42 @@ def pair_from_json(d: dict) -> InteractionPair:
     fields = {k: d[k] for k in keys if k in d}
     fields["interaction_point"] = tuple(d["interaction_point"])
     return InteractionPair(**fields)
+
+
+def check_gamma(g: float) -> float:
+    if not 0 <= g <= 1:
+        raise DataError(f"gamma must be in [0, 1], got {g}")
+    return g
+
+
+def parse_iterations(text: str) -> list[int]:
+    try:
+        vals = sorted({int(t) for t in text.split(",") if t.strip()})
+    except ValueError:
+        raise DataError(f"bad --iterations {text!r}: expected numbers like 100,1000") from None
+    if not vals or vals[0] < 1:
+        raise DataError("--iterations needs positive numbers")
+    return vals
+
+
+def pair_settings(args, n_pairs: int, pairs: list[dict]) -> dict:
+    """The settings every experiment records about where its pairs come from."""
+    return {"scenario": args.scenario, "split": args.split, "n_pairs": n_pairs,
+            "seeds": args.seeds, "pairs": [{k: p[k] for k in ("file", "ego_id",
+                                                                "opponent_id", "frame")}
+                                           for p in pairs]}
+
+
+@lru_cache(maxsize=16)
+def _file(data_root: str, scenario: str, file: int):
+    return sources.load_file(data_root, scenario, file)
+
+
+def scene_for(job: dict):
+    """``(file data, scene)`` of a job's pair (files cached per process)."""
+    pair = pair_from_json(job["pair"])
+    fd = _file(job["data_root"], job["pair"]["scenario"], pair.file)
+    return fd, build_scene(fd.tracks, pair, fd.road_map)
 
 
 def run_jobs(fn, jobs: list[dict], workers: int, desc: str) -> list[dict]:

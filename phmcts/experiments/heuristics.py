@@ -18,13 +18,11 @@ from pathlib import Path
 from data.errors import DataError
 from data.plotting import save
 
-from .common import select_pairs
+from .common import pair_settings, parse_iterations, select_pairs
 from .joint import error_rows, error_summary, errors_job, plot_errors
 from .search import (
     DEFAULT_ITERATIONS,
     QUICK_ITERATIONS,
-    pair_settings,
-    parse_iterations,
     plot_rewards,
     reward_table,
     summarise,

@@ -20,8 +20,7 @@ import numpy as np
 
 from data.plotting import new_axes, save
 
-from .common import mean_ci, select_pairs
-from .search import pair_settings, scene_for
+from .common import check_gamma, mean_ci, pair_settings, scene_for, select_pairs
 
 HELP = "inferred vs predicted opponent trajectories against the ground truth"
 QUICK_HELP = "4 pairs, 2 seeds, 3,000 iterations"
@@ -46,7 +45,6 @@ def parse_heuristics(text: str) -> list[str]:
 
 
 def build(args) -> tuple[dict, list[dict]]:
-    from .cli import check_gamma
     hs = parse_heuristics(args.heuristics)
     gammas = [check_gamma(args.gamma_ego), check_gamma(args.gamma_opponent)]
     its = args.iterations
@@ -66,17 +64,12 @@ def errors_job(job: dict, heuristic: str, noise_m: float | None = None) -> tuple
     """Plans ``job`` with ``heuristic``; returns (plan result, the opponent errors)."""
     import torch
 
-    from planner.config import PlannerConfig
-
     from .. import planning
     torch.set_num_threads(1)
     fd, scene = scene_for(job)
-    cfg = PlannerConfig()
-    res, pred, _ = planning.plan_scene(
-        fd, scene, cfg, "ph-mcts", heuristic, job["iterations"], job["seed"],
-        np.random.default_rng([job["seed"], job["pair_index"]]), tuple(job["gammas"]),
-        job.get("checkpoint"), planning.NOISE_M if noise_m is None else noise_m)
-    return res, planning.opponent_errors(res, pred, scene, cfg)
+    return planning.plan_errors(fd, scene, heuristic, job["iterations"], job["seed"],
+                                job["pair_index"], tuple(job["gammas"]), job.get("checkpoint"),
+                                planning.NOISE_M if noise_m is None else noise_m)
 
 
 def run_job(job: dict) -> dict:

@@ -14,18 +14,23 @@ per plan (paper Table II). Layers a plan did not reach count as 0 visits.
 from __future__ import annotations
 
 import sys
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from data.errors import DataError
 from data.plotting import save
-from data.scene import build_scene
 from planner.config import PlannerConfig
 
-from .. import planning, sources
-from .common import mean_ci, pair_from_json, select_pairs
+from .. import planning
+from .common import (
+    check_gamma,
+    mean_ci,
+    pair_settings,
+    parse_iterations,
+    scene_for,
+    select_pairs,
+)
 
 HELP = "reward vs iterations, depth and visits per layer"
 QUICK_HELP = "4 pairs, 2 seeds, 3 budgets"
@@ -43,17 +48,6 @@ def parse_method(spec: str) -> tuple[str, str, str]:
     heuristic = parts[1] if len(parts) > 1 else "none"
     space = parts[2] if len(parts) > 2 else "sv"
     return method, heuristic, space
-
-
-@lru_cache(maxsize=16)
-def _file(data_root: str, scenario: str, file: int):
-    return sources.load_file(data_root, scenario, file)
-
-
-def scene_for(job: dict):
-    pair = pair_from_json(job["pair"])
-    fd = _file(job["data_root"], job["pair"]["scenario"], pair.file)
-    return fd, build_scene(fd.tracks, pair, fd.road_map)
 
 
 def run_job(job: dict) -> dict:
@@ -94,26 +88,7 @@ def parse_methods(text: str) -> list[str]:
     return out
 
 
-def parse_iterations(text: str) -> list[int]:
-    try:
-        vals = sorted({int(t) for t in text.split(",") if t.strip()})
-    except ValueError:
-        raise DataError(f"bad --iterations {text!r}: expected numbers like 100,1000") from None
-    if not vals or vals[0] < 1:
-        raise DataError("--iterations needs positive numbers")
-    return vals
-
-
-def pair_settings(args, n_pairs: int, pairs: list[dict]) -> dict:
-    """The settings every experiment records about where its pairs come from."""
-    return {"scenario": args.scenario, "split": args.split, "n_pairs": n_pairs,
-            "seeds": args.seeds, "pairs": [{k: p[k] for k in ("file", "ego_id",
-                                                                "opponent_id", "frame")}
-                                           for p in pairs]}
-
-
 def build(args) -> tuple[dict, list[dict]]:
-    from .cli import check_gamma
     methods, its = parse_methods(args.methods), parse_iterations(args.iterations)
     gammas = (check_gamma(args.gamma_ego), check_gamma(args.gamma_opponent))
     if args.quick:
