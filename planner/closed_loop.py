@@ -12,8 +12,14 @@ tree, the opponent the follower — in the ego's tree and in the opponent's own 
   ego (ranges on the ego's layers).
 
 Both execute the first planned acceleration for one step of ``sim_dt`` (0.1 s) and plan
-again. Heuristics (``heuristic``): a callable ``predict(who, record) -> Prediction``
-(the composition root passes the learned predictor run on the simulated histories), or
+again. **Inference:** at every step the ego also searches the opponent's game once per
+live candidate gamma (same state, the opponent's ranges on the ego: the same learned
+prediction the opponent gets, or the ego's own fresh noisy draw of its plan), and the
+next observed opponent acceleration updates the posterior
+(:mod:`planner.inference`).
+
+Heuristics (``heuristic``): a callable ``predict(who, record) -> Prediction`` (the
+composition root passes the learned predictor run on the simulated histories), or
 ``"noisy-plan"`` — the closed-loop analogue of the paper's noisy ground truth: the other
 agent's latest plan re-simulated from its current state, N(0, 0.4^2) m per point, K = 6
 (before any plan exists, constant velocity), or ``None``.
@@ -27,7 +33,7 @@ mode of the ego's heuristic about the opponent (the *prediction*);
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -37,8 +43,9 @@ from data.prediction import Prediction
 from .config import PlannerConfig
 from .dynamics import advance, boxes_overlap, pose
 from .game import Agent, game_arrays, ranges_from_prediction
-from .inference import GammaEstimator, InferenceConfig, action_values, informative
+from .inference import GammaEstimator, InferenceConfig, opponent_values
 from .plan import plan
+from .search import extract, search
 
 PRESETS = {
     "courteous-ego": (0.2, 0.9),       # a courteous ego against an egoistic opponent
@@ -136,6 +143,22 @@ def _noisy_plan(g, cfg: PlannerConfig, who: int, st: np.ndarray, plan_actions, r
                                         noise_m)
 
 
+def _candidate_values(e: Agent, o: Agent, cfg: PlannerConfig, ranges, est: GammaEstimator,
+                      iterations: int, seed: int) -> np.ndarray:
+    """``R [M, A]``: for each live candidate gamma, the opponent's action values in its
+    own game searched from the current state with ``iterations`` iterations
+    (:func:`planner.inference.opponent_values`); NaN rows for pruned candidates. All
+    candidates search with the same seed (common random numbers), so their values
+    differ by what gamma changes, not by the searches' own noise."""
+    use = ranges if ranges is not None and ranges.k else None
+    out = np.full((len(est.gammas), cfg.n_actions), np.nan)
+    for i in np.flatnonzero(est.live):
+        tree = search(game_arrays(e, replace(o, gamma=float(est.gammas[i])), cfg), use, cfg,
+                      iterations, seed)
+        out[i] = opponent_values(tree, cfg, int(extract(tree, cfg)[0][0]))
+    return out
+
+
 def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: PlannerConfig,
              sim: SimConfig, heuristic=None, seed: int = 0) -> SimResult:
     """Runs the closed loop from the agents' states. ``ego.gamma``/``opponent.gamma`` are
@@ -150,7 +173,7 @@ def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Planne
                            "predicted")}
     none = np.full((cfg.horizon, 2), np.nan)
     plans = {0: None, 1: None}
-    decisions = []  # (state, ego plan) at each step, for the inference window
+    decisions = []  # the candidates' action values [M, A] at each step
     collision, first = False, "none"
     hl = [(ego.length / 2, ego.width / 2), (opponent.length / 2, opponent.width / 2)]
     for k in range(steps + 1):
@@ -192,20 +215,23 @@ def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Planne
             plans[who] = np.asarray(res.ego_actions if who == 0 else res.opponent_actions)
             acts.append(plans[who][0])
             if who == 0:
-                decisions.append((st.copy(), plans[0]))
                 rec["inferred"].append(res.opponent_xy[1:])
                 rec["predicted"].append(none if pred is None else
                                         pred.resample(cfg.dt, cfg.horizon).most_likely())
+            else:
+                if heuristic == "noisy-plan":  # the ego's own draw of the opponent's view
+                    pred = _noisy_plan(g0, cfg, 0, st, plans[0], rng, sim.noise_m, t_now, 0)
+                    ranges = ranges_from_prediction(pred, e, cfg, agent=0)
+                decisions.append(_candidate_values(
+                    e, o, cfg, ranges, est, sim.inference.iterations or sim.iterations,
+                    seed * 1_000_003 + 500_000 + k))
         rec["a"].append(acts)
         st[0], st[1] = advance(st[0], st[1], acts[0], sim.sim_dt, ego.vmax)
         st[2], st[3] = advance(st[2], st[3], acts[1], sim.sim_dt, opponent.vmax)
         r = sim.inference.window
-        if len(decisions) >= r:
-            x_dec, ego_plan = decisions[-r]
-            a_obs = (st[3] - x_dec[3]) / (r * sim.sim_dt)
-            values = action_values(g0, cfg, x_dec, ego_plan)
-            if informative(values):
-                est.update(est.likelihood(values, cfg.actions, a_obs))
+        if len(decisions) >= r:  # the opponent's speed r steps ago, differentiated
+            a_obs = (st[3] - rec["v"][-r][1]) / (r * sim.sim_dt)
+            est.update(est.likelihood(decisions[-r], cfg.actions, a_obs))
     xy = np.asarray(rec["xy"], dtype=float)
     dist = np.hypot(*(xy[:, 0] - xy[:, 1]).T)
     pad = [none] * (len(rec["t"]) - len(rec["inferred"]))

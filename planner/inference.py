@@ -4,25 +4,44 @@ M candidates ``gamma^i`` carry weights ``w^i`` (the prior). Each observation upd
 ``w^i <- w^i p(obs | gamma^i)``, normalised; the estimate is the posterior mean.
 
 **Observation.** The opponent's acceleration over the last ``window`` simulation steps,
-``a_obs = (v_k - v_{k-r}) / (r dt)`` (speeds differentiated, so noisy), taken at the
-decision state ``x_{k-r}``. It is matched to the action set softly,
+``a_obs = (v_k - v_{k-r}) / (r dt)`` (speeds differentiated, so noisy), explained by the
+opponent's decision at step ``k - r``. It is matched to the action set softly,
 ``m_j ∝ exp(-(a_obs - a_j)^2 / (2 sigma_a^2))``, so an observation between or outside
 the actions (say -4 m/s^2) weighs the nearest actions instead of breaking the update.
-
-**Likelihood** (maximum entropy, Eq. update probability): ``p(obs | gamma) = sum_j m_j
-pi_j(gamma)`` with ``pi_j(gamma) = softmax_j(R_j(gamma) / T)``.
+With ``window = 1`` (the default) every step is explained by exactly one decision (the
+opponent re-plans every step); a longer window averages the differentiated speed over
+more steps, more robust to noisy speeds, with several re-plans in one observation.
 
 **How R(U, gamma) is evaluated.** Courtesy must be identifiable: an opponent action's
 reward has to include what it does to *both* agents over the horizon, otherwise the
-courtesy term is the same for every opponent action and cancels in the softmax. So
-``R_j(gamma)`` is the value of the opponent taking action ``a_j`` at the decision state
-and then its best continuation: ``max_c [gamma E_O(j, c) + (1 - gamma) E_E(j, c)]`` over
-the continuations ``c`` that hold one acceleration of the action set for the rest of the
-horizon, with the ego responding by whichever of the plan it had made at the decision
-state or a held acceleration serves its own reward best. ``E_O``,
-``E_E`` are the two agents' egoism rewards over the horizon (normalised like the
-search's), and a collision at any sub-step scores 0 for both. Observations at which
-the opponent's choice leaves the ego's egoism unchanged are skipped (:func:`informative`).
+courtesy term is the same for every opponent action and cancels. So for each candidate
+the ego searches the opponent's own game (:mod:`planner.closed_loop`: the ego leads,
+the opponent has the candidate gamma, knows the ego's gamma and is guided by a
+prediction of the ego) from the decision state, with ``iterations`` iterations (default:
+the planners' own budget), and ``R_j(gamma)`` is the opponent's mean searched reward
+``Q^O / C`` of action ``j`` in the node where it makes its first move (below the ego
+action that search extracts): ``j`` followed by the continuations the search found for
+both agents, ``gamma R_egoism(opponent) + (1 - gamma) R_egoism(ego)``, a roll-out that
+collides scoring 0. Actions the search found unsafe or never tried get probability 0.
+
+**Likelihood** (maximum entropy, Eq. update probability, with a rationality
+temperature): ``p(obs | gamma) = sum_j m_j pi_j(gamma)``, ``pi_j(gamma) ∝
+exp(-rank_j(gamma) / T)``, where ``rank_j`` is 0 for the action with the highest
+``R_j(gamma)``, 1 for the next, and so on. *Why ranks, not the raw values:* the
+opponent's own egoism varies far more across its actions than the ego's, so the spread
+of ``R_j(gamma)`` grows with gamma, and a softmax of the raw values with one
+temperature makes a low gamma look like an indifferent, near-random driver (or a high
+one like a hyper-rational one), whichever explains the data by sharpness rather than by
+preference. We measured both failure modes on the contested synthetic scene (raw values:
+the estimate drifts to 0.9 for a truly 0.2 opponent; values divided by their spread:
+flat likelihoods). Ranks give every candidate the same rationality, so candidates are
+told apart by which actions they prefer. ``T = 0.5`` (the second-ranked action is
+``e^-2`` as likely as the first) was chosen on the synthetic scenes, not on real pairs.
+
+**Pruning.** A candidate whose weight falls below ``prune`` times the largest is not
+searched any more (its likelihood is then the smallest of the searched candidates', so
+it never gains): the searches cost ``M x iterations`` per step, and a dead candidate
+cannot come back anyway at these likelihood ratios.
 """
 
 from __future__ import annotations
@@ -30,23 +49,22 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from data.errors import DataError
 
 from .config import PlannerConfig
-from .game import GameArrays
-from .kernel import RSCALE, play
-from .search import params
+from .search import Tree
 
 
 @dataclass(frozen=True)
 class InferenceConfig:
     candidates: tuple[float, ...] = tuple(np.round(np.linspace(0.0, 1.0, 11), 2))
     prior: tuple[float, ...] | None = None  # uniform
-    window: int = 5
-    temperature: float = 0.01
+    window: int = 1
+    temperature: float = 0.5
     accel_sigma: float = 0.5
+    iterations: int | None = None  # None: the planners' own budget
+    prune: float = 1e-4
 
     def __post_init__(self) -> None:
         c = np.asarray(self.candidates, dtype=float)
@@ -57,58 +75,25 @@ class InferenceConfig:
             raise DataError("the prior needs one non-negative weight per candidate")
         if not (self.window >= 1 and self.temperature > 0 and self.accel_sigma > 0):
             raise DataError("window >= 1, temperature > 0 and accel_sigma > 0 are required")
+        if not ((self.iterations is None or self.iterations >= 1) and 0 <= self.prune < 1):
+            raise DataError("iterations >= 1 (or None) and 0 <= prune < 1 are required")
 
 
-def informative(values: np.ndarray, tol: float = 1e-6) -> bool:
-    """Whether the opponent's choice changes the ego's egoism at all. If it does not (no
-    interaction within the horizon), the courtesy term is the same for every opponent
-    action and an observation says nothing about gamma; worse, it would still pull the
-    estimate towards 1, because ``gamma`` then only scales the opponent's own egoism,
-    i.e. acts as a rationality. Such observations are skipped."""
-    e = values[..., 0]
-    return bool(e.max() - e.min() > tol)
-
-
-@njit(cache=True)
-def _action_values(pe, po, dims, vmax, state, actions, ego_plan, gamma_e, P):
-    n, a = ego_plan.shape[0], actions.shape[0]
-    out = np.zeros((a, a, 2))
-    opp = np.zeros(n)
-    ego = np.zeros(n)
-    states = np.zeros((n + 1, 4))
-    for j in range(a):
-        for c in range(a):
-            opp[0] = actions[j]
-            opp[1:] = actions[c]
-            best, be, bo = -1.0, 0.0, 0.0
-            for e in range(a + 1):  # the ego's response: its plan or a held acceleration
-                if e == a:
-                    ego[:] = ego_plan
-                else:
-                    ego[:] = actions[e]
-                safe, fe, fo = play(pe, po, dims, vmax, state, ego, opp, P, states)
-                if safe:
-                    fe, fo = fe / P[RSCALE], fo / P[RSCALE]
-                else:
-                    fe, fo = 0.0, 0.0
-                r = gamma_e * fe + (1.0 - gamma_e) * fo
-                if r > best:
-                    best, be, bo = r, fe, fo
-            out[j, c, 0], out[j, c, 1] = be, bo
+def opponent_values(tree: Tree, cfg: PlannerConfig, ego_first: int) -> np.ndarray:
+    """``R [A]``: the opponent's mean searched reward of each of its first actions, in
+    the node below the ego's first action ``ego_first`` (an action index); NaN for
+    actions the search found unsafe or never tried (all NaN if that node is missing)."""
+    a = tree.arrays
+    out = np.full(cfg.n_actions, np.nan)
+    if ego_first < 0:  # no safe plan: no first move to explain
+        return out
+    node = a["child"][0, ego_first]
+    if node < 0 or a["dead"][node]:
+        return out
+    for j, c in enumerate(a["child"][node]):
+        if c >= 0 and not a["dead"][c] and a["visits"][c] > 0:
+            out[j] = a["q"][c, 1] / a["visits"][c]
     return out
-
-
-def action_values(g: GameArrays, cfg: PlannerConfig, state: np.ndarray,
-                  ego_plan: np.ndarray) -> np.ndarray:
-    """``E [A, A, 2]``: the (ego, opponent) egoism over the horizon, normalised to [0, 1],
-    when the opponent takes action j and then holds action c, and the ego responds with
-    whichever of its plan ``ego_plan [N]`` or a held acceleration serves its own reward
-    best (so the opponent's choice changes what the ego can do). A collision scores 0."""
-    return _action_values(g.path_e, g.path_o, g.dims, g.vmax,
-                          np.asarray(state, dtype=np.float64),
-                          np.asarray(cfg.actions, dtype=np.float64),
-                          np.asarray(ego_plan, dtype=np.float64), float(g.gamma[0]),
-                          params(cfg, "sv"))
 
 
 class GammaEstimator:
@@ -130,18 +115,41 @@ class GammaEstimator:
     def estimate(self) -> float:
         return float(self.weights @ self.gammas)
 
+    @property
+    def live(self) -> np.ndarray:
+        """``[M]`` bool: the candidates still worth searching (see *Pruning*)."""
+        return self.weights >= self.cfg.prune * self.weights.max()
+
+    def policy(self, values: np.ndarray) -> np.ndarray:
+        """``pi [M, A]`` from ``R [M, A]``: softmax of minus the rank over ``T``. NaN
+        marks an unavailable action (probability 0); a row without any available action
+        (a pruned candidate, or no safe action) gets NaN."""
+        r = np.asarray(values, dtype=float)
+        if r.ndim != 2 or r.shape[0] != len(self.gammas):
+            raise DataError("the action values need shape [candidates, actions]")
+        ok = np.isfinite(r)
+        rank = np.argsort(np.argsort(-np.where(ok, r, -np.inf), axis=1, kind="stable"),
+                          axis=1, kind="stable")
+        pi = np.where(ok, np.exp(-rank / self.cfg.temperature), 0.0)
+        total = pi.sum(1, keepdims=True)
+        return np.where(total > 0, pi / np.where(total > 0, total, 1.0), np.nan)
+
     def likelihood(self, values: np.ndarray, actions, a_obs: float) -> np.ndarray:
-        """``p(obs | gamma^i) [M]`` from :func:`action_values` output ``[A, A, 2]``."""
-        g = self.gammas[:, None, None]
-        r = (g * values[None, :, :, 1] + (1 - g) * values[None, :, :, 0]).max(-1)  # [M, A]
-        z = r / self.cfg.temperature
-        pi = np.exp(z - z.max(1, keepdims=True))
-        pi /= pi.sum(1, keepdims=True)
+        """``p(obs | gamma^i) [M]`` from the candidates' action values ``R [M, A]``.
+        Candidates without values (pruned) get the smallest likelihood of the others; if
+        no candidate has values the observation carries no evidence (all ones)."""
+        pi = self.policy(values)
         acts = np.asarray(actions, dtype=float)
+        if pi.shape[1] != len(acts):
+            raise DataError("one action value per action is needed")
         m = np.exp(-0.5 * ((a_obs - acts) / self.cfg.accel_sigma) ** 2)
         if m.sum() <= 0:  # far outside the action set: the nearest action
             m = (np.abs(a_obs - acts) == np.abs(a_obs - acts).min()).astype(float)
-        return pi @ (m / m.sum())
+        lik = pi @ (m / m.sum())
+        have = np.isfinite(lik)
+        if not have.any():
+            return np.ones(len(self.gammas))
+        return np.where(have, lik, lik[have].min())
 
     def update(self, likelihood: np.ndarray) -> float:
         """Multiplies in one observation's likelihood ``[M]``; returns the new estimate."""

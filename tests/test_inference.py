@@ -7,41 +7,49 @@ import pytest
 from data.errors import DataError
 from planner.closed_loop import PRESETS, SimConfig, simulate
 from planner.config import PlannerConfig
-from planner.inference import GammaEstimator, InferenceConfig, informative
+from planner.inference import GammaEstimator, InferenceConfig
 
 
-def _values(gamma_pref_brake: bool):
-    """[A, A, 2]: braking (action 0) helps the ego (E_E up) and costs the opponent."""
-    a = 6
-    v = np.zeros((a, a, 2))
-    v[..., 0] = 0.5
-    v[..., 1] = 0.5
-    v[0, :, 0] = 0.6   # the opponent brakes first: the ego gains
-    v[0, :, 1] = 0.45  # ... and the opponent loses a little
-    return v
+def _values(gammas):
+    """``R [M, A]`` like the searched values, ``R = g E_O + (1 - g) E_E``: the opponent's
+    egoism is highest for the hardest acceleration (action 5), the ego's when the
+    opponent brakes hardest (action 0), both concave, so a candidate ``g`` prefers
+    action ``5 g``: each gamma ranks the actions its own way."""
+    j = np.arange(6.0)
+    e_opp, e_ego = 1 - (j - 5) ** 2 / 25, 1 - j ** 2 / 25
+    return np.array([g * e_opp + (1 - g) * e_ego for g in gammas])
 
 
 def test_posterior_concentrates_on_the_generating_gamma():
     rng = np.random.default_rng(0)
-    cfg = InferenceConfig(temperature=0.01)
-    est = GammaEstimator(cfg)
-    values = _values(True)
     actions = PlannerConfig().actions
-    for true_gamma in (0.2, 0.9):
-        est = GammaEstimator(cfg)
+    for true_gamma in (0.2, 0.8):
+        est = GammaEstimator(InferenceConfig())
+        values = _values(est.gammas)
         k = int(np.argmin(np.abs(est.gammas - true_gamma)))
-        for _ in range(60):
-            lik_all = np.stack([est.likelihood(values, actions, a) for a in actions], 1)
-            probs = lik_all[k] / lik_all[k].sum()  # the generating gamma's action law
-            a_obs = actions[rng.choice(len(actions), p=probs)] + rng.normal(0, 0.3)
+        law = est.policy(values)[k]  # the generating gamma's action law
+        for _ in range(40):
+            a_obs = actions[rng.choice(len(actions), p=law)] + rng.normal(0, 0.3)
             est.update(est.likelihood(values, actions, a_obs))
             assert est.weights.sum() == pytest.approx(1.0)
-        assert abs(est.estimate - true_gamma) < 0.15
+        assert abs(est.estimate - true_gamma) <= 0.1
+
+
+def test_policy_is_scale_free_and_skips_unavailable_actions():
+    est = GammaEstimator(InferenceConfig(candidates=(0.0, 1.0)))
+    v = np.array([[0.1, 0.2, 0.3, np.nan, 0.0, 0.05],
+                  [10.0, 20.0, 30.0, np.nan, 0.0, 5.0]])  # same order, 100x the scale
+    pi = est.policy(v)
+    np.testing.assert_allclose(pi[0], pi[1])
+    assert pi[0, 3] == 0 and pi[0].sum() == pytest.approx(1.0)
+    assert pi[0, 2] == pytest.approx(pi[0, 1] * np.exp(2.0))  # rank 0 vs 1, T = 0.5
+    lik = est.likelihood(np.array([v[0], [np.nan] * 6]), PlannerConfig().actions, 0.0)
+    assert lik[1] == pytest.approx(lik[0])  # a pruned candidate never gains
 
 
 def test_observation_outside_the_action_set():
     est = GammaEstimator()
-    values = _values(True)
+    values = _values(est.gammas)
     lik = est.likelihood(values, PlannerConfig().actions, -9.0)  # far below -3
     assert np.all(np.isfinite(lik)) and lik.max() > 0
     before = est.estimate
@@ -50,10 +58,22 @@ def test_observation_outside_the_action_set():
     assert est.weights.sum() == pytest.approx(1.0)
 
 
-def test_uninformative_observations_are_recognised():
-    v = np.full((6, 6, 2), 0.5)
-    assert not informative(v)
-    assert informative(_values(True))
+def test_identical_preferences_carry_no_evidence():
+    est = GammaEstimator()
+    same = np.tile(np.linspace(0.1, 0.6, 6), (len(est.gammas), 1))
+    lik = est.likelihood(same, PlannerConfig().actions, 2.0)
+    np.testing.assert_allclose(lik, lik[0])
+    est.update(lik)
+    assert est.estimate == pytest.approx(0.5)
+
+
+def test_pruned_candidates_are_not_searched():
+    est = GammaEstimator(InferenceConfig(prune=1e-3))
+    assert est.live.all()
+    lik = np.ones(11)
+    lik[:3] = 1e-6
+    est.update(lik)
+    assert not est.live[:3].any() and est.live[3:].all()
 
 
 def test_bad_inference_inputs():
@@ -61,6 +81,10 @@ def test_bad_inference_inputs():
         InferenceConfig(candidates=(0.5,))
     with pytest.raises(DataError):
         InferenceConfig(prior=(1.0, 2.0))
+    with pytest.raises(DataError):
+        InferenceConfig(iterations=0)
+    with pytest.raises(DataError):
+        GammaEstimator().policy(np.zeros((3, 6)))
     est = GammaEstimator()
     with pytest.raises(DataError):
         est.update(np.ones(3))
