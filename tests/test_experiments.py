@@ -84,8 +84,37 @@ def test_closed_loop_quick_report_matches_results(synthetic_dataset, tmp_path):
         assert _mean(cells[7]) == round(p["min_distance_m"]["mean"], 2)
         errs = _row(report.split("## Gamma-estimate")[1], name)[1:]
         assert [_mean(c) for c in errs] == [round(c["mean"], 2) for c in p["gamma_error"]]
+    pairs = report.split("## Pair by pair")[1].split("## Gamma-estimate")[0]
+    for p in doc["summary"]["by_pair"]:
+        cells = _row(pairs, str(p["pair_index"]))
+        assert cells[1] == f"{p['file']:03d}" and cells[-1] == ("yes" if p["meets"] else "no")
+        assert cells[2:5] == [f"{p['presets'][n]['as_expected']}/1" for n in
+                              ("courteous-ego", "courteous-opponent", "both-egoistic")]
+    assert f"{doc['summary']['pairs_meeting']} of 2 pairs" in pairs
     for png in ("gamma_error.png", "first_through.png"):
         assert (out / png).stat().st_size > 10_000
+
+
+def test_pair_by_pair_acceptance_by_hand():
+    from phmcts.experiments.closed_loop import EXPECTED, by_pair
+
+    def rec(i, preset, first, conv, collision=False):
+        return {"pair_index": i, "file": 7, "preset": preset, "first_through": first,
+                "expected_first": EXPECTED[preset], "converged_at_s": conv,
+                "collision": collision}
+    good = [rec(0, "courteous-ego", "opponent", None), rec(0, "courteous-opponent", "ego", 1.0),
+            rec(0, "both-egoistic", "ego", 1.5)]
+    late = [rec(1, "courteous-ego", "opponent", 0.5), rec(1, "courteous-opponent", "ego", 1.6),
+            rec(1, "both-egoistic", "ego", 0.2)]
+    crash = [rec(2, "courteous-ego", "opponent", None, True),
+             rec(2, "courteous-opponent", "ego", 0.1), rec(2, "both-egoistic", "ego", 0.1)]
+    order = [rec(3, "courteous-ego", "ego", 0.1), rec(3, "courteous-opponent", "ego", 0.1),
+             rec(3, "both-egoistic", "ego", 0.1)]
+    got = by_pair(good + late + crash + order, list(EXPECTED))
+    assert [p["meets"] for p in got] == [True, False, False, False]
+    assert [p["paper_order"] for p in got] == [True, True, True, False]
+    assert got[1]["presets"]["courteous-opponent"] == {"runs": 1, "collisions": 0,
+                                                      "as_expected": 1, "converged_by": 0}
 
 
 def test_closed_loop_keeps_only_contested_pairs(synthetic_dataset, tmp_path, capsys):

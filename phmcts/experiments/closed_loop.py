@@ -18,7 +18,10 @@ constant-velocity arrival order and against the recorded order (who of the two h
 reached the interaction point first), the minimum distance, the absolute error of the gamma
 estimate every 0.5 s, when it converged (stays within 0.1 of the truth), and the ego's
 planner as a joint predictor in the loop (:meth:`planner.closed_loop.SimResult.joint_errors`:
-the inferred and the predicted opponent positions against the simulated ones).
+the inferred and the predicted opponent positions against the simulated ones). And
+pair by pair (:func:`by_pair`): whether every run of every preset passed in the expected
+order, without a collision, and converged by 1.5 s where the estimate should settle
+(``courteous-opponent``, ``both-egoistic``).
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ EXPECTED = {"courteous-ego": "opponent", "courteous-opponent": "ego", "both-egoi
 GRID_S = 0.5
 TOL = 0.1
 BY_S = 1.5
+CONVERGE = ("courteous-opponent", "both-egoistic")  # presets whose estimate should settle
 JOINT_KEYS = ("inferred_ade", "inferred_fde", "prediction_ade", "prediction_fde")
 
 
@@ -107,6 +111,7 @@ def run_job(job: dict) -> dict:
     gap = constant_velocity_gap_s(scene.pair, fd.tracks)
     joint = loop_joint(res, cfg, sim)
     return {k: job[k] for k in ("pair_index", "seed", "preset")} | {
+        "file": int(scene.pair.file),
         "gamma_ego": ge, "gamma_opponent": go, "collision": bool(res.collision),
         "min_distance_m": round(float(res.min_distance_m), 4),
         "first_through": res.first_through, "expected_first": EXPECTED[job["preset"]],
@@ -122,6 +127,31 @@ def run_job(job: dict) -> dict:
 
 def _share(rows, test) -> dict:
     return mean_ci([float(test(r)) for r in rows])
+
+
+def by_pair(records: list[dict], presets: list[str]) -> list[dict]:
+    """Per pair, per preset: runs, collisions, runs with the expected order and runs
+    converged by 1.5 s; ``paper_order``: every run of every preset in the expected
+    order; ``meets``: that, no collision, and every run of the ``CONVERGE`` presets
+    converged by 1.5 s (the issue's acceptance, pair by pair)."""
+    out = []
+    for i in sorted({r["pair_index"] for r in records}):
+        rows = [r for r in records if r["pair_index"] == i]
+        cells = {}
+        for name in presets:
+            rs = [r for r in rows if r["preset"] == name]
+            cells[name] = {
+                "runs": len(rs), "collisions": sum(r["collision"] for r in rs),
+                "as_expected": sum(r["first_through"] == r["expected_first"] for r in rs),
+                "converged_by": sum(r["converged_at_s"] is not None
+                                    and r["converged_at_s"] <= BY_S + 1e-9 for r in rs)}
+        order = all(c["runs"] and c["as_expected"] == c["runs"] for c in cells.values())
+        meets = order and all(
+            c["collisions"] == 0 and (n not in CONVERGE or c["converged_by"] == c["runs"])
+            for n, c in cells.items())
+        out.append({"pair_index": i, "file": rows[0].get("file"), "presets": cells,
+                    "paper_order": order, "meets": meets})
+    return out
 
 
 def aggregate(records: list[dict], settings: dict) -> dict:
@@ -154,7 +184,10 @@ def aggregate(records: list[dict], settings: dict) -> dict:
             "joint_inferred_better": _share(
                 [r for r in rows if r["joint"]["inferred_ade"] is not None],
                 lambda r: r["joint"]["inferred_ade"] < r["joint"]["prediction_ade"])}
-    return {"by_preset": out, "grid_s": GRID_S}
+    pairs = by_pair(records, settings["presets"])
+    return {"by_preset": out, "grid_s": GRID_S, "by_pair": pairs,
+            "pairs_paper_order": sum(p["paper_order"] for p in pairs),
+            "pairs_meeting": sum(p["meets"] for p in pairs)}
 
 
 def plot_gamma_error(summary: dict, ax=None):
@@ -191,6 +224,29 @@ def _ci(c: dict, fmt: str = ".2f") -> str:
     return "–" if not c["n"] else f"{c['mean']:{fmt}} ± {c['ci95']:{fmt}}"
 
 
+def _pair_lines(s: dict) -> list[str]:
+    presets = list(s["by_preset"])
+    conv = [n for n in presets if n in CONVERGE]
+    lines = ["## Pair by pair", "",
+             f"Runs in the expected order per preset, runs converged by {BY_S} s in "
+             f"{', '.join(conv) or '–'}; a pair *meets* the acceptance when all its runs "
+             f"do and none collides: {s['pairs_meeting']} of {len(s['by_pair'])} pairs "
+             f"(the expected order in every run: {s['pairs_paper_order']}).", "",
+             "| pair | file | " + " | ".join(f"{n} first" for n in presets) + " | "
+             + " | ".join(f"{n} by {BY_S} s" for n in conv) + " | collisions | meets |",
+             "| --- |" + " --- |" * (len(presets) + len(conv) + 3)]
+    for p in s["by_pair"]:
+        c = p["presets"]
+        f = "–" if p["file"] is None else f"{p['file']:03d}"
+        lines.append(f"| {p['pair_index']} | {f} | "
+                     + " | ".join(f"{c[n]['as_expected']}/{c[n]['runs']}" for n in presets)
+                     + " | " + " | ".join(f"{c[n]['converged_by']}/{c[n]['runs']}"
+                                          for n in conv)
+                     + f" | {sum(x['collisions'] for x in c.values())} | "
+                     f"{'yes' if p['meets'] else 'no'} |")
+    return lines
+
+
 def report(doc: dict, timings: list[dict], out: Path) -> str:
     s, st = doc["summary"], doc["settings"]
     save(plot_gamma_error(s), out / "gamma_error.png")
@@ -214,7 +270,8 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
             f"{_ci(p['as_recorded'])} | "
             f"{_ci(p['min_distance_m'])} | {_ci(p['converged_by_1_5_s'])} | "
             f"{_ci(p['converged_share'])} | {_ci(p['convergence_time_s'])} |")
-    lines += ["", "![who passed first](first_through.png)", "",
+    lines += ["", "![who passed first](first_through.png)", ""] + _pair_lines(s) + [
+              "",
               "## Gamma-estimate error over time (mean ± 95% interval)", ""]
     for name, p in s["by_preset"].items():
         cells = [_ci(c) for c in p["gamma_error"]]
