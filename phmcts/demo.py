@@ -4,7 +4,7 @@ Needs no dataset. It generates the synthetic roundabout, writes it in the INTERA
 release layout and loads it back through the same loaders as real data, mines the
 interaction pair, predicts the opponent with the shipped ensemble (confidence ranges on
 the plot), plans the pair with PH-MCTS (learned heuristic) and with general MCTS, runs
-one closed loop (the ``courteous-opponent`` setting on the contested variant of the
+one closed loop (the ``both-egoistic`` setting on the contested variant of the
 scene, learned heuristics, gamma inference), and writes the figures and an animation.
 """
 
@@ -32,7 +32,8 @@ from . import planning
 from .sources import FileData
 
 ITERATIONS = 30000
-SETTING = "courteous-opponent"
+SETTING = "both-egoistic"
+LOOP_ITERATIONS = 30000  # the candidate searches need the full budget (README)
 
 
 def _prediction_plot(scene, pred, ax=None):
@@ -117,8 +118,10 @@ def run_demo(out: Path, seed: int = 0) -> dict:
 
 
 def _closed_loop(seed: int, out: Path, figures: list):
-    """The ``courteous-opponent`` setting on the contested synthetic scene (generator seed
-    ``seed``), where the styles, not the arrival order, decide who goes first."""
+    """The ``both-egoistic`` setting on the contested synthetic scene (generator seed
+    ``seed``), where the styles, not the arrival order, decide who goes first, at the
+    planners' full budget: with fewer iterations the inference's candidate searches
+    cannot tell the gammas apart."""
     from planner.closed_loop import PRESETS, SimConfig, simulate
     from planner.sim_plot import animate, plot_closed_loop
 
@@ -128,7 +131,7 @@ def _closed_loop(seed: int, out: Path, figures: list):
     scene = scene_of(fd, 0)
     ego, opp = planning.agents(scene, *PRESETS[SETTING])
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(),
-                   SimConfig(duration_s=6.0, iterations=10000),
+                   SimConfig(duration_s=6.0, iterations=LOOP_ITERATIONS),
                    learned_heuristic(fd, scene, _checkpoint()), seed)
     sizes = ((ego.length, ego.width), (opp.length, opp.width))
     figures.append(str(save(plot_closed_loop(res, sizes, fd.road_map).axes[0],

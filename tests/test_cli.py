@@ -193,6 +193,15 @@ def test_simulate_json_plot_and_animation_headless(tmp_path, capsys):
     assert png.stat().st_size > 10_000 and gif.read_bytes()[:3] == b"GIF"
 
 
+def test_simulate_synthetic_infers_an_egoistic_opponent(capsys):
+    """Search-based inference at the full budget: the both-egoistic opponent's gamma
+    (0.8) is within 0.1 by 1.5 s and stays there (measured: from 0.9-1.2 s, seeds 0-4)."""
+    code, out, _ = _run(["simulate", "--synthetic", "--setting", "both-egoistic", "--duration",
+                         "2.5", "--json"], capsys)
+    doc = json.loads(out)
+    assert code == 0 and doc["converged_at_s"] is not None and doc["converged_at_s"] <= 1.5
+
+
 def test_contested_synthetic_scene():
     from data.mining import constant_velocity_gap_s
     from phmcts import sources
@@ -207,7 +216,7 @@ def test_contested_synthetic_scene():
                                             ("both-egoistic", "ego")])
 def test_simulate_synthetic_gives_the_papers_order(setting, first, capsys):
     """On the contested synthetic merge, the styles decide who goes first (measured: the
-    same order at 30,000 iterations, 8 s, generator seeds 0-3)."""
+    same order at 30,000 iterations, 8 s, seeds 0-4; README)."""
     code, out, _ = _run(["simulate", "--synthetic", "--setting", setting, "--iterations",
                          "10000", "--duration", "5", "--json"], capsys)
     doc = json.loads(out)
