@@ -31,9 +31,8 @@ from planner.plot import plot_search
 from . import planning
 from .sources import FileData
 
-ITERATIONS = 30000
+ITERATIONS = 30000  # per plan, also in the closed loop (its inference needs the full budget)
 SETTING = "both-egoistic"
-LOOP_ITERATIONS = 30000  # the candidate searches need the full budget (README)
 
 
 def _prediction_plot(scene, pred, ax=None):
@@ -131,7 +130,7 @@ def _closed_loop(seed: int, out: Path, figures: list):
     scene = scene_of(fd, 0)
     ego, opp = planning.agents(scene, *PRESETS[SETTING])
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(),
-                   SimConfig(duration_s=6.0, iterations=LOOP_ITERATIONS),
+                   SimConfig(duration_s=6.0, iterations=ITERATIONS),
                    learned_heuristic(fd, scene, _checkpoint()), seed)
     sizes = ((ego.length, ego.width), (opp.length, opp.width))
     figures.append(str(save(plot_closed_loop(res, sizes, fd.road_map).axes[0],

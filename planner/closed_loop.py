@@ -45,7 +45,6 @@ from .dynamics import advance, boxes_overlap, pose
 from .game import Agent, game_arrays, ranges_from_prediction
 from .inference import GammaEstimator, InferenceConfig, opponent_values
 from .plan import plan
-from .search import extract, search
 
 PRESETS = {
     "courteous-ego": (0.2, 0.9),       # a courteous ego against an egoistic opponent
@@ -143,19 +142,26 @@ def _noisy_plan(g, cfg: PlannerConfig, who: int, st: np.ndarray, plan_actions, r
                                         noise_m)
 
 
+def _prediction(heuristic, about: int, g0, cfg: PlannerConfig, st, plans, rng, sim,
+                t_now: float, rec) -> Prediction | None:
+    """The heuristic's prediction of agent ``about`` (0 ego, 1 opponent), or ``None``."""
+    if heuristic == "noisy-plan":
+        return _noisy_plan(g0, cfg, about, st, plans[about], rng, sim.noise_m, t_now, about)
+    return heuristic(about, rec) if callable(heuristic) else None
+
+
 def _candidate_values(e: Agent, o: Agent, cfg: PlannerConfig, ranges, est: GammaEstimator,
                       iterations: int, seed: int) -> np.ndarray:
     """``R [M, A]``: for each live candidate gamma, the opponent's action values in its
-    own game searched from the current state with ``iterations`` iterations
+    own game planned from the current state with ``iterations`` iterations
     (:func:`planner.inference.opponent_values`); NaN rows for pruned candidates. All
     candidates search with the same seed (common random numbers), so their values
     differ by what gamma changes, not by the searches' own noise."""
-    use = ranges if ranges is not None and ranges.k else None
     out = np.full((len(est.gammas), cfg.n_actions), np.nan)
     for i in np.flatnonzero(est.live):
-        tree = search(game_arrays(e, replace(o, gamma=float(est.gammas[i])), cfg), use, cfg,
-                      iterations, seed)
-        out[i] = opponent_values(tree, cfg, int(extract(tree, cfg)[0][0]))
+        res, tree = plan(e, replace(o, gamma=float(est.gammas[i])), cfg, "ph-mcts", ranges,
+                         "heuristic", iterations, seed, return_tree=True)
+        out[i] = opponent_values(tree, cfg, cfg.actions.index(res.ego_actions[0]))
     return out
 
 
@@ -200,15 +206,8 @@ def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Planne
             o = Agent(opponent.path, float(st[2]), float(st[3]), opponent.length,
                       opponent.width, go, opponent.vmax)
             other = 1 - who
-            if heuristic == "noisy-plan":
-                pred = _noisy_plan(g0, cfg, other, st, plans[other], rng, sim.noise_m, t_now,
-                                   other)
-            elif callable(heuristic):
-                pred = heuristic(other, rec)
-            else:
-                pred = None
-            predicted = o if other == 1 else e
-            ranges = (ranges_from_prediction(pred, predicted, cfg, agent=other)
+            pred = _prediction(heuristic, other, g0, cfg, st, plans, rng, sim, t_now, rec)
+            ranges = (ranges_from_prediction(pred, o if other == 1 else e, cfg, agent=other)
                       if pred is not None else None)
             res = plan(e, o, cfg, "ph-mcts", ranges, "heuristic", sim.iterations,
                        seed * 1_000_003 + 2 * k + who)
@@ -220,8 +219,8 @@ def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Planne
                                         pred.resample(cfg.dt, cfg.horizon).most_likely())
             else:
                 if heuristic == "noisy-plan":  # the ego's own draw of the opponent's view
-                    pred = _noisy_plan(g0, cfg, 0, st, plans[0], rng, sim.noise_m, t_now, 0)
-                    ranges = ranges_from_prediction(pred, e, cfg, agent=0)
+                    ranges = ranges_from_prediction(_prediction(
+                        heuristic, 0, g0, cfg, st, plans, rng, sim, t_now, rec), e, cfg, agent=0)
                 decisions.append(_candidate_values(
                     e, o, cfg, ranges, est, sim.inference.iterations or sim.iterations,
                     seed * 1_000_003 + 500_000 + k))

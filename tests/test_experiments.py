@@ -99,7 +99,7 @@ def test_pair_by_pair_acceptance_by_hand():
     from phmcts.experiments.closed_loop import EXPECTED, by_pair
 
     def rec(i, preset, first, conv, collision=False):
-        return {"pair_index": i, "file": 7, "preset": preset, "first_through": first,
+        return {"pair_index": i, "preset": preset, "first_through": first,
                 "expected_first": EXPECTED[preset], "converged_at_s": conv,
                 "collision": collision}
     good = [rec(0, "courteous-ego", "opponent", None), rec(0, "courteous-opponent", "ego", 1.0),
@@ -110,7 +110,7 @@ def test_pair_by_pair_acceptance_by_hand():
              rec(2, "courteous-opponent", "ego", 0.1), rec(2, "both-egoistic", "ego", 0.1)]
     order = [rec(3, "courteous-ego", "ego", 0.1), rec(3, "courteous-opponent", "ego", 0.1),
              rec(3, "both-egoistic", "ego", 0.1)]
-    got = by_pair(good + late + crash + order, list(EXPECTED))
+    got = by_pair(good + late + crash + order, list(EXPECTED), [7, 7, 8, 9])
     assert [p["meets"] for p in got] == [True, False, False, False]
     assert [p["paper_order"] for p in got] == [True, True, True, False]
     assert got[1]["presets"]["courteous-opponent"] == {"runs": 1, "collisions": 0,

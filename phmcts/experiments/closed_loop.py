@@ -111,7 +111,6 @@ def run_job(job: dict) -> dict:
     gap = constant_velocity_gap_s(scene.pair, fd.tracks)
     joint = loop_joint(res, cfg, sim)
     return {k: job[k] for k in ("pair_index", "seed", "preset")} | {
-        "file": int(scene.pair.file),
         "gamma_ego": ge, "gamma_opponent": go, "collision": bool(res.collision),
         "min_distance_m": round(float(res.min_distance_m), 4),
         "first_through": res.first_through, "expected_first": EXPECTED[job["preset"]],
@@ -129,11 +128,12 @@ def _share(rows, test) -> dict:
     return mean_ci([float(test(r)) for r in rows])
 
 
-def by_pair(records: list[dict], presets: list[str]) -> list[dict]:
-    """Per pair, per preset: runs, collisions, runs with the expected order and runs
-    converged by 1.5 s; ``paper_order``: every run of every preset in the expected
-    order; ``meets``: that, no collision, and every run of the ``CONVERGE`` presets
-    converged by 1.5 s (the issue's acceptance, pair by pair)."""
+def by_pair(records: list[dict], presets: list[str], files: list[int]) -> list[dict]:
+    """Per pair (``files[pair_index]`` its track file), per preset: runs, collisions,
+    runs with the expected order and runs converged by 1.5 s; ``paper_order``: every
+    run of every preset in the expected order; ``meets``: that, no collision, and every
+    run of the ``CONVERGE`` presets converged by 1.5 s (the issue's acceptance, pair by
+    pair)."""
     out = []
     for i in sorted({r["pair_index"] for r in records}):
         rows = [r for r in records if r["pair_index"] == i]
@@ -149,7 +149,7 @@ def by_pair(records: list[dict], presets: list[str]) -> list[dict]:
         meets = order and all(
             c["collisions"] == 0 and (n not in CONVERGE or c["converged_by"] == c["runs"])
             for n, c in cells.items())
-        out.append({"pair_index": i, "file": rows[0].get("file"), "presets": cells,
+        out.append({"pair_index": i, "file": files[i], "presets": cells,
                     "paper_order": order, "meets": meets})
     return out
 
@@ -184,7 +184,7 @@ def aggregate(records: list[dict], settings: dict) -> dict:
             "joint_inferred_better": _share(
                 [r for r in rows if r["joint"]["inferred_ade"] is not None],
                 lambda r: r["joint"]["inferred_ade"] < r["joint"]["prediction_ade"])}
-    pairs = by_pair(records, settings["presets"])
+    pairs = by_pair(records, settings["presets"], [p["file"] for p in settings["pairs"]])
     return {"by_preset": out, "grid_s": GRID_S, "by_pair": pairs,
             "pairs_paper_order": sum(p["paper_order"] for p in pairs),
             "pairs_meeting": sum(p["meets"] for p in pairs)}
@@ -237,8 +237,7 @@ def _pair_lines(s: dict) -> list[str]:
              "| --- |" + " --- |" * (len(presets) + len(conv) + 3)]
     for p in s["by_pair"]:
         c = p["presets"]
-        f = "–" if p["file"] is None else f"{p['file']:03d}"
-        lines.append(f"| {p['pair_index']} | {f} | "
+        lines.append(f"| {p['pair_index']} | {p['file']:03d} | "
                      + " | ".join(f"{c[n]['as_expected']}/{c[n]['runs']}" for n in presets)
                      + " | " + " | ".join(f"{c[n]['converged_by']}/{c[n]['runs']}"
                                           for n in conv)
