@@ -117,5 +117,10 @@ def build_scene(table: TrackTable, pair: InteractionPair, road_map: RoadMap | No
                      path_source, history_frames, future_frames)
               for i, ahead in ((pair.ego_id, pair.ego_distance_m),
                                (pair.opponent_id, pair.opponent_distance_m))]
+    return Scene(pair, agents[0], agents[1], road_map, speed_limit_mps(road_map))
+
+
+def speed_limit_mps(road_map: RoadMap | None) -> float:
+    """The map's speed limit, or :data:`DEFAULT_SPEED_LIMIT` without one."""
     limit = road_map.speed_limit_mps if road_map and road_map.speed_limit_mps else None
-    return Scene(pair, agents[0], agents[1], road_map, limit or DEFAULT_SPEED_LIMIT)
+    return limit or DEFAULT_SPEED_LIMIT

@@ -21,6 +21,8 @@ def add_simulate(sub, positive_int, non_negative_int) -> None:
     p.add_argument("--pair", type=non_negative_int, default=0, metavar="I")
     p.add_argument("--synthetic", action="store_true",
                    help="the embedded synthetic roundabout (generator seed 0), contested")
+    p.add_argument("--contested", action="store_true",
+                   help="start the pair at its contested start, as experiment closed-loop")
     p.add_argument("--setting", choices=SETTINGS)
     p.add_argument("--gamma-ego", type=float)
     p.add_argument("--gamma-opponent", type=float)
@@ -110,7 +112,16 @@ def _sim_scene(args):
         if not args.scenario:
             raise DataError("--scenario is required with --data-root")
         fd = sources.load_file(args.data_root, args.scenario, args.file)
-    return fd, sources.scene_of(fd, args.pair)
+    scene = sources.scene_of(fd, args.pair)
+    if not args.contested:
+        return fd, scene
+    from data.contest import ContestConfig, contested_start
+    from data.scene import build_scene
+    pair = contested_start(scene.pair, fd.tracks, scene.speed_limit_mps)
+    if pair is None:
+        raise DataError(f"pair {args.pair} of file {args.file:03d} has no contested start "
+                        f"(free-drive gap <= {ContestConfig.max_gap_s} s)")
+    return fd, build_scene(fd.tracks, pair, fd.road_map)
 
 
 def cmd_simulate(args) -> int:

@@ -63,14 +63,14 @@ def _mean(cell: str) -> float:
 
 def test_closed_loop_quick_report_matches_results(synthetic_dataset, tmp_path):
     out = tmp_path / "cl"
-    assert _run("closed-loop", synthetic_dataset, out, "--quick", "--max-cv-gap", "1.1") == 0
+    assert _run("closed-loop", synthetic_dataset, out, "--quick", "--max-gap", "1.0") == 0
     doc = json.loads((out / "results.json").read_text())
     st = doc["settings"]
     assert doc["experiment"] == "closed-loop" and st["n_pairs"] == 2 and st["duration_s"] == 3.0
     assert len(doc["records"]) == 2 * 3 and st["n_jobs"] == 6
     for r in doc["records"]:
         assert r["first_through"] in ("ego", "opponent", "none")
-        assert abs(r["cv_gap_s"]) <= 1.1 and len(r["gamma_error"]) == 7
+        assert abs(r["free_gap_s"]) <= 1.0 + 1e-6 and len(r["gamma_error"]) == 7
         assert r["recorded_first"] == "ego"  # the synthetic entering car yields
         assert "wall_time_s" not in r
     report = (out / "report.md").read_text()
@@ -118,10 +118,10 @@ def test_pair_by_pair_acceptance_by_hand():
 
 
 def test_closed_loop_keeps_only_contested_pairs(synthetic_dataset, tmp_path, capsys):
-    # the four synthetic files' constant-velocity gaps are 0.36, 0.6, 1.0 and 1.0 s
-    assert _run("closed-loop", synthetic_dataset, tmp_path / "x", "--quick", "--pairs", "2",
-                "--max-cv-gap", "0.5") == 2
-    assert "only 1 contested pairs" in capsys.readouterr().err
+    # one pair per synthetic file, each with a contested start within 3 s of its frame
+    assert _run("closed-loop", synthetic_dataset, tmp_path / "x", "--pairs", "5",
+                "--max-gap", "0.3") == 2  # refused before any loop runs
+    assert "only 4 contested pairs (free-drive gap <= 0.3 s)" in capsys.readouterr().err
 
 
 def test_joint_quick_report_matches_results_and_merges(synthetic_dataset, tmp_path):
@@ -178,7 +178,7 @@ def test_bad_new_experiment_input(synthetic_dataset, tmp_path, capsys):
 
 
 def test_closed_loop_sharded_and_merged_equals_whole(synthetic_dataset, tmp_path):
-    args = ("--quick", "--max-cv-gap", "1.1", "--presets", "both-egoistic")
+    args = ("--quick", "--max-gap", "1.0", "--presets", "both-egoistic")
     assert _run("closed-loop", synthetic_dataset, tmp_path / "whole", *args) == 0
     for i in (1, 2):
         assert _run("closed-loop", synthetic_dataset, tmp_path / f"s{i}", *args,

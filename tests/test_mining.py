@@ -120,3 +120,37 @@ def test_constant_velocity_gap_by_hand(synthetic_scene):
     # a standing vehicle counts as moving at min_speed_mps, not as never arriving
     slow = constant_velocity_gap_s(p, table, min_speed_mps=100.0)
     assert slow == pytest.approx((p.opponent_distance_m - p.ego_distance_m) / 100.0)
+
+
+def test_free_drive_time_by_hand():
+    from data.contest import free_drive_time_s
+    assert free_drive_time_s(10.0, 0.0, 1.0, 100.0) == pytest.approx(np.sqrt(20.0))
+    # capped: 2 s to reach 2 m/s (2 m), then 8 m at 2 m/s
+    assert free_drive_time_s(10.0, 0.0, 1.0, 2.0) == pytest.approx(6.0)
+    assert free_drive_time_s(0.0, 3.0, 1.0, 10.0) == 0.0
+
+
+def test_contested_start_meets_its_rule_and_agrees_with_mining(synthetic_scene):
+    from data.contest import ContestConfig, contested_start, free_drive_gap_s
+    from data.mining import pair_for
+    from data.scene import speed_limit_mps
+    table, road_map = synthetic_scene.tracks(), synthetic_scene.road_map
+    (p,) = mine_pairs(table, 0, road_map)
+    vmax = speed_limit_mps(road_map)
+    assert free_drive_gap_s(p, table, vmax) > 0.1  # the mined frame is not contested enough
+    cfg = ContestConfig(max_gap_s=0.1)
+    q = contested_start(p, table, vmax, cfg)
+    assert p.frame - 30 <= q.frame < p.frame
+    assert abs(free_drive_gap_s(q, table, vmax)) <= 0.1
+    for tid in (q.ego_id, q.opponent_id):
+        assert table.by_id(tid).speed[table.by_id(tid).index(q.frame)] >= cfg.min_speed_mps
+    # the latest such frame: one frame later the rule fails
+    later = pair_for(table, p.ego_id, p.opponent_id, q.frame + 1, 0, road_map)
+    assert abs(free_drive_gap_s(later, table, vmax)) > 0.1
+    same = pair_for(table, p.ego_id, p.opponent_id, q.frame, 0, road_map)
+    assert q.ego_distance_m == pytest.approx(same.ego_distance_m, abs=1e-6)
+    assert q.opponent_distance_m == pytest.approx(same.opponent_distance_m, abs=1e-6)
+    assert q.ego_time_s == pytest.approx(same.ego_time_s)
+    assert contested_start(p, table, vmax, ContestConfig(min_time_s=100.0)) is None
+    with pytest.raises(DataError):
+        ContestConfig(max_gap_s=0.0)

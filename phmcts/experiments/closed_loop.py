@@ -6,15 +6,19 @@ for one preset and seed (the loop's seed is ``Generator`` input ``seed * 10007 +
 index``). Heuristic: the learned predictor on the simulated histories (default) or
 ``noisy-gt`` (each agent's latest plan re-simulated, 0.4 m noise).
 
-**Which pairs.** Only *contested* pairs: at their start-frame speeds the two would reach
-the interaction point within ``--max-cv-gap`` seconds (default 0.5) of each other
-(:func:`data.mining.constant_velocity_gap_s`). Elsewhere one of them clears the point
-long before the other arrives, nobody has to give way, and the gammas cannot decide who
-passes first. The rule reads only the start state, never an outcome.
+**Which pairs, from when.** Only *contested* pairs, each from its *contested start*
+(:func:`data.contest.contested_start`): the latest frame, from the mined start frame back
+to 3 s earlier, at which both vehicles move (1 m/s or more), both are 2 s or more from the
+interaction point, and speeding up freely at 1 m/s^2 they would reach it within
+``--max-gap`` seconds (default 0.3) of each other. Elsewhere one of them clears the point
+before the other arrives, nobody has to give way, and the gammas cannot decide who passes
+first: from the mined frames (2.5 s before the first human arrival) the entering driver,
+crept up slowly to the yield line, just accelerates through, whatever its courtesy. The
+rule reads only the start state, never an outcome.
 
 Reported per preset: the collision rate, who passed first against the preset's
 expectation (``courteous-ego``: the opponent; the others: the ego), against the
-constant-velocity arrival order and against the recorded order (who of the two humans
+free-drive arrival order and against the recorded order (who of the two humans
 reached the interaction point first), the minimum distance, the absolute error of the gamma
 estimate every 0.5 s, when it converged (stays within 0.1 of the truth), and the ego's
 planner as a joint predictor in the loop (:meth:`planner.closed_loop.SimResult.joint_errors`:
@@ -31,9 +35,10 @@ from pathlib import Path
 
 import numpy as np
 
+from data.contest import ContestConfig, contested_start, free_drive_gap_s
 from data.errors import DataError
-from data.mining import constant_velocity_gap_s
 from data.plotting import new_axes, save
+from data.scene import speed_limit_mps
 
 from .common import mean_ci, pair_settings, scene_for, select_pairs
 
@@ -54,8 +59,8 @@ def add_args(p, positive_int) -> None:
     p.add_argument("--heuristic", choices=("learned", "noisy-gt"), default="learned")
     p.add_argument("--iterations", type=positive_int, default=30000, help="per plan")
     p.add_argument("--duration", type=float, default=8.0, metavar="S")
-    p.add_argument("--max-cv-gap", type=float, default=0.5, metavar="S",
-                   help="contested pairs only: constant-velocity arrival gap at most S")
+    p.add_argument("--max-gap", type=float, default=ContestConfig.max_gap_s, metavar="S",
+                   help="contested pairs only: free-drive arrival gap at most S")
 
 
 def build(args) -> tuple[dict, list[dict]]:
@@ -63,19 +68,21 @@ def build(args) -> tuple[dict, list[dict]]:
     bad = [p for p in presets if p not in EXPECTED]
     if bad or not presets:
         raise DataError(f"bad --presets {args.presets!r}: choose from {', '.join(EXPECTED)}")
-    if not 0 < args.duration <= 60 or not args.max_cv_gap > 0:
-        raise DataError("--duration must be in (0, 60] s and --max-cv-gap > 0")
+    if not 0 < args.duration <= 60 or not args.max_gap > 0:
+        raise DataError("--duration must be in (0, 60] s and --max-gap > 0")
     duration, its = args.duration, args.iterations
     if args.quick:
         args.pairs, args.seeds, duration, its = min(args.pairs, 2), 1, min(duration, 3.0), \
             min(its, 2000)
-    gap = args.max_cv_gap
-    pairs = select_pairs(args.data_root, args.scenario, args.split, args.pairs,
-                         keep=lambda p, t: abs(constant_velocity_gap_s(p, t)) <= gap,
-                         what=f"contested pairs (constant-velocity gap <= {gap} s)")
+    gap = args.max_gap
+    contest = ContestConfig(max_gap_s=gap)
+    pairs = select_pairs(
+        args.data_root, args.scenario, args.split, args.pairs,
+        pick=lambda p, fd: contested_start(p, fd.tracks, speed_limit_mps(fd.road_map), contest),
+        what=f"contested pairs (free-drive gap <= {gap} s)")
     settings = pair_settings(args, args.pairs, pairs) | {
         "presets": presets, "heuristic": args.heuristic, "iterations": its,
-        "duration_s": duration, "max_cv_gap_s": gap}
+        "duration_s": duration, "max_gap_s": gap}
     jobs = [{"pair": p, "pair_index": i, "seed": s, "preset": name, "data_root":
              args.data_root, "checkpoint": args.checkpoint, "heuristic": args.heuristic,
              "iterations": its, "duration_s": duration}
@@ -108,13 +115,13 @@ def run_job(job: dict) -> dict:
     grid = np.arange(0.0, job["duration_s"] + 1e-9, GRID_S)
     err = np.abs(np.interp(grid, res.t, res.gamma_estimate) - go)
     err[grid > res.t[-1] + 1e-9] = np.nan  # the loop ended early (a path's end)
-    gap = constant_velocity_gap_s(scene.pair, fd.tracks)
+    gap = free_drive_gap_s(scene.pair, fd.tracks, scene.speed_limit_mps)
     joint = loop_joint(res, cfg, sim)
     return {k: job[k] for k in ("pair_index", "seed", "preset")} | {
         "gamma_ego": ge, "gamma_opponent": go, "collision": bool(res.collision),
         "min_distance_m": round(float(res.min_distance_m), 4),
         "first_through": res.first_through, "expected_first": EXPECTED[job["preset"]],
-        "cv_first": "opponent" if gap < 0 else "ego", "cv_gap_s": round(float(gap), 4),
+        "free_first": "opponent" if gap < 0 else "ego", "free_gap_s": round(float(gap), 4),
         "recorded_first": ("ego" if scene.pair.ego_time_s <= scene.pair.opponent_time_s
                            else "opponent"),
         "converged_at_s": res.converged_at_s(TOL), "steps": int(len(res.t) - 1),
@@ -169,7 +176,7 @@ def aggregate(records: list[dict], settings: dict) -> dict:
             "expected_first": EXPECTED[name],
             "collision_rate": _share(rows, lambda r: r["collision"]),
             "as_expected": _share(rows, lambda r: r["first_through"] == r["expected_first"]),
-            "as_cv_order": _share(rows, lambda r: r["first_through"] == r["cv_first"]),
+            "as_free_order": _share(rows, lambda r: r["first_through"] == r["free_first"]),
             "as_recorded": _share(rows, lambda r: r["first_through"] == r["recorded_first"]),
             "first": {w: sum(r["first_through"] == w for r in rows)
                       for w in ("ego", "opponent", "none")},
@@ -253,11 +260,12 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
     wall = mean_ci([t["wall_time_s"] for t in timings])
     lines = ["# Closed-loop experiment", "", f"Command: `{doc['command']}`", "",
              f"{st['n_pairs']} contested pairs of {st['scenario']} ({st['split']} files; "
-             f"constant-velocity arrival gap <= {st['max_cv_gap_s']} s) x {st['seeds']} "
-             f"seeds; {st['heuristic']} heuristic, {st['iterations']} iterations per plan, "
+             f"contested starts, free-drive arrival gap <= {st['max_gap_s']} s) x "
+             f"{st['seeds']} seeds; {st['heuristic']} heuristic, {st['iterations']} iterations per plan, "
              f"{st['duration_s']} s loops; {_ci(wall, '.1f')} s wall per loop.", "",
              "| preset (gamma ego, opponent) | runs | collisions | first as expected | "
-             "ego / opponent / none first | first as the CV order | first as recorded | "
+             "ego / opponent / none first | first as the free-drive order | "
+             "first as recorded | "
              f"min distance [m] | converged by {BY_S} s | converged at all | "
              "convergence time [s] |", "| --- |" + " --- |" * 10]
     for name, p in s["by_preset"].items():
@@ -265,7 +273,7 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
         lines.append(
             f"| {name} ({p['gammas'][0]}, {p['gammas'][1]}) | {p['runs']} | "
             f"{_ci(p['collision_rate'])} | {_ci(p['as_expected'])} ({p['expected_first']}) | "
-            f"{f['ego']} / {f['opponent']} / {f['none']} | {_ci(p['as_cv_order'])} | "
+            f"{f['ego']} / {f['opponent']} / {f['none']} | {_ci(p['as_free_order'])} | "
             f"{_ci(p['as_recorded'])} | "
             f"{_ci(p['min_distance_m'])} | {_ci(p['converged_by_1_5_s'])} | "
             f"{_ci(p['converged_share'])} | {_ci(p['convergence_time_s'])} |")

@@ -42,11 +42,11 @@ def shard(jobs: list[dict], spec: tuple[int, int]) -> list[dict]:
 
 
 def select_pairs(data_root: str, scenario: str, split: str, n_pairs: int,
-                 keep=None, what: str = "pairs") -> list[dict]:
+                 pick=None, what: str = "pairs") -> list[dict]:
     """``n_pairs`` mined pairs taken round-robin over the split's files (in file order,
     each file's pairs in mining order), as JSON dicts with the scenario added.
-    ``keep(pair, tracks) -> bool`` filters the pairs first (``what`` names them in
-    the error raised when too few are left)."""
+    ``pick(pair, file_data) -> pair | None`` first filters the pairs and may re-time
+    them (``what`` names them in the error raised when too few are left)."""
     ds = Dataset.open(data_root)
     files = ds.split_files(scenario, split)
     if not files:
@@ -54,7 +54,8 @@ def select_pairs(data_root: str, scenario: str, split: str, n_pairs: int,
     per_file = []
     for f in tqdm(files, desc="mining", unit="file", disable=None):
         fd = sources.load_file(data_root, scenario, f)
-        per_file.append([p for p in sources.mined(fd) if keep is None or keep(p, fd.tracks)])
+        picked = sources.mined(fd) if pick is None else [pick(p, fd) for p in sources.mined(fd)]
+        per_file.append([p for p in picked if p is not None])
     chosen, k = [], 0
     while len(chosen) < n_pairs and any(k < len(p) for p in per_file):
         chosen += [p[k] for p in per_file if k < len(p)]

@@ -1,0 +1,109 @@
+"""Contested start states: where the drivers' styles, not the start state, decide.
+
+A mined pair starts ``horizon_s`` before the first human reaches the interaction point
+(:mod:`data.mining`). In a roundabout that is often too late to be an open question:
+the entering driver has crept up to the yield line slowly (it was yielding) and is a
+few metres from the conflict, the circulating one is 20-30 m away, and whoever
+accelerates first simply clears the point before the other arrives. Nobody then has to
+give way, and no courtesy can change the order.
+
+**Free-drive arrival.** Each vehicle accelerates at ``accel_mps2`` (default 1 m/s^2, a
+comfortable speed-up, capped at the speed limit) from its recorded speed, as it would
+with the road to itself; its free-drive arrival is when it reaches the interaction
+point so. The *free-drive gap* is the opponent's arrival minus the ego's (``< 0``: the
+opponent first). When it is small, both would reach the conflict together, so one of
+them has to yield. Unlike the constant-velocity gap
+(:func:`data.mining.constant_velocity_gap_s`), it does not count a driver who is
+creeping at 1 m/s as one who will still need 10 s.
+
+**Contested start** (:func:`contested_start`): the latest frame, from the mined start
+frame back to ``max_back_s`` earlier, at which
+
+* the free-drive gap is at most ``max_gap_s``,
+* both vehicles move at ``min_speed_mps`` or more (a queue standing still is not a
+  two-car interaction: whoever stands waits for somebody else), and
+* both free-drive arrivals are ``min_time_s`` or more away (time to show a style),
+
+with the full history recorded before it. The rule reads the start state only, never
+what the humans then did.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from .errors import DataError
+from .mining import InteractionPair, MiningConfig, _prepare
+from .tracks import FRAME_DT, TrackTable
+
+
+@dataclass(frozen=True)
+class ContestConfig:
+    """Thresholds of :func:`contested_start` (see the module docstring)."""
+
+    max_gap_s: float = 0.3
+    accel_mps2: float = 1.0
+    max_back_s: float = 3.0
+    min_speed_mps: float = 1.0
+    min_time_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name in ("max_gap_s", "accel_mps2", "min_time_s"):
+            if not getattr(self, name) > 0:
+                raise DataError(f"ContestConfig.{name} must be positive")
+        if not (self.max_back_s >= 0 and self.min_speed_mps >= 0):
+            raise DataError("ContestConfig.max_back_s and min_speed_mps must be >= 0")
+
+
+def free_drive_time_s(distance_m: float, speed_mps: float, accel_mps2: float,
+                      vmax_mps: float) -> float:
+    """Seconds to cover ``distance_m`` from ``speed_mps`` at ``accel_mps2`` (> 0), the
+    speed capped at ``vmax_mps``."""
+    v = min(max(speed_mps, 0.0), vmax_mps)
+    if distance_m <= 0:
+        return 0.0
+    t_top = (vmax_mps - v) / accel_mps2
+    d_top = v * t_top + 0.5 * accel_mps2 * t_top ** 2
+    if distance_m <= d_top:
+        return (-v + math.sqrt(v * v + 2 * accel_mps2 * distance_m)) / accel_mps2
+    return t_top + (distance_m - d_top) / vmax_mps
+
+
+def contested_start(pair: InteractionPair, table: TrackTable, vmax_mps: float,
+                    config: ContestConfig | None = None,
+                    mining: MiningConfig | None = None) -> InteractionPair | None:
+    """``pair`` re-timed to its contested start frame (distances and times to the
+    interaction point from there), or ``None`` if no frame qualifies."""
+    cfg, mcfg = config or ContestConfig(), mining or MiningConfig()
+    agents = [_prepare(table.by_id(t, pair.case_id), mcfg)
+              for t in (pair.ego_id, pair.opponent_id)]
+    if any(a is None for a in agents):
+        return None
+    ego, opp = agents
+    s_ip = (float(ego.s[ego.track.index(pair.frame)]) + pair.ego_distance_m,
+            float(opp.s[opp.track.index(pair.frame)]) + pair.opponent_distance_m)
+    for back in range(int(round(cfg.max_back_s / FRAME_DT)) + 1):
+        frame = pair.frame - back
+        if not all(a.track.observed(frame - mcfg.history_frames, frame) for a in agents):
+            return None
+        d = [s - float(a.s[a.track.index(frame)]) for a, s in zip(agents, s_ip)]
+        v = [float(a.track.speed[a.track.index(frame)]) for a in agents]
+        t = [free_drive_time_s(di, vi, cfg.accel_mps2, vmax_mps) for di, vi in zip(d, v)]
+        if (abs(t[1] - t[0]) <= cfg.max_gap_s + 1e-9 and min(v) >= cfg.min_speed_mps
+                and min(t) >= cfg.min_time_s):
+            return replace(pair, frame=frame, ego_distance_m=d[0], opponent_distance_m=d[1],
+                           ego_time_s=round(pair.ego_time_s + back * FRAME_DT, 6),
+                           opponent_time_s=round(pair.opponent_time_s + back * FRAME_DT, 6))
+    return None
+
+
+def free_drive_gap_s(pair: InteractionPair, table: TrackTable, vmax_mps: float,
+                     accel_mps2: float = 1.0) -> float:
+    """The opponent's free-drive arrival minus the ego's at the pair's start frame."""
+    def arrival(track_id: int, distance: float) -> float:
+        track = table.by_id(track_id, pair.case_id)
+        v = float(track.speed[track.index(pair.frame)])
+        return free_drive_time_s(distance, v, accel_mps2, vmax_mps)
+    return (arrival(pair.opponent_id, pair.opponent_distance_m)
+            - arrival(pair.ego_id, pair.ego_distance_m))
