@@ -229,8 +229,10 @@ def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Planne
         st[2], st[3] = advance(st[2], st[3], acts[1], sim.sim_dt, opponent.vmax)
         r = sim.inference.window
         if len(decisions) >= r:  # the opponent's speed r steps ago, differentiated
-            a_obs = (st[3] - rec["v"][-r][1]) / (r * sim.sim_dt)
-            est.update(est.likelihood(decisions[-r], cfg.actions, a_obs))
+            v_then, span = rec["v"][-r][1], r * sim.sim_dt
+            shown = (np.clip(v_then + np.asarray(cfg.actions) * span, 0.0, opponent.vmax)
+                     - v_then) / span  # what each action would have read as
+            est.update(est.likelihood(decisions[-r], shown, (st[3] - v_then) / span))
     xy = np.asarray(rec["xy"], dtype=float)
     dist = np.hypot(*(xy[:, 0] - xy[:, 1]).T)
     pad = [none] * (len(rec["t"]) - len(rec["inferred"]))

@@ -67,6 +67,27 @@ def test_identical_preferences_carry_no_evidence():
     assert est.estimate == pytest.approx(0.5)
 
 
+def test_near_ties_carry_no_evidence():
+    est = GammaEstimator(InferenceConfig(candidates=(0.0, 1.0)))  # tie = 0.005
+    v = np.array([[0.500, 0.502, 0.3, 0.2, 0.1, 0.0],
+                  [0.502, 0.500, 0.3, 0.2, 0.1, 0.0]])  # opposite order, 0.002 apart
+    lik = est.likelihood(v, PlannerConfig().actions, -3.0)
+    assert lik[0] == pytest.approx(lik[1])
+    v[1, 0] = 0.55  # now clearly apart: candidate 1 prefers action 0
+    lik = est.likelihood(v, PlannerConfig().actions, -3.0)
+    assert lik[1] > 1.5 * lik[0]
+
+
+def test_a_stopped_opponent_explains_any_braking():
+    est = GammaEstimator(InferenceConfig(candidates=(0.0, 1.0)))
+    v = np.array([[0.9, 0.5, 0.4, 0.3, 0.2, 0.1],    # prefers braking hard
+                  [0.3, 0.4, 0.5, 0.9, 0.2, 0.1]])   # prefers holding, then braking
+    shown = np.array([0.0, 0.0, 0.0, 0.0, 1.0, 2.0])  # at 0 m/s every brake reads 0
+    lik = est.likelihood(v, shown, 0.0)
+    assert lik[0] == pytest.approx(lik[1])
+    assert est.likelihood(v, PlannerConfig().actions, 0.0)[1] > lik[1]  # moving: it tells
+
+
 def test_pruned_candidates_are_not_searched():
     est = GammaEstimator(InferenceConfig(prune=1e-3))
     assert est.live.all()
