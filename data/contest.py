@@ -70,6 +70,19 @@ def free_drive_time_s(distance_m: float, speed_mps: float, accel_mps2: float,
     return t_top + (distance_m - d_top) / vmax_mps
 
 
+def _free_drive(pair: InteractionPair, table: TrackTable, vmax_mps: float,
+                accel_mps2: float) -> tuple[list[float], list[float]]:
+    """``([ego, opponent] free-drive arrival times, [ego, opponent] speeds)`` at the
+    pair's start frame."""
+    times, speeds = [], []
+    for track_id, distance in ((pair.ego_id, pair.ego_distance_m),
+                               (pair.opponent_id, pair.opponent_distance_m)):
+        track = table.by_id(track_id, pair.case_id)
+        speeds.append(float(track.speed[track.index(pair.frame)]))
+        times.append(free_drive_time_s(distance, speeds[-1], accel_mps2, vmax_mps))
+    return times, speeds
+
+
 def contested_start(pair: InteractionPair, table: TrackTable, vmax_mps: float,
                     config: ContestConfig | None = None,
                     mining: MiningConfig | None = None) -> InteractionPair | None:
@@ -80,30 +93,25 @@ def contested_start(pair: InteractionPair, table: TrackTable, vmax_mps: float,
               for t in (pair.ego_id, pair.opponent_id)]
     if any(a is None for a in agents):
         return None
-    ego, opp = agents
-    s_ip = (float(ego.s[ego.track.index(pair.frame)]) + pair.ego_distance_m,
-            float(opp.s[opp.track.index(pair.frame)]) + pair.opponent_distance_m)
+    s_ip = [float(a.s[a.track.index(pair.frame)]) + d
+            for a, d in zip(agents, (pair.ego_distance_m, pair.opponent_distance_m))]
     for back in range(int(round(cfg.max_back_s / FRAME_DT)) + 1):
         frame = pair.frame - back
         if not all(a.track.observed(frame - mcfg.history_frames, frame) for a in agents):
             return None
         d = [s - float(a.s[a.track.index(frame)]) for a, s in zip(agents, s_ip)]
-        v = [float(a.track.speed[a.track.index(frame)]) for a in agents]
-        t = [free_drive_time_s(di, vi, cfg.accel_mps2, vmax_mps) for di, vi in zip(d, v)]
+        q = replace(pair, frame=frame, ego_distance_m=d[0], opponent_distance_m=d[1],
+                    ego_time_s=round(pair.ego_time_s + back * FRAME_DT, 6),
+                    opponent_time_s=round(pair.opponent_time_s + back * FRAME_DT, 6))
+        t, v = _free_drive(q, table, vmax_mps, cfg.accel_mps2)
         if (abs(t[1] - t[0]) <= cfg.max_gap_s + 1e-9 and min(v) >= cfg.min_speed_mps
                 and min(t) >= cfg.min_time_s):
-            return replace(pair, frame=frame, ego_distance_m=d[0], opponent_distance_m=d[1],
-                           ego_time_s=round(pair.ego_time_s + back * FRAME_DT, 6),
-                           opponent_time_s=round(pair.opponent_time_s + back * FRAME_DT, 6))
+            return q
     return None
 
 
 def free_drive_gap_s(pair: InteractionPair, table: TrackTable, vmax_mps: float,
-                     accel_mps2: float = 1.0) -> float:
+                     accel_mps2: float = ContestConfig.accel_mps2) -> float:
     """The opponent's free-drive arrival minus the ego's at the pair's start frame."""
-    def arrival(track_id: int, distance: float) -> float:
-        track = table.by_id(track_id, pair.case_id)
-        v = float(track.speed[track.index(pair.frame)])
-        return free_drive_time_s(distance, v, accel_mps2, vmax_mps)
-    return (arrival(pair.opponent_id, pair.opponent_distance_m)
-            - arrival(pair.ego_id, pair.ego_distance_m))
+    (t_ego, t_opp), _ = _free_drive(pair, table, vmax_mps, accel_mps2)
+    return t_opp - t_ego

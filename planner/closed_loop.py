@@ -230,8 +230,8 @@ def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Planne
         r = sim.inference.window
         if len(decisions) >= r:  # the opponent's speed r steps ago, differentiated
             v_then, span = rec["v"][-r][1], r * sim.sim_dt
-            shown = (np.clip(v_then + np.asarray(cfg.actions) * span, 0.0, opponent.vmax)
-                     - v_then) / span  # what each action would have read as
+            shown = [(advance(0.0, v_then, a, span, opponent.vmax)[1] - v_then) / span
+                     for a in cfg.actions]  # what each action would have read as
             est.update(est.likelihood(decisions[-r], shown, (st[3] - v_then) / span))
     xy = np.asarray(rec["xy"], dtype=float)
     dist = np.hypot(*(xy[:, 0] - xy[:, 1]).T)

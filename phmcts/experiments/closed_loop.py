@@ -261,7 +261,8 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
     lines = ["# Closed-loop experiment", "", f"Command: `{doc['command']}`", "",
              f"{st['n_pairs']} contested pairs of {st['scenario']} ({st['split']} files; "
              f"contested starts, free-drive arrival gap <= {st['max_gap_s']} s) x "
-             f"{st['seeds']} seeds; {st['heuristic']} heuristic, {st['iterations']} iterations per plan, "
+             f"{st['seeds']} seeds; {st['heuristic']} heuristic, {st['iterations']} "
+             f"iterations per plan, "
              f"{st['duration_s']} s loops; {_ci(wall, '.1f')} s wall per loop.", "",
              "| preset (gamma ego, opponent) | runs | collisions | first as expected | "
              "ego / opponent / none first | first as the free-drive order | "
