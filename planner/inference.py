@@ -39,25 +39,25 @@ told apart by which actions they prefer. ``T = 0.5`` (the second-ranked action i
 ``e^-2`` as likely as the first) was chosen on the synthetic scenes, not on real pairs.
 
 *Ties.* ``rank_j`` counts the actions whose value beats ``R_j`` by more than ``tie``
-(default 0.005, in the search's normalised reward units, where every return lies in
+(default 0.001, in the search's normalised reward units, where every return lies in
 [0, 1]): actions closer than that are tied and equally likely. Without it, near-equal
 actions were ranked by the search's own noise, and that noise became evidence: once
 the interaction is over, the candidates' values of the opponent's best few actions
 differ by a few 0.001, and estimates that had settled drifted off again seconds later.
 The search's measured noise (the seed-to-seed standard deviation of ``R_j`` at 30,000
 iterations on the synthetic contested scene) is 0.0007 (median) to 0.017 (90th
-percentile, in the contested moments). 0.005 is above the quiet end; a tolerance of
-0.02, at the noisy end, was worse on six real pairs: it also tied the differences by
-which a courteous opponent shows itself while the two are still interacting (the error
-at 1.5 s for a 0.2 opponent above 0.3 in five of six loops, against two of six at
-0.005). Those six loops' pairs are the first six of the closed-loop experiment's real
-pairs, so this choice (two values tried) was made on evaluation data; the README says
-so and counts the results without them too. **Known bias:** the tolerance is absolute,
-so it ties a courteous candidate's actions (whose values spread about gamma times as
-much as an egoist's) more often than an egoistic candidate's, and an opponent speeding
-up after the interaction then reads as egoistic (measured on the synthetic scene: the
-estimate for a 0.2 opponent ends at 0.7-0.96, for a 0.8 one at 0.98-1.0). A scale-free
-tie rule is still to be found.
+percentile, in the contested moments). **Known bias:** the tolerance is absolute, and a
+courteous candidate's action values spread about gamma times as much as an egoist's
+(its own egoism, which varies most across its actions, weighs gamma), so it ties a
+courteous candidate's actions more often; an opponent speeding up after the
+interaction then reads as more egoistic than it is. The larger the tolerance, the
+larger the bias. History of the value: 0.02 against 0.005 was compared on six real
+loops (the first six pairs of the closed-loop experiment; 0.02 also hid the differences
+by which a courteous opponent shows itself while the two still interact), then 0.001
+replaced 0.005 on the synthetic contested scene alone (5 seeds x 3 presets, 8 s: at
+0.005 the estimate for a 0.2 opponent ended at 0.70-0.96 and for a 0.8 one at
+0.98-1.00; at 0.001 they end at 0.37-0.46 and 0.83-0.91). A scale-free tie rule is
+still to be found.
 
 *Reachable accelerations.* A speed cannot fall below 0 (or rise above the limit): an
 opponent standing still reads 0 m/s^2 whatever it braked with. The caller passes the
@@ -92,7 +92,7 @@ class InferenceConfig:
     accel_sigma: float = 0.5
     iterations: int | None = None  # None: the planners' own budget
     prune: float = 1e-4
-    tie: float = 0.005
+    tie: float = 0.001
 
     def __post_init__(self) -> None:
         c = np.asarray(self.candidates, dtype=float)

@@ -196,8 +196,7 @@ def test_simulate_json_plot_and_animation_headless(tmp_path, capsys):
 def test_simulate_synthetic_infers_an_egoistic_opponent(capsys):
     """Search-based inference at the full budget: the both-egoistic opponent's gamma
     (0.8) is within 0.1 by 1.5 s and stays there through the interaction (measured,
-    seeds 0-4: from 1.0 s to about 3 s; later it drifts above 0.9, the tie tolerance's
-    known bias, see planner.inference)."""
+    seeds 0-4: from 0.9 s, to the 8 s end in seeds 0-3; seed 4 reaches 0.91 at 6 s)."""
     code, out, _ = _run(["simulate", "--synthetic", "--setting", "both-egoistic", "--duration",
                          "2.0", "--json"], capsys)
     doc = json.loads(out)

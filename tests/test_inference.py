@@ -68,12 +68,12 @@ def test_identical_preferences_carry_no_evidence():
 
 
 def test_near_ties_carry_no_evidence():
-    est = GammaEstimator(InferenceConfig(candidates=(0.0, 1.0)))  # tie = 0.005
-    v = np.array([[0.500, 0.502, 0.3, 0.2, 0.1, 0.0],
-                  [0.502, 0.500, 0.3, 0.2, 0.1, 0.0]])  # opposite order, 0.002 apart
+    est = GammaEstimator(InferenceConfig(candidates=(0.0, 1.0)))  # tie = 0.001
+    v = np.array([[0.5000, 0.5005, 0.3, 0.2, 0.1, 0.0],
+                  [0.5005, 0.5000, 0.3, 0.2, 0.1, 0.0]])  # opposite order, 0.0005 apart
     lik = est.likelihood(v, PlannerConfig().actions, -3.0)
     assert lik[0] == pytest.approx(lik[1])
-    v[1, 0] = 0.55  # now clearly apart: candidate 1 prefers action 0
+    v[1, 0] = 0.503  # now apart by more than the tie: candidate 1 prefers action 0
     lik = est.likelihood(v, PlannerConfig().actions, -3.0)
     assert lik[1] > 1.5 * lik[0]
 
