@@ -85,12 +85,16 @@ def _free_drive(pair: InteractionPair, table: TrackTable, vmax_mps: float,
 
 def contested_start(pair: InteractionPair, table: TrackTable, vmax_mps: float,
                     config: ContestConfig | None = None,
-                    mining: MiningConfig | None = None) -> InteractionPair | None:
+                    mining: MiningConfig | None = None,
+                    prepared: dict | None = None) -> InteractionPair | None:
     """``pair`` re-timed to its contested start frame (distances and times to the
-    interaction point from there), or ``None`` if no frame qualifies."""
+    interaction point from there), or ``None`` if no frame qualifies. ``prepared``:
+    :func:`data.mining.prepare_agents` of ``table`` with ``mining``, if already made
+    (otherwise the pair's two paths are prepared here)."""
     cfg, mcfg = config or ContestConfig(), mining or MiningConfig()
-    agents = [_prepare(table.by_id(t, pair.case_id), mcfg)
-              for t in (pair.ego_id, pair.opponent_id)]
+    keys = [(pair.case_id, t) for t in (pair.ego_id, pair.opponent_id)]
+    agents = ([prepared.get(k) for k in keys] if prepared is not None else
+              [_prepare(table.by_id(t, c), mcfg) for c, t in keys])
     if any(a is None for a in agents):
         return None
     s_ip = [float(a.s[a.track.index(pair.frame)]) + d

@@ -233,11 +233,27 @@ def _assemble(ego: _Agent, opp: _Agent, s_ego: float, s_opp: float, f_ego: int, 
         case_id=ego.track.case_id)
 
 
-def mine_pairs(table: TrackTable, file: int = 0, road_map: RoadMap | None = None,
-               config: MiningConfig | None = None) -> list[InteractionPair]:
-    """All interaction pairs of one track file, in deterministic order."""
+def prepare_agents(table: TrackTable, config: MiningConfig | None = None) -> dict:
+    """``{(case_id, track_id): agent}`` for every track of ``table`` with a reference
+    path: the path and the arc length at each recorded frame, the expensive part of
+    mining. Hand it to :func:`mine_pairs` and :func:`data.contest.contested_start` to
+    compute it once per file."""
     cfg = config or MiningConfig()
-    agents = [a for a in (_prepare(t, cfg) for t in table.tracks()) if a is not None]
+    agents = {}
+    for track in table.tracks():
+        agent = _prepare(track, cfg)
+        if agent is not None:
+            agents[(track.case_id, track.track_id)] = agent
+    return agents
+
+
+def mine_pairs(table: TrackTable, file: int = 0, road_map: RoadMap | None = None,
+               config: MiningConfig | None = None,
+               agents: dict | None = None) -> list[InteractionPair]:
+    """All interaction pairs of one track file, in deterministic order (``agents``:
+    :func:`prepare_agents` of ``table`` with the same ``config``, if already made)."""
+    cfg = config or MiningConfig()
+    agents = list((prepare_agents(table, cfg) if agents is None else agents).values())
     pairs = []
     for i, a in enumerate(agents):
         for b in agents[i + 1:]:

@@ -53,8 +53,10 @@ def synthetic_file(seed: int, contested: bool = False) -> FileData:
     return FileData("synthetic", 0, scene.tracks(), scene.road_map)
 
 
-def mined(fd: FileData, config: MiningConfig | None = None) -> list[InteractionPair]:
-    return mine_pairs(fd.tracks, fd.file, fd.road_map, config)
+def mined(fd: FileData, config: MiningConfig | None = None,
+          agents: dict | None = None) -> list[InteractionPair]:
+    """The file's mined pairs (``agents``: :func:`data.mining.prepare_agents` of it)."""
+    return mine_pairs(fd.tracks, fd.file, fd.road_map, config, agents)
 
 
 def scene_of(fd: FileData, pair_index: int, config: MiningConfig | None = None,

@@ -78,7 +78,8 @@ def build(args) -> tuple[dict, list[dict]]:
     contest = ContestConfig(max_gap_s=gap)
     pairs = select_pairs(
         args.data_root, args.scenario, args.split, args.pairs,
-        pick=lambda p, fd: contested_start(p, fd.tracks, speed_limit_mps(fd.road_map), contest),
+        pick=lambda p, fd, prepared: contested_start(
+            p, fd.tracks, speed_limit_mps(fd.road_map), contest, prepared=prepared),
         what=f"contested pairs (free-drive gap <= {gap} s)")
     settings = pair_settings(args, args.pairs, pairs) | {
         "presets": presets, "heuristic": args.heuristic, "iterations": its,

@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from data.dataset import Dataset
 from data.errors import DataError
-from data.mining import InteractionPair
+from data.mining import InteractionPair, prepare_agents
 from data.scene import build_scene
 
 from .. import sources
@@ -45,8 +45,10 @@ def select_pairs(data_root: str, scenario: str, split: str, n_pairs: int,
                  pick=None, what: str = "pairs") -> list[dict]:
     """``n_pairs`` mined pairs taken round-robin over the split's files (in file order,
     each file's pairs in mining order), as JSON dicts with the scenario added.
-    ``pick(pair, file_data) -> pair | None`` first filters the pairs and may re-time
-    them (``what`` names them in the error raised when too few are left)."""
+    ``pick(pair, file_data, prepared) -> pair | None`` first filters the pairs and may
+    re-time them (``prepared``: the file's :func:`data.mining.prepare_agents`, made once
+    for mining and picking; ``what`` names the pairs in the error raised when too few
+    are left)."""
     ds = Dataset.open(data_root)
     files = ds.split_files(scenario, split)
     if not files:
@@ -54,7 +56,9 @@ def select_pairs(data_root: str, scenario: str, split: str, n_pairs: int,
     per_file = []
     for f in tqdm(files, desc="mining", unit="file", disable=None):
         fd = sources.load_file(data_root, scenario, f)
-        picked = sources.mined(fd) if pick is None else [pick(p, fd) for p in sources.mined(fd)]
+        prepared = prepare_agents(fd.tracks)
+        mined = sources.mined(fd, agents=prepared)
+        picked = mined if pick is None else [pick(p, fd, prepared) for p in mined]
         per_file.append([p for p in picked if p is not None])
     chosen, k = [], 0
     while len(chosen) < n_pairs and any(k < len(p) for p in per_file):
