@@ -124,14 +124,14 @@ def _closed_loop(seed: int, out: Path, figures: list):
     from planner.closed_loop import PRESETS, SimConfig, simulate
     from planner.sim_plot import animate, plot_closed_loop
 
-    from .sim_cmds import learned_heuristic
+    from .sim_cmds import loop_heuristic
     from .sources import scene_of, synthetic_file
     fd = synthetic_file(seed, contested=True)
     scene = scene_of(fd, 0)
     ego, opp = planning.agents(scene, *PRESETS[SETTING])
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(),
                    SimConfig(duration_s=6.0, iterations=ITERATIONS),
-                   learned_heuristic(fd, scene, _checkpoint()), seed)
+                   loop_heuristic("learned", fd, scene, _checkpoint()), seed)
     sizes = ((ego.length, ego.width), (opp.length, opp.width))
     figures.append(str(save(plot_closed_loop(res, sizes, fd.road_map).axes[0],
                             out / "closed_loop.png")))

@@ -72,12 +72,25 @@ def _states(track, frame: int, h: int) -> np.ndarray:
     return np.concatenate([track.xy[a:i + 1], track.vxy[a:i + 1]], axis=1)
 
 
+def loop_heuristic(kind: str, fd, scene, checkpoint=None):
+    """The :class:`planner.closed_loop.LoopHeuristic` of ``kind`` (``learned | noisy-gt |
+    none``) for a scene, the learned predictor wired in for ``learned``."""
+    from planner.closed_loop import LoopHeuristic
+    if kind != "learned":
+        return LoopHeuristic(kind)
+    return LoopHeuristic("learned", learned_heuristic(fd, scene, checkpoint))
+
+
 def learned_heuristic(fd, scene, checkpoint):
-    """``predict(who, rec)`` for :func:`planner.closed_loop.simulate`: the ensemble on
+    """``predict(who, rec)`` (a :class:`planner.closed_loop.Predictor`): the ensemble on
     the recorded history before the start frame followed by the simulated states."""
+    import torch
+
     from models.features import sample_from_history
 
     from .planning import predictor_for
+    torch.set_num_threads(1)  # one agent at a time: threads only add overhead (and the
+    # planner's real-time targets are for one core)
     from .predict_cmds import DEFAULT_CHECKPOINT
     pred = predictor_for(str(checkpoint or DEFAULT_CHECKPOINT), fd.road_map)
     h = pred.cfg.features.history
@@ -137,9 +150,7 @@ def cmd_simulate(args) -> int:
             raise DataError(f"{out}: expected a .png plot and a .gif or .mp4 animation")
     fd, scene = _sim_scene(args)
     ego, opp = planning.agents(scene, ge, go)
-    heuristic = {"none": None, "noisy-gt": "noisy-plan"}.get(args.heuristic)
-    if args.heuristic == "learned":
-        heuristic = learned_heuristic(fd, scene, args.checkpoint)
+    heuristic = loop_heuristic(args.heuristic, fd, scene, args.checkpoint)
     t0 = time.perf_counter()
     cfg, sim = PlannerConfig(), SimConfig(duration_s=args.duration, iterations=args.iterations)
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, heuristic,
@@ -159,7 +170,7 @@ def cmd_simulate(args) -> int:
                               for t, g in zip(res.t, res.gamma_estimate)],
            "converged_at_s": res.converged_at_s(), "steps": int(len(res.t) - 1),
            "wall_time_s": round(wall, 3), "heuristic": args.heuristic,
-           "joint": loop_joint(res, cfg, sim)}
+           "joint": loop_joint(res, cfg, sim), "timing": res.timing_summary()}
     if args.json:
         print(json.dumps(doc))
         return 0
@@ -167,6 +178,11 @@ def cmd_simulate(args) -> int:
           f"in {wall:.1f} s: {'COLLISION' if res.collision else 'no collision'}, min distance "
           f"{res.min_distance_m:.2f} m, first through: {res.first_through}; gamma estimate "
           f"{res.gamma_estimate[-1]:.2f} (converged at {doc['converged_at_s']} s)")
+    tm = doc["timing"]
+    if tm["ego_step_ms"] is not None:
+        print("step time (median / p99): " + ", ".join(
+            f"{k.removesuffix('_ms').replace('_', ' ')} {v['median']:.0f} / {v['p99']:.0f} ms"
+            for k, v in tm.items()))
     j = doc["joint"]
     if j["inferred"] is not None:
         print(f"joint prediction in the loop: inferred ADE {j['inferred']['ADE']:.3f} m, "

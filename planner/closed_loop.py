@@ -5,46 +5,52 @@ the ego (the vehicle with right of way) is the leader, moving first in every ste
 tree, the opponent the follower — in the ego's tree and in the opponent's own tree.
 
 * The ego plans with its true gamma and its *current estimate* of the opponent's gamma
-  (:class:`~planner.inference.GammaEstimator`, updated every step from the opponent's
-  observed motion); its heuristic predicts the opponent (confidence ranges on the
-  opponent's layers, the paper's case).
+  (:class:`~planner.inference.GammaEstimator`); its heuristic predicts the opponent
+  (confidence ranges on the opponent's layers, the paper's case).
 * The opponent plans knowing the ego's gamma and its own; its heuristic predicts the
   ego (ranges on the ego's layers).
 
 Both execute the first planned acceleration for one step of ``sim_dt`` (0.1 s) and plan
-again. **Inference:** at every step the ego also searches the opponent's game once per
-live candidate gamma (same state, the opponent's ranges on the ego: the same learned
-prediction the opponent gets, or the ego's own fresh noisy draw of its plan), and the
-next observed opponent acceleration updates the posterior
-(:mod:`planner.inference`).
+again. **Inference** (:func:`inference_values`, :mod:`planner.inference`): at every step
+the ego also searches the opponent's game from the same state (the opponent's ranges on
+the ego: the same learned prediction the opponent gets, or the ego's own fresh noisy
+draw of its plan), and the next observed opponent acceleration updates the posterior,
+weighted by how much it can tell the candidates apart.
 
-Heuristics (``heuristic``): a callable ``predict(who, record) -> Prediction`` (the
-composition root passes the learned predictor run on the simulated histories), or
-``"noisy-plan"`` — the closed-loop analogue of the paper's noisy ground truth: the other
-agent's latest plan re-simulated from its current state, N(0, 0.4^2) m per point, K = 6
-(before any plan exists, constant velocity), or ``None``.
+**Heuristics** (:class:`LoopHeuristic`, one vocabulary with the CLI: ``learned |
+noisy-gt | none``): ``learned`` calls a :class:`Predictor` ``predict(who, record) ->
+Prediction`` (the composition root passes the learned predictor run on the simulated
+histories); ``noisy-gt`` is the closed-loop analogue of the paper's noisy ground truth:
+the other agent's latest plan re-simulated from its current state, N(0, 0.4^2) m per
+point, K = 6 (before any plan exists, constant velocity); ``none`` plans without one.
 
 **Joint prediction in the loop.** Every step records the opponent's positions at the
 planning steps in the ego's joint plan (the *inferred* trajectory) and the most probable
-mode of the ego's heuristic about the opponent (the *prediction*);
-:meth:`SimResult.joint_errors` compares both with where the simulated opponent then was
-(paper Fig. comparison, which was measured in closed loop).
+mode of the ego's heuristic about the opponent (the *prediction*), see
+:meth:`planner.sim_record.SimResult.joint_errors`.
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field, replace
+from typing import Protocol
 
 import numpy as np
 
 from data.errors import DataError
 from data.prediction import Prediction
 
-from .config import PlannerConfig
-from .dynamics import advance, boxes_overlap, pose
+from .config import HEURISTICS, PlannerConfig
+from .dynamics import advance, pose
+from .extraction import action_stats
 from .game import Agent, game_arrays, ranges_from_prediction
-from .inference import GammaEstimator, InferenceConfig, opponent_values
+from .inference import GammaEstimator, InferenceConfig, evidence
 from .plan import plan
+from .sim_record import Outcome, Recorder, SimResult, loop_joint
+
+__all__ = ["PRESETS", "SimConfig", "LoopHeuristic", "SimResult", "loop_joint", "simulate",
+           "inference_values"]
 
 PRESETS = {
     "courteous-ego": (0.2, 0.9),       # a courteous ego against an egoistic opponent
@@ -66,178 +72,212 @@ class SimConfig:
             raise DataError("duration_s > 0, 0 < sim_dt <= 0.5 and iterations >= 1 required")
 
 
+class Predictor(Protocol):
+    def __call__(self, who: int, record: dict) -> Prediction:
+        """The prediction of agent ``who`` (0 ego, 1 opponent) from the loop's record so
+        far (lists ``t``, ``s``, ``v``, ``xy``, ``heading`` per step)."""
+
+
 @dataclass(frozen=True)
-class SimResult:
-    """Per step ``t [n]``; ``s, v, a [n, 2]`` (ego, opponent); ``xy [n, 2, 2]``;
-    ``heading [n, 2]``; ``gamma_estimate [n]`` (the ego's estimate of the opponent);
-    ``inferred_xy [n, N, 2]`` (the opponent's positions at the planning steps in the
-    ego's joint plan) and ``predicted_xy [n, N, 2]`` (the most probable mode of the ego's
-    heuristic about the opponent), NaN where there is none (the last step)."""
+class LoopHeuristic:
+    """Which heuristic both planners use (``kind`` in ``learned | noisy-gt | none``);
+    ``predict`` is required for ``learned`` and only there."""
 
-    t: np.ndarray
-    s: np.ndarray
-    v: np.ndarray
-    a: np.ndarray
-    xy: np.ndarray
-    heading: np.ndarray
-    gamma_estimate: np.ndarray
-    inferred_xy: np.ndarray
-    predicted_xy: np.ndarray
-    gamma_ego: float
-    gamma_opponent: float
-    collision: bool
-    min_distance_m: float
-    first_through: str
-    s_ip: tuple[float, float]
+    kind: str = "none"
+    predict: Predictor | None = None
 
-    def converged_at_s(self, tol: float = 0.1) -> float | None:
-        """First time from which the estimate stays within ``tol`` of the truth."""
-        ok = np.abs(self.gamma_estimate - self.gamma_opponent) <= tol + 1e-9
-        if not ok[-1]:
-            return None
-        bad = np.flatnonzero(~ok)
-        i = 0 if len(bad) == 0 else bad[-1] + 1
-        return float(self.t[i])
-
-    def joint_errors(self, stride: int) -> dict:
-        """The ego's planner as a joint predictor in the loop: distances ``[K, N]``
-        between the opponent's actual positions ``stride * j`` steps later (j = 1..N)
-        and the ``inferred`` / ``predicted`` ones, over the K steps whose whole horizon
-        was simulated and that had a prediction."""
-        n, horizon = self.inferred_xy.shape[:2]
-        ks = [k for k in range(n) if k + stride * horizon < len(self.t)
-              and np.isfinite(self.inferred_xy[k]).all()
-              and np.isfinite(self.predicted_xy[k]).all()]
-        out = {}
-        for name, arr in (("inferred", self.inferred_xy), ("prediction", self.predicted_xy)):
-            d = [np.hypot(*(arr[k] - self.xy[k + stride * np.arange(1, horizon + 1), 1]).T)
-                 for k in ks]
-            out[name] = np.asarray(d).reshape(len(ks), horizon)
-        return out
-
-
-def loop_joint(res: SimResult, cfg: PlannerConfig, sim: SimConfig) -> dict:
-    """``{"inferred" | "prediction": {"ADE", "FDE"} or None}``: the means over the loop of
-    :meth:`SimResult.joint_errors` (``None`` when no step's horizon was simulated)."""
-    d = res.joint_errors(int(round(cfg.dt / sim.sim_dt)))
-    return {k: {"ADE": round(float(v.mean()), 4), "FDE": round(float(v[:, -1].mean()), 4)}
-            if len(v) else None for k, v in d.items()}
-
-
-def _pose(g, idx: int, s: float):
-    p, ds = (g.path_e, g.dims[0]) if idx == 0 else (g.path_o, g.dims[1])
-    return pose(p, ds, s)
+    def __post_init__(self) -> None:
+        if self.kind not in HEURISTICS:
+            raise DataError(f"unknown heuristic {self.kind!r} (choose from "
+                            f"{', '.join(HEURISTICS)})")
+        if (self.kind == "learned") != (self.predict is not None):
+            raise DataError("a predictor is needed for the learned heuristic, and only there")
 
 
 def _noisy_plan(g, cfg: PlannerConfig, who: int, st: np.ndarray, plan_actions, rng,
-                noise_m: float, t_now: float, agent_id: int) -> Prediction:
+                noise_m: float, t_now: float) -> Prediction:
     s, v = st[2 * who], st[2 * who + 1]
-    vmax = g.vmax[who]
+    path, ds = g.path(who)
     acts = plan_actions if plan_actions is not None else np.zeros(cfg.horizon)
     pts = []
     for a in acts:
-        s, v = advance(s, v, a, cfg.dt, vmax)
-        pts.append(_pose(g, who, s)[:2])
-    return Prediction.from_ground_truth(np.asarray(pts), cfg.dt, t_now, agent_id, rng, 6,
-                                        noise_m)
+        s, v = advance(s, v, a, cfg.dt, g.vmax[who])
+        pts.append(pose(path, ds, s)[:2])
+    return Prediction.from_ground_truth(np.asarray(pts), cfg.dt, t_now, who, rng, 6, noise_m)
 
 
-def _prediction(heuristic, about: int, g0, cfg: PlannerConfig, st, plans, rng, sim,
-                t_now: float, rec) -> Prediction | None:
-    """The heuristic's prediction of agent ``about`` (0 ego, 1 opponent), or ``None``."""
-    if heuristic == "noisy-plan":
-        return _noisy_plan(g0, cfg, about, st, plans[about], rng, sim.noise_m, t_now, about)
-    return heuristic(about, rec) if callable(heuristic) else None
+@dataclass
+class _Loop:
+    """The state one loop carries between steps."""
+
+    ego: Agent
+    opponent: Agent
+    cfg: PlannerConfig
+    sim: SimConfig
+    heuristic: LoopHeuristic
+    seed: int
+    g0: object = None
+    rng: np.random.Generator = None
+    est: GammaEstimator = None
+    plans: dict = field(default_factory=lambda: {0: None, 1: None})
+
+    def __post_init__(self) -> None:
+        self.g0 = game_arrays(self.ego, self.opponent, self.cfg)
+        self.rng = np.random.default_rng(self.seed)
+        self.est = GammaEstimator(self.sim.inference)
+
+    def agents(self, st: np.ndarray, gamma_o: float) -> tuple[Agent, Agent]:
+        e, o = self.ego, self.opponent
+        return (replace(e, s0=float(st[0]), v0=float(st[1])),
+                replace(o, s0=float(st[2]), v0=float(st[3]), gamma=float(gamma_o)))
+
+    def prediction(self, about: int, st, t_now: float, record) -> Prediction | None:
+        """The heuristic's prediction of agent ``about`` (0 ego, 1 opponent), or None."""
+        h = self.heuristic
+        if h.kind == "noisy-gt":
+            return _noisy_plan(self.g0, self.cfg, about, st, self.plans[about], self.rng,
+                               self.sim.noise_m, t_now)
+        return h.predict(about, record) if h.kind == "learned" else None
+
+    def step_seed(self, k: int, who: int) -> int:
+        return self.seed * 1_000_003 + 2 * k + who
 
 
-def _candidate_values(e: Agent, o: Agent, cfg: PlannerConfig, ranges, est: GammaEstimator,
-                      iterations: int, seed: int) -> np.ndarray:
-    """``R [M, A]``: for each live candidate gamma, the opponent's action values in its
-    own game planned from the current state with ``iterations`` iterations
-    (:func:`planner.inference.opponent_values`); NaN rows for pruned candidates. All
-    candidates search with the same seed (common random numbers), so their values
-    differ by what gamma changes, not by the searches' own noise."""
-    out = np.full((len(est.gammas), cfg.n_actions), np.nan)
+def _ranges(pred, agent: Agent, cfg: PlannerConfig, about: int):
+    return None if pred is None else ranges_from_prediction(pred, agent, cfg, agent=about)
+
+
+def inference_values(e: Agent, o: Agent, cfg: PlannerConfig, ranges, est: GammaEstimator,
+                     iterations: int, seed: int):
+    """``(R [M, A], se [M, A], lambda)``: every candidate's value of each first action of
+    the opponent in its own game from the current state (NaN: unsafe, untried or pruned)
+    with standard errors, and the evidence weight (:mod:`planner.inference`). With
+    ``searches="estimate"`` one search at the current estimate serves all candidates;
+    with ``"candidates"`` each live candidate searches its own game (all with the same
+    seed: common random numbers)."""
+    m, a = len(est.gammas), cfg.n_actions
+    values, se = np.full((m, a), np.nan), np.full((m, a), np.nan)
+    if est.cfg.searches == "estimate":
+        stats = _first_move_stats(e, replace(o, gamma=est.estimate), cfg, ranges,
+                                  iterations, seed)
+        for i, gamma in enumerate(est.gammas):
+            values[i], se[i] = stats.values(float(gamma))
+        return values, se, evidence(stats.ego, stats.ego_noise)
+    lam = np.zeros(m)
     for i in np.flatnonzero(est.live):
-        res, tree = plan(e, replace(o, gamma=float(est.gammas[i])), cfg, "ph-mcts", ranges,
-                         "heuristic", iterations, seed, return_tree=True)
-        out[i] = opponent_values(tree, cfg, cfg.actions.index(res.ego_actions[0]))
-    return out
+        stats = _first_move_stats(e, replace(o, gamma=float(est.gammas[i])), cfg, ranges,
+                                  iterations, seed)
+        values[i], se[i] = stats.values(float(est.gammas[i]))
+        lam[i] = evidence(stats.ego, stats.ego_noise)
+    w = est.weights * est.live
+    return values, se, float(w @ lam / w.sum())
+
+
+def _first_move_stats(e: Agent, o: Agent, cfg: PlannerConfig, ranges, iterations: int,
+                      seed: int):
+    """:class:`~planner.extraction.ActionStats` of the opponent's first move, below the
+    ego's first action that the search of the opponent's game extracts."""
+    res, tree = plan(e, o, cfg, "ph-mcts", ranges, "heuristic", iterations, seed,
+                     return_tree=True)
+    first = cfg.actions.index(res.ego_actions[0]) if res.safe else -1
+    node = int(tree.arrays.child[0, first]) if first >= 0 else -1
+    return action_stats(tree, node, cfg.n_actions)
+
+
+def _decide(loop: _Loop, k: int, st: np.ndarray, rec: Recorder):
+    """Both agents' step and the ego's inference search at step ``k``: ``(actions [2],
+    (values, se, lambda), inferred [N, 2], predicted [N, 2] or None, ms)``."""
+    cfg, sim, est = loop.cfg, loop.sim, loop.est
+    t_now = k * sim.sim_dt
+    ms = {}
+    # the ego: its prediction of the opponent, its plan with the estimate
+    t0 = time.perf_counter()
+    e, o = loop.agents(st, est.estimate)
+    pred_o = loop.prediction(1, st, t_now, rec.rec)
+    ego_plan = plan(e, o, cfg, "ph-mcts", _ranges(pred_o, o, cfg, 1), "heuristic",
+                    sim.iterations, loop.step_seed(k, 0))
+    loop.plans[0] = np.asarray(ego_plan.ego_actions)
+    ego_ms = (time.perf_counter() - t0) * 1000
+    # the opponent: its prediction of the ego, its plan with its true gamma
+    t0 = time.perf_counter()
+    e, o = loop.agents(st, loop.opponent.gamma)
+    t1 = time.perf_counter()
+    pred_e = loop.prediction(0, st, t_now, rec.rec)
+    pred_e_ms = (time.perf_counter() - t1) * 1000
+    ranges_e = _ranges(pred_e, e, cfg, 0)
+    opp_plan = plan(e, o, cfg, "ph-mcts", ranges_e, "heuristic", sim.iterations,
+                    loop.step_seed(k, 1))
+    ms["opponent_step_ms"] = (time.perf_counter() - t0) * 1000
+    # the ego's inference: the opponent's game, guided by a prediction of the ego
+    t0 = time.perf_counter()
+    if loop.heuristic.kind == "noisy-gt":  # the ego's own draw of the opponent's view
+        ranges_e = _ranges(loop.prediction(0, st, t_now, rec.rec), e, cfg, 0)
+    elif loop.heuristic.kind == "learned":  # the ego would compute the same prediction
+        ego_ms += pred_e_ms  # (deterministic, so it is computed once and timed for both)
+    decision = inference_values(e, o, cfg, ranges_e, est,
+                                sim.inference.iterations or sim.iterations,
+                                loop.seed * 1_000_003 + 500_000 + k)
+    ms["inference_ms"] = (time.perf_counter() - t0) * 1000
+    ms["ego_step_ms"] = ego_ms + ms["inference_ms"]
+    loop.plans[1] = np.asarray(opp_plan.opponent_actions)
+    predicted = None if pred_o is None else pred_o.resample(cfg.dt, cfg.horizon).most_likely()
+    return ((loop.plans[0][0], loop.plans[1][0]), decision, ego_plan.opponent_xy[1:],
+            predicted, ms)
+
+
+def _observe(loop: _Loop, decision, v_then: float, v_now: float) -> float:
+    """The inference update from the opponent's speed ``window`` steps ago and now;
+    returns the weight ``kappa lambda`` the observation got."""
+    sim, cfg, inf = loop.sim, loop.cfg, loop.sim.inference
+    values, se, lam = decision
+    span = inf.window * sim.sim_dt
+    shown = [(advance(0.0, v_then, a, span, loop.opponent.vmax)[1] - v_then) / span
+             for a in cfg.actions]  # what each action would have read as
+    kappa = min(1.0, inf.window / inf.run_length)
+    weight = kappa * (lam if inf.evidence_weight else 1.0)
+    lik = loop.est.likelihood(values, shown, (v_now - v_then) / span, se)
+    loop.est.update(lik, weight)
+    return weight
+
+
+def _warm_up(loop: _Loop, st: np.ndarray) -> None:
+    """One untimed, throw-away search and prediction before the loop, so that the step
+    timings measure steps, not numba's loading of its compiled kernels or the
+    predictor's first call (a real-time system does this at start-up)."""
+    e, o = loop.agents(st, loop.opponent.gamma)
+    plan(e, o, loop.cfg, "ph-mcts", None, "none", 50, 0)
+    if loop.heuristic.kind == "learned":
+        poses = [pose(*loop.g0.path(0), st[0]), pose(*loop.g0.path(1), st[2])]
+        probe = Recorder(loop.cfg.horizon)
+        probe.state(0.0, st, poses, loop.est.estimate)
+        _ranges(loop.heuristic.predict(1, probe.rec), o, loop.cfg, 1)
 
 
 def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: PlannerConfig,
-             sim: SimConfig, heuristic=None, seed: int = 0) -> SimResult:
-    """Runs the closed loop from the agents' states. ``ego.gamma``/``opponent.gamma`` are
-    the true gammas; a callable heuristic gets the record so far (lists ``t``, ``s``,
-    ``v``, ``xy``, ``heading`` per step)."""
-    rng = np.random.default_rng(seed)
-    est = GammaEstimator(sim.inference)
-    g0 = game_arrays(ego, opponent, cfg)
-    st = g0.state0.copy()
+             sim: SimConfig, heuristic: LoopHeuristic | None = None, seed: int = 0) -> SimResult:
+    """Runs the closed loop from the agents' states; ``ego.gamma``/``opponent.gamma`` are
+    the true gammas."""
+    loop = _Loop(ego, opponent, cfg, sim, heuristic or LoopHeuristic(), seed)
     steps = int(round(sim.duration_s / sim.sim_dt))
-    rec = {k: [] for k in ("t", "s", "v", "a", "xy", "heading", "gamma", "inferred",
-                           "predicted")}
-    none = np.full((cfg.horizon, 2), np.nan)
-    plans = {0: None, 1: None}
-    decisions = []  # the candidates' action values [M, A] at each step
-    collision, first = False, "none"
-    hl = [(ego.length / 2, ego.width / 2), (opponent.length / 2, opponent.width / 2)]
+    outcome = Outcome(((ego.length, ego.width), (opponent.length, opponent.width)), s_ip,
+                      (ego.path.length, opponent.path.length), steps)
+    rec = Recorder(cfg.horizon)
+    st = loop.g0.state0.copy()
+    _warm_up(loop, st)
+    decisions = []
     for k in range(steps + 1):
-        t_now = k * sim.sim_dt
-        poses = [_pose(g0, 0, st[0]), _pose(g0, 1, st[2])]
-        rec["t"].append(t_now)
-        rec["s"].append(st[[0, 2]].copy())
-        rec["v"].append(st[[1, 3]].copy())
-        rec["xy"].append([p[:2] for p in poses])
-        rec["heading"].append([p[2] for p in poses])
-        rec["gamma"].append(est.estimate)
-        if boxes_overlap(*poses[0], *hl[0], *poses[1], *hl[1]):
-            collision = True
-        if first == "none" and (st[0] >= s_ip[0] or st[2] >= s_ip[1]):
-            first = "ego" if st[0] >= s_ip[0] else "opponent"
-        if k == steps or st[0] >= ego.path.length - 1 or st[2] >= opponent.path.length - 1:
-            rec["a"].append([0.0, 0.0])
+        poses = [pose(*loop.g0.path(0), st[0]), pose(*loop.g0.path(1), st[2])]
+        rec.state(k * sim.sim_dt, st, poses, loop.est.estimate)
+        if outcome.observe(k, st, poses):
             break
-        acts = []
-        for who in (0, 1):
-            ge = ego.gamma
-            go = est.estimate if who == 0 else opponent.gamma
-            e = Agent(ego.path, float(st[0]), float(st[1]), ego.length, ego.width, ge, ego.vmax)
-            o = Agent(opponent.path, float(st[2]), float(st[3]), opponent.length,
-                      opponent.width, go, opponent.vmax)
-            other = 1 - who
-            pred = _prediction(heuristic, other, g0, cfg, st, plans, rng, sim, t_now, rec)
-            ranges = (ranges_from_prediction(pred, o if other == 1 else e, cfg, agent=other)
-                      if pred is not None else None)
-            res = plan(e, o, cfg, "ph-mcts", ranges, "heuristic", sim.iterations,
-                       seed * 1_000_003 + 2 * k + who)
-            plans[who] = np.asarray(res.ego_actions if who == 0 else res.opponent_actions)
-            acts.append(plans[who][0])
-            if who == 0:
-                rec["inferred"].append(res.opponent_xy[1:])
-                rec["predicted"].append(none if pred is None else
-                                        pred.resample(cfg.dt, cfg.horizon).most_likely())
-            else:
-                if heuristic == "noisy-plan":  # the ego's own draw of the opponent's view
-                    ranges = ranges_from_prediction(_prediction(
-                        heuristic, 0, g0, cfg, st, plans, rng, sim, t_now, rec), e, cfg, agent=0)
-                decisions.append(_candidate_values(
-                    e, o, cfg, ranges, est, sim.inference.iterations or sim.iterations,
-                    seed * 1_000_003 + 500_000 + k))
-        rec["a"].append(acts)
+        acts, decision, inferred, predicted, ms = _decide(loop, k, st, rec)
+        decisions.append(decision)
+        rec.decision(list(acts), inferred, predicted, ms)
         st[0], st[1] = advance(st[0], st[1], acts[0], sim.sim_dt, ego.vmax)
         st[2], st[3] = advance(st[2], st[3], acts[1], sim.sim_dt, opponent.vmax)
         r = sim.inference.window
         if len(decisions) >= r:  # the opponent's speed r steps ago, differentiated
-            v_then, span = rec["v"][-r][1], r * sim.sim_dt
-            shown = [(advance(0.0, v_then, a, span, opponent.vmax)[1] - v_then) / span
-                     for a in cfg.actions]  # what each action would have read as
-            est.update(est.likelihood(decisions[-r], shown, (st[3] - v_then) / span))
-    xy = np.asarray(rec["xy"], dtype=float)
-    dist = np.hypot(*(xy[:, 0] - xy[:, 1]).T)
-    pad = [none] * (len(rec["t"]) - len(rec["inferred"]))
-    return SimResult(np.asarray(rec["t"]), np.asarray(rec["s"]), np.asarray(rec["v"]),
-                     np.asarray(rec["a"], dtype=float), xy, np.asarray(rec["heading"]),
-                     np.asarray(rec["gamma"]), np.asarray(rec["inferred"] + pad),
-                     np.asarray(rec["predicted"] + pad), ego.gamma, opponent.gamma,
-                     collision, float(dist.min()), first, s_ip)
+            rec.evidence(_observe(loop, decisions[-r], rec.rec["v"][-r][1], st[3]))
+        else:
+            rec.evidence(0.0)
+    return rec.result((ego.gamma, opponent.gamma), outcome)

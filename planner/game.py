@@ -20,6 +20,7 @@ resampled to the planning grid, in one of two spaces (``PlannerConfig.range_spac
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -29,6 +30,7 @@ from data.refpath import ReferencePath
 
 from .config import PlannerConfig
 from .dynamics import uniform_path
+from .safety import clearance
 
 V_FLOOR = 0.25 ** 2
 
@@ -103,26 +105,70 @@ def ranges_from_prediction(pred: Prediction, opponent: Agent, cfg: PlannerConfig
     return Ranges(mean, _inv_flat(cov), p.probs.copy(), "sv", agent)
 
 
-@dataclass(frozen=True)
-class GameArrays:
-    """What the compiled search reads (see :func:`planner.dynamics.joint_step_safe`)."""
+class GameArrays(NamedTuple):
+    """The compiled game (what :mod:`planner.mcts` and :mod:`planner.safety` read).
+
+    ``path_e [5, n_e]`` / ``path_o [5, n_o]``: the paths resampled every ``ds_e`` /
+    ``ds_o`` m (x, y, heading, cos, sin; :func:`planner.dynamics.uniform_path`), of arc
+    lengths ``len_e`` / ``len_o``; ``clear_e [n_e]`` / ``clear_o [n_o]``: lower bounds on
+    each path sample's distance to the other path inside the game's reachable window
+    (:func:`planner.safety.clearance`); ``hl_*``/``hw_*``: half length and width of each
+    box grown by the collision margin, ``r_sum`` the sum of the two bounding-circle
+    radii; ``state0 [4]``: (sE, vE, sO, vO); ``vmax_*`` speed limits; ``gamma_*`` the
+    agents' courtesy.
+    """
 
     path_e: np.ndarray
     path_o: np.ndarray
-    dims: np.ndarray
-    state0: np.ndarray  # [4] sE, vE, sO, vO
-    vmax: np.ndarray  # [2]
-    gamma: np.ndarray  # [2]
+    clear_e: np.ndarray
+    clear_o: np.ndarray
+    ds_e: float
+    ds_o: float
+    len_e: float
+    len_o: float
+    hl_e: float
+    hw_e: float
+    hl_o: float
+    hw_o: float
+    r_sum: float
+    state0: np.ndarray
+    vmax_e: float
+    vmax_o: float
+    gamma_e: float
+    gamma_o: float
+
+    def path(self, agent: int) -> tuple[np.ndarray, float]:
+        """``(path [5, n], ds)`` of agent 0 (ego) or 1 (opponent)."""
+        return (self.path_e, self.ds_e) if agent == 0 else (self.path_o, self.ds_o)
+
+    @property
+    def gamma(self) -> tuple[float, float]:
+        return self.gamma_e, self.gamma_o
+
+    @property
+    def vmax(self) -> tuple[float, float]:
+        return self.vmax_e, self.vmax_o
+
+
+CLEARANCE_STRIDE = 8  # clearance scans the other path every 2 m (8 samples of 0.25 m)
 
 
 def game_arrays(ego: Agent, opponent: Agent, cfg: PlannerConfig) -> GameArrays:
     pe, dse, le = uniform_path(ego.path.points)
     po, dso, lo = uniform_path(opponent.path.points)
+    pe, po = np.ascontiguousarray(pe), np.ascontiguousarray(po)
     m = cfg.collision_margin_m
     hl_e, hw_e = ego.length / 2 + m, ego.width / 2 + m
     hl_o, hw_o = opponent.length / 2 + m, opponent.width / 2 + m
-    dims = np.array([dse, dso, le, lo, hl_e, hw_e, hl_o, hw_o,
-                     np.hypot(hl_e, hw_e) + np.hypot(hl_o, hw_o)])
-    return GameArrays(np.ascontiguousarray(pe), np.ascontiguousarray(po), dims,
-                      np.array([ego.s0, ego.v0, opponent.s0, opponent.v0]),
-                      np.array([ego.vmax, opponent.vmax]), np.array([ego.gamma, opponent.gamma]))
+    horizon_s = cfg.horizon * cfg.dt
+    reach_e, reach_o = ego.vmax * horizon_s + 1.0, opponent.vmax * horizon_s + 1.0
+    clear_e = clearance(pe, dse, ego.s0, ego.s0 + reach_e, po, dso, opponent.s0,
+                        opponent.s0 + reach_o, CLEARANCE_STRIDE)
+    clear_o = clearance(po, dso, opponent.s0, opponent.s0 + reach_o, pe, dse, ego.s0,
+                        ego.s0 + reach_e, CLEARANCE_STRIDE)
+    return GameArrays(pe, po, clear_e, clear_o, float(dse), float(dso), float(le), float(lo),
+                      hl_e, hw_e, hl_o, hw_o,
+                      float(np.hypot(hl_e, hw_e) + np.hypot(hl_o, hw_o)),
+                      np.array([ego.s0, ego.v0, opponent.s0, opponent.v0], dtype=np.float64),
+                      float(ego.vmax), float(opponent.vmax), float(ego.gamma),
+                      float(opponent.gamma))

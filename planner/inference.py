@@ -1,74 +1,83 @@
 """Online Bayesian inference of the opponent's courtesy gamma (paper Algorithm 3).
 
-M candidates ``gamma^i`` carry weights ``w^i`` (the prior). Each observation updates
-``w^i <- w^i p(obs | gamma^i)``, normalised; the estimate is the posterior mean.
+M candidates ``gamma^i`` carry weights ``w^i`` (the prior); the estimate is the
+posterior mean. Each observation ``o_k`` (the opponent's acceleration over the last
+``window`` simulation steps) updates the log weights by a *weighted* log likelihood:
 
-**Observation.** The opponent's acceleration over the last ``window`` simulation steps,
-``a_obs = (v_k - v_{k-r}) / (r dt)`` (speeds differentiated, so noisy), explained by the
-opponent's decision at step ``k - r``. It is matched to the action set softly,
-``m_j ∝ exp(-(a_obs - a_j)^2 / (2 sigma_a^2))``, so an observation between or outside
-the actions (say -4 m/s^2) weighs the nearest actions instead of breaking the update.
-With ``window = 1`` (the default) every step is explained by exactly one decision (the
-opponent re-plans every step); a longer window averages the differentiated speed over
-more steps, more robust to noisy speeds, with several re-plans in one observation.
+.. math::
 
-**How R(U, gamma) is evaluated.** Courtesy must be identifiable: an opponent action's
-reward has to include what it does to *both* agents over the horizon, otherwise the
-courtesy term is the same for every opponent action and cancels. So for each candidate
-the ego searches the opponent's own game (:mod:`planner.closed_loop`: the ego leads,
-the opponent has the candidate gamma, knows the ego's gamma and is guided by a
-prediction of the ego) from the decision state, with ``iterations`` iterations (default:
-the planners' own budget), and ``R_j(gamma)`` is the opponent's mean searched reward
-``Q^O / C`` of action ``j`` in the node where it makes its first move (below the ego
-action that search extracts): ``j`` followed by the continuations the search found for
-both agents, ``gamma R_egoism(opponent) + (1 - gamma) R_egoism(ego)``, a roll-out that
-collides scoring 0. Actions the search found unsafe or never tried get probability 0.
+    \\log w^i_k = \\log w^i_{k-1} + \\kappa\\,\\lambda_k \\log p(o_k \\mid \\gamma^i),\\qquad
+    p(o \\mid \\gamma) = \\sum_j m_j(o)\\, \\pi_j(\\gamma),\\qquad
+    \\pi_j(\\gamma) \\propto \\exp\\!\\big(-\\bar\\rho_j(\\gamma) / T\\big),
 
-**Likelihood** (maximum entropy, Eq. update probability, with a rationality
-temperature): ``p(obs | gamma) = sum_j m_j pi_j(gamma)``, ``pi_j(gamma) ∝
-exp(-rank_j(gamma) / T)``, where ``rank_j`` is 0 for the action with the highest
-``R_j(gamma)``, 1 for the next, and so on. *Why ranks, not the raw values:* the
-opponent's own egoism varies far more across its actions than the ego's, so the spread
-of ``R_j(gamma)`` grows with gamma, and a softmax of the raw values with one
-temperature makes a low gamma look like an indifferent, near-random driver (or a high
-one like a hyper-rational one), whichever explains the data by sharpness rather than by
-preference. We measured both failure modes on the contested synthetic scene (raw values:
-the estimate drifts to 0.9 for a truly 0.2 opponent; values divided by their spread:
-flat likelihoods). Ranks give every candidate the same rationality, so candidates are
-told apart by which actions they prefer. ``T = 0.5`` (the second-ranked action is
-``e^-2`` as likely as the first) was chosen on the synthetic scenes, not on real pairs.
+    \\bar\\rho_j(\\gamma) = \\sum_{k \\ne j} \\Phi\\!\\left(\\frac{R_k(\\gamma) - R_j(\\gamma)}
+    {\\sqrt{\\sigma_k(\\gamma)^2 + \\sigma_j(\\gamma)^2}}\\right),\\qquad
+    \\lambda = \\max\\!\\left(0,\\ 1 - \\frac{\\overline{\\sigma_E^2}}{D_E^2}\\right),\\qquad
+    \\kappa = \\min\\!\\left(1, \\frac{r}{L}\\right).
 
-*Ties.* ``rank_j`` counts the actions whose value beats ``R_j`` by more than ``tie``
-(default 0.001, in the search's normalised reward units, where every return lies in
-[0, 1]): actions closer than that are tied and equally likely. Without it, near-equal
-actions were ranked by the search's own noise, and that noise became evidence: once
-the interaction is over, the candidates' values of the opponent's best few actions
-differ by a few 0.001, and estimates that had settled drifted off again seconds later.
-The search's measured noise (the seed-to-seed standard deviation of ``R_j`` at 30,000
-iterations on the synthetic contested scene) is 0.0007 (median) to 0.017 (90th
-percentile, in the contested moments). **Known bias:** the tolerance is absolute, and a
-courteous candidate's action values spread about gamma times as much as an egoist's
-(its own egoism, which varies most across its actions, weighs gamma), so it ties a
-courteous candidate's actions more often; an opponent speeding up after the
-interaction then reads as more egoistic than it is. The larger the tolerance, the
-larger the bias. History of the value: 0.02 against 0.005 was compared on six real
-loops (the first six pairs of the closed-loop experiment; 0.02 also hid the differences
-by which a courteous opponent shows itself while the two still interact), then 0.001
-replaced 0.005 on the synthetic contested scene alone (5 seeds x 3 presets, 8 s: at
-0.005 the estimate for a 0.2 opponent ended at 0.70-0.96 and for a 0.8 one at
-0.98-1.00; at 0.001 they end at 0.37-0.46 and 0.83-0.91). A scale-free tie rule is
-still to be found.
+* **Action values.** ``R_j(gamma) = gamma E_O,j + (1 - gamma) E_E,j``: the opponent's
+  mean searched reward of its first action ``j`` in *its own game* (the ego leading, the
+  opponent knowing the ego's gamma, guided by a prediction of the ego), where ``E_O,j``
+  and ``E_E,j`` are the opponent's and the ego's mean normalised egoism over the
+  roll-outs through ``j`` (a colliding roll-out scoring 0 for both), read from the
+  tree's per-node sums; ``sigma_j(gamma)`` is its standard error from the per-node sums
+  of squares (:func:`planner.extraction.action_stats`). Because ``R`` is linear in
+  gamma, one search gives every candidate's values: ``searches="estimate"`` (default)
+  searches once, at the current estimate, so the continuations below ``j`` are those of
+  the most probable opponent; ``searches="candidates"`` searches once per live
+  candidate (each candidate's own continuations; M times the cost).
+* **Matching** ``m_j(o) ∝ exp(-(o - a_j)^2 / (2 sigma_a^2))`` against the acceleration
+  each action *would have shown* over the window (a speed cannot leave ``[0, v_max]``:
+  a stopped opponent reads 0 whatever it braked with, so all brakes explain it).
+* **Ranks, not values, and noise-aware.** ``rho_j`` is the *expected* rank of ``j``
+  under the search noise (how many actions beat it, each counted with the probability
+  that it truly does), ``sigma`` the larger of each mean's standard error and its
+  split-half error (see *Evidence weight*). Ranks give every candidate the same
+  rationality (a softmax of the raw values would let a candidate win by sharpness, since
+  the opponent's own egoism, weighted by gamma, spreads its values most); the
+  noise-aware rank replaces the former absolute tie tolerance (0.001) by the search's
+  own errors, so no threshold with a scale of its own is left.
+* **Rationality T = 0.3**, fitted, not tuned: on the synthetic contested scene (seeds 1
+  and 2, all three presets, 480 observations) the simulated opponent's chosen action had
+  a mean expected rank of 0.036 under the true candidate; a rank law ``∝ exp(-rank /
+  T)`` (geometric) has that mean at T = 0.30 (0.34 on the informative steps alone). The
+  former T = 0.5 was chosen by eye when every observation counted fully.
+* **Matching sigma_a = 0.25 m/s^2**: the loop observes the simulated speed exactly, so
+  the kernel only has to place an observation between actions (at the speed bounds);
+  a quarter of the 1 m/s^2 action spacing gives a neighbouring action e^-8 of the
+  weight. (The former 0.5 gave it e^-2 and so blurred every observation into its
+  neighbours.) For recorded, noisy speeds it should be the speed noise's scale.
+* **Evidence weight lambda.** Every gamma > 0 ranks the actions alike when the ego's
+  egoism ``E_E,j`` does not depend on the opponent's action (before the two meet and
+  once the leader is through): then what would separate the candidates is only tie
+  bias and search noise, and we measured estimates drifting after the interaction from
+  exactly that. ``D_E^2`` is the sample variance of ``E_E,j`` across the available
+  first actions and ``mean sigma_E^2`` the mean squared error of those means: under
+  noise alone ``E[D_E^2] = mean sigma_E^2``, so ``lambda`` is the share of the observed
+  spread that is signal (0 when it is all noise; no tuning constant). The error is the
+  larger of the standard error and the *split-half* error (half the difference between
+  the means over the search's first and second halves): the roll-outs through a node are
+  not independent draws, the tree below keeps improving, and a rarely visited action's
+  mean still rises late in the search; measured on the synthetic scene after the
+  leader had passed, that drift made ``E_E`` spread 0.006 across the actions, ten times
+  the standard errors (lambda 0.9), and the split-half error takes it for what it is
+  (lambda 0 to 0.2), while during the interaction lambda stays 0.95-0.99. With one search
+  per candidate, ``lambda`` is the posterior-weighted mean of the candidates'.
+* **Correlated observations, kappa = 1 / run_length.** The opponent re-plans every
+  ``Delta t_sim`` (0.1 s) from nearly the same state as before, so consecutive
+  observations are not independent decisions. We count each observation as
+  ``1 / L`` of one, ``L`` the mean length of a run of correlated observations (a power
+  posterior with the effective sample size of autocorrelated data). Measured on the
+  synthetic scene (the same 480 observations): the opponent's deviations from its
+  modelled best action come in runs (4 back-to-back pairs among 12 deviations, 0.3
+  expected if independent), of mean length 1.5 steps, so ``L = 1.5`` (kappa 0.67). The
+  planning grid bounds it: were every decision repeated for a whole 0.5 s step, ``L``
+  would be 5 (kappa 0.2); measured with ``L = 5`` the estimates stop at 0.42 and 0.66 for
+  opponents of 0.2 and 0.8: too little evidence is left to learn from.
 
-*Reachable accelerations.* A speed cannot fall below 0 (or rise above the limit): an
-opponent standing still reads 0 m/s^2 whatever it braked with. The caller passes the
-accelerations each action *would have shown* over the window (``(clip(v + a_j r dt, 0,
-v_max) - v) / (r dt)``), and ``a_obs`` is matched against those, so a stopped
-opponent's braking actions all explain the observation equally.
-
-**Pruning.** A candidate whose weight falls below ``prune`` times the largest is not
-searched any more (its likelihood is then the smallest of the searched candidates', so
-it never gains): the searches cost ``M x iterations`` per step, and a dead candidate
-cannot come back anyway at these likelihood ratios.
+**Pruning.** With ``searches="candidates"`` a candidate whose weight falls below
+``prune`` times the largest is not searched any more (its likelihood is then the
+smallest of the searched candidates', so it never gains).
 """
 
 from __future__ import annotations
@@ -76,11 +85,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.special import ndtr
 
 from data.errors import DataError
 
-from .config import PlannerConfig
-from .search import Tree
+SEARCHES = ("estimate", "candidates")
 
 
 @dataclass(frozen=True)
@@ -88,11 +97,13 @@ class InferenceConfig:
     candidates: tuple[float, ...] = tuple(np.round(np.linspace(0.0, 1.0, 11), 2))
     prior: tuple[float, ...] | None = None  # uniform
     window: int = 1
-    temperature: float = 0.5
-    accel_sigma: float = 0.5
+    temperature: float = 0.3
+    accel_sigma: float = 0.25
     iterations: int | None = None  # None: the planners' own budget
     prune: float = 1e-4
-    tie: float = 0.001
+    searches: str = "estimate"
+    evidence_weight: bool = True  # lambda; False: every observation counts fully
+    run_length: float = 1.5  # observations per independent decision (kappa = 1 / it)
 
     def __post_init__(self) -> None:
         c = np.asarray(self.candidates, dtype=float)
@@ -105,25 +116,43 @@ class InferenceConfig:
             raise DataError("window >= 1, temperature > 0 and accel_sigma > 0 are required")
         if not ((self.iterations is None or self.iterations >= 1) and 0 <= self.prune < 1):
             raise DataError("iterations >= 1 (or None) and 0 <= prune < 1 are required")
-        if not 0 <= self.tie < 1:
-            raise DataError("the tie tolerance must be in [0, 1)")
+        if not self.run_length >= 1:
+            raise DataError("run_length (observations per independent decision) must be >= 1")
+        if self.searches not in SEARCHES:
+            raise DataError(f"searches must be one of {', '.join(SEARCHES)}")
 
 
-def opponent_values(tree: Tree, cfg: PlannerConfig, ego_first: int) -> np.ndarray:
-    """``R [A]``: the opponent's mean searched reward of each of its first actions, in
-    the node below the ego's first action ``ego_first`` (an action index); NaN for
-    actions the search found unsafe or never tried (all NaN if that node is missing)."""
-    a = tree.arrays
-    out = np.full(cfg.n_actions, np.nan)
-    if ego_first < 0:  # no safe plan: no first move to explain
-        return out
-    node = a["child"][0, ego_first]
-    if node < 0 or a["dead"][node]:
-        return out
-    for j, c in enumerate(a["child"][node]):
-        if c >= 0 and not a["dead"][c] and a["visits"][c] > 0:
-            out[j] = a["q"][c, 1] / a["visits"][c]
-    return out
+def expected_ranks(values: np.ndarray, se: np.ndarray) -> np.ndarray:
+    """``rho [M, A]``: each action's expected rank (0 = best) when the values ``R [M, A]``
+    carry independent Gaussian errors of standard deviation ``se [M, A]``; NaN values
+    (unavailable actions) neither rank nor are beaten. Exact ties (or both errors 0 and
+    equal values) count one half."""
+    r = np.asarray(values, dtype=float)
+    s = np.nan_to_num(np.asarray(se, dtype=float), nan=0.0)
+    ok = np.isfinite(r)
+    diff = r[:, None, :] - r[:, :, None]  # [M, j, k] = R_k - R_j
+    scale = np.sqrt(s[:, None, :] ** 2 + s[:, :, None] ** 2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        z = np.where(scale > 0, diff / np.where(scale > 0, scale, 1.0),
+                     np.sign(diff) * np.inf)
+    p = np.where(diff == 0, 0.5, ndtr(z))
+    both = ok[:, None, :] & ok[:, :, None]
+    eye = np.eye(r.shape[1], dtype=bool)[None]
+    p = np.where(both & ~eye, p, 0.0)
+    return np.where(ok, p.sum(2), np.nan)
+
+
+def evidence(ego: np.ndarray, ego_se: np.ndarray) -> float:
+    """``lambda`` in [0, 1) from the ego's mean egoism per opponent action ``[A]`` and its
+    standard errors ``[A]`` (NaN: unavailable): the share of the spread across actions
+    that is not search noise; 0 with fewer than two available actions."""
+    ok = np.isfinite(ego) & np.isfinite(ego_se)
+    if ok.sum() < 2:
+        return 0.0
+    spread = float(np.var(ego[ok], ddof=1))
+    if spread <= 0:
+        return 0.0
+    return max(0.0, 1.0 - float(np.mean(ego_se[ok] ** 2)) / spread)
 
 
 class GammaEstimator:
@@ -150,28 +179,31 @@ class GammaEstimator:
         """``[M]`` bool: the candidates still worth searching (see *Pruning*)."""
         return self.weights >= self.cfg.prune * self.weights.max()
 
-    def policy(self, values: np.ndarray) -> np.ndarray:
-        """``pi [M, A]`` from ``R [M, A]``: softmax of minus the rank over ``T`` (the rank
-        of ``j``: how many actions beat ``R_j`` by more than ``tie``). NaN marks an
-        unavailable action (probability 0); a row without any available action (a pruned
-        candidate, or no safe action) gets NaN."""
+    def policy(self, values: np.ndarray, se: np.ndarray | None = None) -> np.ndarray:
+        """``pi [M, A]`` from ``R [M, A]`` and its standard errors (default 0: exact
+        values): softmax of minus the expected rank over ``T``. NaN marks an unavailable
+        action (probability 0); a row without any available action (a pruned candidate,
+        or no safe action) gets NaN."""
         r = np.asarray(values, dtype=float)
         if r.ndim != 2 or r.shape[0] != len(self.gammas):
             raise DataError("the action values need shape [candidates, actions]")
-        ok = np.isfinite(r)
-        filled = np.where(ok, r, -np.inf)
-        rank = (filled[:, None, :] > filled[:, :, None] + self.cfg.tie).sum(2)
-        pi = np.where(ok, np.exp(-rank / self.cfg.temperature), 0.0)
+        s = np.zeros_like(r) if se is None else np.asarray(se, dtype=float)
+        if s.shape != r.shape:
+            raise DataError("one standard error per action value is needed")
+        rank = expected_ranks(r, s)
+        ok = np.isfinite(rank)
+        pi = np.where(ok, np.exp(-np.nan_to_num(rank) / self.cfg.temperature), 0.0)
         total = pi.sum(1, keepdims=True)
         return np.where(total > 0, pi / np.where(total > 0, total, 1.0), np.nan)
 
-    def likelihood(self, values: np.ndarray, actions, a_obs: float) -> np.ndarray:
-        """``p(obs | gamma^i) [M]`` from the candidates' action values ``R [M, A]``;
-        ``actions [A]``: the acceleration each action would have shown (see *Reachable
-        accelerations*; the action set itself away from the speed bounds). Candidates
-        without values (pruned) get the smallest likelihood of the others; if no
-        candidate has values the observation carries no evidence (all ones)."""
-        pi = self.policy(values)
+    def likelihood(self, values: np.ndarray, actions, a_obs: float,
+                   se: np.ndarray | None = None) -> np.ndarray:
+        """``p(obs | gamma^i) [M]`` from the candidates' action values ``R [M, A]`` (and
+        their standard errors); ``actions [A]``: the acceleration each action would have
+        shown (the action set itself away from the speed bounds). Candidates without
+        values (pruned) get the smallest likelihood of the others; if no candidate has
+        values the observation carries no evidence (all ones)."""
+        pi = self.policy(values, se)
         acts = np.asarray(actions, dtype=float)
         if pi.shape[1] != len(acts):
             raise DataError("one action value per action is needed")
@@ -184,14 +216,17 @@ class GammaEstimator:
             return np.ones(len(self.gammas))
         return np.where(have, lik, lik[have].min())
 
-    def update(self, likelihood: np.ndarray) -> float:
-        """Multiplies in one observation's likelihood ``[M]``; returns the new estimate."""
+    def update(self, likelihood: np.ndarray, weight: float = 1.0) -> float:
+        """Multiplies in one observation's likelihood ``[M]`` raised to ``weight`` (in
+        [0, 1]: ``kappa lambda``); returns the new estimate."""
         lik = np.asarray(likelihood, dtype=float)
         if lik.ndim == 0:
             raise DataError("the likelihood needs one value per candidate")
         if lik.shape != self.gammas.shape or np.any(~np.isfinite(lik)) or np.any(lik < 0):
             raise DataError("the likelihood needs one finite, non-negative value per candidate")
-        if lik.max() > 0:
-            self.log_w = self.log_w + np.log(np.maximum(lik, 1e-300))
+        if not 0 <= weight <= 1:
+            raise DataError(f"an observation's weight must be in [0, 1], got {weight}")
+        if lik.max() > 0 and weight > 0:
+            self.log_w = self.log_w + weight * np.log(np.maximum(lik, 1e-300))
             self.log_w -= self.log_w.max()
         return self.estimate

@@ -23,7 +23,8 @@ from data.errors import DataError
 
 from .config import METHODS, PlannerConfig
 from .game import Agent, GameArrays, Ranges, game_arrays
-from .search import Tree, extract, full_mask, positions, search, simulate
+from .extraction import extract, positions, replay
+from .search import Tree, full_mask, search
 
 IBR_ROUNDS = 5
 
@@ -64,11 +65,11 @@ class PlanResult:
 
 def _result(g, cfg, method, heuristic, seed, e_idx, o_idx, iterations, depth, nodes, layers,
             wall) -> PlanResult:
-    safe, states, re, ro = simulate(g, cfg, e_idx, o_idx)
+    safe, states, re, ro = replay(g, cfg, e_idx, o_idx)
     if not safe:  # no safe joint plan: both brake as hard as they can
         brake = np.full(cfg.horizon, int(np.argmin(cfg.actions)))
         e_idx, o_idx = brake, brake
-        _, states, re, ro = simulate(g, cfg, e_idx, o_idx)
+        _, states, re, ro = replay(g, cfg, e_idx, o_idx)
     acts = np.asarray(cfg.actions)
     pe, po = positions(g, states)
     return PlanResult(method, heuristic, int(iterations), int(seed),

@@ -16,15 +16,15 @@ def plot_search(tree, result, ranges=None, cfg=None, axes=None, max_points: int 
     fig = axes[0].figure
     a = tree.arrays
     n = tree.nodes
-    d = a["depth"][:n]
+    d = a.depth[:n]
     sel = np.flatnonzero((d % 2 == 0) & (d > 0))
     if len(sel) > max_points:  # the most visited nodes carry the picture
-        sel = sel[np.argsort(a["visits"][sel])[-max_points:]]
+        sel = sel[np.argsort(a.visits[sel])[-max_points:]]
     dt = cfg.dt if cfg is not None else 0.5
     t = d[sel] // 2 * dt
     rng = np.random.default_rng(0)
     jitter = rng.uniform(-0.08, 0.08, len(sel)) * dt
-    st, vis = a["state"][sel], np.maximum(a["visits"][sel], 1)
+    st, vis = a.state[sel], np.maximum(a.visits[sel], 1)
     s0 = result.states[0]
     panels = ((st[:, 0] - s0[0], result.states[:, 0] - s0[0], "ego s - s0 [m]"),
               (st[:, 2] - s0[2], result.states[:, 2] - s0[2], "opponent s - s0 [m]"),

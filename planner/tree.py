@@ -1,193 +1,138 @@
-"""The compiled search loop over the arrays of :func:`planner.kernel.make_tree`.
+"""What the compiled search works on: the tree's node arrays and its two read-only inputs.
 
-See :mod:`planner.kernel` for the algorithm; this module holds expansion, selection,
-back-propagation and the iteration loop, which runs ``n_iter`` more iterations on a tree
-that may already hold earlier ones (so a wall-time budget can call it in chunks).
+Three named tuples (numba compiles attribute access on them like plain variables):
+
+* :class:`TreeArrays` — the struct-of-arrays tree, ``capacity`` nodes preallocated;
+* :class:`SearchParams` — the search's scalar settings and action tables;
+* :class:`GuideArrays` — the confidence ranges that guide it (empty: no heuristic).
+
+The game itself is :class:`planner.game.GameArrays`. Node 0 is the root. A node at even
+depth ``2t`` is an *ego node* (state ``x_t``, the ego to move), at odd depth ``2t + 1``
+an *opponent node* (the ego's step-t action chosen, the state still ``x_t``).
 """
 
 from __future__ import annotations
 
-import math
+from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
-from .dynamics import advance, joint_step_safe
-from .kernel import (C_UCT, DT, GUIDED, HORIZON, SUBSTEPS, _features, _range_pick, _rewards,
-                     _rollout)
+from .rng import new_state
 
+UNTRIED = -1  # child slot: action not tried yet
+UNSAFE = -2  # child slot: action tried and found unsafe (never created)
 
-@njit(cache=True)
-def _path_actions(node, parent, depth, act, seq):
-    """Writes the actions from the root to ``node`` into ``seq [2, N]``."""
-    n = node
-    while parent[n] >= 0:
-        d = depth[n] - 1
-        seq[d % 2, d // 2] = act[n]
-        n = parent[n]
+RANGE_SV = 0  # confidence ranges in the guided agent's (s, v) along its path
+RANGE_XY = 1  # confidence ranges in world position
+RANGE_SPACE_CODES = {"sv": RANGE_SV, "xy": RANGE_XY}
+
+EGO, OPPONENT = 0, 1
 
 
-@njit(cache=True)
-def _kill(node, parent, dead, nlive, ntried, allowed_count, depth):
-    """Marks ``node`` dead and propagates to ancestors left with no live child."""
-    n = node
-    while n >= 0:
-        dead[n] = True
-        p = parent[n]
-        if p < 0:
-            return
-        nlive[p] -= 1
-        if nlive[p] > 0 or ntried[p] < allowed_count[depth[p]]:
-            return
-        n = p
+class TreeArrays(NamedTuple):
+    """Node arrays (``C`` capacity, ``A`` actions, ``N`` horizon).
+
+    ``parent [C]`` (-1 at the root), ``depth [C]``, ``act [C]`` (index of the action that
+    led here), ``child [C, A]`` (node index, :data:`UNTRIED` or :data:`UNSAFE`),
+    ``ntried [C]``, ``nlive [C]`` (live children), ``dead [C]``, ``visits [C]``, ``own
+    [C]`` (iterations that ended here), ``qs [C, 2]`` (summed *searched* reward
+    ``w_conf q`` of ego, opponent, which UCT reads), ``eg [C, 2]`` (summed egoism
+    ``R_egoism / (N sum theta)`` of ego and opponent, 0 for an unsafe roll-out: each
+    agent's reward is ``gamma eg_self + (1 - gamma) eg_other``), ``eg2 [C, 3]`` (summed
+    squares ``eg_E^2, eg_O^2, eg_E eg_O``, for standard errors), ``state [C, 4]``
+    (sE, vE, sO, vO), ``last [C, 2]`` (the agents' previous action indices, -1: none),
+    ``acc [C, 2]`` (raw egoism summed along the path from the root), ``mode [C]`` (the
+    range mode followed, -1: none), ``wconf [C]``, ``best_q [C]`` / ``best_seq [C, 2, N]``
+    (the best safe roll-out through the node, by the ego's reward), ``count [2]`` (nodes
+    used, iterations run), ``first [C, 3]`` (the egoism sums ``eg`` and the visits of the
+    search's first half: split-half means expose how far a node's mean still drifts as
+    the tree below it improves, which its per-roll-out variance does not), ``half [1]``
+    (the iteration count at which that half ends; 0: no split), ``rng [1]`` (the tree's generator state, :mod:`planner.rng`), ``seq [2, N]``
+    (scratch: the current iteration's joint actions)."""
+
+    parent: np.ndarray
+    depth: np.ndarray
+    act: np.ndarray
+    child: np.ndarray
+    ntried: np.ndarray
+    nlive: np.ndarray
+    dead: np.ndarray
+    visits: np.ndarray
+    own: np.ndarray
+    qs: np.ndarray
+    eg: np.ndarray
+    eg2: np.ndarray
+    state: np.ndarray
+    last: np.ndarray
+    acc: np.ndarray
+    mode: np.ndarray
+    wconf: np.ndarray
+    best_q: np.ndarray
+    best_seq: np.ndarray
+    count: np.ndarray
+    first: np.ndarray
+    half: np.ndarray
+    rng: np.ndarray
+    seq: np.ndarray
 
 
-@njit(cache=True)
-def _expand(node, T, g_pe, g_po, dims, vmax, actions, allowed, allowed_count, rmean, rinv,
-            rprob, P):
-    """Tries untried actions of ``node`` until one is safe; returns the child or -1."""
-    parent, depth, act, child = T[0], T[1], T[2], T[3]
-    ntried, nlive, state, last, acc = T[4], T[5], T[6], T[7], T[8]
-    mode, wconf, count = T[9], T[10], T[11]
-    d = depth[node]
-    t = d // 2
-    who = d % 2
-    row = allowed[who, t]
-    while ntried[node] < allowed_count[d]:
-        k = 0
-        for j in range(actions.shape[0]):
-            if row[j] and child[node, j] == -1:
-                k += 1
-        r = int(np.random.random() * k)
-        j = -1
-        for jj in range(actions.shape[0]):
-            if row[jj] and child[node, jj] == -1:
-                if r == 0:
-                    j = jj
-                    break
-                r -= 1
-        ntried[node] += 1
-        se, ve, so, vo = state[node, 0], state[node, 1], state[node, 2], state[node, 3]
-        if who == 0:
-            s1, v1 = advance(se, ve, actions[j], P[DT], vmax[0])
-            if s1 > dims[2]:
-                child[node, j] = -2
-                continue
-        else:
-            ae, ao = actions[act[node]], actions[j]  # the ego's action is this node's
-            if not joint_step_safe(g_pe, g_po, dims, P[DT], int(P[SUBSTEPS]), vmax[0],
-                                   vmax[1], se, ve, ae, so, vo, ao):
-                child[node, j] = -2
-                continue
-        c = count[0]
-        count[0] += 1
-        child[node, j] = c
-        nlive[node] += 1
-        parent[c], depth[c], act[c] = node, d + 1, j
-        wconf[c] = 1.0
-        if who == 0:
-            state[c] = state[node]
-            last[c, 0], last[c, 1] = j, last[node, 1]
-            acc[c] = acc[node]
-            mode[c] = mode[node]
-            if P[GUIDED] == 0.0:
-                w, m = _range_pick(t + 1, s1, v1, g_pe, dims[0], rmean, rinv, rprob, P)
-                wconf[c] = w
-                if m >= 0:
-                    mode[c] = m
-        else:
-            ne_s, ne_v = advance(se, ve, ae, P[DT], vmax[0])
-            no_s, no_v = advance(so, vo, ao, P[DT], vmax[1])
-            state[c, 0], state[c, 1], state[c, 2], state[c, 3] = ne_s, ne_v, no_s, no_v
-            last[c, 0], last[c, 1] = act[node], j
-            acc[c, 0] = acc[node, 0] + _features(ae, ne_v, P)
-            acc[c, 1] = acc[node, 1] + _features(ao, no_v, P)
-            mode[c] = mode[node]
-            if P[GUIDED] == 1.0:
-                w, m = _range_pick(t + 1, no_s, no_v, g_po, dims[1], rmean, rinv, rprob, P)
-                wconf[c] = w
-                if m >= 0:
-                    mode[c] = m
-        return c
-    return -1
+def make_tree(capacity: int, n_actions: int, horizon: int, seed: int = 0) -> TreeArrays:
+    """Preallocated node arrays for ``capacity`` nodes, the generator seeded with ``seed``."""
+    f8, i4 = np.float64, np.int32
+    return TreeArrays(
+        parent=np.full(capacity, -1, i4), depth=np.zeros(capacity, i4),
+        act=np.full(capacity, -1, i4), child=np.full((capacity, n_actions), UNTRIED, i4),
+        ntried=np.zeros(capacity, i4), nlive=np.zeros(capacity, i4),
+        dead=np.zeros(capacity, np.bool_), visits=np.zeros(capacity, i4),
+        own=np.zeros(capacity, i4), qs=np.zeros((capacity, 2), f8),
+        eg=np.zeros((capacity, 2), f8), eg2=np.zeros((capacity, 3), f8),
+        state=np.zeros((capacity, 4), f8), last=np.full((capacity, 2), -1, i4),
+        acc=np.zeros((capacity, 2), f8), mode=np.full(capacity, -1, i4),
+        wconf=np.ones(capacity, f8), best_q=np.full(capacity, -1.0, f8),
+        best_seq=np.zeros((capacity, 2, horizon), np.int8),
+        count=np.zeros(2, np.int64), first=np.zeros((capacity, 3), f8),
+        half=np.zeros(1, np.int64), rng=new_state(seed),
+        seq=np.zeros((2, horizon), np.int8))
 
 
-@njit(cache=True)
-def _select_child(node, child, dead, visits, qs, depth, c_uct):
-    who = depth[node] % 2
-    best, pick = -1e300, -1
-    lnp = math.log(max(visits[node], 1))
-    for j in range(child.shape[1]):
-        c = child[node, j]
-        if c < 0 or dead[c]:
-            continue
-        u = qs[c, who] / visits[c] + c_uct * math.sqrt(2.0 * lnp / visits[c])
-        if u > best:
-            best, pick = u, c
-    return pick
+class SearchParams(NamedTuple):
+    """Scalars: ``dt``, ``c_uct``, ``rho`` (range threshold), reward ``alpha``, ``beta``,
+    ``theta_progress``, ``reward_scale`` (``N sum theta``), ``substeps``, ``horizon``.
+    Tables: ``actions [A]`` (m/s^2), ``comfort [A]`` (``theta_comfort exp(-alpha a^2)``,
+    the comfort feature of each action), ``allowed [2, N, A]`` (the actions each agent may
+    take at each step), ``allowed_count [2N + 1]`` (per depth), roll-out candidates
+    ``cand [2, N, A + 1, A]`` / ``ncand [2, N, A + 1]`` (per agent, step and previous
+    action index + 1: the allowed actions within ``j_comf`` of it)."""
+
+    dt: float
+    c_uct: float
+    rho: float
+    alpha: float
+    beta: float
+    theta_progress: float
+    reward_scale: float
+    substeps: int
+    horizon: int
+    actions: np.ndarray
+    comfort: np.ndarray
+    allowed: np.ndarray
+    allowed_count: np.ndarray
+    cand: np.ndarray
+    ncand: np.ndarray
 
 
-@njit(cache=True)
-def _backprop(leaf, qe, qo, safe, seq, parent, depth, visits, own, q, qs, wconf, best_q,
-              best_seq):
-    own[leaf] += 1
-    n = leaf
-    while n >= 0:
-        visits[n] += 1
-        w = wconf[n]  # 1 except at the nodes the guided agent's actions reach
-        q[n, 0] += qe
-        q[n, 1] += qo
-        qs[n, 0] += w * qe
-        qs[n, 1] += w * qo
-        if safe and qe > best_q[n]:
-            best_q[n] = qe
-            best_seq[n] = seq
-        n = parent[n]
+class GuideArrays(NamedTuple):
+    """Confidence ranges about agent ``agent`` (:data:`OPPONENT`, the paper's case, or
+    :data:`EGO` for the opponent's own planner) in ``space`` (:data:`RANGE_SV` or
+    :data:`RANGE_XY`): ``mean [K, N, 2]``, ``inv [K, N, 4]`` (flat inverse covariances),
+    ``prob [K]``. ``K = 0``: no heuristic."""
 
+    mean: np.ndarray
+    inv: np.ndarray
+    prob: np.ndarray
+    agent: int
+    space: int
 
-@njit(cache=True)
-def run(n_iter, parent, depth, act, child, ntried, nlive, dead, visits, own, q, qs, state,
-        last, acc, mode, wconf, best_q, best_seq, count, g_pe, g_po, dims, vmax, gamma,
-        actions, allowed, allowed_count, cand, ncand, rmean, rinv, rprob, P, seed):
-    """Runs ``n_iter`` iterations (seeding numba's generator when ``seed >= 0``)."""
-    if seed >= 0:
-        np.random.seed(seed)
-    T = (parent, depth, act, child, ntried, nlive, state, last, acc, mode, wconf, count)
-    n2 = 2 * int(P[HORIZON])
-    seq = np.zeros((2, int(P[HORIZON])), np.int8)
-    cap = parent.shape[0]
-    for _ in range(n_iter):
-        if dead[0] or count[0] >= cap:
-            break
-        count[1] += 1
-        node = 0
-        leaf = -1
-        while True:
-            if depth[node] == n2:
-                leaf = node
-                break
-            if ntried[node] < allowed_count[depth[node]]:
-                leaf = _expand(node, T, g_pe, g_po, dims, vmax, actions, allowed,
-                               allowed_count, rmean, rinv, rprob, P)
-                if leaf >= 0:
-                    break
-            if nlive[node] == 0:
-                _kill(node, parent, dead, nlive, ntried, allowed_count, depth)
-                leaf = node
-                break
-            node = _select_child(node, child, dead, visits, qs, depth, P[C_UCT])
-        _path_actions(leaf, parent, depth, act, seq)
-        if dead[leaf]:
-            safe, qe, qo = False, 0.0, 0.0
-        elif depth[leaf] == n2:
-            safe = True
-            qe, qo = _rewards(acc[leaf, 0], acc[leaf, 1], gamma, P)
-        else:
-            d = depth[leaf]
-            pending = act[leaf] if d % 2 == 1 else -1
-            safe, qe, qo = _rollout(d // 2, pending, state[leaf], last[leaf], acc[leaf],
-                                    mode[leaf], seq, g_pe, g_po, dims, vmax, gamma, actions,
-                                    cand, ncand, rmean, rinv, rprob, P)
-        _backprop(leaf, qe, qo, safe, seq, parent, depth, visits, own, q, qs, wconf, best_q,
-                  best_seq)
-    return count[1]
+    @property
+    def k(self) -> int:
+        return len(self.prob)

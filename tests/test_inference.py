@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from data.errors import DataError
-from planner.closed_loop import PRESETS, SimConfig, simulate
+from planner.closed_loop import PRESETS, LoopHeuristic, SimConfig, simulate
 from planner.config import PlannerConfig
-from planner.inference import GammaEstimator, InferenceConfig
+from planner.inference import GammaEstimator, InferenceConfig, evidence, expected_ranks
 
 
 def _values(gammas):
@@ -42,7 +42,7 @@ def test_policy_is_scale_free_and_skips_unavailable_actions():
     pi = est.policy(v)
     np.testing.assert_allclose(pi[0], pi[1])
     assert pi[0, 3] == 0 and pi[0].sum() == pytest.approx(1.0)
-    assert pi[0, 2] == pytest.approx(pi[0, 1] * np.exp(2.0))  # rank 0 vs 1, T = 0.5
+    assert pi[0, 2] == pytest.approx(pi[0, 1] * np.exp(1 / 0.3))  # rank 0 vs 1, T = 0.3
     lik = est.likelihood(np.array([v[0], [np.nan] * 6]), PlannerConfig().actions, 0.0)
     assert lik[1] == pytest.approx(lik[0])  # a pruned candidate never gains
 
@@ -67,15 +67,52 @@ def test_identical_preferences_carry_no_evidence():
     assert est.estimate == pytest.approx(0.5)
 
 
-def test_near_ties_carry_no_evidence():
-    est = GammaEstimator(InferenceConfig(candidates=(0.0, 1.0)))  # tie = 0.001
+def test_differences_within_the_search_noise_carry_no_evidence():
+    est = GammaEstimator(InferenceConfig(candidates=(0.0, 1.0)))
     v = np.array([[0.5000, 0.5005, 0.3, 0.2, 0.1, 0.0],
                   [0.5005, 0.5000, 0.3, 0.2, 0.1, 0.0]])  # opposite order, 0.0005 apart
-    lik = est.likelihood(v, PlannerConfig().actions, -3.0)
-    assert lik[0] == pytest.approx(lik[1])
-    v[1, 0] = 0.503  # now apart by more than the tie: candidate 1 prefers action 0
-    lik = est.likelihood(v, PlannerConfig().actions, -3.0)
-    assert lik[1] > 1.5 * lik[0]
+    noisy = np.full_like(v, 0.01)  # ... but each value is only known to 0.01
+    lik = est.likelihood(v, PlannerConfig().actions, -3.0, noisy)
+    assert lik[0] == pytest.approx(lik[1], rel=0.15)  # a likelihood ratio near 1
+    exact = np.full_like(v, 1e-5)  # known to 0.00001: the order is the evidence
+    lik = est.likelihood(v, PlannerConfig().actions, -3.0, exact)
+    assert lik[1] > 5 * lik[0]
+
+
+def test_expected_ranks_against_sampling():
+    rng = np.random.default_rng(1)
+    r = np.array([[0.3, 0.31, 0.2, np.nan]])
+    se = np.array([[0.01, 0.02, 0.05, 0.01]])
+    draws = r[0, :3] + rng.normal(size=(200_000, 3)) * se[0, :3]
+    mc = (draws[:, None, :] > draws[:, :, None]).sum(2).mean(0)
+    got = expected_ranks(r, se)[0]
+    np.testing.assert_allclose(got[:3], mc, atol=0.01)
+    assert np.isnan(got[3])
+    np.testing.assert_allclose(expected_ranks(r, np.zeros_like(r))[0, :3], [1, 0, 2])
+
+
+def test_evidence_is_the_share_of_spread_beyond_noise():
+    spread = np.array([0.50, 0.45, 0.30, np.nan, 0.20, 0.10])
+    assert evidence(spread, np.full(6, 0.001)) > 0.99
+    flat = np.array([0.8160, 0.8165, 0.8162, 0.8158, 0.8163, 0.8161])
+    assert evidence(flat, np.full(6, 0.002)) == 0.0  # all noise
+    d2, se2 = np.var(spread[np.isfinite(spread)], ddof=1), 0.1 ** 2
+    assert evidence(spread, np.full(6, 0.1)) == pytest.approx(1 - se2 / d2)
+    assert evidence(np.array([0.5, np.nan, np.nan, np.nan, np.nan, np.nan]),
+                    np.full(6, 0.01)) == 0.0  # one action: nothing to tell apart
+
+
+def test_a_weighted_update_counts_that_share_of_the_observation():
+    lik = np.linspace(0.1, 1.0, 11)
+    full, half, none = GammaEstimator(), GammaEstimator(), GammaEstimator()
+    full.update(lik)
+    half.update(lik, 0.5)
+    none.update(lik, 0.0)
+    np.testing.assert_allclose(half.log_w - half.log_w.max(),
+                               0.5 * (full.log_w - full.log_w.max()))
+    assert none.estimate == pytest.approx(0.5)
+    with pytest.raises(DataError):
+        GammaEstimator().update(lik, 1.5)
 
 
 def test_a_stopped_opponent_explains_any_braking():
@@ -105,6 +142,14 @@ def test_bad_inference_inputs():
     with pytest.raises(DataError):
         InferenceConfig(iterations=0)
     with pytest.raises(DataError):
+        InferenceConfig(searches="all")
+    with pytest.raises(DataError):
+        InferenceConfig(run_length=0.5)
+    with pytest.raises(DataError):
+        LoopHeuristic("learned")  # needs a predictor
+    with pytest.raises(DataError):
+        LoopHeuristic("noisy-plan")
+    with pytest.raises(DataError):
         GammaEstimator().policy(np.zeros((3, 6)))
     est = GammaEstimator()
     with pytest.raises(DataError):
@@ -123,7 +168,7 @@ def test_closed_loop_invariants(synthetic_scene):
     ego, opp = planning.agents(scene, *PRESETS["both-egoistic"])
     cfg = PlannerConfig()
     sim = SimConfig(duration_s=2.0, iterations=1500)
-    r = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, "noisy-plan", 0)
+    r = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, LoopHeuristic("noisy-gt"), 0)
     np.testing.assert_allclose(np.diff(r.t), 0.1)
     assert len(r.t) == 21
     assert np.all((r.v >= 0) & (r.v <= scene.speed_limit_mps + 1e-9))
@@ -132,10 +177,16 @@ def test_closed_loop_invariants(synthetic_scene):
     assert np.all(step <= scene.speed_limit_mps * 0.1 + 0.3)  # no teleporting
     assert set(np.unique(r.a[:-1])) <= set(cfg.actions)
     assert not r.collision and r.min_distance_m > 0
-    again = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, "noisy-plan", 0)
+    again = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, LoopHeuristic("noisy-gt"), 0)
     np.testing.assert_array_equal(again.s, r.s)
     assert r.inferred_xy.shape == r.predicted_xy.shape == (21, cfg.horizon, 2)
     assert np.isfinite(r.inferred_xy[:-1]).all() and np.isnan(r.inferred_xy[-1]).all()
+    assert np.all((r.evidence[:-1] >= 0) & (r.evidence[:-1] <= 1)) and np.isnan(r.evidence[-1])
+    for name in ("ego_step_ms", "opponent_step_ms", "inference_ms"):
+        assert len(r.timing[name]) == 20 and np.all(r.timing[name] > 0)
+    assert np.all(r.timing["ego_step_ms"] >= r.timing["inference_ms"])
+    summary = r.timing_summary()
+    assert summary["ego_step_ms"]["p99"] >= summary["ego_step_ms"]["median"] > 0
     # the ego's plan starts where the opponent is: its first inferred point is one
     # planning step (0.5 s) of travel away at most
     reach = np.hypot(*(r.inferred_xy[:-1, 0] - r.xy[:-1, 1]).T)

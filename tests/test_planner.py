@@ -9,10 +9,13 @@ import pytest
 from data.prediction import Prediction
 from data.refpath import ReferencePath
 from planner.config import PlannerConfig
-from planner.dynamics import advance, boxes_overlap, joint_step_safe
+from planner.dynamics import advance
 from planner.game import Agent, game_arrays, ranges_from_prediction
 from planner.plan import plan
-from planner.search import search, simulate
+from planner.tree import UNSAFE
+from planner.extraction import replay
+from planner.safety import boxes_overlap, joint_step_safe
+from planner.search import search
 
 
 def _line(start, direction, length=200.0):
@@ -50,11 +53,11 @@ def test_a_crossing_between_steps_is_caught_only_by_substeps():
     fine = PlannerConfig(collision_margin_m=0.0)
     for cfg, expect in ((coarse, True), (fine, False)):
         g = game_arrays(ego, opp, cfg)
-        assert joint_step_safe(g.path_e, g.path_o, g.dims, cfg.dt, cfg.substeps, 25.0, 25.0,
-                               35.0, 20.0, 0.0, 35.0, 20.0, 0.0) is expect
+        assert joint_step_safe(g, cfg.dt, cfg.substeps, 35.0, 20.0, 0.0, 35.0, 20.0,
+                               0.0) is expect
     g = game_arrays(ego, opp, fine)
     keep = np.full(5, fine.actions.index(0.0))
-    assert not simulate(g, fine, keep, keep)[0]
+    assert not replay(g, fine, keep, keep)[0]
 
 
 def _backward_induction(ego, opp, cfg):
@@ -63,7 +66,7 @@ def _backward_induction(ego, opp, cfg):
     n, a = cfg.horizon, cfg.n_actions
 
     def leaf(seq_e, seq_o):
-        safe, _, re, ro = simulate(g, cfg, seq_e, seq_o)
+        safe, _, re, ro = replay(g, cfg, seq_e, seq_o)
         return (re, ro) if safe else (0.0, 0.0)
 
     def value(seq_e, seq_o):
@@ -106,26 +109,31 @@ def test_tree_invariants():
     for ranges in (None, ranges_from_prediction(pred, opp, cfg)):
         _, _, t = _tree(ranges)
         a, n = t.arrays, t.nodes
-        assert a["visits"][0] == t.iterations == 5000
+        assert a.visits[0] == t.iterations == 5000
         for i in range(n):
-            kids = a["child"][i][a["child"][i] >= 0]
-            assert a["visits"][i] == a["visits"][kids].sum() + a["own"][i]
-        v = a["visits"][:n]
-        mean = a["q"][:n] / v[:, None]
+            kids = a.child[i][a.child[i] >= 0]
+            assert a.visits[i] == a.visits[kids].sum() + a.own[i]
+            assert np.all(a.child[i] >= UNSAFE)
+        v = a.visits[:n]
+        q = t.q(slice(0, n))
+        mean = q / v[:, None]
         assert np.all((mean >= 0) & (mean <= 1 + 1e-12))
-        assert np.all(a["qs"][:n] <= a["q"][:n] + 1e-9)
-        assert np.all((a["wconf"][:n] >= 0) & (a["wconf"][:n] <= 1 + 1e-9))
-        parents = a["parent"][1:n]
-        assert np.all(a["depth"][1:n] == a["depth"][parents] + 1)
+        assert np.all(a.qs[:n] <= q + 1e-9)
+        assert np.all((a.wconf[:n] >= 0) & (a.wconf[:n] <= 1 + 1e-9))
+        # the squares' sums bound the sums (Cauchy-Schwarz) and egoism lies in [0, 1]
+        assert np.all(a.eg[:n] ** 2 <= a.eg2[:n, :2] * v[:, None] + 1e-9)
+        assert np.all((a.eg[:n] >= 0) & (a.eg[:n] <= v[:, None] + 1e-9))
+        parents = a.parent[1:n]
+        assert np.all(a.depth[1:n] == a.depth[parents] + 1)
 
 
 def test_same_seed_same_result_and_seeds_matter():
     _, _, t1 = _tree(seed=4)
     _, _, t2 = _tree(seed=4)
     _, _, t3 = _tree(seed=5)
-    for k in ("visits", "q", "child", "state"):
-        np.testing.assert_array_equal(t1.arrays[k], t2.arrays[k])
-    assert not np.array_equal(t1.arrays["visits"], t3.arrays["visits"])
+    for k in ("visits", "eg", "child", "state"):
+        np.testing.assert_array_equal(getattr(t1.arrays, k), getattr(t2.arrays, k))
+    assert not np.array_equal(t1.arrays.visits, t3.arrays.visits)
     r1 = plan(*_crossing(), PlannerConfig(), "ibr", iterations=3000, seed=2)
     r2 = plan(*_crossing(), PlannerConfig(), "ibr", iterations=3000, seed=2)
     assert r1.to_json() | {"wall_time_s": 0} == r2.to_json() | {"wall_time_s": 0}
@@ -171,10 +179,10 @@ def test_sv_ranges_of_a_constant_speed_prediction():
 def _opponent_layer_share(tree):
     """Share of the first opponent layer's visits that its most visited node holds."""
     a = tree.arrays
-    kids = a["child"][0][a["child"][0] >= 0]
-    first = kids[np.argmax(a["visits"][kids])]
-    grand = a["child"][first][a["child"][first] >= 0]
-    return a["visits"][grand].max() / a["visits"][grand].sum()
+    kids = a.child[0][a.child[0] >= 0]
+    first = kids[np.argmax(a.visits[kids])]
+    grand = a.child[first][a.child[first] >= 0]
+    return a.visits[grand].max() / a.visits[grand].sum()
 
 
 def test_heuristic_concentrates_opponent_layers():
@@ -195,3 +203,86 @@ def test_action_grid_enumeration_helper_is_consistent():
     # The brute force above enumerates every sequence of the tiny game.
     cfg = PlannerConfig(actions=(-3.0, 0.0, 2.0), horizon=2)
     assert len(list(itertools.product(range(cfg.n_actions), repeat=2 * cfg.horizon))) == 81
+
+
+def _reference_step_safe(g, cfg, se, ve, ae, so, vo, ao):
+    """Every sub-step's box test written out, with no pruning."""
+    from planner.dynamics import pose
+    if advance(se, ve, ae, cfg.dt, g.vmax_e)[0] > g.len_e:
+        return False
+    if advance(so, vo, ao, cfg.dt, g.vmax_o)[0] > g.len_o:
+        return False
+    for k in range(cfg.substeps + 1):
+        tau = cfg.dt * k / cfg.substeps
+        pe = pose(g.path_e, g.ds_e, advance(se, ve, ae, tau, g.vmax_e)[0])
+        po = pose(g.path_o, g.ds_o, advance(so, vo, ao, tau, g.vmax_o)[0])
+        if boxes_overlap(*pe, g.hl_e, g.hw_e, *po, g.hl_o, g.hw_o):
+            return False
+    return True
+
+
+@pytest.mark.parametrize("scene", ["crossing", "synthetic merge"])
+def test_pruned_collision_checks_equal_the_substep_tests(scene):
+    """The clearance, reach and early-exit shortcuts never change an answer."""
+    cfg = PlannerConfig()
+    if scene == "crossing":
+        ego, opp = _crossing(s_e=30.0, s_o=30.0)
+    else:
+        from data.scene import build_scene
+        from phmcts import planning, sources
+        fd = sources.synthetic_file(0, contested=True)
+        sc = build_scene(fd.tracks, sources.mined(fd)[0], fd.road_map)
+        ego, opp = planning.agents(sc, 0.5, 0.5)
+    g = game_arrays(ego, opp, cfg)
+    rng = np.random.default_rng(0)
+    reach = cfg.horizon * cfg.dt * np.array([ego.vmax, opp.vmax])
+    unsafe = 0
+    for _ in range(3000):
+        se, so = ego.s0 + rng.uniform(0, reach[0]), opp.s0 + rng.uniform(0, reach[1])
+        ve, vo = rng.uniform(0, ego.vmax), rng.uniform(0, opp.vmax)
+        ae, ao = rng.choice(cfg.actions, 2)
+        want = _reference_step_safe(g, cfg, se, ve, ae, so, vo, ao)
+        assert joint_step_safe(g, cfg.dt, cfg.substeps, se, ve, ae, so, vo, ao) == want
+        unsafe += not want
+    assert 30 < unsafe < 2970  # both answers were exercised
+
+
+def test_clearance_is_a_lower_bound():
+    from planner.dynamics import pose
+    cfg = PlannerConfig()
+    ego, opp = _crossing(s_e=25.0, s_o=28.0)
+    g = game_arrays(ego, opp, cfg)
+    s_o = np.linspace(opp.s0, opp.s0 + cfg.horizon * cfg.dt * opp.vmax, 2000)
+    pts_o = np.array([pose(g.path_o, g.ds_o, s)[:2] for s in s_o])
+    finite = np.flatnonzero(np.isfinite(g.clear_e))
+    assert len(finite) > 50
+    for i in finite:
+        d = np.hypot(*(pts_o - g.path_e[:2, i]).T).min()
+        assert g.clear_e[i] <= d + 1e-9
+    assert np.nanmax(np.where(np.isfinite(g.clear_e), g.clear_e, np.nan)) > 5.0
+
+
+def test_action_stats_read_the_tree():
+    from planner.extraction import action_stats
+    cfg, g, t = _tree(iterations=6000)
+    a = t.arrays
+    node = int(a.child[0][a.child[0] >= 0][0])
+    st = action_stats(t, node, cfg.n_actions)
+    kids = a.child[node]
+    ok = kids >= 0
+    np.testing.assert_array_equal(st.visits[ok], a.visits[kids[ok]])
+    r, noise = st.values(g.gamma_o)  # the tree's own gamma: its opponent mean reward
+    np.testing.assert_allclose(r[ok], t.q(kids[ok])[:, 1] / a.visits[kids[ok]])
+    assert np.all(noise[ok] > 0) and np.all(np.isnan(r[~ok]))
+    first = a.first[kids[ok], 2]
+    assert np.all((first > 0) & (first < a.visits[kids[ok]]))  # both halves saw them
+    assert a.first[0, 2] == 3000  # the root's first half: half the iterations
+
+
+def test_the_search_generator():
+    from planner.rng import new_state, uniform
+    s1, s2 = new_state(5), new_state(5)
+    x = np.array([uniform(s1) for _ in range(20000)])
+    assert np.array_equal(x[:10], [uniform(s2) for _ in range(10)])
+    assert 0 <= x.min() and x.max() < 1 and abs(x.mean() - 0.5) < 0.01
+    assert abs(np.corrcoef(x[:-1], x[1:])[0, 1]) < 0.03

@@ -45,7 +45,8 @@ from .common import mean_ci, pair_settings, scene_for, select_pairs
 HELP = "the three presets in closed loop: collisions, who passes first, gamma inference"
 QUICK_HELP = "2 pairs, 1 seed, 3 s loops of 2,000 iterations per plan"
 DEFAULT_PAIRS = 10
-TIMING_KEYS = ("wall_time_s",)
+TIMING_KEYS = ("wall_time_s", "ego_step_ms_median", "ego_step_ms_p99", "opponent_step_ms_median",
+               "inference_ms_median")
 EXPECTED = {"courteous-ego": "opponent", "courteous-opponent": "ego", "both-egoistic": "ego"}
 GRID_S = 0.5
 TOL = 0.1
@@ -100,13 +101,12 @@ def run_job(job: dict) -> dict:
     from planner.config import PlannerConfig
 
     from .. import planning
-    from ..sim_cmds import learned_heuristic
+    from ..sim_cmds import loop_heuristic
     torch.set_num_threads(1)
     fd, scene = scene_for(job)
     ge, go = PRESETS[job["preset"]]
     ego, opp = planning.agents(scene, ge, go)
-    heuristic = (learned_heuristic(fd, scene, job["checkpoint"])
-                 if job["heuristic"] == "learned" else "noisy-plan")
+    heuristic = loop_heuristic(job["heuristic"], fd, scene, job["checkpoint"])
     t0 = time.perf_counter()
     cfg = PlannerConfig()
     sim = SimConfig(duration_s=job["duration_s"], iterations=job["iterations"])
@@ -128,8 +128,18 @@ def run_job(job: dict) -> dict:
         "converged_at_s": res.converged_at_s(TOL), "steps": int(len(res.t) - 1),
         "gamma_error": [None if not np.isfinite(e) else round(float(e), 4) for e in err],
         "final_estimate": round(float(res.gamma_estimate[-1]), 4), "wall_time_s": wall,
+        **_step_times(res),
         "joint": {f"{k}_{m.lower()}": None if v is None else v[m]
                   for k, v in joint.items() for m in ("ADE", "FDE")}}
+
+
+def _step_times(res) -> dict:
+    """The loop's step timings (medians, and the ego's p99) in ms, for run.json."""
+    t = res.timing_summary()
+    return {"ego_step_ms_median": t["ego_step_ms"]["median"],
+            "ego_step_ms_p99": t["ego_step_ms"]["p99"],
+            "opponent_step_ms_median": t["opponent_step_ms"]["median"],
+            "inference_ms_median": t["inference_ms"]["median"]}
 
 
 def _share(rows, test) -> dict:
@@ -259,12 +269,19 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
     save(plot_gamma_error(s), out / "gamma_error.png")
     save(plot_first(s), out / "first_through.png")
     wall = mean_ci([t["wall_time_s"] for t in timings])
+    step = {k: mean_ci([t[k] for t in timings if t.get(k) is not None])
+            for k in TIMING_KEYS[1:]}
     lines = ["# Closed-loop experiment", "", f"Command: `{doc['command']}`", "",
              f"{st['n_pairs']} contested pairs of {st['scenario']} ({st['split']} files; "
              f"contested starts, free-drive arrival gap <= {st['max_gap_s']} s) x "
              f"{st['seeds']} seeds; {st['heuristic']} heuristic, {st['iterations']} "
              f"iterations per plan, "
-             f"{st['duration_s']} s loops; {_ci(wall, '.1f')} s wall per loop.", "",
+             f"{st['duration_s']} s loops; {_ci(wall, '.1f')} s wall per loop. Per loop "
+             f"(mean ± 95% over loops, ms): the ego's step median "
+             f"{_ci(step['ego_step_ms_median'], '.0f')} (p99 "
+             f"{_ci(step['ego_step_ms_p99'], '.0f')}), of which inference "
+             f"{_ci(step['inference_ms_median'], '.0f')}; the opponent's step median "
+             f"{_ci(step['opponent_step_ms_median'], '.0f')}.", "",
              "| preset (gamma ego, opponent) | runs | collisions | first as expected | "
              "ego / opponent / none first | first as the free-drive order | "
              "first as recorded | "

@@ -1,0 +1,129 @@
+"""Compiled safety constraints (paper Sec. III-C): box collision at sub-steps and both
+vehicles staying on their paths.
+
+* Collision: separating-axis test of two oriented boxes grown by a margin, after a cheap
+  bounding-circle rejection (two boxes can only overlap when their centres are at most
+  ``r_sum``, the sum of their bounding-circle radii, apart).
+* :func:`joint_step_safe` checks one joint step of ``dt`` at ``substeps`` sub-steps. It
+  first rules out collisions it can prove impossible, cheapest first, and only then runs
+  the sub-step tests, so the answer is exactly that of the sub-step tests:
+
+  1. *Clearance* (:func:`clearance`): for every sample of each path inside the game's
+     reachable window, a lower bound on its distance to the other path's reachable
+     window. A path point is at most the arc length travelled from a sample away from
+     it, so when ``clear[i0] - (s1 - i0 ds) > r_sum`` for either vehicle (``i0`` the
+     sample at the step's start, ``s1`` its arc length at the end), no sub-step can
+     bring the boxes together.
+  2. *Reach*: the vehicles start the step further apart than ``r_sum`` plus the arc
+     lengths both cover in it.
+  3. Sub-steps, stopping early once the distance left exceeds ``r_sum`` plus what both
+     still cover in the step.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .dynamics import advance, pose_cs
+
+
+@njit(cache=True, _nrt=False)
+def boxes_overlap(x1, y1, h1, hl1, hw1, x2, y2, h2, hl2, hw2):
+    """Whether two oriented boxes (centre, heading, half length, half width) overlap."""
+    r = math.sqrt(hl1 * hl1 + hw1 * hw1) + math.sqrt(hl2 * hl2 + hw2 * hw2)
+    return boxes_overlap_cs(x1, y1, math.cos(h1), math.sin(h1), hl1, hw1,
+                            x2, y2, math.cos(h2), math.sin(h2), hl2, hw2, r)
+
+
+@njit(cache=True, _nrt=False)
+def boxes_overlap_cs(x1, y1, c1, s1, hl1, hw1, x2, y2, c2, s2, hl2, hw2, r):
+    """:func:`boxes_overlap` with headings as cosine and sine and ``r`` the sum of the two
+    bounding-circle radii (precomputed once per game)."""
+    dx, dy = x2 - x1, y2 - y1
+    if dx * dx + dy * dy > r * r:
+        return False
+    for k in range(4):
+        if k == 0:
+            ax, ay = c1, s1
+        elif k == 1:
+            ax, ay = -s1, c1
+        elif k == 2:
+            ax, ay = c2, s2
+        else:
+            ax, ay = -s2, c2
+        d = abs(dx * ax + dy * ay)
+        e1 = hl1 * abs(c1 * ax + s1 * ay) + hw1 * abs(-s1 * ax + c1 * ay)
+        e2 = hl2 * abs(c2 * ax + s2 * ay) + hw2 * abs(-s2 * ax + c2 * ay)
+        if d > e1 + e2:
+            return False
+    return True
+
+
+@njit(cache=True)
+def clearance(pa, ds_a, lo_a, hi_a, pb, ds_b, lo_b, hi_b, stride):
+    """``[n_a]`` lower bounds on the distance from path a's samples ``lo_a..hi_a`` (arc
+    lengths) to any point of path b between ``lo_b`` and ``hi_b``; ``-inf`` outside a's
+    window. Path b is scanned at every ``stride``-th sample: a point of b lies within
+    ``ds_b`` of a sample, and a sample within ``stride ds_b / 2`` of a scanned one, so
+    that much is subtracted (a bound, never an overestimate)."""
+    na, nb = pa.shape[1], pb.shape[1]
+    out = np.full(na, -np.inf)
+    ia0, ia1 = max(0, int(lo_a / ds_a)), min(na - 1, int(hi_a / ds_a) + 1)
+    jb0 = max(0, int(lo_b / ds_b) - stride)
+    jb1 = min(nb - 1, int(hi_b / ds_b) + stride + 1)
+    slack = ds_b * (1.0 + 0.5 * stride)
+    for i in range(ia0, ia1 + 1):
+        best = np.inf
+        for j in range(jb0, jb1 + 1, stride):
+            dx, dy = pa[0, i] - pb[0, j], pa[1, i] - pb[1, j]
+            d2 = dx * dx + dy * dy
+            if d2 < best:
+                best = d2
+        dx, dy = pa[0, i] - pb[0, jb1], pa[1, i] - pb[1, jb1]
+        best = min(best, dx * dx + dy * dy)
+        out[i] = math.sqrt(best) - slack
+    return out
+
+
+@njit(cache=True, _nrt=False)
+def _clear_of(clear, ds, s0, s1, r):
+    i0 = int(s0 / ds)
+    return clear[i0] - (s1 - i0 * ds) > r
+
+
+@njit(cache=True, _nrt=False)
+def joint_step_safe(g, dt, substeps, sE, vE, aE, sO, vO, aO):
+    """Collision-free over ``substeps`` sub-steps of ``dt`` and both still on their paths,
+    for the game ``g`` (:class:`planner.game.GameArrays`)."""
+    se1, _ = advance(sE, vE, aE, dt, g.vmax_e)
+    so1, _ = advance(sO, vO, aO, dt, g.vmax_o)
+    if se1 > g.len_e or so1 > g.len_o:
+        return False
+    r = g.r_sum
+    if _clear_of(g.clear_e, g.ds_e, sE, se1, r) or _clear_of(g.clear_o, g.ds_o, sO, so1, r):
+        return True
+    xe, ye, ce, sne = pose_cs(g.path_e, g.ds_e, sE)
+    xo, yo, co, sno = pose_cs(g.path_o, g.ds_o, sO)
+    reach = r + (se1 - sE) + (so1 - sO)
+    dx, dy = xe - xo, ye - yo
+    if dx * dx + dy * dy > reach * reach:
+        return True
+    if boxes_overlap_cs(xe, ye, ce, sne, g.hl_e, g.hw_e, xo, yo, co, sno, g.hl_o, g.hw_o, r):
+        return False
+    for k in range(1, substeps + 1):
+        tau = dt * k / substeps
+        se, _ = advance(sE, vE, aE, tau, g.vmax_e)
+        so, _ = advance(sO, vO, aO, tau, g.vmax_o)
+        xe, ye, ce, sne = pose_cs(g.path_e, g.ds_e, se)
+        xo, yo, co, sno = pose_cs(g.path_o, g.ds_o, so)
+        if boxes_overlap_cs(xe, ye, ce, sne, g.hl_e, g.hw_e, xo, yo, co, sno, g.hl_o,
+                            g.hw_o, r):
+            return False
+        left = r + (se1 - se) + (so1 - so)
+        dx, dy = xe - xo, ye - yo
+        if dx * dx + dy * dy > left * left:
+            return True
+    return True

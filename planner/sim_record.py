@@ -1,0 +1,157 @@
+"""What a closed loop records and how its outcome is judged.
+
+* :class:`Recorder` collects one row per simulation step (states, poses, the ego's
+  estimate and evidence weight, its inferred and predicted opponent trajectories, the
+  step timings) and turns them into a :class:`SimResult`.
+* :class:`Outcome` detects, step by step, a collision of the true boxes, who reached its
+  interaction point first, and when the loop is over (the duration, or a path's end).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .config import PlannerConfig
+from .safety import boxes_overlap
+
+TIMINGS = ("ego_step_ms", "opponent_step_ms", "inference_ms")
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """Per step ``t [n]``; ``s, v, a [n, 2]`` (ego, opponent); ``xy [n, 2, 2]``;
+    ``heading [n, 2]``; ``gamma_estimate [n]`` (the ego's estimate of the opponent);
+    ``inferred_xy [n, N, 2]`` (the opponent's positions at the planning steps in the
+    ego's joint plan) and ``predicted_xy [n, N, 2]`` (the most probable mode of the ego's
+    heuristic about the opponent), NaN where there is none (the last step); ``evidence
+    [n]`` (the weight ``kappa lambda`` the observation *after* step k got, NaN at the
+    last step); ``timing``: per decision step (``[n - 1]`` each) the wall milliseconds
+    of the ego's step (its heuristic, plan and inference), the opponent's step (its
+    heuristic and plan) and the ego's inference alone."""
+
+    t: np.ndarray
+    s: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    xy: np.ndarray
+    heading: np.ndarray
+    gamma_estimate: np.ndarray
+    inferred_xy: np.ndarray
+    predicted_xy: np.ndarray
+    gamma_ego: float
+    gamma_opponent: float
+    collision: bool
+    min_distance_m: float
+    first_through: str
+    s_ip: tuple[float, float]
+    evidence: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    timing: dict = field(default_factory=dict)
+
+    def converged_at_s(self, tol: float = 0.1) -> float | None:
+        """First time from which the estimate stays within ``tol`` of the truth."""
+        ok = np.abs(self.gamma_estimate - self.gamma_opponent) <= tol + 1e-9
+        if not ok[-1]:
+            return None
+        bad = np.flatnonzero(~ok)
+        i = 0 if len(bad) == 0 else bad[-1] + 1
+        return float(self.t[i])
+
+    def timing_summary(self) -> dict:
+        """``{name: {"median", "p99"}}`` in ms for :data:`TIMINGS` (empty loops: None)."""
+        out = {}
+        for name in TIMINGS:
+            ms = np.asarray(self.timing.get(name, []), dtype=float)
+            out[name] = ({"median": round(float(np.median(ms)), 3),
+                          "p99": round(float(np.percentile(ms, 99)), 3)} if len(ms) else None)
+        return out
+
+    def joint_errors(self, stride: int) -> dict:
+        """The ego's planner as a joint predictor in the loop: distances ``[K, N]``
+        between the opponent's actual positions ``stride * j`` steps later (j = 1..N)
+        and the ``inferred`` / ``predicted`` ones, over the K steps whose whole horizon
+        was simulated and that had a prediction."""
+        n, horizon = self.inferred_xy.shape[:2]
+        ks = [k for k in range(n) if k + stride * horizon < len(self.t)
+              and np.isfinite(self.inferred_xy[k]).all()
+              and np.isfinite(self.predicted_xy[k]).all()]
+        out = {}
+        for name, arr in (("inferred", self.inferred_xy), ("prediction", self.predicted_xy)):
+            d = [np.hypot(*(arr[k] - self.xy[k + stride * np.arange(1, horizon + 1), 1]).T)
+                 for k in ks]
+            out[name] = np.asarray(d).reshape(len(ks), horizon)
+        return out
+
+
+def loop_joint(res: SimResult, cfg: PlannerConfig, sim) -> dict:
+    """``{"inferred" | "prediction": {"ADE", "FDE"} or None}``: the means over the loop of
+    :meth:`SimResult.joint_errors` (``None`` when no step's horizon was simulated)."""
+    d = res.joint_errors(int(round(cfg.dt / sim.sim_dt)))
+    return {k: {"ADE": round(float(v.mean()), 4), "FDE": round(float(v[:, -1].mean()), 4)}
+            if len(v) else None for k, v in d.items()}
+
+
+class Outcome:
+    """Collision, first through the interaction point, and the end of the loop."""
+
+    def __init__(self, sizes, s_ip: tuple[float, float], path_lengths, steps: int) -> None:
+        self.half = [(length / 2, width / 2) for length, width in sizes]
+        self.s_ip, self.lengths, self.steps = s_ip, path_lengths, steps
+        self.collision, self.first = False, "none"
+
+    def observe(self, k: int, st: np.ndarray, poses) -> bool:
+        """Updates the outcome with step ``k``'s state ``[4]`` and poses ``[(x, y, h)] x
+        2``; returns whether the loop ends here."""
+        if boxes_overlap(*poses[0], *self.half[0], *poses[1], *self.half[1]):
+            self.collision = True
+        if self.first == "none" and (st[0] >= self.s_ip[0] or st[2] >= self.s_ip[1]):
+            self.first = "ego" if st[0] >= self.s_ip[0] else "opponent"
+        return (k == self.steps or st[0] >= self.lengths[0] - 1
+                or st[2] >= self.lengths[1] - 1)
+
+
+class Recorder:
+    """The loop's rows; ``rec`` (lists ``t``, ``s``, ``v``, ``xy``, ``heading``) is what a
+    learned heuristic reads as the history so far."""
+
+    def __init__(self, horizon: int) -> None:
+        self.rec = {k: [] for k in ("t", "s", "v", "a", "xy", "heading", "gamma", "inferred",
+                                    "predicted", "evidence")}
+        self.timing = {k: [] for k in TIMINGS}
+        self.none = np.full((horizon, 2), np.nan)
+
+    def state(self, t: float, st: np.ndarray, poses, estimate: float) -> None:
+        r = self.rec
+        r["t"].append(t)
+        r["s"].append(st[[0, 2]].copy())
+        r["v"].append(st[[1, 3]].copy())
+        r["xy"].append([p[:2] for p in poses])
+        r["heading"].append([p[2] for p in poses])
+        r["gamma"].append(estimate)
+
+    def decision(self, actions, inferred, predicted, ms: dict) -> None:
+        self.rec["a"].append(actions)
+        self.rec["inferred"].append(inferred)
+        self.rec["predicted"].append(self.none if predicted is None else predicted)
+        for k in TIMINGS:
+            self.timing[k].append(ms[k])
+
+    def evidence(self, weight: float) -> None:
+        self.rec["evidence"].append(weight)
+
+    def result(self, gammas, outcome: Outcome) -> SimResult:
+        r = self.rec
+        n = len(r["t"])
+        xy = np.asarray(r["xy"], dtype=float)
+        dist = np.hypot(*(xy[:, 0] - xy[:, 1]).T)
+        pad = [self.none] * (n - len(r["inferred"]))
+        acts = r["a"] + [[0.0, 0.0]] * (n - len(r["a"]))
+        ev = r["evidence"] + [np.nan] * (n - len(r["evidence"]))
+        return SimResult(np.asarray(r["t"]), np.asarray(r["s"]), np.asarray(r["v"]),
+                         np.asarray(acts, dtype=float), xy, np.asarray(r["heading"]),
+                         np.asarray(r["gamma"]), np.asarray(r["inferred"] + pad),
+                         np.asarray(r["predicted"] + pad), gammas[0], gammas[1],
+                         outcome.collision, float(dist.min()), outcome.first,
+                         outcome.s_ip, np.asarray(ev, dtype=float),
+                         {k: np.asarray(v) for k, v in self.timing.items()})
