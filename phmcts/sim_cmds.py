@@ -34,6 +34,8 @@ def add_simulate(sub, positive_int, non_negative_int) -> None:
     p.add_argument("--json", action="store_true")
     p.add_argument("--plot", metavar="PNG")
     p.add_argument("--animate", metavar="GIF|MP4")
+    from .experiments.closed_loop import add_inference_args
+    add_inference_args(p)
     p.set_defaults(run=cmd_simulate)
 
 
@@ -152,7 +154,10 @@ def cmd_simulate(args) -> int:
     ego, opp = planning.agents(scene, ge, go)
     heuristic = loop_heuristic(args.heuristic, fd, scene, args.checkpoint)
     t0 = time.perf_counter()
-    cfg, sim = PlannerConfig(), SimConfig(duration_s=args.duration, iterations=args.iterations)
+    from .experiments.closed_loop import inference_config
+    cfg = PlannerConfig()
+    sim = SimConfig(duration_s=args.duration, iterations=args.iterations,
+                    inference=inference_config(args))
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, heuristic,
                    args.seed)
     wall = time.perf_counter() - t0

@@ -94,8 +94,9 @@ class LoopHeuristic:
             raise DataError("a predictor is needed for the learned heuristic, and only there")
 
 
-def _noisy_plan(g, cfg: PlannerConfig, who: int, st: np.ndarray, plan_actions, rng,
-                noise_m: float, t_now: float) -> Prediction:
+def _plan_points(g, cfg: PlannerConfig, who: int, st: np.ndarray, plan_actions):
+    """``[N, 2]``: agent ``who``'s latest plan re-simulated from its state ``st [4]``
+    (constant speed before any plan exists)."""
     s, v = st[2 * who], st[2 * who + 1]
     path, ds = g.path(who)
     acts = plan_actions if plan_actions is not None else np.zeros(cfg.horizon)
@@ -103,7 +104,24 @@ def _noisy_plan(g, cfg: PlannerConfig, who: int, st: np.ndarray, plan_actions, r
     for a in acts:
         s, v = advance(s, v, a, cfg.dt, g.vmax[who])
         pts.append(pose(path, ds, s)[:2])
-    return Prediction.from_ground_truth(np.asarray(pts), cfg.dt, t_now, who, rng, 6, noise_m)
+    return np.asarray(pts)
+
+
+def _noisy_plan(g, cfg: PlannerConfig, who: int, st: np.ndarray, plan_actions, rng,
+                noise_m: float, t_now: float) -> Prediction:
+    return Prediction.from_ground_truth(_plan_points(g, cfg, who, st, plan_actions), cfg.dt,
+                                        t_now, who, rng, 6, noise_m)
+
+
+def _expected_noisy_plan(g, cfg: PlannerConfig, who: int, st: np.ndarray, plan_actions,
+                         noise_m: float, t_now: float) -> Prediction:
+    """What the ego can know of the opponent's noisy-GT view of it: the view's
+    expectation, one mode on its own plan with the noise's covariance. (A fresh noisy
+    draw of its own, as before, differs from the opponent's draw by twice the noise's
+    variance, the expectation by once.)"""
+    pts = _plan_points(g, cfg, who, st, plan_actions)
+    covs = np.broadcast_to(np.eye(2) * noise_m ** 2, (1, len(pts), 2, 2)).copy()
+    return Prediction(pts[None], np.ones(1), covs, cfg.dt, t_now, who)
 
 
 @dataclass
@@ -210,8 +228,9 @@ def _decide(loop: _Loop, k: int, st: np.ndarray, rec: Recorder):
     ms["opponent_step_ms"] = (time.perf_counter() - t0) * 1000
     # the ego's inference: the opponent's game, guided by a prediction of the ego
     t0 = time.perf_counter()
-    if loop.heuristic.kind == "noisy-gt":  # the ego's own draw of the opponent's view
-        ranges_e = _ranges(loop.prediction(0, st, t_now, rec.rec), e, cfg, 0)
+    if loop.heuristic.kind == "noisy-gt":  # the expectation of the opponent's view
+        ranges_e = _ranges(_expected_noisy_plan(loop.g0, cfg, 0, st, loop.plans[0],
+                                                sim.noise_m, t_now), e, cfg, 0)
     elif loop.heuristic.kind == "learned":  # the ego would compute the same prediction
         ego_ms += pred_e_ms  # (deterministic, so it is computed once and timed for both)
     decision = inference_values(e, o, cfg, ranges_e, est,

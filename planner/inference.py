@@ -25,7 +25,14 @@ posterior mean. Each observation ``o_k`` (the opponent's acceleration over the l
   gamma, one search gives every candidate's values: ``searches="estimate"`` (default)
   searches once, at the current estimate, so the continuations below ``j`` are those of
   the most probable opponent; ``searches="candidates"`` searches once per live
-  candidate (each candidate's own continuations; M times the cost).
+  candidate (each candidate's own continuations; M times the cost). Measured on 8
+  contested pairs of the FT *training* files (not the evaluation pairs), 8 s loops,
+  courteous-opponent / both-egoistic: staying within 0.1 from 1.5 s in 3/8 and 0/8 loops
+  with one search at the estimate, 4/8 and 2/8 with one full search per candidate (the
+  ego's step 2.7 x as long), 0/8 and 0/8 with searches of 3,000 iterations per
+  candidate, and 0/8 and 0/8 with three searches of 10,000 at gamma 1/6, 1/2 and 5/6
+  (each candidate read from the nearest): the budget is better spent on one deep search
+  than on several shallow ones.
 * **Matching** ``m_j(o) ∝ exp(-(o - a_j)^2 / (2 sigma_a^2))`` against the acceleration
   each action *would have shown* over the window (a speed cannot leave ``[0, v_max]``:
   a stopped opponent reads 0 whatever it braked with, so all brakes explain it).

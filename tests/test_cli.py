@@ -189,6 +189,8 @@ def test_simulate_json_plot_and_animation_headless(tmp_path, capsys):
             "gamma_estimate", "converged_at_s", "steps", "wall_time_s"} <= set(doc)
     assert doc["steps"] == 10 and len(doc["gamma_estimate"]) == 11
     assert doc["joint"]["inferred"] is None  # 1 s is shorter than the 2.5 s horizon
+    for name in ("ego_step_ms", "opponent_step_ms", "inference_ms"):
+        assert 0 < doc["timing"][name]["median"] <= doc["timing"][name]["p99"]
     assert (doc["gamma_ego"], doc["gamma_opponent"]) == (0.2, 0.9)
     assert png.stat().st_size > 10_000 and gif.read_bytes()[:3] == b"GIF"
 
@@ -196,7 +198,7 @@ def test_simulate_json_plot_and_animation_headless(tmp_path, capsys):
 def test_simulate_synthetic_infers_an_egoistic_opponent(capsys):
     """Search-based inference at the full budget: the both-egoistic opponent's gamma
     (0.8) is within 0.1 by 1.5 s and stays there through the interaction (measured,
-    seeds 0-4: from 0.9 s, to the 8 s end in seeds 0-3; seed 4 reaches 0.91 at 6 s)."""
+    seeds 0-4, 8 s: from 1.1-1.4 s to the end in all five; README)."""
     code, out, _ = _run(["simulate", "--synthetic", "--setting", "both-egoistic", "--duration",
                          "2.0", "--json"], capsys)
     doc = json.loads(out)

@@ -208,3 +208,32 @@ def test_joint_errors_in_the_loop_by_hand():
     d = r.joint_errors(stride)
     np.testing.assert_allclose(d["inferred"], 0.0)
     np.testing.assert_allclose(d["prediction"], [[3, 4], [3, 4]])
+
+
+@pytest.mark.parametrize("searches", ["estimate", "candidates"])
+def test_inference_values_in_every_search_mode(searches, synthetic_scene):
+    """Each mode gives every candidate its values and errors, with lambda in [0, 1]; one
+    search at the estimate gives values linear in gamma (R = gamma E_O + (1 - gamma) E_E)."""
+    from data.mining import mine_pairs
+    from data.scene import build_scene
+    from phmcts import planning
+    from planner.closed_loop import inference_values
+    table = synthetic_scene.tracks()
+    scene = build_scene(table, mine_pairs(table, 0, synthetic_scene.road_map)[0],
+                        synthetic_scene.road_map)
+    ego, opp = planning.agents(scene, *PRESETS["both-egoistic"])
+    est = GammaEstimator(InferenceConfig(searches=searches, prune=0.5))
+    lik = np.ones(11)
+    lik[:2] = 0.1  # candidates 0 and 0.1 pruned in "candidates" mode
+    est.update(lik)
+    values, se, lam = inference_values(ego, opp, PlannerConfig(), None, est, 3000, 0)
+    assert values.shape == se.shape == (11, 6) and 0 <= lam <= 1
+    ok = np.isfinite(values)
+    assert ok[2:].any(axis=1).all() and np.all(se[ok] > 0)
+    if searches == "candidates":
+        assert not ok[:2].any()
+    else:
+        assert ok.any(axis=1).all()
+    if searches == "estimate":
+        mid = 0.5 * (values[0] + values[10])  # linear in gamma: gamma 0.5 is the midpoint
+        np.testing.assert_allclose(values[5], mid, atol=1e-12)

@@ -62,6 +62,28 @@ def add_args(p, positive_int) -> None:
     p.add_argument("--duration", type=float, default=8.0, metavar="S")
     p.add_argument("--max-gap", type=float, default=ContestConfig.max_gap_s, metavar="S",
                    help="contested pairs only: free-drive arrival gap at most S")
+    add_inference_args(p)
+
+
+def add_inference_args(p) -> None:
+    """The inference's ablation switches (``experiment closed-loop`` and ``simulate``)."""
+    from planner.inference import SEARCHES, InferenceConfig
+    p.add_argument("--searches", choices=SEARCHES, default=InferenceConfig.searches,
+                   help="inference: one search at the estimate, or one per candidate")
+    p.add_argument("--run-length", type=float, default=InferenceConfig.run_length,
+                   metavar="L", help="inference: observations per independent decision")
+    p.add_argument("--no-evidence-weight", action="store_true",
+                   help="inference: every observation counts fully (lambda = 1)")
+    p.add_argument("--inference-iterations", type=int, metavar="N",
+                   help="inference: iterations per search (default: the planners')")
+
+
+def inference_config(args):
+    """The :class:`planner.inference.InferenceConfig` of the ablation switches."""
+    from planner.inference import InferenceConfig
+    return InferenceConfig(searches=args.searches, run_length=args.run_length,
+                           evidence_weight=not args.no_evidence_weight,
+                           iterations=args.inference_iterations)
 
 
 def build(args) -> tuple[dict, list[dict]]:
@@ -82,12 +104,15 @@ def build(args) -> tuple[dict, list[dict]]:
         pick=lambda p, fd, prepared: contested_start(
             p, fd.tracks, speed_limit_mps(fd.road_map), contest, prepared=prepared),
         what=f"contested pairs (free-drive gap <= {gap} s)")
+    inf = inference_config(args)
+    inference = {"searches": inf.searches, "run_length": inf.run_length,
+                 "evidence_weight": inf.evidence_weight, "iterations": inf.iterations}
     settings = pair_settings(args, args.pairs, pairs) | {
         "presets": presets, "heuristic": args.heuristic, "iterations": its,
-        "duration_s": duration, "max_gap_s": gap}
+        "duration_s": duration, "max_gap_s": gap, "inference": inference}
     jobs = [{"pair": p, "pair_index": i, "seed": s, "preset": name, "data_root":
              args.data_root, "checkpoint": args.checkpoint, "heuristic": args.heuristic,
-             "iterations": its, "duration_s": duration}
+             "iterations": its, "duration_s": duration, "inference": inference}
             for i, p in enumerate(pairs) for s in range(args.seeds) for name in presets]
     return settings, jobs
 
@@ -109,7 +134,9 @@ def run_job(job: dict) -> dict:
     heuristic = loop_heuristic(job["heuristic"], fd, scene, job["checkpoint"])
     t0 = time.perf_counter()
     cfg = PlannerConfig()
-    sim = SimConfig(duration_s=job["duration_s"], iterations=job["iterations"])
+    from planner.inference import InferenceConfig
+    sim = SimConfig(duration_s=job["duration_s"], iterations=job["iterations"],
+                    inference=InferenceConfig(**job["inference"]))
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, heuristic,
                    job["seed"] * 10007 + job["pair_index"])
     wall = time.perf_counter() - t0
