@@ -11,6 +11,7 @@ import numpy as np
 from data.errors import DataError
 
 SETTINGS = ("courteous-ego", "courteous-opponent", "both-egoistic")
+INFERENCE_SWITCHES = ("searches", "run_length", "evidence_weight", "iterations")
 
 
 def add_simulate(sub, positive_int, non_negative_int) -> None:
@@ -34,9 +35,30 @@ def add_simulate(sub, positive_int, non_negative_int) -> None:
     p.add_argument("--json", action="store_true")
     p.add_argument("--plot", metavar="PNG")
     p.add_argument("--animate", metavar="GIF|MP4")
-    from .experiments.closed_loop import add_inference_args
     add_inference_args(p)
     p.set_defaults(run=cmd_simulate)
+
+
+def add_inference_args(p) -> None:
+    """The inference's ablation switches (``experiment closed-loop`` and ``simulate``)."""
+    from planner.inference import SEARCHES, InferenceConfig
+    p.add_argument("--searches", choices=SEARCHES, default=InferenceConfig.searches,
+                   help="inference: one search at the estimate, or one per candidate")
+    p.add_argument("--run-length", type=float, default=InferenceConfig.run_length,
+                   metavar="L", help="inference: observations per independent decision")
+    p.add_argument("--no-evidence-weight", action="store_true",
+                   help="inference: every observation counts fully (lambda = 1)")
+    p.add_argument("--inference-iterations", type=int, metavar="N",
+                   help="inference: iterations per search (default: the planners')")
+
+
+def inference_config(args):
+    """The :class:`planner.inference.InferenceConfig` of the ablation switches (its
+    fields :data:`INFERENCE_SWITCHES`)."""
+    from planner.inference import InferenceConfig
+    return InferenceConfig(searches=args.searches, run_length=args.run_length,
+                           evidence_weight=not args.no_evidence_weight,
+                           iterations=args.inference_iterations)
 
 
 def add_evaluate_joint(sub, positive_int, non_negative_int) -> None:
@@ -154,7 +176,6 @@ def cmd_simulate(args) -> int:
     ego, opp = planning.agents(scene, ge, go)
     heuristic = loop_heuristic(args.heuristic, fd, scene, args.checkpoint)
     t0 = time.perf_counter()
-    from .experiments.closed_loop import inference_config
     cfg = PlannerConfig()
     sim = SimConfig(duration_s=args.duration, iterations=args.iterations,
                     inference=inference_config(args))

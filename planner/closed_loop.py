@@ -161,6 +161,11 @@ class _Loop:
         return self.seed * 1_000_003 + 2 * k + who
 
 
+def _poses(g, st: np.ndarray) -> list:
+    """``[(x, y, heading)] x 2``: both vehicles' poses at the state ``st [4]``."""
+    return [pose(*g.path(0), st[0]), pose(*g.path(1), st[2])]
+
+
 def _ranges(pred, agent: Agent, cfg: PlannerConfig, about: int):
     return None if pred is None else ranges_from_prediction(pred, agent, cfg, agent=about)
 
@@ -266,10 +271,9 @@ def _warm_up(loop: _Loop, st: np.ndarray) -> None:
     e, o = loop.agents(st, loop.opponent.gamma)
     plan(e, o, loop.cfg, "ph-mcts", None, "none", 50, 0)
     if loop.heuristic.kind == "learned":
-        poses = [pose(*loop.g0.path(0), st[0]), pose(*loop.g0.path(1), st[2])]
         probe = Recorder(loop.cfg.horizon)
-        probe.state(0.0, st, poses, loop.est.estimate)
-        _ranges(loop.heuristic.predict(1, probe.rec), o, loop.cfg, 1)
+        probe.state(0.0, st, _poses(loop.g0, st), loop.est.estimate)
+        loop.heuristic.predict(1, probe.rec)
 
 
 def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: PlannerConfig,
@@ -285,7 +289,7 @@ def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Planne
     _warm_up(loop, st)
     decisions = []
     for k in range(steps + 1):
-        poses = [pose(*loop.g0.path(0), st[0]), pose(*loop.g0.path(1), st[2])]
+        poses = _poses(loop.g0, st)
         rec.state(k * sim.sim_dt, st, poses, loop.est.estimate)
         if outcome.observe(k, st, poses):
             break

@@ -14,13 +14,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 
 from .config import PlannerConfig
 from .dynamics import pose
 from .game import GameArrays
 from .rollout import play
-from .search import Tree, mean_se, search_params
+from .search import Tree, search_params
 
 
 def extract(tree: Tree, cfg: PlannerConfig):
@@ -67,6 +69,15 @@ def positions(g: GameArrays, states: np.ndarray) -> tuple[np.ndarray, np.ndarray
     pe = np.array([pose(g.path_e, g.ds_e, s)[:2] for s in states[:, 0]])
     po = np.array([pose(g.path_o, g.ds_o, s)[:2] for s in states[:, 2]])
     return pe, po
+
+
+def mean_se(total: float, squares: float, n: int, pooled_var: float) -> tuple[float, float]:
+    """Mean and standard error of ``n`` samples from their sum and sum of squares; the
+    sample variance is shrunk towards ``pooled_var`` by one pseudo-sample (so that one
+    or two roll-outs, or identical ones, do not claim zero noise)."""
+    m = total / n
+    ss = max(squares - n * m * m, 0.0)
+    return m, math.sqrt((ss + pooled_var) / n / n)
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
 
 from .dynamics import advance
@@ -88,17 +87,16 @@ def _expand(T, node, g, guide, p):
         j = _untried_action(T, node, row, p.actions.shape[0])
         T.ntried[node] += 1
         se, ve, so, vo = T.state[node, 0], T.state[node, 1], T.state[node, 2], T.state[node, 3]
+        je = T.act[node]  # at an opponent node: the ego's action of this step
         if who == EGO:
             s1, v1 = advance(se, ve, p.actions[j], p.dt, g.vmax_e)
             if s1 > g.len_e:
                 T.child[node, j] = UNSAFE
                 continue
-        else:
-            je = T.act[node]  # the ego's action is this node's
-            if not joint_step_safe(g, p.dt, p.substeps, se, ve, p.actions[je], so, vo,
-                                   p.actions[j]):
-                T.child[node, j] = UNSAFE
-                continue
+        elif not joint_step_safe(g, p.dt, p.substeps, se, ve, p.actions[je], so, vo,
+                                 p.actions[j]):
+            T.child[node, j] = UNSAFE
+            continue
         c = T.count[0]
         T.count[0] += 1
         T.child[node, j] = c
@@ -113,11 +111,11 @@ def _expand(T, node, g, guide, p):
             T.acc[c, 0], T.acc[c, 1] = T.acc[node, 0], T.acc[node, 1]
             guided_s, guided_v = s1, v1
         else:
-            je = T.act[node]
             ne_s, ne_v = advance(se, ve, p.actions[je], p.dt, g.vmax_e)
             no_s, no_v = advance(so, vo, p.actions[j], p.dt, g.vmax_o)
             T.state[c, 0], T.state[c, 1], T.state[c, 2], T.state[c, 3] = ne_s, ne_v, no_s, no_v
             T.last[c, 0], T.last[c, 1] = je, j
+            # (acc + comfort) + progress: the summation order of every reported result
             T.acc[c, 0] = T.acc[node, 0] + p.comfort[je] + progress(ne_v, p)
             T.acc[c, 1] = T.acc[node, 1] + p.comfort[j] + progress(no_v, p)
             guided_s, guided_v = no_s, no_v

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
 
 from .dynamics import advance, pose
@@ -30,6 +29,13 @@ from .tree import EGO, OPPONENT, RANGE_XY
 def progress(v1, p):
     """The progress feature of a speed ``v1`` reached at the end of a step."""
     return p.theta_progress * (1.0 - math.exp(-p.beta * v1 * v1))
+
+
+@njit(cache=True, _nrt=False)
+def step_egoism(j, v1, p):
+    """One agent's raw egoism of one step: the comfort of action index ``j`` plus the
+    progress of the speed ``v1`` it reaches."""
+    return p.comfort[j] + progress(v1, p)
 
 
 @njit(cache=True, _nrt=False)
@@ -142,8 +148,8 @@ def rollout(t0, pending, st, last, acc, mode, seq, g, guide, p, rng):
             return False, 0.0, 0.0
         se, ve = advance(se, ve, ae, p.dt, g.vmax_e)
         so, vo = advance(so, vo, ao, p.dt, g.vmax_o)
-        acc_e += p.comfort[je] + progress(ve, p)
-        acc_o += p.comfort[jo] + progress(vo, p)
+        acc_e += step_egoism(je, ve, p)
+        acc_o += step_egoism(jo, vo, p)
         seq[0, t], seq[1, t] = je, jo
         le, lo = je, jo
     return True, acc_e / p.reward_scale, acc_o / p.reward_scale
@@ -164,7 +170,7 @@ def play(g, ego_seq, opp_seq, p, states):
             safe = False
         se, ve = advance(se, ve, ae, p.dt, g.vmax_e)
         so, vo = advance(so, vo, ao, p.dt, g.vmax_o)
-        fe += p.comfort[je] + progress(ve, p)
-        fo += p.comfort[jo] + progress(vo, p)
+        fe += step_egoism(je, ve, p)
+        fo += step_egoism(jo, vo, p)
         states[t + 1, 0], states[t + 1, 1], states[t + 1, 2], states[t + 1, 3] = se, ve, so, vo
     return safe, fe, fo

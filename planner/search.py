@@ -9,9 +9,9 @@ Plan extraction and re-simulation are in :mod:`planner.extraction`.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -51,8 +51,19 @@ def candidates(cfg: PlannerConfig, allowed: np.ndarray) -> tuple[np.ndarray, np.
 
 
 def search_params(cfg: PlannerConfig, allowed: np.ndarray | None = None) -> SearchParams:
-    """The compiled search's settings for ``cfg`` (``allowed [2, N, A]``: default all)."""
-    allowed = full_mask(cfg) if allowed is None else np.ascontiguousarray(allowed, np.bool_)
+    """The compiled search's settings for ``cfg`` (``allowed [2, N, A]``: default all,
+    built once per configuration: the kernels only read them)."""
+    if allowed is None:
+        return _default_params(cfg)
+    return _params(cfg, np.ascontiguousarray(allowed, np.bool_))
+
+
+@lru_cache(maxsize=16)
+def _default_params(cfg: PlannerConfig) -> SearchParams:
+    return _params(cfg, full_mask(cfg))
+
+
+def _params(cfg: PlannerConfig, allowed: np.ndarray) -> SearchParams:
     r = cfg.reward
     acts = np.asarray(cfg.actions, dtype=np.float64)
     counts = np.array([allowed[d % 2, d // 2].sum() for d in range(2 * cfg.horizon)] + [0],
@@ -125,12 +136,3 @@ def search(g: GameArrays, ranges: Ranges | None, cfg: PlannerConfig, iterations:
             if T.dead[0]:
                 break
     return Tree(T, int(T.count[1]), time.perf_counter() - t0, g.gamma)
-
-
-def mean_se(total: float, squares: float, n: int, pooled_var: float) -> tuple[float, float]:
-    """Mean and standard error of ``n`` samples from their sum and sum of squares; the
-    sample variance is shrunk towards ``pooled_var`` by one pseudo-sample (so that one
-    or two roll-outs, or identical ones, do not claim zero noise)."""
-    m = total / n
-    ss = max(squares - n * m * m, 0.0)
-    return m, math.sqrt((ss + pooled_var) / n / n)

@@ -132,7 +132,3 @@ class GuideArrays(NamedTuple):
     prob: np.ndarray
     agent: int
     space: int
-
-    @property
-    def k(self) -> int:
-        return len(self.prob)

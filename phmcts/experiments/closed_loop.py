@@ -40,6 +40,7 @@ from data.errors import DataError
 from data.plotting import new_axes, save
 from data.scene import speed_limit_mps
 
+from ..sim_cmds import INFERENCE_SWITCHES, add_inference_args, inference_config
 from .common import mean_ci, pair_settings, scene_for, select_pairs
 
 HELP = "the three presets in closed loop: collisions, who passes first, gamma inference"
@@ -65,27 +66,6 @@ def add_args(p, positive_int) -> None:
     add_inference_args(p)
 
 
-def add_inference_args(p) -> None:
-    """The inference's ablation switches (``experiment closed-loop`` and ``simulate``)."""
-    from planner.inference import SEARCHES, InferenceConfig
-    p.add_argument("--searches", choices=SEARCHES, default=InferenceConfig.searches,
-                   help="inference: one search at the estimate, or one per candidate")
-    p.add_argument("--run-length", type=float, default=InferenceConfig.run_length,
-                   metavar="L", help="inference: observations per independent decision")
-    p.add_argument("--no-evidence-weight", action="store_true",
-                   help="inference: every observation counts fully (lambda = 1)")
-    p.add_argument("--inference-iterations", type=int, metavar="N",
-                   help="inference: iterations per search (default: the planners')")
-
-
-def inference_config(args):
-    """The :class:`planner.inference.InferenceConfig` of the ablation switches."""
-    from planner.inference import InferenceConfig
-    return InferenceConfig(searches=args.searches, run_length=args.run_length,
-                           evidence_weight=not args.no_evidence_weight,
-                           iterations=args.inference_iterations)
-
-
 def build(args) -> tuple[dict, list[dict]]:
     presets = [t.strip() for t in args.presets.split(",") if t.strip()]
     bad = [p for p in presets if p not in EXPECTED]
@@ -105,8 +85,7 @@ def build(args) -> tuple[dict, list[dict]]:
             p, fd.tracks, speed_limit_mps(fd.road_map), contest, prepared=prepared),
         what=f"contested pairs (free-drive gap <= {gap} s)")
     inf = inference_config(args)
-    inference = {"searches": inf.searches, "run_length": inf.run_length,
-                 "evidence_weight": inf.evidence_weight, "iterations": inf.iterations}
+    inference = {k: getattr(inf, k) for k in INFERENCE_SWITCHES}
     settings = pair_settings(args, args.pairs, pairs) | {
         "presets": presets, "heuristic": args.heuristic, "iterations": its,
         "duration_s": duration, "max_gap_s": gap, "inference": inference}
