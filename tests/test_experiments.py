@@ -3,6 +3,9 @@
 import json
 import re
 
+import numpy as np
+import pytest
+
 from phmcts.cli import main
 
 
@@ -50,6 +53,11 @@ def test_bad_experiment_input(synthetic_dataset, tmp_path, capsys):
 def _run(kind, root, out, *extra):
     return main(["experiment", kind, "--data-root", str(root), "--scenario", "SYN_Roundabout",
                  "--split", "all", "--out", str(out), *extra])
+
+
+def _results(kind, root, out, *extra) -> dict:
+    assert _run(kind, root, out, *extra) == 0
+    return json.loads((out / "results.json").read_text())
 
 
 def _row(report: str, first_cell: str) -> list[str]:
@@ -148,9 +156,8 @@ def test_joint_quick_report_matches_results_and_merges(synthetic_dataset, tmp_pa
 
 def test_heuristics_quick_report_matches_results(synthetic_dataset, tmp_path):
     out = tmp_path / "h"
-    assert _run("heuristics", synthetic_dataset, out, "--quick", "--pairs", "2",
-                "--seeds", "1") == 0
-    doc = json.loads((out / "results.json").read_text())
+    doc = _results("heuristics", synthetic_dataset, out, "--quick", "--pairs", "2",
+                   "--seeds", "1")
     s = doc["summary"]
     assert doc["settings"]["methods"] == ["learned", "noisy-gt@0.2", "noisy-gt@0.4",
                                           "noisy-gt@0.8"]
@@ -188,3 +195,41 @@ def test_closed_loop_sharded_and_merged_equals_whole(synthetic_dataset, tmp_path
     whole = (tmp_path / "whole" / "results.json").read_text()
     assert whole == (tmp_path / "merged" / "results.json").read_text()
     assert json.loads(whole)["records"][0]["joint"]["inferred_ade"] is not None
+
+
+def test_identifiability_quick_report_matches_results(synthetic_dataset, tmp_path):
+    out = tmp_path / "id"
+    doc = _results("identifiability", synthetic_dataset, out, "--quick", "--max-gap", "1.0",
+                   "--gammas", "0.5")
+    st = doc["settings"]
+    assert st["until_s"] == 0.3 and st["draws"] == 3 and len(doc["records"]) == 2
+    for r in doc["records"]:
+        truth = r["gamma_opponent"]
+        assert r["gammas"] == sorted({0.5, truth}) and r["steps"] == 3
+        counts = np.array(r["counts"])
+        assert counts.shape == (3, 2, 6) and np.all(counts.sum(2) == 3)
+        i = r["gammas"].index(truth)
+        assert r["expected_nats"][i] == 0 and r["realised_nats"][i] == 0
+        assert all(x >= 0 for x in r["expected_nats"])
+    report = (out / "report.md").read_text()
+    for name, p in doc["summary"]["by_preset"].items():
+        cells = _row(report, f"{name} ({p['truth']})")
+        v = p["against"]["0.5"]
+        assert cells[1] == "0.5" and cells[2].startswith(f"{v['expected_median']:.2f} [")
+        assert cells[4] == f"{v['sure']}/1"
+    assert (out / "information.png").stat().st_size > 10_000
+    assert _run("identifiability", synthetic_dataset, tmp_path / "b", "--gammas", "2") == 2
+
+
+def test_information_by_hand():
+    from phmcts.experiments.identifiability import information
+    counts = np.zeros((2, 2, 3))
+    counts[:, 0, 0] = 9  # the truth always takes action 0
+    counts[:, 1, 1] = 9  # the other gamma always action 1
+    kl, llr = information(counts, 0, np.array([0, 0]))
+    p_t = np.array([9.5, 0.5, 0.5]) / 10.5
+    p_o = np.array([0.5, 9.5, 0.5]) / 10.5
+    assert kl[0] == 0 and kl[1] == pytest.approx(2 * np.sum(p_t * np.log(p_t / p_o)))
+    assert llr[1] == pytest.approx(2 * np.log(9.5 / 0.5))
+    same, _ = information(np.ones((4, 2, 3)), 0, np.zeros(4, int))
+    np.testing.assert_allclose(same, 0)  # laws alike: nothing to learn

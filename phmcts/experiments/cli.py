@@ -1,4 +1,4 @@
-"""``phmcts experiment search|closed-loop|joint|heuristics|merge``.
+"""``phmcts experiment search|closed-loop|joint|heuristics|identifiability|merge``.
 
 Every experiment is a module with the same five parts: ``add_args`` (its own options),
 ``build(args) -> (settings, jobs)`` (the whole, deterministic job list; seeds are part
@@ -23,11 +23,11 @@ from pathlib import Path
 
 from data.errors import DataError
 
-from . import closed_loop, heuristics, joint, search
+from . import closed_loop, heuristics, identifiability, joint, search
 from .common import load_results, parse_shard, run_jobs, shard, write_json
 
 EXPERIMENTS = {"search": search, "closed-loop": closed_loop, "joint": joint,
-               "heuristics": heuristics}
+               "heuristics": heuristics, "identifiability": identifiability}
 
 
 def add_experiment(sub, positive_int, non_negative_int) -> None:

@@ -66,6 +66,17 @@ def add_args(p, positive_int) -> None:
     add_inference_args(p)
 
 
+def contested_pairs(args) -> list[dict]:
+    """``args.pairs`` pairs of ``args.split`` with a contested start (free-drive gap at
+    most ``args.max_gap``), each re-timed to that start."""
+    contest = ContestConfig(max_gap_s=args.max_gap)
+    return select_pairs(
+        args.data_root, args.scenario, args.split, args.pairs,
+        pick=lambda p, fd, prepared: contested_start(
+            p, fd.tracks, speed_limit_mps(fd.road_map), contest, prepared=prepared),
+        what=f"contested pairs (free-drive gap <= {args.max_gap} s)")
+
+
 def build(args) -> tuple[dict, list[dict]]:
     presets = [t.strip() for t in args.presets.split(",") if t.strip()]
     bad = [p for p in presets if p not in EXPECTED]
@@ -78,12 +89,7 @@ def build(args) -> tuple[dict, list[dict]]:
         args.pairs, args.seeds, duration, its = min(args.pairs, 2), 1, min(duration, 3.0), \
             min(its, 2000)
     gap = args.max_gap
-    contest = ContestConfig(max_gap_s=gap)
-    pairs = select_pairs(
-        args.data_root, args.scenario, args.split, args.pairs,
-        pick=lambda p, fd, prepared: contested_start(
-            p, fd.tracks, speed_limit_mps(fd.road_map), contest, prepared=prepared),
-        what=f"contested pairs (free-drive gap <= {gap} s)")
+    pairs = contested_pairs(args)
     inf = inference_config(args)
     inference = {k: getattr(inf, k) for k in INFERENCE_SWITCHES}
     settings = pair_settings(args, args.pairs, pairs) | {
