@@ -88,8 +88,9 @@ def cmd_plan(args) -> int:
         if tree is None:
             raise DataError("--plot shows a joint tree: use --method ph-mcts or mcts")
         save(plot_search(tree, res, ranges, cfg).axes[0], args.plot)
+    value = planning.game_value(res, scene, cfg, (args.gamma_ego, args.gamma_opponent))
     if args.json:
-        print(json.dumps(res.to_json()))
+        print(json.dumps(res.to_json() | value.to_json()))
         return 0
     print(f"{res.method} ({res.heuristic}) on pair {scene.pair.ego_id} vs "
           f"{scene.pair.opponent_id} at frame {scene.pair.frame}, {res.iterations} iterations "
@@ -98,6 +99,9 @@ def cmd_plan(args) -> int:
     print(f"ego R {res.ego_reward:.3f}  opponent R {res.opponent_reward:.3f}  "
           f"{'safe' if res.safe else 'UNSAFE (braking fallback)'}  max depth {res.max_depth}  "
           f"nodes {res.nodes}")
+    print(f"against the opponent's best response {list(value.opponent_actions)}: ego R "
+          f"{value.ego_value:.3f} (the plan's value in the game), opponent R "
+          f"{value.opponent_value:.3f}")
     if res.visits_by_layer:
         print("V_max/V_other by layer: " + "  ".join(f"{a}/{b}" for a, b in res.visits_by_layer))
     return 0

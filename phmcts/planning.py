@@ -98,6 +98,13 @@ def plan_scene(fd: FileData, scene: Scene, cfg: PlannerConfig, method: str, heur
     return (*out, pred, ranges) if return_tree else (out, pred, ranges)
 
 
+def game_value(res, scene: Scene, cfg: PlannerConfig, gammas: tuple[float, float]):
+    """:class:`planner.best_response.BestResponse`: the plan's value in the Stackelberg
+    game, against the opponent's exact best response to the ego's planned actions."""
+    from planner.best_response import stackelberg_value
+    return stackelberg_value(*agents(scene, *gammas), cfg, res.ego_actions)
+
+
 def opponent_errors(res, pred: Prediction | None, scene: Scene,
                     cfg: PlannerConfig) -> dict:
     """The planner as a joint predictor: distances ``[N]`` at the planning steps between

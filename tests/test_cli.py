@@ -133,7 +133,13 @@ def test_plan_json_and_plot_on_the_synthetic_scene(tmp_path, capsys):
     doc = json.loads(out)
     assert set(doc) == {"method", "heuristic", "iterations", "seed", "ego_actions",
                         "opponent_actions", "ego_reward", "opponent_reward", "safe",
-                        "max_depth", "nodes", "visits_by_layer", "wall_time_s"}
+                        "max_depth", "nodes", "visits_by_layer", "wall_time_s",
+                        "ego_value_vs_best_response", "opponent_best_response_value",
+                        "opponent_best_response_actions"}
+    assert len(doc["opponent_best_response_actions"]) == 5
+    # the follower's best answer is at least as good for it as the plan's own opponent
+    # actions (the replies of a safe plan; both gammas 0.5 here, so one reward for both)
+    assert doc["opponent_best_response_value"] >= doc["opponent_reward"] - 1e-6
     assert len(doc["ego_actions"]) == 5 and doc["iterations"] == 3000
     assert all(len(v) == 2 for v in doc["visits_by_layer"])
     code, out2, _ = _run(["plan", "--iterations", "3000", "--seed", "1", "--json"], capsys)

@@ -22,11 +22,19 @@ def test_search_quick_report_matches_results(synthetic_dataset, tmp_path):
     doc = json.loads((out / "results.json").read_text())
     assert doc["experiment"] == "search" and doc["settings"]["iterations"] == [100, 1000, 3000]
     assert len(doc["records"]) == 1 * 2 * 3 * 3
+    for r in doc["records"]:  # every plan valued against the follower's best response
+        assert len(r["opponent_best_response_actions"]) == 5
+        assert r["opponent_best_response_value"] >= 0 and r["ego_value_vs_best_response"] >= 0
     assert (out / "rewards.png").stat().st_size > 10_000
     report = (out / "report.md").read_text()
     assert "Command: `phmcts experiment search" in report
     for m, curve in doc["summary"]["reward_vs_iterations"].items():
         row = next(line for line in report.splitlines() if line.startswith(f"| {m} | "))
+        means = [float(x) for x in re.findall(r"(\d+\.\d+) ±", row)]
+        assert means == [round(curve[str(n)]["mean"], 3) for n in (100, 1000, 3000)]
+    value = report.split("Ego value against the opponent's best response")[1]
+    for m, curve in doc["summary"]["value_vs_iterations"].items():
+        row = next(line for line in value.splitlines() if line.startswith(f"| {m} | "))
         means = [float(x) for x in re.findall(r"(\d+\.\d+) ±", row)]
         assert means == [round(curve[str(n)]["mean"], 3) for n in (100, 1000, 3000)]
 

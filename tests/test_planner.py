@@ -286,3 +286,29 @@ def test_the_search_generator():
     assert np.array_equal(x[:10], [uniform(s2) for _ in range(10)])
     assert 0 <= x.min() and x.max() < 1 and abs(x.mean() - 0.5) < 0.01
     assert abs(np.corrcoef(x[:-1], x[1:])[0, 1]) < 0.03
+
+
+def test_best_response_is_exhaustive():
+    import itertools
+
+    from data.errors import DataError
+    from planner.best_response import best_response, stackelberg_value
+    cfg = PlannerConfig()
+    for gammas, ego_idx in (((1.0, 0.8), [5, 5, 4, 4, 3]), ((0.2, 0.9), [0, 1, 2, 3, 3])):
+        g = game_arrays(*_crossing(gamma=gammas), cfg)
+        br = best_response(g, cfg, ego_idx)
+        top_o, top_e = -1.0, -1.0
+        for seq in itertools.product(range(cfg.n_actions), repeat=cfg.horizon):
+            safe, _, re, ro = replay(g, cfg, ego_idx, seq)
+            re, ro = (re, ro) if safe else (0.0, 0.0)
+            if ro > top_o or (ro == top_o and re > top_e):  # ties: the leader's favour
+                top_o, top_e = ro, re
+        assert br.opponent_value == pytest.approx(top_o, abs=1e-12)
+        assert br.ego_value == pytest.approx(top_e, abs=1e-12)
+        answer = [cfg.actions.index(a) for a in br.opponent_actions]
+        safe, _, re, _ = replay(g, cfg, ego_idx, answer)
+        assert (re if safe else 0.0) == pytest.approx(br.ego_value)
+    with pytest.raises(DataError):
+        best_response(g, cfg, [0, 1, 2])
+    with pytest.raises(DataError):
+        stackelberg_value(*_crossing(), cfg, [0.5] * cfg.horizon)

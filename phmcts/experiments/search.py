@@ -55,12 +55,13 @@ def run_job(job: dict) -> dict:
     torch.set_num_threads(1)
     fd, scene = scene_for(job)
     method, heuristic, space = parse_method(job["method"])
+    cfg, gammas = PlannerConfig(range_space=space), tuple(job.get("gammas", (0.5, 0.5)))
     res, _, _ = planning.plan_scene(
-        fd, scene, PlannerConfig(range_space=space), method, heuristic, job["iterations"],
+        fd, scene, cfg, method, heuristic, job["iterations"],
         job["seed"], np.random.default_rng([job["seed"], job["pair_index"]]),
-        tuple(job.get("gammas", (0.5, 0.5))), job.get("checkpoint"),
-        job.get("noise_m", planning.NOISE_M))
-    return {k: job[k] for k in ("pair_index", "seed", "method", "iterations")} | {
+        gammas, job.get("checkpoint"), job.get("noise_m", planning.NOISE_M))
+    value = planning.game_value(res, scene, cfg, gammas).to_json()
+    return {k: job[k] for k in ("pair_index", "seed", "method", "iterations")} | value | {
         "ego_reward": res.ego_reward, "opponent_reward": res.opponent_reward,
         "safe": res.safe, "max_depth": res.max_depth, "nodes": res.nodes,
         "visits_by_layer": res.visits_by_layer, "wall_time_s": res.wall_time_s,
@@ -111,7 +112,11 @@ def make_jobs(pairs: list[dict], seeds: int, methods, iterations, data_root: str
 
 
 def aggregate(records: list[dict], settings: dict) -> dict:
-    return summarise(records, settings["methods"], settings["iterations"])
+    s = summarise(records, settings["methods"], settings["iterations"])
+    return s | {"value_vs_iterations": {  # the plan's value in the game (best response)
+        m: {str(n): mean_ci([r["ego_value_vs_best_response"] for r in records
+                             if r["method"] == m and r["iterations"] == n])
+            for n in settings["iterations"]} for m in settings["methods"]}}
 
 
 def wall_ms(records: list[dict], timings: list[dict], method: str, iterations: int) -> dict:
@@ -162,12 +167,15 @@ def plot_rewards(summary: dict, iterations, ax=None):
     return ax
 
 
-def reward_table(summary: dict, iterations, first: str) -> list[str]:
-    """Markdown rows: the ego reward (mean ± 95% interval) per method and budget."""
-    lines = ["## Ego reward of the returned plan (mean ± 95% interval)", "",
+def reward_table(summary: dict, iterations, first: str,
+                 key: str = "reward_vs_iterations",
+                 title: str = "Ego reward of the returned plan") -> list[str]:
+    """Markdown rows: the curve ``summary[key]`` (mean ± 95% interval) per method and
+    budget."""
+    lines = [f"## {title} (mean ± 95% interval)", "",
              f"| {first} | " + " | ".join(str(n) for n in iterations) + " |",
              "| --- |" + " --- |" * len(iterations)]
-    for m, curve in summary["reward_vs_iterations"].items():
+    for m, curve in summary[key].items():
         cells = [f"{c['mean']:.3f} ± {c['ci95']:.3f}" if c["n"] else "–"
                  for c in (curve[str(n)] for n in iterations)]
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
@@ -183,6 +191,9 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
              f"({doc['settings']['split']} files) x {doc['settings']['seeds']} seeds; gamma "
              f"ego {doc['settings']['gamma_ego']}, opponent {doc['settings']['gamma_opponent']}.",
              "", *reward_table(s, its, "method"), "", "![rewards](rewards.png)", "",
+             *reward_table(s, its, "method", "value_vs_iterations",
+                           "Ego value against the opponent's best response, the plan's "
+                           "value in the Stackelberg game"), "",
              f"## At {s['max_iterations']} iterations (paper Table II)", "",
              "| method | max depth | ego reward | safe | ms / plan | V_Max by layer | "
              "V_Other by layer |", "| --- | --- | --- | --- | --- | --- | --- |"]

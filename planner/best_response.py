@@ -1,0 +1,102 @@
+"""A leader's plan valued as the Stackelberg game means it: against the follower's best
+response (paper Eq. 4).
+
+In the game the ego (the leader) commits to its ``N`` planned actions and the opponent
+(the follower) answers with the action sequence that maximises *its own* reward (its
+gamma) against them. The plan's value is the ego's reward (its gamma) at that answer.
+The opponent actions that the ego's own tree extracted are something else: a search
+of finite budget leaves them sub-optimal, and a heuristic pulls them towards the
+predicted (human) behaviour, so scoring a plan against them (``PlanResult.ego_reward``,
+*the ego's reward against its plan's own opponent actions*) can favour a plan whose
+follower is assumed to cooperate.
+
+* **Exact**: every sequence of the opponent's allowed actions (the search's layers: all
+  actions by default; the jerk limit binds roll-outs only, as in the tree), ``|A|^N``
+  of them (7,776 at the defaults), is played out in compiled code.
+* **Safety as in the search**: a colliding or off-path pair scores 0 for both, so an
+  ego plan that every answer collides with is worth 0.
+* **Ties** in the follower's reward are broken in the leader's favour (the *strong*
+  Stackelberg equilibrium), then by the first sequence in index order.
+* Rewards are raw, on the scale of ``PlanResult.ego_reward``:
+  ``gamma R_egoism(self) + (1 - gamma) R_egoism(other)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from data.errors import DataError
+
+from .config import PlannerConfig
+from .game import Agent, GameArrays, game_arrays
+from .rollout import play
+from .search import search_params
+
+
+@njit(cache=True, _nrt=False)
+def _enumerate(g, ego_seq, p, seq, best, states):
+    """Fills ``best [N]`` with the follower's best answer to ``ego_seq [N]``; returns
+    ``(ego value, opponent value)`` (``seq [N]``, ``states [N + 1, 4]``: scratch)."""
+    n, a = ego_seq.shape[0], p.actions.shape[0]
+    top_o, top_e, found = -1.0, -1.0, False
+    total = 1
+    for _ in range(n):
+        total *= a
+    for code in range(total):
+        c, ok = code, True
+        for t in range(n):
+            seq[t] = c % a
+            c //= a
+            if not p.allowed[1, t, seq[t]]:
+                ok = False
+        if not ok:
+            continue
+        safe, fe, fo = play(g, ego_seq, seq, p, states)
+        ve = g.gamma_e * fe + (1.0 - g.gamma_e) * fo if safe else 0.0
+        vo = g.gamma_o * fo + (1.0 - g.gamma_o) * fe if safe else 0.0
+        if not found or vo > top_o or (vo == top_o and ve > top_e):
+            top_o, top_e, found = vo, ve, True
+            for t in range(n):
+                best[t] = seq[t]
+    return top_e, top_o
+
+
+@dataclass(frozen=True)
+class BestResponse:
+    """The follower's best answer to a plan and the plan's value against it."""
+
+    ego_value: float  # the ego's reward (its gamma) against the answer
+    opponent_value: float  # the opponent's reward (its gamma): its best
+    opponent_actions: tuple  # the answer's accelerations [N]
+
+    def to_json(self) -> dict:
+        return {"ego_value_vs_best_response": round(self.ego_value, 6),
+                "opponent_best_response_value": round(self.opponent_value, 6),
+                "opponent_best_response_actions": list(self.opponent_actions)}
+
+
+def best_response(g: GameArrays, cfg: PlannerConfig, ego_idx) -> BestResponse:
+    """The opponent's exact best response to the ego's action indices ``ego_idx [N]`` in
+    the game ``g``."""
+    e = np.asarray(ego_idx, np.int64)
+    if e.shape != (cfg.horizon,) or e.min() < 0 or e.max() >= cfg.n_actions:
+        raise DataError(f"the ego's plan needs {cfg.horizon} action indices")
+    seq, best = np.zeros(cfg.horizon, np.int64), np.zeros(cfg.horizon, np.int64)
+    ve, vo = _enumerate(g, e, search_params(cfg), seq, best,
+                        np.zeros((cfg.horizon + 1, 4)))
+    acts = np.asarray(cfg.actions)
+    return BestResponse(float(ve), float(vo), tuple(float(x) for x in acts[best]))
+
+
+def stackelberg_value(ego: Agent, opponent: Agent, cfg: PlannerConfig,
+                      ego_actions) -> BestResponse:
+    """:func:`best_response` to the ego's accelerations ``ego_actions [N]`` (values of
+    ``cfg.actions``) in the game of the two agents."""
+    try:
+        idx = [cfg.actions.index(float(a)) for a in ego_actions]
+    except ValueError:
+        raise DataError("the ego's plan holds an acceleration outside the action set")
+    return best_response(game_arrays(ego, opponent, cfg), cfg, idx)
