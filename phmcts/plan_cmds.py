@@ -89,8 +89,9 @@ def cmd_plan(args) -> int:
             raise DataError("--plot shows a joint tree: use --method ph-mcts or mcts")
         save(plot_search(tree, res, ranges, cfg).axes[0], args.plot)
     value = planning.game_value(res, scene, cfg, (args.gamma_ego, args.gamma_opponent))
+    coupled = planning.scene_coupling(scene, cfg)
     if args.json:
-        print(json.dumps(res.to_json() | value.to_json()))
+        print(json.dumps(res.to_json() | value.to_json() | coupled.to_json()))
         return 0
     print(f"{res.method} ({res.heuristic}) on pair {scene.pair.ego_id} vs "
           f"{scene.pair.opponent_id} at frame {scene.pair.frame}, {res.iterations} iterations "
@@ -102,6 +103,9 @@ def cmd_plan(args) -> int:
     print(f"against the opponent's best response {list(value.opponent_actions)}: ego R "
           f"{value.ego_value:.3f} (the plan's value in the game), opponent R "
           f"{value.opponent_value:.3f}")
+    gain = coupled.interaction_gain
+    print("interaction gain (solo optima minus the joint optimum, raw egoism): "
+          + ("none (no safe joint plan)" if gain is None else f"{gain:.3f}"))
     if res.visits_by_layer:
         print("V_max/V_other by layer: " + "  ".join(f"{a}/{b}" for a, b in res.visits_by_layer))
     return 0

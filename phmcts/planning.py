@@ -105,6 +105,14 @@ def game_value(res, scene: Scene, cfg: PlannerConfig, gammas: tuple[float, float
     return stackelberg_value(*agents(scene, *gammas), cfg, res.ego_actions)
 
 
+def scene_coupling(scene: Scene, cfg: PlannerConfig):
+    """:class:`planner.coupling.Coupling` of a scene's start: whether it holds a game
+    (egoism only, so the gammas do not enter)."""
+    from planner.coupling import coupling
+    from planner.game import game_arrays
+    return coupling(game_arrays(*agents(scene, 0.5, 0.5), cfg), cfg)
+
+
 def opponent_errors(res, pred: Prediction | None, scene: Scene,
                     cfg: PlannerConfig) -> dict:
     """The planner as a joint predictor: distances ``[N]`` at the planning steps between

@@ -25,9 +25,12 @@ def test_search_quick_report_matches_results(synthetic_dataset, tmp_path):
     for r in doc["records"]:  # every plan valued against the follower's best response
         assert len(r["opponent_best_response_actions"]) == 5
         assert r["opponent_best_response_value"] >= 0 and r["ego_value_vs_best_response"] >= 0
+        assert r["interaction_gain"] is None or r["interaction_gain"] >= 0
     assert (out / "rewards.png").stat().st_size > 10_000
     report = (out / "report.md").read_text()
     assert "Command: `phmcts experiment search" in report
+    s = doc["summary"]
+    assert f"{s['coupled_pairs']} of {len(s['interaction_gain_by_pair'])}" in report
     for m, curve in doc["summary"]["reward_vs_iterations"].items():
         row = next(line for line in report.splitlines() if line.startswith(f"| {m} | "))
         means = [float(x) for x in re.findall(r"(\d+\.\d+) ±", row)]

@@ -312,3 +312,27 @@ def test_best_response_is_exhaustive():
         best_response(g, cfg, [0, 1, 2])
     with pytest.raises(DataError):
         stackelberg_value(*_crossing(), cfg, [0.5] * cfg.horizon)
+
+
+def test_interaction_gain_by_brute_force():
+    import itertools
+
+    from planner.coupling import coupling
+    cfg = PlannerConfig(actions=(-3.0, 0.0, 2.0), horizon=3)
+    for s_o, coupled in ((27.0, True), (0.0, False)):  # both near the crossing; or not
+        g = game_arrays(*_crossing(s_e=26.0, s_o=s_o, gamma=(1.0, 1.0)), cfg)
+        seqs = list(itertools.product(range(3), repeat=3))
+        joint, solo_e, solo_o = -1.0, -1.0, -1.0
+        for se in seqs:
+            for so in seqs:
+                safe, _, fe, fo = replay(g, cfg, se, so)  # gammas 1: R is own egoism
+                solo_e, solo_o = max(solo_e, fe), max(solo_o, fo)
+                if safe:
+                    joint = max(joint, fe + fo)
+        c = coupling(g, cfg)
+        assert c.solo_ego == pytest.approx(solo_e) and c.solo_opponent == pytest.approx(solo_o)
+        assert c.joint == pytest.approx(joint)
+        assert (c.interaction_gain > 1e-9) == coupled
+        assert c.interaction_gain == pytest.approx(solo_e + solo_o - joint, abs=1e-12)
+    g = game_arrays(*_crossing(s_e=28.0, s_o=29.0), cfg)  # too close to stop: no safe plan
+    assert coupling(g, cfg).interaction_gain is None

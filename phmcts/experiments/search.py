@@ -13,7 +13,9 @@ per plan (paper Table II). Layers a plan did not reach count as 0 visits.
 
 from __future__ import annotations
 
+import json
 import sys
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -50,6 +52,13 @@ def parse_method(spec: str) -> tuple[str, str, str]:
     return method, heuristic, space
 
 
+@lru_cache(maxsize=64)
+def _coupling(pair: str, data_root: str) -> dict:
+    """The pair's :func:`phmcts.planning.scene_coupling` (once per pair and process)."""
+    _, scene = scene_for({"pair": json.loads(pair), "data_root": data_root})
+    return planning.scene_coupling(scene, PlannerConfig()).to_json()
+
+
 def run_job(job: dict) -> dict:
     import torch
     torch.set_num_threads(1)
@@ -61,7 +70,9 @@ def run_job(job: dict) -> dict:
         job["seed"], np.random.default_rng([job["seed"], job["pair_index"]]),
         gammas, job.get("checkpoint"), job.get("noise_m", planning.NOISE_M))
     value = planning.game_value(res, scene, cfg, gammas).to_json()
+    coupled = _coupling(json.dumps(job["pair"], sort_keys=True), job["data_root"])
     return {k: job[k] for k in ("pair_index", "seed", "method", "iterations")} | value | {
+        "interaction_gain": coupled["interaction_gain"],
         "ego_reward": res.ego_reward, "opponent_reward": res.opponent_reward,
         "safe": res.safe, "max_depth": res.max_depth, "nodes": res.nodes,
         "visits_by_layer": res.visits_by_layer, "wall_time_s": res.wall_time_s,
@@ -113,7 +124,10 @@ def make_jobs(pairs: list[dict], seeds: int, methods, iterations, data_root: str
 
 def aggregate(records: list[dict], settings: dict) -> dict:
     s = summarise(records, settings["methods"], settings["iterations"])
-    return s | {"value_vs_iterations": {  # the plan's value in the game (best response)
+    gains = {r["pair_index"]: r["interaction_gain"] for r in records}
+    return s | {"interaction_gain_by_pair": {str(i): gains[i] for i in sorted(gains)},
+                "coupled_pairs": sum(g is not None and g > 0 for g in gains.values()),
+                "value_vs_iterations": {  # the plan's value in the game (best response)
         m: {str(n): mean_ci([r["ego_value_vs_best_response"] for r in records
                              if r["method"] == m and r["iterations"] == n])
             for n in settings["iterations"]} for m in settings["methods"]}}
@@ -182,6 +196,14 @@ def reward_table(summary: dict, iterations, first: str,
     return lines
 
 
+def _coupling_line(s: dict) -> str:
+    g = s["interaction_gain_by_pair"]
+    coupled = [i for i, v in g.items() if v is not None and v > 0]
+    return (f"Pairs holding a game (interaction gain > 0: the solo optima are not safe "
+            f"together, `planner.coupling`): {s['coupled_pairs']} of {len(g)}"
+            + (f" (pairs {', '.join(coupled)})." if coupled else "."))
+
+
 def report(doc: dict, timings: list[dict], out: Path) -> str:
     s = doc["summary"]
     its = doc["settings"]["iterations"]
@@ -191,6 +213,7 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
              f"({doc['settings']['split']} files) x {doc['settings']['seeds']} seeds; gamma "
              f"ego {doc['settings']['gamma_ego']}, opponent {doc['settings']['gamma_opponent']}.",
              "", *reward_table(s, its, "method"), "", "![rewards](rewards.png)", "",
+             _coupling_line(s), "",
              *reward_table(s, its, "method", "value_vs_iterations",
                            "Ego value against the opponent's best response, the plan's "
                            "value in the Stackelberg game"), "",

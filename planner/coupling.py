@@ -1,0 +1,119 @@
+"""How coupled a scene's two agents are: does the scene hold a game at all?
+
+Each agent's egoism (comfort and progress, Sec. III-B) depends on its own actions only,
+so the two agents interact only through safety (a collision, or leaving a path, scores
+0 for both). The **solo optimum** of an agent is the largest egoism over its own action
+sequences (``|A|^N``, staying on its path), as if the other were not there; the **joint
+optimum** is the largest summed egoism ``E_E + E_O`` over the joint plans that are safe
+together. Then
+
+    interaction_gain = solo_E + solo_O - joint  >= 0,
+
+what the other's presence costs the two together, in raw egoism (the scale of
+``PlanResult`` rewards). It is 0 exactly when some pair of solo-optimal plans is safe
+together: then every gamma gives each agent its solo plan, the tree has no trade-off
+to find, and iterative best response is at its ideal. A positive gain is a scene where
+somebody has to give way within the horizon.
+
+Exact, by branch and bound in compiled code: ego sequences in decreasing solo egoism,
+for each the opponent's in decreasing solo egoism, stopping as soon as the sum cannot
+beat the best safe pair found (the first safe opponent answer is the best for that ego
+sequence). The gain is ``None`` when no joint plan is safe.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from .config import PlannerConfig
+from .dynamics import advance
+from .game import GameArrays
+from .rollout import play, step_egoism
+from .search import search_params
+
+
+@njit(cache=True, _nrt=False)
+def _decode(code, n, a, seq):
+    for t in range(n):
+        seq[t] = code % a
+        code //= a
+
+
+@njit(cache=True, _nrt=False)
+def _solo(s0, v0, vmax, length, agent, p, seq, out):
+    """``out [A^N]``: each sequence's raw egoism alone on its path (-1: off the path or
+    an action the layers do not allow)."""
+    n, a = seq.shape[0], p.actions.shape[0]
+    for code in range(out.shape[0]):
+        _decode(code, n, a, seq)
+        s, v, total = s0, v0, 0.0
+        for t in range(n):
+            j = seq[t]
+            s, v = advance(s, v, p.actions[j], p.dt, vmax)
+            if s > length or not p.allowed[agent, t, j]:
+                total = -1.0
+                break
+            total += step_egoism(j, v, p)
+        out[code] = total
+
+
+@njit(cache=True, _nrt=False)
+def _joint(g, p, eg_e, eg_o, order_e, order_o, seq_e, seq_o, states):
+    """The largest ``eg_e + eg_o`` over jointly safe pairs (-1 if none)."""
+    n, a = seq_e.shape[0], p.actions.shape[0]
+    best = -1.0
+    for ie in range(order_e.shape[0]):
+        ve = eg_e[order_e[ie]]
+        if ve < 0 or ve + eg_o[order_o[0]] <= best:
+            break
+        _decode(order_e[ie], n, a, seq_e)
+        for io in range(order_o.shape[0]):
+            vo = eg_o[order_o[io]]
+            if vo < 0 or ve + vo <= best:
+                break
+            _decode(order_o[io], n, a, seq_o)
+            safe, _, _ = play(g, seq_e, seq_o, p, states)
+            if safe:
+                best = ve + vo
+                break
+    return best
+
+
+@dataclass(frozen=True)
+class Coupling:
+    """Solo and joint optima (raw egoism) and their difference (see the module)."""
+
+    solo_ego: float | None  # None: every sequence leaves the path
+    solo_opponent: float | None
+    joint: float | None
+    interaction_gain: float | None
+
+    def to_json(self) -> dict:
+        r = (lambda x: None if x is None else round(x, 6))
+        return {"solo_optimum_ego": r(self.solo_ego),
+                "solo_optimum_opponent": r(self.solo_opponent),
+                "joint_optimum": r(self.joint), "interaction_gain": r(self.interaction_gain)}
+
+
+def coupling(g: GameArrays, cfg: PlannerConfig) -> Coupling:
+    """:class:`Coupling` of the game ``g`` (its start state ``g.state0``)."""
+    p = search_params(cfg)
+    n = cfg.n_actions ** cfg.horizon
+    seq = np.zeros(cfg.horizon, np.int64)
+    eg = []
+    for agent, (s0, v0, vmax, length) in enumerate(
+            ((g.state0[0], g.state0[1], g.vmax_e, g.len_e),
+             (g.state0[2], g.state0[3], g.vmax_o, g.len_o))):
+        out = np.empty(n)
+        _solo(float(s0), float(v0), float(vmax), float(length), agent, p, seq, out)
+        eg.append(out)
+    order = [np.argsort(-e, kind="stable").astype(np.int64) for e in eg]
+    joint = _joint(g, p, eg[0], eg[1], order[0], order[1], np.zeros(cfg.horizon, np.int64),
+                   np.zeros(cfg.horizon, np.int64), np.zeros((cfg.horizon + 1, 4)))
+    solo = [float(e.max()) if e.max() >= 0 else None for e in eg]
+    if joint < 0:
+        return Coupling(*solo, None, None)
+    return Coupling(*solo, float(joint), max(0.0, solo[0] + solo[1] - float(joint)))
