@@ -40,6 +40,17 @@ def test_search_quick_report_matches_results(synthetic_dataset, tmp_path):
         row = next(line for line in value.splitlines() if line.startswith(f"| {m} | "))
         means = [float(x) for x in re.findall(r"(\d+\.\d+) ±", row)]
         assert means == [round(curve[str(n)]["mean"], 3) for n in (100, 1000, 3000)]
+    paired = doc["summary"]["paired_differences"]
+    assert set(paired) == {"ph-mcts/noisy-gt - mcts", "ph-mcts/noisy-gt - ibr",
+                           "mcts - ibr"}  # no learned runs here
+    d = paired["mcts - ibr"]["3000"]
+    by = {(r["method"], r["pair_index"], r["seed"]): r["ego_value_vs_best_response"]
+          for r in doc["records"] if r["iterations"] == 3000}
+    diffs = [by[("mcts", p, s)] - by[("ibr", p, s)] for (m, p, s) in by if m == "mcts"]
+    assert d["n"] == 2 and d["mean"] == pytest.approx(np.mean(diffs))  # same pair, seed
+    row = next(line for line in report.split("Paired differences")[1].splitlines()
+               if line.startswith("| mcts - ibr | "))
+    assert f"{d['mean']:.3f} ±" in row
 
 
 def test_sharded_and_merged_equals_whole(synthetic_dataset, tmp_path):
@@ -244,3 +255,17 @@ def test_information_by_hand():
     assert llr[1] == pytest.approx(2 * np.log(9.5 / 0.5))
     same, _ = information(np.ones((4, 2, 3)), 0, np.zeros(4, int))
     np.testing.assert_allclose(same, 0)  # laws alike: nothing to learn
+
+
+def test_search_from_contested_starts(synthetic_dataset, tmp_path):
+    from argparse import Namespace
+
+    from phmcts.experiments.closed_loop import contested_pairs
+    doc = _results("search", synthetic_dataset, tmp_path / "c", "--split", "all", "--quick",
+                   "--starts", "contested", "--max-gap", "1.0", "--methods", "mcts",
+                   "--gamma-ego", "1.0", "--gamma-opponent", "0.8")
+    assert doc["settings"]["starts"] == "contested" and doc["records"]
+    same = contested_pairs(Namespace(data_root=str(synthetic_dataset), scenario="SYN_Roundabout",
+                                     split="all", pairs=4, max_gap=1.0))
+    assert doc["settings"]["pairs"] == [{k: p[k] for k in ("file", "ego_id", "opponent_id",
+                                                           "frame")} for p in same]

@@ -20,11 +20,13 @@ from pathlib import Path
 
 import numpy as np
 
+from data.contest import ContestConfig
 from data.errors import DataError
 from data.plotting import save
 from planner.config import PlannerConfig
 
 from .. import planning
+from .closed_loop import contested_pairs
 from .common import (
     check_gamma,
     mean_ci,
@@ -85,6 +87,10 @@ def add_args(p, positive_int) -> None:
     p.add_argument("--iterations", default=",".join(map(str, DEFAULT_ITERATIONS)))
     p.add_argument("--gamma-ego", type=float, default=0.5)
     p.add_argument("--gamma-opponent", type=float, default=0.5)
+    p.add_argument("--starts", choices=("mined", "contested"), default="mined",
+                   help="the mined frames, or each pair's contested start (as closed-loop)")
+    p.add_argument("--max-gap", type=float, default=ContestConfig.max_gap_s, metavar="S",
+                   help="with --starts contested: free-drive arrival gap at most S")
 
 
 def parse_methods(text: str) -> list[str]:
@@ -106,10 +112,15 @@ def build(args) -> tuple[dict, list[dict]]:
     if args.quick:
         args.pairs, args.seeds, its = min(args.pairs, 4), min(args.seeds, 2), \
             list(QUICK_ITERATIONS)
-    pairs = select_pairs(args.data_root, args.scenario, args.split, args.pairs)
+    if args.starts == "contested":
+        if not args.max_gap > 0:
+            raise DataError("--max-gap must be > 0")
+        pairs = contested_pairs(args)
+    else:
+        pairs = select_pairs(args.data_root, args.scenario, args.split, args.pairs)
     settings = pair_settings(args, args.pairs, pairs) | {
         "methods": methods, "iterations": its, "gamma_ego": gammas[0],
-        "gamma_opponent": gammas[1]}
+        "gamma_opponent": gammas[1], "starts": args.starts}
     return settings, make_jobs(pairs, args.seeds, methods, its, args.data_root,
                                args.checkpoint, gammas)
 
@@ -125,12 +136,34 @@ def make_jobs(pairs: list[dict], seeds: int, methods, iterations, data_root: str
 def aggregate(records: list[dict], settings: dict) -> dict:
     s = summarise(records, settings["methods"], settings["iterations"])
     gains = {r["pair_index"]: r["interaction_gain"] for r in records}
+    paired = paired_differences(records, settings["methods"], settings["iterations"])
     return s | {"interaction_gain_by_pair": {str(i): gains[i] for i in sorted(gains)},
                 "coupled_pairs": sum(g is not None and g > 0 for g in gains.values()),
+                "paired_differences": paired,
                 "value_vs_iterations": {  # the plan's value in the game (best response)
         m: {str(n): mean_ci([r["ego_value_vs_best_response"] for r in records
                              if r["method"] == m and r["iterations"] == n])
             for n in settings["iterations"]} for m in settings["methods"]}}
+
+
+PAIRED = (("ph-mcts/learned", "mcts"), ("ph-mcts/noisy-gt", "mcts"),
+          ("ph-mcts/learned", "ibr"), ("ph-mcts/noisy-gt", "ibr"), ("mcts", "ibr"))
+
+
+def paired_differences(records: list[dict], methods, iterations) -> dict:
+    """``{"a - b": {budget: mean_ci}}``: the value against the best response of method
+    ``a`` minus that of ``b`` on the same pair and seed, for the pairs of :data:`PAIRED`
+    that were run."""
+    value = {(r["method"], r["iterations"], r["pair_index"], r["seed"]):
+             r["ego_value_vs_best_response"] for r in records}
+    out = {}
+    for a, b in PAIRED:
+        if a in methods and b in methods:
+            out[f"{a} - {b}"] = {
+                str(n): mean_ci([v - value[(b, n, p, s)] for (m, k, p, s), v in value.items()
+                                 if m == a and k == n and (b, n, p, s) in value])
+                for n in iterations}
+    return out
 
 
 def wall_ms(records: list[dict], timings: list[dict], method: str, iterations: int) -> dict:
@@ -211,12 +244,15 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
     lines = ["# Search experiment", "", f"Command: `{doc['command']}`", "",
              f"{doc['settings']['n_pairs']} pairs of {doc['settings']['scenario']} "
              f"({doc['settings']['split']} files) x {doc['settings']['seeds']} seeds; gamma "
-             f"ego {doc['settings']['gamma_ego']}, opponent {doc['settings']['gamma_opponent']}.",
+             f"ego {doc['settings']['gamma_ego']}, opponent {doc['settings']['gamma_opponent']}; "
+             f"{doc['settings'].get('starts', 'mined')} starts.",
              "", *reward_table(s, its, "method"), "", "![rewards](rewards.png)", "",
              _coupling_line(s), "",
              *reward_table(s, its, "method", "value_vs_iterations",
                            "Ego value against the opponent's best response, the plan's "
                            "value in the Stackelberg game"), "",
+             *reward_table(s, its, "difference", "paired_differences",
+                           "Paired differences of that value (same pair and seed)"), "",
              f"## At {s['max_iterations']} iterations (paper Table II)", "",
              "| method | max depth | ego reward | safe | ms / plan | V_Max by layer | "
              "V_Other by layer |", "| --- | --- | --- | --- | --- | --- | --- |"]
