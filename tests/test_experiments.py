@@ -51,6 +51,16 @@ def test_search_quick_report_matches_results(synthetic_dataset, tmp_path):
     row = next(line for line in report.split("Paired differences")[1].splitlines()
                if line.startswith("| mcts - ibr | "))
     assert f"{d['mean']:.3f} ±" in row
+    conv = doc["summary"]["iterations_to_99"]["mcts"]
+    hits = []
+    for seed in range(2):  # one pair, two seeds: the first budget within 1% of 3000's value
+        v = {r["iterations"]: r["ego_value_vs_best_response"] for r in doc["records"]
+             if r["method"] == "mcts" and r["seed"] == seed}
+        hits.append(min(n for n in v if v[n] >= 0.99 * v[3000]))
+    assert conv["n"] == 2 and conv["median"] == np.median(hits)
+    assert conv["by_budget"] == {str(n): np.mean([h <= n for h in hits]) for n in (100, 1000, 3000)}
+    row = _row(report.split("Runs within 1%")[1], "mcts")
+    assert row[1] == f"{conv['median']:.0f}"
 
 
 def test_sharded_and_merged_equals_whole(synthetic_dataset, tmp_path):

@@ -140,6 +140,8 @@ def aggregate(records: list[dict], settings: dict) -> dict:
     return s | {"interaction_gain_by_pair": {str(i): gains[i] for i in sorted(gains)},
                 "coupled_pairs": sum(g is not None and g > 0 for g in gains.values()),
                 "paired_differences": paired,
+                "iterations_to_99": iterations_to(records, settings["methods"],
+                                                  settings["iterations"]),
                 "value_vs_iterations": {  # the plan's value in the game (best response)
         m: {str(n): mean_ci([r["ego_value_vs_best_response"] for r in records
                              if r["method"] == m and r["iterations"] == n])
@@ -163,6 +165,30 @@ def paired_differences(records: list[dict], methods, iterations) -> dict:
                 str(n): mean_ci([v - value[(b, n, p, s)] for (m, k, p, s), v in value.items()
                                  if m == a and k == n and (b, n, p, s) in value])
                 for n in iterations}
+    return out
+
+
+def iterations_to(records: list[dict], methods, iterations, share: float = 0.99) -> dict:
+    """Per method, over its pair x seed runs: the smallest budget whose value against the
+    best response reaches ``share`` of the run's value at the largest budget (the
+    paper's "converges faster"; each budget is its own search with the same seed, so
+    this reads the anytime curve at the budgets run): ``{"median", "by_budget":
+    {budget: share of runs reaching it by then}, "n"}``."""
+    top = max(iterations)
+    value = {(r["method"], r["iterations"], r["pair_index"], r["seed"]):
+             r["ego_value_vs_best_response"] for r in records}
+    out = {}
+    for m in methods:
+        runs = sorted({(p, s) for (mm, n, p, s) in value if mm == m and n == top})
+        first = []
+        for p, s in runs:
+            goal = share * value[(m, top, p, s)]
+            first.append(next(n for n in sorted(iterations)
+                              if (m, n, p, s) in value and value[(m, n, p, s)] >= goal))
+        if first:
+            out[m] = {"median": float(np.median(first)), "n": len(first),
+                      "by_budget": {str(n): float(np.mean([f <= n for f in first]))
+                                    for n in sorted(iterations)}}
     return out
 
 
@@ -229,6 +255,17 @@ def reward_table(summary: dict, iterations, first: str,
     return lines
 
 
+def _convergence_lines(s: dict, iterations) -> list[str]:
+    lines = [f"## Runs within 1% of their own {s['max_iterations']}-iteration value, by "
+             "budget", "", "| method | median budget | "
+             + " | ".join(str(n) for n in iterations) + " |",
+             "| --- | --- |" + " --- |" * len(iterations)]
+    for m, c in s["iterations_to_99"].items():
+        lines.append(f"| {m} | {c['median']:.0f} | "
+                     + " | ".join(f"{c['by_budget'][str(n)]:.2f}" for n in iterations) + " |")
+    return lines
+
+
 def _coupling_line(s: dict) -> str:
     g = s["interaction_gain_by_pair"]
     coupled = [i for i, v in g.items() if v is not None and v > 0]
@@ -253,6 +290,7 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
                            "value in the Stackelberg game"), "",
              *reward_table(s, its, "difference", "paired_differences",
                            "Paired differences of that value (same pair and seed)"), "",
+             *_convergence_lines(s, its), "",
              f"## At {s['max_iterations']} iterations (paper Table II)", "",
              "| method | max depth | ego reward | safe | ms / plan | V_Max by layer | "
              "V_Other by layer |", "| --- | --- | --- | --- | --- | --- | --- |"]
