@@ -37,29 +37,39 @@ from .search import search_params
 
 
 @njit(cache=True, _nrt=False)
+def decode(code, a, seq):
+    """Writes action sequence number ``code`` into ``seq [N]``: step ``t``'s action index
+    is digit ``t`` of ``code`` in base ``a`` (the number of actions)."""
+    for t in range(seq.shape[0]):
+        seq[t] = code % a
+        code //= a
+
+
+@njit(cache=True, _nrt=False)
+def allowed(p, agent, seq):
+    """Whether every action of ``seq [N]`` is allowed on ``agent``'s layers."""
+    for t in range(seq.shape[0]):
+        if not p.allowed[agent, t, seq[t]]:
+            return False
+    return True
+
+
+@njit(cache=True, _nrt=False)
 def _enumerate(g, ego_seq, p, seq, best, states):
     """Fills ``best [N]`` with the follower's best answer to ``ego_seq [N]``; returns
     ``(ego value, opponent value)`` (``seq [N]``, ``states [N + 1, 4]``: scratch)."""
-    n, a = ego_seq.shape[0], p.actions.shape[0]
+    a = p.actions.shape[0]
     top_o, top_e, found = -1.0, -1.0, False
-    total = 1
-    for _ in range(n):
-        total *= a
-    for code in range(total):
-        c, ok = code, True
-        for t in range(n):
-            seq[t] = c % a
-            c //= a
-            if not p.allowed[1, t, seq[t]]:
-                ok = False
-        if not ok:
+    for code in range(a ** seq.shape[0]):
+        decode(code, a, seq)
+        if not allowed(p, 1, seq):
             continue
         safe, fe, fo = play(g, ego_seq, seq, p, states)
         ve = g.gamma_e * fe + (1.0 - g.gamma_e) * fo if safe else 0.0
         vo = g.gamma_o * fo + (1.0 - g.gamma_o) * fe if safe else 0.0
         if not found or vo > top_o or (vo == top_o and ve > top_e):
             top_o, top_e, found = vo, ve, True
-            for t in range(n):
+            for t in range(seq.shape[0]):
                 best[t] = seq[t]
     return top_e, top_o
 

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .best_response import allowed, decode
 from .config import PlannerConfig
 from .dynamics import advance
 from .game import GameArrays
@@ -36,45 +37,40 @@ from .search import search_params
 
 
 @njit(cache=True, _nrt=False)
-def _decode(code, n, a, seq):
-    for t in range(n):
-        seq[t] = code % a
-        code //= a
-
-
-@njit(cache=True, _nrt=False)
 def _solo(s0, v0, vmax, length, agent, p, seq, out):
     """``out [A^N]``: each sequence's raw egoism alone on its path (-1: off the path or
     an action the layers do not allow)."""
-    n, a = seq.shape[0], p.actions.shape[0]
+    a = p.actions.shape[0]
     for code in range(out.shape[0]):
-        _decode(code, n, a, seq)
+        decode(code, a, seq)
+        out[code] = -1.0
+        if not allowed(p, agent, seq):
+            continue
         s, v, total = s0, v0, 0.0
-        for t in range(n):
-            j = seq[t]
-            s, v = advance(s, v, p.actions[j], p.dt, vmax)
-            if s > length or not p.allowed[agent, t, j]:
-                total = -1.0
+        for t in range(seq.shape[0]):
+            s, v = advance(s, v, p.actions[seq[t]], p.dt, vmax)
+            if s > length:
                 break
-            total += step_egoism(j, v, p)
-        out[code] = total
+            total += step_egoism(seq[t], v, p)
+        else:
+            out[code] = total
 
 
 @njit(cache=True, _nrt=False)
 def _joint(g, p, eg_e, eg_o, order_e, order_o, seq_e, seq_o, states):
     """The largest ``eg_e + eg_o`` over jointly safe pairs (-1 if none)."""
-    n, a = seq_e.shape[0], p.actions.shape[0]
+    a = p.actions.shape[0]
     best = -1.0
     for ie in range(order_e.shape[0]):
         ve = eg_e[order_e[ie]]
         if ve < 0 or ve + eg_o[order_o[0]] <= best:
             break
-        _decode(order_e[ie], n, a, seq_e)
+        decode(order_e[ie], a, seq_e)
         for io in range(order_o.shape[0]):
             vo = eg_o[order_o[io]]
             if vo < 0 or ve + vo <= best:
                 break
-            _decode(order_o[io], n, a, seq_o)
+            decode(order_o[io], a, seq_o)
             safe, _, _ = play(g, seq_e, seq_o, p, states)
             if safe:
                 best = ve + vo

@@ -58,6 +58,13 @@ class SimResult:
         i = 0 if len(bad) == 0 else bad[-1] + 1
         return float(self.t[i])
 
+    def record_until(self, k: int) -> dict:
+        """The states of steps ``0..k`` in the :class:`Recorder`'s ``rec`` layout (the
+        fields a :class:`planner.closed_loop.Predictor` reads), as the loop held them
+        at step ``k``."""
+        return {"t": list(self.t[:k + 1]), "s": self.s[:k + 1], "v": self.v[:k + 1],
+                "xy": self.xy[:k + 1], "heading": self.heading[:k + 1]}
+
     def timing_summary(self) -> dict:
         """``{name: {"median", "p99"}}`` in ms for :data:`TIMINGS` (empty loops: None)."""
         out = {}

@@ -237,3 +237,29 @@ def test_inference_values_in_every_search_mode(searches, synthetic_scene):
     if searches == "estimate":
         mid = 0.5 * (values[0] + values[10])  # linear in gamma: gamma 0.5 is the midpoint
         np.testing.assert_allclose(values[5], mid, atol=1e-12)
+
+
+def test_the_record_until_a_step_is_what_the_predictor_saw(synthetic_scene):
+    from data.mining import mine_pairs
+    from data.prediction import Prediction
+    from data.scene import build_scene
+    from phmcts import planning
+    table = synthetic_scene.tracks()
+    scene = build_scene(table, mine_pairs(table, 0, synthetic_scene.road_map)[0],
+                        synthetic_scene.road_map)
+    seen = []
+
+    def predict(who, rec):  # a standing prediction; keeps what it was shown
+        seen.append((who, {k: np.array(rec[k]) for k in ("t", "s", "v", "xy", "heading")}))
+        xy = np.repeat(np.asarray(rec["xy"][-1][who])[None], 30, 0)
+        return Prediction(xy[None], np.ones(1), np.tile(np.eye(2), (1, 30, 1, 1)), 0.1,
+                          rec["t"][-1], who)
+
+    ego, opp = planning.agents(scene, *PRESETS["both-egoistic"])
+    r = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(),
+                 SimConfig(duration_s=0.5, iterations=300), LoopHeuristic("learned", predict), 0)
+    steps = [rec for who, rec in seen if who == 0]  # the warm-up probes the opponent
+    assert len(steps) == len(r.t) - 1
+    for k, rec in enumerate(steps):
+        for key, arr in r.record_until(k).items():
+            np.testing.assert_array_equal(np.asarray(arr), rec[key])

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -102,29 +103,50 @@ def build(args) -> tuple[dict, list[dict]]:
     return settings, jobs
 
 
-def run_job(job: dict) -> dict:
+class LoopRun(NamedTuple):
+    """One job's closed loop: the result, its scene and file, the two agents (true
+    gammas), the heuristic and the loop's wall time."""
+
+    res: object
+    fd: object
+    scene: object
+    agents: tuple
+    heuristic: object
+    wall_s: float
+
+
+def run_loop(job: dict, sim, heuristic: str) -> LoopRun:
+    """The closed loop of a job (``pair``, ``preset``, ``seed``, ``pair_index``,
+    ``data_root``, ``checkpoint``) as this experiment runs it, with the loop's seed
+    ``seed * 10007 + pair index``; one torch thread."""
     import time
 
     import torch
 
-    from planner.closed_loop import PRESETS, SimConfig, loop_joint, simulate
+    from planner.closed_loop import PRESETS, simulate
     from planner.config import PlannerConfig
 
     from .. import planning
     from ..sim_cmds import loop_heuristic
     torch.set_num_threads(1)
     fd, scene = scene_for(job)
-    ge, go = PRESETS[job["preset"]]
-    ego, opp = planning.agents(scene, ge, go)
-    heuristic = loop_heuristic(job["heuristic"], fd, scene, job["checkpoint"])
+    ego, opp = planning.agents(scene, *PRESETS[job["preset"]])
+    h = loop_heuristic(heuristic, fd, scene, job["checkpoint"])
     t0 = time.perf_counter()
-    cfg = PlannerConfig()
+    res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(), sim, h,
+                   job["seed"] * 10007 + job["pair_index"])
+    return LoopRun(res, fd, scene, (ego, opp), h, time.perf_counter() - t0)
+
+
+def run_job(job: dict) -> dict:
+    from planner.closed_loop import PRESETS, SimConfig, loop_joint
+    from planner.config import PlannerConfig
     from planner.inference import InferenceConfig
+    ge, go = PRESETS[job["preset"]]
     sim = SimConfig(duration_s=job["duration_s"], iterations=job["iterations"],
                     inference=InferenceConfig(**job["inference"]))
-    res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, heuristic,
-                   job["seed"] * 10007 + job["pair_index"])
-    wall = time.perf_counter() - t0
+    res, fd, scene, _, _, wall = run_loop(job, sim, job["heuristic"])
+    cfg = PlannerConfig()
     grid = np.arange(0.0, job["duration_s"] + 1e-9, GRID_S)
     err = np.abs(np.interp(grid, res.t, res.gamma_estimate) - go)
     err[grid > res.t[-1] + 1e-9] = np.nan  # the loop ended early (a path's end)

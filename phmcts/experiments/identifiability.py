@@ -37,8 +37,8 @@ from data.contest import ContestConfig
 from data.errors import DataError
 from data.plotting import new_axes, save
 
-from .closed_loop import contested_pairs
-from .common import pair_settings, scene_for
+from .closed_loop import contested_pairs, run_loop
+from .common import pair_settings
 
 HELP = "what the opponent's actions could tell of its gamma (ideal observer, per loop)"
 QUICK_HELP = "1 pair, 1 seed, 0.3 s, 3 draws of 1,000 iterations"
@@ -108,39 +108,24 @@ def information(counts: np.ndarray, truth: int, observed: np.ndarray):
     return kl, llr
 
 
-def _record(res, k: int) -> dict:
-    return {"t": list(res.t[:k + 1]), "v": res.v[:k + 1], "xy": res.xy[:k + 1],
-            "heading": res.heading[:k + 1]}
-
-
 def run_job(job: dict) -> dict:
     import time
 
-    import torch
-
-    from planner.closed_loop import PRESETS, SimConfig, simulate
+    from planner.closed_loop import PRESETS, SimConfig
     from planner.config import PlannerConfig
     from planner.game import ranges_from_prediction
     from planner.plan import plan
-
-    from .. import planning
-    from ..sim_cmds import loop_heuristic
-    torch.set_num_threads(1)
-    fd, scene = scene_for(job)
-    ge, go = PRESETS[job["preset"]]
-    ego, opp = planning.agents(scene, ge, go)
-    h = loop_heuristic("learned", fd, scene, job["checkpoint"])
     t0 = time.perf_counter()
+    go = PRESETS[job["preset"]][1]
     cfg = PlannerConfig()
-    sim = SimConfig(duration_s=job["until_s"], iterations=job["iterations"])
-    res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, h,
-                   job["seed"] * 10007 + job["pair_index"])
+    res, _, _, (ego, opp), h, _ = run_loop(
+        job, SimConfig(duration_s=job["until_s"], iterations=job["iterations"]), "learned")
     gammas = sorted(set(job["gammas"]) | {go})
     steps = len(res.t) - 1
     counts = np.zeros((steps, len(gammas), cfg.n_actions), np.int64)
     for k in range(steps):
         e = replace(ego, s0=float(res.s[k, 0]), v0=float(res.v[k, 0]))
-        ranges = ranges_from_prediction(h.predict(0, _record(res, k)), e, cfg, agent=0)
+        ranges = ranges_from_prediction(h.predict(0, res.record_until(k)), e, cfg, agent=0)
         for i, g in enumerate(gammas):
             o = replace(opp, s0=float(res.s[k, 1]), v0=float(res.v[k, 1]), gamma=g)
             for d in range(job["draws"]):

@@ -142,22 +142,26 @@ def aggregate(records: list[dict], settings: dict) -> dict:
                 "paired_differences": paired,
                 "iterations_to_99": iterations_to(records, settings["methods"],
                                                   settings["iterations"]),
-                "value_vs_iterations": {  # the plan's value in the game (best response)
-        m: {str(n): mean_ci([r["ego_value_vs_best_response"] for r in records
-                             if r["method"] == m and r["iterations"] == n])
-            for n in settings["iterations"]} for m in settings["methods"]}}
+                "value_vs_iterations": curves(  # the plan's value in the game
+                    records, settings["methods"], settings["iterations"],
+                    "ego_value_vs_best_response")}
 
 
 PAIRED = (("ph-mcts/learned", "mcts"), ("ph-mcts/noisy-gt", "mcts"),
           ("ph-mcts/learned", "ibr"), ("ph-mcts/noisy-gt", "ibr"), ("mcts", "ibr"))
 
 
+def _values(records: list[dict]) -> dict:
+    """``{(method, budget, pair, seed): value against the best response}``."""
+    return {(r["method"], r["iterations"], r["pair_index"], r["seed"]):
+            r["ego_value_vs_best_response"] for r in records}
+
+
 def paired_differences(records: list[dict], methods, iterations) -> dict:
     """``{"a - b": {budget: mean_ci}}``: the value against the best response of method
     ``a`` minus that of ``b`` on the same pair and seed, for the pairs of :data:`PAIRED`
     that were run."""
-    value = {(r["method"], r["iterations"], r["pair_index"], r["seed"]):
-             r["ego_value_vs_best_response"] for r in records}
+    value = _values(records)
     out = {}
     for a, b in PAIRED:
         if a in methods and b in methods:
@@ -175,8 +179,7 @@ def iterations_to(records: list[dict], methods, iterations, share: float = 0.99)
     this reads the anytime curve at the budgets run): ``{"median", "by_budget":
     {budget: share of runs reaching it by then}, "n"}``."""
     top = max(iterations)
-    value = {(r["method"], r["iterations"], r["pair_index"], r["seed"]):
-             r["ego_value_vs_best_response"] for r in records}
+    value = _values(records)
     out = {}
     for m in methods:
         runs = sorted({(p, s) for (mm, n, p, s) in value if mm == m and n == top})
@@ -200,13 +203,18 @@ def wall_ms(records: list[dict], timings: list[dict], method: str, iterations: i
                     and r["job_index"] in wall])
 
 
+def curves(records: list[dict], methods, iterations, key: str) -> dict:
+    """``{method: {budget: mean_ci of the records' key}}``."""
+    return {m: {str(n): mean_ci([r[key] for r in records
+                                 if r["method"] == m and r["iterations"] == n])
+                for n in iterations} for m in methods}
+
+
 def summarise(records: list[dict], methods, iterations, horizon: int = 5) -> dict:
     top = max(iterations)
-    curves, table = {}, {}
+    table = {}
     for m in methods:
         rows = [r for r in records if r["method"] == m]
-        curves[m] = {str(n): mean_ci([r["ego_reward"] for r in rows if r["iterations"] == n])
-                     for n in iterations}
         final = [r for r in rows if r["iterations"] == top]
         if not final:
             continue
@@ -219,7 +227,8 @@ def summarise(records: list[dict], methods, iterations, horizon: int = 5) -> dic
                     "max_depth": mean_ci([r["max_depth"] for r in final]),
                     "ego_reward": mean_ci([r["ego_reward"] for r in final]),
                     "safe_share": float(np.mean([r["safe"] for r in final]))}
-    return {"reward_vs_iterations": curves, "at_max_iterations": table,
+    return {"reward_vs_iterations": curves(records, methods, iterations, "ego_reward"),
+            "at_max_iterations": table,
             "max_iterations": top}
 
 
