@@ -73,26 +73,42 @@ class ReferencePath:
         """
         q = np.asarray(xy, dtype=np.float64)
         flat = q.reshape(-1, 2)
-        a, b = self.points[:-1], self.points[1:]
+        if s_hint is None:
+            s, d = self._project(flat, 0, len(self._s) - 1, None, 0.0)
+        else:
+            hint = np.asarray(s_hint, dtype=np.float64).reshape(-1)
+            w = 5.0 if window_m is None else window_m
+            # only the segments that can be inside some point's window (the rest would be
+            # masked out below anyway); all of them when a point has none in its window
+            lo = max(0, int(np.searchsorted(self._s, hint.min() - w, "right")) - 2)
+            hi = min(len(self._s) - 1, int(np.searchsorted(self._s, hint.max() + w)) + 1)
+            s, d = self._project(flat, lo, hi, hint, w)
+            if not (np.all(np.isfinite(d)) and hi > lo):
+                s, d = self._project(flat, 0, len(self._s) - 1, hint, w)
+        return s.reshape(q.shape[:-1]), d.reshape(q.shape[:-1])
+
+    def _project(self, flat, lo: int, hi: int, hint, w: float):
+        """Nearest-segment projection of ``flat [m, 2]`` onto segments ``lo..hi-1``
+        (those whose midpoint is farther than ``w`` + half their length from the point's
+        ``hint`` excluded; ``d`` is inf where none is left)."""
+        a, b = self.points[lo:hi], self.points[lo + 1:hi + 1]
         ab = b - a
         seg_len2 = np.einsum("ij,ij->i", ab, ab)
         ap = flat[:, None, :] - a[None]
         u = np.clip(np.einsum("mij,ij->mi", ap, ab) / seg_len2, 0.0, 1.0)
         foot = a[None] + u[..., None] * ab[None]
         dist2 = np.einsum("mij,mij->mi", flat[:, None] - foot, flat[:, None] - foot)
-        if s_hint is not None:
-            hint = np.asarray(s_hint, dtype=np.float64).reshape(-1)
-            w = 5.0 if window_m is None else window_m
-            seg_mid = 0.5 * (self._s[:-1] + self._s[1:])
+        if hint is not None:
+            seg_mid = 0.5 * (self._s[lo:hi] + self._s[lo + 1:hi + 1])
             far = np.abs(seg_mid[None] - hint[:, None]) > w + 0.5 * np.sqrt(seg_len2)[None]
             dist2 = np.where(far, np.inf, dist2)
         k = np.argmin(dist2, axis=1)
         rows = np.arange(len(flat))
-        s = self._s[k] + u[rows, k] * np.sqrt(seg_len2[k])
+        s = self._s[lo + k] + u[rows, k] * np.sqrt(seg_len2[k])
         rel = flat - foot[rows, k]
         cross = ab[k, 0] * rel[:, 1] - ab[k, 1] * rel[:, 0]
         d = np.sign(cross) * np.sqrt(dist2[rows, k])
-        return s.reshape(q.shape[:-1]), d.reshape(q.shape[:-1])
+        return s, d
 
     def resampled(self, spacing_m: float) -> np.ndarray:
         """Points ``[m, 2]`` every ``spacing_m`` of arc length, both ends included."""

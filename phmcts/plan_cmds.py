@@ -19,7 +19,8 @@ def add_plan(sub, positive_int, non_negative_int) -> None:
     p.add_argument("--ego", type=non_negative_int, metavar="ID")
     p.add_argument("--opponent", type=non_negative_int, metavar="ID")
     p.add_argument("--frame", type=non_negative_int, metavar="FR")
-    p.add_argument("--method", choices=("ph-mcts", "mcts", "ibr"), default="ph-mcts")
+    p.add_argument("--method", choices=("ph-mcts", "mcts", "ibr", "ibr-converged"),
+                   default="ph-mcts")
     p.add_argument("--heuristic", choices=("learned", "noisy-gt", "none"), default="noisy-gt")
     p.add_argument("--iterations", type=positive_int, default=30000)
     p.add_argument("--seed", type=non_negative_int, default=0)
@@ -95,7 +96,9 @@ def cmd_plan(args) -> int:
         return 0
     print(f"{res.method} ({res.heuristic}) on pair {scene.pair.ego_id} vs "
           f"{scene.pair.opponent_id} at frame {scene.pair.frame}, {res.iterations} iterations "
-          f"in {res.wall_time_s * 1000:.1f} ms")
+          f"in {res.wall_time_s * 1000:.1f} ms"
+          + (f", {res.rounds} rounds, {'converged' if res.converged else 'not converged'}"
+             if res.converged is not None else ""))
     print(f"ego actions {list(res.ego_actions)}  opponent actions {list(res.opponent_actions)}")
     print(f"ego R {res.ego_reward:.3f}  opponent R {res.opponent_reward:.3f}  "
           f"{'safe' if res.safe else 'UNSAFE (braking fallback)'}  max depth {res.max_depth}  "

@@ -26,7 +26,7 @@ import numpy as np
 
 from data.errors import DataError
 
-METHODS = ("ph-mcts", "mcts", "ibr")
+METHODS = ("ph-mcts", "mcts", "ibr", "ibr-converged")
 HEURISTICS = ("learned", "noisy-gt", "none")
 RANGE_SPACES = ("sv", "xy")
 

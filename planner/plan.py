@@ -8,14 +8,24 @@
   seed); each round searches the ego's best response to the opponent's fixed sequence in
   its own tree (the same compiled search with the opponent's layers restricted to its
   fixed action), then the opponent's best response to the ego's new sequence, until a
-  round changes neither sequence or ``max_rounds`` rounds are done. Budget accounting:
-  every best-response search gets ``iterations // (2 * max_rounds)`` iterations, so IBR
-  never spends more than the joint methods; ``iterations`` in its result is what it used.
+  round changes neither sequence or :data:`IBR_ROUNDS` rounds are done. Budget
+  accounting: every best-response search gets ``iterations // (2 * IBR_ROUNDS)``
+  iterations, so this budget-capped IBR never spends more than the joint methods;
+  ``iterations`` in its result is what it used.
+* ``ibr-converged``: IBR as the paper runs it ("until both agents have converged",
+  Sec. VI-A-1): every best-response search gets the whole ``iterations`` and the same
+  seed in every round, so each agent's best response is a fixed function of the other's
+  sequence; rounds go on until a round changes neither sequence (a fixed point:
+  ``converged``), a joint pair seen before comes back (a cycle of those functions: not
+  converged, the last pair returned) or :data:`IBR_MAX_ROUNDS` rounds are done. ``iterations`` in its result is the total over all its searches, which the
+  paper leaves out of its budget axis ("we only draw the reward of the final trajectory").
+
+Both IBR variants report ``rounds`` and ``converged``; the tree methods 1 and ``None``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -27,6 +37,7 @@ from .extraction import extract, positions, replay
 from .search import Tree, full_mask, search
 
 IBR_ROUNDS = 5
+IBR_MAX_ROUNDS = 50
 
 
 @dataclass(frozen=True)
@@ -50,6 +61,8 @@ class PlanResult:
     states: np.ndarray = field(repr=False)
     ego_xy: np.ndarray = field(repr=False)
     opponent_xy: np.ndarray = field(repr=False)
+    rounds: int = 1
+    converged: bool | None = None
 
     def to_json(self) -> dict:
         return {"method": self.method, "heuristic": self.heuristic,
@@ -60,7 +73,8 @@ class PlanResult:
                 "opponent_reward": round(self.opponent_reward, 6), "safe": self.safe,
                 "max_depth": self.max_depth, "nodes": self.nodes,
                 "visits_by_layer": self.visits_by_layer,
-                "wall_time_s": round(self.wall_time_s, 6)}
+                "wall_time_s": round(self.wall_time_s, 6), "rounds": self.rounds,
+                "converged": self.converged}
 
 
 def _result(g, cfg, method, heuristic, seed, e_idx, o_idx, iterations, depth, nodes, layers,
@@ -102,26 +116,32 @@ def _fixed(cfg: PlannerConfig, agent: int, seq: np.ndarray) -> np.ndarray:
     return mask
 
 
-def _ibr(g: GameArrays, cfg: PlannerConfig, iterations: int, seed: int) -> PlanResult:
+def _ibr(g: GameArrays, cfg: PlannerConfig, iterations: int, seed: int,
+         converge: bool = False) -> PlanResult:
     rng = np.random.default_rng(seed)
     ue, uo = _random_sequence(rng, cfg), _random_sequence(rng, cfg)
-    per = max(1, iterations // (2 * IBR_ROUNDS))
-    used, wall, depth, nodes = 0, 0.0, 0, 0
-    for r in range(IBR_ROUNDS):
-        tree = search(g, None, cfg, per, seed * 1000 + 2 * r, allowed=_fixed(cfg, 1, uo))
+    per = iterations if converge else max(1, iterations // (2 * IBR_ROUNDS))
+    used, wall, depth, nodes, seen = 0, 0.0, 0, 0, set()
+    done = False
+    for r in range(IBR_MAX_ROUNDS if converge else IBR_ROUNDS):
+        seen.add((tuple(ue), tuple(uo)))
+        k = 0 if converge else r  # converged: the same seeds every round (see above)
+        tree = search(g, None, cfg, per, seed * 1000 + 2 * k, allowed=_fixed(cfg, 1, uo))
         new_e = extract(tree, cfg)[0]
         used, wall = used + tree.iterations, wall + tree.wall_s
         new_e = np.where(new_e < 0, ue, new_e)
-        tree = search(g, None, cfg, per, seed * 1000 + 2 * r + 1, allowed=_fixed(cfg, 0, new_e))
+        tree = search(g, None, cfg, per, seed * 1000 + 2 * k + 1, allowed=_fixed(cfg, 0, new_e))
         new_o = extract(tree, cfg)[1]
         new_o = np.where(new_o < 0, uo, new_o)
         used, wall = used + tree.iterations, wall + tree.wall_s
         depth, nodes = max(depth, tree.max_depth), nodes + tree.nodes
         done = np.array_equal(new_e, ue) and np.array_equal(new_o, uo)
         ue, uo = new_e, new_o
-        if done:
+        if done or (converge and (tuple(ue), tuple(uo)) in seen):
             break
-    return _result(g, cfg, "ibr", "none", seed, ue, uo, used, depth, nodes, [], wall)
+    method = "ibr-converged" if converge else "ibr"
+    res = _result(g, cfg, method, "none", seed, ue, uo, used, depth, nodes, [], wall)
+    return replace(res, rounds=r + 1, converged=bool(done))
 
 
 def plan(ego: Agent, opponent: Agent, cfg: PlannerConfig, method: str = "ph-mcts",
@@ -132,10 +152,10 @@ def plan(ego: Agent, opponent: Agent, cfg: PlannerConfig, method: str = "ph-mcts
     if method not in METHODS:
         raise DataError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
     g = game_arrays(ego, opponent, cfg)
-    if method == "ibr":
+    if method.startswith("ibr"):
         if iterations is None:
-            raise DataError("ibr needs an iteration budget")
-        res = _ibr(g, cfg, iterations, seed)
+            raise DataError(f"{method} needs an iteration budget")
+        res = _ibr(g, cfg, iterations, seed, converge=method == "ibr-converged")
         return (res, None) if return_tree else res
     use = ranges if method == "ph-mcts" and ranges is not None and ranges.k else None
     tree = search(g, use, cfg, iterations, seed, time_budget_s=time_budget_s)

@@ -133,8 +133,8 @@ def test_plan_json_and_plot_on_the_synthetic_scene(tmp_path, capsys):
     doc = json.loads(out)
     assert set(doc) == {"method", "heuristic", "iterations", "seed", "ego_actions",
                         "opponent_actions", "ego_reward", "opponent_reward", "safe",
-                        "max_depth", "nodes", "visits_by_layer", "wall_time_s",
-                        "ego_value_vs_best_response", "opponent_best_response_value",
+                        "max_depth", "nodes", "visits_by_layer", "wall_time_s", "rounds",
+                        "converged", "ego_value_vs_best_response", "opponent_best_response_value",
                         "opponent_best_response_actions", "solo_optimum_ego",
                         "solo_optimum_opponent", "joint_optimum", "interaction_gain"}
     assert len(doc["opponent_best_response_actions"]) == 5

@@ -31,8 +31,9 @@ def test_search_quick_report_matches_results(synthetic_dataset, tmp_path):
     assert "Command: `phmcts experiment search" in report
     s = doc["summary"]
     assert f"{s['coupled_pairs']} of {len(s['interaction_gain_by_pair'])}" in report
+    old_score = report.split("the old score")[1]
     for m, curve in doc["summary"]["reward_vs_iterations"].items():
-        row = next(line for line in report.splitlines() if line.startswith(f"| {m} | "))
+        row = next(line for line in old_score.splitlines() if line.startswith(f"| {m} | "))
         means = [float(x) for x in re.findall(r"(\d+\.\d+) ±", row)]
         assert means == [round(curve[str(n)]["mean"], 3) for n in (100, 1000, 3000)]
     value = report.split("Ego value against the opponent's best response")[1]
@@ -61,6 +62,42 @@ def test_search_quick_report_matches_results(synthetic_dataset, tmp_path):
     assert conv["by_budget"] == {str(n): np.mean([h <= n for h in hits]) for n in (100, 1000, 3000)}
     row = _row(report.split("Runs within 1%")[1], "mcts")
     assert row[1] == f"{conv['median']:.0f}"
+    _check_claims(doc, report, hits)
+
+
+def _check_claims(doc, report, mcts_hits):
+    """The claims, the V_Max ratio and the split by game, against the records."""
+    s, recs = doc["summary"], doc["records"]
+    top = [r for r in recs if r["iterations"] == 3000]
+    by = {(r["method"], r["pair_index"], r["seed"]): r for r in top}
+    claim = {(c["claim"], c["a"], c["b"]): c for c in s["claims"]}
+    above = claim[("above IBR", "mcts", "ibr")]
+    assert above["mean"] == pytest.approx(s["paired_differences"]["mcts - ibr"]["3000"]["mean"])
+    deeper = claim[("deeper search", "ph-mcts/noisy-gt", "mcts")]
+    depth = [by[("ph-mcts/noisy-gt", p, q)]["max_depth"] - by[("mcts", p, q)]["max_depth"]
+             for (m, p, q) in by if m == "mcts"]
+    assert deeper["n"] == 2 and deeper["mean"] == pytest.approx(np.mean(depth))
+    lo, hi = deeper["mean"] - deeper["ci95"], deeper["mean"] + deeper["ci95"]
+    assert deeper["verdict"] == ("reproduced" if lo > 0 else "opposite" if hi < 0
+                                 else "not shown")
+    guided_hits = []
+    for seed in range(2):
+        v = {r["iterations"]: r["ego_value_vs_best_response"] for r in recs
+             if r["method"] == "ph-mcts/noisy-gt" and r["seed"] == seed}
+        guided_hits.append(min(n for n in v if v[n] >= 0.99 * v[3000]))
+    faster = claim[("faster convergence", "ph-mcts/noisy-gt", "mcts")]
+    assert faster["mean"] == pytest.approx(np.mean(np.log10(mcts_hits) - np.log10(guided_hits)))
+    assert f"| deeper search | ph-mcts/noisy-gt - mcts | {deeper['mean']:+.3f} ±" in report
+    ratio = s["v_max_ratio"]["ph-mcts/noisy-gt / mcts"][0]
+    v1 = [np.mean([r["visits_by_layer"][0][0] for r in top if r["method"] == m])
+          for m in ("ph-mcts/noisy-gt", "mcts")]
+    assert ratio["ratio"] == pytest.approx(v1[0] / v1[1]) and ratio["lo"] <= ratio["hi"]
+    game, rest = s["by_game"]["game"], s["by_game"]["no game"]
+    assert game["pairs"] == s["coupled_pairs"] and game["pairs"] + rest["pairs"] == 1
+    part = game if game["pairs"] else rest
+    assert part["value_vs_iterations"]["mcts"]["3000"] == s["value_vs_iterations"]["mcts"]["3000"]
+    ibr = s["at_max_iterations"]["ibr"]
+    assert ibr["converged_share"] in (0.0, 0.5, 1.0) and ibr["iterations_used"]["mean"] <= 3000
 
 
 def test_sharded_and_merged_equals_whole(synthetic_dataset, tmp_path):

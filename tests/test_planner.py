@@ -163,6 +163,30 @@ def test_ibr_spends_at_most_the_budget():
     assert 0 < res.iterations <= 6000 and res.method == "ibr"
 
 
+def test_ibr_converged_stops_at_a_fixed_point_of_the_best_responses():
+    """Run to convergence, the last round's best responses (same seeds every round)
+    reproduce the returned sequences; the capped variant stays within its budget."""
+    from planner.plan import IBR_MAX_ROUNDS, _fixed
+    from planner.search import search
+    from planner.extraction import extract
+    cfg = PlannerConfig()
+    ego, opp = _crossing()
+    res = plan(ego, opp, cfg, "ibr-converged", iterations=3000, seed=3)
+    assert res.method == "ibr-converged" and 1 <= res.rounds <= IBR_MAX_ROUNDS
+    assert res.iterations == 2 * 3000 * res.rounds  # the whole budget per search
+    if res.converged:
+        acts = np.asarray(cfg.actions)
+        e = np.searchsorted(acts, res.ego_actions)
+        o = np.searchsorted(acts, res.opponent_actions)
+        g = game_arrays(ego, opp, cfg)
+        e2 = extract(search(g, None, cfg, 3000, 3000, allowed=_fixed(cfg, 1, o)), cfg)[0]
+        o2 = extract(search(g, None, cfg, 3000, 3001, allowed=_fixed(cfg, 0, e)), cfg)[1]
+        np.testing.assert_array_equal(e2, e)
+        np.testing.assert_array_equal(o2, o)
+    capped = plan(ego, opp, cfg, "ibr", iterations=3000, seed=3)
+    assert capped.iterations <= 3000 and capped.converged in (True, False)
+
+
 def test_sv_ranges_of_a_constant_speed_prediction():
     cfg = PlannerConfig()
     _, opp = _crossing()
@@ -174,6 +198,23 @@ def test_sv_ranges_of_a_constant_speed_prediction():
     np.testing.assert_allclose(r.mean[0, :, 1], 8.0, atol=1e-6)
     xy = ranges_from_prediction(pred, opp, PlannerConfig(range_space="xy"))
     np.testing.assert_allclose(xy.mean[1], traj[4:25:5])
+
+
+def test_sv_range_speed_is_the_end_of_step_speed():
+    """Under constant acceleration the range centre is the speed at the step's end (what
+    a tree node holds), not the step's average speed half a step earlier."""
+    cfg = PlannerConfig()
+    _, opp = _crossing()
+    t = 0.1 * np.arange(1, 31)
+    for a in (-1.5, 1.0):
+        traj = opp.path.xy(opp.s0 + opp.v0 * t + 0.5 * a * t ** 2)
+        pred = Prediction(traj[None], np.ones(1), np.broadcast_to(
+            np.eye(2) * 0.16, (1, 30, 2, 2)).copy(), 0.1, 0, 1)
+        r = ranges_from_prediction(pred, opp, cfg)
+        grid = cfg.dt * np.arange(1, 6)
+        np.testing.assert_allclose(r.mean[0, :, 1], opp.v0 + a * grid, atol=1e-6)
+        np.testing.assert_allclose(r.mean[0, :, 0],
+                                   opp.s0 + opp.v0 * grid + 0.5 * a * grid ** 2, atol=1e-6)
 
 
 def _opponent_layer_share(tree):

@@ -20,14 +20,8 @@ from data.plotting import save
 
 from .common import pair_settings, parse_iterations, select_pairs
 from .joint import error_rows, error_summary, errors_job, plot_errors
-from .search import (
-    DEFAULT_ITERATIONS,
-    QUICK_ITERATIONS,
-    plot_rewards,
-    reward_table,
-    summarise,
-    wall_ms,
-)
+from .search import DEFAULT_ITERATIONS, QUICK_ITERATIONS, plot_rewards, reward_table
+from .search_stats import summarise, wall_ms
 
 HELP = "learned vs noisy-GT heuristics (0.2/0.4/0.8 m): reward, depth, joint error"
 QUICK_HELP = "4 pairs, 2 seeds, 3 budgets"

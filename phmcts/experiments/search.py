@@ -1,14 +1,24 @@
-"""``phmcts experiment search``: planning reward versus iterations, and the search's shape.
+"""``phmcts experiment search``: a plan's value in the game versus iterations, and the
+search's shape.
 
 For every selected pair, seed, method and iteration budget one plan is made from a fresh
 tree (gammas from ``--gamma-ego``/``--gamma-opponent``, default 0.5 each; the planner's
-default parameters, the same for every method). The noisy-GT heuristic of a (pair,
-seed) is drawn from ``Generator([seed, pair index])``, so every method and budget sees
-the same prediction. Reported: the ego
-reward of the returned joint plan (mean and 95% interval over pairs x seeds) per budget
-(paper Fig. rewards) and, at the largest budget, per layer the visits of the chosen node
-(V_Max) and of its most visited sibling (V_Other), the maximum depth and the wall time
-per plan (paper Table II). Layers a plan did not reach count as 0 visits.
+default parameters, the same for every method; starts: the mined frames or, with
+``--starts contested``, the closed loop's contested starts). The noisy-GT heuristic of a
+(pair, seed) is drawn from ``Generator([seed, pair index])``, so every method and budget
+sees the same prediction. Methods: PH-MCTS with either heuristic, general MCTS, IBR
+capped at the budget and IBR run to convergence (``ibr-converged``: the budget is per
+best-response search, its total beside it; see :mod:`planner.plan`).
+
+Each plan is valued against the opponent's exact best response (the plan's value in the
+Stackelberg game) and, as the old score, against its own opponent actions. Reported
+(:mod:`.search_stats`): per budget the value's mean and 95% interval and paired
+differences on the same pair and seed; the paper's claims with intervals and verdicts;
+Table II at the largest budget (V_Max and V_Other per layer, the ratio of V_Max with a
+bootstrap interval, max depth, iterations used, wall time); the budget reaching 99% of
+each run's own top value; the pairs holding a game (``interaction_gain`` > 0) and the
+value tables on them and on the rest (pairs with no safe joint plan count with the
+rest). Layers a plan did not reach count as 0 visits.
 """
 
 from __future__ import annotations
@@ -23,24 +33,27 @@ import numpy as np
 from data.contest import ContestConfig
 from data.errors import DataError
 from data.plotting import save
-from planner.config import PlannerConfig
+from planner.config import METHODS, PlannerConfig
 
 from .. import planning
 from .closed_loop import contested_pairs
-from .common import (
-    check_gamma,
-    mean_ci,
-    pair_settings,
-    parse_iterations,
-    scene_for,
-    select_pairs,
+from .common import check_gamma, pair_settings, parse_iterations, scene_for, select_pairs
+from .search_stats import (
+    by_game,
+    claims,
+    curves,
+    iterations_to,
+    paired_differences,
+    summarise,
+    vmax_ratio,
+    wall_ms,
 )
 
 HELP = "reward vs iterations, depth and visits per layer"
 QUICK_HELP = "4 pairs, 2 seeds, 3 budgets"
 DEFAULT_PAIRS = 20
 TIMING_KEYS = ("wall_time_s",)
-DEFAULT_METHODS = ("ph-mcts/noisy-gt", "ph-mcts/learned", "mcts", "ibr")
+DEFAULT_METHODS = ("ph-mcts/noisy-gt", "ph-mcts/learned", "mcts", "ibr", "ibr-converged")
 DEFAULT_ITERATIONS = (100, 300, 1000, 3000, 10000, 30000)
 QUICK_ITERATIONS = (100, 1000, 3000)
 
@@ -78,7 +91,7 @@ def run_job(job: dict) -> dict:
         "ego_reward": res.ego_reward, "opponent_reward": res.opponent_reward,
         "safe": res.safe, "max_depth": res.max_depth, "nodes": res.nodes,
         "visits_by_layer": res.visits_by_layer, "wall_time_s": res.wall_time_s,
-        "iterations_used": res.iterations}
+        "iterations_used": res.iterations, "rounds": res.rounds, "converged": res.converged}
 
 
 def add_args(p, positive_int) -> None:
@@ -97,7 +110,7 @@ def parse_methods(text: str) -> list[str]:
     out = []
     for spec in (t.strip() for t in text.split(",") if t.strip()):
         method, heuristic, space = parse_method(spec)
-        if method not in ("ph-mcts", "mcts", "ibr") or heuristic not in (
+        if method not in METHODS or heuristic not in (
                 "noisy-gt", "learned", "none") or space not in ("sv", "xy"):
             raise DataError(f"bad method {spec!r}: expected method[/heuristic[/sv|xy]]")
         out.append(spec)
@@ -134,116 +147,36 @@ def make_jobs(pairs: list[dict], seeds: int, methods, iterations, data_root: str
 
 
 def aggregate(records: list[dict], settings: dict) -> dict:
-    s = summarise(records, settings["methods"], settings["iterations"])
+    methods, its = settings["methods"], settings["iterations"]
+    s = summarise(records, methods, its)
     gains = {r["pair_index"]: r["interaction_gain"] for r in records}
-    paired = paired_differences(records, settings["methods"], settings["iterations"])
+    ratios = {f"{a} / mcts": vmax_ratio(records, a, "mcts", max(its))
+              for a in ("ph-mcts/learned", "ph-mcts/noisy-gt") if a in methods
+              and "mcts" in methods}
     return s | {"interaction_gain_by_pair": {str(i): gains[i] for i in sorted(gains)},
                 "coupled_pairs": sum(g is not None and g > 0 for g in gains.values()),
-                "paired_differences": paired,
-                "iterations_to_99": iterations_to(records, settings["methods"],
-                                                  settings["iterations"]),
+                "paired_differences": paired_differences(records, methods, its),
+                "iterations_to_99": iterations_to(records, methods, its),
                 "value_vs_iterations": curves(  # the plan's value in the game
-                    records, settings["methods"], settings["iterations"],
-                    "ego_value_vs_best_response")}
+                    records, methods, its, "ego_value_vs_best_response"),
+                "v_max_ratio": ratios, "claims": claims(records, methods, its),
+                "by_game": by_game(records, methods, its)}
 
 
-PAIRED = (("ph-mcts/learned", "mcts"), ("ph-mcts/noisy-gt", "mcts"),
-          ("ph-mcts/learned", "ibr"), ("ph-mcts/noisy-gt", "ibr"), ("mcts", "ibr"))
-
-
-def _values(records: list[dict]) -> dict:
-    """``{(method, budget, pair, seed): value against the best response}``."""
-    return {(r["method"], r["iterations"], r["pair_index"], r["seed"]):
-            r["ego_value_vs_best_response"] for r in records}
-
-
-def paired_differences(records: list[dict], methods, iterations) -> dict:
-    """``{"a - b": {budget: mean_ci}}``: the value against the best response of method
-    ``a`` minus that of ``b`` on the same pair and seed, for the pairs of :data:`PAIRED`
-    that were run."""
-    value = _values(records)
-    out = {}
-    for a, b in PAIRED:
-        if a in methods and b in methods:
-            out[f"{a} - {b}"] = {
-                str(n): mean_ci([v - value[(b, n, p, s)] for (m, k, p, s), v in value.items()
-                                 if m == a and k == n and (b, n, p, s) in value])
-                for n in iterations}
-    return out
-
-
-def iterations_to(records: list[dict], methods, iterations, share: float = 0.99) -> dict:
-    """Per method, over its pair x seed runs: the smallest budget whose value against the
-    best response reaches ``share`` of the run's value at the largest budget (the
-    paper's "converges faster"; each budget is its own search with the same seed, so
-    this reads the anytime curve at the budgets run): ``{"median", "by_budget":
-    {budget: share of runs reaching it by then}, "n"}``."""
-    top = max(iterations)
-    value = _values(records)
-    out = {}
-    for m in methods:
-        runs = sorted({(p, s) for (mm, n, p, s) in value if mm == m and n == top})
-        first = []
-        for p, s in runs:
-            goal = share * value[(m, top, p, s)]
-            first.append(next(n for n in sorted(iterations)
-                              if (m, n, p, s) in value and value[(m, n, p, s)] >= goal))
-        if first:
-            out[m] = {"median": float(np.median(first)), "n": len(first),
-                      "by_budget": {str(n): float(np.mean([f <= n for f in first]))
-                                    for n in sorted(iterations)}}
-    return out
-
-
-def wall_ms(records: list[dict], timings: list[dict], method: str, iterations: int) -> dict:
-    """Mean wall time per plan of ``method`` at ``iterations``, from ``run.json``."""
-    wall = {t["job_index"]: t["wall_time_s"] for t in timings}
-    return mean_ci([1000 * wall[r["job_index"]] for r in records
-                    if r["method"] == method and r["iterations"] == iterations
-                    and r["job_index"] in wall])
-
-
-def curves(records: list[dict], methods, iterations, key: str) -> dict:
-    """``{method: {budget: mean_ci of the records' key}}``."""
-    return {m: {str(n): mean_ci([r[key] for r in records
-                                 if r["method"] == m and r["iterations"] == n])
-                for n in iterations} for m in methods}
-
-
-def summarise(records: list[dict], methods, iterations, horizon: int = 5) -> dict:
-    top = max(iterations)
-    table = {}
-    for m in methods:
-        rows = [r for r in records if r["method"] == m]
-        final = [r for r in rows if r["iterations"] == top]
-        if not final:
-            continue
-        vis = np.zeros((len(final), 2 * horizon, 2))
-        for k, r in enumerate(final):
-            for layer, (a, b) in enumerate(r["visits_by_layer"][:2 * horizon]):
-                vis[k, layer] = a, b
-        table[m] = {"v_max": vis[:, :, 0].mean(0).round(1).tolist(),
-                    "v_other": vis[:, :, 1].mean(0).round(1).tolist(),
-                    "max_depth": mean_ci([r["max_depth"] for r in final]),
-                    "ego_reward": mean_ci([r["ego_reward"] for r in final]),
-                    "safe_share": float(np.mean([r["safe"] for r in final]))}
-    return {"reward_vs_iterations": curves(records, methods, iterations, "ego_reward"),
-            "at_max_iterations": table,
-            "max_iterations": top}
-
-
-def plot_rewards(summary: dict, iterations, ax=None):
+def plot_rewards(summary: dict, iterations, ax=None, key: str = "reward_vs_iterations",
+                 label: str = "ego reward of the returned plan"):
+    """Mean and 95% band of ``summary[key]`` per method against the budget."""
     from data.plotting import new_axes
     ax = new_axes(ax, (7, 4.5))
-    for m, curve in summary["reward_vs_iterations"].items():
+    for m, curve in summary[key].items():
         xs = [n for n in iterations if curve[str(n)]["n"]]
         mu = np.array([curve[str(n)]["mean"] for n in xs])
         ci = np.array([curve[str(n)]["ci95"] for n in xs])
         ax.plot(xs, mu, "-o", label=m)
         ax.fill_between(xs, mu - ci, mu + ci, alpha=0.2)
     ax.set_xscale("log")
-    ax.set_xlabel("maximum iterations")
-    ax.set_ylabel("ego reward of the returned plan")
+    ax.set_xlabel("maximum iterations (ibr-converged: per best-response search)")
+    ax.set_ylabel(label)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     return ax
@@ -283,34 +216,88 @@ def _coupling_line(s: dict) -> str:
             + (f" (pairs {', '.join(coupled)})." if coupled else "."))
 
 
+def _claim_lines(s: dict) -> list[str]:
+    lines = [f"## The paper's claims at {s['max_iterations']} iterations (paired, same pair "
+             "and seed; mean ± 95% interval)", "",
+             "| claim | difference | mean ± 95% | n | verdict |",
+             "| --- | --- | --- | --- | --- |"]
+    for c in s["claims"]:
+        what = ("log10 budget to 99%: " if c["claim"] == "faster convergence" else "") + (
+            f"{c['b']} - {c['a']}" if c["claim"] == "faster convergence"
+            else f"{c['a']} - {c['b']}")
+        cell = "–" if not c["n"] else f"{c['mean']:+.3f} ± {c['ci95']:.3f}"
+        lines.append(f"| {c['claim']} | {what} | {cell} | {c['n']} | {c['verdict']} |")
+    return lines
+
+
+def _ratio_lines(s: dict) -> list[str]:
+    lines = ["## Ratio of V_Max between methods by layer (paper Table II's last row; "
+             "95% paired bootstrap interval)", ""]
+    for name, rows in s["v_max_ratio"].items():
+        cells = ["–" if r["ratio"] is None else f"{r['ratio']:.2f} [{r['lo']:.2f}, {r['hi']:.2f}]"
+                 for r in rows]
+        lines += [f"| {name} | " + " | ".join(f"layer {k + 1}" for k in range(len(rows)))
+                  + " |", "| --- |" + " --- |" * len(rows), "| ratio | " + " | ".join(cells)
+                  + " |", ""]
+    return lines
+
+
+def _game_lines(s: dict, its) -> list[str]:
+    lines = []
+    for name, part in s["by_game"].items():
+        title = "holding a game" if name == "game" else "holding no game"
+        if not part["pairs"]:
+            lines += [f"No pair {title}.", ""]
+            continue
+        lines += [*reward_table(part, its, "method", "value_vs_iterations",
+                                f"Value against the best response, the {part['pairs']} "
+                                f"pairs {title}"), "",
+                  *reward_table(part, its, "difference", "paired_differences",
+                                f"Paired differences, the {part['pairs']} pairs {title}"), ""]
+    return lines
+
+
+def _table2_lines(doc: dict, timings: list[dict], s: dict) -> list[str]:
+    lines = [f"## At {s['max_iterations']} iterations (paper Table II)", "",
+             "| method | max depth | ego reward | safe | iterations used | IBR rounds "
+             "(converged) | ms / plan | V_Max by layer | V_Other by layer |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for m, t in s["at_max_iterations"].items():
+        ms = wall_ms(doc["records"], timings, m, s["max_iterations"])["mean"]
+        rounds = ("–" if t["converged_share"] is None else
+                  f"{t['rounds']['mean']:.1f} ({t['converged_share']:.2f})")
+        lines.append(
+            f"| {m} | {t['max_depth']['mean']:.2f} ± {t['max_depth']['ci95']:.2f} | "
+            f"{t['ego_reward']['mean']:.3f} ± {t['ego_reward']['ci95']:.3f} | "
+            f"{t['safe_share']:.2f} | {t['iterations_used']['mean']:.0f} | {rounds} | "
+            f"{'–' if ms is None else f'{ms:.1f}'} | "
+            f"{' / '.join(f'{v:.0f}' for v in t['v_max'])} | "
+            f"{' / '.join(f'{v:.0f}' for v in t['v_other'])} |")
+    return lines
+
+
 def report(doc: dict, timings: list[dict], out: Path) -> str:
     s = doc["summary"]
     its = doc["settings"]["iterations"]
     save(plot_rewards(s, its), out / "rewards.png")
+    save(plot_rewards(s, its, key="value_vs_iterations",
+                      label="ego value against the best response"), out / "values.png")
+    st = doc["settings"]
     lines = ["# Search experiment", "", f"Command: `{doc['command']}`", "",
-             f"{doc['settings']['n_pairs']} pairs of {doc['settings']['scenario']} "
-             f"({doc['settings']['split']} files) x {doc['settings']['seeds']} seeds; gamma "
-             f"ego {doc['settings']['gamma_ego']}, opponent {doc['settings']['gamma_opponent']}; "
-             f"{doc['settings'].get('starts', 'mined')} starts.",
-             "", *reward_table(s, its, "method"), "", "![rewards](rewards.png)", "",
+             f"{st['n_pairs']} pairs of {st['scenario']} ({st['split']} files) x "
+             f"{st['seeds']} seeds; gamma ego {st['gamma_ego']}, opponent "
+             f"{st['gamma_opponent']}; {st.get('starts', 'mined')} starts.", "",
              _coupling_line(s), "",
              *reward_table(s, its, "method", "value_vs_iterations",
                            "Ego value against the opponent's best response, the plan's "
-                           "value in the Stackelberg game"), "",
+                           "value in the Stackelberg game"), "", "![values](values.png)", "",
              *reward_table(s, its, "difference", "paired_differences",
                            "Paired differences of that value (same pair and seed)"), "",
-             *_convergence_lines(s, its), "",
-             f"## At {s['max_iterations']} iterations (paper Table II)", "",
-             "| method | max depth | ego reward | safe | ms / plan | V_Max by layer | "
-             "V_Other by layer |", "| --- | --- | --- | --- | --- | --- | --- |"]
-    for m, t in s["at_max_iterations"].items():
-        ms = wall_ms(doc["records"], timings, m, s["max_iterations"])["mean"]
-        lines.append(
-            f"| {m} | {t['max_depth']['mean']:.2f} ± {t['max_depth']['ci95']:.2f} | "
-            f"{t['ego_reward']['mean']:.3f} ± {t['ego_reward']['ci95']:.3f} | "
-            f"{t['safe_share']:.2f} | {'–' if ms is None else f'{ms:.1f}'} | "
-            f"{' / '.join(f'{v:.0f}' for v in t['v_max'])} | "
-            f"{' / '.join(f'{v:.0f}' for v in t['v_other'])} |")
+             *_claim_lines(s), "", *_ratio_lines(s), *_game_lines(s, its),
+             *_convergence_lines(s, its), "", *_table2_lines(doc, timings, s), "",
+             *reward_table(s, its, "method", title="Ego reward against the plan's own "
+                           "opponent actions (the old score)"), "",
+             "![rewards](rewards.png)"]
     text = "\n".join(lines) + "\n"
     (out / "report.md").write_text(text)
     print(text, file=sys.stderr)
