@@ -1,6 +1,12 @@
 """The ``phmcts`` command line: the composition root that wires data, models and planner.
 
-Every bad input ends with exit code 2 and one line on stderr naming what is wrong.
+The error taxonomy:
+
+* **bad input** (a :class:`~data.errors.DataError`, or a file the OS refuses): exit 2
+  and one line on stderr naming what is wrong, and where (file, line, field);
+* **an internal error** (any other exception: a bug): exit 1 and one line saying so
+  and where its traceback was written (``--debug`` prints the traceback instead);
+* library warnings (numpy, torch, lanelet2) add no stderr lines unless ``--debug``.
 """
 
 from __future__ import annotations
@@ -10,7 +16,10 @@ import json
 import os
 import shlex
 import sys
+import tempfile
 import time
+import traceback
+import warnings
 from pathlib import Path
 
 from data.errors import DataError
@@ -96,6 +105,8 @@ def _demo_args(sub) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="phmcts", description="Prediction-heuristic game-tree MCTS "
                      "planning on INTERACTION roundabouts.")
+    parser.add_argument("--debug", action="store_true",
+                        help="print tracebacks and library warnings")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for add in (_info_args, _scenes_args, _show_args, _synth_args, _demo_args):
         add(sub)
@@ -209,23 +220,52 @@ def _cmd_demo(args) -> int:
     return 0
 
 
+def _internal_error(e: BaseException, debug: bool) -> int:
+    """Exit 1: one line saying it is a bug and where its traceback went."""
+    text = "".join(traceback.format_exception(e))
+    if debug:
+        print(text, file=sys.stderr, end="")
+        print(f"phmcts: internal error (a bug): {type(e).__name__}", file=sys.stderr)
+        return 1
+    try:
+        fd, path = tempfile.mkstemp(prefix="phmcts-traceback-", suffix=".txt")
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        where = f"traceback in {path}"
+    except OSError:
+        where = "run with --debug for the traceback"
+    first = str(e).splitlines()[0] if str(e) else ""
+    print(f"phmcts: internal error (a bug, please report it): {type(e).__name__}"
+          f"{': ' + first[:200] if first else ''}; {where}", file=sys.stderr)
+    return 1
+
+
 def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
-    try:
-        argv = list(sys.argv[1:] if argv is None else argv)
-        args = build_parser().parse_args(argv)
-        args.command_line = "phmcts " + " ".join(shlex.quote(a) for a in argv)
-        return args.run(args)
-    except (DataError, FileNotFoundError, PermissionError, IsADirectoryError) as e:
-        msg = str(e) if isinstance(e, DataError) else f"{e.strerror}: {e.filename}"
-        print(f"phmcts: error: {msg}", file=sys.stderr)
-        return 2
-    except BrokenPipeError:  # e.g. `phmcts scenes ... | head`
-        sys.stdout = open(os.devnull, "w")
-        return 0
-    except KeyboardInterrupt:
-        print(f"phmcts: interrupted after {time.perf_counter() - t0:.1f} s", file=sys.stderr)
-        return 130
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv  # accepted anywhere on the line
+    argv = [a for a in argv if a != "--debug"]
+    with warnings.catch_warnings():
+        if not debug:
+            warnings.simplefilter("ignore")
+        try:
+            args = build_parser().parse_args(argv)
+            args.command_line = "phmcts " + " ".join(shlex.quote(a) for a in argv)
+            return args.run(args)
+        except (DataError, FileNotFoundError, PermissionError, IsADirectoryError,
+                NotADirectoryError, FileExistsError) as e:
+            msg = str(e) if isinstance(e, DataError) else f"{e.strerror}: {e.filename}"
+            print(f"phmcts: error: {msg}", file=sys.stderr)
+            return 2
+        except BrokenPipeError:  # e.g. `phmcts scenes ... | head`
+            sys.stdout = open(os.devnull, "w")
+            return 0
+        except KeyboardInterrupt:
+            print(f"phmcts: interrupted after {time.perf_counter() - t0:.1f} s",
+                  file=sys.stderr)
+            return 130
+        except Exception as e:  # anything else is a bug
+            return _internal_error(e, debug)
 
 
 if __name__ == "__main__":

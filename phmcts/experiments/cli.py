@@ -10,12 +10,17 @@ are wall times. This module runs them alike. Each run writes into ``--out DIR``:
   whole list) and the summary. It holds no wall time, so the same seeds and shards give
   the same file whether run whole or sharded and merged;
 * ``run.json`` — the command, the shard and the wall times, which no two runs share;
-* ``report.md`` and PNG figures.
+* ``report.md`` and PNG figures;
+* while it runs, ``journal.jsonl``: each finished job's record, fsync'd as it finishes
+  (:mod:`.store`), so a killed run loses only the jobs in flight and ``--resume``
+  finishes it with the same ``results.json`` as an uninterrupted run.
+
+``merge`` refuses shards whose records of the same job disagree and keeps identical
+copies once.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 from functools import partial
@@ -24,7 +29,8 @@ from pathlib import Path
 from data.errors import DataError
 
 from . import closed_loop, heuristics, identifiability, joint, search
-from .common import load_results, parse_shard, run_jobs, shard, write_json
+from .common import parse_shard, run_jobs, shard
+from .store import Journal, load_results, load_run, merged_records, resumed, write_json
 
 EXPERIMENTS = {"search": search, "closed-loop": closed_loop, "joint": joint,
                "heuristics": heuristics, "identifiability": identifiability}
@@ -48,6 +54,8 @@ def add_experiment(sub, positive_int, non_negative_int) -> None:
         s.add_argument("--shard", metavar="i/n", help="run the i-th of n shares of the jobs")
         s.add_argument("--quick", action="store_true", help=mod.QUICK_HELP)
         s.add_argument("--out", required=True, metavar="DIR")
+        s.add_argument("--resume", action="store_true",
+                       help="keep the jobs a killed run in --out finished; run the rest")
         s.set_defaults(run=cmd_run)
     m = ex.add_parser("merge", help="merge the results of shards into one run")
     m.add_argument("inputs", nargs="+", metavar="DIR")
@@ -61,7 +69,8 @@ def _run_one(name: str, job: dict) -> dict:
 
 def _split_timing(records: list[dict], keys) -> tuple[list[dict], list[dict]]:
     det = [{k: v for k, v in r.items() if k not in keys} for r in records]
-    timing = [{"job_index": r["job_index"]} | {k: r[k] for k in keys} for r in records]
+    timing = [{"job_index": r["job_index"]} | {k: r[k] for k in keys} for r in records
+              if all(k in r for k in keys)]  # records resumed from results.json have none
     return det, timing
 
 
@@ -89,12 +98,22 @@ def cmd_run(args) -> int:
     settings = settings | {"n_jobs": len(jobs)}
     for k, job in enumerate(jobs):
         job["job_index"] = k
-    records = run_jobs(partial(_run_one, args.experiment), shard(jobs, spec), args.workers,
-                       args.experiment)
+    mine = shard(jobs, spec)
+    done = resumed(out, mine) if args.resume else {}
+    if done:
+        print(f"resume: {len(done)} of {len(mine)} jobs already done", file=sys.stderr)
+    journal = Journal(out, resume=args.resume)
+    for k in sorted(done):  # carried over, so the journal alone holds the whole run
+        journal.append(jobs[k], done[k])
+    todo = [j for j in mine if j["job_index"] not in done]
+    fresh = run_jobs(partial(_run_one, args.experiment), todo, args.workers,
+                     args.experiment, on_done=journal.append)
+    records = sorted([*done.values(), *fresh], key=lambda r: r["job_index"])
     det, timings = _split_timing(records, mod.TIMING_KEYS)
     doc = {"experiment": args.experiment, "settings": settings, "records": det,
            "summary": mod.aggregate(det, settings)}
     _publish(mod, out, doc, timings, args.command_line, spec)
+    journal.close(remove=True)
     return 0
 
 
@@ -106,17 +125,20 @@ def cmd_merge(args) -> int:
         raise DataError(f"unknown experiment {name!r} in {inputs[0]}")
     mod = EXPERIMENTS[name]
     out = _out_dir(args.out)
-    runs = [json.loads((p / "run.json").read_text()) if (p / "run.json").is_file() else {}
-            for p in inputs]
+    runs = [load_run(p) for p in inputs]
     settings = docs[0]["settings"]
-    keyed = {r["job_index"]: r for d in docs for r in d["records"]}
-    records = [keyed[k] for k in sorted(keyed)]
+    records = merged_records(docs, inputs)
     if len(records) != settings.get("n_jobs", len(records)):
         print(f"merge: {len(records)} of {settings['n_jobs']} jobs present", file=sys.stderr)
     timings = sorted({t["job_index"]: t for r in runs for t in r.get("timings", [])}.values(),
                      key=lambda t: t["job_index"])
+    try:
+        summary = mod.aggregate(records, settings)
+    except (KeyError, TypeError, ValueError, IndexError) as e:
+        raise DataError(f"the records in {', '.join(map(str, inputs))} are not complete "
+                        f"{name} records ({type(e).__name__}: {e})") from None
     doc = {"experiment": name, "settings": settings, "records": records,
-           "summary": mod.aggregate(records, settings)}
-    command = " && ".join([r.get("command", "?") for r in runs] + [args.command_line])
+           "summary": summary}
+    command = " && ".join([str(r.get("command", "?")) for r in runs] + [args.command_line])
     _publish(mod, out, doc, timings, command, (1, 1))
     return 0

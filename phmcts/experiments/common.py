@@ -8,13 +8,11 @@ give the same ``results.json`` as one whole run.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import re
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -114,14 +112,30 @@ def scene_for(job: dict):
     return fd, build_scene(fd.tracks, pair, fd.road_map)
 
 
-def run_jobs(fn, jobs: list[dict], workers: int, desc: str) -> list[dict]:
-    """``fn(job) -> dict`` over the jobs, in job order, with a progress bar."""
+def run_jobs(fn, jobs: list[dict], workers: int, desc: str, on_done=None) -> list[dict]:
+    """``fn(job) -> dict`` over the jobs, with a progress bar; the results in job order.
+    ``on_done(job, result)`` is called in the parent as each job finishes (in the order
+    they finish)."""
+    done = on_done or (lambda job, result: None)
+    out = [None] * len(jobs)
+    bar = tqdm(total=len(jobs), desc=desc, unit="job", disable=None)
     if workers <= 1:
-        return [fn(j) for j in tqdm(jobs, desc=desc, unit="job", disable=None)]
+        for k, j in enumerate(jobs):
+            out[k] = fn(j)
+            done(j, out[k])
+            bar.update()
+        bar.close()
+        return out
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     with ProcessPoolExecutor(workers) as ex:
-        return list(tqdm(ex.map(fn, jobs, chunksize=max(1, len(jobs) // (workers * 8))),
-                         total=len(jobs), desc=desc, unit="job", disable=None))
+        futures = {ex.submit(fn, j): k for k, j in enumerate(jobs)}
+        for f in as_completed(futures):
+            k = futures[f]
+            out[k] = f.result()
+            done(jobs[k], out[k])
+            bar.update()
+    bar.close()
+    return out
 
 
 def mean_ci(values) -> dict:
@@ -132,28 +146,3 @@ def mean_ci(values) -> dict:
         return {"mean": None, "ci95": None, "n": 0}
     half = 1.96 * v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else 0.0
     return {"mean": float(v.mean()), "ci95": float(half), "n": int(len(v))}
-
-
-def write_json(path: Path, doc: dict) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(doc, indent=1, sort_keys=True))
-    tmp.replace(path)
-
-
-def load_results(paths: list[Path]) -> list[dict]:
-    docs = []
-    for p in paths:
-        f = p / "results.json" if p.is_dir() else p
-        if not f.is_file():
-            raise DataError(f"no results.json in {p}")
-        try:
-            docs.append(json.loads(f.read_text()))
-        except json.JSONDecodeError as e:
-            raise DataError(f"{f} is not valid JSON ({e.msg})") from None
-    kinds = {d.get("experiment") for d in docs}
-    if len(kinds) != 1:
-        raise DataError(f"cannot merge different experiments: {sorted(map(str, kinds))}")
-    settings = {json.dumps(d.get("settings"), sort_keys=True) for d in docs}
-    if len(settings) != 1:
-        raise DataError("cannot merge runs with different settings")
-    return docs
