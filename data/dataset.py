@@ -100,13 +100,13 @@ class Dataset:
         return files[index]
 
     def map_path(self, scenario: str) -> Path | None:
-        p = self.root / "maps" / f"{scenario}.osm"
-        return p if p.is_file() else None
+        """The scenario's map, ``None`` if absent (a folder in its place is an error)."""
+        return _optional_file(self.root / "maps" / f"{scenario}.osm", "map")
 
     def validation_files(self, scenario: str) -> set[int]:
         """Official validation file indices of the scenario (empty if no list)."""
-        p = self.tracks_dir / VAL_LIST_NAME
-        if not p.is_file():
+        p = _optional_file(self.tracks_dir / VAL_LIST_NAME, "validation list")
+        if p is None:
             return set()
         return parse_validation_list(p).get(scenario, set())
 
@@ -124,6 +124,12 @@ class Dataset:
         """The v1.2 prediction-split CSV of ``scenario`` for ``train``/``val``, if present."""
         p = self.root / split / f"{scenario}_{split}.csv"
         return p if p.is_file() else None
+
+
+def _optional_file(p: Path, what: str) -> Path | None:
+    if p.exists() and not p.is_file():
+        raise DataError(f"{p} should be the {what} file but is not a file")
+    return p if p.exists() else None
 
 
 def parse_file_list(text: str) -> list[int]:

@@ -21,6 +21,8 @@ from .errors import MapError
 
 MPH = 0.44704
 KMH = 1 / 3.6
+COVER_MARGIN_M = 50.0  # tracks may start or end a little off the mapped lanes
+COVER_SHARE = 0.5  # ... but most of them lie on the map
 
 
 @dataclass(frozen=True)
@@ -148,7 +150,28 @@ def load_map(path: str | Path) -> RoadMap:
             limit = parse_speed_limit(sign) or limit
     if not lanes:
         raise MapError(f"{path}: no lanelets ({len(errors)} load errors)")
+    for lane in lanes:
+        for side, pts in (("left bound", lane.left), ("right bound", lane.right),
+                          ("centerline", lane.centerline)):
+            if len(pts) < 2 or not np.all(np.isfinite(pts)):
+                first = f"; first: {str(errors[0]).splitlines()[0][:120]}" if errors else ""
+                raise MapError(f"{path}: lanelet {lane.id} has a {side} of {len(pts)} "
+                               f"usable points ({len(errors)} load errors{first})")
     return RoadMap(lanes, lines, tuple(rules), limit, name=path.stem)
+
+
+def check_covers(road_map: RoadMap, xy: np.ndarray, source: str,
+                 margin_m: float = COVER_MARGIN_M, share: float = COVER_SHARE) -> None:
+    """Refuses a map that is not the tracks' map: fewer than ``share`` of the positions
+    ``xy [n, 2]`` lie within ``margin_m`` of the map's bounding box."""
+    x0, x1, y0, y1 = road_map.bounds()
+    pts = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    inside = ((pts[:, 0] >= x0 - margin_m) & (pts[:, 0] <= x1 + margin_m)
+              & (pts[:, 1] >= y0 - margin_m) & (pts[:, 1] <= y1 + margin_m))
+    if len(pts) and inside.mean() < share:
+        raise MapError(f"map {road_map.name} does not cover {source}: "
+                       f"{100 * inside.mean():.0f}% of its positions lie within "
+                       f"{margin_m:g} m of the map (x {x0:.0f}..{x1:.0f}, y {y0:.0f}..{y1:.0f})")
 
 
 def write_osm(road_map: RoadMap, path: str | Path) -> None:

@@ -9,10 +9,14 @@ Two CSV flavours are read:
   ``(case_id, track_id)``. The test split's two extra flags ``track_to_predict`` and
   ``interesting_agent`` are accepted there.
 
-Validation is strict: a file with missing or extra columns, a non-numeric or NaN value,
-a duplicate (track, frame), a non-monotonic or gapped frame sequence inside a track, or a
-non-positive vehicle size raises :class:`~data.errors.TrackFormatError` naming file, line
-(1-based, the header is line 1) and column. Nothing is returned half-loaded. Rows of
+Validation is strict: a file that is not UTF-8 text (a leading byte-order mark is
+allowed), missing or extra columns, a non-numeric or NaN value, a duplicate (track,
+frame), a non-monotonic or gapped frame sequence inside a track, or a value no vehicle
+has (:data:`LIMITS`: coordinates beyond 10,000 km, a velocity component over 100 m/s, a
+vehicle longer than 30 m or wider than 6 m or of non-positive size, a heading beyond
+±100 rad, an id, frame or timestamp that is negative or beyond 2^53) raises
+:class:`~data.errors.TrackFormatError` naming file, line (1-based, the header is line 1)
+and column. Nothing is returned half-loaded. Rows of
 non-vehicle agents (``pedestrian/bicycle`` in v1.2, which carry empty sizes) are dropped
 before validation: the planner and predictor model vehicles only.
 """
@@ -25,6 +29,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .constants import FRAME_DT  # noqa: F401  (re-exported: data.tracks.FRAME_DT)
 from .errors import TrackFormatError
 
 COLUMNS = ("track_id", "frame_id", "timestamp_ms", "agent_type", "x", "y", "vx", "vy",
@@ -33,8 +38,14 @@ CASE_COLUMN = "case_id"
 V12_TEST_FLAGS = ("track_to_predict", "interesting_agent")
 NUMERIC = tuple(c for c in COLUMNS if c != "agent_type")
 INTEGER = ("track_id", "frame_id", "timestamp_ms")
-FRAME_DT = 0.1  # s, the dataset's 10 Hz recording period
 NON_VEHICLE_TYPES = ("pedestrian/bicycle", "pedestrian", "bicycle")
+MAX_ID = 2.0 ** 53  # integers beyond this are not exact in float64
+# (low, high) of every numeric column, inclusive: beyond them no vehicle is recorded
+LIMITS = {"x": (-1e7, 1e7), "y": (-1e7, 1e7), "vx": (-100.0, 100.0),
+          "vy": (-100.0, 100.0), "psi_rad": (-100.0, 100.0), "length": (1e-3, 30.0),
+          "width": (1e-3, 6.0), "track_id": (0, MAX_ID), "frame_id": (0, MAX_ID),
+          "timestamp_ms": (0, MAX_ID), CASE_COLUMN: (0, MAX_ID)}
+ENCODING = "utf-8-sig"  # UTF-8, a leading byte-order mark dropped
 
 
 @dataclass(frozen=True)
@@ -168,12 +179,16 @@ def _check_header(path: Path, header: list[str]) -> tuple[bool, list[str]]:
 
 def _read_header(path: Path) -> list[str]:
     try:
-        with open(path, encoding="utf-8") as f:
+        with open(path, encoding=ENCODING) as f:
             first = f.readline()
     except FileNotFoundError:
         raise TrackFormatError(path, "file not found") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise TrackFormatError(path, f"cannot read ({e.__class__.__name__})") from None
+    except IsADirectoryError:
+        raise TrackFormatError(path, "is a folder, not a track file") from None
+    except UnicodeDecodeError:
+        raise TrackFormatError(path, "not UTF-8 text", line=1) from None
+    except OSError as e:
+        raise TrackFormatError(path, f"cannot read ({e.strerror})") from None
     if not first.strip():
         raise TrackFormatError(path, "empty file (no header)", line=1)
     return [c.strip() for c in first.strip().split(",")]
@@ -184,7 +199,10 @@ def _parse(path: Path, names: list[str]) -> pd.DataFrame:
     numeric = [c for c in names if c != "agent_type"]
     try:
         df = pd.read_csv(path, dtype={c: np.float64 for c in numeric} | {"agent_type": str},
-                         engine="c", skipinitialspace=True)
+                         engine="c", skipinitialspace=True, encoding=ENCODING)
+    except UnicodeDecodeError:
+        raise TrackFormatError(path, "not UTF-8 text", line=_first_non_utf8_line(path)) \
+            from None
     except (ValueError, pd.errors.ParserError) as e:
         _locate_bad_cell(path, numeric, e)
         raise TrackFormatError(path, f"malformed CSV ({e})") from None
@@ -193,9 +211,19 @@ def _parse(path: Path, names: list[str]) -> pd.DataFrame:
     return df
 
 
+def _first_non_utf8_line(path: Path) -> int:
+    for k, line in enumerate(path.read_bytes().split(b"\n")):
+        try:
+            line.decode("utf-8")
+        except UnicodeDecodeError:
+            return k + 1
+    return 1
+
+
 def _locate_bad_cell(path: Path, numeric: list[str], err: Exception) -> None:
     try:
-        raw = pd.read_csv(path, dtype=str, keep_default_na=False, engine="c")
+        raw = pd.read_csv(path, dtype=str, keep_default_na=False, engine="c",
+                          encoding=ENCODING)
     except pd.errors.ParserError as e:
         raise TrackFormatError(path, f"malformed CSV ({str(e).strip()})") from None
     for col in numeric:
@@ -226,6 +254,14 @@ def _validate_values(path: Path, df: pd.DataFrame, names: list[str]) -> None:
         if len(bad):
             raise TrackFormatError(path, f"vehicle size must be positive, got "
                                    f"{df[col].iloc[bad[0]]}",
+                                   line=int(df.index[bad[0]]) + 2, column=col)
+    for col in (c for c in names if c in LIMITS):
+        lo, hi = LIMITS[col]
+        v = df[col].to_numpy(np.float64)
+        bad = np.flatnonzero((v < lo) | (v > hi))
+        if len(bad):
+            raise TrackFormatError(path, f"{v[bad[0]]:g} is not a value a vehicle has "
+                                   f"(expected {lo:g} to {hi:g})",
                                    line=int(df.index[bad[0]]) + 2, column=col)
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 from pathlib import Path
 
 import torch
@@ -51,7 +52,9 @@ def read_checkpoint(path: str | Path) -> dict:
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} not found")
     try:
-        doc = torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():  # a refused pickle is reported below, once
+            warnings.simplefilter("ignore")
+            doc = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises many types for a bad file
         raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file "
                               f"({type(e).__name__})") from None
@@ -60,11 +63,30 @@ def read_checkpoint(path: str | Path) -> dict:
     if doc.get("version") != VERSION:
         raise CheckpointError(f"{path} has format version {doc.get('version')}, this "
                               f"phmcts reads version {VERSION}")
+    _check_schema(path, doc)
     try:
         doc["net_config"] = NetConfig.from_dict(doc["config"])
-    except (KeyError, TypeError, ValueError) as e:
-        raise CheckpointError(f"{path} has an invalid config ({e})") from None
+    except (KeyError, TypeError, ValueError, AttributeError) as e:
+        raise CheckpointError(f"{path} has an invalid config ({type(e).__name__}: {e})") \
+            from None
     return doc
+
+
+def _check_schema(path: Path, doc: dict) -> None:
+    """The checkpoint's fields and their types, before anything reads them."""
+    if not isinstance(doc.get("config"), dict):
+        raise CheckpointError(f"{path}: field 'config' missing or not a dict")
+    members = doc.get("members")
+    if not isinstance(members, list):
+        raise CheckpointError(f"{path}: field 'members' missing or not a list")
+    for i, m in enumerate(members):
+        if not isinstance(m, dict) or not all(
+                isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in m.items()):
+            raise CheckpointError(f"{path}: members[{i}] is not a state dict of tensors")
+    if not isinstance(doc.get("meta"), dict):
+        raise CheckpointError(f"{path}: field 'meta' missing or not a dict")
+    if "resume" in doc and not isinstance(doc["resume"], dict):
+        raise CheckpointError(f"{path}: field 'resume' is not a dict")
 
 
 def load_members(path: str | Path) -> tuple[NetConfig, list[TrajectoryNet], dict]:

@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from data.constants import FRAME_DT
 from data.maps import RoadMap
 from data.refpath import ReferencePath
 from data.tracks import TrackTable
@@ -125,7 +126,7 @@ class _FrameIndex:
 def lane_anchor(state: np.ndarray, psi: float, cfg: FeatureConfig) -> np.ndarray:
     """Where lanes are looked up: ahead of the vehicle by half the distance it would cover
     over the horizon at its current speed (at most ``lane_lookahead_m``)."""
-    ahead = min(0.5 * float(np.hypot(state[2], state[3])) * cfg.future * 0.1,
+    ahead = min(0.5 * float(np.hypot(state[2], state[3])) * cfg.future * FRAME_DT,
                 cfg.lane_lookahead_m)
     return state[:2] + ahead * np.array([np.cos(psi), np.sin(psi)], dtype=np.float32)
 

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from data.constants import FRAME_DT
 from data.maps import RoadMap
 from data.prediction import Prediction
 
@@ -15,7 +16,6 @@ from .ensemble import combine
 from .features import LaneBank
 from .net import NetConfig, TrajectoryNet, agent_frame, to_world
 
-FRAME_DT = 0.1
 
 
 class EnsemblePredictor:

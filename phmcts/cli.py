@@ -23,6 +23,9 @@ import warnings
 from pathlib import Path
 
 from data.errors import DataError
+from data.outputs import check_file, check_folder
+
+from .vocabulary import non_negative_int, positive_int
 
 
 class UsageError(DataError):
@@ -32,23 +35,6 @@ class UsageError(DataError):
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, exit 2 (argparse prints usage too)
         raise UsageError(f"{self.prog}: {message}")
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {v}")
-    return v
-
-
-def _positive_int(text: str) -> int:
-    v = _non_negative_int(text)
-    if v == 0:
-        raise argparse.ArgumentTypeError("expected a number >= 1, got 0")
-    return v
 
 
 def _add_source(p: argparse.ArgumentParser, needs_root: bool) -> None:
@@ -77,11 +63,11 @@ def _info_args(sub) -> None:
 def _show_args(sub) -> None:
     p = sub.add_parser("show", help="plot one mined pair (map, boxes, paths, history, future)")
     _add_source(p, needs_root=False)
-    p.add_argument("--file", type=_non_negative_int, default=0, metavar="F")
-    p.add_argument("--pair", type=_non_negative_int, default=0, metavar="I",
+    p.add_argument("--file", type=non_negative_int, default=0, metavar="F")
+    p.add_argument("--pair", type=non_negative_int, default=0, metavar="I",
                    help="index into the file's mined pairs (see `phmcts scenes`)")
     p.add_argument("--path-source", choices=("recorded", "map", "auto"), default="recorded")
-    p.add_argument("--seed", type=_non_negative_int, default=0,
+    p.add_argument("--seed", type=non_negative_int, default=0,
                    help="synthetic scene seed (without --data-root)")
     p.add_argument("--out", required=True, metavar="PNG")
     p.set_defaults(run=_cmd_show)
@@ -90,14 +76,14 @@ def _show_args(sub) -> None:
 def _synth_args(sub) -> None:
     p = sub.add_parser("synth", help="write the synthetic roundabout in the release layout")
     p.add_argument("--out", required=True, metavar="DIR")
-    p.add_argument("--seed", type=_non_negative_int, default=0)
+    p.add_argument("--seed", type=non_negative_int, default=0)
     p.set_defaults(run=_cmd_synth)
 
 
 def _demo_args(sub) -> None:
     p = sub.add_parser("demo", help="the main job on the embedded synthetic roundabout")
     p.add_argument("--out", default="phmcts-demo", metavar="DIR")
-    p.add_argument("--seed", type=_non_negative_int, default=0)
+    p.add_argument("--seed", type=non_negative_int, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_cmd_demo)
 
@@ -111,17 +97,17 @@ def build_parser() -> argparse.ArgumentParser:
     for add in (_info_args, _scenes_args, _show_args, _synth_args, _demo_args):
         add(sub)
     from . import predict_cmds
-    predict_cmds.add_train(sub, _positive_int, _non_negative_int)
+    predict_cmds.add_train(sub, positive_int, non_negative_int)
     predict_cmds.add_evaluate(sub)
     from . import plan_cmds
-    plan_cmds.add_plan(sub, _positive_int, _non_negative_int)
-    plan_cmds.add_bench(sub, _positive_int)
-    plan_cmds.add_bench_predictor(sub, _positive_int)
+    plan_cmds.add_plan(sub, positive_int, non_negative_int)
+    plan_cmds.add_bench(sub, positive_int)
+    plan_cmds.add_bench_predictor(sub, positive_int)
     from . import sim_cmds
-    sim_cmds.add_simulate(sub, _positive_int, _non_negative_int)
-    sim_cmds.add_evaluate_joint(sub, _positive_int, _non_negative_int)
+    sim_cmds.add_simulate(sub, positive_int, non_negative_int)
+    sim_cmds.add_evaluate_joint(sub, positive_int, non_negative_int)
     from .experiments.cli import add_experiment
-    add_experiment(sub, _positive_int, _non_negative_int)
+    add_experiment(sub, positive_int, non_negative_int)
     return parser
 
 
@@ -197,6 +183,7 @@ def _cmd_show(args) -> int:
     from data.plotting import plot_scene, save
 
     from . import sources
+    check_file(args.out, what="figure")
     fd = _file_data(args)
     scene = sources.scene_of(fd, args.pair, path_source=args.path_source)
     out = save(plot_scene(scene), args.out)
@@ -208,6 +195,7 @@ def _cmd_synth(args) -> int:
     import numpy as np
 
     from data.synthetic import generate
+    check_folder(args.out)
     csv = generate(np.random.default_rng(args.seed)).write(args.out)
     print(f"wrote {csv} and {Path(args.out) / 'maps'}")
     return 0
@@ -215,6 +203,7 @@ def _cmd_synth(args) -> int:
 
 def _cmd_demo(args) -> int:
     from .demo import run_demo
+    check_folder(args.out)
     summary = run_demo(Path(args.out), args.seed)
     print(json.dumps(summary, indent=2) if args.json else summary["text"])
     return 0

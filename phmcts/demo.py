@@ -28,7 +28,7 @@ from planner.config import PlannerConfig
 from planner.plan import plan
 from planner.plot import plot_search
 
-from . import planning
+from . import adapters, planning
 from .sources import FileData
 
 ITERATIONS = 30000  # per plan, also in the closed loop (its inference needs the full budget)
@@ -66,7 +66,7 @@ def run_demo(out: Path, seed: int = 0) -> dict:
     fd = FileData(NAME, 0, tracks, road_map)
     figures = [str(save(plot_map(road_map), out / "map.png"))]
     steps.update()
-    pred = planning.learned(fd, scene, _checkpoint())
+    pred = adapters.learned_prediction(fd, scene)
     figures.append(str(save(_prediction_plot(scene, pred), out / "prediction.png")))
     steps.update()
     cfg = PlannerConfig()
@@ -75,10 +75,10 @@ def run_demo(out: Path, seed: int = 0) -> dict:
     results = {}
     plan(ego, opp, cfg, "ph-mcts", ranges, "learned", 10, seed)  # load the compiled search
     for name, method, rg in (("ph-mcts", "ph-mcts", ranges), ("mcts", "mcts", None)):
-        res, tree = plan(ego, opp, cfg, method, rg, "learned" if rg else "none", ITERATIONS,
-                         seed, return_tree=True)
+        res = plan(ego, opp, cfg, method, rg, "learned" if rg else "none", ITERATIONS,
+                   seed, keep_tree=True)
         results[name] = res
-        figures.append(str(save(plot_search(tree, res, rg, cfg).axes[0],
+        figures.append(str(save(plot_search(res.tree, res, rg, cfg).axes[0],
                                 out / f"search_{name}.png")))
         steps.update()
     sim = _closed_loop(seed, out, figures)
@@ -124,21 +124,16 @@ def _closed_loop(seed: int, out: Path, figures: list):
     from planner.closed_loop import PRESETS, SimConfig, simulate
     from planner.sim_plot import animate, plot_closed_loop
 
-    from .sim_cmds import loop_heuristic
     from .sources import scene_of, synthetic_file
     fd = synthetic_file(seed, contested=True)
     scene = scene_of(fd, 0)
     ego, opp = planning.agents(scene, *PRESETS[SETTING])
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(),
                    SimConfig(duration_s=6.0, iterations=ITERATIONS),
-                   loop_heuristic("learned", fd, scene, _checkpoint()), seed)
+                   adapters.loop_heuristic("learned", fd, scene), seed)
     sizes = ((ego.length, ego.width), (opp.length, opp.width))
     figures.append(str(save(plot_closed_loop(res, sizes, fd.road_map).axes[0],
                             out / "closed_loop.png")))
     figures.append(str(animate(res, sizes, out / "closed_loop.gif", fd.road_map)))
     return res
 
-
-def _checkpoint():
-    from .predict_cmds import DEFAULT_CHECKPOINT
-    return DEFAULT_CHECKPOINT

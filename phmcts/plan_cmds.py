@@ -7,7 +7,11 @@ import time
 
 import numpy as np
 
+from data.constants import FRAME_DT
 from data.errors import DataError
+from data.outputs import check_file
+
+from .vocabulary import HEURISTICS, METHODS, RANGE_SPACES, budget
 
 
 def add_plan(sub, positive_int, non_negative_int) -> None:
@@ -19,14 +23,13 @@ def add_plan(sub, positive_int, non_negative_int) -> None:
     p.add_argument("--ego", type=non_negative_int, metavar="ID")
     p.add_argument("--opponent", type=non_negative_int, metavar="ID")
     p.add_argument("--frame", type=non_negative_int, metavar="FR")
-    p.add_argument("--method", choices=("ph-mcts", "mcts", "ibr", "ibr-converged"),
-                   default="ph-mcts")
-    p.add_argument("--heuristic", choices=("learned", "noisy-gt", "none"), default="noisy-gt")
-    p.add_argument("--iterations", type=positive_int, default=30000)
+    p.add_argument("--method", choices=METHODS, default="ph-mcts")
+    p.add_argument("--heuristic", choices=HEURISTICS, default="noisy-gt")
+    p.add_argument("--iterations", type=budget, default=30000)
     p.add_argument("--seed", type=non_negative_int, default=0)
     p.add_argument("--gamma-ego", type=float, default=0.5)
     p.add_argument("--gamma-opponent", type=float, default=0.5)
-    p.add_argument("--range-space", choices=("sv", "xy"), default="sv")
+    p.add_argument("--range-space", choices=RANGE_SPACES, default="sv")
     p.add_argument("--checkpoint", metavar="PATH", help="predictor for --heuristic learned")
     p.add_argument("--json", action="store_true")
     p.add_argument("--plot", metavar="PNG")
@@ -35,7 +38,7 @@ def add_plan(sub, positive_int, non_negative_int) -> None:
 
 def add_bench(sub, positive_int) -> None:
     p = sub.add_parser("bench", help="planner speed on a fixed synthetic scene (K = 6)")
-    p.add_argument("--iterations", type=positive_int, default=30000)
+    p.add_argument("--iterations", type=budget, default=30000)
     p.add_argument("--repeats", type=positive_int, default=20)
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=cmd_bench)
@@ -72,6 +75,10 @@ def cmd_plan(args) -> int:
 
     from . import planning
     _check_gamma(args.gamma_ego, args.gamma_opponent)
+    if args.plot:
+        check_file(args.plot, what="figure")
+        if args.method not in ("ph-mcts", "mcts"):
+            raise DataError("--plot shows a joint tree: use --method ph-mcts or mcts")
     fd, scene = _scene(args)
     cfg = PlannerConfig(range_space=args.range_space)
     heuristic = "none" if args.method != "ph-mcts" else args.heuristic
@@ -80,15 +87,13 @@ def cmd_plan(args) -> int:
         return planning.plan_scene(fd, scene, cfg, args.method, heuristic, iterations,
                                    args.seed, np.random.default_rng(args.seed),
                                    (args.gamma_ego, args.gamma_opponent), args.checkpoint,
-                                   return_tree=True)
+                                   keep_tree=True)
     run(10)  # loads the compiled search, so the reported time is the search's
-    res, tree, _, ranges = run(args.iterations)
-    if args.plot:
+    res, _, ranges = run(args.iterations)
+    if args.plot:  # a joint tree (checked before the work)
         from data.plotting import save
         from planner.plot import plot_search
-        if tree is None:
-            raise DataError("--plot shows a joint tree: use --method ph-mcts or mcts")
-        save(plot_search(tree, res, ranges, cfg).axes[0], args.plot)
+        save(plot_search(res.tree, res, ranges, cfg).axes[0], args.plot)
     value = planning.game_value(res, scene, cfg, (args.gamma_ego, args.gamma_opponent))
     coupled = planning.scene_coupling(scene, cfg)
     if args.json:
@@ -168,7 +173,7 @@ def cmd_bench_predictor(args) -> int:
     from models.predictor import EnsemblePredictor
 
     from . import sources
-    from .predict_cmds import DEFAULT_CHECKPOINT
+    from .adapters import DEFAULT_CHECKPOINT
     fd = sources.synthetic_file(0)
     pred = EnsemblePredictor.load(args.checkpoint or DEFAULT_CHECKPOINT, fd.road_map)
     s = windows(fd.tracks, pred.bank, pred.cfg.features, 1)
@@ -178,11 +183,11 @@ def cmd_bench_predictor(args) -> int:
     torch.set_num_threads(1)
 
     def timed(sample, n):
-        pred.predict(sample, sample["track_id"], sample["frame"] * 0.1)
+        pred.predict(sample, sample["track_id"], sample["frame"] * FRAME_DT)
         out = []
         for _ in range(n):
             t0 = time.perf_counter()
-            pred.predict(sample, sample["track_id"], sample["frame"] * 0.1)
+            pred.predict(sample, sample["track_id"], sample["frame"] * FRAME_DT)
             out.append(time.perf_counter() - t0)
         return np.asarray(out) * 1000
     t1, tb = timed(one, args.repeats), timed(batch, max(3, args.repeats // 10))

@@ -13,6 +13,7 @@ frame and then turned into the planner's confidence ranges:
 from __future__ import annotations
 
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -22,6 +23,7 @@ from data.scene import Scene
 from planner.config import PlannerConfig
 from planner.game import Agent, Ranges, ranges_from_prediction
 
+from . import adapters
 from .sources import FileData
 
 NOISE_M = 0.4
@@ -45,26 +47,6 @@ def noisy_gt(scene: Scene, rng: np.random.Generator, sigma_m: float = NOISE_M,
                                         sigma_m)
 
 
-_PREDICTORS: dict = {}
-
-
-def predictor_for(checkpoint: str, road_map):
-    """The ensemble bound to ``road_map``, loaded once per (checkpoint, map) in a process."""
-    from models.predictor import EnsemblePredictor
-    key = (checkpoint, id(road_map))
-    if key not in _PREDICTORS:
-        _PREDICTORS[key] = (EnsemblePredictor.load(checkpoint, road_map), road_map)
-    return _PREDICTORS[key][0]
-
-
-def learned(fd: FileData, scene: Scene, checkpoint: str | Path) -> Prediction:
-    from models.features import sample_at
-    pred = predictor_for(str(checkpoint), fd.road_map)
-    sample = sample_at(fd.tracks, scene.pair.opponent_id, scene.pair.frame, pred.bank,
-                       pred.cfg.features, scene.pair.case_id)
-    return pred.predict(sample, [scene.pair.opponent_id], [scene.pair.frame * scene.dt])[0]
-
-
 def heuristic_prediction(heuristic: str, fd: FileData, scene: Scene, rng: np.random.Generator,
                          checkpoint: str | Path | None = None,
                          noise_m: float = NOISE_M) -> Prediction | None:
@@ -73,8 +55,7 @@ def heuristic_prediction(heuristic: str, fd: FileData, scene: Scene, rng: np.ran
     if heuristic == "noisy-gt":
         return noisy_gt(scene, rng, noise_m)
     if heuristic == "learned":
-        from .predict_cmds import DEFAULT_CHECKPOINT
-        return learned(fd, scene, checkpoint or DEFAULT_CHECKPOINT)
+        return adapters.learned_prediction(fd, scene, checkpoint)
     raise DataError(f"unknown heuristic {heuristic!r}")
 
 
@@ -82,20 +63,29 @@ def ranges_for(pred: Prediction | None, opponent: Agent, cfg: PlannerConfig) -> 
     return None if pred is None else ranges_from_prediction(pred, opponent, cfg)
 
 
+class ScenePlan(NamedTuple):
+    """A planned scene: the plan, the heuristic's prediction and its ranges (``None``
+    without a heuristic)."""
+
+    result: object  # planner.plan.PlanResult
+    prediction: Prediction | None
+    ranges: Ranges | None
+
+
 def plan_scene(fd: FileData, scene: Scene, cfg: PlannerConfig, method: str, heuristic: str,
                iterations: int, seed: int, rng: np.random.Generator,
                gammas: tuple[float, float] = (0.5, 0.5), checkpoint=None,
-               noise_m: float = NOISE_M, return_tree: bool = False):
+               noise_m: float = NOISE_M, keep_tree: bool = False) -> "ScenePlan":
     """Plans a mined scene: agents with ``gammas``, the heuristic's prediction (drawn from
-    ``rng`` for noisy GT) as confidence ranges, then :func:`planner.plan.plan`. Returns
-    ``(result, prediction, ranges)``, with the tree appended when ``return_tree``."""
+    ``rng`` for noisy GT) as confidence ranges, then :func:`planner.plan.plan` (its
+    result holding the tree with ``keep_tree``)."""
     from planner.plan import plan
     ego, opp = agents(scene, *gammas)
     pred = heuristic_prediction(heuristic, fd, scene, rng, checkpoint, noise_m)
     ranges = ranges_for(pred, opp, cfg)
-    out = plan(ego, opp, cfg, method, ranges, heuristic, iterations, seed,
-               return_tree=return_tree)
-    return (*out, pred, ranges) if return_tree else (out, pred, ranges)
+    res = plan(ego, opp, cfg, method, ranges, heuristic, iterations, seed,
+               keep_tree=keep_tree)
+    return ScenePlan(res, pred, ranges)
 
 
 def game_value(res, scene: Scene, cfg: PlannerConfig, gammas: tuple[float, float]):

@@ -10,7 +10,9 @@ from pathlib import Path
 from data.dataset import Dataset
 from data.errors import DataError
 
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "ensemble_ft.pt"
+from .vocabulary import SPLITS
+
+from .adapters import DEFAULT_CHECKPOINT
 
 
 def add_train(sub, positive_int, non_negative_int) -> None:
@@ -45,7 +47,7 @@ def add_evaluate(sub) -> None:
     p.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT), metavar="PATH")
     p.add_argument("--data-root", required=True, metavar="DIR")
     p.add_argument("--scenario", required=True, metavar="NAME")
-    p.add_argument("--split", choices=("val", "train", "all"), default="val")
+    p.add_argument("--split", choices=SPLITS, default="val")
     p.add_argument("--files", metavar="LIST", help="only these file indices of the split")
     p.add_argument("--members", metavar="LIST", help="evaluate only these members, e.g. 0")
     p.add_argument("--cache-dir", metavar="DIR")

@@ -8,10 +8,19 @@ import time
 
 import numpy as np
 
+from data.constants import FRAME_DT
 from data.errors import DataError
+from data.outputs import check_file
 
-SETTINGS = ("courteous-ego", "courteous-opponent", "both-egoistic")
-INFERENCE_SWITCHES = ("searches", "run_length", "evidence_weight", "iterations")
+from .vocabulary import (
+    GUIDING,
+    HEURISTICS,
+    PRESETS,
+    add_inference_args,
+    budget,
+    inference_config,
+)
+
 
 
 def add_simulate(sub, positive_int, non_negative_int) -> None:
@@ -24,11 +33,11 @@ def add_simulate(sub, positive_int, non_negative_int) -> None:
                    help="the embedded synthetic roundabout (generator seed 0), contested")
     p.add_argument("--contested", action="store_true",
                    help="start the pair at its contested start, as experiment closed-loop")
-    p.add_argument("--setting", choices=SETTINGS)
+    p.add_argument("--setting", choices=tuple(PRESETS))
     p.add_argument("--gamma-ego", type=float)
     p.add_argument("--gamma-opponent", type=float)
-    p.add_argument("--heuristic", choices=("learned", "noisy-gt", "none"), default="learned")
-    p.add_argument("--iterations", type=positive_int, default=30000)
+    p.add_argument("--heuristic", choices=HEURISTICS, default="learned")
+    p.add_argument("--iterations", type=budget, default=30000)
     p.add_argument("--duration", type=float, default=8.0, metavar="S")
     p.add_argument("--checkpoint", metavar="PATH")
     p.add_argument("--seed", type=non_negative_int, default=0)
@@ -39,28 +48,6 @@ def add_simulate(sub, positive_int, non_negative_int) -> None:
     p.set_defaults(run=cmd_simulate)
 
 
-def add_inference_args(p) -> None:
-    """The inference's ablation switches (``experiment closed-loop`` and ``simulate``)."""
-    from planner.inference import SEARCHES, InferenceConfig
-    p.add_argument("--searches", choices=SEARCHES, default=InferenceConfig.searches,
-                   help="inference: one search at the estimate, or one per candidate")
-    p.add_argument("--run-length", type=float, default=InferenceConfig.run_length,
-                   metavar="L", help="inference: observations per independent decision")
-    p.add_argument("--no-evidence-weight", action="store_true",
-                   help="inference: every observation counts fully (lambda = 1)")
-    p.add_argument("--inference-iterations", type=int, metavar="N",
-                   help="inference: iterations per search (default: the planners')")
-
-
-def inference_config(args):
-    """The :class:`planner.inference.InferenceConfig` of the ablation switches (its
-    fields :data:`INFERENCE_SWITCHES`)."""
-    from planner.inference import InferenceConfig
-    return InferenceConfig(searches=args.searches, run_length=args.run_length,
-                           evidence_weight=not args.no_evidence_weight,
-                           iterations=args.inference_iterations)
-
-
 def add_evaluate_joint(sub, positive_int, non_negative_int) -> None:
     p = sub.add_parser("evaluate-joint", help="the planner's inferred opponent trajectory "
                        "versus the ground truth, beside the heuristic's own prediction")
@@ -68,8 +55,8 @@ def add_evaluate_joint(sub, positive_int, non_negative_int) -> None:
     p.add_argument("--scenario", required=True, metavar="NAME")
     p.add_argument("--files", metavar="LIST", help="default: the validation files")
     p.add_argument("--pairs", type=positive_int, default=20)
-    p.add_argument("--heuristic", choices=("noisy-gt", "learned"), default="noisy-gt")
-    p.add_argument("--iterations", type=positive_int, default=30000)
+    p.add_argument("--heuristic", choices=GUIDING, default="noisy-gt")
+    p.add_argument("--iterations", type=budget, default=30000)
     p.add_argument("--checkpoint", metavar="PATH")
     p.add_argument("--seed", type=non_negative_int, default=0)
     p.add_argument("--json", action="store_true")
@@ -77,7 +64,6 @@ def add_evaluate_joint(sub, positive_int, non_negative_int) -> None:
 
 
 def _gammas(args) -> tuple[float, float]:
-    from planner.closed_loop import PRESETS
     if args.setting and (args.gamma_ego is not None or args.gamma_opponent is not None):
         raise DataError("give --setting or --gamma-ego/--gamma-opponent, not both")
     if args.setting:
@@ -88,55 +74,6 @@ def _gammas(args) -> tuple[float, float]:
         if not (np.isfinite(g) and 0 <= g <= 1):
             raise DataError(f"gamma must be in [0, 1], got {g}")
     return args.gamma_ego, args.gamma_opponent
-
-
-def _states(track, frame: int, h: int) -> np.ndarray:
-    i = track.index(frame)
-    a = max(0, i - h + 1)
-    return np.concatenate([track.xy[a:i + 1], track.vxy[a:i + 1]], axis=1)
-
-
-def loop_heuristic(kind: str, fd, scene, checkpoint=None):
-    """The :class:`planner.closed_loop.LoopHeuristic` of ``kind`` (``learned | noisy-gt |
-    none``) for a scene, the learned predictor wired in for ``learned``."""
-    from planner.closed_loop import LoopHeuristic
-    if kind != "learned":
-        return LoopHeuristic(kind)
-    return LoopHeuristic("learned", learned_heuristic(fd, scene, checkpoint))
-
-
-def learned_heuristic(fd, scene, checkpoint):
-    """``predict(who, rec)`` (a :class:`planner.closed_loop.Predictor`): the ensemble on
-    the recorded history before the start frame followed by the simulated states."""
-    import torch
-
-    from models.features import sample_from_history
-
-    from .planning import predictor_for
-    torch.set_num_threads(1)  # one agent at a time: threads only add overhead (and the
-    # planner's real-time targets are for one core)
-    from .predict_cmds import DEFAULT_CHECKPOINT
-    pred = predictor_for(str(checkpoint or DEFAULT_CHECKPOINT), fd.road_map)
-    h = pred.cfg.features.history
-    tracks = (scene.ego.track, scene.opponent.track)
-    recorded = [_states(t, scene.pair.frame, h)[:-1] for t in tracks]
-    ids = (scene.pair.ego_id, scene.pair.opponent_id)
-
-    def history(rec, a):
-        xy = np.asarray(rec["xy"])[:, a]
-        head = np.asarray(rec["heading"])[:, a]
-        v = np.asarray(rec["v"])[:, a]
-        sim = np.concatenate([xy, (v * np.cos(head))[:, None], (v * np.sin(head))[:, None]], 1)
-        return np.concatenate([recorded[a], sim])[-h:], float(head[-1])
-
-    def predict(who, rec):
-        target, heading = history(rec, who)
-        other, _ = history(rec, 1 - who)
-        sample = sample_from_history(target, heading, [other], pred.bank, pred.cfg.features)
-        t_now = scene.pair.frame * 0.1 + rec["t"][-1]
-        return pred.predict(sample, [ids[who]], [t_now])[0]
-
-    return predict
 
 
 def _sim_scene(args):
@@ -165,16 +102,17 @@ def cmd_simulate(args) -> int:
     from planner.closed_loop import SimConfig, loop_joint, simulate
     from planner.config import PlannerConfig
 
-    from . import planning
+    from . import adapters, planning
     ge, go = _gammas(args)
     if not 0 < args.duration <= 60:
         raise DataError("--duration must be in (0, 60] s")
-    for out in (args.plot, args.animate):
-        if out and not out.lower().endswith((".png", ".gif", ".mp4")):
-            raise DataError(f"{out}: expected a .png plot and a .gif or .mp4 animation")
+    if args.plot:
+        check_file(args.plot, what="figure")
+    if args.animate:
+        check_file(args.animate, (".gif", ".mp4"), "animation")
     fd, scene = _sim_scene(args)
     ego, opp = planning.agents(scene, ge, go)
-    heuristic = loop_heuristic(args.heuristic, fd, scene, args.checkpoint)
+    heuristic = adapters.loop_heuristic(args.heuristic, fd, scene, args.checkpoint)
     t0 = time.perf_counter()
     cfg = PlannerConfig()
     sim = SimConfig(duration_s=args.duration, iterations=args.iterations,

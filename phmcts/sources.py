@@ -9,7 +9,7 @@ import numpy as np
 
 from data.dataset import Dataset
 from data.errors import DataError
-from data.maps import RoadMap, load_map
+from data.maps import RoadMap, check_covers, load_map
 from data.mining import InteractionPair, MiningConfig, mine_pairs
 from data.scene import Scene, build_scene
 from data.synthetic import SyntheticConfig, generate
@@ -34,9 +34,14 @@ def _map(path: str) -> RoadMap:
 def load_file(data_root: str, scenario: str, file: int) -> FileData:
     ds = Dataset.open(data_root)
     ds.check_scenario(scenario)
-    tracks = load_tracks(ds.track_file(scenario, file))
+    path = ds.track_file(scenario, file)
+    tracks = load_tracks(path)
     map_path = ds.map_path(scenario)
-    return FileData(scenario, file, tracks, _map(str(map_path)) if map_path else None)
+    road_map = _map(str(map_path)) if map_path else None
+    if road_map is not None:
+        check_covers(road_map, np.stack([tracks.columns["x"], tracks.columns["y"]], 1),
+                     str(path))
+    return FileData(scenario, file, tracks, road_map)
 
 
 CONTESTED_GAP_S = 1.0

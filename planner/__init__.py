@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import sys
 from pathlib import Path
 
 
@@ -24,15 +25,20 @@ def _cache_dir() -> Path:
 
 
 def _configure_numba_cache() -> None:
-    import numba
+    """Points numba's cache at :func:`_cache_dir` without importing numba (so that
+    ``import planner.config`` stays light): through ``NUMBA_CACHE_DIR`` if numba is not
+    loaded yet, else its config."""
     if os.environ.get("NUMBA_CACHE_DIR"):
-        return  # the user chose
+        return  # the user chose (or a parent process did, with the same folder)
     path = _cache_dir()
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError:
         return  # numba falls back to __pycache__
-    numba.config.CACHE_DIR = str(path)
+    if "numba" in sys.modules:
+        sys.modules["numba"].config.CACHE_DIR = str(path)
+    else:
+        os.environ["NUMBA_CACHE_DIR"] = str(path)
 
 
 _configure_numba_cache()

@@ -38,10 +38,11 @@ from typing import Protocol
 
 import numpy as np
 
+from data.constants import FRAME_DT
 from data.errors import DataError
 from data.prediction import Prediction
 
-from .config import HEURISTICS, PlannerConfig
+from .config import HEURISTICS, PRESETS, PlannerConfig
 from .dynamics import advance, pose
 from .extraction import action_stats
 from .game import Agent, game_arrays, ranges_from_prediction
@@ -52,17 +53,12 @@ from .sim_record import Outcome, Recorder, SimResult, loop_joint
 __all__ = ["PRESETS", "SimConfig", "LoopHeuristic", "SimResult", "loop_joint", "simulate",
            "inference_values"]
 
-PRESETS = {
-    "courteous-ego": (0.2, 0.9),       # a courteous ego against an egoistic opponent
-    "courteous-opponent": (0.9, 0.2),  # the reverse
-    "both-egoistic": (1.0, 0.8),       # both egoistic, the ego more so
-}
 
 
 @dataclass(frozen=True)
 class SimConfig:
     duration_s: float = 8.0
-    sim_dt: float = 0.1
+    sim_dt: float = FRAME_DT  # one recorded frame
     iterations: int = 30000
     noise_m: float = 0.4
     inference: InferenceConfig = field(default_factory=InferenceConfig)
@@ -200,8 +196,8 @@ def _first_move_stats(e: Agent, o: Agent, cfg: PlannerConfig, ranges, iterations
                       seed: int):
     """:class:`~planner.extraction.ActionStats` of the opponent's first move, below the
     ego's first action that the search of the opponent's game extracts."""
-    res, tree = plan(e, o, cfg, "ph-mcts", ranges, "heuristic", iterations, seed,
-                     return_tree=True)
+    res = plan(e, o, cfg, "ph-mcts", ranges, "heuristic", iterations, seed, keep_tree=True)
+    tree = res.tree
     first = cfg.actions.index(res.ego_actions[0]) if res.safe else -1
     node = int(tree.arrays.child[0, first]) if first >= 0 else -1
     return action_stats(tree, node, cfg.n_actions)

@@ -28,7 +28,16 @@ from data.errors import DataError
 
 METHODS = ("ph-mcts", "mcts", "ibr", "ibr-converged")
 HEURISTICS = ("learned", "noisy-gt", "none")
+GUIDING = ("learned", "noisy-gt")  # the heuristics that guide (not "none")
 RANGE_SPACES = ("sv", "xy")
+PRESETS = {  # the paper's closed-loop settings: (gamma ego, gamma opponent)
+    "courteous-ego": (0.2, 0.9),       # a courteous ego against an egoistic opponent
+    "courteous-opponent": (0.9, 0.2),  # the reverse
+    "both-egoistic": (1.0, 0.8),       # both egoistic, the ego more so
+}
+# A tree's arrays take about 220 bytes a node and a search adds up to one node an
+# iteration, so 10,000,000 iterations need about 2.2 GB per tree; visit counts are int32.
+MAX_ITERATIONS = 10_000_000
 
 
 @dataclass(frozen=True)

@@ -63,6 +63,7 @@ class PlanResult:
     opponent_xy: np.ndarray = field(repr=False)
     rounds: int = 1
     converged: bool | None = None
+    tree: object = field(default=None, repr=False, compare=False)  # with keep_tree
 
     def to_json(self) -> dict:
         return {"method": self.method, "heuristic": self.heuristic,
@@ -147,17 +148,17 @@ def _ibr(g: GameArrays, cfg: PlannerConfig, iterations: int, seed: int,
 def plan(ego: Agent, opponent: Agent, cfg: PlannerConfig, method: str = "ph-mcts",
          ranges: Ranges | None = None, heuristic: str = "none", iterations: int | None = 30000,
          seed: int = 0, time_budget_s: float | None = None,
-         return_tree: bool = False):
-    """Plans one joint step sequence; returns a :class:`PlanResult` (and the tree)."""
+         keep_tree: bool = False) -> PlanResult:
+    """Plans one joint step sequence; ``keep_tree``: the result holds the joint tree in
+    ``tree`` (``None`` for IBR, whose trees are per agent)."""
     if method not in METHODS:
         raise DataError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
     g = game_arrays(ego, opponent, cfg)
     if method.startswith("ibr"):
         if iterations is None:
             raise DataError(f"{method} needs an iteration budget")
-        res = _ibr(g, cfg, iterations, seed, converge=method == "ibr-converged")
-        return (res, None) if return_tree else res
+        return _ibr(g, cfg, iterations, seed, converge=method == "ibr-converged")
     use = ranges if method == "ph-mcts" and ranges is not None and ranges.k else None
     tree = search(g, use, cfg, iterations, seed, time_budget_s=time_budget_s)
     res = _from_tree(g, cfg, method, heuristic if use is not None else "none", seed, tree)
-    return (res, tree) if return_tree else res
+    return replace(res, tree=tree) if keep_tree else res

@@ -17,7 +17,7 @@ import numpy as np
 
 from data.errors import DataError
 
-from .config import PlannerConfig
+from .config import MAX_ITERATIONS, PlannerConfig
 from .game import GameArrays, Ranges
 from .mcts import run
 from .tree import RANGE_SPACE_CODES, GuideArrays, SearchParams, TreeArrays, make_tree
@@ -117,8 +117,9 @@ def search(g: GameArrays, ranges: Ranges | None, cfg: PlannerConfig, iterations:
     ``last_actions``: the agents' previous action indices for the jerk limit (-1: none)."""
     if (iterations is None) == (time_budget_s is None):
         raise DataError("give exactly one of iterations or time_budget_s")
-    if iterations is not None and iterations < 1:
-        raise DataError("iterations must be >= 1")
+    if iterations is not None and not 1 <= iterations <= MAX_ITERATIONS:
+        raise DataError(f"iterations must be 1 to {MAX_ITERATIONS:,} (a tree's arrays take "
+                        f"about 220 bytes an iteration), got {iterations:,}")
     p = search_params(cfg, allowed)
     guide = guide_arrays(ranges, cfg)
     cap = (iterations if iterations is not None else 400_000) + 2

@@ -258,3 +258,40 @@ def test_simulate_contested_start_is_the_experiments():
     assert plain.pair.frame - 30 <= scene.pair.frame <= plain.pair.frame
     gap = free_drive_gap_s(scene.pair, fd.tracks, scene.speed_limit_mps)
     assert abs(gap) <= ContestConfig.max_gap_s
+
+
+def test_an_internal_error_is_one_line_naming_its_traceback(monkeypatch, capsys):
+    """A bug (not bad input): exit 1, one line saying so and where the traceback went;
+    --debug (anywhere on the line) prints the traceback instead."""
+    import re
+    from pathlib import Path
+
+    from phmcts import cli
+
+    def broken(args):
+        raise ZeroDivisionError("division by zero in a test")
+
+    monkeypatch.setattr(cli, "_cmd_synth", broken)
+    code, out, err = _run(["synth", "--out", "x"], capsys)
+    lines = err.strip().splitlines()
+    assert code == 1 and len(lines) == 1 and "internal error (a bug" in lines[0]
+    trace = Path(re.search(r"traceback in (\S+)$", lines[0]).group(1))
+    assert "ZeroDivisionError: division by zero in a test" in trace.read_text()
+    trace.unlink()
+    code, out, err = _run(["synth", "--out", "x", "--debug"], capsys)
+    assert code == 1 and "Traceback (most recent call last)" in err
+
+
+def test_library_warnings_add_no_stderr_lines(monkeypatch, capsys):
+    import warnings
+
+    from phmcts import cli
+
+    def noisy(args):
+        warnings.warn("overflow encountered in a library", RuntimeWarning)
+        print("done")
+        return 0
+
+    monkeypatch.setattr(cli, "_cmd_synth", noisy)
+    code, out, err = _run(["synth", "--out", "x"], capsys)
+    assert code == 0 and out.strip() == "done" and err == ""

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from data import metrics as M
+from data.constants import FRAME_DT
 
 EVAL_STRIDE = 10
 
@@ -32,7 +33,7 @@ def score(modes: np.ndarray, probs: np.ndarray, covs: np.ndarray, samples: dict)
             "coverage": M.coverage(modes, covs, gt, best)}
 
 
-def constant_velocity(samples: dict, dt: float = 0.1) -> dict:
+def constant_velocity(samples: dict, dt: float = FRAME_DT) -> dict:
     gt = samples["fut"].astype(np.float64)
     cur = samples["hist"][:, -1].astype(np.float64)
     cv = M.constant_velocity(cur[:, :2], cur[:, 2:4], gt.shape[1], dt)

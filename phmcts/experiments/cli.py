@@ -27,6 +27,8 @@ from functools import partial
 from pathlib import Path
 
 from data.errors import DataError
+from data.dataset import SPLITS
+from data.outputs import check_folder
 
 from . import closed_loop, heuristics, identifiability, joint, search
 from .common import parse_shard, run_jobs, shard
@@ -44,7 +46,7 @@ def add_experiment(sub, positive_int, non_negative_int) -> None:
         s.add_argument("--data-root", default=os.environ.get("INTERACTION_ROOT"),
                        metavar="DIR", help="default: $INTERACTION_ROOT")
         s.add_argument("--scenario", required=True, metavar="NAME")
-        s.add_argument("--split", choices=("val", "train", "all"), default="val",
+        s.add_argument("--split", choices=SPLITS, default="val",
                        help="which files the pairs come from (default: validation)")
         s.add_argument("--pairs", type=positive_int, default=mod.DEFAULT_PAIRS)
         s.add_argument("--seeds", type=positive_int, default=5)
@@ -75,10 +77,7 @@ def _split_timing(records: list[dict], keys) -> tuple[list[dict], list[dict]]:
 
 
 def _out_dir(text: str) -> Path:
-    out = Path(text)
-    if out.exists() and not out.is_dir():
-        raise DataError(f"--out {out} exists and is not a folder")
-    return out
+    return check_folder(text)
 
 
 def _publish(mod, out: Path, doc: dict, timings: list, command: str, spec) -> None:

@@ -41,7 +41,14 @@ from data.errors import DataError
 from data.plotting import new_axes, save
 from data.scene import speed_limit_mps
 
-from ..sim_cmds import INFERENCE_SWITCHES, add_inference_args, inference_config
+from ..vocabulary import (
+    GUIDING,
+    INFERENCE_SWITCHES,
+    PRESETS,
+    add_inference_args,
+    budget,
+    inference_config,
+)
 from .common import mean_ci, pair_settings, scene_for, select_pairs
 
 HELP = "the three presets in closed loop: collisions, who passes first, gamma inference"
@@ -49,7 +56,9 @@ QUICK_HELP = "2 pairs, 1 seed, 3 s loops of 2,000 iterations per plan"
 DEFAULT_PAIRS = 10
 TIMING_KEYS = ("wall_time_s", "ego_step_ms_median", "ego_step_ms_p99", "opponent_step_ms_median",
                "inference_ms_median")
+# who passes first in the paper's three settings
 EXPECTED = {"courteous-ego": "opponent", "courteous-opponent": "ego", "both-egoistic": "ego"}
+assert set(EXPECTED) == set(PRESETS)
 GRID_S = 0.5
 TOL = 0.1
 BY_S = 1.5
@@ -59,8 +68,8 @@ JOINT_KEYS = ("inferred_ade", "inferred_fde", "prediction_ade", "prediction_fde"
 
 def add_args(p, positive_int) -> None:
     p.add_argument("--presets", default=",".join(EXPECTED), help="comma list of presets")
-    p.add_argument("--heuristic", choices=("learned", "noisy-gt"), default="learned")
-    p.add_argument("--iterations", type=positive_int, default=30000, help="per plan")
+    p.add_argument("--heuristic", choices=GUIDING, default="learned")
+    p.add_argument("--iterations", type=budget, default=30000, help="per plan")
     p.add_argument("--duration", type=float, default=8.0, metavar="S")
     p.add_argument("--max-gap", type=float, default=ContestConfig.max_gap_s, metavar="S",
                    help="contested pairs only: free-drive arrival gap at most S")
@@ -123,15 +132,14 @@ def run_loop(job: dict, sim, heuristic: str) -> LoopRun:
 
     import torch
 
-    from planner.closed_loop import PRESETS, simulate
+    from planner.closed_loop import simulate
     from planner.config import PlannerConfig
 
-    from .. import planning
-    from ..sim_cmds import loop_heuristic
+    from .. import adapters, planning
     torch.set_num_threads(1)
     fd, scene = scene_for(job)
     ego, opp = planning.agents(scene, *PRESETS[job["preset"]])
-    h = loop_heuristic(heuristic, fd, scene, job["checkpoint"])
+    h = adapters.loop_heuristic(heuristic, fd, scene, job["checkpoint"])
     t0 = time.perf_counter()
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(), sim, h,
                    job["seed"] * 10007 + job["pair_index"])
@@ -139,7 +147,7 @@ def run_loop(job: dict, sim, heuristic: str) -> LoopRun:
 
 
 def run_job(job: dict) -> dict:
-    from planner.closed_loop import PRESETS, SimConfig, loop_joint
+    from planner.closed_loop import SimConfig, loop_joint
     from planner.config import PlannerConfig
     from planner.inference import InferenceConfig
     ge, go = PRESETS[job["preset"]]

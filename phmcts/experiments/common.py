@@ -21,6 +21,7 @@ from data.dataset import Dataset
 from data.errors import DataError
 from data.mining import InteractionPair, prepare_agents
 from data.scene import build_scene
+from planner.config import MAX_ITERATIONS
 
 from .. import sources
 
@@ -89,6 +90,9 @@ def parse_iterations(text: str) -> list[int]:
         raise DataError(f"bad --iterations {text!r}: expected numbers like 100,1000") from None
     if not vals or vals[0] < 1:
         raise DataError("--iterations needs positive numbers")
+    if vals[-1] > MAX_ITERATIONS:
+        raise DataError(f"--iterations: at most {MAX_ITERATIONS:,} (a tree takes about 220 "
+                        f"bytes an iteration), got {vals[-1]:,}")
     return vals
 
 

@@ -37,6 +37,7 @@ from data.contest import ContestConfig
 from data.errors import DataError
 from data.plotting import new_axes, save
 
+from ..vocabulary import budget
 from .closed_loop import contested_pairs, run_loop
 from .common import pair_settings
 
@@ -55,7 +56,7 @@ def add_args(p, positive_int) -> None:
     p.add_argument("--draws", type=positive_int, default=12, help="seeds per gamma and step")
     p.add_argument("--until", type=float, default=1.5, metavar="S",
                    help="seconds of loop observed (default 1.5)")
-    p.add_argument("--iterations", type=positive_int, default=30000, help="per plan")
+    p.add_argument("--iterations", type=budget, default=30000, help="per plan")
     p.add_argument("--max-gap", type=float, default=ContestConfig.max_gap_s, metavar="S",
                    help="contested pairs only: free-drive arrival gap at most S")
 

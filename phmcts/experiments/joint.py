@@ -20,6 +20,7 @@ import numpy as np
 
 from data.plotting import new_axes, save
 
+from ..vocabulary import budget
 from .common import check_gamma, mean_ci, pair_settings, scene_for, select_pairs
 
 HELP = "inferred vs predicted opponent trajectories against the ground truth"
@@ -31,7 +32,7 @@ HEURISTICS = ("noisy-gt", "learned")
 
 def add_args(p, positive_int) -> None:
     p.add_argument("--heuristics", default=",".join(HEURISTICS), help="comma list")
-    p.add_argument("--iterations", type=positive_int, default=30000)
+    p.add_argument("--iterations", type=budget, default=30000)
     p.add_argument("--gamma-ego", type=float, default=0.5)
     p.add_argument("--gamma-opponent", type=float, default=0.5)
 

@@ -33,7 +33,7 @@ import numpy as np
 from data.contest import ContestConfig
 from data.errors import DataError
 from data.plotting import save
-from planner.config import METHODS, PlannerConfig
+from planner.config import HEURISTICS, METHODS, RANGE_SPACES, PlannerConfig
 
 from .. import planning
 from .closed_loop import contested_pairs
@@ -110,8 +110,7 @@ def parse_methods(text: str) -> list[str]:
     out = []
     for spec in (t.strip() for t in text.split(",") if t.strip()):
         method, heuristic, space = parse_method(spec)
-        if method not in METHODS or heuristic not in (
-                "noisy-gt", "learned", "none") or space not in ("sv", "xy"):
+        if method not in METHODS or heuristic not in HEURISTICS or space not in RANGE_SPACES:
             raise DataError(f"bad method {spec!r}: expected method[/heuristic[/sv|xy]]")
         out.append(spec)
     if not out:

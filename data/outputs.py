@@ -1,0 +1,50 @@
+"""Checks on where a command will write, made before any work starts.
+
+A command that would fail only at its end (a plot's unknown format, an output path that
+is a folder, a folder under a file, a folder it may not write) fails at its start
+instead, with one line naming the path, and leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from .errors import DataError
+
+FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
+
+
+def _writable_parent(path: Path) -> None:
+    """The nearest existing ancestor of ``path`` must be a folder this user may write."""
+    for parent in path.absolute().parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise DataError(f"{path}: {parent} is a file, not a folder")
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise DataError(f"{path}: no permission to write in {parent}")
+            return
+
+
+def check_file(path: str | os.PathLike, suffixes=FIGURE_SUFFIXES, what: str = "file") -> Path:
+    """An output file: one of ``suffixes``, not a folder, in a folder that can be made."""
+    p = Path(path)
+    if p.suffix.lower() not in suffixes:
+        raise DataError(f"{p}: expected a {' or '.join(suffixes)} {what}"
+                        + (f", not {p.suffix}" if p.suffix else ""))
+    if p.is_dir():
+        raise DataError(f"{p} is a folder; give a {what} name")
+    _writable_parent(p)
+    return p
+
+
+def check_folder(path: str | os.PathLike) -> Path:
+    """An output folder: absent (it will be made) or a folder, under folders."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise DataError(f"{p} exists and is not a folder")
+    if p.is_dir() and not os.access(p, os.W_OK | os.X_OK):
+        raise DataError(f"{p}: no permission to write there")
+    if not p.exists():
+        _writable_parent(p)
+    return p

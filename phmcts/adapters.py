@@ -1,0 +1,84 @@
+"""The one place where the learned predictor meets the planner: the default checkpoint,
+the ensemble loaded once per (checkpoint, map) in a process, its one-shot prediction of
+a scene's opponent, and the closed loop's heuristic callback (``learned | noisy-gt |
+none``, :class:`planner.closed_loop.LoopHeuristic`). The commands import this; they do
+not import each other for it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from data.constants import FRAME_DT
+
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "ensemble_ft.pt"
+
+_PREDICTORS: dict = {}
+
+
+def predictor_for(checkpoint: str, road_map):
+    """The ensemble bound to ``road_map``, loaded once per (checkpoint, map) in a process."""
+    from models.predictor import EnsemblePredictor
+    key = (checkpoint, id(road_map))
+    if key not in _PREDICTORS:
+        _PREDICTORS[key] = (EnsemblePredictor.load(checkpoint, road_map), road_map)
+    return _PREDICTORS[key][0]
+
+
+def learned_prediction(fd, scene, checkpoint=None):
+    """The ensemble's :class:`~data.prediction.Prediction` of the scene's opponent at its
+    start frame (one-shot: ``plan``, the search experiments, the demo)."""
+    from models.features import sample_at
+    pred = predictor_for(str(checkpoint or DEFAULT_CHECKPOINT), fd.road_map)
+    sample = sample_at(fd.tracks, scene.pair.opponent_id, scene.pair.frame, pred.bank,
+                       pred.cfg.features, scene.pair.case_id)
+    return pred.predict(sample, [scene.pair.opponent_id], [scene.pair.frame * scene.dt])[0]
+
+
+def _states(track, frame: int, h: int) -> np.ndarray:
+    i = track.index(frame)
+    a = max(0, i - h + 1)
+    return np.concatenate([track.xy[a:i + 1], track.vxy[a:i + 1]], axis=1)
+
+
+def loop_heuristic(kind: str, fd, scene, checkpoint=None):
+    """The :class:`planner.closed_loop.LoopHeuristic` of ``kind`` (``learned | noisy-gt |
+    none``) for a scene, the learned predictor wired in for ``learned``."""
+    from planner.closed_loop import LoopHeuristic
+    if kind != "learned":
+        return LoopHeuristic(kind)
+    return LoopHeuristic("learned", learned_heuristic(fd, scene, checkpoint))
+
+
+def learned_heuristic(fd, scene, checkpoint):
+    """``predict(who, rec)`` (a :class:`planner.closed_loop.Predictor`): the ensemble on
+    the recorded history before the start frame followed by the simulated states."""
+    import torch
+
+    from models.features import sample_from_history
+
+    torch.set_num_threads(1)  # one agent at a time: threads only add overhead (and the
+    # planner's real-time targets are for one core)
+    pred = predictor_for(str(checkpoint or DEFAULT_CHECKPOINT), fd.road_map)
+    h = pred.cfg.features.history
+    tracks = (scene.ego.track, scene.opponent.track)
+    recorded = [_states(t, scene.pair.frame, h)[:-1] for t in tracks]
+    ids = (scene.pair.ego_id, scene.pair.opponent_id)
+
+    def history(rec, a):
+        xy = np.asarray(rec["xy"])[:, a]
+        head = np.asarray(rec["heading"])[:, a]
+        v = np.asarray(rec["v"])[:, a]
+        sim = np.concatenate([xy, (v * np.cos(head))[:, None], (v * np.sin(head))[:, None]], 1)
+        return np.concatenate([recorded[a], sim])[-h:], float(head[-1])
+
+    def predict(who, rec):
+        target, heading = history(rec, who)
+        other, _ = history(rec, 1 - who)
+        sample = sample_from_history(target, heading, [other], pred.bank, pred.cfg.features)
+        t_now = scene.pair.frame * FRAME_DT + rec["t"][-1]
+        return pred.predict(sample, [ids[who]], [t_now])[0]
+
+    return predict

@@ -1,0 +1,69 @@
+"""The command line's vocabulary, defined once where the code it names lives and used by
+every parser: methods, heuristics, range spaces and presets (:mod:`planner.config`),
+splits (:mod:`data.dataset`), the argparse types of whole numbers and budgets, and the
+inference's ablation switches (``simulate`` and ``experiment closed-loop``).
+
+Importing this is light: :mod:`planner.config` loads numpy but not numba.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from data.dataset import SPLITS
+from planner.config import GUIDING, HEURISTICS, MAX_ITERATIONS, METHODS, PRESETS, RANGE_SPACES
+
+__all__ = ["SPLITS", "GUIDING", "HEURISTICS", "MAX_ITERATIONS", "METHODS", "PRESETS",
+           "RANGE_SPACES", "INFERENCE_SWITCHES", "non_negative_int", "positive_int", "budget",
+           "add_inference_args", "inference_config"]
+
+INFERENCE_SWITCHES = ("searches", "run_length", "evidence_weight", "iterations")
+
+
+def non_negative_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {v}")
+    return v
+
+
+def positive_int(text: str) -> int:
+    v = non_negative_int(text)
+    if v == 0:
+        raise argparse.ArgumentTypeError("expected a number >= 1, got 0")
+    return v
+
+
+def budget(text: str) -> int:
+    """An iteration budget: 1 to :data:`~planner.config.MAX_ITERATIONS`."""
+    v = positive_int(text)
+    if v > MAX_ITERATIONS:
+        raise argparse.ArgumentTypeError(
+            f"at most {MAX_ITERATIONS:,} iterations (a tree takes about 220 bytes an "
+            f"iteration), got {v:,}")
+    return v
+
+
+def add_inference_args(p) -> None:
+    """The inference's ablation switches (``experiment closed-loop`` and ``simulate``)."""
+    from planner.inference import SEARCHES, InferenceConfig
+    p.add_argument("--searches", choices=SEARCHES, default=InferenceConfig.searches,
+                   help="inference: one search at the estimate, or one per candidate")
+    p.add_argument("--run-length", type=float, default=InferenceConfig.run_length,
+                   metavar="L", help="inference: observations per independent decision")
+    p.add_argument("--no-evidence-weight", action="store_true",
+                   help="inference: every observation counts fully (lambda = 1)")
+    p.add_argument("--inference-iterations", type=budget, metavar="N",
+                   help="inference: iterations per search (default: the planners')")
+
+
+def inference_config(args):
+    """The :class:`planner.inference.InferenceConfig` of the ablation switches (its
+    fields :data:`INFERENCE_SWITCHES`)."""
+    from planner.inference import InferenceConfig
+    return InferenceConfig(searches=args.searches, run_length=args.run_length,
+                           evidence_weight=not args.no_evidence_weight,
+                           iterations=args.inference_iterations)
