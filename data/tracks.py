@@ -186,7 +186,8 @@ def _read_header(path: Path) -> list[str]:
     except IsADirectoryError:
         raise TrackFormatError(path, "is a folder, not a track file") from None
     except UnicodeDecodeError:
-        raise TrackFormatError(path, "not UTF-8 text", line=1) from None
+        raise TrackFormatError(path, "not UTF-8 text", line=_first_non_utf8_line(path)) \
+            from None
     except OSError as e:
         raise TrackFormatError(path, f"cannot read ({e.strerror})") from None
     if not first.strip():

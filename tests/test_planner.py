@@ -240,10 +240,19 @@ def test_heuristic_concentrates_opponent_layers():
     assert _opponent_layer_share(guided) > _opponent_layer_share(plain) + 0.1
 
 
-def test_action_grid_enumeration_helper_is_consistent():
-    # The brute force above enumerates every sequence of the tiny game.
-    cfg = PlannerConfig(actions=(-3.0, 0.0, 2.0), horizon=2)
-    assert len(list(itertools.product(range(cfg.n_actions), repeat=2 * cfg.horizon))) == 81
+def test_sequence_numbers_decode_to_every_sequence_once():
+    """The best response and the interaction gain enumerate a^N sequence numbers: each
+    must decode to a distinct sequence, digit t the action of step t."""
+    from planner.best_response import decode
+    for a, n in ((3, 4), (6, 2)):
+        seq = np.zeros(n, np.int64)
+        seen = []
+        for code in range(a ** n):
+            decode(code, a, seq)
+            seen.append(tuple(int(x) for x in seq))
+        assert sorted(seen) == sorted(itertools.product(range(a), repeat=n))
+        decode(a + 2, a, seq)  # 1 * a + 2: step 0 takes action 2, step 1 action 1
+        assert list(seq[:2]) == [2, 1]
 
 
 def _reference_step_safe(g, cfg, se, ve, ae, so, vo, ao):
@@ -377,3 +386,33 @@ def test_interaction_gain_by_brute_force():
         assert c.interaction_gain == pytest.approx(solo_e + solo_o - joint, abs=1e-12)
     g = game_arrays(*_crossing(s_e=28.0, s_o=29.0), cfg)  # too close to stop: no safe plan
     assert coupling(g, cfg).interaction_gain is None
+
+
+def test_the_planner_runs_without_torch():
+    """planner/ never needs torch: plan a scene and run a short closed loop in a process
+    where importing torch fails."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    code = (
+        "import sys\n"
+        "class Block:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name == 'torch' or name.startswith('torch.'):\n"
+        "            raise ImportError('torch is blocked in this test')\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "from tests.test_planner import _crossing\n"
+        "from planner.config import PlannerConfig\n"
+        "from planner.plan import plan\n"
+        "from planner.closed_loop import LoopHeuristic, SimConfig, simulate\n"
+        "ego, opp = _crossing()\n"
+        "r = plan(ego, opp, PlannerConfig(), 'mcts', iterations=500, seed=0)\n"
+        "s = simulate(ego, opp, (40.0, 40.0), PlannerConfig(), SimConfig(duration_s=0.3,"
+        " iterations=300), LoopHeuristic('none'), 0)\n"
+        "assert 'torch' not in sys.modules\n"
+        "print('ok', r.safe, len(s.t))\n")
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True,
+                         text=True, env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"})
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.startswith("ok")

@@ -52,7 +52,12 @@ def add_experiment(sub, positive_int, non_negative_int) -> None:
         s.add_argument("--seeds", type=positive_int, default=5)
         mod.add_args(s, positive_int)
         s.add_argument("--checkpoint", metavar="PATH", help="predictor of the learned heuristic")
-        s.add_argument("--workers", type=positive_int, default=1, help="processes")
+        s.add_argument("--workers", type=positive_int, default=1,
+                       help="processes (with --backend ray and no --address: Ray's CPUs)")
+        s.add_argument("--backend", choices=("processes", "ray"), default="processes",
+                       help="run the jobs in local processes or as Ray tasks")
+        s.add_argument("--address", metavar="ADDR",
+                       help="with --backend ray: a running cluster (default: a local one)")
         s.add_argument("--shard", metavar="i/n", help="run the i-th of n shares of the jobs")
         s.add_argument("--quick", action="store_true", help=mod.QUICK_HELP)
         s.add_argument("--out", required=True, metavar="DIR")
@@ -91,6 +96,8 @@ def cmd_run(args) -> int:
     if not args.data_root:
         raise DataError("--data-root is required (or set INTERACTION_ROOT)")
     mod = EXPERIMENTS[args.experiment]
+    if args.address and args.backend != "ray":
+        raise DataError("--address needs --backend ray")
     spec = parse_shard(args.shard)
     out = _out_dir(args.out)
     settings, jobs = mod.build(args)
@@ -105,8 +112,12 @@ def cmd_run(args) -> int:
     for k in sorted(done):  # carried over, so the journal alone holds the whole run
         journal.append(jobs[k], done[k])
     todo = [j for j in mine if j["job_index"] not in done]
-    fresh = run_jobs(partial(_run_one, args.experiment), todo, args.workers,
-                     args.experiment, on_done=journal.append)
+    run = run_jobs
+    if args.backend == "ray":
+        from .ray_backend import run_ray
+        run = partial(run_ray, address=args.address)
+    fresh = run(partial(_run_one, args.experiment), todo, args.workers, args.experiment,
+                on_done=journal.append)
     records = sorted([*done.values(), *fresh], key=lambda r: r["job_index"])
     det, timings = _split_timing(records, mod.TIMING_KEYS)
     doc = {"experiment": args.experiment, "settings": settings, "records": det,
@@ -118,12 +129,12 @@ def cmd_run(args) -> int:
 
 def cmd_merge(args) -> int:
     inputs = [Path(p) for p in args.inputs]
+    out = _out_dir(args.out)
     docs = load_results(inputs)
     name = docs[0]["experiment"]
     if name not in EXPERIMENTS:
         raise DataError(f"unknown experiment {name!r} in {inputs[0]}")
     mod = EXPERIMENTS[name]
-    out = _out_dir(args.out)
     runs = [load_run(p) for p in inputs]
     settings = docs[0]["settings"]
     records = merged_records(docs, inputs)

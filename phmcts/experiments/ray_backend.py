@@ -1,0 +1,68 @@
+"""``--backend ray``: an experiment's jobs as Ray tasks (optional extra ``phmcts[ray]``).
+
+Without ``--address`` a local Ray instance is started with ``--workers`` CPUs and shut
+down afterwards; with ``--address ADDR`` (``ray://host:10001`` or ``auto``) the jobs go
+to a running cluster, each task taking one CPU; every node needs this project installed
+(the same version) and the data at the same ``--data-root``. A task whose worker dies
+(a killed process, a lost node) is run again, up to :data:`RETRIES` times; an exception
+inside a job is not retried (it is bad input or a bug, and would fail again). Jobs are
+deterministic given their fields, so the records, and ``results.json``, equal those of
+``--workers``; each record reaches the run's journal as its task finishes.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from tqdm import tqdm
+
+from data.errors import DataError
+
+RETRIES = 3
+
+
+def _ray():
+    try:
+        import ray
+    except ImportError:
+        raise DataError("--backend ray needs Ray: pip install 'phmcts[ray]'") from None
+    return ray
+
+
+def _call(fn, job: dict) -> dict:
+    return fn(job)
+
+
+def run_ray(fn, jobs: list[dict], workers: int, desc: str, on_done=None,
+            address: str | None = None) -> list[dict]:
+    """``fn(job) -> dict`` over the jobs as Ray tasks; the results in job order,
+    ``on_done(job, result)`` called as each finishes."""
+    ray = _ray()
+    started = not ray.is_initialized()
+    if started:
+        try:
+            ray.init(address=address, num_cpus=None if address else workers,
+                     include_dashboard=False, log_to_driver=False,
+                     logging_level=logging.WARNING,
+                     runtime_env={"env_vars": {"OMP_NUM_THREADS": "1"}})
+        except ConnectionError as e:
+            raise DataError(f"--address {address}: cannot reach a Ray cluster ({e})") \
+                from None
+    try:
+        task = ray.remote(num_cpus=1, max_retries=RETRIES, retry_exceptions=False)(_call)
+        fn_ref = ray.put(fn)
+        refs = {task.remote(fn_ref, j): k for k, j in enumerate(jobs)}
+        out, pending = [None] * len(jobs), list(refs)
+        with tqdm(total=len(jobs), desc=desc, unit="job", disable=None) as bar:
+            while pending:
+                ready, pending = ray.wait(pending, num_returns=1)
+                for ref in ready:
+                    k = refs[ref]
+                    out[k] = ray.get(ref)
+                    if on_done is not None:
+                        on_done(jobs[k], out[k])
+                    bar.update()
+        return out
+    finally:
+        if started:
+            ray.shutdown()

@@ -1,0 +1,184 @@
+"""Bad input by family (issue 16): every case exits 2 with one stderr line naming the
+file (and line or field), no traceback, and nothing written."""
+
+import pickle
+import re
+import shutil
+
+import pytest
+
+from phmcts.cli import main
+
+SCEN = "SYN_Roundabout"
+
+
+@pytest.fixture
+def root(synthetic_root, tmp_path):
+    """A private copy of the one-file synthetic dataset, to break."""
+    dst = tmp_path / "data"
+    shutil.copytree(synthetic_root, dst)
+    return dst
+
+
+def _csv(root):
+    return root / "recorded_trackfiles" / SCEN / "vehicle_tracks_000.csv"
+
+
+def _osm(root):
+    return root / "maps" / f"{SCEN}.osm"
+
+
+def _bad(args, capsys, *says):
+    code = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert code == 2, err
+    assert len(lines) == 1 and "Traceback" not in err, err
+    for s in says:
+        assert s in lines[0], lines[0]
+    return lines[0]
+
+
+def _scenes(root):
+    return ["scenes", "--data-root", root, "--scenario", SCEN, "--json"]
+
+
+def _set_cell(root, line: int, column: str, value: str, whole_track: bool = False):
+    rows = _csv(root).read_text().splitlines()
+    col = rows[0].split(",").index(column)
+    track = rows[line - 1].split(",")[0]
+    for k in range(1, len(rows)):
+        cells = rows[k].split(",")
+        if k == line - 1 or (whole_track and cells[0] == track):
+            cells[col] = value
+            rows[k] = ",".join(cells)
+    _csv(root).write_text("\n".join(rows) + "\n")
+
+
+def test_track_values_no_vehicle_has(root, capsys):
+    _set_cell(root, 5, "x", "1e308")
+    _bad(_scenes(root), capsys, "vehicle_tracks_000.csv, line 5, column 'x'",
+         "not a value a vehicle has")
+
+
+def test_a_whole_track_out_of_range(root, capsys):
+    _set_cell(root, 3, "y", "1e308", whole_track=True)
+    _bad(_scenes(root), capsys, "line 2, column 'y'")
+
+
+def test_a_huge_track_id(root, capsys):
+    _set_cell(root, 4, "track_id", "1e23")
+    _bad(_scenes(root), capsys, "line 4, column 'track_id'", "not a value a vehicle has")
+
+
+def test_a_speed_no_car_reaches(root, capsys):
+    _set_cell(root, 7, "vx", "250")
+    _bad(_scenes(root), capsys, "line 7, column 'vx'")
+
+
+def test_a_byte_that_is_not_utf8(root, capsys):
+    data = bytearray(_csv(root).read_bytes())
+    at = [m.start() for m in re.finditer(b"car", data)][5]  # in data line 7
+    data[at:at + 3] = b"c\xffr"
+    _csv(root).write_bytes(bytes(data))
+    _bad(_scenes(root), capsys, "vehicle_tracks_000.csv, line 7", "not UTF-8")
+
+
+def test_a_byte_order_mark_is_accepted(root, capsys):
+    _csv(root).write_bytes(b"\xef\xbb\xbf" + _csv(root).read_bytes())
+    assert main([str(a) for a in _scenes(root)]) == 0
+    assert '"pairs"' in capsys.readouterr().out
+
+
+def test_a_map_without_its_nodes(root, capsys, tmp_path):
+    text = _osm(root).read_text()
+    _osm(root).write_text("\n".join(x for x in text.splitlines() if "<node" not in x))
+    png = tmp_path / "show.png"
+    _bad(["show", "--data-root", root, "--scenario", SCEN, "--out", png], capsys,
+         f"{SCEN}.osm")
+    _bad(["plan", "--data-root", root, "--scenario", SCEN, "--iterations", "100"], capsys,
+         f"{SCEN}.osm")
+    assert not png.exists()
+
+
+def test_a_map_far_from_the_tracks(root, capsys):
+    text = _osm(root).read_text()
+    shifted = re.sub(r'lat="([-\d.]+)"', lambda m: f'lat="{float(m.group(1)) + 10:.9f}"', text)
+    _osm(root).write_text(shifted)
+    _bad(_scenes(root), capsys, "does not cover", "vehicle_tracks_000.csv")
+
+
+def test_folders_where_files_belong(root, capsys, tmp_path):
+    kept = shutil.copy(_osm(root), tmp_path / "kept.osm")
+    _osm(root).unlink()
+    _osm(root).mkdir()
+    _bad(_scenes(root), capsys, f"{SCEN}.osm should be the map file")
+    _osm(root).rmdir()
+    shutil.copy(kept, _osm(root))
+    val = root / "recorded_trackfiles" / "validation-set-list_INTERACTION-dataset_v1.txt"
+    val.unlink(missing_ok=True)
+    val.mkdir()
+    _bad(["experiment", "search", "--data-root", root, "--scenario", SCEN, "--quick",
+          "--out", root / "o"], capsys, "should be the validation list file")
+    assert not (root / "o").exists()
+
+
+def _checkpoint(tmp_path, doc):
+    import torch
+    path = tmp_path / "bad.pt"
+    torch.save(doc, path)
+    return path
+
+
+@pytest.mark.parametrize("change, says", [
+    (lambda d: d.pop("members"), "field 'members'"),
+    (lambda d: d.__setitem__("members", [[1, 2]]), "members[0] is not a state dict"),
+    (lambda d: d.__setitem__("meta", "a string"), "field 'meta'"),
+    (lambda d: d.__setitem__("config", [1]), "field 'config'"),
+])
+def test_checkpoints_against_their_schema(tmp_path, capsys, change, says):
+    from models.checkpoint import read_checkpoint
+    from phmcts.adapters import DEFAULT_CHECKPOINT
+    doc = {k: v for k, v in read_checkpoint(DEFAULT_CHECKPOINT).items() if k != "net_config"}
+    change(doc)
+    path = _checkpoint(tmp_path, doc)
+    _bad(["plan", "--heuristic", "learned", "--checkpoint", path, "--iterations", "100"],
+         capsys, "bad.pt", says)
+
+
+class _Evil:
+    def __reduce__(self):
+        return (print, ("unpickled!",))
+
+
+def test_a_raw_pickle_is_refused_in_one_line(tmp_path, capsys):
+    path = tmp_path / "evil.pt"
+    path.write_bytes(pickle.dumps({"format": "phmcts-ensemble", "x": _Evil()}))
+    line = _bad(["plan", "--heuristic", "learned", "--checkpoint", path, "--iterations",
+                 "100"], capsys, "evil.pt")
+    assert "unpickled!" not in line
+
+
+def test_outputs_are_checked_before_any_work(tmp_path, capsys):
+    plan = ["plan", "--iterations", "100"]
+    _bad([*plan, "--plot", tmp_path / "out.xyz"], capsys, "out.xyz", ".png")
+    folder = tmp_path / "a_folder.png"
+    folder.mkdir()
+    _bad([*plan, "--plot", folder], capsys, "is a folder")
+    assert list(tmp_path.glob(".*")) == []  # no temporary file left
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    _bad([*plan, "--plot", blocker / "under.png"], capsys, "is a file, not a folder")
+    _bad(["show", "--out", blocker / "x.png"], capsys, "is a file, not a folder")
+    _bad(["simulate", "--synthetic", "--setting", "both-egoistic", "--animate",
+          tmp_path / "a.png"], capsys, ".gif or .mp4")
+    _bad(["experiment", "merge", tmp_path, "--out", blocker / "m"], capsys,
+         "is a file, not a folder")
+
+
+@pytest.mark.parametrize("value, says", [("1e30", "expected a whole number"),
+                                         ("100000000000", "at most 10,000,000")])
+def test_budgets_beyond_memory(capsys, value, says):
+    _bad(["plan", "--iterations", value], capsys, says)
+    _bad(["simulate", "--synthetic", "--setting", "both-egoistic", "--iterations", value],
+         capsys, says)
