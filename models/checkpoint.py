@@ -49,6 +49,8 @@ def save_checkpoint(path: str | Path, cfg: NetConfig, members: list[dict], meta:
 def read_checkpoint(path: str | Path) -> dict:
     """The checkpoint's dict, validated (format, version, config)."""
     path = Path(path)
+    if path.is_dir():
+        raise CheckpointError(f"checkpoint {path} is a folder, not a checkpoint file")
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} not found")
     try:
