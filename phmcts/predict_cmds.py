@@ -9,6 +9,7 @@ from pathlib import Path
 
 from data.dataset import Dataset
 from data.errors import DataError
+from data.outputs import check_file, check_folder
 
 from .vocabulary import SPLITS
 
@@ -92,7 +93,12 @@ def cmd_train(args) -> int:
                             features=FeatureConfig())
     except ValueError as e:
         raise DataError(str(e)) from None
-    out = Path(args.out)
+    out = check_file(args.out, (".pt",), "checkpoint")
+    if args.log:
+        check_file(args.log, (".csv",), "log")
+    for folder in (args.tensorboard, args.cache_dir):
+        if folder:
+            check_folder(folder)
     if args.tensorboard:
         try:
             import torch.utils.tensorboard  # noqa: F401  (fail before any work)
