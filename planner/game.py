@@ -17,8 +17,10 @@ resampled to the planning grid, in one of two spaces (``PlannerConfig.range_spac
   (:func:`_end_speeds`). That is exact for constant acceleration, and with the noisy
   ground truth's independent 0.4 m per sample its noise is about 0.4 m/s, against 1.1 m/s
   for the step-average speed ``(s_t - s_{t-1}) / dt``, which would also centre every
-  range on the speed half a step earlier (one acceleration level closer to 0, measured
-  in 12 of 16 noise-free real starts). With
+  range on the speed half a step earlier: on the noise-free recorded futures of the
+  first 16 mined FT validation pairs, the first acceleration level the centre implies is
+  the recorded one in 13 of 16 with the end speed, in 5 of 16 with the average, which is
+  one level closer to 0 in the other 11 (tested). With
   ``sigma_t^2 = tau_t^T Sigma_t^i tau_t`` (variance along the path tangent ``tau_t``) and
   independent steps, ``Var s = sigma_t^2``, ``Cov(s, v) = sigma_t^2 / dt``,
   ``Var v = (sigma_t^2 + sigma_{t-1}^2) / dt^2 + V_FLOOR`` (``sigma_0 = 0``; the floor of

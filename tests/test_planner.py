@@ -416,3 +416,30 @@ def test_the_planner_runs_without_torch():
                          text=True, env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"})
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.startswith("ok")
+
+
+def test_range_centres_match_the_recorded_first_action(interaction_root):
+    """Noise-free recorded futures of the first 16 mined FT validation pairs: the level of
+    acceleration that the (s, v) range centre of step 1 implies equals the one of the
+    recorded speed at 0.5 s far more often with the end-of-step speed than with the
+    step-average speed (measured: 13 and 5 of 16)."""
+    from phmcts import planning
+    from phmcts.experiments.common import scene_for, select_pairs
+    cfg = PlannerConfig()
+    acts = np.asarray(cfg.actions)
+    hits = {"end": 0, "average": 0}
+    for p in select_pairs(str(interaction_root), "DR_USA_Roundabout_FT", "val", 16):
+        _, scene = scene_for({"pair": p, "data_root": str(interaction_root)})
+        _, opp = planning.agents(scene, 0.5, 0.5)
+        pred = Prediction(scene.opponent.future[:30][None], np.ones(1), np.broadcast_to(
+            np.eye(2) * 1e-4, (1, 30, 2, 2)).copy(), 0.1, 0, 1)
+        r = ranges_from_prediction(pred, opp, cfg)
+        a = scene.opponent
+
+        def level(v):
+            return acts[np.argmin(np.abs(acts - (v - opp.v0) / cfg.dt))]
+
+        truth = level(a.v[a.start + 5])
+        hits["end"] += level(r.mean[0, 0, 1]) == truth
+        hits["average"] += level((r.mean[0, 0, 0] - opp.s0) / cfg.dt) == truth
+    assert hits["end"] >= 12 and hits["average"] <= 8, hits
