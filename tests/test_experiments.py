@@ -71,15 +71,14 @@ def _check_claims(doc, report, mcts_hits):
     top = [r for r in recs if r["iterations"] == 3000]
     by = {(r["method"], r["pair_index"], r["seed"]): r for r in top}
     claim = {(c["claim"], c["a"], c["b"]): c for c in s["claims"]}
-    above = claim[("above IBR", "mcts", "ibr")]
+    above = claim[("above IBR", "mcts", "ibr")]  # one pair: its seeds' mean
     assert above["mean"] == pytest.approx(s["paired_differences"]["mcts - ibr"]["3000"]["mean"])
+    assert above["n"] == 1 and above["runs"] == 2 and above["ci95"] == 0
     deeper = claim[("deeper search", "ph-mcts/noisy-gt", "mcts")]
     depth = [by[("ph-mcts/noisy-gt", p, q)]["max_depth"] - by[("mcts", p, q)]["max_depth"]
              for (m, p, q) in by if m == "mcts"]
-    assert deeper["n"] == 2 and deeper["mean"] == pytest.approx(np.mean(depth))
-    lo, hi = deeper["mean"] - deeper["ci95"], deeper["mean"] + deeper["ci95"]
-    assert deeper["verdict"] == ("reproduced" if lo > 0 else "opposite" if hi < 0
-                                 else "not shown")
+    assert deeper["runs"] == 2 and deeper["mean"] == pytest.approx(np.mean(depth))
+    assert deeper["verdict"] == "not shown"  # one pair: no interval, no verdict
     guided_hits = []
     for seed in range(2):
         v = {r["iterations"]: r["ego_value_vs_best_response"] for r in recs
@@ -316,3 +315,26 @@ def test_search_from_contested_starts(synthetic_dataset, tmp_path):
                                      split="all", pairs=4, max_gap=1.0))
     assert doc["settings"]["pairs"] == [{k: p[k] for k in ("file", "ego_id", "opponent_id",
                                                            "frame")} for p in same]
+
+
+def test_claims_average_each_pairs_seeds_before_the_interval():
+    """Three pairs x two seeds with known differences: the claim's interval is over the
+    three pair means (the seeds of a pair are not independent), and so is the verdict."""
+    from phmcts.experiments.common import mean_ci
+    from phmcts.experiments.search_stats import claims
+    diff = {(0, 0): 0.10, (0, 1): 0.30, (1, 0): 0.25, (1, 1): 0.15, (2, 0): 0.20,
+            (2, 1): 0.22}
+    records = []
+    for (p, s), d in diff.items():
+        for m, v, depth in (("mcts", 1.0, 5), ("ph-mcts/learned", 1.0 + d, 5 + p)):
+            records.append({"method": m, "iterations": 10, "pair_index": p, "seed": s,
+                            "ego_value_vs_best_response": v, "max_depth": depth})
+    out = {c["claim"]: c for c in claims(records, ["ph-mcts/learned", "mcts"], [10])}
+    want = mean_ci([0.2, 0.2, 0.21])
+    value = out["higher value"]
+    assert value["n"] == 3 and value["runs"] == 6
+    assert value["mean"] == pytest.approx(want["mean"])
+    assert value["ci95"] == pytest.approx(want["ci95"])
+    assert value["verdict"] == "reproduced"  # 0.203 ± 0.011
+    depth = out["deeper search"]  # pair means 0, 1, 2: 1 ± 1.96
+    assert depth["mean"] == pytest.approx(1.0) and depth["verdict"] == "not shown"

@@ -215,23 +215,24 @@ def _coupling_line(s: dict) -> str:
             + (f" (pairs {', '.join(coupled)})." if coupled else "."))
 
 
-def _claim_lines(s: dict) -> list[str]:
-    lines = [f"## The paper's claims at {s['max_iterations']} iterations (paired, same pair "
-             "and seed; mean ± 95% interval)", "",
-             "| claim | difference | mean ± 95% | n | verdict |",
+def _claim_lines(s: dict, top: int, which: str = "") -> list[str]:
+    lines = [f"## The paper's claims at {top} iterations{which} (paired on the same pair "
+             "and seed; mean ± 95% interval over the pairs, each pair's seeds averaged)",
+             "", "| claim | difference | mean ± 95% | pairs (runs) | verdict |",
              "| --- | --- | --- | --- | --- |"]
     for c in s["claims"]:
         what = ("log10 budget to 99%: " if c["claim"] == "faster convergence" else "") + (
             f"{c['b']} - {c['a']}" if c["claim"] == "faster convergence"
             else f"{c['a']} - {c['b']}")
         cell = "–" if not c["n"] else f"{c['mean']:+.3f} ± {c['ci95']:.3f}"
-        lines.append(f"| {c['claim']} | {what} | {cell} | {c['n']} | {c['verdict']} |")
+        lines.append(f"| {c['claim']} | {what} | {cell} | {c['n']} ({c['runs']}) | "
+                     f"{c['verdict']} |")
     return lines
 
 
 def _ratio_lines(s: dict) -> list[str]:
     lines = ["## Ratio of V_Max between methods by layer (paper Table II's last row; "
-             "95% paired bootstrap interval)", ""]
+             "95% bootstrap interval over the pairs)", ""]
     for name, rows in s["v_max_ratio"].items():
         cells = ["–" if r["ratio"] is None else f"{r['ratio']:.2f} [{r['lo']:.2f}, {r['hi']:.2f}]"
                  for r in rows]
@@ -248,7 +249,8 @@ def _game_lines(s: dict, its) -> list[str]:
         if not part["pairs"]:
             lines += [f"No pair {title}.", ""]
             continue
-        lines += [*reward_table(part, its, "method", "value_vs_iterations",
+        lines += [*_claim_lines(part, max(its), f", the {part['pairs']} pairs {title}"), "",
+                  *reward_table(part, its, "method", "value_vs_iterations",
                                 f"Value against the best response, the {part['pairs']} "
                                 f"pairs {title}"), "",
                   *reward_table(part, its, "difference", "paired_differences",
@@ -292,7 +294,7 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
                            "value in the Stackelberg game"), "", "![values](values.png)", "",
              *reward_table(s, its, "difference", "paired_differences",
                            "Paired differences of that value (same pair and seed)"), "",
-             *_claim_lines(s), "", *_ratio_lines(s), *_game_lines(s, its),
+             *_claim_lines(s, s["max_iterations"]), "", *_ratio_lines(s), *_game_lines(s, its),
              *_convergence_lines(s, its), "", *_table2_lines(doc, timings, s), "",
              *reward_table(s, its, "method", title="Ego reward against the plan's own "
                            "opponent actions (the old score)"), "",

@@ -118,23 +118,26 @@ def summarise(records: list[dict], methods, iterations, horizon: int = 5) -> dic
 
 def vmax_ratio(records: list[dict], a: str, b: str, top: int, seed: int = 0) -> list[dict]:
     """Per layer the ratio of mean V_Max of ``a`` over ``b`` (paper Table II's last row)
-    with a 95% paired bootstrap interval over the pair x seed runs (``BOOTSTRAP``
-    resamples from ``Generator(seed)``); ``None`` where ``b``'s mean is 0."""
+    with a 95% bootstrap interval that resamples whole pairs (each with all its seeds, as
+    the seeds of a pair share its scene; ``BOOTSTRAP`` resamples from
+    ``Generator(seed)``); ``None`` where ``b``'s mean is 0."""
     va, vb = visits(records, a, top), visits(records, b, top)
     runs = sorted(set(va) & set(vb))
     if not runs:
         return []
-    xa = np.array([va[k][:, 0] for k in runs])
-    xb = np.array([vb[k][:, 0] for k in runs])
-    idx = np.random.default_rng(seed).integers(len(runs), size=(BOOTSTRAP, len(runs)))
+    pairs = sorted({p for p, _ in runs})
+    # per pair: the sum of V_Max over its seeds and the number of seeds, for each method
+    sa = np.array([sum(va[k][:, 0] for k in runs if k[0] == p) for p in pairs])
+    sb = np.array([sum(vb[k][:, 0] for k in runs if k[0] == p) for p in pairs])
+    idx = np.random.default_rng(seed).integers(len(pairs), size=(BOOTSTRAP, len(pairs)))
     out = []
-    for layer in range(xa.shape[1]):
-        den = xb[:, layer].mean()
+    for layer in range(sa.shape[1]):
+        den = sb[:, layer].sum()
         if den == 0:
             out.append({"ratio": None, "lo": None, "hi": None})
             continue
-        boot = xa[idx, layer].mean(1) / np.maximum(xb[idx, layer].mean(1), 1e-12)
-        out.append({"ratio": float(xa[:, layer].mean() / den),
+        boot = sa[idx, layer].sum(1) / np.maximum(sb[idx, layer].sum(1), 1e-12)
+        out.append({"ratio": float(sa[:, layer].sum() / den),
                     "lo": float(np.percentile(boot, 2.5)),
                     "hi": float(np.percentile(boot, 97.5))})
     return out
@@ -143,42 +146,57 @@ def vmax_ratio(records: list[dict], a: str, b: str, top: int, seed: int = 0) -> 
 def _verdict(c: dict, null: float = 0.0) -> str:
     if not c["n"]:
         return "not run"
+    if c["n"] < 2:  # one pair has no interval
+        return "not shown"
     lo, hi = c["mean"] - c["ci95"], c["mean"] + c["ci95"]
     return "reproduced" if lo > null else "opposite" if hi < null else "not shown"
 
 
+def _by_pair(diffs: dict) -> dict:
+    """``mean_ci`` over the pairs of ``{(pair, seed): difference}``: each pair's mean
+    over its seeds is one observation (the seeds of a pair share its scene, so they are
+    not independent), with ``runs``, the number of pair x seed runs."""
+    pairs = sorted({p for p, _ in diffs})
+    per_pair = [np.mean([v for (q, _), v in diffs.items() if q == p]) for p in pairs]
+    return mean_ci(per_pair) | {"runs": len(diffs)}
+
+
 def claims(records: list[dict], methods, iterations) -> list[dict]:
     """The paper's search claims at the largest budget, each a paired difference on the
-    same pair and seed with its 95% interval and a verdict (``reproduced``: the interval
-    is on the claimed side of 0; ``opposite``: on the other side; ``not shown``):
-    deeper search (max depth, guided - MCTS); higher value (guided - MCTS); faster
-    convergence (log10 of the budget reaching 99% of the run's own top value, MCTS -
-    guided, so > 0 is faster); both joint methods above IBR (each joint method - IBR,
-    capped and converged)."""
+    same pair and seed, its 95% interval over the *pairs* (:func:`_by_pair`: ``n`` is the
+    number of pairs) and a verdict (``reproduced``: the interval is on the claimed side
+    of 0; ``opposite``: on the other side; ``not shown``): deeper search (max depth,
+    guided - MCTS); higher value (guided - MCTS); faster convergence (log10 of the budget
+    reaching 99% of the run's own top value, MCTS - guided, so > 0 is faster); both joint
+    methods above IBR (each joint method - IBR, capped and converged)."""
     top = max(iterations)
     depth, value = _values(records, "max_depth"), _values(records)
     out = []
 
+    def paired(table, a, b):
+        return {(p, s): v - table[(b, top, p, s)] for (m, n, p, s), v in table.items()
+                if m == a and n == top and (b, top, p, s) in table}
+
     def add(claim, a, b, diffs):
-        c = mean_ci(diffs)
+        c = _by_pair(diffs)
         out.append({"claim": claim, "a": a, "b": b, **c, "verdict": _verdict(c)})
 
     for a in (m for m in GUIDED if m in methods and "mcts" in methods):
-        add("deeper search", a, "mcts", _paired(depth, a, "mcts", top))
-        add("higher value", a, "mcts", _paired(value, a, "mcts", top))
+        add("deeper search", a, "mcts", paired(depth, a, "mcts"))
+        add("higher value", a, "mcts", paired(value, a, "mcts"))
         fa, fb = (first_budgets(records, m, iterations) for m in (a, "mcts"))
         add("faster convergence", a, "mcts",
-            [np.log10(fb[k]) - np.log10(fa[k]) for k in fa if k in fb])
+            {k: np.log10(fb[k]) - np.log10(fa[k]) for k in fa if k in fb})
     for ibr in (m for m in ("ibr", "ibr-converged") if m in methods):
         for a in (m for m in JOINT if m in methods):
-            add("above IBR", a, ibr, _paired(value, a, ibr, top))
+            add("above IBR", a, ibr, paired(value, a, ibr))
     return out
 
 
 def by_game(records: list[dict], methods, iterations) -> dict:
     """The value curves and paired differences on the pairs that hold a game
     (``interaction_gain`` > 0) and on those that do not: ``{"game" | "no game": {"pairs",
-    "value_vs_iterations", "paired_differences"}}``."""
+    "value_vs_iterations", "paired_differences", "claims"}}``."""
     out = {}
     for name, keep in (("game", True), ("no game", False)):
         part = [r for r in records
@@ -186,7 +204,8 @@ def by_game(records: list[dict], methods, iterations) -> dict:
         out[name] = {"pairs": len({r["pair_index"] for r in part}),
                      "value_vs_iterations": curves(part, methods, iterations,
                                                    "ego_value_vs_best_response"),
-                     "paired_differences": paired_differences(part, methods, iterations)}
+                     "paired_differences": paired_differences(part, methods, iterations),
+                     "claims": claims(part, methods, iterations) if part else []}
     return out
 
 
