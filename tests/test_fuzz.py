@@ -3,6 +3,7 @@ checkpoints and experiment results for ``merge``. Whatever the input, the loader
 succeeds or raises :class:`~data.errors.DataError` (the CLI: exit 0 or 2, never 1).
 The budget is fixed (``derandomize``: the same examples in every CI run)."""
 
+import io
 import json
 import tempfile
 from pathlib import Path
@@ -44,23 +45,30 @@ def track_csv(draw) -> bytes:
     return data
 
 
+def _loaded(data: bytes, name: str, loader):
+    """``loader(path)`` of ``data`` written to a file ``name``; ``None`` on a DataError
+    (any other exception fails the test)."""
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / name
+        path.write_bytes(data)
+        try:
+            return loader(path)
+        except DataError:
+            return None
+
+
 @BUDGET
 @given(track_csv())
 def test_track_loader_never_crashes(data):
-    with tempfile.TemporaryDirectory() as d:
-        path = Path(d) / "vehicle_tracks_000.csv"
-        path.write_bytes(data)
-        try:
-            table = load_tracks(path)
-        except DataError:
-            return
-        assert table.n_rows > 0
+    table = _loaded(data, "vehicle_tracks_000.csv", load_tracks)
+    assert table is None or table.n_rows > 0
 
 
 def _map_text() -> str:
-    from data.synthetic import generate
     import numpy as np
+
     from data.maps import write_osm
+    from data.synthetic import generate
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "m.osm"
         write_osm(generate(np.random.default_rng(0)).road_map, path)
@@ -92,14 +100,8 @@ def broken_map(draw) -> bytes:
 @given(broken_map())
 def test_map_loader_never_crashes(data):
     from data.maps import load_map
-    with tempfile.TemporaryDirectory() as d:
-        path = Path(d) / "m.osm"
-        path.write_bytes(data)
-        try:
-            road_map = load_map(path)
-        except DataError:
-            return
-        assert road_map.lanes
+    road_map = _loaded(data, "m.osm", load_map)
+    assert road_map is None or road_map.lanes
 
 
 PLAIN = st.recursive(st.one_of(st.none(), st.booleans(), st.integers(), st.text(max_size=5),
@@ -127,16 +129,14 @@ def test_checkpoint_loader_never_crashes(doc, raw):
     import torch
 
     from models.checkpoint import load_members
-    with tempfile.TemporaryDirectory() as d:
-        path = Path(d) / "c.pt"
-        if raw:
-            path.write_bytes(json.dumps(doc, default=str).encode())
-        else:
-            torch.save(doc, path)
-        try:
-            load_members(path)
-        except DataError:
-            pass
+    if raw:
+        data = json.dumps(doc, default=str).encode()
+    else:
+        buf = io.BytesIO()
+        torch.save(doc, buf)
+        data = buf.getvalue()
+    loaded = _loaded(data, "c.pt", load_members)
+    assert loaded is None or len(loaded[1]) >= 1
 
 
 RESULTS = st.one_of(PLAIN, st.fixed_dictionaries(
