@@ -105,12 +105,13 @@ def cmd_run(args) -> int:
     for k, job in enumerate(jobs):
         job["job_index"] = k
     mine = shard(jobs, spec)
-    done = resumed(out, mine) if args.resume else {}
+    done, in_journal = resumed(out, mine) if args.resume else ({}, True)
     if done:
         print(f"resume: {len(done)} of {len(mine)} jobs already done", file=sys.stderr)
     journal = Journal(out, resume=args.resume)
-    for k in sorted(done):  # carried over, so the journal alone holds the whole run
-        journal.append(jobs[k], done[k])
+    if not in_journal:  # from results.json: into the journal, which then holds them all
+        for k in sorted(done):
+            journal.append(jobs[k], done[k])
     todo = [j for j in mine if j["job_index"] not in done]
     run = run_jobs
     if args.backend == "ray":

@@ -55,9 +55,10 @@ class Journal:
             self.path.unlink(missing_ok=True)
 
 
-def resumed(out: Path, jobs: list[dict]) -> dict[int, dict]:
-    """``{job_index: record}`` of the jobs already done in ``out`` (its journal, else a
-    finished ``results.json`` of the same jobs); refuses records of other jobs."""
+def resumed(out: Path, jobs: list[dict]) -> tuple[dict[int, dict], bool]:
+    """``({job_index: record}, in_journal)``: the jobs already done in ``out`` (its
+    journal, else a finished ``results.json`` of the same jobs: ``in_journal`` False);
+    refuses records of other jobs."""
     want = {fingerprint(j): j["job_index"] for j in jobs}
     done = {}
     path = out / JOURNAL
@@ -77,13 +78,14 @@ def resumed(out: Path, jobs: list[dict]) -> dict[int, dict]:
                 raise DataError(f"{path}, line {k + 1}: a job of another run (other "
                                 "settings); run without --resume to start over")
             done[want[key]] = record
-    elif (out / "results.json").is_file():
+        return done, True
+    if (out / "results.json").is_file():
         for r in load_results([out])[0]["records"]:
             done[r["job_index"]] = r
         if set(done) - set(want.values()):
             raise DataError(f"{out / 'results.json'} holds jobs of another run; run "
                             "without --resume to start over")
-    return done
+    return done, False
 
 
 def _load_json(f: Path, what: str):
