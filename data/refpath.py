@@ -79,11 +79,12 @@ class ReferencePath:
             hint = np.asarray(s_hint, dtype=np.float64).reshape(-1)
             w = 5.0 if window_m is None else window_m
             # only the segments that can be inside some point's window (the rest would be
-            # masked out below anyway); all of them when a point has none in its window
+            # masked out below anyway; hi > lo always); all of them when a point has none
+            # in its window
             lo = max(0, int(np.searchsorted(self._s, hint.min() - w, "right")) - 2)
             hi = min(len(self._s) - 1, int(np.searchsorted(self._s, hint.max() + w)) + 1)
             s, d = self._project(flat, lo, hi, hint, w)
-            if not (np.all(np.isfinite(d)) and hi > lo):
+            if not np.all(np.isfinite(d)):
                 s, d = self._project(flat, 0, len(self._s) - 1, hint, w)
         return s.reshape(q.shape[:-1]), d.reshape(q.shape[:-1])
 

@@ -11,9 +11,8 @@ from data.dataset import Dataset
 from data.errors import DataError
 from data.outputs import check_file, check_folder
 
-from .vocabulary import SPLITS
-
 from .adapters import DEFAULT_CHECKPOINT
+from .vocabulary import SPLITS
 
 
 def add_train(sub, positive_int, non_negative_int) -> None:

@@ -22,7 +22,6 @@ from .vocabulary import (
 )
 
 
-
 def add_simulate(sub, positive_int, non_negative_int) -> None:
     p = sub.add_parser("simulate", help="closed loop: both agents planned by PH-MCTS")
     p.add_argument("--data-root", metavar="DIR")

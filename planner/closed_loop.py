@@ -54,7 +54,6 @@ __all__ = ["PRESETS", "SimConfig", "LoopHeuristic", "SimResult", "loop_joint", "
            "inference_values"]
 
 
-
 @dataclass(frozen=True)
 class SimConfig:
     duration_s: float = 8.0

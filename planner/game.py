@@ -30,6 +30,7 @@ resampled to the planning grid, in one of two spaces (``PlannerConfig.range_spac
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -112,29 +113,33 @@ def ranges_from_prediction(pred: Prediction, opponent: Agent, cfg: PlannerConfig
                               np.stack([var / cfg.dt,
                                         (var + var_prev) / cfg.dt ** 2 + V_FLOOR], -1)], -2)
         s_prev, var_prev = s, var
-    mean[:, :, 1] = _end_speeds(pred, opponent, cfg.dt * np.arange(1, n + 1), mean[:, :, 0],
-                                 cfg.dt)
+    mean[:, :, 1] = _end_speeds(pred, opponent, cfg.dt, mean[:, :, 0], cfg.dt)
     return Ranges(mean, _inv_flat(cov), p.probs.copy(), "sv", agent)
 
 
-def _end_speeds(pred: Prediction, opponent: Agent, grid_t: np.ndarray,
-                grid_s: np.ndarray, half_window: float) -> np.ndarray:
-    """``ds/dt [K, N]`` of every mode at the grid times ``grid_t [N]``: the prediction's
-    own samples projected on the path (hints from the grid's projections ``grid_s [K,
-    N]``), ``s0`` prepended at t = 0, each speed the slope at ``t_k`` of the quadratic
-    least-squares fit to the samples within ``half_window`` s of it (the 3 nearest if
-    fewer)."""
+def _end_speeds(pred: Prediction, opponent: Agent, grid_dt: float, grid_s: np.ndarray,
+                half_window: float) -> np.ndarray:
+    """``ds/dt [K, N]`` of every mode at the grid times ``grid_dt * (1..N)``: the
+    prediction's own samples projected on the path (hints from the grid's projections
+    ``grid_s [K, N]``), ``s0`` prepended at t = 0, each speed the slope at the grid time
+    of the quadratic least-squares fit to the samples within ``half_window`` s of it (the
+    3 nearest if fewer)."""
     times = pred.dt * np.arange(pred.steps + 1)
+    grid_t = grid_dt * np.arange(1, grid_s.shape[1] + 1)
     hint = np.stack([np.interp(times[1:], np.r_[0.0, grid_t], np.r_[opponent.s0, g])
                      for g in grid_s])
     s, _ = opponent.path.project(pred.modes, s_hint=hint, window_m=15.0)
     s = np.concatenate([np.full((pred.k, 1), opponent.s0), s], axis=1)
-    return s @ _slope_weights(times, grid_t, half_window).T
+    return s @ _slope_weights(pred.dt, pred.steps, grid_dt, len(grid_t), half_window).T
 
 
-def _slope_weights(times: np.ndarray, at: np.ndarray, half_window: float) -> np.ndarray:
-    """``W [len(at), len(times)]``: ``W @ s`` is the slope at each ``at`` of the local
-    quadratic (a line if only 2 samples) least-squares fit to ``s(times)``."""
+@lru_cache(maxsize=16)
+def _slope_weights(dt: float, steps: int, grid_dt: float, n: int,
+                   half_window: float) -> np.ndarray:
+    """``W [n, steps + 1]`` (read-only, cached: the same for every call of a loop):
+    ``W @ s`` is the slope at each grid time ``grid_dt * (1..n)`` of the local quadratic
+    (a line if only 2 samples) least-squares fit to ``s`` sampled at ``dt * (0..steps)``."""
+    times, at = dt * np.arange(steps + 1), grid_dt * np.arange(1, n + 1)
     w = np.zeros((len(at), len(times)))
     for k, t in enumerate(at):
         near = np.flatnonzero(np.abs(times - t) <= half_window + 1e-9)
@@ -143,6 +148,7 @@ def _slope_weights(times: np.ndarray, at: np.ndarray, half_window: float) -> np.
         tau = times[near] - t
         vander = np.stack([np.ones_like(tau), tau, tau ** 2][:min(3, len(near))], axis=1)
         w[k, near] = np.linalg.pinv(vander)[1]
+    w.flags.writeable = False
     return w
 
 

@@ -17,8 +17,9 @@
   seed in every round, so each agent's best response is a fixed function of the other's
   sequence; rounds go on until a round changes neither sequence (a fixed point:
   ``converged``), a joint pair seen before comes back (a cycle of those functions: not
-  converged, the last pair returned) or :data:`IBR_MAX_ROUNDS` rounds are done. ``iterations`` in its result is the total over all its searches, which the
-  paper leaves out of its budget axis ("we only draw the reward of the final trajectory").
+  converged, the last pair returned) or :data:`IBR_MAX_ROUNDS` rounds are done.
+  ``iterations`` in its result is the total over all its searches, which the paper
+  leaves out of its budget axis ("we only draw the reward of the final trajectory").
 
 Both IBR variants report ``rounds`` and ``converged``; the tree methods 1 and ``None``.
 """

@@ -50,7 +50,8 @@ def plot_closed_loop(res, sizes, road_map=None, axes=None, every: int = 5):
                 zorder=21)
     _view(ax, res)
     ax.legend(loc="upper right", fontsize=8)
-    ax.set_title(f"time-lapse (every {every * float(res.t[1] - res.t[0]):.1f} s); first through: {res.first_through}")
+    dt = float(res.t[1] - res.t[0]) if len(res.t) > 1 else 0.0
+    ax.set_title(f"time-lapse (every {every * dt:.1f} s); first through: {res.first_through}")
     for a in (0, 1):
         axes[1].plot(res.t, res.v[:, a], color=COLORS[a], label=NAMES[a])
     axes[1].set_xlabel("t [s]")

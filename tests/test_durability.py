@@ -57,6 +57,9 @@ def test_a_killed_run_resumes_to_the_same_results(synthetic_dataset, tmp_path, c
     # resuming a finished run reruns nothing and changes nothing
     assert main(_args(synthetic_dataset, killed, "--resume")) == 0
     assert (killed / "results.json").read_bytes() == (whole / "results.json").read_bytes()
+    capsys.readouterr()  # a finished run of other settings is not taken for this one
+    assert main(_args(synthetic_dataset, killed, "--resume", "--gamma-ego", "0.7")) == 2
+    assert "a run of other settings" in capsys.readouterr().err
 
 
 def test_resume_refuses_another_runs_journal(synthetic_dataset, tmp_path, capsys):

@@ -168,7 +168,8 @@ def test_closed_loop_invariants(synthetic_scene):
     ego, opp = planning.agents(scene, *PRESETS["both-egoistic"])
     cfg = PlannerConfig()
     sim = SimConfig(duration_s=2.0, iterations=1500)
-    r = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, LoopHeuristic("noisy-gt"), 0)
+    r = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim,
+                 LoopHeuristic("noisy-gt"), 0)
     np.testing.assert_allclose(np.diff(r.t), 0.1)
     assert len(r.t) == 21
     assert np.all((r.v >= 0) & (r.v <= scene.speed_limit_mps + 1e-9))
@@ -177,7 +178,8 @@ def test_closed_loop_invariants(synthetic_scene):
     assert np.all(step <= scene.speed_limit_mps * 0.1 + 0.3)  # no teleporting
     assert set(np.unique(r.a[:-1])) <= set(cfg.actions)
     assert not r.collision and r.min_distance_m > 0
-    again = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, LoopHeuristic("noisy-gt"), 0)
+    again = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim,
+                     LoopHeuristic("noisy-gt"), 0)
     np.testing.assert_array_equal(again.s, r.s)
     assert r.inferred_xy.shape == r.predicted_xy.shape == (21, cfg.horizon, 2)
     assert np.isfinite(r.inferred_xy[:-1]).all() and np.isnan(r.inferred_xy[-1]).all()

@@ -7,7 +7,8 @@ import pytest
 
 from phmcts.cli import main
 
-ray = pytest.importorskip("ray", reason="the ray extra is not installed: pip install -e '.[test,ray]'")
+ray = pytest.importorskip(
+    "ray", reason="the ray extra is not installed: pip install -e '.[test,ray]'")
 
 
 def _search(root, out, *extra):

@@ -81,10 +81,6 @@ def _split_timing(records: list[dict], keys) -> tuple[list[dict], list[dict]]:
     return det, timing
 
 
-def _out_dir(text: str) -> Path:
-    return check_folder(text)
-
-
 def _publish(mod, out: Path, doc: dict, timings: list, command: str, spec) -> None:
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "results.json", doc)
@@ -99,13 +95,13 @@ def cmd_run(args) -> int:
     if args.address and args.backend != "ray":
         raise DataError("--address needs --backend ray")
     spec = parse_shard(args.shard)
-    out = _out_dir(args.out)
+    out = check_folder(args.out)
     settings, jobs = mod.build(args)
     settings = settings | {"n_jobs": len(jobs)}
     for k, job in enumerate(jobs):
         job["job_index"] = k
     mine = shard(jobs, spec)
-    done, in_journal = resumed(out, mine) if args.resume else ({}, True)
+    done, in_journal = resumed(out, mine, settings) if args.resume else ({}, True)
     if done:
         print(f"resume: {len(done)} of {len(mine)} jobs already done", file=sys.stderr)
     journal = Journal(out, resume=args.resume)
@@ -130,7 +126,7 @@ def cmd_run(args) -> int:
 
 def cmd_merge(args) -> int:
     inputs = [Path(p) for p in args.inputs]
-    out = _out_dir(args.out)
+    out = check_folder(args.out)
     docs = load_results(inputs)
     name = docs[0]["experiment"]
     if name not in EXPERIMENTS:

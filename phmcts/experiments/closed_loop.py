@@ -71,14 +71,29 @@ def add_args(p, positive_int) -> None:
     p.add_argument("--heuristic", choices=GUIDING, default="learned")
     p.add_argument("--iterations", type=budget, default=30000, help="per plan")
     p.add_argument("--duration", type=float, default=8.0, metavar="S")
-    p.add_argument("--max-gap", type=float, default=ContestConfig.max_gap_s, metavar="S",
-                   help="contested pairs only: free-drive arrival gap at most S")
+    add_contest_args(p)
     add_inference_args(p)
+
+
+def add_contest_args(p, what: str = "contested pairs only") -> None:
+    """``--max-gap`` of :func:`contested_pairs` (every experiment that uses them)."""
+    p.add_argument("--max-gap", type=float, default=ContestConfig.max_gap_s, metavar="S",
+                   help=f"{what}: free-drive arrival gap at most S")
+
+
+def parse_presets(text: str) -> list[str]:
+    """A comma list of :data:`~planner.config.PRESETS` names."""
+    presets = [t.strip() for t in text.split(",") if t.strip()]
+    if not presets or any(p not in PRESETS for p in presets):
+        raise DataError(f"bad --presets {text!r}: choose from {', '.join(PRESETS)}")
+    return presets
 
 
 def contested_pairs(args) -> list[dict]:
     """``args.pairs`` pairs of ``args.split`` with a contested start (free-drive gap at
     most ``args.max_gap``), each re-timed to that start."""
+    if not args.max_gap > 0:
+        raise DataError("--max-gap must be > 0")
     contest = ContestConfig(max_gap_s=args.max_gap)
     return select_pairs(
         args.data_root, args.scenario, args.split, args.pairs,
@@ -88,12 +103,9 @@ def contested_pairs(args) -> list[dict]:
 
 
 def build(args) -> tuple[dict, list[dict]]:
-    presets = [t.strip() for t in args.presets.split(",") if t.strip()]
-    bad = [p for p in presets if p not in EXPECTED]
-    if bad or not presets:
-        raise DataError(f"bad --presets {args.presets!r}: choose from {', '.join(EXPECTED)}")
-    if not 0 < args.duration <= 60 or not args.max_gap > 0:
-        raise DataError("--duration must be in (0, 60] s and --max-gap > 0")
+    presets = parse_presets(args.presets)
+    if not 0 < args.duration <= 60:
+        raise DataError("--duration must be in (0, 60] s")
     duration, its = args.duration, args.iterations
     if args.quick:
         args.pairs, args.seeds, duration, its = min(args.pairs, 2), 1, min(duration, 3.0), \

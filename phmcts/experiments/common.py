@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import os
 import re
+from argparse import ArgumentTypeError
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from functools import lru_cache
 
@@ -21,9 +22,9 @@ from data.dataset import Dataset
 from data.errors import DataError
 from data.mining import InteractionPair, prepare_agents
 from data.scene import build_scene
-from planner.config import MAX_ITERATIONS
 
 from .. import sources
+from ..vocabulary import budget
 
 
 def parse_shard(text: str | None) -> tuple[int, int]:
@@ -90,9 +91,10 @@ def parse_iterations(text: str) -> list[int]:
         raise DataError(f"bad --iterations {text!r}: expected numbers like 100,1000") from None
     if not vals or vals[0] < 1:
         raise DataError("--iterations needs positive numbers")
-    if vals[-1] > MAX_ITERATIONS:
-        raise DataError(f"--iterations: at most {MAX_ITERATIONS:,} (a tree takes about 220 "
-                        f"bytes an iteration), got {vals[-1]:,}")
+    try:
+        budget(str(vals[-1]))
+    except ArgumentTypeError as e:
+        raise DataError(f"--iterations: {e}") from None
     return vals
 
 
@@ -116,30 +118,30 @@ def scene_for(job: dict):
     return fd, build_scene(fd.tracks, pair, fd.road_map)
 
 
-def run_jobs(fn, jobs: list[dict], workers: int, desc: str, on_done=None) -> list[dict]:
-    """``fn(job) -> dict`` over the jobs, with a progress bar; the results in job order.
-    ``on_done(job, result)`` is called in the parent as each job finishes (in the order
-    they finish)."""
-    done = on_done or (lambda job, result: None)
+def collect(finished, jobs: list[dict], desc: str, on_done=None) -> list[dict]:
+    """The results of ``finished`` (``(position, result)`` pairs in the order the jobs
+    finish) in job order, with a progress bar; ``on_done(job, result)`` is called as each
+    arrives (the runs' journal)."""
     out = [None] * len(jobs)
-    bar = tqdm(total=len(jobs), desc=desc, unit="job", disable=None)
-    if workers <= 1:
-        for k, j in enumerate(jobs):
-            out[k] = fn(j)
-            done(j, out[k])
+    with tqdm(total=len(jobs), desc=desc, unit="job", disable=None) as bar:
+        for k, result in finished:
+            out[k] = result
+            if on_done is not None:
+                on_done(jobs[k], result)
             bar.update()
-        bar.close()
-        return out
+    return out
+
+
+def run_jobs(fn, jobs: list[dict], workers: int, desc: str, on_done=None) -> list[dict]:
+    """``fn(job) -> dict`` over the jobs in ``workers`` local processes (see
+    :func:`collect`)."""
+    if workers <= 1:
+        return collect(((k, fn(j)) for k, j in enumerate(jobs)), jobs, desc, on_done)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     with ProcessPoolExecutor(workers) as ex:
         futures = {ex.submit(fn, j): k for k, j in enumerate(jobs)}
-        for f in as_completed(futures):
-            k = futures[f]
-            out[k] = f.result()
-            done(jobs[k], out[k])
-            bar.update()
-    bar.close()
-    return out
+        return collect(((futures[f], f.result()) for f in as_completed(futures)), jobs,
+                       desc, on_done)
 
 
 def mean_ci(values) -> dict:

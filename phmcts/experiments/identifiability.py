@@ -33,12 +33,11 @@ from pathlib import Path
 
 import numpy as np
 
-from data.contest import ContestConfig
 from data.errors import DataError
 from data.plotting import new_axes, save
 
-from ..vocabulary import budget
-from .closed_loop import contested_pairs, run_loop
+from ..vocabulary import PRESETS, budget
+from .closed_loop import add_contest_args, contested_pairs, parse_presets, run_loop
 from .common import pair_settings
 
 HELP = "what the opponent's actions could tell of its gamma (ideal observer, per loop)"
@@ -57,8 +56,7 @@ def add_args(p, positive_int) -> None:
     p.add_argument("--until", type=float, default=1.5, metavar="S",
                    help="seconds of loop observed (default 1.5)")
     p.add_argument("--iterations", type=budget, default=30000, help="per plan")
-    p.add_argument("--max-gap", type=float, default=ContestConfig.max_gap_s, metavar="S",
-                   help="contested pairs only: free-drive arrival gap at most S")
+    add_contest_args(p)
 
 
 def _gammas(text: str) -> list[float]:
@@ -72,13 +70,10 @@ def _gammas(text: str) -> list[float]:
 
 
 def build(args) -> tuple[dict, list[dict]]:
-    from planner.closed_loop import PRESETS
-    presets = [t.strip() for t in args.presets.split(",") if t.strip()]
-    if not presets or any(p not in PRESETS for p in presets):
-        raise DataError(f"bad --presets {args.presets!r}: choose from {', '.join(PRESETS)}")
+    presets = parse_presets(args.presets)
     gammas = _gammas(args.gammas)
-    if not 0 < args.until <= 8 or not args.max_gap > 0:
-        raise DataError("--until must be in (0, 8] s and --max-gap > 0")
+    if not 0 < args.until <= 8:
+        raise DataError("--until must be in (0, 8] s")
     until, draws, its = args.until, args.draws, args.iterations
     if args.quick:
         args.pairs, args.seeds, until, draws, its = 1, 1, min(until, 0.3), min(draws, 3), \
@@ -112,7 +107,7 @@ def information(counts: np.ndarray, truth: int, observed: np.ndarray):
 def run_job(job: dict) -> dict:
     import time
 
-    from planner.closed_loop import PRESETS, SimConfig
+    from planner.closed_loop import SimConfig
     from planner.config import PlannerConfig
     from planner.game import ranges_from_prediction
     from planner.plan import plan

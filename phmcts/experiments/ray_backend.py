@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import logging
 
-from tqdm import tqdm
-
 from data.errors import DataError
+
+from .common import collect
 
 RETRIES = 3
 
@@ -35,8 +35,8 @@ def _call(fn, job: dict) -> dict:
 
 def run_ray(fn, jobs: list[dict], workers: int, desc: str, on_done=None,
             address: str | None = None) -> list[dict]:
-    """``fn(job) -> dict`` over the jobs as Ray tasks; the results in job order,
-    ``on_done(job, result)`` called as each finishes."""
+    """``fn(job) -> dict`` over the jobs as Ray tasks (see
+    :func:`~phmcts.experiments.common.collect`)."""
     ray = _ray()
     started = not ray.is_initialized()
     if started:
@@ -52,17 +52,15 @@ def run_ray(fn, jobs: list[dict], workers: int, desc: str, on_done=None,
         task = ray.remote(num_cpus=1, max_retries=RETRIES, retry_exceptions=False)(_call)
         fn_ref = ray.put(fn)
         refs = {task.remote(fn_ref, j): k for k, j in enumerate(jobs)}
-        out, pending = [None] * len(jobs), list(refs)
-        with tqdm(total=len(jobs), desc=desc, unit="job", disable=None) as bar:
+
+        def finished():
+            pending = list(refs)
             while pending:
                 ready, pending = ray.wait(pending, num_returns=1)
                 for ref in ready:
-                    k = refs[ref]
-                    out[k] = ray.get(ref)
-                    if on_done is not None:
-                        on_done(jobs[k], out[k])
-                    bar.update()
-        return out
+                    yield refs[ref], ray.get(ref)
+
+        return collect(finished(), jobs, desc, on_done)
     finally:
         if started:
             ray.shutdown()

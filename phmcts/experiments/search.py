@@ -30,13 +30,12 @@ from pathlib import Path
 
 import numpy as np
 
-from data.contest import ContestConfig
 from data.errors import DataError
 from data.plotting import save
 from planner.config import HEURISTICS, METHODS, RANGE_SPACES, PlannerConfig
 
 from .. import planning
-from .closed_loop import contested_pairs
+from .closed_loop import add_contest_args, contested_pairs
 from .common import check_gamma, pair_settings, parse_iterations, scene_for, select_pairs
 from .search_stats import (
     by_game,
@@ -102,8 +101,7 @@ def add_args(p, positive_int) -> None:
     p.add_argument("--gamma-opponent", type=float, default=0.5)
     p.add_argument("--starts", choices=("mined", "contested"), default="mined",
                    help="the mined frames, or each pair's contested start (as closed-loop)")
-    p.add_argument("--max-gap", type=float, default=ContestConfig.max_gap_s, metavar="S",
-                   help="with --starts contested: free-drive arrival gap at most S")
+    add_contest_args(p, "with --starts contested")
 
 
 def parse_methods(text: str) -> list[str]:
@@ -125,8 +123,6 @@ def build(args) -> tuple[dict, list[dict]]:
         args.pairs, args.seeds, its = min(args.pairs, 4), min(args.seeds, 2), \
             list(QUICK_ITERATIONS)
     if args.starts == "contested":
-        if not args.max_gap > 0:
-            raise DataError("--max-gap must be > 0")
         pairs = contested_pairs(args)
     else:
         pairs = select_pairs(args.data_root, args.scenario, args.split, args.pairs)

@@ -29,17 +29,18 @@ def _values(records: list[dict], key: str = "ego_value_vs_best_response") -> dic
             for r in records}
 
 
-def _paired(value: dict, a: str, b: str, n: int) -> list[float]:
-    """``value[a] - value[b]`` at budget ``n`` over the pair x seed runs both have."""
-    return [v - value[(b, n, p, s)] for (m, k, p, s), v in value.items()
-            if m == a and k == n and (b, n, p, s) in value]
+def _paired(value: dict, a: str, b: str, n: int) -> dict:
+    """``{(pair, seed): value[a] - value[b]}`` at budget ``n`` over the runs both have."""
+    return {(p, s): v - value[(b, n, p, s)] for (m, k, p, s), v in value.items()
+            if m == a and k == n and (b, n, p, s) in value}
 
 
 def paired_differences(records: list[dict], methods, iterations) -> dict:
     """``{"a - b": {budget: mean_ci}}``: the value of method ``a`` minus that of ``b`` on
     the same pair and seed, for the pairs of :data:`PAIRED` that were run."""
     value = _values(records)
-    return {f"{a} - {b}": {str(n): mean_ci(_paired(value, a, b, n)) for n in iterations}
+    return {f"{a} - {b}": {str(n): mean_ci(list(_paired(value, a, b, n).values()))
+                           for n in iterations}
             for a, b in PAIRED if a in methods and b in methods}
 
 
@@ -174,8 +175,7 @@ def claims(records: list[dict], methods, iterations) -> list[dict]:
     out = []
 
     def paired(table, a, b):
-        return {(p, s): v - table[(b, top, p, s)] for (m, n, p, s), v in table.items()
-                if m == a and n == top and (b, top, p, s) in table}
+        return _paired(table, a, b, top)
 
     def add(claim, a, b, diffs):
         c = _by_pair(diffs)

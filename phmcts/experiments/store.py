@@ -55,10 +55,10 @@ class Journal:
             self.path.unlink(missing_ok=True)
 
 
-def resumed(out: Path, jobs: list[dict]) -> tuple[dict[int, dict], bool]:
+def resumed(out: Path, jobs: list[dict], settings: dict) -> tuple[dict[int, dict], bool]:
     """``({job_index: record}, in_journal)``: the jobs already done in ``out`` (its
-    journal, else a finished ``results.json`` of the same jobs: ``in_journal`` False);
-    refuses records of other jobs."""
+    journal, else a finished ``results.json`` of the same ``settings``: ``in_journal``
+    False); refuses records of other jobs."""
     want = {fingerprint(j): j["job_index"] for j in jobs}
     done = {}
     path = out / JOURNAL
@@ -80,15 +80,17 @@ def resumed(out: Path, jobs: list[dict]) -> tuple[dict[int, dict], bool]:
             done[want[key]] = record
         return done, True
     if (out / "results.json").is_file():
-        for r in load_results([out])[0]["records"]:
-            done[r["job_index"]] = r
-        if set(done) - set(want.values()):
-            raise DataError(f"{out / 'results.json'} holds jobs of another run; run "
+        doc = load_results([out])[0]
+        if doc["settings"] != json.loads(json.dumps(settings)):
+            raise DataError(f"{out / 'results.json'} is a run of other settings; run "
                             "without --resume to start over")
+        for r in doc["records"]:
+            if r["job_index"] in want.values():
+                done[r["job_index"]] = r
     return done, False
 
 
-def _load_json(f: Path, what: str):
+def _load_json(f: Path):
     try:
         return json.loads(f.read_bytes())
     except (ValueError, UnicodeDecodeError) as e:
@@ -119,7 +121,7 @@ def load_results(paths: list[Path]) -> list[dict]:
         f = p / "results.json" if p.is_dir() else p
         if not f.is_file():
             raise DataError(f"no results.json in {p}")
-        docs.append(_check_doc(_load_json(f, "results"), f))
+        docs.append(_check_doc(_load_json(f), f))
     kinds = {d["experiment"] for d in docs}
     if len(kinds) != 1:
         raise DataError(f"cannot merge different experiments: {sorted(kinds)}")
@@ -134,7 +136,7 @@ def load_run(p: Path) -> dict:
     f = p / "run.json"
     if not p.is_dir() or not f.is_file():
         return {}
-    run = _load_json(f, "run")
+    run = _load_json(f)
     if not isinstance(run, dict) or not isinstance(run.get("timings", []), list) or any(
             not isinstance(t, dict) or not isinstance(t.get("job_index"), int)
             for t in run.get("timings", [])):
