@@ -88,8 +88,10 @@ def plot_box(ax, x, y, psi, length, width, color, alpha=0.9, label=None, zorder=
                          zorder=zorder))
 
 
-def plot_scene(scene, ax=None, margin_m: float = 25.0):
-    """Map, both vehicles at the start frame, paths, interaction point, history, future."""
+def plot_scene(scene, ax=None, margin_m: float = 25.0, checked=(), obstacles=()):
+    """Map, both vehicles at the start frame, paths, interaction point, history, future,
+    and the traffic at the start frame (:func:`plot_traffic`: ``checked`` ids orange,
+    ``obstacles`` dotted)."""
     ax = new_axes(ax)
     if scene.road_map is not None:
         plot_map(scene.road_map, ax)
@@ -107,6 +109,7 @@ def plot_scene(scene, ax=None, margin_m: float = 25.0):
         plot_box(ax, t.xy[i, 0], t.xy[i, 1], t.psi[i], t.length, t.width, color,
                  label=f"{role} #{t.track_id} ({agent.v0:.1f} m/s)")
         pts += [h, f[:30]] if len(f) else [h]
+    plot_traffic(ax, scene.traffic, scene.pair.frame, checked, obstacles)
     ip = scene.interaction_point
     ax.plot(*ip, marker="*", color="gold", markeredgecolor="black", markersize=16,
             zorder=25, linestyle="none", label="interaction point")
@@ -121,6 +124,31 @@ def plot_scene(scene, ax=None, margin_m: float = 25.0):
                  f"opponent #{pr.opponent_id} — {pr.kind}, right of way by {pr.rule}")
     ax.legend(loc="upper right", fontsize=8)
     return ax
+
+
+TRAFFIC_COLOR, CHECKED_COLOR = "0.6", "tab:orange"
+
+
+def plot_traffic(ax, tracks, frame: int, checked=(), obstacles=()):
+    """The traffic at ``frame``: each track present there as a grey box (orange: its id
+    in ``checked``, the vehicles a plan could meet), and each of ``obstacles``
+    (:class:`data.traffic.Obstacle`, what the planner checked) as a dashed future."""
+    checked = set(checked)
+    for tr in tracks:
+        if not tr.first_frame <= frame <= tr.last_frame:
+            continue
+        i = tr.index(frame)
+        plot_box(ax, tr.xy[i, 0], tr.xy[i, 1], tr.psi[i], tr.length, tr.width,
+                 CHECKED_COLOR if tr.track_id in checked else TRAFFIC_COLOR, alpha=0.7,
+                 zorder=12)
+    for ob in obstacles:
+        xy = ob.xy[ob.valid]
+        ax.plot(xy[:, 0], xy[:, 1], ":", lw=1, zorder=11,
+                color=CHECKED_COLOR if ob.vehicle_id in checked else TRAFFIC_COLOR)
+    if any(tr.first_frame <= frame <= tr.last_frame for tr in tracks):
+        ax.plot([], [], "s", color=TRAFFIC_COLOR, label="traffic")
+        if checked:
+            ax.plot([], [], "s", color=CHECKED_COLOR, label="traffic within reach")
 
 
 def save(ax, path: str | Path, dpi: int = 120) -> Path:

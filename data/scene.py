@@ -6,6 +6,11 @@ chain of Lanelet2 centerlines that route follows, or ``"auto"`` — the map chai
 map allows it (the whole route matches connected lanelets), else the recorded path.
 Longitudinal states ``(s, v)`` are the recorded states projected onto that path (paper
 Sec. VI); ``s`` is measured from the path's start.
+
+A scene also carries its **traffic**: every other vehicle of the file (and case)
+recorded at some frame of the ``traffic_frames`` after the start frame (default
+:data:`TRAFFIC_FRAMES`, an 8 s closed loop plus the planner's 2.5 s horizon; see
+:mod:`data.traffic`).
 """
 
 from __future__ import annotations
@@ -20,9 +25,11 @@ from .maps import RoadMap
 from .mining import InteractionPair
 from .refpath import ReferencePath, longitudinal_states, path_from_positions
 from .tracks import FRAME_DT, Track, TrackTable
+from .traffic import traffic_tracks
 
 PATH_SOURCES = ("recorded", "map", "auto")
 DEFAULT_SPEED_LIMIT = 25 * 0.44704  # m/s, used when the map has no speed limit
+TRAFFIC_FRAMES = 105  # 10.5 s: an 8 s loop and a 2.5 s horizon
 
 
 @dataclass(frozen=True)
@@ -70,6 +77,7 @@ class Scene:
     road_map: RoadMap | None
     speed_limit_mps: float
     dt: float = FRAME_DT
+    traffic: tuple[Track, ...] = ()
 
     @property
     def interaction_point(self) -> np.ndarray:
@@ -107,7 +115,8 @@ def _agent(track: Track, frame: int, ip: np.ndarray, ahead_m: float,
 
 def build_scene(table: TrackTable, pair: InteractionPair, road_map: RoadMap | None = None,
                 path_source: str = "recorded", history_frames: int = 10,
-                future_frames: int | None = None) -> Scene:
+                future_frames: int | None = None,
+                traffic_frames: int = TRAFFIC_FRAMES) -> Scene:
     """The :class:`Scene` of ``pair`` from the file's tracks (and map)."""
     if path_source not in PATH_SOURCES:
         raise DataError(f"unknown path source {path_source!r} (choose from "
@@ -117,7 +126,10 @@ def build_scene(table: TrackTable, pair: InteractionPair, road_map: RoadMap | No
                      path_source, history_frames, future_frames)
               for i, ahead in ((pair.ego_id, pair.ego_distance_m),
                                (pair.opponent_id, pair.opponent_distance_m))]
-    return Scene(pair, agents[0], agents[1], road_map, speed_limit_mps(road_map))
+    traffic = traffic_tracks(table, (pair.ego_id, pair.opponent_id), pair.frame,
+                             traffic_frames, pair.case_id)
+    return Scene(pair, agents[0], agents[1], road_map, speed_limit_mps(road_map),
+                 traffic=traffic)
 
 
 def speed_limit_mps(road_map: RoadMap | None) -> float:

@@ -16,6 +16,13 @@ an exit lanelet leaving ``junction_deg`` before it at the same angle; every entr
 Traffic: the circulating vehicle enters at the 270 deg arm and leaves at 90 deg; the
 entering vehicle comes in at 0 deg, yields, and merges behind it ``gap_s`` seconds later,
 leaving at 180 deg. Speeds and the gap are drawn from the ``Generator`` passed in.
+``traffic = n`` adds vehicles 3 .. n + 2 (none by default): copies of the pair shifted
+in time, ``(circulating, +4 s), (entering, +4 s), (circulating, -4 s), (entering, -4 s),
+(circulating, +8 s), ...`` (a copy recorded from frame 1 when its shift would start it
+earlier), so that each vehicle of the pair has a queued leader and follower on its
+route and the ring's merge order stays the pair's (every merge 1.5 s or more from the
+next); the copies' noise is drawn after the pair's values, so a seed gives the same
+pair with or without them. Background traffic for the traffic checks, not a game.
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ from .tracks import COLUMNS, FRAME_DT, TrackTable, table_from_frame
 
 CENTER = np.array([1000.0, 1000.0])
 NAME = "SYN_Roundabout"
+TRAFFIC_SHIFT_FRAMES = 40  # 4 s between the pair and its copies
 
 
 @dataclass(frozen=True)
@@ -45,6 +53,7 @@ class SyntheticConfig:
     entering_speed_mps: tuple[float, float] = (7.0, 9.0)
     gap_s: tuple[float, float] = (1.5, 2.5)
     position_noise_m: float = 0.0
+    traffic: int = 0
 
     def __post_init__(self) -> None:
         for name in ("ring_radius_m", "lane_width_m", "arm_length_m", "junction_deg"):
@@ -56,6 +65,8 @@ class SyntheticConfig:
                 raise ValueError(f"SyntheticConfig.{name} must be 0 < low <= high")
         if self.position_noise_m < 0:
             raise ValueError("SyntheticConfig.position_noise_m must be >= 0")
+        if not 0 <= self.traffic <= 50:
+            raise ValueError("SyntheticConfig.traffic must be 0 to 50 vehicles")
 
 
 def _unit(a: float) -> np.ndarray:
@@ -214,5 +225,22 @@ def generate(rng: np.random.Generator, config: SyntheticConfig | None = None) ->
     rows = pd.concat([
         _track_rows(1, 1, circ, s_c, vc, (4.6, 1.8), rng.normal(0, noise, (len(s_c), 2))),
         _track_rows(2, 1 + first_e, ent, s_e, ve, (4.8, 1.9), rng.normal(0, noise, (len(s_e), 2))),
+        *_traffic_rows(cfg, rng, [(1, circ, s_c, vc, (4.6, 1.8)),
+                                  (1 + first_e, ent, s_e, ve, (4.8, 1.9))]),
     ], ignore_index=True)[list(COLUMNS)]
     return SyntheticScene(road_map, rows)
+
+
+def _traffic_rows(cfg: SyntheticConfig, rng: np.random.Generator, pair: list[tuple]):
+    """The background vehicles' rows (see the module docstring); ``pair``: ``(first
+    frame, path, s, v, size)`` of the circulating and the entering vehicle."""
+    out = []
+    for k in range(cfg.traffic):
+        first, path, s, v, size = pair[k % 2]
+        shift = TRAFFIC_SHIFT_FRAMES * (1 + k // 4) * (1 if k % 4 < 2 else -1)
+        cut = max(0, 1 - (first + shift))
+        if cut >= len(s):
+            continue
+        out.append(_track_rows(3 + k, first + shift + cut, path, s[cut:], v[cut:], size,
+                               rng.normal(0, cfg.position_noise_m, (len(s) - cut, 2))))
+    return out

@@ -194,6 +194,24 @@ def sample_at(table: TrackTable, track_id: int, frame: int, bank: LaneBank | Non
     return out
 
 
+def samples_at(table: TrackTable, track_ids, frame: int, bank: LaneBank | None,
+               cfg: FeatureConfig, case_id: int | None = None,
+               index: "_FrameIndex | None" = None) -> dict[str, np.ndarray]:
+    """:func:`sample_at` of several vehicles at one frame (a batch of ``len(track_ids)``);
+    ``index``: a :func:`frame_index` of ``table`` to reuse across calls."""
+    ix = index or _FrameIndex(table)
+    out = empty_samples(len(track_ids), cfg, with_future=False)
+    for i, tid in enumerate(track_ids):
+        row = table.row_of(tid, frame, case_id)
+        _fill(out, i, ix, row, float(table.columns["psi_rad"][row]), bank, cfg)
+    return out
+
+
+def frame_index(table: TrackTable) -> _FrameIndex:
+    """The rows of ``table`` by frame, for repeated :func:`samples_at` calls."""
+    return _FrameIndex(table)
+
+
 def sample_from_history(target: np.ndarray, heading: float, others: list[np.ndarray],
                         bank: LaneBank | None, cfg: FeatureConfig) -> dict[str, np.ndarray]:
     """A sample (batch of one) from states ``target [h, 4]`` (x, y, vx, vy; oldest first,

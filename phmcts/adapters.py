@@ -82,3 +82,28 @@ def learned_heuristic(fd, scene, checkpoint):
         return pred.predict(sample, [ids[who]], [t_now])[0]
 
     return predict
+
+
+def traffic_predictor(fd, scene, checkpoint=None):
+    """``predict(frame) -> [Prediction]``: the ensemble on the recorded history (and
+    recorded neighbours) of every traffic vehicle of ``scene`` present at ``frame``, in
+    one batch (the frame index built once)."""
+    import torch
+
+    from data.traffic import present
+    from models.features import frame_index, samples_at
+
+    torch.set_num_threads(1)
+    pred = predictor_for(str(checkpoint or DEFAULT_CHECKPOINT), fd.road_map)
+    index = frame_index(fd.tracks)
+
+    def predict(frame: int):
+        here = present(scene.traffic, frame)
+        if not here:
+            return []
+        ids = [t.track_id for t in here]
+        samples = samples_at(fd.tracks, ids, frame, pred.bank, pred.cfg.features,
+                             scene.pair.case_id, index)
+        return pred.predict(samples, ids, [frame * FRAME_DT] * len(ids))
+
+    return predict

@@ -11,7 +11,7 @@ from data.constants import FRAME_DT
 from data.errors import DataError
 from data.outputs import check_file
 
-from .vocabulary import HEURISTICS, METHODS, RANGE_SPACES, budget
+from .vocabulary import HEURISTICS, METHODS, RANGE_SPACES, add_traffic_arg, budget
 
 
 def add_plan(sub, positive_int, non_negative_int) -> None:
@@ -30,7 +30,9 @@ def add_plan(sub, positive_int, non_negative_int) -> None:
     p.add_argument("--gamma-ego", type=float, default=0.5)
     p.add_argument("--gamma-opponent", type=float, default=0.5)
     p.add_argument("--range-space", choices=RANGE_SPACES, default="sv")
-    p.add_argument("--checkpoint", metavar="PATH", help="predictor for --heuristic learned")
+    p.add_argument("--checkpoint", metavar="PATH",
+                   help="predictor for --heuristic learned and --traffic predicted")
+    add_traffic_arg(p)
     p.add_argument("--json", action="store_true")
     p.add_argument("--plot", metavar="PNG")
     p.set_defaults(run=cmd_plan)
@@ -40,6 +42,9 @@ def add_bench(sub, positive_int) -> None:
     p = sub.add_parser("bench", help="planner speed on a fixed synthetic scene (K = 6)")
     p.add_argument("--iterations", type=budget, default=30000)
     p.add_argument("--repeats", type=positive_int, default=20)
+    p.add_argument("--traffic", type=int, default=0, metavar="V",
+                   help="also time the scene amid V recorded traffic vehicles (0 to 50; "
+                        "the synthetic pair's time-shifted copies) and report the ratio")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=cmd_bench)
 
@@ -82,19 +87,22 @@ def cmd_plan(args) -> int:
     fd, scene = _scene(args)
     cfg = PlannerConfig(range_space=args.range_space)
     heuristic = "none" if args.method != "ph-mcts" else args.heuristic
+    obstacles = planning.traffic_obstacles(args.traffic, fd, scene, checkpoint=args.checkpoint)
 
     def run(iterations):
         return planning.plan_scene(fd, scene, cfg, args.method, heuristic, iterations,
                                    args.seed, np.random.default_rng(args.seed),
                                    (args.gamma_ego, args.gamma_opponent), args.checkpoint,
-                                   keep_tree=True)
+                                   keep_tree=True, obstacles=obstacles)
     run(10)  # loads the compiled search, so the reported time is the search's
     res, _, ranges = run(args.iterations)
     if args.plot:  # a joint tree (checked before the work)
         from data.plotting import save
         from planner.plot import plot_search
-        save(plot_search(res.tree, res, ranges, cfg).axes[0], args.plot)
-    value = planning.game_value(res, scene, cfg, (args.gamma_ego, args.gamma_opponent))
+        save(plot_search(res.tree, res, ranges, cfg, scene=scene, obstacles=obstacles)
+             .axes[0], args.plot)
+    value = planning.game_value(res, scene, cfg, (args.gamma_ego, args.gamma_opponent),
+                                obstacles)
     coupled = planning.scene_coupling(scene, cfg)
     if args.json:
         print(json.dumps(res.to_json() | value.to_json() | coupled.to_json()))
@@ -105,6 +113,8 @@ def cmd_plan(args) -> int:
           + (f", {res.rounds} rounds, {'converged' if res.converged else 'not converged'}"
              if res.converged is not None else ""))
     print(f"ego actions {list(res.ego_actions)}  opponent actions {list(res.opponent_actions)}")
+    print(f"traffic ({args.traffic}): {res.traffic} vehicles checked, {res.traffic_near} "
+          "within reach of the plan")
     print(f"ego R {res.ego_reward:.3f}  opponent R {res.opponent_reward:.3f}  "
           f"{'safe' if res.safe else 'UNSAFE (braking fallback)'}  max depth {res.max_depth}  "
           f"nodes {res.nodes}")
@@ -119,40 +129,71 @@ def cmd_plan(args) -> int:
     return 0
 
 
-def bench_problem():
-    """The fixed benchmark: synthetic scene seed 0, noisy-GT prediction (K = 6, seed 0)."""
+def bench_problem(traffic: int = 0):
+    """The fixed benchmark: synthetic scene seed 0 (pair 1 vs 2), noisy-GT prediction
+    (K = 6, seed 0); with ``traffic`` vehicles also their recorded futures (the log)."""
+    from data.synthetic import SyntheticConfig, generate
     from data.scene import build_scene
     from planner.config import PlannerConfig
 
     from . import planning, sources
-    fd = sources.synthetic_file(0)
-    scene = build_scene(fd.tracks, sources.mined(fd)[0], fd.road_map)
+    gen = generate(np.random.default_rng(0), SyntheticConfig(traffic=traffic))
+    fd = sources.FileData("synthetic", 0, gen.tracks(), gen.road_map)
+    pair = next(p for p in sources.mined(fd) if {p.ego_id, p.opponent_id} == {1, 2})
+    scene = build_scene(fd.tracks, pair, fd.road_map)
     cfg = PlannerConfig()
     ego, opp = planning.agents(scene, 0.5, 0.5)
     ranges = planning.ranges_for(planning.noisy_gt(scene, np.random.default_rng(0)), opp, cfg)
-    return ego, opp, cfg, ranges
+    return ego, opp, cfg, ranges, planning.traffic_obstacles("log", fd, scene), pair.frame * FRAME_DT
+
+
+def _timed(runs, repeats: int) -> list[np.ndarray]:
+    """Wall times ``[repeats]`` of each of ``runs`` (called with the repeat's seed),
+    interleaved so that a change in the machine's load hits all of them alike."""
+    times = [[] for _ in runs]
+    for r in range(repeats):
+        for run, out in zip(runs, times):
+            t0 = time.perf_counter()
+            run(r)
+            out.append(time.perf_counter() - t0)
+    return [np.asarray(t) for t in times]
 
 
 def cmd_bench(args) -> int:
     from planner.plan import plan
-    ego, opp, cfg, ranges = bench_problem()
-    plan(ego, opp, cfg, "ph-mcts", ranges, "noisy-gt", 200, 0)  # compile / load the cache
-    times = []
-    for r in range(args.repeats):
-        t0 = time.perf_counter()
-        plan(ego, opp, cfg, "ph-mcts", ranges, "noisy-gt", args.iterations, r)
-        times.append(time.perf_counter() - t0)
-    t = np.asarray(times)
+    if not 0 <= args.traffic <= 50:
+        raise DataError(f"--traffic takes 0 to 50 vehicles, got {args.traffic}")
+    ego, opp, cfg, ranges, obstacles, t_root = bench_problem(args.traffic)
+
+    def two(r):
+        return plan(ego, opp, cfg, "ph-mcts", ranges, "noisy-gt", args.iterations, r)
+
+    def amid(r):
+        return plan(ego, opp, cfg, "ph-mcts", ranges, "noisy-gt", args.iterations, r,
+                    obstacles=obstacles, t_root=t_root)
+    two(0), amid(0)  # compile / load the cache
+    t, tt = _timed([two, amid] if args.traffic else [two], args.repeats) + [None] * (
+        not args.traffic)
     doc = {"iterations": args.iterations, "repeats": args.repeats,
            "iterations_per_s": round(float(args.iterations / np.median(t)), 1),
            "plan_ms_median": round(float(np.median(t) * 1000), 3),
            "plan_ms_p99": round(float(np.percentile(t, 99) * 1000), 3)}
+    if args.traffic:
+        res = amid(0)
+        doc["traffic"] = {"vehicles": res.traffic, "near": res.traffic_near,
+                          "iterations_per_s": round(float(args.iterations / np.median(tt)), 1),
+                          "ratio": round(float(np.median(t) / np.median(tt)), 3)}
     if args.json:
         print(json.dumps(doc))
-    else:
-        print(f"{doc['iterations_per_s']:.0f} iterations/s; a {args.iterations}-iteration plan "
-              f"takes {doc['plan_ms_median']:.1f} ms (median), {doc['plan_ms_p99']:.1f} ms "
-              f"(p99) over {args.repeats} repeats")
+        return 0
+    print(f"{doc['iterations_per_s']:.0f} iterations/s; a {args.iterations}-iteration plan "
+          f"takes {doc['plan_ms_median']:.1f} ms (median), {doc['plan_ms_p99']:.1f} ms "
+          f"(p99) over {args.repeats} repeats")
+    if args.traffic:
+        tr = doc["traffic"]
+        print(f"amid {tr['vehicles']} traffic vehicles ({tr['near']} within reach): "
+              f"{tr['iterations_per_s']:.0f} iterations/s, {tr['ratio']:.0%} of the "
+              "two-vehicle speed")
     return 0
 
 

@@ -8,6 +8,11 @@ frame and then turned into the planner's confidence ranges:
 * ``learned`` — the shipped predictor ensemble on the opponent's recorded 1 s history,
   its neighbours and the map;
 * ``none`` — no heuristic (general MCTS).
+
+Traffic (``--traffic``, :mod:`data.traffic`): ``predicted`` — the ensemble's modes of
+every other vehicle present at the planning frame, from its recorded history (the
+default on real data); ``log`` — the recorded futures (an oracle); ``none`` — the two-car
+world.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ import numpy as np
 from data.errors import DataError
 from data.prediction import Prediction
 from data.scene import Scene
+from data.traffic import present
 from planner.config import PlannerConfig
 from planner.game import Agent, Ranges, ranges_from_prediction
 
@@ -59,6 +65,68 @@ def heuristic_prediction(heuristic: str, fd: FileData, scene: Scene, rng: np.ran
     raise DataError(f"unknown heuristic {heuristic!r}")
 
 
+def traffic_obstacles(kind: str, fd: FileData, scene: Scene, frame: int | None = None,
+                      checkpoint=None, predict=None, frames: int | None = None) -> list:
+    """The :class:`data.traffic.Obstacle` s a planner at ``frame`` (default: the scene's
+    start frame) checks under ``kind``; ``predict``: a reusable
+    :func:`adapters.traffic_predictor` (else one is made); ``frames``: how far the log
+    reaches (default: the planner's horizon and half a second)."""
+    from data.traffic import check_source, log_obstacles, obstacles_from_prediction
+    check_source(kind)
+    frame = scene.pair.frame if frame is None else frame
+    if kind == "none":
+        return []
+    if kind == "log":
+        return log_obstacles(scene.traffic, frame, frames or TRAFFIC_LOG_FRAMES)
+    if not present(scene.traffic, frame):
+        return []  # (without loading the predictor)
+    predict = predict or adapters.traffic_predictor(fd, scene, checkpoint)
+    out = []
+    for p in predict(frame):
+        tr = next(t for t in scene.traffic if t.track_id == p.agent_id)
+        i = tr.index(frame)
+        out += obstacles_from_prediction(p, tr.xy[i], float(tr.psi[i]), tr.length, tr.width)
+    return out
+
+
+TRAFFIC_LOG_FRAMES = 30  # 3 s of the log: the horizon and the age of a refreshed view
+
+
+def loop_traffic(kind: str, fd: FileData, scene: Scene, duration_s: float, sim_dt: float,
+                 checkpoint=None, every: int = 5):
+    """The :class:`planner.loop_traffic.LoopTraffic` of a closed loop from the scene's
+    start: the world replays every other vehicle recorded over the loop and the
+    planner's horizon; the planners see them as ``kind`` says (``predicted``: the
+    ensemble at the loop's current frame, refreshed every ``every`` steps). Obstacles
+    are put on the loop's clock (t = 0 at the start frame)."""
+    from dataclasses import replace
+
+    from data.traffic import check_source, log_obstacles, traffic_tracks
+    from planner.loop_traffic import LoopTraffic
+    check_source(kind)
+    frame, step = scene.pair.frame, int(round(sim_dt / scene.dt))
+    frames = int(np.ceil(duration_s / scene.dt)) + TRAFFIC_LOG_FRAMES
+    scene = replace(scene, traffic=traffic_tracks(
+        fd.tracks, (scene.pair.ego_id, scene.pair.opponent_id), frame, frames,
+        scene.pair.case_id))
+    t_start = frame * scene.dt
+
+    def clock(obstacles):
+        return [replace(o, t0=o.t0 - t_start) for o in obstacles]
+    world = clock(log_obstacles(scene.traffic, frame, frames))
+    if kind != "predicted":
+        return LoopTraffic(kind, world, every=every)
+    predict = None
+
+    def view(k: int):
+        nonlocal predict
+        if predict is None and present(scene.traffic, frame + k * step):
+            predict = adapters.traffic_predictor(fd, scene, checkpoint)
+        return clock(traffic_obstacles("predicted", fd, scene, frame + k * step,
+                                       predict=predict or (lambda f: [])))
+    return LoopTraffic(kind, world, view, every)
+
+
 def ranges_for(pred: Prediction | None, opponent: Agent, cfg: PlannerConfig) -> Ranges | None:
     return None if pred is None else ranges_from_prediction(pred, opponent, cfg)
 
@@ -75,7 +143,8 @@ class ScenePlan(NamedTuple):
 def plan_scene(fd: FileData, scene: Scene, cfg: PlannerConfig, method: str, heuristic: str,
                iterations: int, seed: int, rng: np.random.Generator,
                gammas: tuple[float, float] = (0.5, 0.5), checkpoint=None,
-               noise_m: float = NOISE_M, keep_tree: bool = False) -> "ScenePlan":
+               noise_m: float = NOISE_M, keep_tree: bool = False,
+               obstacles=None) -> "ScenePlan":
     """Plans a mined scene: agents with ``gammas``, the heuristic's prediction (drawn from
     ``rng`` for noisy GT) as confidence ranges, then :func:`planner.plan.plan` (its
     result holding the tree with ``keep_tree``)."""
@@ -84,15 +153,18 @@ def plan_scene(fd: FileData, scene: Scene, cfg: PlannerConfig, method: str, heur
     pred = heuristic_prediction(heuristic, fd, scene, rng, checkpoint, noise_m)
     ranges = ranges_for(pred, opp, cfg)
     res = plan(ego, opp, cfg, method, ranges, heuristic, iterations, seed,
-               keep_tree=keep_tree)
+               keep_tree=keep_tree, obstacles=obstacles, t_root=scene.pair.frame * scene.dt)
     return ScenePlan(res, pred, ranges)
 
 
-def game_value(res, scene: Scene, cfg: PlannerConfig, gammas: tuple[float, float]):
+def game_value(res, scene: Scene, cfg: PlannerConfig, gammas: tuple[float, float],
+               obstacles=None):
     """:class:`planner.best_response.BestResponse`: the plan's value in the Stackelberg
-    game, against the opponent's exact best response to the ego's planned actions."""
+    game, against the opponent's exact best response to the ego's planned actions (amid
+    the same ``obstacles`` as the plan)."""
     from planner.best_response import stackelberg_value
-    return stackelberg_value(*agents(scene, *gammas), cfg, res.ego_actions)
+    return stackelberg_value(*agents(scene, *gammas), cfg, res.ego_actions, obstacles,
+                             scene.pair.frame * scene.dt)
 
 
 def scene_coupling(scene: Scene, cfg: PlannerConfig):
@@ -122,12 +194,12 @@ def opponent_errors(res, pred: Prediction | None, scene: Scene,
 
 def plan_errors(fd: FileData, scene: Scene, heuristic: str, iterations: int, seed: int,
                 pair_index: int, gammas: tuple[float, float] = (0.5, 0.5), checkpoint=None,
-                noise_m: float = NOISE_M):
+                noise_m: float = NOISE_M, obstacles=None):
     """PH-MCTS on a mined scene with the default planner (the noisy-GT draw from
-    ``Generator([seed, pair_index])``), then :func:`opponent_errors`. Returns
+    ``Generator([seed, pair_index])``; amid ``obstacles``), then :func:`opponent_errors`. Returns
     ``(result, errors)``."""
     cfg = PlannerConfig()
     res, pred, _ = plan_scene(fd, scene, cfg, "ph-mcts", heuristic, iterations, seed,
                               np.random.default_rng([seed, pair_index]), gammas, checkpoint,
-                              noise_m)
+                              noise_m, obstacles=obstacles)
     return res, opponent_errors(res, pred, scene, cfg)

@@ -17,6 +17,7 @@ from .vocabulary import (
     HEURISTICS,
     PRESETS,
     add_inference_args,
+    add_traffic_arg,
     budget,
     inference_config,
 )
@@ -43,6 +44,7 @@ def add_simulate(sub, positive_int, non_negative_int) -> None:
     p.add_argument("--json", action="store_true")
     p.add_argument("--plot", metavar="PNG")
     p.add_argument("--animate", metavar="GIF|MP4")
+    add_traffic_arg(p)
     add_inference_args(p)
     p.set_defaults(run=cmd_simulate)
 
@@ -112,12 +114,14 @@ def cmd_simulate(args) -> int:
     fd, scene = _sim_scene(args)
     ego, opp = planning.agents(scene, ge, go)
     heuristic = adapters.loop_heuristic(args.heuristic, fd, scene, args.checkpoint)
+    traffic = planning.loop_traffic(args.traffic, fd, scene, args.duration, FRAME_DT,
+                                    args.checkpoint)
     t0 = time.perf_counter()
     cfg = PlannerConfig()
     sim = SimConfig(duration_s=args.duration, iterations=args.iterations,
                     inference=inference_config(args))
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, heuristic,
-                   args.seed)
+                   args.seed, traffic)
     wall = time.perf_counter() - t0
     sizes = ((ego.length, ego.width), (opp.length, opp.width))
     if args.plot:
@@ -133,7 +137,10 @@ def cmd_simulate(args) -> int:
                               for t, g in zip(res.t, res.gamma_estimate)],
            "converged_at_s": res.converged_at_s(), "steps": int(len(res.t) - 1),
            "wall_time_s": round(wall, 3), "heuristic": args.heuristic,
-           "joint": loop_joint(res, cfg, sim), "timing": res.timing_summary()}
+           "joint": loop_joint(res, cfg, sim), "timing": res.timing_summary(),
+           "traffic_source": args.traffic, "traffic": traffic.vehicles,
+           **{k: res.traffic_outcome[k] for k in ("traffic_collisions",
+                                                  "traffic_collisions_at_fault")}}
     if args.json:
         print(json.dumps(doc))
         return 0
@@ -141,6 +148,9 @@ def cmd_simulate(args) -> int:
           f"in {wall:.1f} s: {'COLLISION' if res.collision else 'no collision'}, min distance "
           f"{res.min_distance_m:.2f} m, first through: {res.first_through}; gamma estimate "
           f"{res.gamma_estimate[-1]:.2f} (converged at {doc['converged_at_s']} s)")
+    print(f"traffic ({args.traffic}): {doc['traffic']} recorded vehicles replayed, "
+          f"{doc['traffic_collisions']} collisions with them "
+          f"({doc['traffic_collisions_at_fault']} not from behind)")
     tm = doc["timing"]
     if tm["ego_step_ms"] is not None:
         print("step time (median / p99): " + ", ".join(

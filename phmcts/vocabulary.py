@@ -11,9 +11,10 @@ from __future__ import annotations
 import argparse
 
 from data.dataset import SPLITS
+from data.traffic import TRAFFIC_SOURCES
 from planner.config import GUIDING, HEURISTICS, MAX_ITERATIONS, METHODS, PRESETS, RANGE_SPACES
 
-__all__ = ["SPLITS", "GUIDING", "HEURISTICS", "MAX_ITERATIONS", "METHODS", "PRESETS",
+__all__ = ["SPLITS", "TRAFFIC_SOURCES", "add_traffic_arg", "GUIDING", "HEURISTICS", "MAX_ITERATIONS", "METHODS", "PRESETS",
            "RANGE_SPACES", "INFERENCE_SWITCHES", "non_negative_int", "positive_int", "budget",
            "add_inference_args", "inference_config"]
 
@@ -45,6 +46,14 @@ def budget(text: str) -> int:
             f"at most {MAX_ITERATIONS:,} iterations (a tree takes about 220 bytes an "
             f"iteration), got {v:,}")
     return v
+
+
+def add_traffic_arg(p) -> None:
+    """``--traffic predicted|log|none`` (``plan``, ``simulate`` and the experiments)."""
+    p.add_argument("--traffic", choices=TRAFFIC_SOURCES, default="predicted",
+                   help="the other recorded vehicles the safety check includes: the "
+                        "predictor's modes from their histories (default), their recorded "
+                        "futures (an oracle) or none (the two-car world)")
 
 
 def add_inference_args(p) -> None:

@@ -102,11 +102,12 @@ def best_response(g: GameArrays, cfg: PlannerConfig, ego_idx) -> BestResponse:
 
 
 def stackelberg_value(ego: Agent, opponent: Agent, cfg: PlannerConfig,
-                      ego_actions) -> BestResponse:
+                      ego_actions, obstacles=None, t_root: float = 0.0) -> BestResponse:
     """:func:`best_response` to the ego's accelerations ``ego_actions [N]`` (values of
-    ``cfg.actions``) in the game of the two agents."""
+    ``cfg.actions``) in the game of the two agents (amid ``obstacles``, as in
+    :func:`planner.game.game_arrays`)."""
     try:
         idx = [cfg.actions.index(float(a)) for a in ego_actions]
     except ValueError:
         raise DataError("the ego's plan holds an acceleration outside the action set")
-    return best_response(game_arrays(ego, opponent, cfg), cfg, idx)
+    return best_response(game_arrays(ego, opponent, cfg, obstacles, t_root), cfg, idx)

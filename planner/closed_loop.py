@@ -47,11 +47,12 @@ from .dynamics import advance, pose
 from .extraction import action_stats
 from .game import Agent, game_arrays, ranges_from_prediction
 from .inference import GammaEstimator, InferenceConfig, evidence
+from .loop_traffic import LoopTraffic, TrafficSeen, TrafficWorld
 from .plan import plan
 from .sim_record import Outcome, Recorder, SimResult, loop_joint
 
-__all__ = ["PRESETS", "SimConfig", "LoopHeuristic", "SimResult", "loop_joint", "simulate",
-           "inference_values"]
+__all__ = ["PRESETS", "SimConfig", "LoopHeuristic", "LoopTraffic", "SimResult", "loop_joint",
+           "simulate", "inference_values"]
 
 
 @dataclass(frozen=True)
@@ -133,6 +134,7 @@ class _Loop:
     rng: np.random.Generator = None
     est: GammaEstimator = None
     plans: dict = field(default_factory=lambda: {0: None, 1: None})
+    seen: TrafficSeen = None
 
     def __post_init__(self) -> None:
         self.g0 = game_arrays(self.ego, self.opponent, self.cfg)
@@ -166,25 +168,26 @@ def _ranges(pred, agent: Agent, cfg: PlannerConfig, about: int):
 
 
 def inference_values(e: Agent, o: Agent, cfg: PlannerConfig, ranges, est: GammaEstimator,
-                     iterations: int, seed: int):
+                     iterations: int, seed: int, obstacles=None, t_root: float = 0.0):
     """``(R [M, A], se [M, A], lambda)``: every candidate's value of each first action of
     the opponent in its own game from the current state (NaN: unsafe, untried or pruned)
     with standard errors, and the evidence weight (:mod:`planner.inference`). With
     ``searches="estimate"`` one search at the current estimate serves all candidates;
     with ``"candidates"`` each live candidate searches its own game (all with the same
-    seed: common random numbers)."""
+    seed: common random numbers); ``obstacles``: the traffic the searches check."""
+    tr = {"obstacles": obstacles, "t_root": t_root}
     m, a = len(est.gammas), cfg.n_actions
     values, se = np.full((m, a), np.nan), np.full((m, a), np.nan)
     if est.cfg.searches == "estimate":
         stats = _first_move_stats(e, replace(o, gamma=est.estimate), cfg, ranges,
-                                  iterations, seed)
+                                  iterations, seed, tr)
         for i, gamma in enumerate(est.gammas):
             values[i], se[i] = stats.values(float(gamma))
         return values, se, evidence(stats.ego, stats.ego_noise)
     lam = np.zeros(m)
     for i in np.flatnonzero(est.live):
         stats = _first_move_stats(e, replace(o, gamma=float(est.gammas[i])), cfg, ranges,
-                                  iterations, seed)
+                                  iterations, seed, tr)
         values[i], se[i] = stats.values(float(est.gammas[i]))
         lam[i] = evidence(stats.ego, stats.ego_noise)
     w = est.weights * est.live
@@ -192,10 +195,11 @@ def inference_values(e: Agent, o: Agent, cfg: PlannerConfig, ranges, est: GammaE
 
 
 def _first_move_stats(e: Agent, o: Agent, cfg: PlannerConfig, ranges, iterations: int,
-                      seed: int):
+                      seed: int, traffic: dict):
     """:class:`~planner.extraction.ActionStats` of the opponent's first move, below the
     ego's first action that the search of the opponent's game extracts."""
-    res = plan(e, o, cfg, "ph-mcts", ranges, "heuristic", iterations, seed, keep_tree=True)
+    res = plan(e, o, cfg, "ph-mcts", ranges, "heuristic", iterations, seed, keep_tree=True,
+               **traffic)
     tree = res.tree
     first = cfg.actions.index(res.ego_actions[0]) if res.safe else -1
     node = int(tree.arrays.child[0, first]) if first >= 0 else -1
@@ -204,16 +208,18 @@ def _first_move_stats(e: Agent, o: Agent, cfg: PlannerConfig, ranges, iterations
 
 def _decide(loop: _Loop, k: int, st: np.ndarray, rec: Recorder):
     """Both agents' step and the ego's inference search at step ``k``: ``(actions [2],
-    (values, se, lambda), inferred [N, 2], predicted [N, 2] or None, ms)``."""
+    (values, se, lambda), inferred [N, 2], predicted [N, 2] or None, ms, near)``
+    (``near``: the traffic vehicles within reach of the ego's plan)."""
     cfg, sim, est = loop.cfg, loop.sim, loop.est
     t_now = k * sim.sim_dt
     ms = {}
+    tr = {"obstacles": loop.seen.at(k), "t_root": t_now}
     # the ego: its prediction of the opponent, its plan with the estimate
     t0 = time.perf_counter()
     e, o = loop.agents(st, est.estimate)
     pred_o = loop.prediction(1, st, t_now, rec.rec)
     ego_plan = plan(e, o, cfg, "ph-mcts", _ranges(pred_o, o, cfg, 1), "heuristic",
-                    sim.iterations, loop.step_seed(k, 0))
+                    sim.iterations, loop.step_seed(k, 0), **tr)
     loop.plans[0] = np.asarray(ego_plan.ego_actions)
     ego_ms = (time.perf_counter() - t0) * 1000
     # the opponent: its prediction of the ego, its plan with its true gamma
@@ -224,7 +230,7 @@ def _decide(loop: _Loop, k: int, st: np.ndarray, rec: Recorder):
     pred_e_ms = (time.perf_counter() - t1) * 1000
     ranges_e = _ranges(pred_e, e, cfg, 0)
     opp_plan = plan(e, o, cfg, "ph-mcts", ranges_e, "heuristic", sim.iterations,
-                    loop.step_seed(k, 1))
+                    loop.step_seed(k, 1), **tr)
     ms["opponent_step_ms"] = (time.perf_counter() - t0) * 1000
     # the ego's inference: the opponent's game, guided by a prediction of the ego
     t0 = time.perf_counter()
@@ -235,13 +241,13 @@ def _decide(loop: _Loop, k: int, st: np.ndarray, rec: Recorder):
         ego_ms += pred_e_ms  # (deterministic, so it is computed once and timed for both)
     decision = inference_values(e, o, cfg, ranges_e, est,
                                 sim.inference.iterations or sim.iterations,
-                                loop.seed * 1_000_003 + 500_000 + k)
+                                loop.seed * 1_000_003 + 500_000 + k, **tr)
     ms["inference_ms"] = (time.perf_counter() - t0) * 1000
     ms["ego_step_ms"] = ego_ms + ms["inference_ms"]
     loop.plans[1] = np.asarray(opp_plan.opponent_actions)
     predicted = None if pred_o is None else pred_o.resample(cfg.dt, cfg.horizon).most_likely()
     return ((loop.plans[0][0], loop.plans[1][0]), decision, ego_plan.opponent_xy[1:],
-            predicted, ms)
+            predicted, ms, ego_plan.near_ids)
 
 
 def _observe(loop: _Loop, decision, v_then: float, v_now: float) -> float:
@@ -272,10 +278,16 @@ def _warm_up(loop: _Loop, st: np.ndarray) -> None:
 
 
 def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: PlannerConfig,
-             sim: SimConfig, heuristic: LoopHeuristic | None = None, seed: int = 0) -> SimResult:
+             sim: SimConfig, heuristic: LoopHeuristic | None = None, seed: int = 0,
+             traffic: LoopTraffic | None = None) -> SimResult:
     """Runs the closed loop from the agents' states; ``ego.gamma``/``opponent.gamma`` are
-    the true gammas."""
+    the true gammas; ``traffic``: the replayed vehicles and the planners' view of them
+    (:mod:`planner.loop_traffic`; none by default)."""
     loop = _Loop(ego, opponent, cfg, sim, heuristic or LoopHeuristic(), seed)
+    traffic = traffic or LoopTraffic()
+    loop.seen = TrafficSeen(traffic)
+    world = TrafficWorld(traffic, ((ego.length, ego.width), (opponent.length, opponent.width)),
+                         sim.sim_dt)
     steps = int(round(sim.duration_s / sim.sim_dt))
     outcome = Outcome(((ego.length, ego.width), (opponent.length, opponent.width)), s_ip,
                       (ego.path.length, opponent.path.length), steps)
@@ -286,11 +298,12 @@ def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Planne
     for k in range(steps + 1):
         poses = _poses(loop.g0, st)
         rec.state(k * sim.sim_dt, st, poses, loop.est.estimate)
+        world.observe(k, poses)
         if outcome.observe(k, st, poses):
             break
-        acts, decision, inferred, predicted, ms = _decide(loop, k, st, rec)
+        acts, decision, inferred, predicted, ms, near = _decide(loop, k, st, rec)
         decisions.append(decision)
-        rec.decision(list(acts), inferred, predicted, ms)
+        rec.decision(list(acts), inferred, predicted, ms, near)
         st[0], st[1] = advance(st[0], st[1], acts[0], sim.sim_dt, ego.vmax)
         st[2], st[3] = advance(st[2], st[3], acts[1], sim.sim_dt, opponent.vmax)
         r = sim.inference.window
@@ -298,4 +311,4 @@ def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Planne
             rec.evidence(_observe(loop, decisions[-r], rec.rec["v"][-r][1], st[3]))
         else:
             rec.evidence(0.0)
-    return rec.result((ego.gamma, opponent.gamma), outcome)
+    return rec.result((ego.gamma, opponent.gamma), outcome, world)

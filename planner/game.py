@@ -42,6 +42,7 @@ from data.refpath import ReferencePath
 from .config import PlannerConfig
 from .dynamics import uniform_path
 from .safety import clearance
+from .traffic import TrafficArrays, traffic_arrays
 
 V_FLOOR = 0.25 ** 2
 
@@ -160,9 +161,10 @@ class GameArrays(NamedTuple):
     lengths ``len_e`` / ``len_o``; ``clear_e [n_e]`` / ``clear_o [n_o]``: lower bounds on
     each path sample's distance to the other path inside the game's reachable window
     (:func:`planner.safety.clearance`); ``hl_*``/``hw_*``: half length and width of each
-    box grown by the collision margin, ``r_sum`` the sum of the two bounding-circle
-    radii; ``state0 [4]``: (sE, vE, sO, vO); ``vmax_*`` speed limits; ``gamma_*`` the
-    agents' courtesy.
+    box grown by the collision margin, ``r_e``/``r_o`` their bounding-circle radii and
+    ``r_sum`` the sum; ``state0 [4]``: (sE, vE, sO, vO); ``vmax_*`` speed limits;
+    ``gamma_*`` the agents' courtesy; ``traffic``: the non-reactive vehicles both agents'
+    safety checks include (:mod:`planner.traffic`; none by default).
     """
 
     path_e: np.ndarray
@@ -177,12 +179,15 @@ class GameArrays(NamedTuple):
     hw_e: float
     hl_o: float
     hw_o: float
+    r_e: float
+    r_o: float
     r_sum: float
     state0: np.ndarray
     vmax_e: float
     vmax_o: float
     gamma_e: float
     gamma_o: float
+    traffic: TrafficArrays
 
     def path(self, agent: int) -> tuple[np.ndarray, float]:
         """``(path [5, n], ds)`` of agent 0 (ego) or 1 (opponent)."""
@@ -200,7 +205,10 @@ class GameArrays(NamedTuple):
 CLEARANCE_STRIDE = 8  # clearance scans the other path every 2 m (8 samples of 0.25 m)
 
 
-def game_arrays(ego: Agent, opponent: Agent, cfg: PlannerConfig) -> GameArrays:
+def game_arrays(ego: Agent, opponent: Agent, cfg: PlannerConfig, obstacles=None,
+                t_root: float = 0.0) -> GameArrays:
+    """The compiled game of two agents; ``obstacles``: :class:`data.traffic.Obstacle`
+    s both agents' checks include, on a clock whose time at the root is ``t_root``."""
     pe, dse, le = uniform_path(ego.path.points)
     po, dso, lo = uniform_path(opponent.path.points)
     pe, po = np.ascontiguousarray(pe), np.ascontiguousarray(po)
@@ -213,9 +221,11 @@ def game_arrays(ego: Agent, opponent: Agent, cfg: PlannerConfig) -> GameArrays:
                         opponent.s0 + reach_o, CLEARANCE_STRIDE)
     clear_o = clearance(po, dso, opponent.s0, opponent.s0 + reach_o, pe, dse, ego.s0,
                         ego.s0 + reach_e, CLEARANCE_STRIDE)
+    r_e, r_o = float(np.hypot(hl_e, hw_e)), float(np.hypot(hl_o, hw_o))
+    tr = traffic_arrays(obstacles, ((pe, dse), (po, dso)), (ego.s0, opponent.s0),
+                        (ego.vmax, opponent.vmax), (r_e, r_o), cfg, t_root)
     return GameArrays(pe, po, clear_e, clear_o, float(dse), float(dso), float(le), float(lo),
-                      hl_e, hw_e, hl_o, hw_o,
-                      float(np.hypot(hl_e, hw_e) + np.hypot(hl_o, hw_o)),
+                      hl_e, hw_e, hl_o, hw_o, r_e, r_o, r_e + r_o,
                       np.array([ego.s0, ego.v0, opponent.s0, opponent.v0], dtype=np.float64),
                       float(ego.vmax), float(opponent.vmax), float(ego.gamma),
-                      float(opponent.gamma))
+                      float(opponent.gamma), tr)

@@ -7,8 +7,9 @@ terminal. One iteration:
 * **Selection**: UCT on the mover's searching reward, ``Q_s/C + c sqrt(2 ln C(parent) /
   C)`` (``Q_s^E`` below ego nodes, ``Q_s^O`` below opponent nodes); rewards are in [0, 1].
 * **Expansion**: a random untried action of the mover; an unsafe child (ego leaving its
-  path; for opponent actions, a collision at any sub-step or either vehicle leaving its
-  path) is never created (:data:`~planner.tree.UNSAFE`) and the next untried action is
+  path or meeting traffic; for opponent actions, a collision at any sub-step, either
+  vehicle leaving its path or the opponent meeting traffic, :mod:`planner.traffic`) is
+  never created (:data:`~planner.tree.UNSAFE`) and the next untried action is
   tried (Algorithm 2). A node all of whose actions are unsafe is *dead*; dead nodes are
   skipped by selection, and a parent whose children are all dead dies too. A dead root
   means no safe plan exists.
@@ -32,7 +33,7 @@ from numba import njit
 from .dynamics import advance
 from .rng import below
 from .rollout import progress, range_pick, rollout
-from .safety import joint_step_safe
+from .safety import joint_step_safe, traffic_safe
 from .tree import EGO, OPPONENT, UNSAFE, UNTRIED
 
 
@@ -90,11 +91,14 @@ def _expand(T, node, g, guide, p):
         je = T.act[node]  # at an opponent node: the ego's action of this step
         if who == EGO:
             s1, v1 = advance(se, ve, p.actions[j], p.dt, g.vmax_e)
-            if s1 > g.len_e:
+            if s1 > g.len_e or (g.traffic.pose.shape[0] > 0 and not traffic_safe(
+                    g, EGO, t, se, ve, p.actions[j], p.dt, p.substeps)):
                 T.child[node, j] = UNSAFE
                 continue
-        elif not joint_step_safe(g, p.dt, p.substeps, se, ve, p.actions[je], so, vo,
-                                 p.actions[j]):
+        elif not (joint_step_safe(g, p.dt, p.substeps, se, ve, p.actions[je], so, vo,
+                                  p.actions[j])
+                  and (g.traffic.pose.shape[0] == 0 or traffic_safe(
+                      g, OPPONENT, t, so, vo, p.actions[j], p.dt, p.substeps))):
             T.child[node, j] = UNSAFE
             continue
         c = T.count[0]

@@ -31,11 +31,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from data.errors import DataError
+from data.traffic import vehicle_count
 
 from .config import METHODS, PlannerConfig
 from .game import Agent, GameArrays, Ranges, game_arrays
 from .extraction import extract, positions, replay
 from .search import Tree, full_mask, search
+from .traffic import near_vehicles
 
 IBR_ROUNDS = 5
 IBR_MAX_ROUNDS = 50
@@ -64,6 +66,9 @@ class PlanResult:
     opponent_xy: np.ndarray = field(repr=False)
     rounds: int = 1
     converged: bool | None = None
+    traffic: int = 0
+    traffic_near: int = 0
+    near_ids: tuple = field(default=(), repr=False)
     tree: object = field(default=None, repr=False, compare=False)  # with keep_tree
 
     def to_json(self) -> dict:
@@ -76,7 +81,8 @@ class PlanResult:
                 "max_depth": self.max_depth, "nodes": self.nodes,
                 "visits_by_layer": self.visits_by_layer,
                 "wall_time_s": round(self.wall_time_s, 6), "rounds": self.rounds,
-                "converged": self.converged}
+                "converged": self.converged, "traffic": self.traffic,
+                "traffic_near": self.traffic_near}
 
 
 def _result(g, cfg, method, heuristic, seed, e_idx, o_idx, iterations, depth, nodes, layers,
@@ -149,17 +155,24 @@ def _ibr(g: GameArrays, cfg: PlannerConfig, iterations: int, seed: int,
 def plan(ego: Agent, opponent: Agent, cfg: PlannerConfig, method: str = "ph-mcts",
          ranges: Ranges | None = None, heuristic: str = "none", iterations: int | None = 30000,
          seed: int = 0, time_budget_s: float | None = None,
-         keep_tree: bool = False) -> PlanResult:
+         keep_tree: bool = False, obstacles=None, t_root: float = 0.0) -> PlanResult:
     """Plans one joint step sequence; ``keep_tree``: the result holds the joint tree in
-    ``tree`` (``None`` for IBR, whose trees are per agent)."""
+    ``tree`` (``None`` for IBR, whose trees are per agent); ``obstacles``: non-reactive
+    traffic both agents' safety checks include (:class:`data.traffic.Obstacle`, on a
+    clock reading ``t_root`` now; :mod:`planner.traffic`)."""
     if method not in METHODS:
         raise DataError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
-    g = game_arrays(ego, opponent, cfg)
+    g = game_arrays(ego, opponent, cfg, obstacles, t_root)
+    near = near_vehicles(g.traffic, list(obstacles or ()))
+    seen = {"traffic": vehicle_count(obstacles or ()), "traffic_near": len(near),
+            "near_ids": near}
     if method.startswith("ibr"):
         if iterations is None:
             raise DataError(f"{method} needs an iteration budget")
-        return _ibr(g, cfg, iterations, seed, converge=method == "ibr-converged")
+        res = _ibr(g, cfg, iterations, seed, converge=method == "ibr-converged")
+        return replace(res, **seen)
     use = ranges if method == "ph-mcts" and ranges is not None and ranges.k else None
     tree = search(g, use, cfg, iterations, seed, time_budget_s=time_budget_s)
-    res = _from_tree(g, cfg, method, heuristic if use is not None else "none", seed, tree)
+    res = replace(_from_tree(g, cfg, method, heuristic if use is not None else "none", seed,
+                             tree), **seen)
     return replace(res, tree=tree) if keep_tree else res

@@ -9,10 +9,32 @@ import numpy as np
 from matplotlib.colors import LogNorm
 
 
-def plot_search(tree, result, ranges=None, cfg=None, axes=None, max_points: int = 20000):
-    """Three panels: ego s(t), opponent s(t), opponent v(t) of every ego-layer node."""
+def plot_plan_map(scene, result, obstacles=(), ax=None):
+    """The scene on its map (:func:`data.plotting.plot_scene`, the traffic at the start
+    frame) with the planned positions of both agents and the traffic the plan checked
+    (orange: within reach of the plan; dotted: the futures checked)."""
+    from data.plotting import plot_scene
+    ax = plot_scene(scene, ax, checked=result.near_ids, obstacles=obstacles)
+    ax.title.set_fontsize(8)
+    for xy, color, who in ((result.ego_xy, "navy", "ego"),
+                           (result.opponent_xy, "darkred", "opponent")):
+        ax.plot(xy[:, 0], xy[:, 1], "-o", color=color, ms=3, lw=2, zorder=30,
+                label=f"{who} plan")
+    ax.legend(loc="upper right", fontsize=7)
+    return ax
+
+
+def plot_search(tree, result, ranges=None, cfg=None, axes=None, max_points: int = 20000,
+                scene=None, obstacles=()):
+    """Three panels: ego s(t), opponent s(t), opponent v(t) of every ego-layer node; with
+    ``scene`` a fourth, first, :func:`plot_plan_map`."""
     if axes is None:
-        fig, axes = plt.subplots(1, 3, figsize=(15, 4.5), layout="constrained")
+        fig, axes = plt.subplots(1, 4 if scene is not None else 3,
+                                 figsize=(20 if scene is not None else 15, 4.5),
+                                 layout="constrained")
+    if scene is not None:
+        plot_plan_map(scene, result, obstacles, axes[0])
+        axes = axes[1:]
     fig = axes[0].figure
     a = tree.arrays
     n = tree.nodes

@@ -21,7 +21,7 @@ from numba import njit
 
 from .dynamics import advance, pose
 from .rng import below, uniform
-from .safety import joint_step_safe
+from .safety import joint_step_safe, traffic_safe
 from .tree import EGO, OPPONENT, RANGE_XY
 
 
@@ -120,6 +120,17 @@ def guided_action(t, s, v, last, mode, g, guide, p, rng):
 
 
 @njit(cache=True, _nrt=False)
+def _step_safe(g, p, t, se, ve, ae, so, vo, ao):
+    """Joint step ``t`` safe between the two and against the traffic."""
+    if not joint_step_safe(g, p.dt, p.substeps, se, ve, ae, so, vo, ao):
+        return False
+    if g.traffic.pose.shape[0] == 0:
+        return True
+    return (traffic_safe(g, EGO, t, se, ve, ae, p.dt, p.substeps)
+            and traffic_safe(g, OPPONENT, t, so, vo, ao, p.dt, p.substeps))
+
+
+@njit(cache=True, _nrt=False)
 def rollout(t0, pending, st, last, acc, mode, seq, g, guide, p, rng):
     """Plays joint steps ``t0..N-1`` into ``seq [2, N]`` from state ``st [4]`` with the
     agents' previous actions ``last [2]`` and egoism so far ``acc [2]``; ``pending``: the
@@ -144,7 +155,7 @@ def rollout(t0, pending, st, last, acc, mode, seq, g, guide, p, rng):
         else:
             jo = random_action(p, OPPONENT, t, lo, rng)
         ae, ao = p.actions[je], p.actions[jo]
-        if not joint_step_safe(g, p.dt, p.substeps, se, ve, ae, so, vo, ao):
+        if not _step_safe(g, p, t, se, ve, ae, so, vo, ao):
             return False, 0.0, 0.0
         se, ve = advance(se, ve, ae, p.dt, g.vmax_e)
         so, vo = advance(so, vo, ao, p.dt, g.vmax_o)
@@ -166,7 +177,7 @@ def play(g, ego_seq, opp_seq, p, states):
     for t in range(ego_seq.shape[0]):
         je, jo = ego_seq[t], opp_seq[t]
         ae, ao = p.actions[je], p.actions[jo]
-        if not joint_step_safe(g, p.dt, p.substeps, se, ve, ae, so, vo, ao):
+        if not _step_safe(g, p, t, se, ve, ae, so, vo, ao):
             safe = False
         se, ve = advance(se, ve, ae, p.dt, g.vmax_e)
         so, vo = advance(so, vo, ao, p.dt, g.vmax_o)

@@ -127,3 +127,34 @@ def joint_step_safe(g, dt, substeps, sE, vE, aE, sO, vO, aO):
         if dx * dx + dy * dy > left * left:
             return True
     return True
+
+
+@njit(cache=True, _nrt=False)
+def traffic_safe(g, agent, t, s, v, a, dt, substeps):
+    """Whether planned agent ``agent`` (0 ego, 1 opponent) moving from ``(s, v)`` at
+    acceleration ``a`` in step ``t`` stays clear of the game's traffic at the step's
+    sub-steps (:mod:`planner.traffic`: culled by arc-length intervals; an overlap from
+    behind does not count)."""
+    tr = g.traffic
+    n = tr.count[agent, t]
+    if n == 0:
+        return True
+    if agent == 0:
+        path, ds, vmax, hl, hw, ra = g.path_e, g.ds_e, g.vmax_e, g.hl_e, g.hw_e, g.r_e
+    else:
+        path, ds, vmax, hl, hw, ra = g.path_o, g.ds_o, g.vmax_o, g.hl_o, g.hw_o, g.r_o
+    s1, _ = advance(s, v, a, dt, vmax)
+    base = t * substeps
+    for m in range(n):
+        if s1 < tr.lo[agent, t, m] or s > tr.hi[agent, t, m]:
+            continue
+        i = tr.near[agent, t, m]
+        hl_t, hw_t, r = tr.half[i, 0], tr.half[i, 1], ra + tr.radius[i]
+        for k in range(1, substeps + 1):
+            sk, _ = advance(s, v, a, dt * k / substeps, vmax)
+            x, y, c, sn = pose_cs(path, ds, sk)
+            q = tr.pose[i, base + k]
+            if boxes_overlap_cs(x, y, c, sn, hl, hw, q[0], q[1], q[2], q[3], hl_t, hw_t, r):
+                if (q[0] - x) * c + (q[1] - y) * sn >= -hl:  # not run into from behind
+                    return False
+    return True

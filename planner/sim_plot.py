@@ -1,6 +1,8 @@
 """Closed-loop figures: a time-lapse of both cars (earlier steps more transparent), speed
 curves, and the gamma estimate against the truth; and a headless animation (GIF with
-Pillow, MP4 with the ffmpeg of ``imageio-ffmpeg``)."""
+Pillow, MP4 with the ffmpeg of ``imageio-ffmpeg``). The replayed traffic is drawn grey,
+the vehicles the ego's planner checked (within reach of its plan) orange, any vehicle a
+planned car hit with a red edge."""
 
 from __future__ import annotations
 
@@ -12,6 +14,24 @@ from matplotlib.patches import Polygon
 
 COLORS = ("tab:blue", "tab:red")
 NAMES = ("ego", "opponent")
+TRAFFIC, CHECKED = "0.6", "tab:orange"
+
+
+def _traffic_at(res, k: int):
+    """``[(polygon [4, 2], face colour, edge colour)]`` of the traffic present at step
+    ``k`` (checked: within reach of the ego's plan at step ``k``; the last step takes
+    the previous one's)."""
+    near = set(res.traffic_near[min(k, len(res.traffic_near) - 1)]) if res.traffic_near \
+        else set()
+    hit = set(res.traffic_outcome.get("traffic_hit", ()))
+    out = []
+    for i, vid in enumerate(res.traffic_ids):
+        xy, h = res.traffic_xy[k, i], res.traffic_heading[k, i]
+        if not np.isfinite(xy).all():
+            continue
+        out.append((_box(*xy, h, *res.traffic_size[i]), CHECKED if vid in near else TRAFFIC,
+                    "red" if vid in hit else "black"))
+    return out
 
 
 def _box(x, y, h, length, width):
@@ -45,9 +65,15 @@ def plot_closed_loop(res, sizes, road_map=None, axes=None, every: int = 5):
             ax.add_patch(Polygon(_box(*res.xy[k, a], res.heading[k, a], *sizes[a]),
                                  closed=True, facecolor=COLORS[a], edgecolor="black",
                                  alpha=alpha, zorder=20))
+        for poly, face, edge in _traffic_at(res, k):
+            ax.add_patch(Polygon(poly, closed=True, facecolor=face, edgecolor=edge,
+                                 alpha=0.5 * alpha, zorder=18))
     for a in (0, 1):
         ax.plot(res.xy[:, a, 0], res.xy[:, a, 1], color=COLORS[a], lw=1, label=NAMES[a],
                 zorder=21)
+    if len(res.traffic_ids):
+        ax.plot([], [], "s", color=TRAFFIC, label="traffic (log replay)")
+        ax.plot([], [], "s", color=CHECKED, label="traffic checked by the ego")
     _view(ax, res)
     ax.legend(loc="upper right", fontsize=8)
     dt = float(res.t[1] - res.t[0]) if len(res.t) > 1 else 0.0
@@ -65,9 +91,12 @@ def plot_closed_loop(res, sizes, road_map=None, axes=None, every: int = 5):
     axes[2].set_ylabel("opponent gamma")
     axes[2].grid(alpha=0.3)
     axes[2].legend()
+    hits = res.traffic_outcome.get("traffic_collisions", 0)
     fig.suptitle(f"gamma ego {res.gamma_ego}, opponent {res.gamma_opponent}: "
                  f"{'COLLISION' if res.collision else 'no collision'}, min distance "
-                 f"{res.min_distance_m:.1f} m")
+                 f"{res.min_distance_m:.1f} m"
+                 + (f"; {len(res.traffic_ids)} traffic vehicles, {hits} traffic collisions"
+                    if len(res.traffic_ids) else ""))
     return fig
 
 
@@ -85,10 +114,16 @@ def animate(res, sizes, path: str | Path, road_map=None, fps: int = 10) -> Path:
                                   closed=True, facecolor=COLORS[a], edgecolor="black",
                                   zorder=20)) for a in (0, 1)]
     label = ax.set_title("")
+    others = []
 
     def draw(k):
         for a in (0, 1):
             boxes[a].set_xy(_box(*res.xy[k, a], res.heading[k, a], *sizes[a]))
+        while others:
+            others.pop().remove()
+        for poly, face, edge in _traffic_at(res, k):
+            others.append(ax.add_patch(Polygon(poly, closed=True, facecolor=face,
+                                               edgecolor=edge, zorder=18)))
         label.set_text(f"t = {res.t[k]:.1f} s   v = {res.v[k, 0]:.1f} / {res.v[k, 1]:.1f} m/s"
                        f"   gamma estimate {res.gamma_estimate[k]:.2f}")
         return boxes

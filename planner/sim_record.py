@@ -29,7 +29,12 @@ class SimResult:
     [n]`` (the weight ``kappa lambda`` the observation *after* step k got, NaN at the
     last step); ``timing``: per decision step (``[n - 1]`` each) the wall milliseconds
     of the ego's step (its heuristic, plan and inference), the opponent's step (its
-    heuristic and plan) and the ego's inference alone."""
+    heuristic and plan) and the ego's inference alone. Traffic (:mod:`planner.
+    loop_traffic`): ``traffic_ids [V]``, ``traffic_size [V, 2]`` (length, width),
+    ``traffic_xy [n, V, 2]`` / ``traffic_heading [n, V]`` (NaN where absent) of the
+    replayed vehicles, ``traffic_near`` (per decision step, the ids within reach of the
+    ego's plan) and ``traffic_outcome`` (``traffic_collisions``,
+    ``traffic_collisions_at_fault``, ``traffic_hit``)."""
 
     t: np.ndarray
     s: np.ndarray
@@ -48,6 +53,12 @@ class SimResult:
     s_ip: tuple[float, float]
     evidence: np.ndarray = field(default_factory=lambda: np.zeros(0))
     timing: dict = field(default_factory=dict)
+    traffic_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    traffic_size: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    traffic_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2)))
+    traffic_heading: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    traffic_near: tuple = ()
+    traffic_outcome: dict = field(default_factory=dict)
 
     def converged_at_s(self, tol: float = 0.1) -> float | None:
         """First time from which the estimate stays within ``tol`` of the truth."""
@@ -127,6 +138,7 @@ class Recorder:
                                     "predicted", "evidence")}
         self.timing = {k: [] for k in TIMINGS}
         self.none = np.full((horizon, 2), np.nan)
+        self.near = []
 
     def state(self, t: float, st: np.ndarray, poses, estimate: float) -> None:
         r = self.rec
@@ -137,7 +149,8 @@ class Recorder:
         r["heading"].append([p[2] for p in poses])
         r["gamma"].append(estimate)
 
-    def decision(self, actions, inferred, predicted, ms: dict) -> None:
+    def decision(self, actions, inferred, predicted, ms: dict, near=()) -> None:
+        self.near.append(tuple(near))
         self.rec["a"].append(actions)
         self.rec["inferred"].append(inferred)
         self.rec["predicted"].append(self.none if predicted is None else predicted)
@@ -147,7 +160,7 @@ class Recorder:
     def evidence(self, weight: float) -> None:
         self.rec["evidence"].append(weight)
 
-    def result(self, gammas, outcome: Outcome) -> SimResult:
+    def result(self, gammas, outcome: Outcome, world=None) -> SimResult:
         r = self.rec
         n = len(r["t"])
         xy = np.asarray(r["xy"], dtype=float)
@@ -161,4 +174,19 @@ class Recorder:
                          np.asarray(r["predicted"] + pad), gammas[0], gammas[1],
                          outcome.collision, float(dist.min()), outcome.first,
                          outcome.s_ip, np.asarray(ev, dtype=float),
-                         {k: np.asarray(v) for k, v in self.timing.items()})
+                         {k: np.asarray(v) for k, v in self.timing.items()},
+                         traffic_near=tuple(self.near), **_traffic_fields(world, n))
+
+
+def _traffic_fields(world, n: int) -> dict:
+    """The :class:`SimResult` traffic fields of a :class:`planner.loop_traffic.
+    TrafficWorld` that saw ``n`` steps (none: empty)."""
+    if world is None:
+        return {}
+    obs = world.obstacles
+    v = len(obs)
+    return {"traffic_ids": np.array([o.vehicle_id for o in obs], int),
+            "traffic_size": np.array([(o.length, o.width) for o in obs]).reshape(v, 2),
+            "traffic_xy": np.asarray(world.xy, dtype=float).reshape(n, v, 2),
+            "traffic_heading": np.asarray(world.heading, dtype=float).reshape(n, v),
+            "traffic_outcome": world.summary()}

@@ -136,7 +136,9 @@ def test_plan_json_and_plot_on_the_synthetic_scene(tmp_path, capsys):
                         "max_depth", "nodes", "visits_by_layer", "wall_time_s", "rounds",
                         "converged", "ego_value_vs_best_response", "opponent_best_response_value",
                         "opponent_best_response_actions", "solo_optimum_ego",
-                        "solo_optimum_opponent", "joint_optimum", "interaction_gain"}
+                        "solo_optimum_opponent", "joint_optimum", "interaction_gain",
+                        "traffic", "traffic_near"}
+    assert doc["traffic"] == 0  # the embedded scene holds just the pair
     assert len(doc["opponent_best_response_actions"]) == 5
     # the follower's best answer is at least as good for it as the plan's own opponent
     # actions (the replies of a safe plan; both gammas 0.5 here, so one reward for both)

@@ -11,6 +11,9 @@ are wall times. This module runs them alike. Each run writes into ``--out DIR``:
   the same file whether run whole or sharded and merged;
 * ``run.json`` — the command, the shard and the wall times, which no two runs share;
 * ``report.md`` and PNG figures;
+
+``--traffic`` (every experiment; ``job["traffic"]``, default ``predicted``) is what the
+planners check of the other recorded vehicles (:mod:`data.traffic`).
 * while it runs, ``journal.jsonl``: each finished job's record, fsync'd as it finishes
   (:mod:`.store`), so a killed run loses only the jobs in flight and ``--resume``
   finishes it with the same ``results.json`` as an uninterrupted run.
@@ -31,6 +34,7 @@ from data.dataset import SPLITS
 from data.outputs import check_folder
 
 from . import closed_loop, heuristics, identifiability, joint, search
+from ..vocabulary import add_traffic_arg
 from .common import parse_shard, run_jobs, shard
 from .store import Journal, load_results, load_run, merged_records, resumed, write_json
 
@@ -51,7 +55,9 @@ def add_experiment(sub, positive_int, non_negative_int) -> None:
         s.add_argument("--pairs", type=positive_int, default=mod.DEFAULT_PAIRS)
         s.add_argument("--seeds", type=positive_int, default=5)
         mod.add_args(s, positive_int)
-        s.add_argument("--checkpoint", metavar="PATH", help="predictor of the learned heuristic")
+        s.add_argument("--checkpoint", metavar="PATH",
+                       help="predictor of the learned heuristic and of predicted traffic")
+        add_traffic_arg(s)
         s.add_argument("--workers", type=positive_int, default=1,
                        help="processes (with --backend ray and no --address: Ray's CPUs)")
         s.add_argument("--backend", choices=("processes", "ray"), default="processes",
@@ -97,9 +103,9 @@ def cmd_run(args) -> int:
     spec = parse_shard(args.shard)
     out = check_folder(args.out)
     settings, jobs = mod.build(args)
-    settings = settings | {"n_jobs": len(jobs)}
+    settings = settings | {"n_jobs": len(jobs), "traffic": args.traffic}
     for k, job in enumerate(jobs):
-        job["job_index"] = k
+        job["job_index"], job["traffic"] = k, args.traffic
     mine = shard(jobs, spec)
     done, in_journal = resumed(out, mine, settings) if args.resume else ({}, True)
     if done:

@@ -64,6 +64,7 @@ TOL = 0.1
 BY_S = 1.5
 CONVERGE = ("courteous-opponent", "both-egoistic")  # presets whose estimate should settle
 JOINT_KEYS = ("inferred_ade", "inferred_fde", "prediction_ade", "prediction_fde")
+TRAFFIC_KEYS = ("traffic_collisions", "traffic_collisions_at_fault")
 
 
 def add_args(p, positive_int) -> None:
@@ -134,12 +135,13 @@ class LoopRun(NamedTuple):
     agents: tuple
     heuristic: object
     wall_s: float
+    traffic: object = None  # the loop's planner.loop_traffic.LoopTraffic
 
 
 def run_loop(job: dict, sim, heuristic: str) -> LoopRun:
     """The closed loop of a job (``pair``, ``preset``, ``seed``, ``pair_index``,
-    ``data_root``, ``checkpoint``) as this experiment runs it, with the loop's seed
-    ``seed * 10007 + pair index``; one torch thread."""
+    ``data_root``, ``checkpoint``, ``traffic``: default none) as this experiment runs it,
+    with the loop's seed ``seed * 10007 + pair index``; one torch thread."""
     import time
 
     import torch
@@ -152,10 +154,12 @@ def run_loop(job: dict, sim, heuristic: str) -> LoopRun:
     fd, scene = scene_for(job)
     ego, opp = planning.agents(scene, *PRESETS[job["preset"]])
     h = adapters.loop_heuristic(heuristic, fd, scene, job["checkpoint"])
+    traffic = planning.loop_traffic(job.get("traffic", "none"), fd, scene, sim.duration_s,
+                                    sim.sim_dt, job["checkpoint"])
     t0 = time.perf_counter()
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(), sim, h,
-                   job["seed"] * 10007 + job["pair_index"])
-    return LoopRun(res, fd, scene, (ego, opp), h, time.perf_counter() - t0)
+                   job["seed"] * 10007 + job["pair_index"], traffic)
+    return LoopRun(res, fd, scene, (ego, opp), h, time.perf_counter() - t0, traffic)
 
 
 def run_job(job: dict) -> dict:
@@ -165,7 +169,7 @@ def run_job(job: dict) -> dict:
     ge, go = PRESETS[job["preset"]]
     sim = SimConfig(duration_s=job["duration_s"], iterations=job["iterations"],
                     inference=InferenceConfig(**job["inference"]))
-    res, fd, scene, _, _, wall = run_loop(job, sim, job["heuristic"])
+    res, fd, scene, _, _, wall, _ = run_loop(job, sim, job["heuristic"])
     cfg = PlannerConfig()
     grid = np.arange(0.0, job["duration_s"] + 1e-9, GRID_S)
     err = np.abs(np.interp(grid, res.t, res.gamma_estimate) - go)
@@ -182,7 +186,8 @@ def run_job(job: dict) -> dict:
         "converged_at_s": res.converged_at_s(TOL), "steps": int(len(res.t) - 1),
         "gamma_error": [None if not np.isfinite(e) else round(float(e), 4) for e in err],
         "final_estimate": round(float(res.gamma_estimate[-1]), 4), "wall_time_s": wall,
-        **_step_times(res),
+        **_step_times(res), "traffic": len(res.traffic_ids),
+        **{k: res.traffic_outcome[k] for k in TRAFFIC_KEYS},
         "joint": {f"{k}_{m.lower()}": None if v is None else v[m]
                   for k, v in joint.items() for m in ("ADE", "FDE")}}
 
@@ -253,6 +258,9 @@ def aggregate(records: list[dict], settings: dict) -> dict:
             "convergence_time_s": mean_ci(conv),
             "joint": {k: mean_ci([r["joint"][k] for r in rows if r["joint"][k] is not None])
                       for k in JOINT_KEYS},
+            "traffic_hit": _share(rows, lambda r: r.get("traffic_collisions", 0) > 0),
+            "traffic_hit_at_fault": _share(
+                rows, lambda r: r.get("traffic_collisions_at_fault", 0) > 0),
             "joint_inferred_better": _share(
                 [r for r in rows if r["joint"]["inferred_ade"] is not None],
                 lambda r: r["joint"]["inferred_ade"] < r["joint"]["prediction_ade"])}
@@ -350,6 +358,12 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
             f"{_ci(p['as_recorded'])} | "
             f"{_ci(p['min_distance_m'])} | {_ci(p['converged_by_1_5_s'])} | "
             f"{_ci(p['converged_share'])} | {_ci(p['convergence_time_s'])} |")
+    lines += ["", f"Traffic: the planners see the other recorded vehicles as "
+              f"`{st.get('traffic', 'none')}`; the world replays them from the log. Loops "
+              "that hit a replayed vehicle (at all / not from behind):", "",
+              "| preset | hit traffic | hit traffic, not from behind |", "| --- | --- | --- |"]
+    lines += [f"| {name} | {_ci(p['traffic_hit'])} | {_ci(p['traffic_hit_at_fault'])} |"
+              for name, p in s["by_preset"].items() if "traffic_hit" in p]
     lines += ["", "![who passed first](first_through.png)", ""] + _pair_lines(s) + [
               "",
               "## Gamma-estimate error over time (mean ± 95% interval)", ""]

@@ -114,19 +114,23 @@ def run_job(job: dict) -> dict:
     t0 = time.perf_counter()
     go = PRESETS[job["preset"]][1]
     cfg = PlannerConfig()
-    res, _, _, (ego, opp), h, _ = run_loop(
+    from planner.loop_traffic import TrafficSeen
+    res, _, _, (ego, opp), h, _, traffic = run_loop(
         job, SimConfig(duration_s=job["until_s"], iterations=job["iterations"]), "learned")
+    seen = TrafficSeen(traffic)
     gammas = sorted(set(job["gammas"]) | {go})
     steps = len(res.t) - 1
     counts = np.zeros((steps, len(gammas), cfg.n_actions), np.int64)
     for k in range(steps):
+        obstacles = seen.at(k)  # (once a step: a predicted view refreshes on the call)
         e = replace(ego, s0=float(res.s[k, 0]), v0=float(res.v[k, 0]))
         ranges = ranges_from_prediction(h.predict(0, res.record_until(k)), e, cfg, agent=0)
         for i, g in enumerate(gammas):
             o = replace(opp, s0=float(res.s[k, 1]), v0=float(res.v[k, 1]), gamma=g)
             for d in range(job["draws"]):
                 first = plan(e, o, cfg, "ph-mcts", ranges, "heuristic", job["iterations"],
-                             7_000_003 + 1000 * k + d).opponent_actions[0]
+                             7_000_003 + 1000 * k + d, obstacles=obstacles,
+                             t_root=float(res.t[k])).opponent_actions[0]
                 counts[k, i, cfg.actions.index(first)] += 1
     observed = [cfg.actions.index(a) for a in res.a[:steps, 1]]
     kl, llr = information(counts, gammas.index(go), np.asarray(observed))

@@ -79,18 +79,22 @@ def run_job(job: dict) -> dict:
     fd, scene = scene_for(job)
     method, heuristic, space = parse_method(job["method"])
     cfg, gammas = PlannerConfig(range_space=space), tuple(job.get("gammas", (0.5, 0.5)))
+    obstacles = planning.traffic_obstacles(job.get("traffic", "none"), fd, scene,
+                                           checkpoint=job.get("checkpoint"))
     res, _, _ = planning.plan_scene(
         fd, scene, cfg, method, heuristic, job["iterations"],
         job["seed"], np.random.default_rng([job["seed"], job["pair_index"]]),
-        gammas, job.get("checkpoint"), job.get("noise_m", planning.NOISE_M))
-    value = planning.game_value(res, scene, cfg, gammas).to_json()
+        gammas, job.get("checkpoint"), job.get("noise_m", planning.NOISE_M),
+        obstacles=obstacles)
+    value = planning.game_value(res, scene, cfg, gammas, obstacles).to_json()
     coupled = _coupling(json.dumps(job["pair"], sort_keys=True), job["data_root"])
     return {k: job[k] for k in ("pair_index", "seed", "method", "iterations")} | value | {
         "interaction_gain": coupled["interaction_gain"],
         "ego_reward": res.ego_reward, "opponent_reward": res.opponent_reward,
         "safe": res.safe, "max_depth": res.max_depth, "nodes": res.nodes,
         "visits_by_layer": res.visits_by_layer, "wall_time_s": res.wall_time_s,
-        "iterations_used": res.iterations, "rounds": res.rounds, "converged": res.converged}
+        "iterations_used": res.iterations, "rounds": res.rounds, "converged": res.converged,
+        "traffic": res.traffic, "traffic_near": res.traffic_near}
 
 
 def add_args(p, positive_int) -> None:

@@ -1,0 +1,111 @@
+"""The recorded traffic in a closed loop: what the world replays, what the planners see,
+and the collisions with it.
+
+* **The world** replays every other recorded vehicle from the log, non-reactively
+  (nuPlan's and Waymax's log-replay agents): ``world`` holds their recorded futures as
+  :class:`data.traffic.Obstacle` s on the loop's clock (t = 0 at the start frame).
+* **The planners** (the ego's and the opponent's, and the ego's inference searches) see
+  the traffic through ``kind`` (the ``--traffic`` vocabulary): ``log`` — the world's
+  recorded futures; ``predicted`` — ``view(k)``, the composition root's predictions at
+  step ``k``, refreshed every ``every`` steps (the planner places a view made ``j``
+  steps ago on its clock, so it ages correctly); ``none`` — nothing.
+* **Collisions** with traffic are counted apart from the pair's: a (planned agent,
+  traffic vehicle) pair counts once, at the first step their true boxes overlap; it is
+  *at fault* unless the traffic vehicle ran into the planned one from behind (its centre
+  behind the planned vehicle's rear, the rule of :mod:`planner.traffic`): a replayed
+  vehicle cannot brake for a planned one that drives slower than the recorded car did.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from data.errors import DataError
+from data.traffic import TRAFFIC_SOURCES
+
+from .safety import boxes_overlap
+
+
+@dataclass(frozen=True)
+class LoopTraffic:
+    kind: str = "none"
+    world: tuple = ()
+    view: Callable | None = None
+    every: int = 5
+
+    def __post_init__(self) -> None:
+        if self.kind not in TRAFFIC_SOURCES:
+            raise DataError(f"unknown traffic source {self.kind!r} (choose from "
+                            f"{', '.join(TRAFFIC_SOURCES)})")
+        if (self.kind == "predicted") != (self.view is not None):
+            raise DataError("a traffic view is needed for predicted traffic, and only there")
+        if self.every < 1:
+            raise DataError("the traffic view's refresh period must be >= 1 step")
+        object.__setattr__(self, "world", tuple(self.world))
+
+    @property
+    def vehicles(self) -> int:
+        return len({o.vehicle_id for o in self.world})
+
+
+class TrafficSeen:
+    """The planners' view of the traffic, step by step (refreshed as ``traffic`` says)."""
+
+    def __init__(self, traffic: LoopTraffic) -> None:
+        self.traffic, self.cached = traffic, []
+
+    def at(self, k: int) -> list:
+        t = self.traffic
+        if t.kind == "log":
+            return list(t.world)
+        if t.kind == "predicted":
+            if k % t.every == 0:
+                self.cached = list(t.view(k))
+            return self.cached
+        return []
+
+
+class TrafficWorld:
+    """The replayed vehicles' true poses and the collisions with them."""
+
+    def __init__(self, traffic: LoopTraffic, sizes, sim_dt: float) -> None:
+        self.obstacles = list(traffic.world)
+        self.half = [(length / 2, width / 2) for length, width in sizes]
+        self.sim_dt = sim_dt
+        self.hits: dict = {}  # (agent, vehicle id) -> at fault
+        self.xy, self.heading = [], []
+
+    def poses(self, k: int):
+        """``(xy [V, 2], heading [V], valid [V])`` of the world's vehicles at step ``k``."""
+        v = len(self.obstacles)
+        xy, h, ok = np.full((v, 2), np.nan), np.full(v, np.nan), np.zeros(v, bool)
+        for i, ob in enumerate(self.obstacles):
+            p, hh, good = ob.at(np.array([k * self.sim_dt]))
+            xy[i], h[i], ok[i] = p[0], hh[0], good[0]
+        return xy, h, ok
+
+    def observe(self, k: int, poses) -> None:
+        """Records step ``k``'s traffic poses and any new contact with the planned
+        vehicles at ``poses [(x, y, heading)] x 2``."""
+        xy, heading, ok = self.poses(k)
+        self.xy.append(xy)
+        self.heading.append(heading)
+        for i in np.flatnonzero(ok):
+            ob = self.obstacles[i]
+            for a, (x, y, h) in enumerate(poses):
+                key = (a, ob.vehicle_id)
+                if key in self.hits:
+                    continue
+                hl, hw = self.half[a]
+                if boxes_overlap(x, y, h, hl, hw, xy[i, 0], xy[i, 1], heading[i],
+                                 ob.length / 2, ob.width / 2):
+                    ahead = (xy[i, 0] - x) * np.cos(h) + (xy[i, 1] - y) * np.sin(h)
+                    self.hits[key] = bool(ahead >= -hl)
+
+    def summary(self) -> dict:
+        return {"traffic_collisions": len(self.hits),
+                "traffic_collisions_at_fault": int(sum(self.hits.values())),
+                "traffic_hit": sorted({vid for (_, vid) in self.hits})}
