@@ -101,11 +101,15 @@ def _path(track: Track, road_map: RoadMap | None, source: str) -> tuple[Referenc
 
 def _agent(track: Track, frame: int, ip: np.ndarray, ahead_m: float,
            road_map: RoadMap | None, source: str, history_frames: int,
-           future_frames: int | None) -> AgentScene:
+           future_frames: int | None, arrival_frame: int | None = None) -> AgentScene:
+    """``ahead_m``: roughly how far ahead of ``frame`` the vehicle meets ``ip`` (or
+    ``arrival_frame``: the frame at which it does), the hint for its projection."""
     path, used = _path(track, road_map, source)
     s, v = longitudinal_states(path, track.xy, track.vxy)
     i = track.index(frame)
-    s_ip = float(path.project(ip, s_hint=float(s[i]) + ahead_m, window_m=5.0)[0])
+    hint = float(s[i]) + ahead_m if arrival_frame is None else \
+        float(s[min(track.index(frame) + arrival_frame - frame, len(s) - 1)])
+    s_ip = float(path.project(ip, s_hint=hint, window_m=5.0)[0])
     stop = len(track.frames) if future_frames is None else min(len(track.frames),
                                                               i + 1 + future_frames)
     return AgentScene(track, path, used, s, v, i, s_ip,
@@ -136,3 +140,41 @@ def speed_limit_mps(road_map: RoadMap | None) -> float:
     """The map's speed limit, or :data:`DEFAULT_SPEED_LIMIT` without one."""
     limit = road_map.speed_limit_mps if road_map and road_map.speed_limit_mps else None
     return limit or DEFAULT_SPEED_LIMIT
+
+
+@dataclass(frozen=True)
+class GroupScene:
+    """A mined group (:class:`data.groups.Group`) as the planner consumes it: its agents
+    in right-of-way order (each ``s_ip`` at its first interaction point among the
+    group's links), the map and the traffic (everyone else)."""
+
+    group: object
+    agents: tuple[AgentScene, ...]
+    road_map: RoadMap | None
+    speed_limit_mps: float
+    dt: float = FRAME_DT
+    traffic: tuple[Track, ...] = ()
+
+
+def build_group_scene(table: TrackTable, group, pairs, road_map: RoadMap | None = None,
+                      path_source: str = "recorded",
+                      traffic_frames: int = TRAFFIC_FRAMES) -> GroupScene:
+    """The :class:`GroupScene` of ``group``; ``pairs``: the file's mined pairs (its
+    links are among them)."""
+    if path_source not in PATH_SOURCES:
+        raise DataError(f"unknown path source {path_source!r}")
+    ids = set(group.agent_ids)
+    links = [p for p in pairs if p.case_id == group.case_id
+             and {p.ego_id, p.opponent_id} <= ids]
+    agents = []
+    for vid in group.agent_ids:
+        mine = [(p.frame + round((p.ego_time_s if p.ego_id == vid else p.opponent_time_s)
+                                 / FRAME_DT), p) for p in links if vid in (p.ego_id, p.opponent_id)]
+        arrival, link = min(mine, key=lambda x: x[0])
+        agents.append(_agent(table.by_id(vid, group.case_id), group.frame,
+                             np.asarray(link.interaction_point), 0.0, road_map, path_source,
+                             10, None, arrival_frame=arrival))
+    traffic = traffic_tracks(table, group.agent_ids, group.frame, traffic_frames,
+                             group.case_id)
+    return GroupScene(group, tuple(agents), road_map, speed_limit_mps(road_map),
+                      traffic=traffic)

@@ -49,6 +49,8 @@ def _scenes_args(sub) -> None:
     p.add_argument("--files", metavar="LIST", help="file indices, e.g. 0,3,5-7 (default: all)")
     p.add_argument("--ego-role", choices=("leader", "follower"), default="leader",
                    help="which vehicle of a pair is the ego (default: the leader)")
+    p.add_argument("--agents", type=int, default=2, metavar="M",
+                   help="2: the mined pairs; 3: the mined groups of three")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(run=_cmd_scenes)
 
@@ -134,7 +136,11 @@ def _cmd_scenes(args) -> int:
     files = parse_file_list(args.files) if args.files else list(available)
     for f in files:
         ds.track_file(args.scenario, f)  # fail before any work on a missing file
+    if args.agents not in (2, 3):
+        raise UsageError(f"--agents must be 2 (pairs) or 3 (groups), got {args.agents}")
     cfg = MiningConfig(ego=args.ego_role)
+    if args.agents == 3:
+        return _print_groups(args, ds, files)
     pairs = []
     for f in tqdm(files, desc="mining", unit="file", disable=None, file=sys.stderr):
         pairs += sources.mined(sources.load_file(args.data_root, args.scenario, f), cfg)
@@ -148,6 +154,27 @@ def _cmd_scenes(args) -> int:
         print(f"{p.file:>4} {p.ego_id:>5} {p.opponent_id:>5} {p.frame:>6} {p.leader:>8} "
               f"{p.kind:>5} {p.rule:>7} {p.ego_distance_m:6.1f} {p.opponent_distance_m:6.1f} "
               f"{p.ego_time_s:5.1f} {p.opponent_time_s:5.1f}")
+    return 0
+
+
+def _print_groups(args, ds, files) -> int:
+    from tqdm import tqdm
+
+    from . import group_planning, sources
+    groups = []
+    for f in tqdm(files, desc="mining", unit="file", disable=None, file=sys.stderr):
+        groups += group_planning.groups_of(sources.load_file(args.data_root, args.scenario, f))
+    if args.json:
+        print(json.dumps({"scenario": args.scenario, "groups": [g.to_json() for g in groups]}))
+        return 0
+    chains = sum(g.shape == "chain" for g in groups)
+    print(f"{len(groups)} groups of three in {args.scenario} ({len(files)} files; "
+          f"{chains} chains, {len(groups) - chains} triangles)")
+    print(f"{'file':>4} {'agents (right-of-way order)':>28} {'frame':>6} {'shape':>8}  links")
+    for g in groups:
+        links = ", ".join(f"{a}>{b} {k} ({r})" for a, b, k, r in g.links)
+        print(f"{g.file:>4} {' '.join(map(str, g.agent_ids)):>28} {g.frame:>6} "
+              f"{g.shape:>8}  {links}")
     return 0
 
 

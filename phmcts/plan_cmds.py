@@ -33,6 +33,11 @@ def add_plan(sub, positive_int, non_negative_int) -> None:
     p.add_argument("--checkpoint", metavar="PATH",
                    help="predictor for --heuristic learned and --traffic predicted")
     add_traffic_arg(p)
+    p.add_argument("--agents", type=int, default=2, metavar="M",
+                   help="2: the pair's game; 3: the game of a mined group of three "
+                        "(with --group; methods ph-mcts, mcts, ibr)")
+    p.add_argument("--group", type=non_negative_int, default=None, metavar="I",
+                   help="index into the file's mined groups (see `phmcts scenes --agents 3`)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--plot", metavar="PNG")
     p.set_defaults(run=cmd_plan)
@@ -80,6 +85,9 @@ def cmd_plan(args) -> int:
 
     from . import planning
     _check_gamma(args.gamma_ego, args.gamma_opponent)
+    if args.agents != 2 or args.group is not None:
+        from .group_cmds import cmd_plan_group
+        return cmd_plan_group(args)
     if args.plot:
         check_file(args.plot, what="figure")
         if args.method not in ("ph-mcts", "mcts"):

@@ -24,6 +24,38 @@ def plot_plan_map(scene, result, obstacles=(), ax=None):
     return ax
 
 
+GROUP_COLORS = ("navy", "darkred", "darkgreen", "purple")
+
+
+def plot_group_plan(gs, result, obstacles=(), ax=None):
+    """A group of M on its map: each member's box at the start, its path and planned
+    positions, and the traffic (checked vehicles orange, checked futures dotted)."""
+    from data.plotting import new_axes, plot_box, plot_map, plot_traffic
+    ax = new_axes(ax)
+    if gs.road_map is not None:
+        plot_map(gs.road_map, ax)
+    frame = gs.group.frame
+    plot_traffic(ax, gs.traffic, frame, result.near_ids, obstacles)
+    pts = []
+    for i, (a, xy) in enumerate(zip(gs.agents, result.xy)):
+        color = GROUP_COLORS[i % len(GROUP_COLORS)]
+        t = a.track
+        ax.plot(*a.path.points.T, color=color, lw=0.8, alpha=0.5, zorder=8)
+        plot_box(ax, t.xy[a.start, 0], t.xy[a.start, 1], t.psi[a.start], t.length, t.width,
+                 color, label=f"#{t.track_id} (order {i})")
+        ax.plot(xy[:, 0], xy[:, 1], "-o", color=color, ms=3, lw=2, zorder=30)
+        pts.append(xy)
+    allp = np.concatenate(pts)
+    lo, hi = allp.min(0) - 25, allp.max(0) + 25
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    ax.set_title(f"{result.method} ({result.heuristic}), frame {frame}: max depth "
+                 f"{result.max_depth}, {'safe' if result.safe else 'UNSAFE'}", fontsize=9)
+    ax.legend(loc="upper right", fontsize=7)
+    return ax
+
+
 def plot_search(tree, result, ranges=None, cfg=None, axes=None, max_points: int = 20000,
                 scene=None, obstacles=()):
     """Three panels: ego s(t), opponent s(t), opponent v(t) of every ego-layer node; with

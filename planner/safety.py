@@ -98,32 +98,41 @@ def _clear_of(clear, ds, s0, s1, r):
 def joint_step_safe(g, dt, substeps, sE, vE, aE, sO, vO, aO):
     """Collision-free over ``substeps`` sub-steps of ``dt`` and both still on their paths,
     for the game ``g`` (:class:`planner.game.GameArrays`)."""
-    se1, _ = advance(sE, vE, aE, dt, g.vmax_e)
-    so1, _ = advance(sO, vO, aO, dt, g.vmax_o)
-    if se1 > g.len_e or so1 > g.len_o:
+    return pair_step_safe(g.path_e, g.ds_e, g.len_e, g.vmax_e, g.hl_e, g.hw_e, g.clear_e,
+                          g.path_o, g.ds_o, g.len_o, g.vmax_o, g.hl_o, g.hw_o, g.clear_o,
+                          g.r_sum, dt, substeps, sE, vE, aE, sO, vO, aO)
+
+
+@njit(cache=True, inline="always", _nrt=False)
+def pair_step_safe(pa, ds_a, len_a, vmax_a, hl_a, hw_a, clear_a, pb, ds_b, len_b, vmax_b,
+                   hl_b, hw_b, clear_b, r, dt, substeps, sA, vA, aA, sB, vB, aB):
+    """:func:`joint_step_safe` of any two vehicles a and b: their uniform paths, arc
+    lengths, speed limits, grown half sizes, clearances (against each other's path) and
+    the sum ``r`` of their bounding radii."""
+    sa1, _ = advance(sA, vA, aA, dt, vmax_a)
+    sb1, _ = advance(sB, vB, aB, dt, vmax_b)
+    if sa1 > len_a or sb1 > len_b:
         return False
-    r = g.r_sum
-    if _clear_of(g.clear_e, g.ds_e, sE, se1, r) or _clear_of(g.clear_o, g.ds_o, sO, so1, r):
+    if _clear_of(clear_a, ds_a, sA, sa1, r) or _clear_of(clear_b, ds_b, sB, sb1, r):
         return True
-    xe, ye, ce, sne = pose_cs(g.path_e, g.ds_e, sE)
-    xo, yo, co, sno = pose_cs(g.path_o, g.ds_o, sO)
-    reach = r + (se1 - sE) + (so1 - sO)
-    dx, dy = xe - xo, ye - yo
+    xa, ya, ca, sna = pose_cs(pa, ds_a, sA)
+    xb, yb, cb, snb = pose_cs(pb, ds_b, sB)
+    reach = r + (sa1 - sA) + (sb1 - sB)
+    dx, dy = xa - xb, ya - yb
     if dx * dx + dy * dy > reach * reach:
         return True
-    if boxes_overlap_cs(xe, ye, ce, sne, g.hl_e, g.hw_e, xo, yo, co, sno, g.hl_o, g.hw_o, r):
+    if boxes_overlap_cs(xa, ya, ca, sna, hl_a, hw_a, xb, yb, cb, snb, hl_b, hw_b, r):
         return False
     for k in range(1, substeps + 1):
         tau = dt * k / substeps
-        se, _ = advance(sE, vE, aE, tau, g.vmax_e)
-        so, _ = advance(sO, vO, aO, tau, g.vmax_o)
-        xe, ye, ce, sne = pose_cs(g.path_e, g.ds_e, se)
-        xo, yo, co, sno = pose_cs(g.path_o, g.ds_o, so)
-        if boxes_overlap_cs(xe, ye, ce, sne, g.hl_e, g.hw_e, xo, yo, co, sno, g.hl_o,
-                            g.hw_o, r):
+        sa, _ = advance(sA, vA, aA, tau, vmax_a)
+        sb, _ = advance(sB, vB, aB, tau, vmax_b)
+        xa, ya, ca, sna = pose_cs(pa, ds_a, sa)
+        xb, yb, cb, snb = pose_cs(pb, ds_b, sb)
+        if boxes_overlap_cs(xa, ya, ca, sna, hl_a, hw_a, xb, yb, cb, snb, hl_b, hw_b, r):
             return False
-        left = r + (se1 - se) + (so1 - so)
-        dx, dy = xe - xo, ye - yo
+        left = r + (sa1 - sa) + (sb1 - sb)
+        dx, dy = xa - xb, ya - yb
         if dx * dx + dy * dy > left * left:
             return True
     return True
@@ -133,16 +142,24 @@ def joint_step_safe(g, dt, substeps, sE, vE, aE, sO, vO, aO):
 def traffic_safe(g, agent, t, s, v, a, dt, substeps):
     """Whether planned agent ``agent`` (0 ego, 1 opponent) moving from ``(s, v)`` at
     acceleration ``a`` in step ``t`` stays clear of the game's traffic at the step's
-    sub-steps (:mod:`planner.traffic`: culled by arc-length intervals; an overlap from
-    behind does not count)."""
-    tr = g.traffic
+    sub-steps (:func:`traffic_clear`)."""
+    if agent == 0:
+        return traffic_clear(g.traffic, 0, t, g.path_e, g.ds_e, g.vmax_e, g.hl_e, g.hw_e,
+                             g.r_e, s, v, a, dt, substeps)
+    return traffic_clear(g.traffic, 1, t, g.path_o, g.ds_o, g.vmax_o, g.hl_o, g.hw_o, g.r_o,
+                         s, v, a, dt, substeps)
+
+
+@njit(cache=True, inline="always", _nrt=False)
+def traffic_clear(tr, agent, t, path, ds, vmax, hl, hw, ra, s, v, a, dt, substeps):
+    """Whether a planned vehicle (index ``agent`` of the traffic arrays ``tr``, its path,
+    speed limit, grown half sizes and bounding radius ``ra``) moving from ``(s, v)`` at
+    acceleration ``a`` in step ``t`` stays clear of the traffic at the step's sub-steps
+    (:mod:`planner.traffic`: culled by arc-length intervals; an overlap from behind does
+    not count)."""
     n = tr.count[agent, t]
     if n == 0:
         return True
-    if agent == 0:
-        path, ds, vmax, hl, hw, ra = g.path_e, g.ds_e, g.vmax_e, g.hl_e, g.hw_e, g.r_e
-    else:
-        path, ds, vmax, hl, hw, ra = g.path_o, g.ds_o, g.vmax_o, g.hl_o, g.hw_o, g.r_o
     s1, _ = advance(s, v, a, dt, vmax)
     base = t * substeps
     for m in range(n):

@@ -23,20 +23,22 @@ from .mcts import run
 from .tree import RANGE_SPACE_CODES, GuideArrays, SearchParams, TreeArrays, make_tree
 
 
-def full_mask(cfg: PlannerConfig) -> np.ndarray:
-    return np.ones((2, cfg.horizon, cfg.n_actions), np.bool_)
+def full_mask(cfg: PlannerConfig, agents: int = 2) -> np.ndarray:
+    return np.ones((agents, cfg.horizon, cfg.n_actions), np.bool_)
 
 
 def candidates(cfg: PlannerConfig, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Roll-out candidate lists: ``cand [2, N, A + 1, A]`` action indices and their counts
-    ``[2, N, A + 1]``, per agent, step and previous action index + 1 (0: none). A list
+    """Roll-out candidate lists: ``cand [M, N, A + 1, A]`` action indices and their counts
+    ``[M, N, A + 1]``, per agent (``allowed [M, N, A]``; M = 2 in the pair's game), step
+    and previous action index + 1 (0: none). A list
     holds the allowed actions within ``j_comf`` of the previous one, or every allowed
     action where none is."""
     acts = np.asarray(cfg.actions, dtype=float)
     a = cfg.n_actions
-    cand = np.zeros((2, cfg.horizon, a + 1, a), np.int64)
-    count = np.zeros((2, cfg.horizon, a + 1), np.int64)
-    for agent in range(2):
+    m = allowed.shape[0]
+    cand = np.zeros((m, cfg.horizon, a + 1, a), np.int64)
+    count = np.zeros((m, cfg.horizon, a + 1), np.int64)
+    for agent in range(m):
         for t in range(cfg.horizon):
             for prev in range(-1, a):
                 ok = allowed[agent, t].copy()
@@ -51,8 +53,8 @@ def candidates(cfg: PlannerConfig, allowed: np.ndarray) -> tuple[np.ndarray, np.
 
 
 def search_params(cfg: PlannerConfig, allowed: np.ndarray | None = None) -> SearchParams:
-    """The compiled search's settings for ``cfg`` (``allowed [2, N, A]``: default all,
-    built once per configuration: the kernels only read them)."""
+    """The compiled search's settings for ``cfg`` (``allowed [M, N, A]``: default all of
+    two agents' actions, built once per configuration: the kernels only read them)."""
     if allowed is None:
         return _default_params(cfg)
     return _params(cfg, np.ascontiguousarray(allowed, np.bool_))
@@ -66,7 +68,8 @@ def _default_params(cfg: PlannerConfig) -> SearchParams:
 def _params(cfg: PlannerConfig, allowed: np.ndarray) -> SearchParams:
     r = cfg.reward
     acts = np.asarray(cfg.actions, dtype=np.float64)
-    counts = np.array([allowed[d % 2, d // 2].sum() for d in range(2 * cfg.horizon)] + [0],
+    m = allowed.shape[0]  # agents, one layer each per step
+    counts = np.array([allowed[d % m, d // m].sum() for d in range(m * cfg.horizon)] + [0],
                       np.int32)
     cand, ncand = candidates(cfg, allowed)
     return SearchParams(float(cfg.dt), float(cfg.c), float(cfg.rho), float(r.alpha),

@@ -34,8 +34,8 @@ FAR = 1e9  # where an absent obstacle is put: no circle test passes
 class TrafficArrays(NamedTuple):
     """``pose [V, U, 4]`` (x, y, cos, sin of each obstacle at each sub-step; absent:
     :data:`FAR`), ``half [V, 2]`` (grown half length and width), ``radius [V]``
-    (bounding-circle radii), ``near [2, N, V]`` (per agent and step, the obstacles that
-    can come near, the first ``count`` valid), ``count [2, N]``, ``lo``/``hi [2, N, V]``
+    (bounding-circle radii), ``near [M, N, V]`` (per planned agent and step, the obstacles
+    that can come near, the first ``count`` valid), ``count [M, N]``, ``lo``/``hi [M, N, V]``
     (their arc-length intervals, aligned with ``near``)."""
 
     pose: np.ndarray
@@ -83,18 +83,18 @@ def _intervals(path: np.ndarray, ds: float, s0: float, vmax: float, r_agent: flo
 
 def traffic_arrays(obstacles, paths, starts, vmax, radii, cfg: PlannerConfig,
                    t_root: float = 0.0) -> TrafficArrays:
-    """The compiled traffic of a game: ``paths`` ``[(path [5, n], ds)] x 2`` (the agents'
-    uniform paths), ``starts [2]`` their arc lengths, ``vmax [2]``, ``radii [2]`` their
+    """The compiled traffic of a game: ``paths`` ``[(path [5, n], ds)] x M`` (the agents'
+    uniform paths), ``starts [M]`` their arc lengths, ``vmax [M]``, ``radii [M]`` their
     grown bounding-circle radii; ``t_root``: the time (s, the obstacles' clock) of the
     tree's root."""
     obstacles = list(obstacles or ())
-    v, n = len(obstacles), cfg.horizon
+    v, n, m = len(obstacles), cfg.horizon, len(paths) if paths is not None else 2
     pose, half, radius = _poses(obstacles, cfg, t_root, cfg.collision_margin_m)
-    near = np.zeros((2, n, v), np.int32)
-    count = np.zeros((2, n), np.int32)
-    lo, hi = np.full((2, n, v), np.inf), np.full((2, n, v), -np.inf)
+    near = np.zeros((m, n, v), np.int32)
+    count = np.zeros((m, n), np.int32)
+    lo, hi = np.full((m, n, v), np.inf), np.full((m, n, v), -np.inf)
     if v:
-        for a in range(2):
+        for a in range(m):
             path, ds = paths[a]
             steps = _intervals(path, ds, starts[a], vmax[a], radii[a], pose, radius, cfg)
             for t, (idx, l, h) in enumerate(steps):
@@ -110,6 +110,7 @@ def no_traffic(cfg: PlannerConfig) -> TrafficArrays:
 
 def near_vehicles(tr: TrafficArrays, obstacles) -> tuple[int, ...]:
     """The ids of the vehicles some agent can meet in some step (sorted)."""
-    ids = {obstacles[i].vehicle_id for a in range(2) for t in range(tr.count.shape[1])
+    ids = {obstacles[i].vehicle_id for a in range(tr.count.shape[0])
+           for t in range(tr.count.shape[1])
            for i in tr.near[a, t, :tr.count[a, t]]}
     return tuple(sorted(int(i) for i in ids))

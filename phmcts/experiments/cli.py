@@ -1,4 +1,4 @@
-"""``phmcts experiment search|closed-loop|joint|heuristics|identifiability|merge``.
+"""``phmcts experiment search|closed-loop|joint|heuristics|identifiability|groups|merge``.
 
 Every experiment is a module with the same five parts: ``add_args`` (its own options),
 ``build(args) -> (settings, jobs)`` (the whole, deterministic job list; seeds are part
@@ -33,13 +33,14 @@ from data.errors import DataError
 from data.dataset import SPLITS
 from data.outputs import check_folder
 
-from . import closed_loop, heuristics, identifiability, joint, search
+from . import closed_loop, groups, heuristics, identifiability, joint, search
 from ..vocabulary import add_traffic_arg
 from .common import parse_shard, run_jobs, shard
 from .store import Journal, load_results, load_run, merged_records, resumed, write_json
 
 EXPERIMENTS = {"search": search, "closed-loop": closed_loop, "joint": joint,
-               "heuristics": heuristics, "identifiability": identifiability}
+               "heuristics": heuristics, "identifiability": identifiability,
+               "groups": groups}
 
 
 def add_experiment(sub, positive_int, non_negative_int) -> None:

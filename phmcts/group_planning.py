@@ -1,0 +1,95 @@
+"""Wiring mined groups of three and the M-agent planner (the composition root for
+``scenes --agents 3``, ``plan --agents 3`` and ``experiment groups``).
+
+The ego is the group's first agent (it has the right of way over the others it meets);
+the heuristic predicts every other member, at the group's frame, as for a pair
+(:mod:`phmcts.planning`): ``learned`` — the ensemble on its recorded history;
+``noisy-gt`` — its recorded future with N(0, 0.4^2) m noise, K = 6; ``none``.
+``agents = 2`` plans the group's first two members alone (the pair inside the group).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from data.errors import DataError
+from data.groups import mine_groups
+from data.prediction import Prediction
+from data.scene import GroupScene, build_group_scene
+from planner.config import PlannerConfig
+from planner.game import Agent, ranges_from_prediction
+
+from . import adapters
+from .planning import K_NOISY, NOISE_M
+from .sources import FileData, mined
+
+
+def groups_of(fd: FileData) -> list:
+    """The file's mined groups of three (:func:`data.groups.mine_groups`)."""
+    return mine_groups(mined(fd), fd.tracks)
+
+
+def group_scene_of(fd: FileData, index: int) -> GroupScene:
+    groups = groups_of(fd)
+    if not groups:
+        raise DataError(f"no groups of three in {fd.scenario} file {fd.file:03d}")
+    if not 0 <= index < len(groups):
+        raise DataError(f"--group {index} out of range: {fd.scenario} file {fd.file:03d} "
+                        f"has {len(groups)} groups (0..{len(groups) - 1})")
+    return build_group_scene(fd.tracks, groups[index], mined(fd), fd.road_map)
+
+
+def group_agents(gs: GroupScene, gammas, m: int) -> list[Agent]:
+    """The first ``m`` members as planner agents with courtesies ``gammas [m]``."""
+    if not 2 <= m <= len(gs.agents):
+        raise DataError(f"--agents must be 2 to {len(gs.agents)} for a group, got {m}")
+    if len(gammas) != m:
+        raise DataError(f"{m} agents need {m} gammas, got {len(gammas)}")
+    return [Agent(a.path, float(np.clip(a.s0, 0, a.path.length)), a.v0, a.length, a.width,
+                  float(g), gs.speed_limit_mps) for a, g in zip(gs.agents[:m], gammas)]
+
+
+def member_prediction(heuristic: str, fd: FileData, gs: GroupScene, i: int,
+                      rng: np.random.Generator, checkpoint=None) -> Prediction | None:
+    """The heuristic's prediction of member ``i`` at the group's frame."""
+    a, frame = gs.agents[i], gs.group.frame
+    if heuristic == "none":
+        return None
+    if heuristic == "noisy-gt":
+        fut = a.future[:30]
+        if len(fut) < 25:
+            raise DataError(f"member {a.track.track_id}'s recorded future is shorter than "
+                            "the 2.5 s horizon")
+        return Prediction.from_ground_truth(fut, gs.dt, frame * gs.dt, a.track.track_id, rng,
+                                            K_NOISY, NOISE_M)
+    if heuristic == "learned":
+        from models.features import sample_at
+        pred = adapters.predictor_for(str(checkpoint or adapters.DEFAULT_CHECKPOINT),
+                                      fd.road_map)
+        sample = sample_at(fd.tracks, a.track.track_id, frame, pred.bank, pred.cfg.features,
+                           gs.group.case_id)
+        return pred.predict(sample, [a.track.track_id], [frame * gs.dt])[0]
+    raise DataError(f"unknown heuristic {heuristic!r}")
+
+
+def group_ranges(heuristic: str, fd: FileData, gs: GroupScene, agents: list[Agent],
+                 cfg: PlannerConfig, rng: np.random.Generator, checkpoint=None) -> list:
+    """``[None] + [ranges about member i]``: the ego's heuristic on every other member."""
+    out = [None]
+    for i in range(1, len(agents)):
+        pred = member_prediction(heuristic, fd, gs, i, rng, checkpoint)
+        out.append(None if pred is None else ranges_from_prediction(pred, agents[i], cfg, i))
+    return out
+
+
+def group_traffic(kind: str, fd: FileData, gs: GroupScene, m: int, checkpoint=None) -> list:
+    """The obstacles a group plan of its first ``m`` members checks: the traffic as
+    ``kind`` says, plus, with ``m`` below the group's size, the members left out (as
+    traffic of the same kind: they are still on the road)."""
+    from types import SimpleNamespace
+
+    from .planning import traffic_obstacles
+    view = SimpleNamespace(  # what traffic_obstacles reads of a scene
+        pair=SimpleNamespace(frame=gs.group.frame, case_id=gs.group.case_id),
+        traffic=gs.traffic + tuple(a.track for a in gs.agents[m:]), dt=gs.dt)
+    return traffic_obstacles(kind, fd, view, checkpoint=checkpoint)

@@ -1,0 +1,363 @@
+"""The compiled search of the M-agent game (:mod:`planner.group_game`): Algorithms 1-2 with
+one layer per agent per step.
+
+A node at depth ``d = t M + m`` has agent m to move in step t; agents ``0..m-1`` have
+chosen their step-t actions (``last``), the state is still ``x_t``. Its expansion
+(Algorithm 2) checks what agent m's action decides: its path end, its traffic, and its
+boxes against every agent that has already moved in the step (so a pair is checked as
+soon as both have chosen); the last mover's child applies the joint step. Roll-outs pick
+every agent's action at random within the jerk limit, or, for a guided agent, within
+its range mode (:mod:`planner.rollout`'s rule); an unsafe roll-out scores 0 for all.
+Back-propagation adds each agent's reward (mean-courtesy, :func:`planner.group_game.
+rewards`) times the node's ``w_conf`` (the summed probability of the ranges containing
+the agent whose action reached it; 1 elsewhere).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from .dynamics import advance, pose
+from .mcts import _untried_action
+from .rng import below, new_state, uniform
+from .rollout import mahalanobis2, step_egoism
+from .safety import pair_step_safe, traffic_clear
+from .tree import RANGE_XY, UNSAFE, UNTRIED
+
+
+class GroupTree(NamedTuple):
+    """Node arrays as :class:`planner.tree.TreeArrays` with an agent axis ``M``:
+    ``qs``/``eg``/``acc`` ``[C, M]``, ``state [C, M, 2]``, ``last [C, M]``, ``mode [C, M]``,
+    ``best_seq [C, M, N]``; scratch ``seq [M, N]``, ``s``/``v``/``acc_s`` ``[M]`` and
+    ``lst``/``md``/``j`` ``[M]`` for the roll-out."""
+
+    parent: np.ndarray
+    depth: np.ndarray
+    act: np.ndarray
+    child: np.ndarray
+    ntried: np.ndarray
+    nlive: np.ndarray
+    dead: np.ndarray
+    visits: np.ndarray
+    qs: np.ndarray
+    eg: np.ndarray
+    state: np.ndarray
+    last: np.ndarray
+    acc: np.ndarray
+    mode: np.ndarray
+    wconf: np.ndarray
+    best_q: np.ndarray
+    best_seq: np.ndarray
+    count: np.ndarray
+    rng: np.ndarray
+    seq: np.ndarray
+    s: np.ndarray
+    v: np.ndarray
+    acc_s: np.ndarray
+    lst: np.ndarray
+    md: np.ndarray
+    j: np.ndarray
+
+
+def make_group_tree(capacity: int, m: int, n_actions: int, horizon: int,
+                    seed: int = 0) -> GroupTree:
+    f8, i4 = np.float64, np.int32
+    return GroupTree(
+        np.full(capacity, -1, i4), np.zeros(capacity, i4), np.full(capacity, -1, i4),
+        np.full((capacity, n_actions), UNTRIED, i4), np.zeros(capacity, i4),
+        np.zeros(capacity, i4), np.zeros(capacity, np.bool_), np.zeros(capacity, i4),
+        np.zeros((capacity, m), f8), np.zeros((capacity, m), f8),
+        np.zeros((capacity, m, 2), f8), np.full((capacity, m), -1, i4),
+        np.zeros((capacity, m), f8), np.full((capacity, m), -1, i4), np.ones(capacity, f8),
+        np.full(capacity, -1.0, f8), np.zeros((capacity, m, horizon), np.int8),
+        np.zeros(2, np.int64), new_state(seed), np.zeros((m, horizon), np.int64),
+        np.zeros(m, f8), np.zeros(m, f8), np.zeros(m, f8), np.zeros(m, np.int64),
+        np.zeros(m, np.int64), np.zeros(m, np.int64))
+
+
+@njit(cache=True, _nrt=False)
+def pair_ok(g, i, j, p, si, vi, ai, sj, vj, aj):
+    """Agents i and j clear of each other over one step."""
+    return pair_step_safe(g.path[i], g.ds[i], g.length[i], g.vmax[i], g.hl[i], g.hw[i],
+                          g.clear[i, j], g.path[j], g.ds[j], g.length[j], g.vmax[j], g.hl[j],
+                          g.hw[j], g.clear[j, i], g.radius[i] + g.radius[j], p.dt,
+                          p.substeps, si, vi, ai, sj, vj, aj)
+
+
+@njit(cache=True, _nrt=False)
+def own_ok(g, i, t, p, s, v, a):
+    """Agent i stays on its path and clear of the traffic over step t."""
+    s1, _ = advance(s, v, a, p.dt, g.vmax[i])
+    if s1 > g.length[i]:
+        return False
+    return traffic_clear(g.traffic, i, t, g.path[i], g.ds[i], g.vmax[i], g.hl[i], g.hw[i],
+                         g.radius[i], s, v, a, p.dt, p.substeps)
+
+
+@njit(cache=True, _nrt=False)
+def _point(g, guide, i, s, v):
+    if guide.space == RANGE_XY:
+        x, y, _ = pose(g.path[i], g.ds[i], s)
+        return x, y
+    return s, v
+
+
+@njit(cache=True, _nrt=False)
+def _range_pick(t, i, s, v, g, guide, p, rng):
+    """``(w_conf, mode)`` of agent i's state at step t (1-based)."""
+    if not guide.guided[i]:
+        return 1.0, -1
+    x, y = _point(g, guide, i, s, v)
+    w, chosen = 0.0, -1
+    for k in range(guide.prob.shape[1]):
+        pk = guide.prob[i, k]
+        if pk > 0 and mahalanobis2(x - guide.mean[i, k, t - 1, 0],
+                                   y - guide.mean[i, k, t - 1, 1],
+                                   guide.inv[i, k, t - 1]) <= p.rho:
+            w += pk
+            if uniform(rng) * w < pk:
+                chosen = k
+    return w, chosen
+
+
+@njit(cache=True, _nrt=False)
+def _draw_mode(guide, i, rng):
+    u, acc = uniform(rng), 0.0
+    for k in range(guide.prob.shape[1]):
+        acc += guide.prob[i, k]
+        if u <= acc:
+            return k
+    return 0
+
+
+@njit(cache=True, _nrt=False)
+def _guided(t, i, s, v, last, mode, g, guide, p, rng):
+    """Agent i's roll-out action in range ``mode`` at step t + 1 (see the module doc)."""
+    row = last + 1
+    n, best, best_j, inside = 0, 1e300, -1, 0
+    for k in range(p.ncand[i, t, row]):
+        j = p.cand[i, t, row, k]
+        s1, v1 = advance(s, v, p.actions[j], p.dt, g.vmax[i])
+        x, y = _point(g, guide, i, s1, v1)
+        m2 = mahalanobis2(x - guide.mean[i, mode, t, 0], y - guide.mean[i, mode, t, 1],
+                          guide.inv[i, mode, t])
+        if m2 <= p.rho:
+            n += 1
+            inside |= 1 << j
+        if m2 < best:
+            best, best_j = m2, j
+    if n == 0:
+        return best_j
+    r = below(rng, n)
+    for j in range(p.actions.shape[0]):
+        if inside & (1 << j):
+            if r == 0:
+                return j
+            r -= 1
+    return best_j
+
+
+@njit(cache=True, _nrt=False)
+def _expand(T, node, g, guide, p):
+    m_all = g.ds.shape[0]
+    d = T.depth[node]
+    t, m = d // m_all, d % m_all
+    while T.ntried[node] < p.allowed_count[d]:
+        j = _untried_action(T, node, p.allowed[m, t], p.actions.shape[0])
+        T.ntried[node] += 1
+        s, v, a = T.state[node, m, 0], T.state[node, m, 1], p.actions[j]
+        ok = own_ok(g, m, t, p, s, v, a)
+        for i in range(m):
+            if not ok:
+                break
+            ok = pair_ok(g, i, m, p, T.state[node, i, 0], T.state[node, i, 1],
+                         p.actions[T.last[node, i]], s, v, a)
+        if not ok:
+            T.child[node, j] = UNSAFE
+            continue
+        c = T.count[0]
+        T.count[0] += 1
+        T.child[node, j] = c
+        T.nlive[node] += 1
+        T.parent[c], T.depth[c], T.act[c] = node, d + 1, j
+        for i in range(m_all):
+            T.last[c, i], T.mode[c, i] = T.last[node, i], T.mode[node, i]
+            T.state[c, i, 0], T.state[c, i, 1] = T.state[node, i, 0], T.state[node, i, 1]
+            T.acc[c, i] = T.acc[node, i]
+        T.last[c, m] = j
+        if m == m_all - 1:  # the step is complete: everyone moves
+            for i in range(m_all):
+                ji = T.last[c, i]
+                s1, v1 = advance(T.state[c, i, 0], T.state[c, i, 1], p.actions[ji], p.dt,
+                                 g.vmax[i])
+                T.state[c, i, 0], T.state[c, i, 1] = s1, v1
+                T.acc[c, i] += step_egoism(ji, v1, p)
+        s1, v1 = advance(s, v, a, p.dt, g.vmax[m])
+        w, mode = _range_pick(t + 1, m, s1, v1, g, guide, p, T.rng)
+        T.wconf[c] = w
+        if mode >= 0:
+            T.mode[c, m] = mode
+        return c
+    return -1
+
+
+@njit(cache=True, _nrt=False)
+def _kill(T, node, p):
+    n = node
+    while n >= 0:
+        T.dead[n] = True
+        parent = T.parent[n]
+        if parent < 0:
+            return
+        T.nlive[parent] -= 1
+        if T.nlive[parent] > 0 or T.ntried[parent] < p.allowed_count[T.depth[parent]]:
+            return
+        n = parent
+
+
+@njit(cache=True, _nrt=False)
+def _select(T, node, c_uct, m_all):
+    who = T.depth[node] % m_all
+    best, pick = -1e300, -1
+    explore = c_uct * math.sqrt(2.0 * math.log(max(T.visits[node], 1)))
+    for j in range(T.child.shape[1]):
+        c = T.child[node, j]
+        if c < 0 or T.dead[c]:
+            continue
+        inv = 1.0 / T.visits[c]
+        u = T.qs[c, who] * inv + explore * math.sqrt(inv)
+        if u > best:
+            best, pick = u, c
+    return pick
+
+
+@njit(cache=True, _nrt=False)
+def _rollout(T, leaf, g, guide, p):
+    """Plays the leaf's remaining steps into ``T.seq``; returns whether it was safe
+    (egoism so far, normalised, left in ``T.acc_s``)."""
+    m_all = g.ds.shape[0]
+    d = T.depth[leaf]
+    t0, m0 = d // m_all, d % m_all
+    for i in range(m_all):
+        T.s[i], T.v[i] = T.state[leaf, i, 0], T.state[leaf, i, 1]
+        T.lst[i], T.acc_s[i], T.md[i] = T.last[leaf, i], T.acc[leaf, i], T.mode[leaf, i]
+        if guide.guided[i] and T.md[i] < 0:
+            T.md[i] = _draw_mode(guide, i, T.rng)
+    for t in range(t0, p.horizon):
+        for i in range(m_all):
+            if t == t0 and i < m0:
+                T.j[i] = T.lst[i]  # chosen in the tree
+            elif guide.guided[i]:
+                T.j[i] = _guided(t, i, T.s[i], T.v[i], T.lst[i], T.md[i], g, guide, p, T.rng)
+            else:
+                row = T.lst[i] + 1
+                T.j[i] = p.cand[i, t, row, below(T.rng, p.ncand[i, t, row])]
+        for i in range(m_all):
+            ai = p.actions[T.j[i]]
+            if not own_ok(g, i, t, p, T.s[i], T.v[i], ai):
+                return False
+            for k in range(i):
+                if not pair_ok(g, k, i, p, T.s[k], T.v[k], p.actions[T.j[k]], T.s[i],
+                               T.v[i], ai):
+                    return False
+        for i in range(m_all):
+            T.s[i], T.v[i] = advance(T.s[i], T.v[i], p.actions[T.j[i]], p.dt, g.vmax[i])
+            T.acc_s[i] += step_egoism(T.j[i], T.v[i], p)
+            T.seq[i, t] = T.j[i]
+            T.lst[i] = T.j[i]
+    return True
+
+
+@njit(cache=True, _nrt=False)
+def _backprop(T, leaf, safe, g, scale):
+    m_all = g.ds.shape[0]
+    total = 0.0
+    for i in range(m_all):
+        T.acc_s[i] = T.acc_s[i] / scale if safe else 0.0
+        total += T.acc_s[i]
+    q0 = g.gamma[0] * T.acc_s[0] + (1.0 - g.gamma[0]) * (total - T.acc_s[0]) / (m_all - 1)
+    n = leaf
+    while n >= 0:
+        T.visits[n] += 1
+        w = T.wconf[n]
+        for i in range(m_all):
+            e = T.acc_s[i]
+            T.qs[n, i] += w * (g.gamma[i] * e + (1.0 - g.gamma[i]) * (total - e) / (m_all - 1))
+            T.eg[n, i] += e
+        if safe and q0 > T.best_q[n]:
+            T.best_q[n] = q0
+            for i in range(m_all):
+                for t in range(T.seq.shape[1]):
+                    T.best_seq[n, i, t] = T.seq[i, t]
+        n = T.parent[n]
+
+
+@njit(cache=True, _nrt=False)
+def run_group(n_iter, T, g, guide, p):
+    """Runs ``n_iter`` more iterations; returns the total run on this tree."""
+    m_all = g.ds.shape[0]
+    terminal = m_all * p.horizon
+    cap = T.parent.shape[0]
+    for _ in range(n_iter):
+        if T.dead[0] or T.count[0] >= cap:
+            break
+        T.count[1] += 1
+        node = 0
+        while True:  # selection and expansion
+            if T.depth[node] == terminal:
+                break
+            if T.ntried[node] < p.allowed_count[T.depth[node]]:
+                leaf = _expand(T, node, g, guide, p)
+                if leaf >= 0:
+                    node = leaf
+                    break
+            if T.nlive[node] == 0:
+                _kill(T, node, p)
+                break
+            node = _select(T, node, p.c_uct, m_all)
+        n = node
+        while T.parent[n] >= 0:  # the tree's actions into seq
+            dd = T.depth[n] - 1
+            T.seq[dd % m_all, dd // m_all] = T.act[n]
+            n = T.parent[n]
+        if T.dead[node]:
+            safe = False
+        elif T.depth[node] == terminal:
+            safe = True
+            for i in range(m_all):
+                T.acc_s[i] = T.acc[node, i]
+        else:
+            safe = _rollout(T, node, g, guide, p)
+        _backprop(T, node, safe, g, p.reward_scale)
+    return T.count[1]
+
+
+@njit(cache=True, _nrt=False)
+def play_group(g, seqs, p, states, eg):
+    """Plays action-index sequences ``seqs [M, N]`` from ``g.state0`` into ``states
+    [N + 1, M, 2]`` and the raw egoism sums ``eg [M]``; returns whether it was safe (the
+    whole sequence is played even after an unsafe step)."""
+    m_all = g.ds.shape[0]
+    safe = True
+    for i in range(m_all):
+        states[0, i, 0], states[0, i, 1] = g.state0[i, 0], g.state0[i, 1]
+        eg[i] = 0.0
+    for t in range(seqs.shape[1]):
+        for i in range(m_all):
+            si, vi, ai = states[t, i, 0], states[t, i, 1], p.actions[seqs[i, t]]
+            if not own_ok(g, i, t, p, si, vi, ai):
+                safe = False
+            for k in range(i):
+                if not pair_ok(g, k, i, p, states[t, k, 0], states[t, k, 1],
+                               p.actions[seqs[k, t]], si, vi, ai):
+                    safe = False
+        for i in range(m_all):
+            s1, v1 = advance(states[t, i, 0], states[t, i, 1], p.actions[seqs[i, t]], p.dt,
+                             g.vmax[i])
+            states[t + 1, i, 0], states[t + 1, i, 1] = s1, v1
+            eg[i] += step_egoism(seqs[i, t], v1, p)
+    return safe

@@ -1,0 +1,264 @@
+"""Planning the M-agent game: PH-MCTS, general MCTS and IBR; and a plan's value against
+best-responding followers.
+
+* ``ph-mcts`` / ``mcts``: one tree (:mod:`planner.group_mcts`), with ranges on every
+  predicted agent or none. Extraction is :func:`planner.extraction.extract`'s rule
+  with M movers: per layer the child of the highest mean reward of its mover among those
+  holding ``min_visit_share`` of the parent's visits (else the most visited), completed
+  below the deepest such node by its best safe roll-out.
+* ``ibr``: iterative best response, the pair's budget-capped variant with M agents: every
+  round each agent in turn searches its best response to the others' fixed sequences
+  (the same tree, the others' layers restricted to their actions) with ``iterations //
+  (M * IBR_ROUNDS)`` iterations, until a round changes nothing.
+
+**The ego's value against best-responding followers** (:func:`follower_value`): the
+ego (agent 0) commits to its N actions; the followers answer. With one follower that is
+its exact best response (every sequence enumerated, as :mod:`planner.best_response`).
+With more, an exact joint best response of the followers (an equilibrium of their
+sub-game) would enumerate ``|A|^(N (M - 1))`` joint sequences (60 million at M = 3), so
+the followers play iterated best response among themselves: each in turn answers the
+others exactly, starting from the plan's own follower actions, until nobody changes
+(``converged``) or ``FOLLOWER_ROUNDS`` rounds pass. Ties go to the leader, as there.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from data.errors import DataError
+from data.traffic import vehicle_count
+
+from .config import MAX_ITERATIONS, PlannerConfig
+from .dynamics import pose
+from .group_game import GroupArrays, group_arrays, group_guide, rewards
+from .group_mcts import make_group_tree, play_group, run_group
+from .plan import IBR_ROUNDS, _random_sequence
+from .search import full_mask, search_params
+from .traffic import near_vehicles
+
+GROUP_METHODS = ("ph-mcts", "mcts", "ibr")
+FOLLOWER_ROUNDS = 20
+
+
+@dataclass(frozen=True)
+class GroupPlan:
+    """A joint plan of M agents: ``actions`` (M tuples of N accelerations), ``rewards
+    [M]`` (raw), ``states [N + 1, M, 2]``, ``xy [M, N + 1, 2]``."""
+
+    method: str
+    heuristic: str
+    iterations: int
+    seed: int
+    actions: tuple
+    rewards: tuple
+    safe: bool
+    max_depth: int
+    nodes: int
+    visits_by_layer: list
+    wall_time_s: float
+    states: np.ndarray = field(repr=False)
+    xy: np.ndarray = field(repr=False)
+    rounds: int = 1
+    traffic: int = 0
+    near_ids: tuple = ()
+
+    def to_json(self) -> dict:
+        return {"method": self.method, "heuristic": self.heuristic,
+                "iterations": self.iterations, "seed": self.seed,
+                "actions": [list(a) for a in self.actions],
+                "rewards": [round(r, 6) for r in self.rewards], "safe": self.safe,
+                "max_depth": self.max_depth, "nodes": self.nodes,
+                "visits_by_layer": self.visits_by_layer,
+                "wall_time_s": round(self.wall_time_s, 6), "rounds": self.rounds,
+                "traffic": self.traffic, "traffic_near": len(self.near_ids)}
+
+
+def _search(g: GroupArrays, guide, cfg: PlannerConfig, iterations: int, seed: int,
+            allowed=None):
+    p = search_params(cfg, full_mask(cfg, g.m) if allowed is None else allowed)
+    T = make_group_tree(iterations + 2, g.m, cfg.n_actions, cfg.horizon, seed)
+    T.state[0] = g.state0
+    T.count[0] = 1
+    t0 = time.perf_counter()
+    run_group(iterations, T, g, guide, p)
+    return T, time.perf_counter() - t0
+
+
+def _extract(T, g: GroupArrays, cfg: PlannerConfig):
+    """``(seq [M, N] action indices, -1 where none, visits_by_layer)``."""
+    m = g.m
+    n = int(T.count[0])
+    q = rewards(T.eg[:n], g.gamma)
+    seq = np.full((m, cfg.horizon), -1, np.int64)
+    layers, node = [], 0
+    for d in range(m * cfg.horizon):
+        kids = [c for c in T.child[node] if c >= 0 and not T.dead[c]]
+        if not kids:
+            break
+        visits = np.array([T.visits[c] for c in kids])
+        who = d % m
+        ok = [c for c, v in zip(kids, visits) if v > 0
+              and v >= cfg.min_visit_share * T.visits[node]]
+        pick = max(ok, key=lambda c: q[c, who] / T.visits[c]) if ok else \
+            kids[int(np.argmax(visits))]
+        others = [v for c, v in zip(kids, visits) if c != pick]
+        layers.append([int(T.visits[pick]), int(max(others)) if others else 0])
+        seq[who, d // m] = T.act[pick]
+        node = pick
+    if T.best_q[node] >= 0:
+        seq = np.where(seq < 0, T.best_seq[node], seq)
+    return seq, layers
+
+
+def replay_group(g: GroupArrays, cfg: PlannerConfig, seq: np.ndarray):
+    """``(safe, states [N + 1, M, 2], rewards [M] raw)`` of a joint plan."""
+    states, eg = np.zeros((cfg.horizon + 1, g.m, 2)), np.zeros(g.m)
+    safe = play_group(g, np.ascontiguousarray(seq, np.int64), search_params(
+        cfg, full_mask(cfg, g.m)), states, eg)
+    return safe, states, rewards(eg, g.gamma)
+
+
+def _result(g, cfg, method, heuristic, seed, seq, iterations, depth, nodes, layers, wall,
+            rounds=1) -> GroupPlan:
+    seq = np.where(seq < 0, int(np.argmin(cfg.actions)), seq)
+    safe, states, r = replay_group(g, cfg, seq)
+    if not safe:  # no safe joint plan: everyone brakes as hard as it can
+        seq = np.full_like(seq, int(np.argmin(cfg.actions)))
+        _, states, r = replay_group(g, cfg, seq)
+    acts = np.asarray(cfg.actions)
+    xy = np.array([[pose(g.path[i], g.ds[i], s)[:2] for s in states[:, i, 0]]
+                   for i in range(g.m)])
+    return GroupPlan(method, heuristic, int(iterations), int(seed),
+                     tuple(tuple(float(a) for a in acts[row]) for row in seq),
+                     tuple(float(x) for x in r), bool(safe), int(depth), int(nodes), layers,
+                     float(wall), states, xy, rounds)
+
+
+def _ibr(g, cfg, iterations, seed):
+    rng = np.random.default_rng(seed)
+    seq = np.stack([_random_sequence(rng, cfg) for _ in range(g.m)])
+    per = max(1, iterations // (g.m * IBR_ROUNDS))
+    used, wall, depth, nodes = 0, 0.0, 0, 0
+    guide = group_guide(None, g.m, cfg)
+    for r in range(IBR_ROUNDS):
+        before = seq.copy()
+        for i in range(g.m):
+            mask = full_mask(cfg, g.m)
+            for k in range(g.m):
+                if k != i:
+                    mask[k] = False
+                    mask[k, np.arange(cfg.horizon), seq[k]] = True
+            T, w = _search(g, guide, cfg, per, seed * 1000 + g.m * r + i, mask)
+            new, _ = _extract(T, g, cfg)
+            seq[i] = np.where(new[i] < 0, seq[i], new[i])
+            used, wall = used + int(T.count[1]), wall + w
+            depth, nodes = max(depth, int(T.depth[:T.count[0]].max())), nodes + int(T.count[0])
+        if np.array_equal(before, seq):
+            break
+    return _result(g, cfg, "ibr", "none", seed, seq, used, depth, nodes, [], wall, r + 1)
+
+
+def plan_group(agents, cfg: PlannerConfig, method: str = "ph-mcts", ranges=None,
+               heuristic: str = "none", iterations: int = 30000, seed: int = 0,
+               obstacles=None, t_root: float = 0.0) -> GroupPlan:
+    """Plans the M-agent game of ``agents`` (right-of-way order); ``ranges``: one
+    :class:`planner.game.Ranges` or None per agent (ph-mcts only)."""
+    if method not in GROUP_METHODS:
+        raise DataError(f"unknown group method {method!r} (choose from "
+                        f"{', '.join(GROUP_METHODS)})")
+    if not 1 <= iterations <= MAX_ITERATIONS:
+        raise DataError(f"iterations must be 1 to {MAX_ITERATIONS:,}, got {iterations:,}")
+    g = group_arrays(list(agents), cfg, obstacles, t_root)
+    seen = {"traffic": vehicle_count(obstacles or ()),
+            "near_ids": near_vehicles(g.traffic, list(obstacles or ()))}
+    if method == "ibr":
+        res = _ibr(g, cfg, iterations, seed)
+    else:
+        use = ranges if method == "ph-mcts" else None
+        guide = group_guide(use, g.m, cfg)
+        T, wall = _search(g, guide, cfg, iterations, seed)
+        seq, layers = _extract(T, g, cfg)
+        n = int(T.count[0])
+        res = _result(g, cfg, method, heuristic if guide.guided.any() else "none", seed, seq,
+                      int(T.count[1]), int(T.depth[:n].max()), n, layers, wall)
+    from dataclasses import replace
+    return replace(res, **seen)
+
+
+@njit(cache=True, _nrt=False)
+def _answer(g, seqs, who, p, states, eg, best):
+    """Agent ``who``'s exact best sequence against the others' ``seqs [M, N]`` (``seqs``
+    row ``who`` is scratch; the answer is left in ``best [N]``); ties to agent 0."""
+    a, n, m = p.actions.shape[0], seqs.shape[1], g.ds.shape[0]
+    top, top0, found = -1.0, -1.0, False
+    for code in range(a ** n):
+        c = code
+        for t in range(n):
+            seqs[who, t] = c % a
+            c //= a
+        safe = play_group(g, seqs, p, states, eg)
+        total = 0.0
+        for i in range(m):
+            total += eg[i]
+        v = g.gamma[who] * eg[who] + (1 - g.gamma[who]) * (total - eg[who]) / (m - 1) \
+            if safe else 0.0
+        v0 = g.gamma[0] * eg[0] + (1 - g.gamma[0]) * (total - eg[0]) / (m - 1) \
+            if safe else 0.0
+        if not found or v > top or (v == top and v0 > top0):
+            top, top0, found = v, v0, True
+            for t in range(n):
+                best[t] = seqs[who, t]
+    return top0
+
+
+@dataclass(frozen=True)
+class FollowerValue:
+    """The ego's value (raw reward) against the followers' answers, the answers
+    (accelerations ``[M - 1][N]``), the rounds and whether their IBR settled."""
+
+    ego_value: float
+    follower_actions: tuple
+    rounds: int
+    converged: bool
+    exact: bool
+
+    def to_json(self) -> dict:
+        return {"ego_value_vs_best_response": round(self.ego_value, 6),
+                "followers_best_response_actions": [list(a) for a in self.follower_actions],
+                "best_response_rounds": self.rounds, "best_response_converged": self.converged,
+                "best_response_exact": self.exact}
+
+
+def follower_value(g: GroupArrays, cfg: PlannerConfig, plan_seq: np.ndarray) -> FollowerValue:
+    """See the module docstring; ``plan_seq [M, N]``: action indices, row 0 the ego's
+    plan, the others the followers' starting sequences."""
+    p = search_params(cfg, full_mask(cfg, g.m))
+    seqs = np.ascontiguousarray(plan_seq, np.int64).copy()
+    states, eg, best = np.zeros((cfg.horizon + 1, g.m, 2)), np.zeros(g.m), \
+        np.zeros(cfg.horizon, np.int64)
+    value, converged = 0.0, False
+    for r in range(FOLLOWER_ROUNDS):
+        changed = False
+        for who in range(1, g.m):
+            keep = seqs[who].copy()
+            value = _answer(g, seqs, who, p, states, eg, best)
+            seqs[who] = best
+            changed |= not np.array_equal(keep, best)
+        if not changed:
+            converged = True
+            break
+    acts = np.asarray(cfg.actions)
+    return FollowerValue(float(value), tuple(tuple(float(x) for x in acts[s]) for s in seqs[1:]),
+                         r + 1, converged, g.m == 2)
+
+
+def action_indices(cfg: PlannerConfig, actions) -> np.ndarray:
+    """``[M, N]`` indices of accelerations ``actions`` (M sequences of N)."""
+    try:
+        return np.array([[cfg.actions.index(float(a)) for a in row] for row in actions])
+    except ValueError:
+        raise DataError("a plan holds an acceleration outside the action set") from None
