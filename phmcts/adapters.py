@@ -43,6 +43,16 @@ def _states(track, frame: int, h: int) -> np.ndarray:
     return np.concatenate([track.xy[a:i + 1], track.vxy[a:i + 1]], axis=1)
 
 
+def _history(rec, a: int, recorded: np.ndarray, h: int):
+    """``(states [<= h, 4], heading)``: agent ``a``'s recorded states before the start
+    followed by its simulated ones from a loop's record ``rec``, the last ``h``."""
+    xy = np.asarray(rec["xy"])[:, a]
+    head = np.asarray(rec["heading"])[:, a]
+    v = np.asarray(rec["v"])[:, a]
+    sim = np.concatenate([xy, (v * np.cos(head))[:, None], (v * np.sin(head))[:, None]], 1)
+    return np.concatenate([recorded, sim])[-h:], float(head[-1])
+
+
 def loop_heuristic(kind: str, fd, scene, checkpoint=None):
     """The :class:`planner.closed_loop.LoopHeuristic` of ``kind`` (``learned | noisy-gt |
     none``) for a scene, the learned predictor wired in for ``learned``."""
@@ -68,11 +78,7 @@ def learned_heuristic(fd, scene, checkpoint):
     ids = (scene.pair.ego_id, scene.pair.opponent_id)
 
     def history(rec, a):
-        xy = np.asarray(rec["xy"])[:, a]
-        head = np.asarray(rec["heading"])[:, a]
-        v = np.asarray(rec["v"])[:, a]
-        sim = np.concatenate([xy, (v * np.cos(head))[:, None], (v * np.sin(head))[:, None]], 1)
-        return np.concatenate([recorded[a], sim])[-h:], float(head[-1])
+        return _history(rec, a, recorded[a], h)
 
     def predict(who, rec):
         target, heading = history(rec, who)
@@ -105,5 +111,31 @@ def traffic_predictor(fd, scene, checkpoint=None):
         samples = samples_at(fd.tracks, ids, frame, pred.bank, pred.cfg.features,
                              scene.pair.case_id, index)
         return pred.predict(samples, ids, [frame * FRAME_DT] * len(ids))
+
+    return predict
+
+
+def learned_group_heuristic(fd, gs, checkpoint=None):
+    """``predict(who, rec)`` for a group's loop (:class:`planner.group_loop.
+    GroupHeuristic`): the ensemble on member ``who``'s recorded history before the start
+    frame followed by its simulated states, the other members as its neighbours."""
+    import torch
+
+    from models.features import sample_from_history
+
+    torch.set_num_threads(1)
+    pred = predictor_for(str(checkpoint or DEFAULT_CHECKPOINT), fd.road_map)
+    h = pred.cfg.features.history
+    recorded = [_states(a.track, gs.group.frame, h)[:-1] for a in gs.agents]
+
+    def history(rec, a):
+        return _history(rec, a, recorded[a], h)
+
+    def predict(who, rec):
+        target, heading = history(rec, who)
+        others = [history(rec, a)[0] for a in range(len(gs.agents)) if a != who]
+        sample = sample_from_history(target, heading, others, pred.bank, pred.cfg.features)
+        t_now = gs.group.frame * FRAME_DT + rec["t"][-1]
+        return pred.predict(sample, [gs.agents[who].track.track_id], [t_now])[0]
 
     return predict

@@ -74,3 +74,63 @@ def cmd_plan_group(args) -> int:
     if res.visits_by_layer:
         print("V_max/V_other by layer: " + "  ".join(f"{a}/{b}" for a, b in res.visits_by_layer))
     return 0
+
+
+def cmd_simulate_group(args, ge: float, go: float) -> int:
+    """``simulate --agents 3 --group I``: the group's closed loop (every follower with
+    courtesy ``go``)."""
+    import time
+
+    from data.constants import FRAME_DT
+    from planner.closed_loop import SimConfig
+    from planner.config import PlannerConfig
+    from planner.group_loop import GroupHeuristic, simulate_group
+
+    from . import adapters, group_planning, planning
+    from .vocabulary import inference_config
+    if args.agents != 3:
+        raise DataError(f"--group needs --agents 3 (its whole group), got {args.agents}")
+    if args.plot or args.animate or args.contested or args.synthetic:
+        raise DataError("--agents 3 takes no --plot, --animate, --contested or --synthetic")
+    args.pair = args.ego = args.opponent = args.frame = None
+    fd, gs = _group_source(args)
+    agents = group_planning.group_agents(gs, [ge, go, go], 3)
+    h = GroupHeuristic("learned", adapters.learned_group_heuristic(fd, gs, args.checkpoint)) \
+        if args.heuristic == "learned" else GroupHeuristic(args.heuristic)
+    traffic = planning.loop_traffic(args.traffic, fd, gs, args.duration, FRAME_DT,
+                                    args.checkpoint)
+    sim = SimConfig(duration_s=args.duration, iterations=args.iterations,
+                    inference=inference_config(args))
+    t0 = time.perf_counter()
+    res = simulate_group(agents, [a.s_ip for a in gs.agents], PlannerConfig(), sim, h,
+                         args.seed, traffic)
+    wall = time.perf_counter() - t0
+    ids = [a.track.track_id for a in gs.agents]
+    doc = {"agents": ids, "gammas": list(res.gammas), "collision": res.collision,
+           "min_distance_m": round(res.min_distance_m, 3),
+           "order": [ids[i] for i in res.order], "steps": int(len(res.t) - 1),
+           "gamma_estimates": {str(ids[j]): [[round(float(t), 2), round(float(e), 4)]
+                                             for t, e in zip(res.t, res.estimates[:, j - 1])]
+                               for j in range(1, 3)},
+           "final_estimates": {str(ids[j]): round(float(res.estimates[-1, j - 1]), 4)
+                               for j in range(1, 3)},
+           "converged_at_s": {str(ids[j]): res.converged_at_s(j) for j in range(1, 3)},
+           "wall_time_s": round(wall, 3), "heuristic": args.heuristic,
+           "timing": res.timing, "traffic_source": args.traffic,
+           "traffic": traffic.vehicles, **{k: res.traffic_outcome[k] for k in
+                                           ("traffic_collisions", "traffic_collisions_at_fault")}}
+    if args.json:
+        print(json.dumps(doc))
+        return 0
+    print(f"group {' > '.join(map(str, ids))}, gammas {res.gammas} ({args.heuristic} "
+          f"heuristic), {doc['steps']} steps in {wall:.1f} s: "
+          f"{'COLLISION' if res.collision else 'no collision'}, min distance "
+          f"{res.min_distance_m:.2f} m, order through the interaction points: "
+          f"{' > '.join(map(str, doc['order'])) or 'none'}")
+    for vid, est in doc["final_estimates"].items():
+        print(f"  the ego's estimate of #{vid}: {est:.2f} (converged at "
+              f"{doc['converged_at_s'][vid]} s)")
+    print(f"traffic ({args.traffic}): {doc['traffic']} vehicles replayed, "
+          f"{doc['traffic_collisions']} collisions ({doc['traffic_collisions_at_fault']} "
+          "not from behind)")
+    return 0

@@ -24,19 +24,21 @@ from .planning import K_NOISY, NOISE_M
 from .sources import FileData, mined
 
 
-def groups_of(fd: FileData) -> list:
-    """The file's mined groups of three (:func:`data.groups.mine_groups`)."""
-    return mine_groups(mined(fd), fd.tracks)
+def groups_of(fd: FileData, pairs=None) -> list:
+    """The file's mined groups of three (:func:`data.groups.mine_groups`; ``pairs``: the
+    file's mined pairs, if already mined)."""
+    return mine_groups(mined(fd) if pairs is None else pairs, fd.tracks)
 
 
 def group_scene_of(fd: FileData, index: int) -> GroupScene:
-    groups = groups_of(fd)
+    pairs = mined(fd)
+    groups = groups_of(fd, pairs)
     if not groups:
         raise DataError(f"no groups of three in {fd.scenario} file {fd.file:03d}")
     if not 0 <= index < len(groups):
         raise DataError(f"--group {index} out of range: {fd.scenario} file {fd.file:03d} "
                         f"has {len(groups)} groups (0..{len(groups) - 1})")
-    return build_group_scene(fd.tracks, groups[index], mined(fd), fd.road_map)
+    return build_group_scene(fd.tracks, groups[index], pairs, fd.road_map)
 
 
 def group_agents(gs: GroupScene, gammas, m: int) -> list[Agent]:

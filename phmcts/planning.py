@@ -92,39 +92,51 @@ def traffic_obstacles(kind: str, fd: FileData, scene: Scene, frame: int | None =
 TRAFFIC_LOG_FRAMES = 30  # 3 s of the log: the horizon and the age of a refreshed view
 
 
-def loop_traffic(kind: str, fd: FileData, scene: Scene, duration_s: float, sim_dt: float,
+def loop_traffic(kind: str, fd: FileData, scene, duration_s: float, sim_dt: float,
                  checkpoint=None, every: int = 5):
-    """The :class:`planner.loop_traffic.LoopTraffic` of a closed loop from the scene's
-    start: the world replays every other vehicle recorded over the loop and the
-    planner's horizon; the planners see them as ``kind`` says (``predicted``: the
-    ensemble at the loop's current frame, refreshed every ``every`` steps). Obstacles
-    are put on the loop's clock (t = 0 at the start frame)."""
+    """The :class:`planner.loop_traffic.LoopTraffic` of a closed loop from the start of
+    ``scene`` (a pair's :class:`data.scene.Scene` or a :class:`data.scene.GroupScene`):
+    the world replays every other vehicle recorded over the loop and the planner's
+    horizon; the planners see them as ``kind`` says (``predicted``: the ensemble at the
+    loop's current frame, refreshed every ``every`` steps). Obstacles are put on the
+    loop's clock (t = 0 at the start frame)."""
     from dataclasses import replace
+    from types import SimpleNamespace
 
     from data.traffic import check_source, log_obstacles, traffic_tracks
     from planner.loop_traffic import LoopTraffic
     check_source(kind)
-    frame, step = scene.pair.frame, int(round(sim_dt / scene.dt))
+    frame, members, case = _anchor(scene)
+    step = int(round(sim_dt / scene.dt))
     frames = int(np.ceil(duration_s / scene.dt)) + TRAFFIC_LOG_FRAMES
-    scene = replace(scene, traffic=traffic_tracks(
-        fd.tracks, (scene.pair.ego_id, scene.pair.opponent_id), frame, frames,
-        scene.pair.case_id))
+    view_of = SimpleNamespace(  # what traffic_obstacles and the predictor read of a scene
+        pair=SimpleNamespace(frame=frame, case_id=case), dt=scene.dt,
+        traffic=traffic_tracks(fd.tracks, members, frame, frames, case))
     t_start = frame * scene.dt
 
     def clock(obstacles):
         return [replace(o, t0=o.t0 - t_start) for o in obstacles]
-    world = clock(log_obstacles(scene.traffic, frame, frames))
+    world = clock(log_obstacles(view_of.traffic, frame, frames))
     if kind != "predicted":
         return LoopTraffic(kind, world, every=every)
     predict = None
 
     def view(k: int):
         nonlocal predict
-        if predict is None and present(scene.traffic, frame + k * step):
-            predict = adapters.traffic_predictor(fd, scene, checkpoint)
-        return clock(traffic_obstacles("predicted", fd, scene, frame + k * step,
+        if predict is None and present(view_of.traffic, frame + k * step):
+            predict = adapters.traffic_predictor(fd, view_of, checkpoint)
+        return clock(traffic_obstacles("predicted", fd, view_of, frame + k * step,
                                        predict=predict or (lambda f: [])))
     return LoopTraffic(kind, world, view, every)
+
+
+def _anchor(scene) -> tuple[int, tuple, int | None]:
+    """``(start frame, the planned vehicles' ids, case)`` of a pair's or a group's scene."""
+    if hasattr(scene, "group"):
+        g = scene.group
+        return g.frame, tuple(g.agent_ids), g.case_id
+    p = scene.pair
+    return p.frame, (p.ego_id, p.opponent_id), p.case_id
 
 
 def ranges_for(pred: Prediction | None, opponent: Agent, cfg: PlannerConfig) -> Ranges | None:

@@ -45,6 +45,10 @@ def add_simulate(sub, positive_int, non_negative_int) -> None:
     p.add_argument("--plot", metavar="PNG")
     p.add_argument("--animate", metavar="GIF|MP4")
     add_traffic_arg(p)
+    p.add_argument("--agents", type=int, default=2, metavar="M",
+                   help="3: the loop of a mined group of three (with --group)")
+    p.add_argument("--group", type=non_negative_int, default=None, metavar="I",
+                   help="index into the file's mined groups (see `phmcts scenes --agents 3`)")
     add_inference_args(p)
     p.set_defaults(run=cmd_simulate)
 
@@ -107,6 +111,9 @@ def cmd_simulate(args) -> int:
     ge, go = _gammas(args)
     if not 0 < args.duration <= 60:
         raise DataError("--duration must be in (0, 60] s")
+    if args.agents != 2 or args.group is not None:
+        from .group_cmds import cmd_simulate_group
+        return cmd_simulate_group(args, ge, go)
     if args.plot:
         check_file(args.plot, what="figure")
     if args.animate:

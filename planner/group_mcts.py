@@ -24,14 +24,16 @@ from numba import njit
 from .dynamics import advance, pose
 from .mcts import _untried_action
 from .rng import below, new_state, uniform
-from .rollout import mahalanobis2, step_egoism
+from .rollout import mahalanobis2, progress, step_egoism
 from .safety import pair_step_safe, traffic_clear
 from .tree import RANGE_XY, UNSAFE, UNTRIED
 
 
 class GroupTree(NamedTuple):
     """Node arrays as :class:`planner.tree.TreeArrays` with an agent axis ``M``:
-    ``qs``/``eg``/``acc`` ``[C, M]``, ``state [C, M, 2]``, ``last [C, M]``, ``mode [C, M]``,
+    ``qs``/``eg``/``acc`` ``[C, M]``, ``oth [C, M]`` (summed mean egoism of the others of
+    each agent, ``o_i``), ``sq [C, M, 3]`` (summed ``eg_i^2, o_i^2, eg_i o_i``, for
+    standard errors), ``state [C, M, 2]``, ``last [C, M]``, ``mode [C, M]``,
     ``best_seq [C, M, N]``; scratch ``seq [M, N]``, ``s``/``v``/``acc_s`` ``[M]`` and
     ``lst``/``md``/``j`` ``[M]`` for the roll-out."""
 
@@ -45,6 +47,8 @@ class GroupTree(NamedTuple):
     visits: np.ndarray
     qs: np.ndarray
     eg: np.ndarray
+    oth: np.ndarray
+    sq: np.ndarray
     state: np.ndarray
     last: np.ndarray
     acc: np.ndarray
@@ -71,6 +75,7 @@ def make_group_tree(capacity: int, m: int, n_actions: int, horizon: int,
         np.full((capacity, n_actions), UNTRIED, i4), np.zeros(capacity, i4),
         np.zeros(capacity, i4), np.zeros(capacity, np.bool_), np.zeros(capacity, i4),
         np.zeros((capacity, m), f8), np.zeros((capacity, m), f8),
+        np.zeros((capacity, m), f8), np.zeros((capacity, m, 3), f8),
         np.zeros((capacity, m, 2), f8), np.full((capacity, m), -1, i4),
         np.zeros((capacity, m), f8), np.full((capacity, m), -1, i4), np.ones(capacity, f8),
         np.full(capacity, -1.0, f8), np.zeros((capacity, m, horizon), np.int8),
@@ -195,7 +200,8 @@ def _expand(T, node, g, guide, p):
                 s1, v1 = advance(T.state[c, i, 0], T.state[c, i, 1], p.actions[ji], p.dt,
                                  g.vmax[i])
                 T.state[c, i, 0], T.state[c, i, 1] = s1, v1
-                T.acc[c, i] += step_egoism(ji, v1, p)
+                # (acc + comfort) + progress: the pair kernel's summation order
+                T.acc[c, i] = T.acc[c, i] + p.comfort[ji] + progress(v1, p)
         s1, v1 = advance(s, v, a, p.dt, g.vmax[m])
         w, mode = _range_pick(t + 1, m, s1, v1, g, guide, p, T.rng)
         T.wconf[c] = w
@@ -273,21 +279,42 @@ def _rollout(T, leaf, g, guide, p):
 
 
 @njit(cache=True, _nrt=False)
+def _others(eg, i):
+    """The mean egoism of the agents other than i (summed one by one: at M = 2 exactly
+    the other's)."""
+    m_all = eg.shape[0]
+    others = 0.0
+    for j in range(m_all):
+        if j != i:
+            others += eg[j]
+    return others / (m_all - 1)
+
+
+@njit(cache=True, _nrt=False)
+def _reward(g, eg, i):
+    """Agent i's reward from the egoism ``eg [M]`` (at M = 2 exactly the pair kernel's
+    ``gamma eg_i + (1 - gamma) eg_j``)."""
+    return g.gamma[i] * eg[i] + (1.0 - g.gamma[i]) * _others(eg, i)
+
+
+@njit(cache=True, _nrt=False)
 def _backprop(T, leaf, safe, g, scale):
     m_all = g.ds.shape[0]
-    total = 0.0
     for i in range(m_all):
         T.acc_s[i] = T.acc_s[i] / scale if safe else 0.0
-        total += T.acc_s[i]
-    q0 = g.gamma[0] * T.acc_s[0] + (1.0 - g.gamma[0]) * (total - T.acc_s[0]) / (m_all - 1)
+    q0 = _reward(g, T.acc_s, 0)
     n = leaf
     while n >= 0:
         T.visits[n] += 1
         w = T.wconf[n]
         for i in range(m_all):
-            e = T.acc_s[i]
-            T.qs[n, i] += w * (g.gamma[i] * e + (1.0 - g.gamma[i]) * (total - e) / (m_all - 1))
+            e, o = T.acc_s[i], _others(T.acc_s, i)
+            T.qs[n, i] += w * (g.gamma[i] * e + (1.0 - g.gamma[i]) * o)
             T.eg[n, i] += e
+            T.oth[n, i] += o
+            T.sq[n, i, 0] += e * e
+            T.sq[n, i, 1] += o * o
+            T.sq[n, i, 2] += e * o
         if safe and q0 > T.best_q[n]:
             T.best_q[n] = q0
             for i in range(m_all):

@@ -24,7 +24,7 @@ others exactly, starting from the plan's own follower actions, until nobody chan
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numba import njit
@@ -65,6 +65,7 @@ class GroupPlan:
     rounds: int = 1
     traffic: int = 0
     near_ids: tuple = ()
+    tree: object = field(default=None, repr=False, compare=False)  # with keep_tree
 
     def to_json(self) -> dict:
         return {"method": self.method, "heuristic": self.heuristic,
@@ -164,9 +165,10 @@ def _ibr(g, cfg, iterations, seed):
 
 def plan_group(agents, cfg: PlannerConfig, method: str = "ph-mcts", ranges=None,
                heuristic: str = "none", iterations: int = 30000, seed: int = 0,
-               obstacles=None, t_root: float = 0.0) -> GroupPlan:
+               obstacles=None, t_root: float = 0.0, keep_tree: bool = False) -> GroupPlan:
     """Plans the M-agent game of ``agents`` (right-of-way order); ``ranges``: one
-    :class:`planner.game.Ranges` or None per agent (ph-mcts only)."""
+    :class:`planner.game.Ranges` or None per agent (ph-mcts only); ``keep_tree``: the
+    result holds the :class:`planner.group_mcts.GroupTree` (tree methods)."""
     if method not in GROUP_METHODS:
         raise DataError(f"unknown group method {method!r} (choose from "
                         f"{', '.join(GROUP_METHODS)})")
@@ -185,7 +187,8 @@ def plan_group(agents, cfg: PlannerConfig, method: str = "ph-mcts", ranges=None,
         n = int(T.count[0])
         res = _result(g, cfg, method, heuristic if guide.guided.any() else "none", seed, seq,
                       int(T.count[1]), int(T.depth[:n].max()), n, layers, wall)
-    from dataclasses import replace
+        if keep_tree:
+            seen["tree"] = T
     return replace(res, **seen)
 
 
@@ -262,3 +265,41 @@ def action_indices(cfg: PlannerConfig, actions) -> np.ndarray:
         return np.array([[cfg.actions.index(float(a)) for a in row] for row in actions])
     except ValueError:
         raise DataError("a plan holds an acceleration outside the action set") from None
+
+
+def member_stats(T, node: int, who: int, n_actions: int):
+    """:class:`planner.extraction.ActionStats` of agent ``who``'s actions at ``node`` (a
+    node where it moves), in the pair's terms: ``opp`` its own mean egoism, ``ego`` the
+    others' mean egoism ``o``, with standard errors and covariance from the sums of
+    squares (no split halves: NaN), so that ``values(gamma)`` is its reward ``gamma
+    eg + (1 - gamma) o`` per action."""
+    from .extraction import ActionStats, mean_se
+    out = np.full((8, n_actions), np.nan)
+    if node < 0 or T.dead[node]:
+        return ActionStats(*out)
+    kids = [(j, c) for j, c in enumerate(T.child[node])
+            if c >= 0 and not T.dead[c] and T.visits[c] > 0]
+    n_all = sum(int(T.visits[c]) for _, c in kids)
+    if n_all == 0:
+        return ActionStats(*out)
+    tot = np.array([sum(T.eg[c, who] for _, c in kids), sum(T.oth[c, who] for _, c in kids)])
+    sq = np.array([sum(T.sq[c, who, 0] for _, c in kids), sum(T.sq[c, who, 1] for _, c in kids)])
+    pooled = np.maximum(sq / n_all - (tot / n_all) ** 2, 0.0)
+    for j, c in kids:
+        n = int(T.visits[c])
+        me, se_e = mean_se(T.eg[c, who], T.sq[c, who, 0], n, pooled[0])
+        mo, se_o = mean_se(T.oth[c, who], T.sq[c, who, 1], n, pooled[1])
+        cov = (T.sq[c, who, 2] - n * me * mo) / n / n
+        out[:, j] = (n, mo, me, se_o, se_e, cov, np.nan, np.nan)
+    return ActionStats(*out)
+
+
+def node_after(T, first_actions) -> int:
+    """The node reached from the root by the action indices ``first_actions`` (the first
+    movers' step-0 actions); -1 where the tree has no such child."""
+    node = 0
+    for a in first_actions:
+        node = int(T.child[node, int(a)])
+        if node < 0:
+            return -1
+    return node

@@ -1,0 +1,239 @@
+"""The closed loop of M agents: every agent planned by PH-MCTS in the group's game every
+simulation step, the ego (agent 0) inferring each opponent's gamma.
+
+As in the pair's loop (:mod:`planner.closed_loop`), with one game of M layers a step
+(:mod:`planner.group_plan`):
+
+* **Each agent's game.** All plan the same tree (right-of-way order). The ego plans with
+  its true gamma and its current estimate of every opponent's; each opponent knows
+  every gamma. Each agent's ranges lie on the layers of all the others (its heuristic's
+  predictions of them). All execute their first planned acceleration for one step and
+  plan again.
+* **Heuristics** (:class:`GroupHeuristic`): ``noisy-gt`` — each other agent's latest
+  plan re-simulated from its state with N(0, 0.4^2) m per point, K = 6 (constant speed
+  before a plan exists); ``learned`` — a callback ``predict(who, record)`` (the
+  composition root's ensemble on the simulated histories); ``none``.
+* **Inference**, per opponent j (Algorithm 3, :class:`planner.inference.
+  GammaEstimator` each): every step the ego searches opponent j's view of the game (the
+  gammas at the ego's estimates, ranges on everyone but j: the expectation of j's
+  noisy-GT view, or the same learned predictions) and reads j's first-move values
+  below the first actions of the agents before it (:func:`planner.group_plan.
+  member_stats`: j's reward ``gamma eg_j + (1 - gamma) o_j`` per action, ``o_j`` the
+  others' mean egoism); the observed acceleration of j ``window`` steps later updates
+  its posterior with the pair loop's likelihood and evidence weight (``o_j`` in the
+  place of the ego's egoism).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from typing import Callable
+
+import numpy as np
+
+from data.errors import DataError
+from data.prediction import Prediction
+
+from .config import HEURISTICS, PlannerConfig
+from .dynamics import advance, pose
+from .game import Agent, ranges_from_prediction
+from .group_game import group_arrays
+from .group_plan import member_stats, node_after, plan_group
+from .inference import GammaEstimator, evidence
+from .loop_traffic import LoopTraffic, TrafficSeen, TrafficWorld
+from .safety import boxes_overlap
+
+
+@dataclass(frozen=True)
+class GroupHeuristic:
+    kind: str = "none"
+    predict: Callable | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in HEURISTICS:
+            raise DataError(f"unknown heuristic {self.kind!r}")
+        if (self.kind == "learned") != (self.predict is not None):
+            raise DataError("a predictor is needed for the learned heuristic, and only there")
+
+
+@dataclass(frozen=True)
+class GroupSimResult:
+    """Per step ``t [n]``; ``s``, ``v``, ``a [n, M]``; ``xy [n, M, 2]``; ``heading [n, M]``;
+    ``estimates [n, M - 1]`` (the ego's estimate of each opponent); ``gammas [M]`` (the
+    truth); ``collision`` (any two planned cars), ``min_distance_m`` (over pairs),
+    ``order`` (agent indices in the order they reached their interaction points; those
+    that did not are left out), ``timing`` (ms per step: ``step_ms`` all plans and
+    inference), ``traffic_outcome`` (:class:`planner.loop_traffic.TrafficWorld`)."""
+
+    t: np.ndarray
+    s: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    xy: np.ndarray
+    heading: np.ndarray
+    estimates: np.ndarray
+    gammas: tuple
+    collision: bool
+    min_distance_m: float
+    order: tuple
+    timing: dict
+    traffic_outcome: dict
+
+    def converged_at_s(self, j: int, tol: float = 0.1) -> float | None:
+        """First time from which the estimate of opponent ``j`` (1-based agent index)
+        stays within ``tol`` of the truth."""
+        ok = np.abs(self.estimates[:, j - 1] - self.gammas[j]) <= tol + 1e-9
+        if not ok[-1]:
+            return None
+        bad = np.flatnonzero(~ok)
+        return float(self.t[0 if len(bad) == 0 else bad[-1] + 1])
+
+
+def _plan_points(g, cfg, i, st, plan_actions):
+    s, v = st[i]
+    acts = plan_actions if plan_actions is not None else np.zeros(cfg.horizon)
+    pts = []
+    for a in acts:
+        s, v = advance(s, v, a, cfg.dt, g.vmax[i])
+        pts.append(pose(g.path[i], g.ds[i], s)[:2])
+    return np.asarray(pts)
+
+
+class _GroupLoop:
+    def __init__(self, agents, cfg, sim, heuristic, seed, traffic) -> None:
+        self.agents, self.cfg, self.sim, self.h = list(agents), cfg, sim, heuristic
+        self.m, self.seed = len(agents), seed
+        self.g0 = group_arrays(self.agents, cfg)
+        self.rng = np.random.default_rng(seed)
+        self.est = [GammaEstimator(sim.inference) for _ in range(self.m - 1)]
+        self.plans = [None] * self.m
+        self.seen = TrafficSeen(traffic)
+        self.rec = {"t": [], "s": [], "v": [], "xy": [], "heading": []}
+
+    def view(self, st, gammas):
+        return [replace(a, s0=float(st[i, 0]), v0=float(st[i, 1]), gamma=float(g))
+                for i, (a, g) in enumerate(zip(self.agents, gammas))]
+
+    def prediction(self, j: int, st, t_now: float, expected: bool = False):
+        h, cfg = self.h, self.cfg
+        if h.kind == "none":
+            return None
+        if h.kind == "learned":
+            return h.predict(j, self.rec)
+        pts = _plan_points(self.g0, cfg, j, st, self.plans[j])
+        if expected:  # the expectation of a noisy view: one mode, the noise's covariance
+            covs = np.broadcast_to(np.eye(2) * self.sim.noise_m ** 2, (1, len(pts), 2, 2))
+            return Prediction(pts[None], np.ones(1), covs.copy(), cfg.dt, t_now, j)
+        return Prediction.from_ground_truth(pts, cfg.dt, t_now, j, self.rng, 6,
+                                            self.sim.noise_m)
+
+    def ranges(self, agents, preds, who):
+        return [None if j == who or preds[j] is None else
+                ranges_from_prediction(preds[j], agents[j], self.cfg, j)
+                for j in range(self.m)]
+
+
+def _step(loop: _GroupLoop, k: int, st: np.ndarray):
+    """Every agent's plan and the ego's inference at step ``k``: ``(actions [M],
+    decisions [M - 1], ms)``."""
+    cfg, sim = loop.cfg, loop.sim
+    t_now = k * sim.sim_dt
+    tr = {"obstacles": loop.seen.at(k), "t_root": t_now}
+    t0 = time.perf_counter()
+    truth = [a.gamma for a in loop.agents]
+    ego_view = [truth[0]] + [e.estimate for e in loop.est]
+    preds = [loop.prediction(j, st, t_now) for j in range(loop.m)]
+    acts = []
+    for i in range(loop.m):
+        agents = loop.view(st, ego_view if i == 0 else truth)
+        res = plan_group(agents, cfg, "ph-mcts", loop.ranges(agents, preds, i), loop.h.kind,
+                         sim.iterations, loop.seed * 1_000_003 + loop.m * k + i, **tr)
+        loop.plans[i] = np.asarray(res.actions[i])
+        acts.append(loop.plans[i][0])
+    decisions = []
+    expected = [loop.prediction(j, st, t_now, expected=True) if loop.h.kind == "noisy-gt"
+                else preds[j] for j in range(loop.m)]
+    for j in range(1, loop.m):
+        agents = loop.view(st, ego_view)
+        res = plan_group(agents, cfg, "ph-mcts", loop.ranges(agents, expected, j),
+                         loop.h.kind, sim.inference.iterations or sim.iterations,
+                         loop.seed * 1_000_003 + 500_000 + loop.m * k + j, keep_tree=True, **tr)
+        first = [cfg.actions.index(res.actions[i][0]) for i in range(j)]
+        stats = member_stats(res.tree, node_after(res.tree, first), j, cfg.n_actions)
+        est = loop.est[j - 1]
+        values, se = np.full((len(est.gammas), cfg.n_actions), np.nan), None
+        se = np.full_like(values, np.nan)
+        for c, gamma in enumerate(est.gammas):
+            values[c], se[c] = stats.values(float(gamma))
+        decisions.append((values, se, evidence(stats.ego, stats.ego_noise)))
+    return acts, decisions, (time.perf_counter() - t0) * 1000
+
+
+def _observe(loop: _GroupLoop, j: int, decision, v_then: float, v_now: float) -> None:
+    sim, cfg, inf = loop.sim, loop.cfg, loop.sim.inference
+    values, se, lam = decision
+    span = inf.window * sim.sim_dt
+    vmax = loop.agents[j].vmax
+    shown = [(advance(0.0, v_then, a, span, vmax)[1] - v_then) / span for a in cfg.actions]
+    weight = min(1.0, inf.window / inf.run_length) * (lam if inf.evidence_weight else 1.0)
+    est = loop.est[j - 1]
+    est.update(est.likelihood(values, shown, (v_now - v_then) / span, se), weight)
+
+
+def _poses(loop: _GroupLoop, st):
+    return [pose(loop.g0.path[i], loop.g0.ds[i], st[i, 0]) for i in range(loop.m)]
+
+
+def simulate_group(agents: list[Agent], s_ip, cfg: PlannerConfig, sim,
+                   heuristic: GroupHeuristic | None = None, seed: int = 0,
+                   traffic: LoopTraffic | None = None) -> GroupSimResult:
+    """Runs the loop of ``agents`` (right-of-way order, true gammas; ``sim``: a
+    :class:`planner.closed_loop.SimConfig`); ``s_ip [M]``: each agent's arc length at
+    its interaction point."""
+    loop = _GroupLoop(agents, cfg, sim, heuristic or GroupHeuristic(), seed,
+                      traffic or LoopTraffic())
+    world = TrafficWorld(loop.seen.traffic, [(a.length, a.width) for a in agents], sim.sim_dt)
+    st = loop.g0.state0.copy()
+    steps = int(round(sim.duration_s / sim.sim_dt))
+    rows = {"a": [], "est": [], "ms": []}
+    reached, collision, history = {}, False, []
+    for k in range(steps + 1):
+        poses = _poses(loop, st)
+        for key, val in (("t", k * sim.sim_dt), ("s", st[:, 0].copy()), ("v", st[:, 1].copy()),
+                         ("xy", [p[:2] for p in poses]), ("heading", [p[2] for p in poses])):
+            loop.rec[key].append(val)
+        rows["est"].append([e.estimate for e in loop.est])
+        world.observe(k, poses)
+        for i in range(loop.m):
+            if i not in reached and st[i, 0] >= s_ip[i]:
+                reached[i] = k
+            for j in range(i):
+                collision |= boxes_overlap(*poses[i], agents[i].length / 2, agents[i].width / 2,
+                                           *poses[j], agents[j].length / 2, agents[j].width / 2)
+        if k == steps or any(st[i, 0] >= agents[i].path.length - 1 for i in range(loop.m)):
+            break
+        acts, decisions, ms = _step(loop, k, st)
+        history.append(decisions)
+        rows["a"].append(acts)
+        rows["ms"].append(ms)
+        for i in range(loop.m):
+            st[i] = advance(st[i, 0], st[i, 1], acts[i], sim.sim_dt, agents[i].vmax)
+        r = sim.inference.window
+        if len(history) >= r:
+            for j in range(1, loop.m):
+                _observe(loop, j, history[-r][j - 1], loop.rec["v"][-r][j], st[j, 1])
+    xy = np.asarray(loop.rec["xy"], float)
+    n = len(xy)
+    dist = min(float(np.hypot(*(xy[:, i] - xy[:, j]).T).min())
+               for i in range(loop.m) for j in range(i))
+    ms = np.asarray(rows["ms"])
+    acts = rows["a"] + [[0.0] * loop.m] * (n - len(rows["a"]))
+    return GroupSimResult(np.asarray(loop.rec["t"]), np.asarray(loop.rec["s"]),
+                          np.asarray(loop.rec["v"]), np.asarray(acts, float), xy,
+                          np.asarray(loop.rec["heading"]), np.asarray(rows["est"], float),
+                          tuple(a.gamma for a in agents), bool(collision), dist,
+                          tuple(sorted(reached, key=lambda i: (reached[i], i))),
+                          {"step_ms": {"median": round(float(np.median(ms)), 3),
+                                       "p99": round(float(np.percentile(ms, 99)), 3)}
+                           if len(ms) else None}, world.summary())

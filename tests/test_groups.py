@@ -1,0 +1,165 @@
+"""Games of M agents and the groups of three they are played on (issue 15, items 2-3)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from data.groups import mine_groups
+from data.scene import build_scene
+from data.synthetic import SyntheticConfig, generate
+from phmcts import group_planning, planning, sources
+from phmcts.cli import main
+from planner.best_response import best_response
+from planner.config import PlannerConfig
+from planner.game import game_arrays
+from planner.group_game import group_arrays, group_guide
+from planner.group_plan import _search, action_indices, follower_value, plan_group, replay_group
+from planner.search import search
+
+FT = "DR_USA_Roundabout_FT"
+
+
+def _busy_pair():
+    gen = generate(np.random.default_rng(0), SyntheticConfig(traffic=10))
+    fd = sources.FileData("synthetic", 0, gen.tracks(), gen.road_map)
+    pair = next(p for p in sources.mined(fd) if {p.ego_id, p.opponent_id} == {1, 2})
+    return fd, build_scene(fd.tracks, pair, fd.road_map)
+
+
+def test_two_agent_group_game_is_the_pair_game_bit_for_bit():
+    """The M-agent kernel at M = 2 grows the pair kernel's tree, node for node, with
+    ranges on the opponent and traffic around."""
+    fd, scene = _busy_pair()
+    cfg = PlannerConfig()
+    ego, opp = planning.agents(scene, 0.3, 0.8)
+    ranges = planning.ranges_for(planning.noisy_gt(scene, np.random.default_rng(0)), opp, cfg)
+    obs = planning.traffic_obstacles("log", fd, scene)
+    t0 = scene.pair.frame * scene.dt
+    tree = search(game_arrays(ego, opp, cfg, obs, t0), ranges, cfg, 8000, 3)
+    T, _ = _search(group_arrays([ego, opp], cfg, obs, t0),
+                   group_guide([None, ranges], 2, cfg), cfg, 8000, 3)
+    n = tree.nodes
+    assert n == int(T.count[0]) > 1000
+    assert np.array_equal(tree.arrays.visits[:n], T.visits[:n])
+    assert np.array_equal(tree.arrays.qs[:n], T.qs[:n])
+    assert np.array_equal(tree.arrays.child[:n], T.child[:n])
+
+
+def test_follower_value_is_the_exact_best_response_for_one_follower():
+    fd, scene = _busy_pair()
+    cfg = PlannerConfig()
+    ego, opp = planning.agents(scene, 0.5, 0.5)
+    res = plan_group([ego, opp], cfg, "mcts", iterations=3000, seed=1)
+    idx = action_indices(cfg, res.actions)
+    got = follower_value(group_arrays([ego, opp], cfg), cfg, idx)
+    want = best_response(game_arrays(ego, opp, cfg), cfg, idx[0])
+    assert got.exact and got.converged
+    assert got.ego_value == pytest.approx(want.ego_value, abs=1e-9)
+    assert got.follower_actions[0] == want.opponent_actions
+
+
+@pytest.fixture(scope="module")
+def ft000(interaction_root):
+    return sources.load_file(str(interaction_root), FT, 0)
+
+
+def test_groups_of_ft_file_000(ft000):
+    pairs = sources.mined(ft000)
+    groups = mine_groups(pairs, ft000.tracks)
+    # 75 pairs, no triangle, 14 chains within 2 s of which 13 are observed over the window
+    assert len(pairs) == 75 and len(groups) == 13
+    assert all(g.shape == "chain" for g in groups)
+    for g in groups:
+        ids = list(g.agent_ids)
+        assert len(set(ids)) == 3 and len(g.links) == 2
+        assert set().union(*({a, b} for a, b, _, _ in g.links)) == set(ids)
+        for lead, follow, _, _ in g.links:  # the right of way is the layer order
+            assert ids.index(lead) < ids.index(follow)
+        for t in (ft000.tracks.by_id(i) for i in ids):
+            assert t.observed(g.frame - 10, g.frame + 25)
+
+
+def test_three_agent_plans_on_a_real_group(ft000):
+    gs = group_planning.group_scene_of(ft000, 1)
+    cfg = PlannerConfig()
+    agents = group_planning.group_agents(gs, [0.5] * 3, 3)
+    ranges = group_planning.group_ranges("noisy-gt", ft000, gs, agents, cfg,
+                                         np.random.default_rng(0))
+    assert ranges[0] is None and all(r is not None and r.agent == i
+                                     for i, r in enumerate(ranges) if i)
+    g = group_arrays(agents, cfg)
+    for method in ("ph-mcts", "mcts", "ibr"):
+        res = plan_group(agents, cfg, method, ranges, "noisy-gt", 4000, 0)
+        assert len(res.actions) == 3 and all(len(a) == cfg.horizon for a in res.actions)
+        assert res.safe
+        safe, states, _ = replay_group(g, cfg, action_indices(cfg, res.actions))
+        assert safe and states.shape == (cfg.horizon + 1, 3, 2)
+        assert res.max_depth <= 3 * cfg.horizon
+    val = follower_value(g, cfg, action_indices(cfg, res.actions))
+    assert not val.exact and len(val.follower_actions) == 2
+
+
+def _run(argv, capsys):
+    code = main(argv)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_group_cli(interaction_root, capsys, tmp_path):
+    root = ["--data-root", str(interaction_root), "--scenario", FT, "--file", "0"]
+    code, out, _ = _run(["scenes", "--data-root", str(interaction_root), "--scenario", FT,
+                         "--files", "0", "--agents", "3", "--json"], capsys)
+    doc = json.loads(out)
+    assert code == 0 and doc["scenario"] == FT and len(doc["groups"]) == 13
+    assert set(doc["groups"][0]) >= {"file", "agent_ids", "frame"}
+    png = tmp_path / "g.png"
+    code, out, _ = _run(["plan", *root, "--agents", "3", "--group", "2", "--method", "mcts",
+                         "--iterations", "2000", "--traffic", "log", "--json", "--plot",
+                         str(png)], capsys)
+    doc = json.loads(out)
+    assert code == 0 and png.stat().st_size > 10_000
+    assert doc["agents"] == doc_groups_ids(interaction_root, 2)
+    assert len(doc["actions"]) == 3 and doc["max_depth"] >= 1 and doc["visits_by_layer"]
+    assert doc["traffic"] >= 1
+    for bad in (["--agents", "3", "--group", "99"], ["--agents", "1", "--group", "0"],
+                ["--agents", "3", "--group", "0", "--method", "ibr-converged"]):
+        code, _, err = _run(["plan", *root, *bad], capsys)
+        assert code == 2 and "Traceback" not in err and err.count("\n") == 1
+    code, _, err = _run(["plan", "--agents", "3"], capsys)  # the synthetic scene: a pair
+    assert code == 2
+
+
+def doc_groups_ids(root, i):
+    fd = sources.load_file(str(root), FT, 0)
+    return list(group_planning.groups_of(fd)[i].agent_ids)
+
+
+def test_group_closed_loop_infers_each_opponent(ft000):
+    from planner.closed_loop import SimConfig
+    from planner.group_loop import GroupHeuristic, simulate_group
+    gs = group_planning.group_scene_of(ft000, 1)
+    agents = group_planning.group_agents(gs, [0.9, 0.2, 0.2], 3)
+    traffic = planning.loop_traffic("log", ft000, gs, 1.0, 0.1)
+    res = simulate_group(agents, [a.s_ip for a in gs.agents], PlannerConfig(),
+                         SimConfig(duration_s=1.0, iterations=1500),
+                         GroupHeuristic("noisy-gt"), 0, traffic)
+    assert res.xy.shape == (len(res.t), 3, 2) and res.estimates.shape == (len(res.t), 2)
+    assert len(res.t) == 11 and not res.collision
+    # the estimates move off the prior once observations arrive (window 1)
+    assert np.any(np.abs(res.estimates[-1] - 0.5) > 1e-6)
+    assert res.traffic_outcome["traffic_collisions_at_fault"] == 0
+
+
+def test_group_simulate_cli(interaction_root, capsys):
+    root = ["--data-root", str(interaction_root), "--scenario", FT, "--file", "0"]
+    code, out, _ = _run(["simulate", *root, "--agents", "3", "--group", "1", "--setting",
+                         "both-egoistic", "--heuristic", "noisy-gt", "--duration", "0.5",
+                         "--iterations", "1000", "--traffic", "none", "--json"], capsys)
+    doc = json.loads(out)
+    assert code == 0 and len(doc["agents"]) == 3 and doc["gammas"] == [1.0, 0.8, 0.8]
+    assert set(doc["final_estimates"]) == {str(i) for i in doc["agents"][1:]}
+    assert {"traffic", "traffic_collisions", "collision", "order"} <= set(doc)
+    code, _, err = _run(["simulate", *root, "--agents", "2", "--group", "1", "--setting",
+                         "both-egoistic"], capsys)
+    assert code == 2 and err.count("\n") == 1
