@@ -25,7 +25,8 @@ def _group_source(args):
 def cmd_plan_group(args) -> int:
     from planner.config import PlannerConfig
     from planner.group_game import group_arrays
-    from planner.group_plan import action_indices, follower_value, plan_group
+    from planner.group_plan import action_indices, plan_group
+    from planner.group_value import follower_value
 
     from . import group_planning
     if args.agents not in (2, 3):

@@ -43,6 +43,7 @@ from .group_plan import member_stats, node_after, plan_group
 from .inference import GammaEstimator, evidence
 from .loop_traffic import LoopTraffic, TrafficSeen, TrafficWorld
 from .safety import boxes_overlap
+from .sim_record import converged_at
 
 
 @dataclass(frozen=True)
@@ -83,11 +84,7 @@ class GroupSimResult:
     def converged_at_s(self, j: int, tol: float = 0.1) -> float | None:
         """First time from which the estimate of opponent ``j`` (1-based agent index)
         stays within ``tol`` of the truth."""
-        ok = np.abs(self.estimates[:, j - 1] - self.gammas[j]) <= tol + 1e-9
-        if not ok[-1]:
-            return None
-        bad = np.flatnonzero(~ok)
-        return float(self.t[0 if len(bad) == 0 else bad[-1] + 1])
+        return converged_at(self.t, self.estimates[:, j - 1], self.gammas[j], tol)
 
 
 def _plan_points(g, cfg, i, st, plan_actions):

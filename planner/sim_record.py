@@ -62,12 +62,7 @@ class SimResult:
 
     def converged_at_s(self, tol: float = 0.1) -> float | None:
         """First time from which the estimate stays within ``tol`` of the truth."""
-        ok = np.abs(self.gamma_estimate - self.gamma_opponent) <= tol + 1e-9
-        if not ok[-1]:
-            return None
-        bad = np.flatnonzero(~ok)
-        i = 0 if len(bad) == 0 else bad[-1] + 1
-        return float(self.t[i])
+        return converged_at(self.t, self.gamma_estimate, self.gamma_opponent, tol)
 
     def record_until(self, k: int) -> dict:
         """The states of steps ``0..k`` in the :class:`Recorder`'s ``rec`` layout (the
@@ -100,6 +95,17 @@ class SimResult:
                  for k in ks]
             out[name] = np.asarray(d).reshape(len(ks), horizon)
         return out
+
+
+def converged_at(t: np.ndarray, estimate: np.ndarray, truth: float,
+                 tol: float = 0.1) -> float | None:
+    """The first of the times ``t [n]`` from which ``estimate [n]`` stays within ``tol``
+    of ``truth`` (None if it ends outside)."""
+    ok = np.abs(estimate - truth) <= tol + 1e-9
+    if not ok[-1]:
+        return None
+    bad = np.flatnonzero(~ok)
+    return float(t[0 if len(bad) == 0 else bad[-1] + 1])
 
 
 def loop_joint(res: SimResult, cfg: PlannerConfig, sim) -> dict:

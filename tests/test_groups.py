@@ -14,7 +14,8 @@ from planner.best_response import best_response
 from planner.config import PlannerConfig
 from planner.game import game_arrays
 from planner.group_game import group_arrays, group_guide
-from planner.group_plan import _search, action_indices, follower_value, plan_group, replay_group
+from planner.group_plan import _search, action_indices, plan_group, replay_group
+from planner.group_value import follower_value
 from planner.search import search
 
 FT = "DR_USA_Roundabout_FT"

@@ -60,15 +60,22 @@ def select_pairs(data_root: str, scenario: str, split: str, n_pairs: int,
         mined = sources.mined(fd, agents=prepared)
         picked = mined if pick is None else [pick(p, fd, prepared) for p in mined]
         per_file.append([p for p in picked if p is not None])
-    chosen, k = [], 0
-    while len(chosen) < n_pairs and any(k < len(p) for p in per_file):
-        chosen += [p[k] for p in per_file if k < len(p)]
-        k += 1
+    chosen = round_robin(per_file, n_pairs)
     if len(chosen) < n_pairs:
         raise DataError(f"only {len(chosen)} {what} in the {split} split of {scenario} "
                         f"({n_pairs} asked for)")
     return [p.to_json() | {"scenario": scenario, "case_id": p.case_id}
             for p in chosen[:n_pairs]]
+
+
+def round_robin(per_file: list[list], n: int) -> list:
+    """Up to ``n`` items taken round-robin over the files' lists (the first of every
+    file, then the second, ...)."""
+    chosen, k = [], 0
+    while len(chosen) < n and any(k < len(p) for p in per_file):
+        chosen += [p[k] for p in per_file if k < len(p)]
+        k += 1
+    return chosen[:n]
 
 
 def pair_from_json(d: dict) -> InteractionPair:

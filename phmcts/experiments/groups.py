@@ -32,7 +32,7 @@ from data.scene import build_group_scene
 
 from .. import sources
 from ..vocabulary import budget
-from .common import mean_ci
+from .common import mean_ci, round_robin
 
 HELP = "PH-MCTS against general MCTS on real groups of three, at M = 2 and 3"
 QUICK_HELP = "3 groups, 1 seed, 3,000 iterations"
@@ -68,10 +68,7 @@ def select_groups(data_root: str, scenario: str, split: str, n: int) -> list[dic
     ds = Dataset.open(data_root)
     from ..group_planning import groups_of
     per_file = [groups_of(_file(data_root, scenario, f)) for f in ds.split_files(scenario, split)]
-    chosen, k = [], 0
-    while len(chosen) < n and any(k < len(g) for g in per_file):
-        chosen += [g[k] for g in per_file if k < len(g)]
-        k += 1
+    chosen = round_robin(per_file, n)
     if len(chosen) < n:
         raise DataError(f"only {len(chosen)} groups of three in the {split} split of "
                         f"{scenario} ({n} asked for)")
@@ -117,7 +114,8 @@ def run_job(job: dict) -> dict:
 
     from planner.config import PlannerConfig
     from planner.group_game import group_arrays
-    from planner.group_plan import action_indices, follower_value, plan_group
+    from planner.group_plan import action_indices, plan_group
+    from planner.group_value import follower_value
 
     from .. import group_planning as gp
     torch.set_num_threads(1)
