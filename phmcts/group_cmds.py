@@ -133,5 +133,5 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
               f"{doc['converged_at_s'][vid]} s)")
     print(f"traffic ({args.traffic}): {doc['traffic']} vehicles replayed, "
           f"{doc['traffic_collisions']} collisions ({doc['traffic_collisions_at_fault']} "
-          "not from behind)")
+          "at fault)")
     return 0

@@ -147,7 +147,8 @@ def cmd_simulate(args) -> int:
            "joint": loop_joint(res, cfg, sim), "timing": res.timing_summary(),
            "traffic_source": args.traffic, "traffic": traffic.vehicles,
            **{k: res.traffic_outcome[k] for k in ("traffic_collisions",
-                                                  "traffic_collisions_at_fault")}}
+                                                  "traffic_collisions_at_fault",
+                                                  "traffic_contacts")}}
     if args.json:
         print(json.dumps(doc))
         return 0
@@ -157,7 +158,8 @@ def cmd_simulate(args) -> int:
           f"{res.gamma_estimate[-1]:.2f} (converged at {doc['converged_at_s']} s)")
     print(f"traffic ({args.traffic}): {doc['traffic']} recorded vehicles replayed, "
           f"{doc['traffic_collisions']} collisions with them "
-          f"({doc['traffic_collisions_at_fault']} not from behind)")
+          f"({doc['traffic_collisions_at_fault']} at fault: neither from behind nor "
+          "standing)")
     tm = doc["timing"]
     if tm["ego_step_ms"] is not None:
         print("step time (median / p99): " + ", ".join(

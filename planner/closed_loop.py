@@ -298,7 +298,7 @@ def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Planne
     for k in range(steps + 1):
         poses = _poses(loop.g0, st)
         rec.state(k * sim.sim_dt, st, poses, loop.est.estimate)
-        world.observe(k, poses)
+        world.observe(k, poses, st[[1, 3]])
         if outcome.observe(k, st, poses):
             break
         acts, decision, inferred, predicted, ms, near = _decide(loop, k, st, rec)

@@ -201,7 +201,7 @@ def simulate_group(agents: list[Agent], s_ip, cfg: PlannerConfig, sim,
                          ("xy", [p[:2] for p in poses]), ("heading", [p[2] for p in poses])):
             loop.rec[key].append(val)
         rows["est"].append([e.estimate for e in loop.est])
-        world.observe(k, poses)
+        world.observe(k, poses, st[:, 1])
         for i in range(loop.m):
             if i not in reached and st[i, 0] >= s_ip[i]:
                 reached[i] = k

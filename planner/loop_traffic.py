@@ -12,8 +12,10 @@ and the collisions with it.
 * **Collisions** with traffic are counted apart from the pair's: a (planned agent,
   traffic vehicle) pair counts once, at the first step their true boxes overlap; it is
   *at fault* unless the traffic vehicle ran into the planned one from behind (its centre
-  behind the planned vehicle's rear, the rule of :mod:`planner.traffic`): a replayed
-  vehicle cannot brake for a planned one that drives slower than the recorded car did.
+  behind the planned vehicle's rear, the rule of :mod:`planner.traffic`) or the planned
+  one was standing (speed below :data:`STOPPED_MPS`): a replayed vehicle cannot brake
+  for a planned one that drives slower than the recorded car did (nuPlan's at-fault
+  rule leaves out the same two cases).
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ from data.errors import DataError
 from data.traffic import TRAFFIC_SOURCES
 
 from .safety import boxes_overlap
+
+STOPPED_MPS = 0.1
 
 
 @dataclass(frozen=True)
@@ -75,7 +79,7 @@ class TrafficWorld:
         self.obstacles = list(traffic.world)
         self.half = [(length / 2, width / 2) for length, width in sizes]
         self.sim_dt = sim_dt
-        self.hits: dict = {}  # (agent, vehicle id) -> at fault
+        self.hits: dict = {}  # (agent, vehicle id) -> (step, "at_fault" | "behind" | "stopped")
         self.xy, self.heading = [], []
 
     def poses(self, k: int):
@@ -87,9 +91,9 @@ class TrafficWorld:
             xy[i], h[i], ok[i] = p[0], hh[0], good[0]
         return xy, h, ok
 
-    def observe(self, k: int, poses) -> None:
+    def observe(self, k: int, poses, speeds) -> None:
         """Records step ``k``'s traffic poses and any new contact with the planned
-        vehicles at ``poses [(x, y, heading)] x 2``."""
+        vehicles at ``poses [(x, y, heading)] x M`` moving at ``speeds [M]``."""
         xy, heading, ok = self.poses(k)
         self.xy.append(xy)
         self.heading.append(heading)
@@ -103,9 +107,16 @@ class TrafficWorld:
                 if boxes_overlap(x, y, h, hl, hw, xy[i, 0], xy[i, 1], heading[i],
                                  ob.length / 2, ob.width / 2):
                     ahead = (xy[i, 0] - x) * np.cos(h) + (xy[i, 1] - y) * np.sin(h)
-                    self.hits[key] = bool(ahead >= -hl)
+                    kind = "behind" if ahead < -hl else \
+                        "stopped" if speeds[a] < STOPPED_MPS else "at_fault"
+                    self.hits[key] = (k, kind)
 
     def summary(self) -> dict:
+        """Counts, the vehicles hit and every contact as ``[agent, vehicle id, step,
+        kind]`` (kind: ``at_fault``, ``behind`` or ``stopped``)."""
         return {"traffic_collisions": len(self.hits),
-                "traffic_collisions_at_fault": int(sum(self.hits.values())),
-                "traffic_hit": sorted({vid for (_, vid) in self.hits})}
+                "traffic_collisions_at_fault": sum(k == "at_fault" for _, k in
+                                                   self.hits.values()),
+                "traffic_hit": sorted({vid for (_, vid) in self.hits}),
+                "traffic_contacts": sorted([a, vid, k, kind] for (a, vid), (k, kind)
+                                           in self.hits.items())}

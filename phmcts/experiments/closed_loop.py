@@ -22,7 +22,10 @@ free-drive arrival order and against the recorded order (who of the two humans
 reached the interaction point first), the minimum distance, the absolute error of the gamma
 estimate every 0.5 s, when it converged (stays within 0.1 of the truth), and the ego's
 planner as a joint predictor in the loop (:meth:`planner.closed_loop.SimResult.joint_errors`:
-the inferred and the predicted opponent positions against the simulated ones). And
+the inferred and the predicted opponent positions against the simulated ones), and
+the share of loops that hit a vehicle the world replays from the log (at all, and not
+from behind; the planners see the traffic as ``--traffic`` says,
+:mod:`planner.loop_traffic`). And
 pair by pair (:func:`by_pair`): whether every run of every preset passed in the expected
 order, without a collision, and converged by 1.5 s where the estimate should settle
 (``courteous-opponent``, ``both-egoistic``).
@@ -64,7 +67,7 @@ TOL = 0.1
 BY_S = 1.5
 CONVERGE = ("courteous-opponent", "both-egoistic")  # presets whose estimate should settle
 JOINT_KEYS = ("inferred_ade", "inferred_fde", "prediction_ade", "prediction_fde")
-TRAFFIC_KEYS = ("traffic_collisions", "traffic_collisions_at_fault")
+TRAFFIC_KEYS = ("traffic_collisions", "traffic_collisions_at_fault", "traffic_contacts")
 
 
 def add_args(p, positive_int) -> None:
@@ -360,8 +363,9 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
             f"{_ci(p['converged_share'])} | {_ci(p['convergence_time_s'])} |")
     lines += ["", f"Traffic: the planners see the other recorded vehicles as "
               f"`{st.get('traffic', 'none')}`; the world replays them from the log. Loops "
-              "that hit a replayed vehicle (at all / not from behind):", "",
-              "| preset | hit traffic | hit traffic, not from behind |", "| --- | --- | --- |"]
+              "that hit a replayed vehicle (at all / at fault: neither run into from behind "
+              "nor standing):", "",
+              "| preset | hit traffic | hit traffic, at fault |", "| --- | --- | --- |"]
     lines += [f"| {name} | {_ci(p['traffic_hit'])} | {_ci(p['traffic_hit_at_fault'])} |"
               for name, p in s["by_preset"].items() if "traffic_hit" in p]
     lines += ["", "![who passed first](first_through.png)", ""] + _pair_lines(s) + [
