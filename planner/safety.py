@@ -18,6 +18,9 @@ vehicles staying on their paths.
      lengths both cover in it.
   3. Sub-steps, stopping early once the distance left exceeds ``r_sum`` plus what both
      still cover in the step.
+* :func:`pair_step_safe` is that check for any two vehicles (the M-agent game's pairs);
+  :func:`traffic_safe` / :func:`traffic_clear` check one planned vehicle against the
+  game's non-reactive traffic at the same sub-steps (:mod:`planner.traffic`).
 """
 
 from __future__ import annotations

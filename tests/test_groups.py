@@ -164,3 +164,45 @@ def test_group_simulate_cli(interaction_root, capsys):
     code, _, err = _run(["simulate", *root, "--agents", "2", "--group", "1", "--setting",
                          "both-egoistic"], capsys)
     assert code == 2 and err.count("\n") == 1
+
+
+@pytest.fixture(scope="module")
+def busy_dataset(tmp_path_factory):
+    """Two synthetic files with six background vehicles each (3 groups a file); file 001
+    is listed as validation."""
+    import shutil
+    root = tmp_path_factory.mktemp("busy")
+    for seed in range(2):
+        generate(np.random.default_rng(seed), SyntheticConfig(traffic=6)).write(root / f"s{seed}")
+        src = root / f"s{seed}" / "recorded_trackfiles" / "SYN_Roundabout" / "vehicle_tracks_000.csv"
+        dst = root / "recorded_trackfiles" / "SYN_Roundabout" / f"vehicle_tracks_{seed:03d}.csv"
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(src, dst)
+    (root / "maps").mkdir()
+    shutil.copy(root / "s0" / "maps" / "SYN_Roundabout.osm", root / "maps")
+    (root / "recorded_trackfiles" / "validation-set-list_INTERACTION-dataset_v1.txt"
+     ).write_text("SYN_Roundabout\nvehicle_tracks_001\n")
+    return root
+
+
+def test_groups_experiment_quick(busy_dataset, tmp_path, capsys):
+    out = tmp_path / "g"
+    code = main(["experiment", "groups", "--data-root", str(busy_dataset), "--scenario",
+                 "SYN_Roundabout", "--split", "all", "--quick", "--traffic", "log",
+                 "--methods", "ph-mcts/noisy-gt,mcts", "--out", str(out)])
+    assert code == 0
+    doc = json.loads((out / "results.json").read_text())
+    s = doc["summary"]
+    assert doc["settings"]["traffic"] == "log" and len(doc["records"]) == 3 * 2 * 2
+    assert set(s["cells"]) == {"ph-mcts/noisy-gt@2", "ph-mcts/noisy-gt@3", "mcts@2", "mcts@3"}
+    for c in s["cells"].values():
+        assert c["runs"] == 3 and 0 < c["depth_share"]["mean"] <= 1
+    rec = doc["records"][0]
+    assert rec["layers"] == rec["agents"] * 5 and rec["value_exact"] == (rec["agents"] == 2)
+    report = (out / "report.md").read_text()
+    assert "Paired" in report and (out / "depth.png").stat().st_size > 5000
+    m3 = s["cells"]["mcts@3"]["depth"]["mean"]
+    assert f"{m3:.2f}" in report
+    code = main(["experiment", "groups", "--data-root", str(busy_dataset), "--scenario",
+                 "SYN_Roundabout", "--agents", "4", "--out", str(tmp_path / "bad")])
+    assert code == 2

@@ -199,3 +199,22 @@ def test_real_pairs_carry_their_traffic(interaction_root):
                t_root=scene.pair.frame * scene.dt)
     assert res.traffic == n_pred
     assert replace(res, tree=None).to_json()["traffic"] == n_pred
+
+
+def test_traffic_flags_refuse_bad_values(capsys):
+    from phmcts.cli import main
+    for argv in (["plan", "--traffic", "oracle"], ["bench", "--traffic", "51"],
+                 ["simulate", "--synthetic", "--setting", "both-egoistic", "--traffic", "x"]):
+        code = main(argv)
+        err = capsys.readouterr().err
+        assert code == 2 and "Traceback" not in err and err.strip().count("\n") == 0
+
+
+def test_bench_reports_the_traffic_ratio(capsys):
+    import json
+
+    from phmcts.cli import main
+    assert main(["bench", "--iterations", "2000", "--repeats", "2", "--traffic", "10",
+                 "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["traffic"]["vehicles"] == 10 and doc["traffic"]["ratio"] > 0
