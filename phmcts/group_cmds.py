@@ -91,8 +91,12 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
     from .vocabulary import inference_config
     if args.agents != 3:
         raise DataError(f"--group needs --agents 3 (its whole group), got {args.agents}")
-    if args.plot or args.animate or args.contested or args.synthetic:
-        raise DataError("--agents 3 takes no --plot, --animate, --contested or --synthetic")
+    if args.contested or args.synthetic:
+        raise DataError("--agents 3 takes no --contested or --synthetic")
+    if args.plot:
+        check_file(args.plot, what="figure")
+    if args.animate:
+        check_file(args.animate, (".gif", ".mp4"), "animation")
     args.pair = args.ego = args.opponent = args.frame = None
     fd, gs = _group_source(args)
     agents = group_planning.group_agents(gs, [ge, go, go], 3)
@@ -107,6 +111,15 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
                          args.seed, traffic)
     wall = time.perf_counter() - t0
     ids = [a.track.track_id for a in gs.agents]
+    sizes = [(a.length, a.width) for a in agents]
+    if args.plot:
+        from data.plotting import save
+        from planner.sim_plot import plot_group_loop
+        save(plot_group_loop(res, sizes, [f"#{i}" for i in ids], fd.road_map).axes[0],
+             args.plot)
+    if args.animate:
+        from planner.sim_plot import animate
+        animate(res, sizes, args.animate, fd.road_map)
     doc = {"agents": ids, "gammas": list(res.gammas), "collision": res.collision,
            "min_distance_m": round(res.min_distance_m, 3),
            "order": [ids[i] for i in res.order], "steps": int(len(res.t) - 1),

@@ -27,7 +27,7 @@ As in the pair's loop (:mod:`planner.closed_loop`), with one game of M layers a 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -43,7 +43,7 @@ from .group_plan import member_stats, node_after, plan_group
 from .inference import GammaEstimator, evidence
 from .loop_traffic import LoopTraffic, TrafficSeen, TrafficWorld
 from .safety import boxes_overlap
-from .sim_record import converged_at
+from .sim_record import converged_at, traffic_fields
 
 
 @dataclass(frozen=True)
@@ -65,7 +65,10 @@ class GroupSimResult:
     truth); ``collision`` (any two planned cars), ``min_distance_m`` (over pairs),
     ``order`` (agent indices in the order they reached their interaction points; those
     that did not are left out), ``timing`` (ms per step: ``step_ms`` all plans and
-    inference), ``traffic_outcome`` (:class:`planner.loop_traffic.TrafficWorld`)."""
+    inference), ``traffic_outcome`` (:class:`planner.loop_traffic.TrafficWorld`) and
+    the replayed traffic as in :class:`planner.sim_record.SimResult` (``traffic_ids``,
+    ``traffic_size``, ``traffic_xy``, ``traffic_heading``; ``traffic_near``: per step
+    the ids within reach of the ego's plan)."""
 
     t: np.ndarray
     s: np.ndarray
@@ -80,6 +83,11 @@ class GroupSimResult:
     order: tuple
     timing: dict
     traffic_outcome: dict
+    traffic_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    traffic_size: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    traffic_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2)))
+    traffic_heading: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    traffic_near: tuple = ()
 
     def converged_at_s(self, j: int, tol: float = 0.1) -> float | None:
         """First time from which the estimate of opponent ``j`` (1-based agent index)
@@ -133,7 +141,7 @@ class _GroupLoop:
 
 def _step(loop: _GroupLoop, k: int, st: np.ndarray):
     """Every agent's plan and the ego's inference at step ``k``: ``(actions [M],
-    decisions [M - 1], ms)``."""
+    decisions [M - 1], ms, the traffic ids within reach of the ego's plan)``."""
     cfg, sim = loop.cfg, loop.sim
     t_now = k * sim.sim_dt
     tr = {"obstacles": loop.seen.at(k), "t_root": t_now}
@@ -141,13 +149,14 @@ def _step(loop: _GroupLoop, k: int, st: np.ndarray):
     truth = [a.gamma for a in loop.agents]
     ego_view = [truth[0]] + [e.estimate for e in loop.est]
     preds = [loop.prediction(j, st, t_now) for j in range(loop.m)]
-    acts = []
+    acts, near = [], ()
     for i in range(loop.m):
         agents = loop.view(st, ego_view if i == 0 else truth)
         res = plan_group(agents, cfg, "ph-mcts", loop.ranges(agents, preds, i), loop.h.kind,
                          sim.iterations, loop.seed * 1_000_003 + loop.m * k + i, **tr)
         loop.plans[i] = np.asarray(res.actions[i])
         acts.append(loop.plans[i][0])
+        near = res.near_ids if i == 0 else near
     decisions = []
     expected = [loop.prediction(j, st, t_now, expected=True) if loop.h.kind == "noisy-gt"
                 else preds[j] for j in range(loop.m)]
@@ -164,7 +173,7 @@ def _step(loop: _GroupLoop, k: int, st: np.ndarray):
         for c, gamma in enumerate(est.gammas):
             values[c], se[c] = stats.values(float(gamma))
         decisions.append((values, se, evidence(stats.ego, stats.ego_noise)))
-    return acts, decisions, (time.perf_counter() - t0) * 1000
+    return acts, decisions, (time.perf_counter() - t0) * 1000, near
 
 
 def _observe(loop: _GroupLoop, j: int, decision, v_then: float, v_now: float) -> None:
@@ -193,7 +202,7 @@ def simulate_group(agents: list[Agent], s_ip, cfg: PlannerConfig, sim,
     world = TrafficWorld(loop.seen.traffic, [(a.length, a.width) for a in agents], sim.sim_dt)
     st = loop.g0.state0.copy()
     steps = int(round(sim.duration_s / sim.sim_dt))
-    rows = {"a": [], "est": [], "ms": []}
+    rows = {"a": [], "est": [], "ms": [], "near": []}
     reached, collision, history = {}, False, []
     for k in range(steps + 1):
         poses = _poses(loop, st)
@@ -210,7 +219,8 @@ def simulate_group(agents: list[Agent], s_ip, cfg: PlannerConfig, sim,
                                            *poses[j], agents[j].length / 2, agents[j].width / 2)
         if k == steps or any(st[i, 0] >= agents[i].path.length - 1 for i in range(loop.m)):
             break
-        acts, decisions, ms = _step(loop, k, st)
+        acts, decisions, ms, near = _step(loop, k, st)
+        rows["near"].append(near)
         history.append(decisions)
         rows["a"].append(acts)
         rows["ms"].append(ms)
@@ -233,4 +243,7 @@ def simulate_group(agents: list[Agent], s_ip, cfg: PlannerConfig, sim,
                           tuple(sorted(reached, key=lambda i: (reached[i], i))),
                           {"step_ms": {"median": round(float(np.median(ms)), 3),
                                        "p99": round(float(np.percentile(ms, 99)), 3)}
-                           if len(ms) else None}, world.summary())
+                           if len(ms) else None}, world.summary(),
+                          traffic_near=tuple(rows["near"]),
+                          **{k: v for k, v in traffic_fields(world, n).items()
+                             if k != "traffic_outcome"})

@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Polygon
 
-COLORS = ("tab:blue", "tab:red")
+COLORS = ("tab:blue", "tab:red", "tab:green", "tab:purple")
 NAMES = ("ego", "opponent")
 TRAFFIC, CHECKED = "0.6", "tab:orange"
 
@@ -48,36 +48,46 @@ def _view(ax, res, margin=12.0):
     ax.set_aspect("equal")
 
 
-def plot_closed_loop(res, sizes, road_map=None, axes=None, every: int = 5):
-    """``sizes``: ((length, width) of ego, of opponent). Returns the figure."""
+def _timelapse(ax, res, sizes, road_map, every: int, names) -> None:
+    """The map with every planned car's box every ``every`` steps (earlier ones fainter)
+    and the replayed traffic."""
     from data.plotting import plot_map
-    if axes is None:
-        fig = plt.figure(figsize=(15, 5), layout="constrained")
-        axes = [fig.add_subplot(1, 3, i + 1) for i in range(3)]
-    fig = axes[0].figure
-    ax = axes[0]
     if road_map is not None:
         plot_map(road_map, ax)
-    n = len(res.t)
+    n, m = res.xy.shape[:2]
     for k in range(0, n, every):
         alpha = 0.15 + 0.85 * k / max(1, n - 1)
-        for a in (0, 1):
+        for a in range(m):
             ax.add_patch(Polygon(_box(*res.xy[k, a], res.heading[k, a], *sizes[a]),
-                                 closed=True, facecolor=COLORS[a], edgecolor="black",
-                                 alpha=alpha, zorder=20))
+                                 closed=True, facecolor=COLORS[a % len(COLORS)],
+                                 edgecolor="black", alpha=alpha, zorder=20))
         for poly, face, edge in _traffic_at(res, k):
             ax.add_patch(Polygon(poly, closed=True, facecolor=face, edgecolor=edge,
                                  alpha=0.5 * alpha, zorder=18))
-    for a in (0, 1):
-        ax.plot(res.xy[:, a, 0], res.xy[:, a, 1], color=COLORS[a], lw=1, label=NAMES[a],
-                zorder=21)
+    for a in range(m):
+        ax.plot(res.xy[:, a, 0], res.xy[:, a, 1], color=COLORS[a % len(COLORS)], lw=1,
+                label=names[a], zorder=21)
     if len(res.traffic_ids):
         ax.plot([], [], "s", color=TRAFFIC, label="traffic (log replay)")
         ax.plot([], [], "s", color=CHECKED, label="traffic checked by the ego")
     _view(ax, res)
     ax.legend(loc="upper right", fontsize=8)
+
+
+def _axes(axes):
+    if axes is None:
+        fig = plt.figure(figsize=(15, 5), layout="constrained")
+        axes = [fig.add_subplot(1, 3, i + 1) for i in range(3)]
+    return axes[0].figure, axes
+
+
+def plot_closed_loop(res, sizes, road_map=None, axes=None, every: int = 5):
+    """``sizes``: ((length, width) of ego, of opponent). Returns the figure."""
+    fig, axes = _axes(axes)
+    _timelapse(axes[0], res, sizes, road_map, every, NAMES)
     dt = float(res.t[1] - res.t[0]) if len(res.t) > 1 else 0.0
-    ax.set_title(f"time-lapse (every {every * dt:.1f} s); first through: {res.first_through}")
+    axes[0].set_title(f"time-lapse (every {every * dt:.1f} s); first through: "
+                      f"{res.first_through}")
     for a in (0, 1):
         axes[1].plot(res.t, res.v[:, a], color=COLORS[a], label=NAMES[a])
     axes[1].set_xlabel("t [s]")
@@ -100,8 +110,37 @@ def plot_closed_loop(res, sizes, road_map=None, axes=None, every: int = 5):
     return fig
 
 
+def plot_group_loop(res, sizes, names, road_map=None, axes=None, every: int = 5):
+    """A group's loop (:class:`planner.group_loop.GroupSimResult`): the time-lapse, the
+    speeds and the ego's estimate of each follower against its truth."""
+    fig, axes = _axes(axes)
+    _timelapse(axes[0], res, sizes, road_map, every, names)
+    axes[0].set_title("time-lapse; order through the interaction points: "
+                      + (" > ".join(names[i] for i in res.order) or "none"), fontsize=9)
+    for a, name in enumerate(names):
+        color = COLORS[a % len(COLORS)]
+        axes[1].plot(res.t, res.v[:, a], color=color, label=name)
+        if a:
+            axes[2].plot(res.t, res.estimates[:, a - 1], color=color, label=f"{name} estimate")
+            axes[2].axhline(res.gammas[a], color=color, ls="--", lw=1)
+    axes[1].set_xlabel("t [s]")
+    axes[1].set_ylabel("speed [m/s]")
+    axes[2].set_ylim(-0.05, 1.05)
+    axes[2].set_xlabel("t [s]")
+    axes[2].set_ylabel("gamma (dashed: truth)")
+    for ax in axes[1:]:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"gammas {list(res.gammas)}: {'COLLISION' if res.collision else 'no collision'}"
+                 f", min distance {res.min_distance_m:.1f} m; {len(res.traffic_ids)} traffic "
+                 f"vehicles, {res.traffic_outcome.get('traffic_collisions', 0)} traffic "
+                 "collisions")
+    return fig
+
+
 def animate(res, sizes, path: str | Path, road_map=None, fps: int = 10) -> Path:
-    """Writes an animation of the run (``.gif`` or ``.mp4``) atomically."""
+    """Writes an animation of the run (a pair's or a group's loop; ``.gif`` or ``.mp4``)
+    atomically."""
     from matplotlib import animation
 
     from data.plotting import plot_map
@@ -110,22 +149,26 @@ def animate(res, sizes, path: str | Path, road_map=None, fps: int = 10) -> Path:
     if road_map is not None:
         plot_map(road_map, ax)
     _view(ax, res)
+    m = res.xy.shape[1]
     boxes = [ax.add_patch(Polygon(_box(*res.xy[0, a], res.heading[0, a], *sizes[a]),
-                                  closed=True, facecolor=COLORS[a], edgecolor="black",
-                                  zorder=20)) for a in (0, 1)]
+                                  closed=True, facecolor=COLORS[a % len(COLORS)],
+                                  edgecolor="black", zorder=20)) for a in range(m)]
     label = ax.set_title("")
     others = []
 
     def draw(k):
-        for a in (0, 1):
+        for a in range(m):
             boxes[a].set_xy(_box(*res.xy[k, a], res.heading[k, a], *sizes[a]))
         while others:
             others.pop().remove()
         for poly, face, edge in _traffic_at(res, k):
             others.append(ax.add_patch(Polygon(poly, closed=True, facecolor=face,
                                                edgecolor=edge, zorder=18)))
-        label.set_text(f"t = {res.t[k]:.1f} s   v = {res.v[k, 0]:.1f} / {res.v[k, 1]:.1f} m/s"
-                       f"   gamma estimate {res.gamma_estimate[k]:.2f}")
+        est = res.gamma_estimate[k:k + 1] if hasattr(res, "gamma_estimate") else \
+            res.estimates[k]
+        label.set_text(f"t = {res.t[k]:.1f} s   v = "
+                       + " / ".join(f"{v:.1f}" for v in res.v[k]) + " m/s   gamma estimate "
+                       + " / ".join(f"{e:.2f}" for e in est))
         return boxes
 
     anim = animation.FuncAnimation(fig, draw, frames=len(res.t), blit=False)

@@ -181,10 +181,10 @@ class Recorder:
                          outcome.collision, float(dist.min()), outcome.first,
                          outcome.s_ip, np.asarray(ev, dtype=float),
                          {k: np.asarray(v) for k, v in self.timing.items()},
-                         traffic_near=tuple(self.near), **_traffic_fields(world, n))
+                         traffic_near=tuple(self.near), **traffic_fields(world, n))
 
 
-def _traffic_fields(world, n: int) -> dict:
+def traffic_fields(world, n: int) -> dict:
     """The :class:`SimResult` traffic fields of a :class:`planner.loop_traffic.
     TrafficWorld` that saw ``n`` steps (none: empty)."""
     if world is None:
