@@ -168,7 +168,7 @@ def _step(loop: _GroupLoop, k: int, st: np.ndarray):
         first = [cfg.actions.index(res.actions[i][0]) for i in range(j)]
         stats = member_stats(res.tree, node_after(res.tree, first), j, cfg.n_actions)
         est = loop.est[j - 1]
-        values, se = np.full((len(est.gammas), cfg.n_actions), np.nan), None
+        values = np.full((len(est.gammas), cfg.n_actions), np.nan)
         se = np.full_like(values, np.nan)
         for c, gamma in enumerate(est.gammas):
             values[c], se[c] = stats.values(float(gamma))

@@ -47,6 +47,25 @@ def test_two_agent_group_game_is_the_pair_game_bit_for_bit():
     assert np.array_equal(tree.arrays.child[:n], T.child[:n])
 
 
+def test_member_stats_are_the_pair_trees_action_stats_at_two():
+    """What the group loop's inference reads of a follower equals what the pair loop's
+    reads of its opponent (split halves aside, which the group tree does not keep)."""
+    from planner.extraction import action_stats
+    from planner.group_plan import member_stats, node_after
+    fd, scene = _busy_pair()
+    cfg = PlannerConfig()
+    ego, opp = planning.agents(scene, 0.5, 0.5)
+    tree = search(game_arrays(ego, opp, cfg), None, cfg, 6000, 2)
+    T, _ = _search(group_arrays([ego, opp], cfg), group_guide(None, 2, cfg), cfg, 6000, 2)
+    first = int(np.argmax([tree.arrays.visits[c] if c >= 0 else -1
+                           for c in tree.arrays.child[0]]))
+    want = action_stats(tree, int(tree.arrays.child[0, first]), cfg.n_actions)
+    got = member_stats(T, node_after(T, [first]), 1, cfg.n_actions)
+    for name in ("visits", "ego", "opp", "ego_se", "opp_se", "cov"):
+        assert np.allclose(getattr(got, name), getattr(want, name), equal_nan=True), name
+    assert np.isfinite(got.opp).sum() >= 2
+
+
 def test_follower_value_is_the_exact_best_response_for_one_follower():
     fd, scene = _busy_pair()
     cfg = PlannerConfig()
