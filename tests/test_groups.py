@@ -185,25 +185,6 @@ def test_group_simulate_cli(interaction_root, capsys):
     assert code == 2 and err.count("\n") == 1
 
 
-@pytest.fixture(scope="module")
-def busy_dataset(tmp_path_factory):
-    """Two synthetic files with six background vehicles each (3 groups a file); file 001
-    is listed as validation."""
-    import shutil
-    root = tmp_path_factory.mktemp("busy")
-    for seed in range(2):
-        generate(np.random.default_rng(seed), SyntheticConfig(traffic=6)).write(root / f"s{seed}")
-        src = root / f"s{seed}" / "recorded_trackfiles" / "SYN_Roundabout" / "vehicle_tracks_000.csv"
-        dst = root / "recorded_trackfiles" / "SYN_Roundabout" / f"vehicle_tracks_{seed:03d}.csv"
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy(src, dst)
-    (root / "maps").mkdir()
-    shutil.copy(root / "s0" / "maps" / "SYN_Roundabout.osm", root / "maps")
-    (root / "recorded_trackfiles" / "validation-set-list_INTERACTION-dataset_v1.txt"
-     ).write_text("SYN_Roundabout\nvehicle_tracks_001\n")
-    return root
-
-
 def test_groups_experiment_quick(busy_dataset, tmp_path, capsys):
     out = tmp_path / "g"
     code = main(["experiment", "groups", "--data-root", str(busy_dataset), "--scenario",
