@@ -107,3 +107,14 @@ def load_members(path: str | Path) -> tuple[NetConfig, list[TrajectoryNet], dict
     if not nets:
         raise CheckpointError(f"{path} holds no trained member")
     return cfg, nets, doc.get("meta", {})
+
+
+def provenance(meta: dict) -> dict:
+    """How a checkpoint was made, from its metadata: ``{"train_wall_s", "threads",
+    "members", "epochs", "files"}`` (``files``: the training files per scenario; None
+    where the checkpoint predates the field: ``threads`` is recorded since 2026-12)."""
+    cfg = meta.get("train_config", {})
+    return {"train_wall_s": meta.get("train_wall_s"), "threads": meta.get("threads"),
+            "members": cfg.get("members"), "epochs": cfg.get("epochs"),
+            "files": meta.get("train_files")}
+

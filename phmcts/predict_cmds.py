@@ -126,6 +126,7 @@ def cmd_train(args) -> int:
     meta = {"command": args.command_line,
             "scenarios": scenarios, "train_files": train_files, "dev_files": dev_files,
             "train_windows": len(train), "torch": str(torch.__version__),
+            "threads": torch.get_num_threads(),
             "world_size": torch.distributed.get_world_size() if distributed else 1}
     log = Path(args.log) if args.log else out.with_suffix(".csv")
     result = train_ensemble(train, dev, net_cfg, cfg, out, meta, args.resume, log,
@@ -141,6 +142,7 @@ def cmd_evaluate(args) -> int:
     import torch
 
     from data.dataset import parse_file_list
+    from models.checkpoint import provenance
     from models.predictor import EnsemblePredictor
     from training.evaluate import EVAL_STRIDE, constant_velocity, member_nll, round_floats, \
         score
@@ -149,6 +151,7 @@ def cmd_evaluate(args) -> int:
     ds = Dataset.open(args.data_root)
     ds.check_scenario(args.scenario)
     pred = EnsemblePredictor.load(args.checkpoint)
+    made = provenance(pred.meta)  # (before --members narrows the ensemble)
     if args.members:
         keep = parse_file_list(args.members)
         if max(keep) >= len(pred.nets):
@@ -174,7 +177,8 @@ def cmd_evaluate(args) -> int:
            "constant_velocity": constant_velocity(ws.samples),
            "member_nll": member_nll(raw, ws.samples), "members": len(pred.nets),
            "files": files, "split": args.split, "scenario": args.scenario,
-           "wall_time_s": time.perf_counter() - t0}
+           "wall_time_s": time.perf_counter() - t0,
+           "checkpoint": made}
     doc = round_floats(doc)
     if args.json:
         print(json.dumps(doc))

@@ -53,6 +53,9 @@ def test_evaluate_json(tiny_checkpoint, synthetic_dataset, tmp_path, capsys):
     assert set(doc["constant_velocity"]) == {"ADE", "FDE", "MR"}
     assert len(doc["member_nll"]) == 2
     assert doc["model"]["minFDE6"] <= doc["model"]["FDE1"] + 1e-9
+    ck = doc["checkpoint"]  # how the checkpoint was made (issue 17, item 3)
+    assert ck["members"] == 2 and ck["threads"] >= 1 and ck["train_wall_s"] > 0
+    assert ck["files"] == {"SYN_Roundabout": [0, 1]} and ck["epochs"] >= 1
 
 
 def test_checkpoint_round_trip_gives_identical_predictions(tiny_checkpoint, synthetic_scene):
