@@ -108,7 +108,7 @@ def _agent(track: Track, frame: int, ip: np.ndarray, ahead_m: float,
     s, v = longitudinal_states(path, track.xy, track.vxy)
     i = track.index(frame)
     hint = float(s[i]) + ahead_m if arrival_frame is None else \
-        float(s[min(track.index(frame) + arrival_frame - frame, len(s) - 1)])
+        float(s[min(i + arrival_frame - frame, len(s) - 1)])
     s_ip = float(path.project(ip, s_hint=hint, window_m=5.0)[0])
     stop = len(track.frames) if future_frames is None else min(len(track.frames),
                                                               i + 1 + future_frames)
