@@ -53,18 +53,29 @@ def _history(rec, a: int, recorded: np.ndarray, h: int):
     return np.concatenate([recorded, sim])[-h:], float(head[-1])
 
 
-def loop_heuristic(kind: str, fd, scene, checkpoint=None):
+def loop_heuristic(kind: str, fd, scene, checkpoint=None, traffic: str = "none",
+                   duration_s: float = 8.0):
     """The :class:`planner.closed_loop.LoopHeuristic` of ``kind`` (``learned | noisy-gt |
-    none``) for a scene, the learned predictor wired in for ``learned``."""
+    none``) for a scene, the learned predictor wired in for ``learned``; with ``traffic``
+    other than ``none`` the learned predictor also sees the replayed vehicles' recorded
+    histories as neighbours (over a loop of ``duration_s``)."""
     from planner.closed_loop import LoopHeuristic
     if kind != "learned":
         return LoopHeuristic(kind)
-    return LoopHeuristic("learned", learned_heuristic(fd, scene, checkpoint))
+    neighbours = ()
+    if traffic != "none":
+        from data.traffic import traffic_tracks
+        p = scene.pair
+        neighbours = traffic_tracks(fd.tracks, (p.ego_id, p.opponent_id), p.frame,
+                                    int(np.ceil(duration_s / FRAME_DT)), p.case_id)
+    return LoopHeuristic("learned", learned_heuristic(fd, scene, checkpoint, neighbours))
 
 
-def learned_heuristic(fd, scene, checkpoint):
+def learned_heuristic(fd, scene, checkpoint, neighbours=()):
     """``predict(who, rec)`` (a :class:`planner.closed_loop.Predictor`): the ensemble on
-    the recorded history before the start frame followed by the simulated states."""
+    the recorded history before the start frame followed by the simulated states, the
+    other planned car and the ``neighbours`` tracks present at the loop's frame (their
+    recorded histories: the world replays them) as its neighbours."""
     import torch
 
     from models.features import sample_from_history
@@ -83,7 +94,10 @@ def learned_heuristic(fd, scene, checkpoint):
     def predict(who, rec):
         target, heading = history(rec, who)
         other, _ = history(rec, 1 - who)
-        sample = sample_from_history(target, heading, [other], pred.bank, pred.cfg.features)
+        frame = scene.pair.frame + int(round(rec["t"][-1] / FRAME_DT))
+        others = [other] + [_states(t, frame, h) for t in neighbours
+                            if t.first_frame <= frame <= t.last_frame]
+        sample = sample_from_history(target, heading, others, pred.bank, pred.cfg.features)
         t_now = scene.pair.frame * FRAME_DT + rec["t"][-1]
         return pred.predict(sample, [ids[who]], [t_now])[0]
 

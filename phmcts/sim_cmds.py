@@ -120,7 +120,8 @@ def cmd_simulate(args) -> int:
         check_file(args.animate, (".gif", ".mp4"), "animation")
     fd, scene = _sim_scene(args)
     ego, opp = planning.agents(scene, ge, go)
-    heuristic = adapters.loop_heuristic(args.heuristic, fd, scene, args.checkpoint)
+    heuristic = adapters.loop_heuristic(args.heuristic, fd, scene, args.checkpoint,
+                                        args.traffic, args.duration)
     traffic = planning.loop_traffic(args.traffic, fd, scene, args.duration, FRAME_DT,
                                     args.checkpoint)
     t0 = time.perf_counter()

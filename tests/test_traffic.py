@@ -218,3 +218,24 @@ def test_bench_reports_the_traffic_ratio(capsys):
                  "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["traffic"]["vehicles"] == 10 and doc["traffic"]["ratio"] > 0
+
+
+def test_the_learned_loop_heuristic_sees_the_replayed_traffic(interaction_root):
+    """With traffic, the closed loop's predictor takes the replayed vehicles' recorded
+    histories as neighbours (as in training); without, only the other planned car."""
+    from phmcts import adapters
+    from planner.sim_record import Recorder
+    fd = sources.load_file(str(interaction_root), "DR_USA_Roundabout_FT", 3)
+    scene = sources.scene_of(fd, 2)
+    rec = Recorder(5)
+    st = np.array([scene.ego.s0, scene.ego.v0, scene.opponent.s0, scene.opponent.v0])
+    poses = [(*scene.ego.history[-1], float(scene.ego.track.psi[scene.ego.start])),
+             (*scene.opponent.history[-1],
+              float(scene.opponent.track.psi[scene.opponent.start]))]
+    rec.state(0.0, st, poses, 0.5)
+    alone = adapters.loop_heuristic("learned", fd, scene).predict(1, rec.rec)
+    amid = adapters.loop_heuristic("learned", fd, scene, traffic="log").predict(1, rec.rec)
+    assert alone.modes.shape == amid.modes.shape
+    assert not np.allclose(alone.modes, amid.modes)  # the neighbours change the prediction
+    again = adapters.loop_heuristic("learned", fd, scene, traffic="none").predict(1, rec.rec)
+    assert np.allclose(alone.modes, again.modes)

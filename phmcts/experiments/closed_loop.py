@@ -156,7 +156,8 @@ def run_loop(job: dict, sim, heuristic: str) -> LoopRun:
     torch.set_num_threads(1)
     fd, scene = scene_for(job)
     ego, opp = planning.agents(scene, *PRESETS[job["preset"]])
-    h = adapters.loop_heuristic(heuristic, fd, scene, job["checkpoint"])
+    h = adapters.loop_heuristic(heuristic, fd, scene, job["checkpoint"],
+                                job.get("traffic", "none"), sim.duration_s)
     traffic = planning.loop_traffic(job.get("traffic", "none"), fd, scene, sim.duration_s,
                                     sim.sim_dt, job["checkpoint"])
     t0 = time.perf_counter()
