@@ -104,26 +104,29 @@ def learned_heuristic(fd, scene, checkpoint, neighbours=()):
     return predict
 
 
-def traffic_predictor(fd, scene, checkpoint=None):
+def traffic_predictor(fd, tracks, case_id=None, checkpoint=None):
     """``predict(frame) -> [Prediction]``: the ensemble on the recorded history (and
-    recorded neighbours) of every traffic vehicle of ``scene`` present at ``frame``, in
-    one batch (the frame index built once)."""
-    import torch
-
+    recorded neighbours) of every one of ``tracks`` (a scene's traffic, of case
+    ``case_id``) present at ``frame``, in one batch; the ensemble and the frame index
+    are loaded at the first frame with a vehicle present, once."""
     from data.traffic import present
-    from models.features import frame_index, samples_at
-
-    torch.set_num_threads(1)
-    pred = predictor_for(str(checkpoint or DEFAULT_CHECKPOINT), fd.road_map)
-    index = frame_index(fd.tracks)
+    loaded = {}
 
     def predict(frame: int):
-        here = present(scene.traffic, frame)
+        here = present(tracks, frame)
         if not here:
             return []
-        ids = [t.track_id for t in here]
-        samples = samples_at(fd.tracks, ids, frame, pred.bank, pred.cfg.features,
-                             scene.pair.case_id, index)
+        if not loaded:
+            import torch
+
+            from models.features import frame_index
+            torch.set_num_threads(1)
+            loaded["pred"] = predictor_for(str(checkpoint or DEFAULT_CHECKPOINT), fd.road_map)
+            loaded["index"] = frame_index(fd.tracks)
+        from models.features import samples_at
+        pred, ids = loaded["pred"], [t.track_id for t in here]
+        samples = samples_at(fd.tracks, ids, frame, pred.bank, pred.cfg.features, case_id,
+                             loaded["index"])
         return pred.predict(samples, ids, [frame * FRAME_DT] * len(ids))
 
     return predict

@@ -9,8 +9,6 @@ import numpy as np
 from data.errors import DataError
 from data.outputs import check_file
 
-GROUP_METHODS = ("ph-mcts", "mcts", "ibr")
-
 
 def _group_source(args):
     from . import group_planning, sources
@@ -25,7 +23,7 @@ def _group_source(args):
 def cmd_plan_group(args) -> int:
     from planner.config import PlannerConfig
     from planner.group_game import group_arrays
-    from planner.group_plan import action_indices, plan_group
+    from planner.group_plan import GROUP_METHODS, action_indices, plan_group
     from planner.group_value import follower_value
 
     from . import group_planning

@@ -88,10 +88,6 @@ def group_traffic(kind: str, fd: FileData, gs: GroupScene, m: int, checkpoint=No
     """The obstacles a group plan of its first ``m`` members checks: the traffic as
     ``kind`` says, plus, with ``m`` below the group's size, the members left out (as
     traffic of the same kind: they are still on the road)."""
-    from types import SimpleNamespace
-
-    from .planning import traffic_obstacles
-    view = SimpleNamespace(  # what traffic_obstacles reads of a scene
-        pair=SimpleNamespace(frame=gs.group.frame, case_id=gs.group.case_id),
-        traffic=gs.traffic + tuple(a.track for a in gs.agents[m:]), dt=gs.dt)
-    return traffic_obstacles(kind, fd, view, checkpoint=checkpoint)
+    from .planning import obstacles_at
+    return obstacles_at(kind, fd, gs.traffic + tuple(a.track for a in gs.agents[m:]),
+                        gs.group.frame, gs.group.case_id, checkpoint)

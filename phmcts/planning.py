@@ -67,23 +67,33 @@ def heuristic_prediction(heuristic: str, fd: FileData, scene: Scene, rng: np.ran
 
 def traffic_obstacles(kind: str, fd: FileData, scene: Scene, frame: int | None = None,
                       checkpoint=None, predict=None, frames: int | None = None) -> list:
-    """The :class:`data.traffic.Obstacle` s a planner at ``frame`` (default: the scene's
-    start frame) checks under ``kind``; ``predict``: a reusable
-    :func:`adapters.traffic_predictor` (else one is made); ``frames``: how far the log
-    reaches (default: the planner's horizon and half a second)."""
+    """:func:`obstacles_at` of a pair's scene (``frame``: default its start frame)."""
+    from data.traffic import check_source
+    check_source(kind)  # (a bad source fails before the scene is read)
+    frame = scene.pair.frame if frame is None else frame
+    return obstacles_at(kind, fd, scene.traffic, frame, scene.pair.case_id, checkpoint,
+                        predict, frames)
+
+
+def obstacles_at(kind: str, fd: FileData, tracks, frame: int, case_id=None,
+                 checkpoint=None, predict=None, frames: int | None = None) -> list:
+    """The :class:`data.traffic.Obstacle` s of ``tracks`` (a scene's traffic) that a
+    planner at ``frame`` checks under ``kind``; ``predict``: a reusable
+    :func:`adapters.traffic_predictor` of those tracks (else one is made when a vehicle
+    is present); ``frames``: how far the log reaches (default: the planner's horizon and
+    half a second)."""
     from data.traffic import check_source, log_obstacles, obstacles_from_prediction
     check_source(kind)
-    frame = scene.pair.frame if frame is None else frame
     if kind == "none":
         return []
     if kind == "log":
-        return log_obstacles(scene.traffic, frame, frames or TRAFFIC_LOG_FRAMES)
-    if not present(scene.traffic, frame):
+        return log_obstacles(tracks, frame, frames or TRAFFIC_LOG_FRAMES)
+    if not present(tracks, frame):
         return []  # (without loading the predictor)
-    predict = predict or adapters.traffic_predictor(fd, scene, checkpoint)
+    predict = predict or adapters.traffic_predictor(fd, tracks, case_id, checkpoint)
     out = []
     for p in predict(frame):
-        tr = next(t for t in scene.traffic if t.track_id == p.agent_id)
+        tr = next(t for t in tracks if t.track_id == p.agent_id)
         i = tr.index(frame)
         out += obstacles_from_prediction(p, tr.xy[i], float(tr.psi[i]), tr.length, tr.width)
     return out
@@ -101,7 +111,6 @@ def loop_traffic(kind: str, fd: FileData, scene, duration_s: float, sim_dt: floa
     loop's current frame, refreshed every ``every`` steps). Obstacles are put on the
     loop's clock (t = 0 at the start frame)."""
     from dataclasses import replace
-    from types import SimpleNamespace
 
     from data.traffic import check_source, log_obstacles, traffic_tracks
     from planner.loop_traffic import LoopTraffic
@@ -109,24 +118,19 @@ def loop_traffic(kind: str, fd: FileData, scene, duration_s: float, sim_dt: floa
     frame, members, case = _anchor(scene)
     step = int(round(sim_dt / scene.dt))
     frames = int(np.ceil(duration_s / scene.dt)) + TRAFFIC_LOG_FRAMES
-    view_of = SimpleNamespace(  # what traffic_obstacles and the predictor read of a scene
-        pair=SimpleNamespace(frame=frame, case_id=case), dt=scene.dt,
-        traffic=traffic_tracks(fd.tracks, members, frame, frames, case))
+    tracks = traffic_tracks(fd.tracks, members, frame, frames, case)
     t_start = frame * scene.dt
 
     def clock(obstacles):
         return [replace(o, t0=o.t0 - t_start) for o in obstacles]
-    world = clock(log_obstacles(view_of.traffic, frame, frames))
+    world = clock(log_obstacles(tracks, frame, frames))
     if kind != "predicted":
         return LoopTraffic(kind, world, every=every)
-    predict = None
+    predict = adapters.traffic_predictor(fd, tracks, case, checkpoint)  # (loads lazily)
 
     def view(k: int):
-        nonlocal predict
-        if predict is None and present(view_of.traffic, frame + k * step):
-            predict = adapters.traffic_predictor(fd, view_of, checkpoint)
-        return clock(traffic_obstacles("predicted", fd, view_of, frame + k * step,
-                                       predict=predict or (lambda f: [])))
+        return clock(obstacles_at("predicted", fd, tracks, frame + k * step, case,
+                                  predict=predict))
     return LoopTraffic(kind, world, view, every)
 
 

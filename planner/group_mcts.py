@@ -15,7 +15,6 @@ the agent whose action reached it; 1 elsewhere).
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
@@ -23,7 +22,7 @@ from numba import njit
 
 from .dynamics import advance
 from .group_rollout import own_ok, pair_ok, range_pick, rollout_group
-from .mcts import _kill, _untried_action
+from .mcts import _kill, _untried_action, select_child
 from .rng import new_state
 from .rollout import progress
 from .tree import UNSAFE, UNTRIED
@@ -130,22 +129,6 @@ def _expand(T, node, g, guide, p):
 
 
 @njit(cache=True, _nrt=False)
-def _select(T, node, c_uct, m_all):
-    who = T.depth[node] % m_all
-    best, pick = -1e300, -1
-    explore = c_uct * math.sqrt(2.0 * math.log(max(T.visits[node], 1)))
-    for j in range(T.child.shape[1]):
-        c = T.child[node, j]
-        if c < 0 or T.dead[c]:
-            continue
-        inv = 1.0 / T.visits[c]
-        u = T.qs[c, who] * inv + explore * math.sqrt(inv)
-        if u > best:
-            best, pick = u, c
-    return pick
-
-
-@njit(cache=True, _nrt=False)
 def _others(eg, i):
     """The mean egoism of the agents other than i (summed one by one: at M = 2 exactly
     the other's)."""
@@ -212,7 +195,7 @@ def run_group(n_iter, T, g, guide, p):
             if T.nlive[node] == 0:
                 _kill(T, node, p)
                 break
-            node = _select(T, node, p.c_uct, m_all)
+            node = select_child(T, node, p.c_uct, T.depth[node] % m_all)
         n = node
         while T.parent[n] >= 0:  # the tree's actions into seq
             dd = T.depth[n] - 1

@@ -133,8 +133,9 @@ def _expand(T, node, g, guide, p):
 
 
 @njit(cache=True, _nrt=False)
-def _select_child(T, node, c_uct):
-    who = T.depth[node] % 2
+def select_child(T, node, c_uct, who):
+    """UCT among ``node``'s live children on mover ``who``'s searching reward (any tree
+    with these fields: the pair's and the M-agent game's)."""
     best, pick = -1e300, -1
     explore = c_uct * math.sqrt(2.0 * math.log(max(T.visits[node], 1)))
     for j in range(T.child.shape[1]):
@@ -192,7 +193,7 @@ def _descend(T, g, guide, p, n2):
         if T.nlive[node] == 0:
             _kill(T, node, p)
             return node
-        node = _select_child(T, node, p.c_uct)
+        node = select_child(T, node, p.c_uct, T.depth[node] % 2)
 
 
 @njit(cache=True, _nrt=False)

@@ -52,7 +52,7 @@ from ..vocabulary import (
     budget,
     inference_config,
 )
-from .common import mean_ci, pair_settings, scene_for, select_pairs
+from .common import ci_text as _ci, mean_ci, pair_settings, scene_for, select_pairs
 
 HELP = "the three presets in closed loop: collisions, who passes first, gamma inference"
 QUICK_HELP = "2 pairs, 1 seed, 3 s loops of 2,000 iterations per plan"
@@ -302,10 +302,6 @@ def plot_first(summary: dict, ax=None):
     ax.set_ylabel("runs")
     ax.legend(fontsize=8)
     return ax
-
-
-def _ci(c: dict, fmt: str = ".2f") -> str:
-    return "–" if not c["n"] else f"{c['mean']:{fmt}} ± {c['ci95']:{fmt}}"
 
 
 def _pair_lines(s: dict) -> list[str]:

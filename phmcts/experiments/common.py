@@ -114,14 +114,15 @@ def pair_settings(args, n_pairs: int, pairs: list[dict]) -> dict:
 
 
 @lru_cache(maxsize=16)
-def _file(data_root: str, scenario: str, file: int):
+def file_data(data_root: str, scenario: str, file: int):
+    """A track file with its map, cached per process (the jobs of one file share it)."""
     return sources.load_file(data_root, scenario, file)
 
 
 def scene_for(job: dict):
     """``(file data, scene)`` of a job's pair (files cached per process)."""
     pair = pair_from_json(job["pair"])
-    fd = _file(job["data_root"], job["pair"]["scenario"], pair.file)
+    fd = file_data(job["data_root"], job["pair"]["scenario"], pair.file)
     return fd, build_scene(fd.tracks, pair, fd.road_map)
 
 
@@ -149,6 +150,11 @@ def run_jobs(fn, jobs: list[dict], workers: int, desc: str, on_done=None) -> lis
         futures = {ex.submit(fn, j): k for k, j in enumerate(jobs)}
         return collect(((futures[f], f.result()) for f in as_completed(futures)), jobs,
                        desc, on_done)
+
+
+def ci_text(c: dict, fmt: str = ".2f") -> str:
+    """A :func:`mean_ci` cell as ``mean ± half-width`` (``–`` without values)."""
+    return "–" if not c["n"] else f"{c['mean']:{fmt}} ± {c['ci95']:{fmt}}"
 
 
 def mean_ci(values) -> dict:

@@ -29,10 +29,11 @@ from data.errors import DataError
 from data.groups import Group
 from data.plotting import new_axes, save
 from data.scene import build_group_scene
+from planner.group_plan import GROUP_METHODS
 
 from .. import sources
-from ..vocabulary import budget
-from .common import mean_ci, round_robin
+from ..vocabulary import GUIDING, budget
+from .common import ci_text as _ci, file_data, mean_ci, round_robin
 
 HELP = "PH-MCTS against general MCTS on real groups of three, at M = 2 and 3"
 QUICK_HELP = "3 groups, 1 seed, 3,000 iterations"
@@ -52,7 +53,7 @@ def _parse(args) -> tuple[list[str], list[int]]:
     methods = [t.strip() for t in args.methods.split(",") if t.strip()]
     for m in methods:
         name, _, h = m.partition("/")
-        if name not in ("ph-mcts", "mcts", "ibr") or h not in ("", "learned", "noisy-gt"):
+        if name not in GROUP_METHODS or h not in ("", *GUIDING):
             raise DataError(f"bad method {m!r} in --methods")
     try:
         ms = sorted({int(t) for t in args.agents.split(",") if t.strip()})
@@ -67,7 +68,8 @@ def select_groups(data_root: str, scenario: str, split: str, n: int) -> list[dic
     """``n`` groups round-robin over the split's files, as JSON (scenario added)."""
     ds = Dataset.open(data_root)
     from ..group_planning import groups_of
-    per_file = [groups_of(_file(data_root, scenario, f)) for f in ds.split_files(scenario, split)]
+    per_file = [groups_of(file_data(data_root, scenario, f))
+                for f in ds.split_files(scenario, split)]
     chosen = round_robin(per_file, n)
     if len(chosen) < n:
         raise DataError(f"only {len(chosen)} groups of three in the {split} split of "
@@ -91,18 +93,13 @@ def build(args) -> tuple[dict, list[dict]]:
 
 
 @lru_cache(maxsize=16)
-def _file(data_root: str, scenario: str, file: int):
-    return sources.load_file(data_root, scenario, file)
-
-
-@lru_cache(maxsize=16)
 def _pairs(data_root: str, scenario: str, file: int):
-    return sources.mined(_file(data_root, scenario, file))
+    return sources.mined(file_data(data_root, scenario, file))
 
 
 def group_scene(job: dict):
     g = job["group"]
-    fd = _file(job["data_root"], g["scenario"], g["file"])
+    fd = file_data(job["data_root"], g["scenario"], g["file"])
     group = Group(g["file"], tuple(g["agent_ids"]), g["frame"],
                   tuple(tuple(x) for x in g["links"]), g["shape"], g.get("case_id"))
     return fd, build_group_scene(fd.tracks, group, _pairs(job["data_root"], g["scenario"],
@@ -175,10 +172,6 @@ def _paired(records, settings) -> dict:
         out[str(m)] = {f: mean_ci([a[f] - b[f] for a, b in pairs])
                        for f in ("max_depth", "ego_value")}
     return out
-
-
-def _ci(c: dict, fmt: str = ".2f") -> str:
-    return "–" if not c["n"] else f"{c['mean']:{fmt}} ± {c['ci95']:{fmt}}"
 
 
 def plot_depth(summary: dict, ax=None):
