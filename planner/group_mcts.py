@@ -22,7 +22,7 @@ from numba import njit
 
 from .dynamics import advance
 from .group_rollout import own_ok, pair_ok, range_pick, rollout_group
-from .mcts import _kill, _untried_action, select_child
+from .mcts import _kill, _untried_action, attach_child, select_child
 from .rng import new_state
 from .rollout import progress
 from .tree import UNSAFE, UNTRIED
@@ -101,11 +101,7 @@ def _expand(T, node, g, guide, p):
         if not ok:
             T.child[node, j] = UNSAFE
             continue
-        c = T.count[0]
-        T.count[0] += 1
-        T.child[node, j] = c
-        T.nlive[node] += 1
-        T.parent[c], T.depth[c], T.act[c] = node, d + 1, j
+        c = attach_child(T, node, j, d)
         for i in range(m_all):
             T.last[c, i], T.mode[c, i] = T.last[node, i], T.mode[node, i]
             T.state[c, i, 0], T.state[c, i, 1] = T.state[node, i, 0], T.state[node, i, 1]

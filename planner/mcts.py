@@ -78,6 +78,18 @@ def _untried_action(T, node, row, n_actions):
     return -1
 
 
+@njit(cache=True, inline="always", _nrt=False)
+def attach_child(T, node, j, d):
+    """Allocates the next free node as ``node``'s child by action ``j`` (``node`` at
+    depth ``d``) and returns it (any tree with these fields)."""
+    c = T.count[0]
+    T.count[0] += 1
+    T.child[node, j] = c
+    T.nlive[node] += 1
+    T.parent[c], T.depth[c], T.act[c] = node, d + 1, j
+    return c
+
+
 @njit(cache=True, _nrt=False)
 def _expand(T, node, g, guide, p):
     """Tries untried actions of ``node`` until one is safe; returns the child or -1."""
@@ -101,11 +113,7 @@ def _expand(T, node, g, guide, p):
                       g, OPPONENT, t, so, vo, p.actions[j], p.dt, p.substeps))):
             T.child[node, j] = UNSAFE
             continue
-        c = T.count[0]
-        T.count[0] += 1
-        T.child[node, j] = c
-        T.nlive[node] += 1
-        T.parent[c], T.depth[c], T.act[c] = node, d + 1, j
+        c = attach_child(T, node, j, d)
         T.wconf[c] = 1.0
         T.mode[c] = T.mode[node]
         if who == EGO:
