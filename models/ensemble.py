@@ -18,9 +18,15 @@ so ``Sig_k`` holds the members' own (aleatoric) covariances plus their spread
 
 from __future__ import annotations
 
+from functools import lru_cache
 from itertools import permutations
 
 import numpy as np
+
+
+@lru_cache(maxsize=8)
+def _permutations(k: int) -> np.ndarray:
+    return np.array(list(permutations(range(k))))
 
 
 def _assign(ref: np.ndarray, modes: np.ndarray, perms: np.ndarray) -> np.ndarray:
@@ -38,10 +44,17 @@ def _gather(a: np.ndarray, perm: np.ndarray) -> np.ndarray:
 def combine(modes: np.ndarray, probs: np.ndarray, covs: np.ndarray, refine: int = 2):
     """Combines members: ``modes [M, B, K, T, 2]``, ``probs [M, B, K]``,
     ``covs [M, B, K, T, 2, 2]`` -> ``([B, K, T, 2], [B, K], [B, K, T, 2, 2])``."""
+    ref, p, aleatoric, epistemic = combine_parts(modes, probs, covs, refine)
+    return ref, p, aleatoric + epistemic
+
+
+def combine_parts(modes: np.ndarray, probs: np.ndarray, covs: np.ndarray, refine: int = 2):
+    """As :func:`combine`, the covariance as its two parts: ``(modes, probs, aleatoric,
+    epistemic)``, ``Sig_k = aleatoric + epistemic`` (a single member: epistemic 0)."""
     m, _, k = probs.shape
     if m == 1:
-        return modes[0], probs[0], covs[0]
-    perms = np.array(list(permutations(range(k))))
+        return modes[0], probs[0], covs[0], np.zeros_like(covs[0])
+    perms = _permutations(k)
     ref = modes[0]
     for _ in range(max(1, refine)):
         order = [_assign(ref, modes[j], perms) for j in range(m)]
@@ -52,6 +65,6 @@ def combine(modes: np.ndarray, probs: np.ndarray, covs: np.ndarray, refine: int 
     cc = np.stack([_gather(covs[j], order[j]) for j in range(m)])
     diff = mm - ref[None]
     spread = diff[..., :, None] * diff[..., None, :]
-    cov = (w[..., None, None, None] * (cc + spread)).sum(0)
+    ww = w[..., None, None, None]
     p = pp.mean(0)
-    return ref, p / p.sum(-1, keepdims=True), cov
+    return ref, p / p.sum(-1, keepdims=True), (ww * cc).sum(0), (ww * spread).sum(0)

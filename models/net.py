@@ -6,7 +6,9 @@ chunks; :func:`agent_frame` rotates and translates everything into the target's 
 (x forward). Positions are scaled by 1/10 (so typical values are O(1)) on the way in.
 
 Architecture (``d`` = ``hidden``): target history MLP -> d; each neighbour's history MLP
--> d; each lane piece: per-point MLP then max-pool -> d (PointNet); the target token
+-> d; each lane piece: its P ordered points (x, y, dx, dy, valid) flattened through one
+MLP -> d (``lane_encoder="flat"``, the default; 2.2x faster to train than the
+PointNet of the first checkpoints, ``"pointnet"``: per-point MLP then max-pool); the target token
 attends (``heads`` heads) to neighbour and lane tokens; ``K`` learned mode queries added
 to the fused context, each through an MLP to ``F x 5`` (mean x, y, log sigma x, log
 sigma y, correlation) and a logit.
@@ -24,6 +26,7 @@ from .features import FeatureConfig
 SCALE = 0.1
 MIN_SIGMA = 0.03  # m
 MAX_RHO = 0.95
+LANE_ENCODERS = ("flat", "pointnet")
 
 
 @dataclass(frozen=True)
@@ -33,10 +36,14 @@ class NetConfig:
     heads: int = 4
     cumulative: bool = True
     features: FeatureConfig = FeatureConfig()
+    lane_encoder: str = "flat"
+    use_map: bool = True  # False: the lane tokens are masked out (the map ablation)
 
     def __post_init__(self) -> None:
         if self.modes < 1 or self.hidden < 8 or self.hidden % self.heads:
             raise ValueError("NetConfig: modes >= 1, hidden >= 8 and divisible by heads")
+        if self.lane_encoder not in LANE_ENCODERS:
+            raise ValueError(f"NetConfig.lane_encoder: one of {', '.join(LANE_ENCODERS)}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -45,6 +52,8 @@ class NetConfig:
     def from_dict(cls, d: dict) -> "NetConfig":
         d = dict(d)
         d["features"] = FeatureConfig(**d["features"])
+        d.setdefault("lane_encoder", "pointnet")  # checkpoints written before the options
+        d.setdefault("use_map", True)
         return cls(**d)
 
 
@@ -88,8 +97,12 @@ class TrajectoryNet(nn.Module):
         f, d = cfg.features, cfg.hidden
         self.target = _mlp(f.history * 5, d, d)
         self.neighbour = _mlp(f.history * 5, d, d)
-        self.lane_point = _mlp(5, d // 2, d)
-        self.lane = _mlp(d, d, d)
+        if cfg.lane_encoder == "flat":  # the piece's ordered points in one vector
+            self.lane_point = _mlp(f.lane_points * 5, d, d)
+            self.lane = nn.Identity()
+        else:  # PointNet: per point, then max-pooled
+            self.lane_point = _mlp(5, d // 2, d)
+            self.lane = _mlp(d, d, d)
         self.attn = nn.MultiheadAttention(d, cfg.heads, batch_first=True)
         self.fuse = _mlp(2 * d, 2 * d, d)
         self.queries = nn.Parameter(torch.randn(cfg.modes, d) * 0.1)
@@ -102,10 +115,14 @@ class TrajectoryNet(nn.Module):
         b = x["hist"].shape[0]
         tgt = self.target(x["hist"].reshape(b, -1))
         nbr = self.neighbour(x["nbr"].reshape(b, x["nbr"].shape[1], -1))
-        lane = self.lane(self.lane_point(x["lane"]).max(dim=2).values)
+        lanes = x["lane"]
+        if self.cfg.lane_encoder == "flat":
+            lanes = lanes.reshape(b, lanes.shape[1], 1, -1)
+        lane = self.lane(self.lane_point(lanes).max(dim=2).values)
         tokens = torch.cat([tgt[:, None], nbr, lane], 1)
+        lane_ok = x["lane_ok"] if self.cfg.use_map else torch.zeros_like(x["lane_ok"])
         ok = torch.cat([torch.ones(b, 1, dtype=torch.bool, device=tgt.device),
-                        x["nbr_ok"], x["lane_ok"]], 1)
+                        x["nbr_ok"], lane_ok], 1)
         ctx, _ = self.attn(tgt[:, None], tokens, tokens, key_padding_mask=~ok)
         h = self.fuse(torch.cat([tgt, ctx[:, 0]], -1))
         out = self.decode(h[:, None] + self.queries[None])  # [B, K, F*5 + 1]
@@ -130,11 +147,14 @@ def to_world(mu, sigma, rho, origin, heading):
     return world, cov
 
 
-def loss(mu, sigma, rho, logits, fut_local, reg_weight: float = 0.5):
-    """Winner-takes-all: bivariate Gaussian NLL of the minADE mode + cross-entropy on its
-    index + ``reg_weight`` x Huber on its mean. ``fut_local [B, F, 2]`` (agent frame, m)."""
+def loss(mu, sigma, rho, logits, fut_local, reg_weight: float = 0.5,
+         fde_weight: float = 0.0):
+    """Winner-takes-all: bivariate Gaussian NLL of the winning mode + cross-entropy on its
+    index + ``reg_weight`` x Huber on its mean. The winner minimises ADE + ``fde_weight``
+    x FDE (0: the minADE mode). ``fut_local [B, F, 2]`` (agent frame, m)."""
     with torch.no_grad():
-        best = (mu - fut_local[:, None]).norm(dim=-1).mean(-1).argmin(1)
+        err = (mu - fut_local[:, None]).norm(dim=-1)  # [B, K, F]
+        best = (err.mean(-1) + fde_weight * err[..., -1]).argmin(1)
     rows = torch.arange(len(best), device=mu.device)
     m, sg, r = mu[rows, best], sigma[rows, best], rho[rows, best]
     dx = (fut_local - m) / sg

@@ -12,10 +12,13 @@ from data.maps import RoadMap
 from data.prediction import Prediction
 
 from .checkpoint import load_members
-from .ensemble import combine
+from .calibration import CovCalibration, current_speed
+from .ensemble import combine_parts
 from .features import LaneBank
 from .net import NetConfig, TrajectoryNet, agent_frame, to_world
 
+
+CALIBRATIONS = ("banded", "scalar", "none")
 
 
 class EnsemblePredictor:
@@ -50,32 +53,60 @@ class EnsemblePredictor:
         ``covs [M, B, K, F, 2, 2]`` (numpy)."""
         chunks = self._chunks if chunks is None else chunks
         n = len(samples["origin"])
-        outs = []
-        for net in self.nets:
-            parts = []
-            for a in range(0, n, batch_size):
-                b = {k: torch.from_numpy(np.ascontiguousarray(v[a:a + batch_size]))
-                     for k, v in samples.items() if k in _INPUT_KEYS}
-                mu, sigma, rho, logits = net(agent_frame(b, chunks))
+        parts = [[] for _ in self.nets]
+        for a in range(0, n, batch_size):
+            b = {k: torch.from_numpy(np.ascontiguousarray(v[a:a + batch_size]))
+                 for k, v in samples.items() if k in _INPUT_KEYS}
+            x = agent_frame(b, chunks)  # (once for all members)
+            for m, net in enumerate(self.nets):
+                mu, sigma, rho, logits = net(x)
                 world, cov = to_world(mu, sigma, rho, b["origin"], b["heading"])
-                parts.append((world.double().numpy(), torch.softmax(logits.double(), -1).numpy(),
-                              cov.double().numpy()))
-            outs.append([np.concatenate([p[i] for p in parts]) for i in range(3)])
+                parts[m].append((world.double().numpy(),
+                                 torch.softmax(logits.double(), -1).numpy(),
+                                 cov.double().numpy()))
+        outs = [[np.concatenate([p[i] for p in ps]) for i in range(3)] for ps in parts]
         return tuple(np.stack([o[i] for o in outs]) for i in range(3))
 
     @property
+    def calibration(self) -> CovCalibration | None:
+        """The dev-set calibration of the whole ensemble's covariances (None: none, or a
+        subset of the members, or a checkpoint from before it; see ``cov_scale``)."""
+        doc = self.meta.get("cov_calibration")
+        return CovCalibration.from_meta(doc) if doc and self._whole() else None
+
+    @property
     def cov_scale(self) -> float:
-        """The dev-set covariance calibration of the combined ensemble (1 if none)."""
-        return float(self.meta.get("cov_scale", 1.0)) if len(self.nets) > 1 else 1.0
+        """The scalar calibration of checkpoints from before :attr:`calibration` (1 if
+        none)."""
+        return float(self.meta.get("cov_scale", 1.0)) if self._whole() else 1.0
+
+    def with_calibration(self, mode: str) -> "EnsemblePredictor":
+        """This ensemble with calibration ``mode``: ``"banded"`` (as fitted, the default),
+        ``"scalar"`` (the previous single scale) or ``"none"`` (the raw combination)."""
+        if mode not in CALIBRATIONS:
+            raise ValueError(f"calibration: one of {', '.join(CALIBRATIONS)}")
+        drop = {"banded": (), "scalar": ("cov_calibration",),
+                "none": ("cov_calibration", "cov_scale")}[mode]
+        meta = {k: v for k, v in self.meta.items() if k not in drop}
+        return EnsemblePredictor(self.cfg, self.nets, meta, self.bank)
+
+    def _whole(self) -> bool:
+        return len(self.nets) > 1 and len(self.nets) == self.meta.get(
+            "train_config", {}).get("members", len(self.nets))
 
     def predict_arrays(self, samples: dict, chunks: torch.Tensor | None = None):
         """The combined, calibrated ensemble: ``modes [B, K, F, 2]``, ``probs [B, K]``,
         ``covs [B, K, F, 2, 2]``."""
-        return self.combine(self.members_raw(samples, chunks))
+        return self.combine(self.members_raw(samples, chunks), samples)
 
-    def combine(self, raw: tuple):
-        modes, probs, covs = combine(*raw)
-        return modes, probs, covs * self.cov_scale
+    def combine(self, raw: tuple, samples: dict):
+        """Combined members (:func:`models.ensemble.combine_parts`), calibrated for the
+        samples' current speeds."""
+        modes, probs, aleatoric, epistemic = combine_parts(*raw)
+        cal = self.calibration
+        if cal is not None:
+            return modes, probs, cal.apply(aleatoric, epistemic, current_speed(samples))
+        return modes, probs, (aleatoric + epistemic) * self.cov_scale
 
     def predict(self, samples: dict, agent_ids, t0s) -> list[Prediction]:
         """One :class:`Prediction` per sample (``t0s``: current timestamps in s)."""

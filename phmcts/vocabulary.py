@@ -15,10 +15,11 @@ from data.traffic import TRAFFIC_SOURCES
 from planner.config import GUIDING, HEURISTICS, MAX_ITERATIONS, METHODS, PRESETS, RANGE_SPACES
 
 __all__ = ["SPLITS", "TRAFFIC_SOURCES", "add_traffic_arg", "GUIDING", "HEURISTICS", "MAX_ITERATIONS", "METHODS", "PRESETS",
-           "RANGE_SPACES", "INFERENCE_SWITCHES", "non_negative_int", "positive_int", "budget",
+           "RANGE_SPACES", "INFERENCE_SWITCHES", "LANE_ENCODERS", "non_negative_int", "positive_int", "budget",
            "add_inference_args", "inference_config"]
 
 INFERENCE_SWITCHES = ("searches", "run_length", "evidence_weight", "iterations")
+LANE_ENCODERS = ("flat", "pointnet")  # models.net.LANE_ENCODERS, spelt here without torch
 
 
 def non_negative_int(text: str) -> int:

@@ -13,9 +13,11 @@ from training.windows import build_windows
 def test_shipped_checkpoint_is_small_and_complete():
     assert DEFAULT_CHECKPOINT.stat().st_size < 20 * 2 ** 20
     doc = read_checkpoint(DEFAULT_CHECKPOINT)
-    assert len(doc["members"]) == 5 and "resume" not in doc
+    assert len(doc["members"]) == 4 and "resume" not in doc
     meta = doc["meta"]
-    assert meta["cov_scale"] > 0 and meta["train_wall_s"] < 3600
+    assert meta["cov_calibration"]["level"] == 0.9 and meta["cov_scale"] > 0
+    assert meta["train_wall_s"] < 1800 and meta["threads"] == 2  # issue 17: 30 min, 2 threads
+    assert doc["config"]["lane_encoder"] == "flat"
     val = {"DR_USA_Roundabout_FT": [3, 4, 10, 13, 18, 21, 29, 34, 40, 45]}
     used = set(meta["train_files"]["DR_USA_Roundabout_FT"])
     used |= set(meta["dev_files"]["DR_USA_Roundabout_FT"])
@@ -27,10 +29,22 @@ def test_shipped_model_on_a_validation_file(interaction_root, tmp_path):
     ws = build_windows(interaction_root, {"DR_USA_Roundabout_FT": [3]}, pred.cfg.features,
                        EVAL_STRIDE, tmp_path, progress=False)
     raw = pred.members_raw(ws.samples, torch.from_numpy(ws.chunks))
-    m = score(*pred.combine(raw), ws.samples)
+    m = score(*pred.combine(raw, ws.samples), ws.samples)
     cv = constant_velocity(ws.samples)
     assert m["minFDE6"] < 0.4 * cv["FDE"]
     assert m["minADE6"] < m["ADE1"] and m["MR6"] < 0.4
-    assert 0.8 <= m["coverage"]["0.9"] <= 0.97
+    assert 0.85 <= m["coverage"]["0.9"] <= 0.95
     assert m["NLL"] < min(member_nll(raw, ws.samples))
     assert np.isfinite(m["NLL"])
+
+
+def test_shipped_model_on_an_unseen_roundabout(interaction_root, tmp_path):
+    """One EP file (a layout never trained on): errors well below constant velocity and
+    the ensemble's NLL below its best member's (issue 17, item 2)."""
+    pred = EnsemblePredictor.load(DEFAULT_CHECKPOINT)
+    ws = build_windows(interaction_root, {"DR_USA_Roundabout_EP": [0]}, pred.cfg.features,
+                       EVAL_STRIDE, tmp_path, progress=False)
+    raw = pred.members_raw(ws.samples, torch.from_numpy(ws.chunks))
+    m = score(*pred.combine(raw, ws.samples), ws.samples)
+    assert m["minFDE6"] <= 0.3 * constant_velocity(ws.samples)["FDE"]
+    assert m["NLL"] < min(member_nll(raw, ws.samples))

@@ -34,7 +34,7 @@ def test_train_writes_a_loadable_checkpoint_and_log(tiny_checkpoint):
     assert len(nets) == 2 and cfg.hidden == 16
     assert meta["train_files"] == {"SYN_Roundabout": [0, 1]}  # 002 is dev, 003 is val
     assert meta["dev_files"] == {"SYN_Roundabout": [2]}
-    assert meta["cov_scale"] > 0 and "train_wall_s" in meta
+    assert meta["cov_calibration"]["level"] == 0.9 and "train_wall_s" in meta
     assert "resume" not in read_checkpoint(tiny_checkpoint)
     log = tiny_checkpoint.with_suffix(".csv").read_text().splitlines()
     assert log[0].startswith("member,epoch,train_loss") and len(log) == 3
@@ -56,6 +56,13 @@ def test_evaluate_json(tiny_checkpoint, synthetic_dataset, tmp_path, capsys):
     ck = doc["checkpoint"]  # how the checkpoint was made (issue 17, item 3)
     assert ck["members"] == 2 and ck["threads"] >= 1 and ck["train_wall_s"] > 0
     assert ck["files"] == {"SYN_Roundabout": [0, 1]} and ck["epochs"] >= 1
+    assert doc["calibration"] == "banded"
+    code = main(["evaluate", "--checkpoint", str(tiny_checkpoint), "--data-root",
+                 str(synthetic_dataset), "--scenario", "SYN_Roundabout", "--json",
+                 "--cache-dir", str(tmp_path), "--calibration", "none"])
+    raw = json.loads(capsys.readouterr().out)
+    assert code == 0 and raw["calibration"] == "none"
+    assert raw["model"]["minADE6"] == doc["model"]["minADE6"]  # the means are not touched
 
 
 def test_checkpoint_round_trip_gives_identical_predictions(tiny_checkpoint, synthetic_scene):
@@ -114,3 +121,54 @@ def test_torchrun_two_processes(synthetic_dataset, tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     cfg, nets, meta = load_members(tmp_path / "ddp.pt")
     assert meta["world_size"] == 2 and len(nets) == 1
+
+
+def test_jobs_train_members_in_workers_bit_for_bit(tiny_checkpoint, synthetic_dataset,
+                                                   tmp_path):
+    out = tmp_path / "j.pt"
+    assert _train(synthetic_dataset, out, tiny_checkpoint.parent / "cache", "--members", "2",
+                  "--jobs", "2") == 0
+    a, b = read_checkpoint(tiny_checkpoint), read_checkpoint(out)
+    assert b["meta"]["jobs"] == 2 and len(b["members"]) == 2
+    for sa, sb in zip(a["members"], b["members"]):
+        for k in sa:
+            assert torch.equal(sa[k], sb[k]), k
+    assert not list(tmp_path.glob(".*part*"))  # the members' part files are removed
+
+
+def test_an_interrupted_member_resumes_from_its_part_file(synthetic_dataset, tmp_path,
+                                                          monkeypatch):
+    import training.members as members
+    cache = tmp_path / "c"
+    whole = tmp_path / "whole.pt"
+    assert _train(synthetic_dataset, whole, cache, "--members", "1", "--epochs", "2") == 0
+    calls = []
+    real = members.write_log_row
+
+    def stop_in_epoch_two(path, row, tb=None):
+        calls.append(row["epoch"])
+        if row["epoch"] == 2:
+            raise KeyboardInterrupt
+        real(path, row, tb)
+
+    monkeypatch.setattr(members, "write_log_row", stop_in_epoch_two)
+    out = tmp_path / "cut.pt"
+    code = _train(synthetic_dataset, out, cache, "--members", "1", "--epochs", "2")
+    assert code == 130 and calls == [1, 2]
+    assert list(tmp_path.glob(".cut.member0.part.pt"))
+    monkeypatch.setattr(members, "write_log_row", real)
+    assert _train(synthetic_dataset, out, cache, "--members", "1", "--epochs", "2",
+                  "--resume") == 0
+    a, b = read_checkpoint(whole)["members"][0], read_checkpoint(out)["members"][0]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the refusal where no GPU is")
+def test_device_cuda_without_a_gpu_is_a_one_line_error(synthetic_dataset, tmp_path, capsys):
+    assert _train(synthetic_dataset, tmp_path / "g.pt", tmp_path / "c", "--device",
+                  "cuda") == 2
+    err = capsys.readouterr().err
+    assert "no CUDA device" in err and "Traceback" not in err
+    assert not (tmp_path / "g.pt").exists()
+    assert _train(synthetic_dataset, tmp_path / "g.pt", tmp_path / "c", "--device",
+                  "tpu") == 2
