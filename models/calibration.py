@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+CALIBRATIONS = ("banded", "scalar", "none")  # as fitted; the previous single scale; none
 SPEED_EDGES = (1.0, 4.0, 8.0)  # m/s: standing, creeping/yielding, turning, cruising
 MIN_WINDOWS = 200
 S_RANGE = (1e-3, 1e3)

@@ -7,11 +7,12 @@ chunks; :func:`agent_frame` rotates and translates everything into the target's 
 
 Architecture (``d`` = ``hidden``): target history MLP -> d; each neighbour's history MLP
 -> d; each lane piece: its P ordered points (x, y, dx, dy, valid) flattened through one
-MLP -> d (``lane_encoder="flat"``, the default; 2.2x faster to train than the
-PointNet of the first checkpoints, ``"pointnet"``: per-point MLP then max-pool); the target token
-attends (``heads`` heads) to neighbour and lane tokens; ``K`` learned mode queries added
-to the fused context, each through an MLP to ``F x 5`` (mean x, y, log sigma x, log
-sigma y, correlation) and a logit.
+MLP -> d (``lane_encoder="flat"``, the default; 2.2x faster to train than the PointNet
+of the first checkpoints, ``"pointnet"``: per-point MLP then max-pool; ``use_map=False``
+masks the lane tokens out, the map ablation); the target token attends (``heads``
+heads) to neighbour and lane tokens; ``K`` learned mode queries added to the fused
+context, each through an MLP to ``F x 5`` (mean x, y, log sigma x, log sigma y,
+correlation) and a logit.
 """
 
 from __future__ import annotations

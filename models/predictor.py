@@ -11,14 +11,11 @@ from data.constants import FRAME_DT
 from data.maps import RoadMap
 from data.prediction import Prediction
 
+from .calibration import CALIBRATIONS, CovCalibration, current_speed
 from .checkpoint import load_members
-from .calibration import CovCalibration, current_speed
 from .ensemble import combine_parts
 from .features import LaneBank
 from .net import NetConfig, TrajectoryNet, agent_frame, to_world
-
-
-CALIBRATIONS = ("banded", "scalar", "none")
 
 
 class EnsemblePredictor:

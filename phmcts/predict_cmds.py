@@ -12,7 +12,7 @@ from data.errors import DataError
 from data.outputs import check_file, check_folder
 
 from .adapters import DEFAULT_CHECKPOINT
-from .vocabulary import LANE_ENCODERS, SPLITS
+from .vocabulary import CALIBRATIONS, LANE_ENCODERS, SPLITS
 
 
 def add_train(sub, positive_int, non_negative_int) -> None:
@@ -61,7 +61,7 @@ def add_evaluate(sub) -> None:
     p.add_argument("--split", choices=SPLITS, default="val")
     p.add_argument("--files", metavar="LIST", help="only these file indices of the split")
     p.add_argument("--members", metavar="LIST", help="evaluate only these members, e.g. 0")
-    p.add_argument("--calibration", choices=("banded", "scalar", "none"), default="banded",
+    p.add_argument("--calibration", choices=CALIBRATIONS, default="banded",
                    help="the covariance calibration: as fitted (per speed band and step), "
                         "the previous single scale, or none (the ablation)")
     p.add_argument("--cache-dir", metavar="DIR")

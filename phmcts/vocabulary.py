@@ -12,10 +12,11 @@ import argparse
 
 from data.dataset import SPLITS
 from data.traffic import TRAFFIC_SOURCES
+from models.calibration import CALIBRATIONS
 from planner.config import GUIDING, HEURISTICS, MAX_ITERATIONS, METHODS, PRESETS, RANGE_SPACES
 
 __all__ = ["SPLITS", "TRAFFIC_SOURCES", "add_traffic_arg", "GUIDING", "HEURISTICS", "MAX_ITERATIONS", "METHODS", "PRESETS",
-           "RANGE_SPACES", "INFERENCE_SWITCHES", "LANE_ENCODERS", "non_negative_int", "positive_int", "budget",
+           "RANGE_SPACES", "INFERENCE_SWITCHES", "LANE_ENCODERS", "CALIBRATIONS", "non_negative_int", "positive_int", "budget",
            "add_inference_args", "inference_config"]
 
 INFERENCE_SWITCHES = ("searches", "run_length", "evidence_weight", "iterations")

@@ -114,3 +114,9 @@ def test_old_checkpoint_configs_read_as_pointnet():
     assert cfg.lane_encoder == "pointnet" and cfg.use_map
     with pytest.raises(ValueError):
         NetConfig(lane_encoder="graph")
+
+
+def test_the_cli_spells_the_lane_encoders_as_the_network_does():
+    from models.net import LANE_ENCODERS
+    from phmcts.vocabulary import LANE_ENCODERS as CLI
+    assert CLI == LANE_ENCODERS
