@@ -172,3 +172,13 @@ def test_device_cuda_without_a_gpu_is_a_one_line_error(synthetic_dataset, tmp_pa
     assert not (tmp_path / "g.pt").exists()
     assert _train(synthetic_dataset, tmp_path / "g.pt", tmp_path / "c", "--device",
                   "tpu") == 2
+
+
+@pytest.mark.parametrize("flag,value", [("--reflect", "1.5"), ("--fde-weight", "-1"),
+                                        ("--reflect", "nan")])
+def test_bad_training_switches_are_one_line_errors(synthetic_dataset, tmp_path, capsys,
+                                                   flag, value):
+    assert _train(synthetic_dataset, tmp_path / "b.pt", tmp_path / "c", flag, value) == 2
+    err = capsys.readouterr().err
+    assert "TrainConfig" in err and "Traceback" not in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "b.pt").exists()
