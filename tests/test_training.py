@@ -182,3 +182,28 @@ def test_bad_training_switches_are_one_line_errors(synthetic_dataset, tmp_path, 
     err = capsys.readouterr().err
     assert "TrainConfig" in err and "Traceback" not in err and len(err.splitlines()) == 1
     assert not (tmp_path / "b.pt").exists()
+
+
+def test_worker_log_rows_reach_tensorboard_from_the_parent(tmp_path):
+    from training.members import replay_log_rows, write_log_row
+
+    class Board:
+        def __init__(self):
+            self.got = []
+
+        def add_scalar(self, tag, value, step):
+            self.got.append((tag, value, step))
+
+    log = tmp_path / "log.csv"
+    for m in (0, 1):
+        for epoch in (1, 2):
+            write_log_row(log, {"member": m, "epoch": epoch, "train_loss": 1.0 / epoch,
+                                "minADE": 0.5, "minFDE": 1.0, "MR": 0.1, "NLL": -1.0,
+                                "cov90": 0.9})
+    tb = Board()
+    replay_log_rows(log, 1, tb)
+    assert {t for t, _, _ in tb.got} == {f"member1/{k}" for k in
+                                          ("train_loss", "minADE", "minFDE", "MR", "NLL",
+                                           "cov90")}
+    assert sorted({s for _, _, s in tb.got}) == [1001, 1002]
+    assert ("member1/train_loss", 0.5, 1002) in tb.got

@@ -106,6 +106,20 @@ def write_log_row(path: Path | None, row: dict, tb=None) -> None:
                 tb.add_scalar(f"member{row['member']}/{k}", row[k], step)
 
 
+def replay_log_rows(path: Path | None, m: int, tb) -> None:
+    """Sends member ``m``'s rows of the CSV log to TensorBoard (``tb``; a worker process
+    of ``--jobs`` writes only the CSV)."""
+    if tb is None or path is None or not path.is_file():
+        return
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            if row["member"] == str(m):
+                write_log_row(None, {k: (float(v) if v not in ("", None) else "")
+                                     for k, v in row.items()} | {"member": m,
+                                                                 "epoch": int(row["epoch"])},
+                              tb)
+
+
 def part_path(out: Path, m: int) -> Path:
     return out.with_name(f".{out.stem}.member{m}.part.pt")
 

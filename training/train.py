@@ -44,7 +44,8 @@ from models.ensemble import combine_parts
 from models.net import NetConfig, TrajectoryNet
 from models.predictor import EnsemblePredictor
 
-from .members import WindowSpec, member_worker, part_path, train_member, world
+from .members import WindowSpec, member_worker, part_path, replay_log_rows, train_member, \
+    world
 from .windows import WindowSet
 
 
@@ -129,7 +130,9 @@ def train_ensemble(train: WindowSet, dev: WindowSet | None, net_cfg: NetConfig,
                                                         i % jobs, device))
                        for i, m in enumerate(todo)]
             for h in handles:
-                finish(*h.get())
+                m, state, row = h.get()
+                finish(m, state, row)
+                replay_log_rows(log, m, tb)  # the worker wrote the CSV; TensorBoard here
             pool.close()  # let the workers exit (the with-block alone terminates them)
             pool.join()
     else:
