@@ -163,6 +163,29 @@ def test_an_interrupted_member_resumes_from_its_part_file(synthetic_dataset, tmp
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
+def test_part_files_resume_only_the_same_run(synthetic_dataset, tmp_path, monkeypatch,
+                                             capsys):
+    import training.members as members
+    cache, out = tmp_path / "c", tmp_path / "p.pt"
+    real = members.write_log_row
+
+    def stop(path, row, tb=None):
+        if row["epoch"] == 2:
+            raise KeyboardInterrupt
+        real(path, row, tb)
+
+    monkeypatch.setattr(members, "write_log_row", stop)
+    assert _train(synthetic_dataset, out, cache, "--members", "1", "--epochs", "2") == 130
+    monkeypatch.setattr(members, "write_log_row", real)
+    part = tmp_path / ".p.member0.part.pt"
+    assert part.is_file()
+    assert _train(synthetic_dataset, out, cache, "--members", "1", "--epochs", "2",
+                  "--hidden", "24", "--resume") == 2  # another network: refused
+    assert "another network config" in capsys.readouterr().err
+    assert _train(synthetic_dataset, out, cache, "--members", "1", "--epochs", "1") == 0
+    assert not part.exists()  # a fresh run removed the old run's part file
+
+
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the refusal where no GPU is")
 def test_device_cuda_without_a_gpu_is_a_one_line_error(synthetic_dataset, tmp_path, capsys):
     assert _train(synthetic_dataset, tmp_path / "g.pt", tmp_path / "c", "--device",

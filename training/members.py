@@ -25,6 +25,7 @@ import torch
 import torch.distributed as dist
 from tqdm import tqdm
 
+from data.errors import DataError
 from models.checkpoint import read_checkpoint, save_checkpoint
 from models.net import NetConfig, TrajectoryNet, agent_frame, local_future, loss
 from models.predictor import EnsemblePredictor
@@ -142,7 +143,11 @@ def train_member(train: WindowSet, dev: WindowSet | None, net_cfg: NetConfig, cf
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=steps)
     part, first, row = part_path(out, m), 0, {}
     if part.is_file():
-        doc = read_checkpoint(part)["resume"]
+        whole = read_checkpoint(part)
+        if whole["config"] != net_cfg.to_dict():
+            raise DataError(f"{part} was written for another network config: remove it or "
+                            "train with the same options")
+        doc = whole["resume"]
         net.load_state_dict(doc["model"])
         opt.load_state_dict(doc["optim"])
         sched.load_state_dict(doc["sched"])

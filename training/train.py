@@ -105,6 +105,11 @@ def train_ensemble(train: WindowSet, dev: WindowSet | None, net_cfg: NetConfig,
             row = rows[i] if i < len(rows) else {}
             done[int(row.get("member", i))] = (state, row)
         prior_wall = float(doc["meta"].get("train_wall_s", 0.0))
+    if not resume and rank == 0:  # a fresh run never continues an old run's members
+        for m in range(cfg.members):
+            part_path(out, m).unlink(missing_ok=True)
+    if wsize > 1:
+        dist.barrier()  # (no rank reads a part file before rank 0 has removed it)
     tb = _tensorboard(tensorboard_dir) if rank == 0 else None
     log = log_csv if rank == 0 else None
     t_all = time.perf_counter() - prior_wall
