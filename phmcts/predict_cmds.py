@@ -65,6 +65,7 @@ def add_evaluate(sub) -> None:
                    help="the covariance calibration: as fitted (per speed band and step), "
                         "the previous single scale, or none (the ablation)")
     p.add_argument("--cache-dir", metavar="DIR")
+    p.add_argument("--plot", metavar="PNG", help="the coverage by horizon step, as a figure")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=cmd_evaluate)
 
@@ -164,10 +165,12 @@ def cmd_evaluate(args) -> int:
     from data.dataset import parse_file_list
     from models.checkpoint import provenance
     from models.predictor import EnsemblePredictor
-    from training.evaluate import EVAL_STRIDE, constant_velocity, member_nll, round_floats, \
-        score
+    from training.evaluate import EVAL_STRIDE, constant_velocity, coverage_by_step, \
+        member_nll, plot_coverage, round_floats, score
     from training.windows import build_windows
 
+    if args.plot:
+        check_file(args.plot, what="figure")
     ds = Dataset.open(args.data_root)
     ds.check_scenario(args.scenario)
     pred = EnsemblePredictor.load(args.checkpoint).with_calibration(args.calibration)
@@ -196,12 +199,18 @@ def cmd_evaluate(args) -> int:
     doc = {"windows": len(ws), "model": score(modes, probs, covs, ws.samples),
            "constant_velocity": constant_velocity(ws.samples),
            "member_nll": member_nll(raw, ws.samples), "members": len(pred.nets),
+           "coverage_by_step": coverage_by_step(modes, covs, ws.samples),
            "files": files, "split": args.split, "scenario": args.scenario,
            "calibration": ("banded" if pred.calibration else
                            "scalar" if pred.cov_scale != 1 else "none"),
            "wall_time_s": time.perf_counter() - t0,
            "checkpoint": made}
     doc = round_floats(doc)
+    if args.plot:
+        from data.plotting import save
+        save(plot_coverage(doc["coverage_by_step"], title=f"{args.scenario} {args.split}\n"
+                           f"minADE mode's ellipses, {doc['calibration']} calibration"),
+             args.plot)
     if args.json:
         print(json.dumps(doc))
         return 0

@@ -230,3 +230,19 @@ def test_worker_log_rows_reach_tensorboard_from_the_parent(tmp_path):
                                            "cov90")}
     assert sorted({s for _, _, s in tb.got}) == [1001, 1002]
     assert ("member1/train_loss", 0.5, 1002) in tb.got
+
+
+def test_evaluate_plots_the_coverage_by_horizon(tiny_checkpoint, synthetic_dataset, tmp_path,
+                                                capsys):
+    args = ["evaluate", "--checkpoint", str(tiny_checkpoint), "--data-root",
+            str(synthetic_dataset), "--scenario", "SYN_Roundabout", "--json",
+            "--cache-dir", str(tmp_path / "c")]
+    assert main(args + ["--plot", str(tmp_path / "cov.png")]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    by_step = doc["coverage_by_step"]
+    assert set(by_step) == {"0.5", "0.9", "0.95"} and len(by_step["0.9"]) == 30
+    assert np.mean(by_step["0.9"]) == pytest.approx(doc["model"]["coverage"]["0.9"],
+                                                     abs=1e-3)
+    assert (tmp_path / "cov.png").stat().st_size > 1000
+    assert main(args + ["--plot", str(tmp_path / "cov.txt")]) == 2  # checked first
+    assert not (tmp_path / "cov.txt").exists()

@@ -33,6 +33,38 @@ def score(modes: np.ndarray, probs: np.ndarray, covs: np.ndarray, samples: dict)
             "coverage": M.coverage(modes, covs, gt, best)}
 
 
+def coverage_by_step(modes: np.ndarray, covs: np.ndarray, samples: dict,
+                     levels=(0.5, 0.9, 0.95)) -> dict[str, list[float]]:
+    """Per horizon step, the share of ground-truth points inside the minADE mode's
+    level-L ellipse: ``{"L": [F values]}`` (the calibration's reliability by step)."""
+    gt = samples["fut"].astype(np.float64)
+    _, _, best = M.min_ade_fde(modes, gt)
+    rows = np.arange(len(gt))
+    m2, _ = M.mahalanobis2(gt - modes[rows, best], covs[rows, best])  # [B, F]
+    return {f"{lv:g}": [float(v) for v in np.mean(m2 <= -2.0 * np.log(1.0 - lv), 0)]
+            for lv in levels}
+
+
+def plot_coverage(by_step: dict[str, list[float]], dt: float = FRAME_DT, ax=None,
+                  title: str = ""):
+    """Reliability of the covariances by horizon: each level's coverage per step against
+    its nominal value (dotted). Returns the axes; never shows."""
+    import matplotlib.pyplot as plt
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6, 4))
+    for i, (lv, cov) in enumerate(by_step.items()):
+        t = dt * np.arange(1, len(cov) + 1)
+        line, = ax.plot(t, cov, label=f"{float(lv):.0%} ellipse")
+        ax.axhline(float(lv), color=line.get_color(), linestyle=":", linewidth=1)
+    ax.set_xlabel("horizon [s]")
+    ax.set_ylabel("share of true positions inside")
+    ax.set_ylim(0, 1.02)
+    ax.set_title(title or "coverage of the minADE mode's ellipses (dotted: nominal)",
+                 fontsize=10)
+    ax.legend(loc="lower left")
+    return ax
+
+
 def constant_velocity(samples: dict, dt: float = FRAME_DT) -> dict:
     gt = samples["fut"].astype(np.float64)
     cur = samples["hist"][:, -1].astype(np.float64)
