@@ -86,15 +86,12 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
     from planner.group_loop import GroupHeuristic, simulate_group
 
     from . import adapters, group_planning, planning
+    from .sim_cmds import loop_summary, print_traffic
     from .vocabulary import inference_config
     if args.agents != 3:
         raise DataError(f"--group needs --agents 3 (its whole group), got {args.agents}")
     if args.contested or args.synthetic:
         raise DataError("--agents 3 takes no --contested or --synthetic")
-    if args.plot:
-        check_file(args.plot, what="figure")
-    if args.animate:
-        check_file(args.animate, (".gif", ".mp4"), "animation")
     args.pair = args.ego = args.opponent = args.frame = None
     fd, gs = _group_source(args)
     agents = group_planning.group_agents(gs, [ge, go, go], 3)
@@ -127,10 +124,7 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
            "final_estimates": {str(ids[j]): round(float(res.estimates[-1, j - 1]), 4)
                                for j in range(1, 3)},
            "converged_at_s": {str(ids[j]): res.converged_at_s(j) for j in range(1, 3)},
-           "wall_time_s": round(wall, 3), "heuristic": args.heuristic,
-           "timing": res.timing, "traffic_source": args.traffic,
-           "traffic": traffic.vehicles, **{k: res.traffic_outcome[k] for k in
-                                           ("traffic_collisions", "traffic_collisions_at_fault")}}
+           **loop_summary(args, wall, res.timing, traffic, res.traffic_outcome)}
     if args.json:
         print(json.dumps(doc))
         return 0
@@ -142,7 +136,5 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
     for vid, est in doc["final_estimates"].items():
         print(f"  the ego's estimate of #{vid}: {est:.2f} (converged at "
               f"{doc['converged_at_s'][vid]} s)")
-    print(f"traffic ({args.traffic}): {doc['traffic']} vehicles replayed, "
-          f"{doc['traffic_collisions']} collisions ({doc['traffic_collisions_at_fault']} "
-          "at fault)")
+    print_traffic(doc)
     return 0

@@ -103,6 +103,24 @@ def _sim_scene(args):
     return fd, build_scene(fd.tracks, pair, fd.road_map)
 
 
+def loop_summary(args, wall: float, timing: dict, traffic, outcome: dict,
+                 contacts: bool = False) -> dict:
+    """The fields every closed loop's ``--json`` shares: wall time, heuristic, timing
+    and the replayed traffic with its collisions (``contacts``: each contact too)."""
+    keys = ("traffic_collisions", "traffic_collisions_at_fault") + (
+        ("traffic_contacts",) if contacts else ())
+    return {"wall_time_s": round(wall, 3), "heuristic": args.heuristic, "timing": timing,
+            "traffic_source": args.traffic, "traffic": traffic.vehicles,
+            **{k: outcome[k] for k in keys}}
+
+
+def print_traffic(doc: dict) -> None:
+    print(f"traffic ({doc['traffic_source']}): {doc['traffic']} recorded vehicles replayed, "
+          f"{doc['traffic_collisions']} collisions with them "
+          f"({doc['traffic_collisions_at_fault']} at fault: neither from behind nor "
+          "standing)")
+
+
 def cmd_simulate(args) -> int:
     from planner.closed_loop import SimConfig, loop_joint, simulate
     from planner.config import PlannerConfig
@@ -111,13 +129,13 @@ def cmd_simulate(args) -> int:
     ge, go = _gammas(args)
     if not 0 < args.duration <= 60:
         raise DataError("--duration must be in (0, 60] s")
-    if args.agents != 2 or args.group is not None:
-        from .group_cmds import cmd_simulate_group
-        return cmd_simulate_group(args, ge, go)
     if args.plot:
         check_file(args.plot, what="figure")
     if args.animate:
         check_file(args.animate, (".gif", ".mp4"), "animation")
+    if args.agents != 2 or args.group is not None:
+        from .group_cmds import cmd_simulate_group
+        return cmd_simulate_group(args, ge, go)
     fd, scene = _sim_scene(args)
     ego, opp = planning.agents(scene, ge, go)
     heuristic = adapters.loop_heuristic(args.heuristic, fd, scene, args.checkpoint,
@@ -144,12 +162,9 @@ def cmd_simulate(args) -> int:
            "gamma_estimate": [[round(float(t), 2), round(float(g), 4)]
                               for t, g in zip(res.t, res.gamma_estimate)],
            "converged_at_s": res.converged_at_s(), "steps": int(len(res.t) - 1),
-           "wall_time_s": round(wall, 3), "heuristic": args.heuristic,
-           "joint": loop_joint(res, cfg, sim), "timing": res.timing_summary(),
-           "traffic_source": args.traffic, "traffic": traffic.vehicles,
-           **{k: res.traffic_outcome[k] for k in ("traffic_collisions",
-                                                  "traffic_collisions_at_fault",
-                                                  "traffic_contacts")}}
+           "joint": loop_joint(res, cfg, sim),
+           **loop_summary(args, wall, res.timing_summary(), traffic, res.traffic_outcome,
+                          contacts=True)}
     if args.json:
         print(json.dumps(doc))
         return 0
@@ -157,10 +172,7 @@ def cmd_simulate(args) -> int:
           f"in {wall:.1f} s: {'COLLISION' if res.collision else 'no collision'}, min distance "
           f"{res.min_distance_m:.2f} m, first through: {res.first_through}; gamma estimate "
           f"{res.gamma_estimate[-1]:.2f} (converged at {doc['converged_at_s']} s)")
-    print(f"traffic ({args.traffic}): {doc['traffic']} recorded vehicles replayed, "
-          f"{doc['traffic_collisions']} collisions with them "
-          f"({doc['traffic_collisions_at_fault']} at fault: neither from behind nor "
-          "standing)")
+    print_traffic(doc)
     tm = doc["timing"]
     if tm["ego_step_ms"] is not None:
         print("step time (median / p99): " + ", ".join(

@@ -176,14 +176,11 @@ def inference_values(e: Agent, o: Agent, cfg: PlannerConfig, ranges, est: GammaE
     with ``"candidates"`` each live candidate searches its own game (all with the same
     seed: common random numbers); ``obstacles``: the traffic the searches check."""
     tr = {"obstacles": obstacles, "t_root": t_root}
+    if est.cfg.searches == "estimate":
+        return est.decision(_first_move_stats(e, replace(o, gamma=est.estimate), cfg,
+                                              ranges, iterations, seed, tr))
     m, a = len(est.gammas), cfg.n_actions
     values, se = np.full((m, a), np.nan), np.full((m, a), np.nan)
-    if est.cfg.searches == "estimate":
-        stats = _first_move_stats(e, replace(o, gamma=est.estimate), cfg, ranges,
-                                  iterations, seed, tr)
-        for i, gamma in enumerate(est.gammas):
-            values[i], se[i] = stats.values(float(gamma))
-        return values, se, evidence(stats.ego, stats.ego_noise)
     lam = np.zeros(m)
     for i in np.flatnonzero(est.live):
         stats = _first_move_stats(e, replace(o, gamma=float(est.gammas[i])), cfg, ranges,
@@ -253,16 +250,9 @@ def _decide(loop: _Loop, k: int, st: np.ndarray, rec: Recorder):
 def _observe(loop: _Loop, decision, v_then: float, v_now: float) -> float:
     """The inference update from the opponent's speed ``window`` steps ago and now;
     returns the weight ``kappa lambda`` the observation got."""
-    sim, cfg, inf = loop.sim, loop.cfg, loop.sim.inference
-    values, se, lam = decision
-    span = inf.window * sim.sim_dt
-    shown = [(advance(0.0, v_then, a, span, loop.opponent.vmax)[1] - v_then) / span
-             for a in cfg.actions]  # what each action would have read as
-    kappa = min(1.0, inf.window / inf.run_length)
-    weight = kappa * (lam if inf.evidence_weight else 1.0)
-    lik = loop.est.likelihood(values, shown, (v_now - v_then) / span, se)
-    loop.est.update(lik, weight)
-    return weight
+    span = loop.sim.inference.window * loop.sim.sim_dt
+    return loop.est.observe(decision, v_then, v_now, span, loop.opponent.vmax,
+                            loop.cfg.actions)
 
 
 def _warm_up(loop: _Loop, st: np.ndarray) -> None:

@@ -118,15 +118,21 @@ class ActionStats:
         return np.maximum(self.ego_se, np.abs(np.nan_to_num(self.ego_split)))
 
 
+def visited_children(T, node: int) -> tuple[list[tuple[int, int]], int]:
+    """``([(action, child)], their summed visits)`` of ``node``'s live, visited children
+    in any tree with ``child``, ``dead`` and ``visits`` (none for ``node < 0`` or dead)."""
+    if node < 0 or T.dead[node]:
+        return [], 0
+    kids = [(j, c) for j, c in enumerate(T.child[node])
+            if c >= 0 and not T.dead[c] and T.visits[c] > 0]
+    return kids, sum(int(T.visits[c]) for _, c in kids)
+
+
 def action_stats(tree: Tree, node: int, n_actions: int) -> ActionStats:
     """:class:`ActionStats` of ``node``'s children (all NaN for ``node < 0`` or dead)."""
     a = tree.arrays
     out = np.full((8, n_actions), np.nan)
-    if node < 0 or a.dead[node]:
-        return ActionStats(*out)
-    kids = [(j, c) for j, c in enumerate(a.child[node])
-            if c >= 0 and not a.dead[c] and a.visits[c] > 0]
-    n_all = sum(int(a.visits[c]) for _, c in kids)
+    kids, n_all = visited_children(a, node)
     if n_all == 0:
         return ActionStats(*out)
     eg = sum(a.eg[c] for _, c in kids)

@@ -27,7 +27,7 @@ As in the pair's loop (:mod:`planner.closed_loop`), with one game of M layers a 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
@@ -40,10 +40,10 @@ from .dynamics import advance, pose
 from .game import Agent, ranges_from_prediction
 from .group_game import group_arrays
 from .group_plan import member_stats, node_after, plan_group
-from .inference import GammaEstimator, evidence
+from .inference import GammaEstimator
 from .loop_traffic import LoopTraffic, TrafficSeen, TrafficWorld
 from .safety import boxes_overlap
-from .sim_record import converged_at, traffic_fields
+from .sim_record import LoopStates, converged_at, traffic_fields
 
 
 @dataclass(frozen=True)
@@ -59,23 +59,15 @@ class GroupHeuristic:
 
 
 @dataclass(frozen=True)
-class GroupSimResult:
+class GroupSimResult(LoopStates):
     """Per step ``t [n]``; ``s``, ``v``, ``a [n, M]``; ``xy [n, M, 2]``; ``heading [n, M]``;
     ``estimates [n, M - 1]`` (the ego's estimate of each opponent); ``gammas [M]`` (the
     truth); ``collision`` (any two planned cars), ``min_distance_m`` (over pairs),
     ``order`` (agent indices in the order they reached their interaction points; those
     that did not are left out), ``timing`` (ms per step: ``step_ms`` all plans and
     inference), ``traffic_outcome`` (:class:`planner.loop_traffic.TrafficWorld`) and
-    the replayed traffic as in :class:`planner.sim_record.SimResult` (``traffic_ids``,
-    ``traffic_size``, ``traffic_xy``, ``traffic_heading``; ``traffic_near``: per step
-    the ids within reach of the ego's plan)."""
+    the replayed traffic (:class:`planner.sim_record.TrafficRecord`)."""
 
-    t: np.ndarray
-    s: np.ndarray
-    v: np.ndarray
-    a: np.ndarray
-    xy: np.ndarray
-    heading: np.ndarray
     estimates: np.ndarray
     gammas: tuple
     collision: bool
@@ -83,11 +75,6 @@ class GroupSimResult:
     order: tuple
     timing: dict
     traffic_outcome: dict
-    traffic_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
-    traffic_size: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    traffic_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2)))
-    traffic_heading: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    traffic_near: tuple = ()
 
     def converged_at_s(self, j: int, tol: float = 0.1) -> float | None:
         """First time from which the estimate of opponent ``j`` (1-based agent index)
@@ -167,24 +154,14 @@ def _step(loop: _GroupLoop, k: int, st: np.ndarray):
                          loop.seed * 1_000_003 + 500_000 + loop.m * k + j, keep_tree=True, **tr)
         first = [cfg.actions.index(res.actions[i][0]) for i in range(j)]
         stats = member_stats(res.tree, node_after(res.tree, first), j, cfg.n_actions)
-        est = loop.est[j - 1]
-        values = np.full((len(est.gammas), cfg.n_actions), np.nan)
-        se = np.full_like(values, np.nan)
-        for c, gamma in enumerate(est.gammas):
-            values[c], se[c] = stats.values(float(gamma))
-        decisions.append((values, se, evidence(stats.ego, stats.ego_noise)))
+        decisions.append(loop.est[j - 1].decision(stats))
     return acts, decisions, (time.perf_counter() - t0) * 1000, near
 
 
 def _observe(loop: _GroupLoop, j: int, decision, v_then: float, v_now: float) -> None:
-    sim, cfg, inf = loop.sim, loop.cfg, loop.sim.inference
-    values, se, lam = decision
-    span = inf.window * sim.sim_dt
-    vmax = loop.agents[j].vmax
-    shown = [(advance(0.0, v_then, a, span, vmax)[1] - v_then) / span for a in cfg.actions]
-    weight = min(1.0, inf.window / inf.run_length) * (lam if inf.evidence_weight else 1.0)
-    est = loop.est[j - 1]
-    est.update(est.likelihood(values, shown, (v_now - v_then) / span, se), weight)
+    span = loop.sim.inference.window * loop.sim.sim_dt
+    loop.est[j - 1].observe(decision, v_then, v_now, span, loop.agents[j].vmax,
+                            loop.cfg.actions)
 
 
 def _poses(loop: _GroupLoop, st):

@@ -198,13 +198,9 @@ def member_stats(T, node: int, who: int, n_actions: int):
     others' mean egoism ``o``, with standard errors and covariance from the sums of
     squares (no split halves: NaN), so that ``values(gamma)`` is its reward ``gamma
     eg + (1 - gamma) o`` per action."""
-    from .extraction import ActionStats, mean_se
+    from .extraction import ActionStats, mean_se, visited_children
     out = np.full((8, n_actions), np.nan)
-    if node < 0 or T.dead[node]:
-        return ActionStats(*out)
-    kids = [(j, c) for j, c in enumerate(T.child[node])
-            if c >= 0 and not T.dead[c] and T.visits[c] > 0]
-    n_all = sum(int(T.visits[c]) for _, c in kids)
+    kids, n_all = visited_children(T, node)
     if n_all == 0:
         return ActionStats(*out)
     tot = np.array([sum(T.eg[c, who] for _, c in kids), sum(T.oth[c, who] for _, c in kids)])

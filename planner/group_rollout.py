@@ -10,7 +10,7 @@ from numba import njit
 
 from .dynamics import advance, pose
 from .rng import below, uniform
-from .rollout import mahalanobis2, step_egoism
+from .rollout import mahalanobis2, pick_inside, step_egoism
 from .safety import pair_step_safe, traffic_clear
 from .tree import RANGE_XY
 
@@ -86,15 +86,7 @@ def _guided(t, i, s, v, last, mode, g, guide, p, rng):
             inside |= 1 << j
         if m2 < best:
             best, best_j = m2, j
-    if n == 0:
-        return best_j
-    r = below(rng, n)
-    for j in range(p.actions.shape[0]):
-        if inside & (1 << j):
-            if r == 0:
-                return j
-            r -= 1
-    return best_j
+    return pick_inside(n, inside, best_j, p.actions.shape[0], rng)
 
 
 @njit(cache=True, _nrt=False)

@@ -223,6 +223,30 @@ class GammaEstimator:
             return np.ones(len(self.gammas))
         return np.where(have, lik, lik[have].min())
 
+    def decision(self, stats) -> tuple[np.ndarray, np.ndarray, float]:
+        """``(R [M, A], se [M, A], lambda)`` for every candidate from one search's
+        :class:`planner.extraction.ActionStats` of the observed agent's first move (R is
+        linear in gamma, so one search serves all candidates)."""
+        m, a = len(self.gammas), len(stats.visits)
+        values, se = np.full((m, a), np.nan), np.full((m, a), np.nan)
+        for i, gamma in enumerate(self.gammas):
+            values[i], se[i] = stats.values(float(gamma))
+        return values, se, evidence(stats.ego, stats.ego_noise)
+
+    def observe(self, decision, v_then: float, v_now: float, span: float, vmax: float,
+                actions) -> float:
+        """The update from the observed agent's speed ``v_then`` at the ``decision``
+        ``span`` seconds ago and ``v_now``: every action of ``actions`` read as the
+        acceleration it would have shown (:func:`planner.dynamics.advance` caps the
+        speed), weighted by ``kappa lambda``; returns that weight."""
+        from .dynamics import advance
+        values, se, lam = decision
+        shown = [(advance(0.0, v_then, a, span, vmax)[1] - v_then) / span for a in actions]
+        kappa = min(1.0, self.cfg.window / self.cfg.run_length)
+        weight = kappa * (lam if self.cfg.evidence_weight else 1.0)
+        self.update(self.likelihood(values, shown, (v_now - v_then) / span, se), weight)
+        return weight
+
     def update(self, likelihood: np.ndarray, weight: float = 1.0) -> float:
         """Multiplies in one observation's likelihood ``[M]`` raised to ``weight`` (in
         [0, 1]: ``kappa lambda``); returns the new estimate."""

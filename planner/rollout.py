@@ -108,10 +108,17 @@ def guided_action(t, s, v, last, mode, g, guide, p, rng):
             inside |= 1 << j
         if m2 < best:
             best, best_j = m2, j
+    return pick_inside(n, inside, best_j, p.actions.shape[0], rng)
+
+
+@njit(cache=True, inline="always", _nrt=False)
+def pick_inside(n, inside, best_j, n_actions, rng):
+    """A uniform draw among the ``n`` actions whose bits are set in ``inside`` (those
+    keeping the agent in range), else ``best_j`` (the nearest to the mode)."""
     if n == 0:
         return best_j
     r = below(rng, n)
-    for j in range(p.actions.shape[0]):
+    for j in range(n_actions):
         if inside & (1 << j):
             if r == 0:
                 return j

@@ -19,8 +19,38 @@ from .safety import boxes_overlap
 TIMINGS = ("ego_step_ms", "opponent_step_ms", "inference_ms")
 
 
+@dataclass(frozen=True, kw_only=True)
+class TrafficRecord:
+    """The replayed traffic a loop saw (keywords only, none by default):
+    ``traffic_ids [V]``, ``traffic_size [V, 2]`` (length, width), ``traffic_xy [n, V, 2]``
+    / ``traffic_heading [n, V]`` (NaN where absent) and ``traffic_near`` (per decision
+    step, the ids within reach of the ego's plan); the pair's and the group's results
+    both carry it (:func:`traffic_fields` fills it)."""
+
+    traffic_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    traffic_size: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    traffic_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2)))
+    traffic_heading: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    traffic_near: tuple = ()
+
+
 @dataclass(frozen=True)
-class SimResult:
+class LoopStates(TrafficRecord):
+    """What every closed loop records per step for its M planned vehicles (M = 2 for
+    the pair, ego first): ``t [n]``; ``s``, ``v``, ``a [n, M]`` (arc length, speed, the
+    acceleration applied in the step); ``xy [n, M, 2]``; ``heading [n, M]``; and the
+    replayed traffic (:class:`TrafficRecord`)."""
+
+    t: np.ndarray
+    s: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    xy: np.ndarray
+    heading: np.ndarray
+
+
+@dataclass(frozen=True)
+class SimResult(LoopStates):
     """Per step ``t [n]``; ``s, v, a [n, 2]`` (ego, opponent); ``xy [n, 2, 2]``;
     ``heading [n, 2]``; ``gamma_estimate [n]`` (the ego's estimate of the opponent);
     ``inferred_xy [n, N, 2]`` (the opponent's positions at the planning steps in the
@@ -29,19 +59,11 @@ class SimResult:
     [n]`` (the weight ``kappa lambda`` the observation *after* step k got, NaN at the
     last step); ``timing``: per decision step (``[n - 1]`` each) the wall milliseconds
     of the ego's step (its heuristic, plan and inference), the opponent's step (its
-    heuristic and plan) and the ego's inference alone. Traffic (:mod:`planner.
-    loop_traffic`): ``traffic_ids [V]``, ``traffic_size [V, 2]`` (length, width),
-    ``traffic_xy [n, V, 2]`` / ``traffic_heading [n, V]`` (NaN where absent) of the
-    replayed vehicles, ``traffic_near`` (per decision step, the ids within reach of the
-    ego's plan) and ``traffic_outcome`` (``traffic_collisions``,
-    ``traffic_collisions_at_fault``, ``traffic_hit``)."""
+    heuristic and plan) and the ego's inference alone. The replayed traffic
+    (:mod:`planner.loop_traffic`) as in :class:`TrafficRecord`, and ``traffic_outcome``
+    (``traffic_collisions``, ``traffic_collisions_at_fault``, ``traffic_hit``,
+    ``traffic_contacts``)."""
 
-    t: np.ndarray
-    s: np.ndarray
-    v: np.ndarray
-    a: np.ndarray
-    xy: np.ndarray
-    heading: np.ndarray
     gamma_estimate: np.ndarray
     inferred_xy: np.ndarray
     predicted_xy: np.ndarray
@@ -53,11 +75,6 @@ class SimResult:
     s_ip: tuple[float, float]
     evidence: np.ndarray = field(default_factory=lambda: np.zeros(0))
     timing: dict = field(default_factory=dict)
-    traffic_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
-    traffic_size: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    traffic_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2)))
-    traffic_heading: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    traffic_near: tuple = ()
     traffic_outcome: dict = field(default_factory=dict)
 
     def converged_at_s(self, tol: float = 0.1) -> float | None:

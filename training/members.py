@@ -15,7 +15,6 @@ through a pipe.
 from __future__ import annotations
 
 import csv
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -206,7 +205,6 @@ def member_worker(spec: WindowSpec, net_cfg: NetConfig, cfg, m: int, out: str,
                   device: str = "cpu") -> tuple[int, dict, dict]:
     """Entry point of a ``--jobs`` worker process: member ``m`` on ``threads`` threads."""
     torch.set_num_threads(threads)
-    os.environ["OMP_NUM_THREADS"] = str(threads)
     train, dev = spec.build()
     state, row = train_member(train, dev, net_cfg, cfg, m, Path(out),
                               Path(log) if log else None, progress=True, position=slot,
