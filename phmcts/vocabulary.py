@@ -19,7 +19,7 @@ __all__ = ["SPLITS", "TRAFFIC_SOURCES", "add_traffic_arg", "GUIDING", "HEURISTIC
            "RANGE_SPACES", "INFERENCE_SWITCHES", "LANE_ENCODERS", "CALIBRATIONS", "non_negative_int", "positive_int", "budget",
            "add_inference_args", "inference_config"]
 
-INFERENCE_SWITCHES = ("searches", "run_length", "evidence_weight", "iterations")
+INFERENCE_SWITCHES = ("searches", "run_length", "evidence_weight", "iterations", "temperature")
 LANE_ENCODERS = ("flat", "pointnet")  # models.net.LANE_ENCODERS, spelt here without torch
 
 
@@ -69,6 +69,9 @@ def add_inference_args(p) -> None:
                    help="inference: every observation counts fully (lambda = 1)")
     p.add_argument("--inference-iterations", type=budget, metavar="N",
                    help="inference: iterations per search (default: the planners')")
+    p.add_argument("--temperature", type=float, default=InferenceConfig.temperature,
+                   metavar="T", help="inference: the law's rationality T (> 0; "
+                   "`experiment opponent-model` fits it)")
 
 
 def inference_config(args):
@@ -77,4 +80,5 @@ def inference_config(args):
     from planner.inference import InferenceConfig
     return InferenceConfig(searches=args.searches, run_length=args.run_length,
                            evidence_weight=not args.no_evidence_weight,
-                           iterations=args.inference_iterations)
+                           iterations=args.inference_iterations,
+                           temperature=args.temperature)

@@ -51,7 +51,7 @@ from .loop_traffic import LoopTraffic, TrafficSeen, TrafficWorld
 from .plan import plan
 from .sim_record import Outcome, Recorder, SimResult, loop_joint
 
-__all__ = ["PRESETS", "SimConfig", "LoopHeuristic", "LoopTraffic", "SimResult", "loop_joint",
+__all__ = ["PRESETS", "SimConfig", "LoopHeuristic", "Observer", "LoopTraffic", "SimResult", "loop_joint",
            "simulate", "inference_values"]
 
 
@@ -72,6 +72,13 @@ class Predictor(Protocol):
     def __call__(self, who: int, record: dict) -> Prediction:
         """The prediction of agent ``who`` (0 ego, 1 opponent) from the loop's record so
         far (lists ``t``, ``s``, ``v``, ``xy``, ``heading`` per step)."""
+
+
+class Observer(Protocol):
+    def __call__(self, k: int, decision, v_then: float, v_now: float, action: int) -> None:
+        """Called after each inference update, at step ``k``: the ``decision`` ``(R [M,
+        A], se [M, A], lambda)`` it read, the opponent's speed at the decision and now,
+        and the index of the action the opponent took."""
 
 
 @dataclass(frozen=True)
@@ -269,10 +276,12 @@ def _warm_up(loop: _Loop, st: np.ndarray) -> None:
 
 def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: PlannerConfig,
              sim: SimConfig, heuristic: LoopHeuristic | None = None, seed: int = 0,
-             traffic: LoopTraffic | None = None) -> SimResult:
+             traffic: LoopTraffic | None = None, observer: Observer | None = None
+             ) -> SimResult:
     """Runs the closed loop from the agents' states; ``ego.gamma``/``opponent.gamma`` are
     the true gammas; ``traffic``: the replayed vehicles and the planners' view of them
-    (:mod:`planner.loop_traffic`; none by default)."""
+    (:mod:`planner.loop_traffic`; none by default); ``observer``: sees every inference
+    update (for studies of the inference, e.g. ``experiment opponent-model``)."""
     loop = _Loop(ego, opponent, cfg, sim, heuristic or LoopHeuristic(), seed)
     traffic = traffic or LoopTraffic()
     loop.seen = TrafficSeen(traffic)
@@ -298,7 +307,10 @@ def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Planne
         st[2], st[3] = advance(st[2], st[3], acts[1], sim.sim_dt, opponent.vmax)
         r = sim.inference.window
         if len(decisions) >= r:  # the opponent's speed r steps ago, differentiated
-            rec.evidence(_observe(loop, decisions[-r], rec.rec["v"][-r][1], st[3]))
+            v_then = rec.rec["v"][-r][1]
+            rec.evidence(_observe(loop, decisions[-r], v_then, st[3]))
+            if observer is not None:
+                observer(k, decisions[-r], v_then, float(st[3]), cfg.actions.index(acts[1]))
         else:
             rec.evidence(0.0)
     return rec.result((ego.gamma, opponent.gamma), outcome, world)

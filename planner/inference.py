@@ -48,7 +48,12 @@ posterior mean. Each observation ``o_k`` (the opponent's acceleration over the l
   and 2, all three presets, 480 observations) the simulated opponent's chosen action had
   a mean expected rank of 0.036 under the true candidate; a rank law ``∝ exp(-rank /
   T)`` (geometric) has that mean at T = 0.30 (0.34 on the informative steps alone). The
-  former T = 0.5 was chosen by eye when every observation counted fully.
+  former T = 0.5 was chosen by eye when every observation counted fully. On real pairs
+  (``experiment opponent-model``, 12 contested pairs of the FT training files) the
+  maximum-likelihood T is 0.73: the law predicts real opponents' actions 0.31 nats per
+  observation better there, but learns gamma no better (replayed: within 0.1 from 1.5 s
+  in 1 and 1 of 12 loops against 3 and 0), so T = 0.3 stays the default
+  (``temperature``).
 * **Matching sigma_a = 0.25 m/s^2**: the loop observes the simulated speed exactly, so
   the kernel only has to place an observation between actions (at the speed bounds);
   a quarter of the 1 m/s^2 action spacing gives a neighbouring action e^-8 of the
@@ -149,6 +154,14 @@ def expected_ranks(values: np.ndarray, se: np.ndarray) -> np.ndarray:
     return np.where(ok, p.sum(2), np.nan)
 
 
+def shown_accelerations(v_then: float, span: float, vmax: float, actions) -> list[float]:
+    """``[A]``: the acceleration each of ``actions`` would show over ``span`` seconds from
+    the speed ``v_then`` (:func:`planner.dynamics.advance` keeps the speed in ``[0,
+    vmax]``, so at the bounds several actions show the same)."""
+    from .dynamics import advance
+    return [(advance(0.0, v_then, a, span, vmax)[1] - v_then) / span for a in actions]
+
+
 def evidence(ego: np.ndarray, ego_se: np.ndarray) -> float:
     """``lambda`` in [0, 1) from the ego's mean egoism per opponent action ``[A]`` and its
     standard errors ``[A]`` (NaN: unavailable): the share of the spread across actions
@@ -211,17 +224,23 @@ class GammaEstimator:
         values (pruned) get the smallest likelihood of the others; if no candidate has
         values the observation carries no evidence (all ones)."""
         pi = self.policy(values, se)
-        acts = np.asarray(actions, dtype=float)
-        if pi.shape[1] != len(acts):
+        if pi.shape[1] != len(actions):
             raise DataError("one action value per action is needed")
-        m = np.exp(-0.5 * ((a_obs - acts) / self.cfg.accel_sigma) ** 2)
-        if m.sum() <= 0:  # far outside the action set: the nearest action
-            m = (np.abs(a_obs - acts) == np.abs(a_obs - acts).min()).astype(float)
-        lik = pi @ (m / m.sum())
+        lik = pi @ self.match(actions, a_obs)
         have = np.isfinite(lik)
         if not have.any():
             return np.ones(len(self.gammas))
         return np.where(have, lik, lik[have].min())
+
+    def match(self, actions, a_obs: float) -> np.ndarray:
+        """``m [A]`` (summing to 1): how well each action explains the observed
+        acceleration ``a_obs``, ``actions [A]`` the accelerations they would have shown
+        (*Matching* above)."""
+        acts = np.asarray(actions, dtype=float)
+        m = np.exp(-0.5 * ((a_obs - acts) / self.cfg.accel_sigma) ** 2)
+        if m.sum() <= 0:  # far outside the action set: the nearest action
+            m = (np.abs(a_obs - acts) == np.abs(a_obs - acts).min()).astype(float)
+        return m / m.sum()
 
     def decision(self, stats) -> tuple[np.ndarray, np.ndarray, float]:
         """``(R [M, A], se [M, A], lambda)`` for every candidate from one search's
@@ -239,9 +258,8 @@ class GammaEstimator:
         ``span`` seconds ago and ``v_now``: every action of ``actions`` read as the
         acceleration it would have shown (:func:`planner.dynamics.advance` caps the
         speed), weighted by ``kappa lambda``; returns that weight."""
-        from .dynamics import advance
         values, se, lam = decision
-        shown = [(advance(0.0, v_then, a, span, vmax)[1] - v_then) / span for a in actions]
+        shown = shown_accelerations(v_then, span, vmax, actions)
         kappa = min(1.0, self.cfg.window / self.cfg.run_length)
         weight = kappa * (lam if self.cfg.evidence_weight else 1.0)
         self.update(self.likelihood(values, shown, (v_now - v_then) / span, se), weight)

@@ -182,3 +182,9 @@ def test_budgets_beyond_memory(capsys, value, says):
     _bad(["plan", "--iterations", value], capsys, says)
     _bad(["simulate", "--synthetic", "--setting", "both-egoistic", "--iterations", value],
          capsys, says)
+
+
+@pytest.mark.parametrize("value", ["0", "-1"])
+def test_inference_temperature_must_be_positive(capsys, value):
+    _bad(["simulate", "--synthetic", "--setting", "both-egoistic", "--temperature", value],
+         capsys, "temperature > 0")

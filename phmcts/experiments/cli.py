@@ -1,4 +1,4 @@
-"""``phmcts experiment search|closed-loop|joint|heuristics|identifiability|groups|merge``.
+"""``phmcts experiment search|closed-loop|joint|heuristics|identifiability|opponent-model|groups|merge``.
 
 Every experiment is a module with the same five parts: ``add_args`` (its own options),
 ``build(args) -> (settings, jobs)`` (the whole, deterministic job list; seeds are part
@@ -33,14 +33,14 @@ from data.errors import DataError
 from data.dataset import SPLITS
 from data.outputs import check_folder
 
-from . import closed_loop, groups, heuristics, identifiability, joint, search
+from . import closed_loop, groups, heuristics, identifiability, joint, opponent_model, search
 from ..vocabulary import add_traffic_arg
 from .common import parse_shard, run_jobs, shard
 from .store import Journal, load_results, load_run, merged_records, resumed, write_json
 
 EXPERIMENTS = {"search": search, "closed-loop": closed_loop, "joint": joint,
                "heuristics": heuristics, "identifiability": identifiability,
-               "groups": groups}
+               "opponent-model": opponent_model, "groups": groups}
 
 
 def add_experiment(sub, positive_int, non_negative_int) -> None:
@@ -51,8 +51,9 @@ def add_experiment(sub, positive_int, non_negative_int) -> None:
         s.add_argument("--data-root", default=os.environ.get("INTERACTION_ROOT"),
                        metavar="DIR", help="default: $INTERACTION_ROOT")
         s.add_argument("--scenario", required=True, metavar="NAME")
-        s.add_argument("--split", choices=SPLITS, default="val",
-                       help="which files the pairs come from (default: validation)")
+        split = getattr(mod, "DEFAULT_SPLIT", "val")
+        s.add_argument("--split", choices=SPLITS, default=split,
+                       help=f"which files the pairs come from (default: {split})")
         s.add_argument("--pairs", type=positive_int, default=mod.DEFAULT_PAIRS)
         s.add_argument("--seeds", type=positive_int, default=5)
         mod.add_args(s, positive_int)

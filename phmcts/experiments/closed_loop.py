@@ -141,10 +141,11 @@ class LoopRun(NamedTuple):
     traffic: object = None  # the loop's planner.loop_traffic.LoopTraffic
 
 
-def run_loop(job: dict, sim, heuristic: str) -> LoopRun:
+def run_loop(job: dict, sim, heuristic: str, observer=None) -> LoopRun:
     """The closed loop of a job (``pair``, ``preset``, ``seed``, ``pair_index``,
     ``data_root``, ``checkpoint``, ``traffic``: default none) as this experiment runs it,
-    with the loop's seed ``seed * 10007 + pair index``; one torch thread."""
+    with the loop's seed ``seed * 10007 + pair index``; one torch thread; ``observer``:
+    see :func:`planner.closed_loop.simulate`."""
     import time
 
     import torch
@@ -162,7 +163,7 @@ def run_loop(job: dict, sim, heuristic: str) -> LoopRun:
                                     sim.sim_dt, job["checkpoint"])
     t0 = time.perf_counter()
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(), sim, h,
-                   job["seed"] * 10007 + job["pair_index"], traffic)
+                   job["seed"] * 10007 + job["pair_index"], traffic, observer)
     return LoopRun(res, fd, scene, (ego, opp), h, time.perf_counter() - t0, traffic)
 
 

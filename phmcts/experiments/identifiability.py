@@ -104,18 +104,29 @@ def information(counts: np.ndarray, truth: int, observed: np.ndarray):
     return kl, llr
 
 
+def opponent_view(res, heuristic, agents, cfg, k: int):
+    """``(ego, opponent, ranges)``: the two agents at step ``k`` of the loop result
+    ``res`` and the confidence ranges on the ego that the opponent's own planner had
+    there (the learned prediction, recomputed from the loop's record)."""
+    from planner.game import ranges_from_prediction
+    ego, opp = agents
+    e = replace(ego, s0=float(res.s[k, 0]), v0=float(res.v[k, 0]))
+    o = replace(opp, s0=float(res.s[k, 1]), v0=float(res.v[k, 1]))
+    return e, o, ranges_from_prediction(heuristic.predict(0, res.record_until(k)), e, cfg,
+                                        agent=0)
+
+
 def run_job(job: dict) -> dict:
     import time
 
     from planner.closed_loop import SimConfig
     from planner.config import PlannerConfig
-    from planner.game import ranges_from_prediction
     from planner.plan import plan
     t0 = time.perf_counter()
     go = PRESETS[job["preset"]][1]
     cfg = PlannerConfig()
     from planner.loop_traffic import TrafficSeen
-    res, _, _, (ego, opp), h, _, traffic = run_loop(
+    res, _, _, agents, h, _, traffic = run_loop(
         job, SimConfig(duration_s=job["until_s"], iterations=job["iterations"]), "learned")
     seen = TrafficSeen(traffic)
     gammas = sorted(set(job["gammas"]) | {go})
@@ -123,10 +134,9 @@ def run_job(job: dict) -> dict:
     counts = np.zeros((steps, len(gammas), cfg.n_actions), np.int64)
     for k in range(steps):
         obstacles = seen.at(k)  # (once a step: a predicted view refreshes on the call)
-        e = replace(ego, s0=float(res.s[k, 0]), v0=float(res.v[k, 0]))
-        ranges = ranges_from_prediction(h.predict(0, res.record_until(k)), e, cfg, agent=0)
+        e, o_k, ranges = opponent_view(res, h, agents, cfg, k)
         for i, g in enumerate(gammas):
-            o = replace(opp, s0=float(res.s[k, 1]), v0=float(res.v[k, 1]), gamma=g)
+            o = replace(o_k, gamma=g)
             for d in range(job["draws"]):
                 first = plan(e, o, cfg, "ph-mcts", ranges, "heuristic", job["iterations"],
                              7_000_003 + 1000 * k + d, obstacles=obstacles,

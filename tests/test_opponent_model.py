@@ -1,0 +1,81 @@
+"""experiment opponent-model: its law against the estimator's, the fit, and the replay."""
+
+import json
+
+import numpy as np
+import pytest
+
+from phmcts.cli import main
+from phmcts.experiments.opponent_model import _records, fit, law_likelihood, nll, replay
+from planner.config import PlannerConfig
+from planner.inference import GammaEstimator, InferenceConfig, expected_ranks
+
+GAMMAS = np.round(np.linspace(0, 1, 11), 2)
+
+
+def test_law_likelihood_is_the_estimators_likelihood():
+    rng = np.random.default_rng(3)
+    acts = np.asarray(PlannerConfig().actions)
+    for temperature in (0.3, 0.9):
+        est = GammaEstimator(InferenceConfig(temperature=temperature))
+        for _ in range(20):
+            values = rng.uniform(0, 1, (11, 6))
+            se = rng.uniform(0, 0.05, (11, 6))
+            values[:, rng.integers(6)] = np.nan  # an unsafe action
+            if rng.uniform() < 0.5:
+                values[rng.integers(11)] = np.nan  # a pruned candidate
+            a_obs = rng.uniform(-3.5, 2.5)
+            want = est.likelihood(values, acts, a_obs, se)
+            got = law_likelihood(expected_ranks(values, se)[None],
+                                 est.match(acts, a_obs)[None], temperature)[0]
+            np.testing.assert_allclose(got, want, rtol=1e-12)
+
+
+def _synthetic_records(temperature: float, inertia: float, n: int, rng) -> list[dict]:
+    """Observations drawn from the law itself: random ranks, exact matches."""
+    actions, ranks = [], []
+    prev = -1
+    for _ in range(n):
+        r = np.stack([rng.permutation(6).astype(float) for _ in GAMMAS])
+        u = -r[3] / temperature + (inertia * (np.arange(6) == prev))
+        p = np.exp(u - u.max())
+        a = int(rng.choice(6, p=p / p.sum()))
+        actions.append(a)
+        ranks.append(r.tolist())
+        prev = a
+    match = np.eye(6)[actions].tolist()
+    return [{"gammas": GAMMAS.tolist(), "gamma_opponent": 0.3, "ranks": ranks,
+             "match": match, "actions": actions, "lambda": [1.0] * n, "sim_dt": 0.1}]
+
+
+def test_fit_recovers_the_law_it_was_drawn_from():
+    recs = _synthetic_records(0.6, 0.8, 3000, np.random.default_rng(0))
+    p = fit(recs, with_inertia=True)
+    assert p["temperature"] == pytest.approx(0.6, abs=0.06)
+    assert p["inertia"] == pytest.approx(0.8, abs=0.2)
+    alone = fit(recs, with_inertia=False)
+    assert nll(recs, alone["temperature"]) > nll(recs, p["temperature"], p["inertia"])
+    assert nll(recs, alone["temperature"]) < nll(recs, 0.2)
+
+
+def test_quick_run_replays_the_loops_own_posterior(synthetic_dataset, tmp_path):
+    out = tmp_path / "om"
+    assert main(["experiment", "opponent-model", "--data-root", str(synthetic_dataset),
+                 "--scenario", "SYN_Roundabout", "--split", "all", "--quick",
+                 "--max-gap", "1.0", "--traffic", "none", "--out", str(out)]) == 0
+    doc = json.loads((out / "results.json").read_text())
+    recs = _records(doc["records"])
+    assert len(recs) == 2 and doc["summary"]["observations"] == sum(
+        len(r["actions"]) for r in recs)
+    for r in recs:
+        k = len(r["actions"])
+        assert np.array(r["ranks"]).shape == (k, 11, 6) and len(r["second_search"]) == k
+        np.testing.assert_allclose(replay(r, InferenceConfig().temperature),
+                                   r["loop_estimate"], atol=1e-5)
+    report = (out / "report.md").read_text()
+    for name, law in doc["summary"]["laws"].items():
+        assert f"| {name} | {law['temperature']:.3f} | {law['inertia']:.3f} | " \
+               f"{law['nll']:.4f} |" in report
+    assert main(["experiment", "opponent-model", "--data-root", str(synthetic_dataset),
+                 "--scenario", "SYN_Roundabout", "--duration", "0",
+                 "--out", str(tmp_path / "bad")]) == 2
