@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from phmcts.cli import main
-from phmcts.experiments.opponent_model import _records, fit, law_likelihood, nll, replay
+from phmcts.experiments.opponent_model import (
+    _records,
+    evidence_by,
+    fit,
+    law_likelihood,
+    nll,
+    replay,
+)
 from planner.config import PlannerConfig
 from planner.inference import GammaEstimator, InferenceConfig, expected_ranks
 
@@ -56,6 +63,18 @@ def test_fit_recovers_the_law_it_was_drawn_from():
     alone = fit(recs, with_inertia=False)
     assert nll(recs, alone["temperature"]) > nll(recs, p["temperature"], p["inertia"])
     assert nll(recs, alone["temperature"]) < nll(recs, 0.2)
+
+
+def test_evidence_by_sums_the_weighted_log_ratios_before_1_5_s():
+    rec = _synthetic_records(0.5, 0.0, 40, np.random.default_rng(1))[0]
+    rec["lambda"] = list(np.linspace(0, 1, 40))
+    ev = evidence_by(rec, 0.3, [0.3, 0.8])
+    assert ev[0.3] == (0.0, 0.0)
+    lik = law_likelihood(np.array(rec["ranks"][:15]), np.array(rec["match"][:15]), 0.3)
+    ratio = np.log(lik[:, 3]) - np.log(lik[:, 8])
+    w = np.array(rec["lambda"][:15]) / 1.5  # kappa = 1 / run length
+    assert ev[0.8][0] == pytest.approx(float(w @ ratio))
+    assert ev[0.8][1] == pytest.approx(float(ratio.sum()))
 
 
 def test_quick_run_replays_the_loops_own_posterior(synthetic_dataset, tmp_path):

@@ -54,6 +54,7 @@ DEFAULT_SPLIT = "train"
 TIMING_KEYS = ("wall_time_s",)
 PRESETS_DEFAULT = "courteous-opponent,both-egoistic"
 LAWS = ("loop", "fitted", "fitted-inertia")
+AGAINST = (0.0, 0.2, 0.5, 0.8, 1.0)  # the gammas identifiability compares with
 
 
 def add_args(p, positive_int) -> None:
@@ -216,6 +217,40 @@ def _records(records: list[dict]) -> list[dict]:
                            for obs in r["ranks"]]} for r in records if r["actions"]]
 
 
+def evidence_by(record: dict, temperature: float, against: list[float]) -> dict:
+    """``{gamma: (weighted, raw)}``: the log likelihood ratio [nats] for the truth against
+    each gamma of ``against`` that the loop's law gathered from the observations before
+    ``BY_S``, weighted ``kappa lambda`` as the loop weighs them, and unweighted (compare
+    ``experiment identifiability``'s *realised* column: the ideal observer's)."""
+    from planner.inference import InferenceConfig
+    gammas = np.asarray(record["gammas"])
+    n = int(round(BY_S / record["sim_dt"]))
+    lik = law_likelihood(np.array(record["ranks"][:n], dtype=float),
+                         np.array(record["match"][:n]), temperature)
+    log = np.log(np.maximum(lik, 1e-300))
+    cfg = InferenceConfig()
+    w = min(1.0, cfg.window / cfg.run_length) * np.asarray(record["lambda"][:n])
+    i = int(np.argmin(np.abs(gammas - record["gamma_opponent"])))
+    out = {}
+    for g in against:
+        j = int(np.argmin(np.abs(gammas - g)))
+        out[g] = (float(w @ (log[:, i] - log[:, j])), float(np.sum(log[:, i] - log[:, j])))
+    return out
+
+
+def _evidence_summary(recs: list[dict], presets: list[str]) -> dict:
+    from planner.inference import InferenceConfig
+    out = {}
+    for preset in presets:
+        rows = [evidence_by(r, InferenceConfig().temperature, list(AGAINST))
+                for r in recs if r["preset"] == preset]
+        if rows:
+            out[preset] = {str(g): {"weighted_median": float(np.median([x[g][0] for x in rows])),
+                                    "raw_median": float(np.median([x[g][1] for x in rows]))}
+                           for g in AGAINST}
+    return out
+
+
 def aggregate(records: list[dict], settings: dict) -> dict:
     from planner.inference import InferenceConfig
     recs = _records(records)
@@ -241,6 +276,7 @@ def aggregate(records: list[dict], settings: dict) -> dict:
                               "error_end_mean": float(np.mean([x["error_end"] for x in rows]))}
         laws[name] = p | {"nll": nll(recs, p["temperature"], p["inertia"]), "replay": by}
     return {"observations": int(len(acts)), "laws": laws,
+            "evidence_by": _evidence_summary(recs, settings["presets"]),
             "agreement": {"law_best": float(np.mean(best == acts)),
                           "second_search": float(np.mean(again == acts))}}
 
@@ -256,8 +292,8 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
                  f"{p}: staying within {TOL} from <= {BY_S} s | {p}: error at {BY_S} s / end"
                  for p in st["presets"]) + " |",
              "| --- | --- | --- | --- | " + " | ".join("--- | ---" for _ in st["presets"]) + " |"]
-    for name, law in s["laws"].items():
-        cells = []
+    for name in [n for n in LAWS if n in s["laws"]]:
+        law, cells = s["laws"][name], []
         for p in st["presets"]:
             r = law["replay"].get(p)
             cells += ["" , ""] if r is None else [
@@ -265,6 +301,17 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
                 f"{r['error_by_mean']:.3f} / {r['error_end_mean']:.3f}"]
         lines.append(f"| {name} | {law['temperature']:.3f} | {law['inertia']:.3f} | "
                      f"{law['nll']:.4f} | " + " | ".join(cells) + " |")
+    if s.get("evidence_by"):
+        lines += ["", f"The loop's evidence by {BY_S} s: the log likelihood ratio [nats] for the "
+                      "truth against each gamma, median over loops, weighted kappa lambda as "
+                      "the loop weighs it (unweighted in brackets; `experiment identifiability`"
+                      "'s *realised* column is the ideal observer's):", "",
+                  "| preset | " + " | ".join(f"against {g:g}" for g in AGAINST) + " |",
+                  "| --- | " + " | ".join("---" for _ in AGAINST) + " |"]
+        for preset, by in s["evidence_by"].items():
+            lines.append(f"| {preset} | " + " | ".join(
+                f"{by[str(g)]['weighted_median']:.2f} ({by[str(g)]['raw_median']:.2f})"
+                for g in AGAINST) + " |")
     a = s["agreement"]
     if a:
         lines += ["", f"The opponent took the loop law's best action at its true gamma in "
