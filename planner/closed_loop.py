@@ -51,8 +51,8 @@ from .loop_traffic import LoopTraffic, TrafficSeen, TrafficWorld
 from .plan import plan
 from .sim_record import Outcome, Recorder, SimResult, loop_joint
 
-__all__ = ["PRESETS", "SimConfig", "LoopHeuristic", "Observer", "LoopTraffic", "SimResult", "loop_joint",
-           "simulate", "inference_values"]
+__all__ = ["PRESETS", "SimConfig", "LoopHeuristic", "Observer", "LoopTraffic", "SimResult",
+           "loop_joint", "simulate", "inference_values"]
 
 
 @dataclass(frozen=True)

@@ -183,8 +183,8 @@ def run_job(job: dict) -> dict:
 
     def observer(k, decision, v_then, v_now, action):
         values, se, lam = decision
-        rank = expected_ranks(values, se)
-        rows["ranks"].append(np.where(np.isfinite(rank), np.round(rank, 6), np.nan).tolist())
+        rows["ranks"].append([[round(float(x), 6) if np.isfinite(x) else None for x in row]
+                              for row in expected_ranks(values, se)])
         rows["lambda"].append(round(float(lam), 6))
         rows["actions"].append(int(action))
         speeds.append((v_then, v_now))
@@ -202,12 +202,10 @@ def run_job(job: dict) -> dict:
                      9_000_011 + 1000 * k, obstacles=seen.at(k),
                      t_root=float(res.t[k])).opponent_actions[0]
         again.append(int(cfg.actions.index(first)))
-    nan_free = [[[None if np.isnan(x) else x for x in row] for row in obs]
-                for obs in rows["ranks"]]
     return {k: job[k] for k in ("pair_index", "seed", "preset")} | {
         "gamma_opponent": PRESETS[job["preset"]][1], "gammas": est.gammas.tolist(),
         "sim_dt": sim.sim_dt, "loop_estimate": [round(float(x), 6) for x in res.gamma_estimate],
-        **rows, "ranks": nan_free, "second_search": again,
+        **rows, "second_search": again,
         "wall_time_s": time.perf_counter() - t0}
 
 
@@ -256,8 +254,7 @@ def aggregate(records: list[dict], settings: dict) -> dict:
     recs = _records(records)
     if not recs:
         return {"observations": 0, "laws": {}, "agreement": {}}
-    _, _, _, truth, _ = _stack(recs)
-    ranks = _stack(recs)[0]
+    ranks, _, _, truth, _ = _stack(recs)
     acts = np.concatenate([r["actions"] for r in recs])
     best = np.nanargmin(np.where(np.isfinite(ranks[np.arange(len(truth)), truth]),
                                  ranks[np.arange(len(truth)), truth], np.inf), axis=1)
