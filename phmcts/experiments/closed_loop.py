@@ -106,14 +106,22 @@ def contested_pairs(args) -> list[dict]:
         what=f"contested pairs (free-drive gap <= {args.max_gap} s)")
 
 
-def build(args) -> tuple[dict, list[dict]]:
+def loop_budget(args, quick_pairs: int, quick_s: float) -> tuple[list[str], float, int]:
+    """``(presets, duration, iterations)`` of a closed-loop experiment's arguments;
+    ``--quick`` caps the pairs at ``quick_pairs``, the seeds at 1, the loops at
+    ``quick_s`` seconds and the plans at 2,000 iterations."""
     presets = parse_presets(args.presets)
     if not 0 < args.duration <= 60:
         raise DataError("--duration must be in (0, 60] s")
     duration, its = args.duration, args.iterations
     if args.quick:
-        args.pairs, args.seeds, duration, its = min(args.pairs, 2), 1, min(duration, 3.0), \
-            min(its, 2000)
+        args.pairs, args.seeds = min(args.pairs, quick_pairs), 1
+        duration, its = min(duration, quick_s), min(its, 2000)
+    return presets, duration, its
+
+
+def build(args) -> tuple[dict, list[dict]]:
+    presets, duration, its = loop_budget(args, 2, 3.0)
     gap = args.max_gap
     pairs = contested_pairs(args)
     inf = inference_config(args)

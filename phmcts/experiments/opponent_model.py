@@ -40,10 +40,8 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import minimize
 
-from data.errors import DataError
-
 from ..vocabulary import PRESETS, budget
-from .closed_loop import BY_S, TOL, add_contest_args, contested_pairs, parse_presets, run_loop
+from .closed_loop import BY_S, TOL, add_contest_args, contested_pairs, loop_budget, run_loop
 from .common import pair_settings
 from .identifiability import opponent_view
 
@@ -65,12 +63,7 @@ def add_args(p, positive_int) -> None:
 
 
 def build(args) -> tuple[dict, list[dict]]:
-    presets = parse_presets(args.presets)
-    if not 0 < args.duration <= 60:
-        raise DataError("--duration must be in (0, 60] s")
-    duration, its = args.duration, args.iterations
-    if args.quick:
-        args.pairs, args.seeds, duration, its = 1, 1, min(duration, 1.0), min(its, 2000)
+    presets, duration, its = loop_budget(args, 1, 1.0)
     pairs = contested_pairs(args)
     settings = pair_settings(args, args.pairs, pairs) | {
         "presets": presets, "duration_s": duration, "iterations": its,
