@@ -1,4 +1,5 @@
-"""experiment opponent-model: its law against the estimator's, the fit, and the replay."""
+"""experiment opponent-model and its analysis (opponent_law): the law against the
+estimator's, the fit, the evidence and the replay."""
 
 import json
 
@@ -6,14 +7,8 @@ import numpy as np
 import pytest
 
 from phmcts.cli import main
-from phmcts.experiments.opponent_model import (
-    _records,
-    evidence_by,
-    fit,
-    law_likelihood,
-    nll,
-    replay,
-)
+from phmcts.experiments.opponent_law import evidence, fit, law_likelihood, nll, replay
+from phmcts.experiments.opponent_model import AGAINST, _records, posterior_mean
 from planner.config import PlannerConfig
 from planner.inference import GammaEstimator, InferenceConfig, expected_ranks
 
@@ -65,16 +60,23 @@ def test_fit_recovers_the_law_it_was_drawn_from():
     assert nll(recs, alone["temperature"]) < nll(recs, 0.2)
 
 
-def test_evidence_by_sums_the_weighted_log_ratios_before_1_5_s():
+def test_evidence_sums_the_weighted_log_ratios():
     rec = _synthetic_records(0.5, 0.0, 40, np.random.default_rng(1))[0]
     rec["lambda"] = list(np.linspace(0, 1, 40))
-    ev = evidence_by(rec, 0.3, [0.3, 0.8])
+    ev = evidence(rec["ranks"][:15], rec["match"][:15], rec["lambda"][:15], rec["gammas"],
+                  rec["gamma_opponent"], [0.3, 0.8], 0.3)
     assert ev[0.3] == (0.0, 0.0)
     lik = law_likelihood(np.array(rec["ranks"][:15]), np.array(rec["match"][:15]), 0.3)
     ratio = np.log(lik[:, 3]) - np.log(lik[:, 8])
     w = np.array(rec["lambda"][:15]) / 1.5  # kappa = 1 / run length
     assert ev[0.8][0] == pytest.approx(float(w @ ratio))
     assert ev[0.8][1] == pytest.approx(float(ratio.sum()))
+
+
+def test_posterior_mean_from_the_log_ratios():
+    assert posterior_mean({0.2: (0.0, 0.0), 0.8: (0.0, 0.0)}) == pytest.approx(0.5)
+    m = posterior_mean({0.2: (0.0, 0.0), 0.8: (np.log(3), 0.0)})  # 0.2 three times likelier
+    assert m == pytest.approx(0.75 * 0.2 + 0.25 * 0.8)
 
 
 def test_quick_run_replays_the_loops_own_posterior(synthetic_dataset, tmp_path):
@@ -91,6 +93,10 @@ def test_quick_run_replays_the_loops_own_posterior(synthetic_dataset, tmp_path):
         assert np.array(r["ranks"]).shape == (k, 11, 6) and len(r["second_search"]) == k
         np.testing.assert_allclose(replay(r, InferenceConfig().temperature),
                                    r["loop_estimate"], atol=1e-5)
+        assert np.array(r["own_ranks"]).shape == (k, 5, 6) and len(r["own_lambda"]) == k
+        own = evidence(r["own_ranks"], r["match"][:k], r["own_lambda"], AGAINST,
+                       r["gamma_opponent"], AGAINST, 0.3)
+        assert set(own) == set(AGAINST) and own[r["gamma_opponent"]] == (0.0, 0.0)
     report = (out / "report.md").read_text()
     for name, law in doc["summary"]["laws"].items():
         assert f"| {name} | {law['temperature']:.3f} | {law['inertia']:.3f} | " \

@@ -23,6 +23,13 @@ opponent took. From these:
     gamma, the ranges it planned with, another seed) chose the action it took. That is
     the ceiling for any rule that reads one search.
 
+* **Evidence by 1.5 s** against 0, 0.2, 0.5, 0.8 and 1 (weighted ``kappa lambda`` and
+  unweighted; ``identifiability``'s *realised* column is the ideal observer's on the
+  same loops): from the loop's one search, and from one search of each of these
+  gammas' own games per step (``searches="candidates"``, common random numbers), which
+  tells how much of the gap is the one search's continuations (those of the estimate,
+  not of the candidate).
+
 * **Replays**: the posterior re-run on the recorded decisions under each law (``kappa``
   and ``lambda`` as in the loop), with the loop's belief criteria: within 0.1 of the
   truth from 1.5 s or earlier to the end, and the error at 1.5 s and at the end. A replay
@@ -38,12 +45,12 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import minimize
 
 from ..vocabulary import PRESETS, budget
-from .closed_loop import BY_S, TOL, add_contest_args, contested_pairs, loop_budget, run_loop
+from .closed_loop import add_contest_args, contested_pairs, loop_budget, run_loop
 from .common import pair_settings
 from .identifiability import opponent_view
+from .opponent_law import BY_S, TOL, criteria, evidence, fit, nll, replay, stack
 
 HELP = "how well the inference's law predicts the opponent; its rationality fitted by ML"
 QUICK_HELP = "1 pair, 1 seed, 1 s loops of 2,000 iterations"
@@ -75,96 +82,12 @@ def build(args) -> tuple[dict, list[dict]]:
     return settings, jobs
 
 
-def law_likelihood(ranks: np.ndarray, match: np.ndarray, temperature: float,
-                   inertia: float = 0.0, prev: np.ndarray | None = None) -> np.ndarray:
-    """``p(o_k | gamma^i) [K, M]`` of ``K`` observations from the expected ranks ``[K, M,
-    A]`` (NaN: unavailable), the matches ``m [K, A]`` and, with ``inertia``, the previous
-    actions ``prev [K]`` (-1: none). A candidate without any available action gets the
-    smallest likelihood of the others (all ones if none has one), as
-    :meth:`planner.inference.GammaEstimator.likelihood`."""
-    r = np.asarray(ranks, dtype=float)
-    ok = np.isfinite(r)
-    u = -np.nan_to_num(r) / temperature
-    if inertia and prev is not None:
-        rep = np.zeros(r.shape[::2])  # [K, A]
-        k = np.flatnonzero(np.asarray(prev) >= 0)
-        rep[k, np.asarray(prev)[k]] = inertia
-        u = u + rep[:, None, :]
-    u = np.where(ok, u, -np.inf)
-    top = np.max(np.where(ok, u, -1e300), axis=2, keepdims=True)
-    pi = np.where(ok, np.exp(u - top), 0.0)
-    total = pi.sum(2, keepdims=True)
-    pi = pi / np.where(total > 0, total, 1.0)
-    lik = np.einsum("kma,ka->km", pi, np.asarray(match, dtype=float))
-    lik = np.where(ok.any(2), lik, np.nan)
-    low = np.nanmin(np.where(np.isfinite(lik), lik, np.nan), axis=1, keepdims=True) \
-        if np.isfinite(lik).any() else np.ones((len(lik), 1))
-    low = np.where(np.isfinite(low), low, 1.0)
-    return np.where(np.isfinite(lik), lik, low)
-
-
-def _stack(records: list[dict]):
-    """``(ranks [K, M, A], match [K, A], prev [K], truth [K], gammas [M])`` of all the
-    records' observations."""
-    gammas = np.asarray(records[0]["gammas"])
-    ranks, match, prev, truth = [], [], [], []
-    for r in records:
-        ranks += r["ranks"]
-        match += r["match"]
-        prev += [-1] + r["actions"][:-1]
-        truth += [int(np.argmin(np.abs(gammas - r["gamma_opponent"])))] * len(r["actions"])
-    return (np.array(ranks, dtype=float), np.array(match), np.array(prev), np.array(truth),
-            gammas)
-
-
-def nll(records: list[dict], temperature: float, inertia: float = 0.0) -> float:
-    """Nats per observation of the actions taken under the law at the true gamma."""
-    ranks, match, prev, truth, _ = _stack(records)
-    lik = law_likelihood(ranks, match, temperature, inertia, prev)
-    return float(-np.mean(np.log(np.maximum(lik[np.arange(len(truth)), truth], 1e-300))))
-
-
-def fit(records: list[dict], with_inertia: bool) -> dict:
-    """Maximum-likelihood ``temperature`` (and ``inertia``) at the truth."""
-    def f(x):
-        return nll(records, float(np.exp(x[0])), float(x[1]) if with_inertia else 0.0)
-    x0 = [np.log(0.5), 0.5] if with_inertia else [np.log(0.5)]
-    res = minimize(f, x0, method="Nelder-Mead", options={"xatol": 1e-3, "fatol": 1e-5})
-    return {"temperature": float(np.exp(res.x[0])),
-            "inertia": float(res.x[1]) if with_inertia else 0.0}
-
-
-def replay(record: dict, temperature: float, inertia: float = 0.0) -> np.ndarray:
-    """``[K + 1]`` the posterior mean from the prior on, re-run on one loop's decisions
-    under a law, each observation weighted ``kappa lambda`` as in the loop."""
-    from planner.inference import GammaEstimator
-    est = GammaEstimator()
-    prev = np.array([-1] + record["actions"][:-1])
-    lik = law_likelihood(np.array(record["ranks"], dtype=float), np.array(record["match"]),
-                         temperature, inertia, prev)
-    kappa = min(1.0, est.cfg.window / est.cfg.run_length)
-    out = [est.estimate]
-    for row, lam in zip(lik, record["lambda"]):
-        out.append(est.update(row, kappa * lam if est.cfg.evidence_weight else kappa))
-    return np.array(out)
-
-
-def _criteria(record: dict, estimate: np.ndarray) -> dict:
-    from planner.sim_record import converged_at
-    t = np.arange(len(estimate)) * record["sim_dt"]
-    at = converged_at(t, estimate, record["gamma_opponent"], TOL)
-    k = min(int(round(BY_S / record["sim_dt"])), len(estimate) - 1)
-    err = np.abs(estimate - record["gamma_opponent"])
-    return {"staying": at is not None and at <= BY_S + 1e-9, "error_by": float(err[k]),
-            "error_end": float(err[-1])}
-
-
 def run_job(job: dict) -> dict:
     import time
 
-    from planner.closed_loop import SimConfig
+    from planner.closed_loop import SimConfig, inference_values
     from planner.config import PlannerConfig
-    from planner.inference import GammaEstimator, expected_ranks, shown_accelerations
+    from planner.inference import GammaEstimator, InferenceConfig, shown_accelerations
     from planner.loop_traffic import TrafficSeen
     from planner.plan import plan
     t0 = time.perf_counter()
@@ -176,8 +99,7 @@ def run_job(job: dict) -> dict:
 
     def observer(k, decision, v_then, v_now, action):
         values, se, lam = decision
-        rows["ranks"].append([[round(float(x), 6) if np.isfinite(x) else None for x in row]
-                              for row in expected_ranks(values, se)])
+        rows["ranks"].append(_ranks(values, se))
         rows["lambda"].append(round(float(lam), 6))
         rows["actions"].append(int(action))
         speeds.append((v_then, v_now))
@@ -188,58 +110,77 @@ def run_job(job: dict) -> dict:
                                                             cfg.actions),
                                         (v1 - v0) / span), 8).tolist() for v0, v1 in speeds]
     seen = TrafficSeen(traffic)
-    again = []
+    own = GammaEstimator(InferenceConfig(candidates=AGAINST, searches="candidates"))
+    again, own_rows = [], {"own_ranks": [], "own_lambda": []}
     for k in range(len(rows["actions"])):  # a second search of the opponent's own game
         e, o, ranges = opponent_view(res, h, agents, cfg, k)
+        tr = {"obstacles": seen.at(k), "t_root": float(res.t[k])}
         first = plan(e, o, cfg, "ph-mcts", ranges, "heuristic", job["iterations"],
-                     9_000_011 + 1000 * k, obstacles=seen.at(k),
-                     t_root=float(res.t[k])).opponent_actions[0]
+                     9_000_011 + 1000 * k, **tr).opponent_actions[0]
         again.append(int(cfg.actions.index(first)))
+        if k < round(BY_S / sim.sim_dt):  # one search of each candidate's own game
+            values, se, lam = inference_values(e, o, cfg, ranges, own, job["iterations"],
+                                               9_500_017 + k, **tr)
+            own_rows["own_ranks"].append(_ranks(values, se))
+            own_rows["own_lambda"].append(round(float(lam), 6))
     return {k: job[k] for k in ("pair_index", "seed", "preset")} | {
         "gamma_opponent": PRESETS[job["preset"]][1], "gammas": est.gammas.tolist(),
         "sim_dt": sim.sim_dt, "loop_estimate": [round(float(x), 6) for x in res.gamma_estimate],
-        **rows, "second_search": again,
+        **rows, "second_search": again, **own_rows,
         "wall_time_s": time.perf_counter() - t0}
+
+
+def _ranks(values: np.ndarray, se: np.ndarray) -> list:
+    """The expected ranks ``[M, A]`` of one decision as JSON (None: unavailable)."""
+    from planner.inference import expected_ranks
+    return [[round(float(x), 6) if np.isfinite(x) else None for x in row]
+            for row in expected_ranks(values, se)]
 
 
 def _records(records: list[dict]) -> list[dict]:
     """The records with their ranks as floats (None back to NaN)."""
-    return [r | {"ranks": [[[np.nan if x is None else x for x in row] for row in obs]
-                           for obs in r["ranks"]]} for r in records if r["actions"]]
-
-
-def evidence_by(record: dict, temperature: float, against: list[float]) -> dict:
-    """``{gamma: (weighted, raw)}``: the log likelihood ratio [nats] for the truth against
-    each gamma of ``against`` that the loop's law gathered from the observations before
-    ``BY_S``, weighted ``kappa lambda`` as the loop weighs them, and unweighted (compare
-    ``experiment identifiability``'s *realised* column: the ideal observer's)."""
-    from planner.inference import InferenceConfig
-    gammas = np.asarray(record["gammas"])
-    n = int(round(BY_S / record["sim_dt"]))
-    lik = law_likelihood(np.array(record["ranks"][:n], dtype=float),
-                         np.array(record["match"][:n]), temperature)
-    log = np.log(np.maximum(lik, 1e-300))
-    cfg = InferenceConfig()
-    w = min(1.0, cfg.window / cfg.run_length) * np.asarray(record["lambda"][:n])
-    i = int(np.argmin(np.abs(gammas - record["gamma_opponent"])))
-    out = {}
-    for g in against:
-        j = int(np.argmin(np.abs(gammas - g)))
-        out[g] = (float(w @ (log[:, i] - log[:, j])), float(np.sum(log[:, i] - log[:, j])))
-    return out
+    def floats(obs):
+        return [[[np.nan if x is None else x for x in row] for row in o] for o in obs]
+    return [r | {"ranks": floats(r["ranks"]), "own_ranks": floats(r.get("own_ranks", []))}
+            for r in records if r["actions"]]
 
 
 def _evidence_summary(recs: list[dict], presets: list[str]) -> dict:
     from planner.inference import InferenceConfig
-    out = {}
+    t, out = InferenceConfig().temperature, {}
     for preset in presets:
-        rows = [evidence_by(r, InferenceConfig().temperature, list(AGAINST))
-                for r in recs if r["preset"] == preset]
-        if rows:
-            out[preset] = {str(g): {"weighted_median": float(np.median([x[g][0] for x in rows])),
-                                    "raw_median": float(np.median([x[g][1] for x in rows]))}
-                           for g in AGAINST}
+        mine = [r for r in recs if r["preset"] == preset]
+        if not mine:
+            continue
+        n = int(round(BY_S / mine[0]["sim_dt"]))
+        rows = [evidence(r["ranks"][:n], r["match"][:n], r["lambda"][:n], r["gammas"],
+                         r["gamma_opponent"], AGAINST, t) for r in mine]
+        own = [evidence(r["own_ranks"], r["match"][:len(r["own_ranks"])], r["own_lambda"],
+                        AGAINST, r["gamma_opponent"], AGAINST, t)
+               for r in mine if r["own_ranks"]]
+        out[preset] = {str(g): {
+            "weighted_median": float(np.median([x[g][0] for x in rows])),
+            "raw_median": float(np.median([x[g][1] for x in rows])),
+            "own_weighted_median": float(np.median([x[g][0] for x in own])) if own else None,
+            "own_raw_median": float(np.median([x[g][1] for x in own])) if own else None}
+            for g in AGAINST}
+        truth = mine[0]["gamma_opponent"]
+        out[preset]["within_by"] = {
+            "runs": len(mine),
+            "loop": sum(abs(r["loop_estimate"][min(n, len(r["loop_estimate"]) - 1)] - truth)
+                        <= TOL + 1e-9 for r in mine),
+            "per_candidate": sum(abs(posterior_mean(x) - truth) <= TOL + 1e-9 for x in own)}
     return out
+
+
+def posterior_mean(llr: dict) -> float:
+    """The posterior mean over the gammas of ``llr`` (``{gamma: (weighted, raw)}`` for
+    the truth against each, :func:`opponent_law.evidence`) from a uniform prior, the
+    weighted evidence counted: ``w_g ∝ exp(-llr_g)``."""
+    g = np.array(list(llr))
+    log_w = -np.array([v[0] for v in llr.values()])
+    w = np.exp(log_w - log_w.max())
+    return float(g @ w / w.sum())
 
 
 def aggregate(records: list[dict], settings: dict) -> dict:
@@ -247,7 +188,7 @@ def aggregate(records: list[dict], settings: dict) -> dict:
     recs = _records(records)
     if not recs:
         return {"observations": 0, "laws": {}, "agreement": {}}
-    ranks, _, _, truth, _ = _stack(recs)
+    ranks, _, _, truth, _ = stack(recs)
     acts = np.concatenate([r["actions"] for r in recs])
     best = np.nanargmin(np.where(np.isfinite(ranks[np.arange(len(truth)), truth]),
                                  ranks[np.arange(len(truth)), truth], np.inf), axis=1)
@@ -258,7 +199,7 @@ def aggregate(records: list[dict], settings: dict) -> dict:
     for name, p in params.items():
         by = {}
         for preset in settings["presets"]:
-            rows = [_criteria(r, replay(r, p["temperature"], p["inertia"]))
+            rows = [criteria(r, replay(r, p["temperature"], p["inertia"]))
                     for r in recs if r["preset"] == preset]
             if rows:
                 by[preset] = {"runs": len(rows), "staying": sum(x["staying"] for x in rows),
@@ -292,16 +233,29 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
         lines.append(f"| {name} | {law['temperature']:.3f} | {law['inertia']:.3f} | "
                      f"{law['nll']:.4f} | " + " | ".join(cells) + " |")
     if s.get("evidence_by"):
-        lines += ["", f"The loop's evidence by {BY_S} s: the log likelihood ratio [nats] for the "
+        lines += ["", f"The evidence by {BY_S} s: the log likelihood ratio [nats] for the "
                       "truth against each gamma, median over loops, weighted kappa lambda as "
-                      "the loop weighs it (unweighted in brackets; `experiment identifiability`"
-                      "'s *realised* column is the ideal observer's):", "",
-                  "| preset | " + " | ".join(f"against {g:g}" for g in AGAINST) + " |",
-                  "| --- | " + " | ".join("---" for _ in AGAINST) + " |"]
+                      "the loop weighs it (unweighted in brackets), from the loop's one search "
+                      "and from one search of each candidate's own game (`experiment "
+                      "identifiability`'s *realised* column is the ideal observer's):", "",
+                  "| preset | evidence from | " + " | ".join(
+                      f"against {g:g}" for g in AGAINST) + " |",
+                  "| --- | --- | " + " | ".join("---" for _ in AGAINST) + " |"]
         for preset, by in s["evidence_by"].items():
-            lines.append(f"| {preset} | " + " | ".join(
-                f"{by[str(g)]['weighted_median']:.2f} ({by[str(g)]['raw_median']:.2f})"
-                for g in AGAINST) + " |")
+            for what, key in (("the loop's search", ""), ("per-candidate searches", "own_")):
+                if by[str(AGAINST[0])][f"{key}raw_median"] is None:
+                    continue
+                lines.append(f"| {preset} | {what} | " + " | ".join(
+                    f"{by[str(g)][key + 'weighted_median']:.2f} "
+                    f"({by[str(g)][key + 'raw_median']:.2f})" for g in AGAINST) + " |")
+        lines += ["", f"Within {TOL} of the truth at {BY_S} s: the loop's estimate, and the "
+                      "posterior mean over the gammas above (uniform prior) from the "
+                      "per-candidate searches' weighted evidence:", "",
+                  "| preset | the loop | per-candidate searches |", "| --- | --- | --- |"]
+        for preset, by in s["evidence_by"].items():
+            w = by["within_by"]
+            lines.append(f"| {preset} | {w['loop']}/{w['runs']} | "
+                         f"{w['per_candidate']}/{w['runs']} |")
     a = s["agreement"]
     if a:
         lines += ["", f"The opponent took the loop law's best action at its true gamma in "
