@@ -85,11 +85,10 @@ def build(args) -> tuple[dict, list[dict]]:
 def run_job(job: dict) -> dict:
     import time
 
-    from planner.closed_loop import SimConfig, inference_values
+    from planner.closed_loop import SimConfig
     from planner.config import PlannerConfig
-    from planner.inference import GammaEstimator, InferenceConfig, shown_accelerations
+    from planner.inference import GammaEstimator, shown_accelerations
     from planner.loop_traffic import TrafficSeen
-    from planner.plan import plan
     t0 = time.perf_counter()
     cfg, sim = PlannerConfig(), SimConfig(duration_s=job["duration_s"],
                                           iterations=job["iterations"])
@@ -109,25 +108,39 @@ def run_job(job: dict) -> dict:
     rows["match"] = [np.round(est.match(shown_accelerations(v0, span, agents[1].vmax,
                                                             cfg.actions),
                                         (v1 - v0) / span), 8).tolist() for v0, v1 in speeds]
-    seen = TrafficSeen(traffic)
-    own = GammaEstimator(InferenceConfig(candidates=AGAINST, searches="candidates"))
-    again, own_rows = [], {"own_ranks": [], "own_lambda": []}
-    for k in range(len(rows["actions"])):  # a second search of the opponent's own game
-        e, o, ranges = opponent_view(res, h, agents, cfg, k)
-        tr = {"obstacles": seen.at(k), "t_root": float(res.t[k])}
-        first = plan(e, o, cfg, "ph-mcts", ranges, "heuristic", job["iterations"],
-                     9_000_011 + 1000 * k, **tr).opponent_actions[0]
-        again.append(int(cfg.actions.index(first)))
-        if k < round(BY_S / sim.sim_dt):  # one search of each candidate's own game
-            values, se, lam = inference_values(e, o, cfg, ranges, own, job["iterations"],
-                                               9_500_017 + k, **tr)
-            own_rows["own_ranks"].append(_ranks(values, se))
-            own_rows["own_lambda"].append(round(float(lam), 6))
+    more = _more_searches(res, h, agents, TrafficSeen(traffic), len(rows["actions"]),
+                          job["iterations"], round(BY_S / sim.sim_dt))
     return {k: job[k] for k in ("pair_index", "seed", "preset")} | {
         "gamma_opponent": PRESETS[job["preset"]][1], "gammas": est.gammas.tolist(),
         "sim_dt": sim.sim_dt, "loop_estimate": [round(float(x), 6) for x in res.gamma_estimate],
-        **rows, "second_search": again, **own_rows,
-        "wall_time_s": time.perf_counter() - t0}
+        **rows, **more, "wall_time_s": time.perf_counter() - t0}
+
+
+def _more_searches(res, heuristic, agents, seen, steps: int, iterations: int,
+                   own_steps: int) -> dict:
+    """After the loop, from its states: at every step a second search of the opponent's
+    own game (its true gamma, another seed; ``second_search``: the first action it
+    chose), and at the first ``own_steps`` steps one search of each :data:`AGAINST`
+    gamma's own game (``own_ranks [k, 5, A]``, ``own_lambda [k]``)."""
+    from planner.closed_loop import inference_values
+    from planner.config import PlannerConfig
+    from planner.inference import GammaEstimator, InferenceConfig
+    from planner.plan import plan
+    cfg = PlannerConfig()
+    own = GammaEstimator(InferenceConfig(candidates=AGAINST, searches="candidates"))
+    out = {"second_search": [], "own_ranks": [], "own_lambda": []}
+    for k in range(steps):
+        e, o, ranges = opponent_view(res, heuristic, agents, cfg, k)
+        tr = {"obstacles": seen.at(k), "t_root": float(res.t[k])}
+        first = plan(e, o, cfg, "ph-mcts", ranges, "heuristic", iterations,
+                     9_000_011 + 1000 * k, **tr).opponent_actions[0]
+        out["second_search"].append(int(cfg.actions.index(first)))
+        if k < own_steps:
+            values, se, lam = inference_values(e, o, cfg, ranges, own, iterations,
+                                               9_500_017 + k, **tr)
+            out["own_ranks"].append(_ranks(values, se))
+            out["own_lambda"].append(round(float(lam), 6))
+    return out
 
 
 def _ranks(values: np.ndarray, se: np.ndarray) -> list:
