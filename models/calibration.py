@@ -26,6 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from data.metrics import mahalanobis2
+
 CALIBRATIONS = ("banded", "scalar", "none")  # as fitted; the previous single scale; none
 SPEED_EDGES = (1.0, 4.0, 8.0)  # m/s: standing, creeping/yielding, turning, cruising
 MIN_WINDOWS = 200
@@ -67,13 +69,6 @@ class CovCalibration:
                    float(doc["level"]))
 
 
-def _m2(d: np.ndarray, a: np.ndarray, e: np.ndarray, s: np.ndarray) -> np.ndarray:
-    c = s[..., None, None] * a + e
-    p, q, r = c[..., 0, 0], c[..., 0, 1], c[..., 1, 1]
-    return (r * d[..., 0] ** 2 - 2 * q * d[..., 0] * d[..., 1] + p * d[..., 1] ** 2) / (
-        p * r - q * q)
-
-
 def fit_scales(diff: np.ndarray, aleatoric: np.ndarray, epistemic: np.ndarray,
                level: float, iterations: int = 40) -> np.ndarray:
     """Per-step factors ``[F]`` with exactly ``level`` coverage: ``diff [B, F, 2]`` (truth
@@ -83,7 +78,8 @@ def fit_scales(diff: np.ndarray, aleatoric: np.ndarray, epistemic: np.ndarray,
     hi = np.full(diff.shape[1], np.log(S_RANGE[1]))
     for _ in range(iterations):
         mid = 0.5 * (lo + hi)
-        cov = np.mean(_m2(diff, aleatoric, epistemic, np.exp(mid)[None]) <= q, axis=0)
+        sigma = np.exp(mid)[None, :, None, None] * aleatoric + epistemic
+        cov = np.mean(mahalanobis2(diff, sigma)[0] <= q, axis=0)
         lo, hi = np.where(cov < level, mid, lo), np.where(cov < level, hi, mid)
     return np.exp(0.5 * (lo + hi))
 

@@ -87,6 +87,13 @@ class EnsemblePredictor:
         meta = {k: v for k, v in self.meta.items() if k not in drop}
         return EnsemblePredictor(self.cfg, self.nets, meta, self.bank)
 
+    @property
+    def calibration_name(self) -> str:
+        """Which calibration :meth:`combine` applies: one of ``CALIBRATIONS``."""
+        if self.calibration is not None:
+            return "banded"
+        return "scalar" if self.cov_scale != 1 else "none"
+
     def _whole(self) -> bool:
         return len(self.nets) > 1 and len(self.nets) == self.meta.get(
             "train_config", {}).get("members", len(self.nets))

@@ -199,8 +199,7 @@ def cmd_evaluate(args) -> int:
            "member_nll": member_nll(raw, ws.samples), "members": len(pred.nets),
            "coverage_by_step": coverage_by_step(modes, covs, ws.samples),
            "files": files, "split": args.split, "scenario": args.scenario,
-           "calibration": ("banded" if pred.calibration else
-                           "scalar" if pred.cov_scale != 1 else "none"),
+           "calibration": pred.calibration_name,
            "wall_time_s": time.perf_counter() - t0,
            "checkpoint": made}
     doc = round_floats(doc)

@@ -133,6 +133,12 @@ class InferenceConfig:
         if self.searches not in SEARCHES:
             raise DataError(f"searches must be one of {', '.join(SEARCHES)}")
 
+    def weight(self, lam: float) -> float:
+        """An observation's weight ``kappa lambda`` (``kappa = min(1, window /
+        run_length)``; ``lambda`` counted only with ``evidence_weight``)."""
+        kappa = min(1.0, self.window / self.run_length)
+        return kappa * (lam if self.evidence_weight else 1.0)
+
 
 def expected_ranks(values: np.ndarray, se: np.ndarray) -> np.ndarray:
     """``rho [M, A]``: each action's expected rank (0 = best) when the values ``R [M, A]``
@@ -260,8 +266,7 @@ class GammaEstimator:
         speed), weighted by ``kappa lambda``; returns that weight."""
         values, se, lam = decision
         shown = shown_accelerations(v_then, span, vmax, actions)
-        kappa = min(1.0, self.cfg.window / self.cfg.run_length)
-        weight = kappa * (lam if self.cfg.evidence_weight else 1.0)
+        weight = self.cfg.weight(lam)
         self.update(self.likelihood(values, shown, (v_now - v_then) / span, se), weight)
         return weight
 

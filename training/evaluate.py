@@ -39,20 +39,16 @@ def coverage_by_step(modes: np.ndarray, covs: np.ndarray, samples: dict,
     level-L ellipse: ``{"L": [F values]}`` (the calibration's reliability by step)."""
     gt = samples["fut"].astype(np.float64)
     _, _, best = M.min_ade_fde(modes, gt)
-    rows = np.arange(len(gt))
-    m2, _ = M.mahalanobis2(gt - modes[rows, best], covs[rows, best])  # [B, F]
-    return {f"{lv:g}": [float(v) for v in np.mean(m2 <= -2.0 * np.log(1.0 - lv), 0)]
-            for lv in levels}
+    return M.coverage_by_step(modes, covs, gt, best, levels)
 
 
 def plot_coverage(by_step: dict[str, list[float]], dt: float = FRAME_DT, ax=None,
                   title: str = ""):
     """Reliability of the covariances by horizon: each level's coverage per step against
     its nominal value (dotted). Returns the axes; never shows."""
-    import matplotlib.pyplot as plt
-    if ax is None:
-        _, ax = plt.subplots(figsize=(6, 4))
-    for i, (lv, cov) in enumerate(by_step.items()):
+    from data.plotting import new_axes
+    ax = new_axes(ax, (6, 4))
+    for lv, cov in by_step.items():
         t = dt * np.arange(1, len(cov) + 1)
         line, = ax.plot(t, cov, label=f"{float(lv):.0%} ellipse")
         ax.axhline(float(lv), color=line.get_color(), linestyle=":", linewidth=1)

@@ -46,11 +46,12 @@ DEFAULT_PAIRS = 8
 TIMING_KEYS = ("wall_time_s",)
 PRESETS_DEFAULT = "courteous-opponent,both-egoistic"
 SURE_NATS = 3.0  # L at which equal priors give the truth 95%
+GAMMAS = (0.0, 0.2, 0.5, 0.8, 1.0)  # compared with the truth by default
 
 
 def add_args(p, positive_int) -> None:
     p.add_argument("--presets", default=PRESETS_DEFAULT, help="comma list of presets")
-    p.add_argument("--gammas", default="0,0.2,0.5,0.8,1",
+    p.add_argument("--gammas", default=",".join(f"{g:g}" for g in GAMMAS),
                    help="comma list of gammas to compare with the truth (added)")
     p.add_argument("--draws", type=positive_int, default=12, help="seeds per gamma and step")
     p.add_argument("--until", type=float, default=1.5, metavar="S",

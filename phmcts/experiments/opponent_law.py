@@ -81,10 +81,9 @@ def replay(record: dict, temperature: float, inertia: float = 0.0) -> np.ndarray
     prev = np.array([-1] + record["actions"][:-1])
     lik = law_likelihood(np.array(record["ranks"], dtype=float), np.array(record["match"]),
                          temperature, inertia, prev)
-    kappa = min(1.0, est.cfg.window / est.cfg.run_length)
     out = [est.estimate]
     for row, lam in zip(lik, record["lambda"]):
-        out.append(est.update(row, kappa * lam if est.cfg.evidence_weight else kappa))
+        out.append(est.update(row, est.cfg.weight(lam)))
     return np.array(out)
 
 
@@ -111,7 +110,7 @@ def evidence(ranks, match, lam, gammas, truth: float, against, temperature: floa
     lik = law_likelihood(np.array(ranks, dtype=float), np.array(match), temperature)
     log = np.log(np.maximum(lik, 1e-300))
     cfg = InferenceConfig()
-    w = min(1.0, cfg.window / cfg.run_length) * np.asarray(lam)
+    w = np.array([cfg.weight(x) for x in lam], dtype=float)
     i = int(np.argmin(np.abs(gammas - truth)))
     out = {}
     for g in against:

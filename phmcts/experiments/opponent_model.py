@@ -49,7 +49,7 @@ import numpy as np
 from ..vocabulary import PRESETS, budget
 from .closed_loop import add_contest_args, contested_pairs, loop_budget, run_loop
 from .common import pair_settings
-from .identifiability import opponent_view
+from .identifiability import GAMMAS, opponent_view
 from .opponent_law import BY_S, TOL, criteria, evidence, fit, nll, replay, stack
 
 HELP = "how well the inference's law predicts the opponent; its rationality fitted by ML"
@@ -59,7 +59,7 @@ DEFAULT_SPLIT = "train"
 TIMING_KEYS = ("wall_time_s",)
 PRESETS_DEFAULT = "courteous-opponent,both-egoistic"
 LAWS = ("loop", "fitted", "fitted-inertia")
-AGAINST = (0.0, 0.2, 0.5, 0.8, 1.0)  # the gammas identifiability compares with
+AGAINST = GAMMAS  # the gammas identifiability compares with
 
 
 def add_args(p, positive_int) -> None:
@@ -171,12 +171,8 @@ def _evidence_summary(recs: list[dict], presets: list[str]) -> dict:
         own = [evidence(r["own_ranks"], r["match"][:len(r["own_ranks"])], r["own_lambda"],
                         AGAINST, r["gamma_opponent"], AGAINST, t)
                for r in mine if r["own_ranks"]]
-        out[preset] = {str(g): {
-            "weighted_median": float(np.median([x[g][0] for x in rows])),
-            "raw_median": float(np.median([x[g][1] for x in rows])),
-            "own_weighted_median": float(np.median([x[g][0] for x in own])) if own else None,
-            "own_raw_median": float(np.median([x[g][1] for x in own])) if own else None}
-            for g in AGAINST}
+        out[preset] = {"loop_search": _medians(rows),
+                       "per_candidate": _medians(own) if own else None}
         truth = mine[0]["gamma_opponent"]
         out[preset]["within_by"] = {
             "runs": len(mine),
@@ -184,6 +180,13 @@ def _evidence_summary(recs: list[dict], presets: list[str]) -> dict:
                         <= TOL + 1e-9 for r in mine),
             "per_candidate": sum(abs(posterior_mean(x) - truth) <= TOL + 1e-9 for x in own)}
     return out
+
+
+def _medians(rows: list[dict]) -> dict:
+    """``{gamma: {"weighted_median", "raw_median"}}`` over loops of :func:`evidence`."""
+    return {str(g): {"weighted_median": float(np.median([x[g][0] for x in rows])),
+                     "raw_median": float(np.median([x[g][1] for x in rows]))}
+            for g in AGAINST}
 
 
 def posterior_mean(llr: dict) -> float:
@@ -255,12 +258,12 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
                       f"against {g:g}" for g in AGAINST) + " |",
                   "| --- | --- | " + " | ".join("---" for _ in AGAINST) + " |"]
         for preset, by in s["evidence_by"].items():
-            for what, key in (("the loop's search", ""), ("per-candidate searches", "own_")):
-                if by[str(AGAINST[0])][f"{key}raw_median"] is None:
-                    continue
-                lines.append(f"| {preset} | {what} | " + " | ".join(
-                    f"{by[str(g)][key + 'weighted_median']:.2f} "
-                    f"({by[str(g)][key + 'raw_median']:.2f})" for g in AGAINST) + " |")
+            for what, key in (("the loop's search", "loop_search"),
+                              ("per-candidate searches", "per_candidate")):
+                if by[key] is not None:
+                    lines.append(f"| {preset} | {what} | " + " | ".join(
+                        f"{by[key][str(g)]['weighted_median']:.2f} "
+                        f"({by[key][str(g)]['raw_median']:.2f})" for g in AGAINST) + " |")
         lines += ["", f"Within {TOL} of the truth at {BY_S} s: the loop's estimate, and the "
                       "posterior mean over the gammas above (uniform prior) from the "
                       "per-candidate searches' weighted evidence:", "",
