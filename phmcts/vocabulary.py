@@ -17,9 +17,10 @@ from planner.config import GUIDING, HEURISTICS, MAX_ITERATIONS, METHODS, PRESETS
 
 __all__ = ["SPLITS", "TRAFFIC_SOURCES", "add_traffic_arg", "GUIDING", "HEURISTICS", "MAX_ITERATIONS", "METHODS", "PRESETS",
            "RANGE_SPACES", "INFERENCE_SWITCHES", "LANE_ENCODERS", "CALIBRATIONS", "non_negative_int", "positive_int", "budget",
-           "add_inference_args", "inference_config"]
+           "add_inference_args", "add_searches_arg", "add_law_args", "inference_config"]
 
-INFERENCE_SWITCHES = ("searches", "run_length", "evidence_weight", "iterations", "temperature")
+INFERENCE_SWITCHES = ("searches", "run_length", "evidence_weight", "iterations", "temperature",
+                      "pool_width", "lapse")
 LANE_ENCODERS = ("flat", "pointnet")  # models.net.LANE_ENCODERS, spelt here without torch
 
 
@@ -60,18 +61,37 @@ def add_traffic_arg(p) -> None:
 
 def add_inference_args(p) -> None:
     """The inference's ablation switches (``experiment closed-loop`` and ``simulate``)."""
-    from planner.inference import SEARCHES, InferenceConfig
-    p.add_argument("--searches", choices=SEARCHES, default=InferenceConfig.searches,
-                   help="inference: one search at the estimate, or one per candidate")
+    from planner.inference import InferenceConfig
+    add_searches_arg(p)
     p.add_argument("--run-length", type=float, default=InferenceConfig.run_length,
                    metavar="L", help="inference: observations per independent decision")
     p.add_argument("--no-evidence-weight", action="store_true",
                    help="inference: every observation counts fully (lambda = 1)")
     p.add_argument("--inference-iterations", type=budget, metavar="N",
                    help="inference: iterations per search (default: the planners')")
-    p.add_argument("--temperature", type=float, default=InferenceConfig.temperature,
-                   metavar="T", help="inference: the law's rationality T (> 0; "
-                   "`experiment opponent-model` fits it)")
+    add_law_args(p)
+
+
+def add_searches_arg(p) -> None:
+    """``--searches estimate|candidates``."""
+    from planner.inference import SEARCHES, InferenceConfig
+    p.add_argument("--searches", choices=SEARCHES, default=InferenceConfig.searches,
+                   help="inference: one search at the estimate, or one per candidate")
+
+
+def add_law_args(p) -> None:
+    """The law's ``--temperature``, ``--pool-width`` and ``--lapse`` (default: the
+    mode's, :data:`planner.inference.LAWS`)."""
+    from planner.inference import LAWS
+    laws = "; ".join(f"{m}: {', '.join(f'{v:g}' for v in law)}" for m, law in LAWS.items())
+    p.add_argument("--temperature", type=float, metavar="T",
+                   help="inference: the law's rationality T (> 0; `experiment opponent-model` "
+                        f"fits it). Defaults per --searches (T, H, E): {laws}")
+    p.add_argument("--pool-width", type=float, metavar="H",
+                   help="inference: each candidate's law pooled over the searched "
+                        "candidates within about H of its gamma (>= 0; 0: its own)")
+    p.add_argument("--lapse", type=float, metavar="E",
+                   help="inference: the share of actions the law takes at random, in [0, 1)")
 
 
 def inference_config(args):
@@ -81,4 +101,5 @@ def inference_config(args):
     return InferenceConfig(searches=args.searches, run_length=args.run_length,
                            evidence_weight=not args.no_evidence_weight,
                            iterations=args.inference_iterations,
-                           temperature=args.temperature)
+                           temperature=args.temperature, pool_width=args.pool_width,
+                           lapse=args.lapse)

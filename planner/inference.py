@@ -7,13 +7,21 @@ posterior mean. Each observation ``o_k`` (the opponent's acceleration over the l
 .. math::
 
     \\log w^i_k = \\log w^i_{k-1} + \\kappa\\,\\lambda_k \\log p(o_k \\mid \\gamma^i),\\qquad
-    p(o \\mid \\gamma) = \\sum_j m_j(o)\\, \\pi_j(\\gamma),\\qquad
-    \\pi_j(\\gamma) \\propto \\exp\\!\\big(-\\bar\\rho_j(\\gamma) / T\\big),
+    p(o \\mid \\gamma^i) = \\sum_j m_j(o)\\, \\pi_{ij},\\qquad
+    \\pi_{ij} = (1 - \\epsilon) \\frac{\\sum_{i'} K_h(\\gamma^i - \\gamma^{i'})\\,
+    \\hat\\pi_{i'j}}{\\sum_{i'} K_h(\\gamma^i - \\gamma^{i'})} + \\frac{\\epsilon}{A_i},\\qquad
+    \\hat\\pi_{ij} \\propto \\exp\\!\\big(-\\bar\\rho_j(\\gamma^i) / T\\big),
 
     \\bar\\rho_j(\\gamma) = \\sum_{k \\ne j} \\Phi\\!\\left(\\frac{R_k(\\gamma) - R_j(\\gamma)}
     {\\sqrt{\\sigma_k(\\gamma)^2 + \\sigma_j(\\gamma)^2}}\\right),\\qquad
     \\lambda = \\max\\!\\left(0,\\ 1 - \\frac{\\overline{\\sigma_E^2}}{D_E^2}\\right),\\qquad
     \\kappa = \\min\\!\\left(1, \\frac{r}{L}\\right).
+
+  ``K_h(d) = exp(-d^2 / (2 h^2))`` over the candidates ``i'`` that have values (for
+  ``h = 0`` each candidate's own law, ``hat pi_i``), ``A_i`` the number of actions
+  available to candidate ``i``. The law per mode (:data:`LAWS`, ``(T, h, epsilon)``):
+  one search at the estimate ``(0.3, 0, 0)``, one search per candidate ``(0.08, 0.13,
+  0.045)`` (*Pooling and lapses* below).
 
 * **Action values.** ``R_j(gamma) = gamma E_O,j + (1 - gamma) E_E,j``: the opponent's
   mean searched reward of its first action ``j`` in *its own game* (the ego leading, the
@@ -87,9 +95,35 @@ posterior mean. Each observation ``o_k`` (the opponent's acceleration over the l
   would be 5 (kappa 0.2); measured with ``L = 5`` the estimates stop at 0.42 and 0.66 for
   opponents of 0.2 and 0.8: too little evidence is left to learn from.
 
+* **Pooling and lapses (one search per candidate).** Each candidate's own search is
+  one draw of a noisy process: where several of the opponent's first actions are worth
+  about the same, the search commits to one of them, explores its subtree, and that
+  child's mean ends up far above the others' (measured on a real pair: 0.75 against
+  0.43, standard errors 0.03), so its law puts 0.99 on it; which action the
+  neighbouring candidates' searches commit to changes from one gamma to the next
+  (``1 1 3 2 3 2 3 3`` over gamma 0.3 ... 1.0 in one step). The opponent's own search is
+  another draw, so a single draw's law is overconfident: one observation could move a
+  candidate's weight by e^-30 and, once pruned, it never came back. Neighbouring
+  candidates' searches are nearly independent draws of nearly the same law, so the
+  kernel mean over them estimates a candidate's law over seeds (``h``), and a lapse
+  ``epsilon`` of the opponent's actions (ones no candidate's search ranks high) bounds
+  what one observation can tell: ``(1 - epsilon + epsilon / A) / (epsilon / A)``. A
+  pruned candidate gets its neighbours' law, so it can regain weight. ``T``, ``h`` and
+  ``epsilon`` are fitted by maximum likelihood at the truth on 1,920 observations of 12
+  contested pairs of the FT *training* files (``experiment opponent-model --searches
+  candidates --temperature 0.3 --pool-width 0 --lapse 0``, loops run with the former law:
+  0.61 nats per observation against 1.09 for that law, ``T = 0.3`` unpooled, on the same
+  searches), never on the evaluation pairs; refitted on loops run with the fitted law
+  itself it moves to (0.067, 0.175, 0.033), 0.004 nats better. Kernel smoothing has a
+  cost: where the likelihood over gamma is skewed (a 0.2 opponent: steep towards 0, shallow
+  towards 1), the smoothed peak moves towards the shallow side, and a single draw's law
+  favours the neighbour whose searches are more decisive; both pull a courteous
+  opponent's estimate towards 0.3 (measured on the same training loops).
+
 **Pruning.** With ``searches="candidates"`` a candidate whose weight falls below
 ``prune`` times the largest is not searched any more (its likelihood is then the
-smallest of the searched candidates', so it never gains).
+smallest of the searched candidates' without pooling, so it never gains; with pooling, its
+neighbours' law).
 """
 
 from __future__ import annotations
@@ -102,6 +136,8 @@ from scipy.special import ndtr
 from data.errors import DataError
 
 SEARCHES = ("estimate", "candidates")
+# each mode's law (temperature T, pool width h, lapse epsilon); see *Pooling and lapses*
+LAWS = {"estimate": (0.3, 0.0, 0.0), "candidates": (0.08, 0.13, 0.045)}
 
 
 @dataclass(frozen=True)
@@ -109,15 +145,22 @@ class InferenceConfig:
     candidates: tuple[float, ...] = tuple(np.round(np.linspace(0.0, 1.0, 11), 2))
     prior: tuple[float, ...] | None = None  # uniform
     window: int = 1
-    temperature: float = 0.3
+    temperature: float | None = None  # None: the mode's (LAWS)
     accel_sigma: float = 0.25
     iterations: int | None = None  # None: the planners' own budget
     prune: float = 1e-4
     searches: str = "estimate"
     evidence_weight: bool = True  # lambda; False: every observation counts fully
     run_length: float = 1.5  # observations per independent decision (kappa = 1 / it)
+    pool_width: float | None = None  # h: each candidate's law pooled over its neighbours
+    lapse: float | None = None  # epsilon: the share of actions taken at random
 
     def __post_init__(self) -> None:
+        if self.searches not in SEARCHES:
+            raise DataError(f"searches must be one of {', '.join(SEARCHES)}")
+        for name, value in zip(("temperature", "pool_width", "lapse"), LAWS[self.searches]):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, value)
         c = np.asarray(self.candidates, dtype=float)
         if len(c) < 2 or np.any((c < 0) | (c > 1)):
             raise DataError("gamma candidates: at least two values in [0, 1]")
@@ -130,8 +173,8 @@ class InferenceConfig:
             raise DataError("iterations >= 1 (or None) and 0 <= prune < 1 are required")
         if not self.run_length >= 1:
             raise DataError("run_length (observations per independent decision) must be >= 1")
-        if self.searches not in SEARCHES:
-            raise DataError(f"searches must be one of {', '.join(SEARCHES)}")
+        if not (self.pool_width >= 0 and 0 <= self.lapse < 1):
+            raise DataError("pool_width >= 0 and 0 <= lapse < 1 are required")
 
     def weight(self, lam: float) -> float:
         """An observation's weight ``kappa lambda`` (``kappa = min(1, window /
@@ -181,6 +224,41 @@ def evidence(ego: np.ndarray, ego_se: np.ndarray) -> float:
     return max(0.0, 1.0 - float(np.mean(ego_se[ok] ** 2)) / spread)
 
 
+def rank_law(ranks: np.ndarray, gammas: np.ndarray, temperature: float, width: float = 0.0,
+             lapse: float = 0.0, bonus: np.ndarray | None = None) -> np.ndarray:
+    """``pi [K, M, A]`` from the expected ranks ``[K, M, A]`` of ``K`` decisions (NaN:
+    unavailable): ``softmax(-rho / T + bonus)`` over each candidate's available actions
+    (``bonus [K, A]``, e.g. an inertia term; default none), then, with ``width`` h > 0,
+    each candidate's law is the mean of the searched candidates' laws weighted
+    ``exp(-(gamma_i - gamma_i')^2 / (2 h^2))`` (a candidate without its own search gets
+    its neighbours' law), then mixed with ``lapse`` epsilon of the uniform law over its
+    available actions (over all available ones if it has none of its own). Without
+    pooling a candidate without any available action gets a NaN row."""
+    r = np.asarray(ranks, dtype=float)
+    ok = np.isfinite(r)
+    u = -np.nan_to_num(r) / temperature
+    if bonus is not None:
+        u = u + np.asarray(bonus, dtype=float)[:, None, :]
+    top = np.max(np.where(ok, u, -np.inf), axis=2, keepdims=True)
+    # shifted only where exp would under- or overflow: elsewhere the former softmax, bit for bit
+    shift = np.where(np.isfinite(top) & ((top < -700) | (top > 700)), top, 0.0)
+    pi = np.where(ok, np.exp(u - shift), 0.0)
+    total = pi.sum(2, keepdims=True)
+    pi = pi / np.where(total > 0, total, 1.0)
+    have = ok.any(2)  # [K, M]
+    if width > 0:
+        g = np.asarray(gammas, dtype=float)
+        w = np.exp(-0.5 * ((g[:, None] - g[None, :]) / width) ** 2)[None] * have[:, None, :]
+        norm = w.sum(2)
+        pi = np.einsum("kmn,kna->kma", w, pi) / np.where(norm > 0, norm, 1.0)[..., None]
+        own = np.where(have[..., None], ok, ok.any(1, keepdims=True))
+    else:
+        own = ok
+    if lapse > 0:
+        pi = (1 - lapse) * pi + lapse * own / np.maximum(own.sum(2, keepdims=True), 1)
+    return np.where(own.any(2, keepdims=True), pi, np.nan)
+
+
 class GammaEstimator:
     """Posterior over the candidate gammas (log weights, so long runs never underflow)."""
 
@@ -207,20 +285,17 @@ class GammaEstimator:
 
     def policy(self, values: np.ndarray, se: np.ndarray | None = None) -> np.ndarray:
         """``pi [M, A]`` from ``R [M, A]`` and its standard errors (default 0: exact
-        values): softmax of minus the expected rank over ``T``. NaN marks an unavailable
-        action (probability 0); a row without any available action (a pruned candidate,
-        or no safe action) gets NaN."""
+        values): :func:`rank_law` of the expected ranks. NaN marks an unavailable
+        action (probability 0); without pooling a row without any available action (a
+        pruned candidate, or no safe action) gets NaN."""
         r = np.asarray(values, dtype=float)
         if r.ndim != 2 or r.shape[0] != len(self.gammas):
             raise DataError("the action values need shape [candidates, actions]")
         s = np.zeros_like(r) if se is None else np.asarray(se, dtype=float)
         if s.shape != r.shape:
             raise DataError("one standard error per action value is needed")
-        rank = expected_ranks(r, s)
-        ok = np.isfinite(rank)
-        pi = np.where(ok, np.exp(-np.nan_to_num(rank) / self.cfg.temperature), 0.0)
-        total = pi.sum(1, keepdims=True)
-        return np.where(total > 0, pi / np.where(total > 0, total, 1.0), np.nan)
+        return rank_law(expected_ranks(r, s)[None], self.gammas, self.cfg.temperature,
+                        self.cfg.pool_width, self.cfg.lapse)[0]
 
     def likelihood(self, values: np.ndarray, actions, a_obs: float,
                    se: np.ndarray | None = None) -> np.ndarray:

@@ -188,3 +188,10 @@ def test_budgets_beyond_memory(capsys, value, says):
 def test_inference_temperature_must_be_positive(capsys, value):
     _bad(["simulate", "--synthetic", "--setting", "both-egoistic", "--temperature", value],
          capsys, "temperature > 0")
+
+
+@pytest.mark.parametrize("flag, value", [("--lapse", "1"), ("--lapse", "-0.1"),
+                                         ("--pool-width", "-0.1"), ("--pool-width", "nan")])
+def test_inference_law_switches_in_range(capsys, flag, value):
+    _bad(["simulate", "--synthetic", "--setting", "both-egoistic", flag, value],
+         capsys, "pool_width >= 0 and 0 <= lapse < 1")

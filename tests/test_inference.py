@@ -7,7 +7,14 @@ import pytest
 from data.errors import DataError
 from planner.closed_loop import PRESETS, LoopHeuristic, SimConfig, simulate
 from planner.config import PlannerConfig
-from planner.inference import GammaEstimator, InferenceConfig, evidence, expected_ranks
+from planner.inference import (
+    LAWS,
+    GammaEstimator,
+    InferenceConfig,
+    evidence,
+    expected_ranks,
+    rank_law,
+)
 
 
 def _values(gammas):
@@ -134,7 +141,54 @@ def test_pruned_candidates_are_not_searched():
     assert not est.live[:3].any() and est.live[3:].all()
 
 
+def test_each_mode_has_its_law_and_a_switch_overrides_it():
+    for mode, (t, h, e) in LAWS.items():
+        c = InferenceConfig(searches=mode)
+        assert (c.temperature, c.pool_width, c.lapse) == (t, h, e)
+    c = InferenceConfig(searches="candidates", temperature=0.5)
+    assert (c.temperature, c.pool_width) == (0.5, LAWS["candidates"][1])
+
+
+def test_a_pooled_law_is_the_kernel_mean_of_the_searched_laws():
+    gammas = np.round(np.linspace(0, 1, 11), 2)
+    rng = np.random.default_rng(4)
+    ranks = rng.uniform(0, 5, (1, 11, 6))
+    ranks[0, 4] = np.nan  # candidate 0.4 not searched (pruned)
+    own = rank_law(ranks, gammas, 0.2)
+    assert np.isnan(own[0, 4]).all()
+    pooled = rank_law(ranks, gammas, 0.2, width=0.1)
+    w = np.exp(-0.5 * ((gammas - 0.4) / 0.1) ** 2)
+    w[4] = 0.0
+    np.testing.assert_allclose(pooled[0, 4], w @ np.nan_to_num(own[0]) / w.sum())
+    np.testing.assert_allclose(pooled.sum(2), 1.0)
+    # a pruned candidate's likelihood is its neighbours' law's, not the others' smallest
+    est = GammaEstimator(InferenceConfig(temperature=0.2, pool_width=0.1))
+    acts = PlannerConfig().actions
+    values = np.where(np.isfinite(ranks[0]), -ranks[0], np.nan)
+    se = np.zeros_like(values)
+    pooled = rank_law(expected_ranks(values, se)[None], gammas, 0.2, width=0.1)
+    lik = est.likelihood(values, acts, acts[2], se)
+    assert lik[4] == pytest.approx(pooled[0, 4] @ est.match(acts, acts[2]))
+    assert lik[4] > np.delete(lik, 4).min()
+
+
+def test_a_lapse_bounds_what_one_observation_can_tell():
+    est = GammaEstimator(InferenceConfig(temperature=0.01, lapse=0.05))
+    values = _values(est.gammas)
+    acts = PlannerConfig().actions
+    for a in acts:
+        lik = est.likelihood(values, acts, a)
+        assert lik.max() / lik.min() <= (1 - 0.05 + 0.05 / 6) / (0.05 / 6) + 1e-9
+    sharp = GammaEstimator(InferenceConfig(temperature=0.01))
+    lik = sharp.likelihood(values, acts, acts[0])
+    assert lik.max() / lik.min() > 1e6  # without it, one action can all but rule out a gamma
+
+
 def test_bad_inference_inputs():
+    with pytest.raises(DataError):
+        InferenceConfig(lapse=1.0)
+    with pytest.raises(DataError):
+        InferenceConfig(pool_width=-0.1)
     with pytest.raises(DataError):
         InferenceConfig(candidates=(0.5,))
     with pytest.raises(DataError):

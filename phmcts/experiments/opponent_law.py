@@ -8,34 +8,54 @@ opponent's), ``gammas [M]``, ``gamma_opponent`` and ``sim_dt``.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from scipy.optimize import minimize
 
 from .closed_loop import BY_S, TOL  # the belief criterion: within TOL from BY_S s on
 
 
-def law_likelihood(ranks: np.ndarray, match: np.ndarray, temperature: float,
-                   inertia: float = 0.0, prev: np.ndarray | None = None) -> np.ndarray:
+class Law(NamedTuple):
+    """The law's parameters (:func:`planner.inference.rank_law`): rationality ``T``,
+    an ``inertia`` bonus for repeating the previous action, the ``pool_width`` h over
+    the candidates and the ``lapse`` epsilon."""
+
+    temperature: float
+    inertia: float = 0.0
+    pool_width: float = 0.0
+    lapse: float = 0.0
+
+
+FITS = {"fitted": ("temperature",), "fitted-inertia": ("temperature", "inertia"),
+        "fitted-pooled": ("temperature", "pool_width", "lapse")}  # free parameters
+# the fit's coordinates (log T, c, log h, logit epsilon) and where it starts
+_TO = {"temperature": np.log, "inertia": float, "pool_width": np.log,
+       "lapse": lambda e: np.log(e / (1 - e))}
+_FROM = {"temperature": np.exp, "inertia": float, "pool_width": np.exp,
+         "lapse": lambda x: 1 / (1 + np.exp(-x))}
+_START = Law(0.3, 0.5, 0.05, 1 / (1 + np.exp(4.0)))
+
+
+def law_likelihood(ranks: np.ndarray, match: np.ndarray, law: Law, gammas=None,
+                   prev: np.ndarray | None = None) -> np.ndarray:
     """``p(o_k | gamma^i) [K, M]`` of ``K`` observations from the expected ranks ``[K, M,
-    A]`` (NaN: unavailable), the matches ``m [K, A]`` and, with ``inertia``, the previous
-    actions ``prev [K]`` (-1: none). A candidate without any available action gets the
+    A]`` (NaN: unavailable), the matches ``m [K, A]``, the candidates ``gammas [M]``
+    (needed to pool) and, with ``law.inertia``, the previous actions ``prev [K]`` (-1:
+    none): :func:`planner.inference.rank_law`. A candidate without a law gets the
     smallest likelihood of the others (all ones if none has one), as
     :meth:`planner.inference.GammaEstimator.likelihood`."""
+    from planner.inference import rank_law
     r = np.asarray(ranks, dtype=float)
-    ok = np.isfinite(r)
-    u = -np.nan_to_num(r) / temperature
-    if inertia and prev is not None:
-        rep = np.zeros(r.shape[::2])  # [K, A]
+    bonus = None
+    if law.inertia and prev is not None:
+        bonus = np.zeros(r.shape[::2])  # [K, A]
         k = np.flatnonzero(np.asarray(prev) >= 0)
-        rep[k, np.asarray(prev)[k]] = inertia
-        u = u + rep[:, None, :]
-    u = np.where(ok, u, -np.inf)
-    top = np.max(np.where(ok, u, -1e300), axis=2, keepdims=True)
-    pi = np.where(ok, np.exp(u - top), 0.0)
-    total = pi.sum(2, keepdims=True)
-    pi = pi / np.where(total > 0, total, 1.0)
-    lik = np.einsum("kma,ka->km", pi, np.asarray(match, dtype=float))
-    lik = np.where(ok.any(2), lik, np.nan)
+        bonus[k, np.asarray(prev)[k]] = law.inertia
+    g = np.zeros(r.shape[1]) if gammas is None else np.asarray(gammas, dtype=float)
+    pi = rank_law(r, g, law.temperature, law.pool_width, law.lapse, bonus)
+    lik = np.einsum("kma,ka->km", np.nan_to_num(pi), np.asarray(match, dtype=float))
+    lik = np.where(np.isfinite(pi).any(2), lik, np.nan)
     low = np.nanmin(np.where(np.isfinite(lik), lik, np.nan), axis=1, keepdims=True) \
         if np.isfinite(lik).any() else np.ones((len(lik), 1))
     low = np.where(np.isfinite(low), low, 1.0)
@@ -56,31 +76,33 @@ def stack(records: list[dict]):
             gammas)
 
 
-def nll(records: list[dict], temperature: float, inertia: float = 0.0) -> float:
+def nll(records: list[dict], law: Law) -> float:
     """Nats per observation of the actions taken under the law at the true gamma."""
-    ranks, match, prev, truth, _ = stack(records)
-    lik = law_likelihood(ranks, match, temperature, inertia, prev)
+    ranks, match, prev, truth, gammas = stack(records)
+    lik = law_likelihood(ranks, match, law, gammas, prev)
     return float(-np.mean(np.log(np.maximum(lik[np.arange(len(truth)), truth], 1e-300))))
 
 
-def fit(records: list[dict], with_inertia: bool) -> dict:
-    """Maximum-likelihood ``temperature`` (and ``inertia``) at the truth."""
-    def f(x):
-        return nll(records, float(np.exp(x[0])), float(x[1]) if with_inertia else 0.0)
-    x0 = [np.log(0.5), 0.5] if with_inertia else [np.log(0.5)]
-    res = minimize(f, x0, method="Nelder-Mead", options={"xatol": 1e-3, "fatol": 1e-5})
-    return {"temperature": float(np.exp(res.x[0])),
-            "inertia": float(res.x[1]) if with_inertia else 0.0}
+def fit(records: list[dict], free: tuple[str, ...]) -> Law:
+    """The maximum-likelihood law at the truth over the parameters ``free`` (the others
+    at their defaults: no inertia, no pooling, no lapse)."""
+    def law(x):
+        return Law(**{k: float(_FROM[k](v)) for k, v in zip(free, x)})
+
+    x0 = [float(_TO[k](getattr(_START, k))) for k in free]
+    res = minimize(lambda x: nll(records, law(x)), x0, method="Nelder-Mead",
+                   options={"xatol": 1e-3, "fatol": 1e-5})
+    return law(res.x)
 
 
-def replay(record: dict, temperature: float, inertia: float = 0.0) -> np.ndarray:
+def replay(record: dict, law: Law) -> np.ndarray:
     """``[K + 1]`` the posterior mean from the prior on, re-run on one loop's decisions
     under a law, each observation weighted ``kappa lambda`` as in the loop."""
     from planner.inference import GammaEstimator
     est = GammaEstimator()
     prev = np.array([-1] + record["actions"][:-1])
     lik = law_likelihood(np.array(record["ranks"], dtype=float), np.array(record["match"]),
-                         temperature, inertia, prev)
+                         law, record["gammas"], prev)
     out = [est.estimate]
     for row, lam in zip(lik, record["lambda"]):
         out.append(est.update(row, est.cfg.weight(lam)))
@@ -99,7 +121,7 @@ def criteria(record: dict, estimate: np.ndarray) -> dict:
             "error_end": float(err[-1])}
 
 
-def evidence(ranks, match, lam, gammas, truth: float, against, temperature: float) -> dict:
+def evidence(ranks, match, lam, gammas, truth: float, against, law: Law) -> dict:
     """``{gamma: (weighted, raw)}``: the log likelihood ratio [nats] for the candidate
     nearest ``truth`` against each of ``against`` (nearest of ``gammas [M]``), summed over
     the observations of ``ranks [K, M, A]``, ``match [K, A]``: weighted ``kappa lambda``
@@ -107,7 +129,7 @@ def evidence(ranks, match, lam, gammas, truth: float, against, temperature: floa
     identifiability``'s *realised* column: the ideal observer's)."""
     from planner.inference import InferenceConfig
     gammas = np.asarray(gammas)
-    lik = law_likelihood(np.array(ranks, dtype=float), np.array(match), temperature)
+    lik = law_likelihood(np.array(ranks, dtype=float), np.array(match), law, gammas)
     log = np.log(np.maximum(lik, 1e-300))
     cfg = InferenceConfig()
     w = np.array([cfg.weight(x) for x in lam], dtype=float)

@@ -16,6 +16,14 @@ opponent took. From these:
   - ``fitted-inertia``: ``pi_j ∝ exp(-rho_j / T + c [j = a_{k-1}])``, ``T`` and ``c`` by
     maximum likelihood. The inertia term (the opponent repeats its previous action) does
     not depend on gamma: it changes only how much an observation tells.
+  - ``fitted-pooled``: ``T``, the pool width ``h`` and the lapse ``epsilon`` of
+    :func:`planner.inference.rank_law` by maximum likelihood (meant for ``--searches
+    candidates``, where every candidate has its own search; the candidates mode's
+    default law, :data:`planner.inference.LAWS`, is this fit on the training files).
+
+  ``--searches candidates`` runs the loop's inference with one search per candidate,
+  unpruned, so that every candidate's ranks are recorded at every step and a replay
+  under any law is exact.
 
 * **Agreement**:
   - ``law best``: how often the opponent took the law's best action at its true gamma;
@@ -46,11 +54,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..vocabulary import PRESETS, budget
+from ..vocabulary import PRESETS, add_law_args, add_searches_arg, budget
 from .closed_loop import add_contest_args, contested_pairs, loop_budget, run_loop
 from .common import pair_settings
 from .identifiability import GAMMAS, opponent_view
-from .opponent_law import BY_S, TOL, criteria, evidence, fit, nll, replay, stack
+from .opponent_law import BY_S, FITS, TOL, Law, criteria, evidence, fit, nll, replay, stack
 
 HELP = "how well the inference's law predicts the opponent; its rationality fitted by ML"
 QUICK_HELP = "1 pair, 1 seed, 1 s loops of 2,000 iterations"
@@ -58,7 +66,7 @@ DEFAULT_PAIRS = 12
 DEFAULT_SPLIT = "train"
 TIMING_KEYS = ("wall_time_s",)
 PRESETS_DEFAULT = "courteous-opponent,both-egoistic"
-LAWS = ("loop", "fitted", "fitted-inertia")
+LAWS = ("loop", *FITS)
 AGAINST = GAMMAS  # the gammas identifiability compares with
 
 
@@ -66,6 +74,8 @@ def add_args(p, positive_int) -> None:
     p.add_argument("--presets", default=PRESETS_DEFAULT, help="comma list of presets")
     p.add_argument("--duration", type=float, default=8.0, metavar="S", help="loop length")
     p.add_argument("--iterations", type=budget, default=30000, help="per plan")
+    add_searches_arg(p)  # one per candidate: recorded unpruned, every law's replay exact
+    add_law_args(p)  # the law the loop runs with
     add_contest_args(p)
 
 
@@ -74,10 +84,10 @@ def build(args) -> tuple[dict, list[dict]]:
     pairs = contested_pairs(args)
     settings = pair_settings(args, args.pairs, pairs) | {
         "presets": presets, "duration_s": duration, "iterations": its,
-        "max_gap_s": args.max_gap}
+        "max_gap_s": args.max_gap, "inference": _law_switches(args)}
     jobs = [{"pair": p, "pair_index": i, "seed": s, "preset": name, "data_root":
              args.data_root, "checkpoint": args.checkpoint, "duration_s": duration,
-             "iterations": its}
+             "iterations": its, "inference": settings["inference"]}
             for i, p in enumerate(pairs) for s in range(args.seeds) for name in presets]
     return settings, jobs
 
@@ -91,7 +101,8 @@ def run_job(job: dict) -> dict:
     from planner.loop_traffic import TrafficSeen
     t0 = time.perf_counter()
     cfg, sim = PlannerConfig(), SimConfig(duration_s=job["duration_s"],
-                                          iterations=job["iterations"])
+                                          iterations=job["iterations"],
+                                          inference=_inference(job["inference"]))
     est = GammaEstimator(sim.inference)
     rows = {"ranks": [], "lambda": [], "actions": []}
     speeds = []
@@ -114,6 +125,33 @@ def run_job(job: dict) -> dict:
         "gamma_opponent": PRESETS[job["preset"]][1], "gammas": est.gammas.tolist(),
         "sim_dt": sim.sim_dt, "loop_estimate": [round(float(x), 6) for x in res.gamma_estimate],
         **rows, **more, "wall_time_s": time.perf_counter() - t0}
+
+
+LAW_SWITCHES = ("searches", "temperature", "pool_width", "lapse")
+
+
+def _law_switches(args) -> dict:
+    """The loop's inference settings (its mode and law, the mode's defaults filled in)."""
+    from planner.inference import InferenceConfig
+    c = InferenceConfig(searches=args.searches, temperature=args.temperature,
+                        pool_width=args.pool_width, lapse=args.lapse)
+    return {k: getattr(c, k) for k in LAW_SWITCHES}
+
+
+def _inference(switches: dict):
+    """The loop's inference; with one search per candidate, no pruning (every
+    candidate's ranks are recorded, so a replay under any law is exact)."""
+    from planner.inference import InferenceConfig
+    prune = {"prune": 0.0} if switches["searches"] == "candidates" else {}
+    return InferenceConfig(**switches, **prune)
+
+
+def loop_law(settings: dict) -> Law:
+    """The law the loop ran with (runs from before the switches: the estimate mode's)."""
+    from planner.inference import InferenceConfig
+    c = InferenceConfig(**{k: v for k, v in settings.get("inference", {}).items()
+                           if k in LAW_SWITCHES})
+    return Law(c.temperature, 0.0, c.pool_width, c.lapse)
 
 
 def _more_searches(res, heuristic, agents, seen, steps: int, iterations: int,
@@ -158,18 +196,21 @@ def _records(records: list[dict]) -> list[dict]:
             for r in records if r["actions"]]
 
 
-def _evidence_summary(recs: list[dict], presets: list[str]) -> dict:
-    from planner.inference import InferenceConfig
-    t, out = InferenceConfig().temperature, {}
+def _by_preset(recs: list[dict], presets: list[str]):
+    """``(preset, its records, the observations before BY_S)`` of each preset run."""
     for preset in presets:
         mine = [r for r in recs if r["preset"] == preset]
-        if not mine:
-            continue
-        n = int(round(BY_S / mine[0]["sim_dt"]))
+        if mine:
+            yield preset, mine, int(round(BY_S / mine[0]["sim_dt"]))
+
+
+def _evidence_summary(recs: list[dict], presets: list[str], law: Law) -> dict:
+    out = {}
+    for preset, mine, n in _by_preset(recs, presets):
         rows = [evidence(r["ranks"][:n], r["match"][:n], r["lambda"][:n], r["gammas"],
-                         r["gamma_opponent"], AGAINST, t) for r in mine]
+                         r["gamma_opponent"], AGAINST, law) for r in mine]
         own = [evidence(r["own_ranks"], r["match"][:len(r["own_ranks"])], r["own_lambda"],
-                        AGAINST, r["gamma_opponent"], AGAINST, t)
+                        AGAINST, r["gamma_opponent"], AGAINST, law)
                for r in mine if r["own_ranks"]]
         out[preset] = {"loop_search": _medians(rows),
                        "per_candidate": _medians(own) if own else None}
@@ -200,7 +241,6 @@ def posterior_mean(llr: dict) -> float:
 
 
 def aggregate(records: list[dict], settings: dict) -> dict:
-    from planner.inference import InferenceConfig
     recs = _records(records)
     if not recs:
         return {"observations": 0, "laws": {}, "agreement": {}}
@@ -209,23 +249,44 @@ def aggregate(records: list[dict], settings: dict) -> dict:
     best = np.nanargmin(np.where(np.isfinite(ranks[np.arange(len(truth)), truth]),
                                  ranks[np.arange(len(truth)), truth], np.inf), axis=1)
     again = np.concatenate([r["second_search"] for r in recs])
-    params = {"loop": {"temperature": InferenceConfig().temperature, "inertia": 0.0},
-              "fitted": fit(recs, False), "fitted-inertia": fit(recs, True)}
+    params = {"loop": loop_law(settings)} | {name: fit(recs, free)
+                                             for name, free in FITS.items()}
     laws = {}
-    for name, p in params.items():
+    for name, law in params.items():
         by = {}
         for preset in settings["presets"]:
-            rows = [criteria(r, replay(r, p["temperature"], p["inertia"]))
-                    for r in recs if r["preset"] == preset]
+            rows = [criteria(r, replay(r, law)) for r in recs if r["preset"] == preset]
             if rows:
                 by[preset] = {"runs": len(rows), "staying": sum(x["staying"] for x in rows),
                               "error_by_mean": float(np.mean([x["error_by"] for x in rows])),
                               "error_end_mean": float(np.mean([x["error_end"] for x in rows]))}
-        laws[name] = p | {"nll": nll(recs, p["temperature"], p["inertia"]), "replay": by}
+        laws[name] = law._asdict() | {"nll": nll(recs, law), "replay": by,
+                                      "best_gamma": _best_gamma(recs, law, settings["presets"])}
     return {"observations": int(len(acts)), "laws": laws,
-            "evidence_by": _evidence_summary(recs, settings["presets"]),
+            "evidence_by": _evidence_summary(recs, settings["presets"], params["loop"]),
             "agreement": {"law_best": float(np.mean(best == acts)),
                           "second_search": float(np.mean(again == acts))}}
+
+
+def _best_gamma(recs: list[dict], law: Law, presets: list[str]) -> dict:
+    """``{preset: {"before": gamma, "after": gamma}}``: the candidate whose law explains
+    the preset's observations best, all its loops pooled (unweighted log likelihood),
+    before ``BY_S`` and from then on (a law that finds the opponent likelier at another
+    gamma than its own is biased there)."""
+    from .opponent_law import law_likelihood
+    out = {}
+    for preset, mine, n in _by_preset(recs, presets):
+        total = np.zeros((2, len(mine[0]["gammas"])))
+        for r in mine:
+            prev = np.array([-1] + r["actions"][:-1])
+            log = np.log(np.maximum(law_likelihood(np.array(r["ranks"], dtype=float),
+                                                   np.array(r["match"]), law, r["gammas"],
+                                                   prev), 1e-300))
+            total += [log[:n].sum(0), log[n:].sum(0)]
+        g = np.asarray(mine[0]["gammas"])
+        out[preset] = {"before": float(g[np.argmax(total[0])]),
+                       "after": float(g[np.argmax(total[1])])}
+    return out
 
 
 def report(doc: dict, timings: list[dict], out: Path) -> str:
@@ -235,10 +296,15 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
              f"{st['n_pairs']} contested pairs of {st['scenario']} ({st['split']} files) x "
              f"{st['seeds']} seeds, {st['duration_s']} s loops of {st['iterations']} "
              f"iterations per plan; {s['observations']} observations.", "",
-             "| law | T | inertia | nats per observation at the truth | " + " | ".join(
+             f"The loop's inference: `{st.get('inference', {}).get('searches', 'estimate')}` "
+             "(one search at the estimate, or one per candidate), its law as in the first "
+             "row.", "",
+             "| law | T | inertia | pool width | lapse | nats per observation at the truth | "
+             + " | ".join(
                  f"{p}: staying within {TOL} from <= {BY_S} s | {p}: error at {BY_S} s / end"
                  for p in st["presets"]) + " |",
-             "| --- | --- | --- | --- | " + " | ".join("--- | ---" for _ in st["presets"]) + " |"]
+             "| --- | --- | --- | --- | --- | --- | " + " | ".join(
+                 "--- | ---" for _ in st["presets"]) + " |"]
     for name in [n for n in LAWS if n in s["laws"]]:
         law, cells = s["laws"][name], []
         for p in st["presets"]:
@@ -247,7 +313,19 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
                 f"{r['staying']}/{r['runs']}",
                 f"{r['error_by_mean']:.3f} / {r['error_end_mean']:.3f}"]
         lines.append(f"| {name} | {law['temperature']:.3f} | {law['inertia']:.3f} | "
+                     f"{law['pool_width']:.3f} | {law['lapse']:.4f} | "
                      f"{law['nll']:.4f} | " + " | ".join(cells) + " |")
+    if any("best_gamma" in law for law in s["laws"].values()):
+        lines += ["", f"The gamma whose law explains the opponent best, all loops of a preset "
+                      f"pooled, before {BY_S} s / from then on (truth: "
+                      + ", ".join(f"{p} {PRESETS[p][1]:g}" for p in st["presets"]) + "):", "",
+                  "| law | " + " | ".join(st["presets"]) + " |",
+                  "| --- | " + " | ".join("---" for _ in st["presets"]) + " |"]
+        for name in [n for n in LAWS if "best_gamma" in s["laws"].get(n, {})]:
+            b = s["laws"][name]["best_gamma"]
+            lines.append(f"| {name} | " + " | ".join(
+                f"{b[p]['before']:g} / {b[p]['after']:g}" if p in b else ""
+                for p in st["presets"]) + " |")
     if s.get("evidence_by"):
         lines += ["", f"The evidence by {BY_S} s: the log likelihood ratio [nats] for the "
                       "truth against each gamma, median over loops, weighted kappa lambda as "
