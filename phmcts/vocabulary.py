@@ -20,7 +20,7 @@ __all__ = ["SPLITS", "TRAFFIC_SOURCES", "add_traffic_arg", "GUIDING", "HEURISTIC
            "add_inference_args", "add_searches_arg", "add_law_args", "inference_config"]
 
 INFERENCE_SWITCHES = ("searches", "run_length", "evidence_weight", "iterations", "temperature",
-                      "pool_width", "lapse")
+                      "pool_width", "lapse", "prune")
 LANE_ENCODERS = ("flat", "pointnet")  # models.net.LANE_ENCODERS, spelt here without torch
 
 
@@ -69,6 +69,9 @@ def add_inference_args(p) -> None:
                    help="inference: every observation counts fully (lambda = 1)")
     p.add_argument("--inference-iterations", type=budget, metavar="N",
                    help="inference: iterations per search (default: the planners')")
+    p.add_argument("--prune", type=float, default=InferenceConfig.prune, metavar="P",
+                   help="inference, one search per candidate: a candidate below P times "
+                        "the largest weight is not searched (in [0, 1))")
     add_law_args(p)
 
 
@@ -102,4 +105,4 @@ def inference_config(args):
                            evidence_weight=not args.no_evidence_weight,
                            iterations=args.inference_iterations,
                            temperature=args.temperature, pool_width=args.pool_width,
-                           lapse=args.lapse)
+                           lapse=args.lapse, prune=args.prune)

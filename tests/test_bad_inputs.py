@@ -195,3 +195,9 @@ def test_inference_temperature_must_be_positive(capsys, value):
 def test_inference_law_switches_in_range(capsys, flag, value):
     _bad(["simulate", "--synthetic", "--setting", "both-egoistic", flag, value],
          capsys, "pool_width >= 0 and 0 <= lapse < 1")
+
+
+@pytest.mark.parametrize("value", ["1", "-0.5"])
+def test_inference_prune_in_range(capsys, value):
+    _bad(["simulate", "--synthetic", "--setting", "both-egoistic", "--prune", value],
+         capsys, "0 <= prune < 1")
