@@ -259,6 +259,17 @@ def rank_law(ranks: np.ndarray, gammas: np.ndarray, temperature: float, width: f
     return np.where(own.any(2, keepdims=True), pi, np.nan)
 
 
+def observation_likelihood(pi: np.ndarray, match: np.ndarray) -> np.ndarray:
+    """``p(o_k | gamma^i) [K, M]`` from the laws ``pi [K, M, A]`` (:func:`rank_law`; a NaN
+    row: a candidate without a law) and the matches ``m [K, A]``: a candidate without a
+    law gets the smallest likelihood of the others, and an observation where none has
+    one carries no evidence (all ones)."""
+    have = np.isfinite(pi).any(2)
+    lik = np.einsum("kma,ka->km", np.nan_to_num(pi), np.asarray(match, dtype=float))
+    low = np.min(np.where(have, lik, np.inf), axis=1, keepdims=True)
+    return np.where(have, lik, np.where(np.isfinite(low), low, 1.0))
+
+
 class GammaEstimator:
     """Posterior over the candidate gammas (log weights, so long runs never underflow)."""
 
@@ -301,17 +312,13 @@ class GammaEstimator:
                    se: np.ndarray | None = None) -> np.ndarray:
         """``p(obs | gamma^i) [M]`` from the candidates' action values ``R [M, A]`` (and
         their standard errors); ``actions [A]``: the acceleration each action would have
-        shown (the action set itself away from the speed bounds). Candidates without
-        values (pruned) get the smallest likelihood of the others; if no candidate has
-        values the observation carries no evidence (all ones)."""
+        shown (the action set itself away from the speed bounds).
+        :func:`observation_likelihood`: with pooling a pruned candidate has its
+        neighbours' law; without it, the smallest likelihood of the others."""
         pi = self.policy(values, se)
         if pi.shape[1] != len(actions):
             raise DataError("one action value per action is needed")
-        lik = pi @ self.match(actions, a_obs)
-        have = np.isfinite(lik)
-        if not have.any():
-            return np.ones(len(self.gammas))
-        return np.where(have, lik, lik[have].min())
+        return observation_likelihood(pi[None], self.match(actions, a_obs)[None])[0]
 
     def match(self, actions, a_obs: float) -> np.ndarray:
         """``m [A]`` (summing to 1): how well each action explains the observed

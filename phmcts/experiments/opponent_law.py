@@ -42,10 +42,9 @@ def law_likelihood(ranks: np.ndarray, match: np.ndarray, law: Law, gammas=None,
     """``p(o_k | gamma^i) [K, M]`` of ``K`` observations from the expected ranks ``[K, M,
     A]`` (NaN: unavailable), the matches ``m [K, A]``, the candidates ``gammas [M]``
     (needed to pool) and, with ``law.inertia``, the previous actions ``prev [K]`` (-1:
-    none): :func:`planner.inference.rank_law`. A candidate without a law gets the
-    smallest likelihood of the others (all ones if none has one), as
-    :meth:`planner.inference.GammaEstimator.likelihood`."""
-    from planner.inference import rank_law
+    none): :func:`planner.inference.rank_law` and
+    :func:`planner.inference.observation_likelihood`, as the loop's estimator."""
+    from planner.inference import observation_likelihood, rank_law
     r = np.asarray(ranks, dtype=float)
     bonus = None
     if law.inertia and prev is not None:
@@ -53,13 +52,8 @@ def law_likelihood(ranks: np.ndarray, match: np.ndarray, law: Law, gammas=None,
         k = np.flatnonzero(np.asarray(prev) >= 0)
         bonus[k, np.asarray(prev)[k]] = law.inertia
     g = np.zeros(r.shape[1]) if gammas is None else np.asarray(gammas, dtype=float)
-    pi = rank_law(r, g, law.temperature, law.pool_width, law.lapse, bonus)
-    lik = np.einsum("kma,ka->km", np.nan_to_num(pi), np.asarray(match, dtype=float))
-    lik = np.where(np.isfinite(pi).any(2), lik, np.nan)
-    low = np.nanmin(np.where(np.isfinite(lik), lik, np.nan), axis=1, keepdims=True) \
-        if np.isfinite(lik).any() else np.ones((len(lik), 1))
-    low = np.where(np.isfinite(low), low, 1.0)
-    return np.where(np.isfinite(lik), lik, low)
+    return observation_likelihood(rank_law(r, g, law.temperature, law.pool_width,
+                                           law.lapse, bonus), match)
 
 
 def stack(records: list[dict]):

@@ -36,7 +36,8 @@ opponent took. From these:
   same loops): from the loop's one search, and from one search of each of these
   gammas' own games per step (``searches="candidates"``, common random numbers), which
   tells how much of the gap is the one search's continuations (those of the estimate,
-  not of the candidate).
+  not of the candidate). Both are read with the loop's law; the five gammas' own
+  searches without its pooling (they are too far apart to pool).
 
 * **Replays**: the posterior re-run on the recorded decisions under each law (``kappa``
   and ``lambda`` as in the loop), with the loop's belief criteria: within 0.1 of the
@@ -58,7 +59,19 @@ from ..vocabulary import PRESETS, add_law_args, add_searches_arg, budget
 from .closed_loop import add_contest_args, contested_pairs, loop_budget, run_loop
 from .common import pair_settings
 from .identifiability import GAMMAS, opponent_view
-from .opponent_law import BY_S, FITS, TOL, Law, criteria, evidence, fit, nll, replay, stack
+from .opponent_law import (
+    BY_S,
+    FITS,
+    TOL,
+    Law,
+    criteria,
+    evidence,
+    fit,
+    law_likelihood,
+    nll,
+    replay,
+    stack,
+)
 
 HELP = "how well the inference's law predicts the opponent; its rationality fitted by ML"
 QUICK_HELP = "1 pair, 1 seed, 1 s loops of 2,000 iterations"
@@ -206,11 +219,12 @@ def _by_preset(recs: list[dict], presets: list[str]):
 
 def _evidence_summary(recs: list[dict], presets: list[str], law: Law) -> dict:
     out = {}
+    unpooled = law._replace(pool_width=0.0)  # the AGAINST gammas are too far apart to pool
     for preset, mine, n in _by_preset(recs, presets):
         rows = [evidence(r["ranks"][:n], r["match"][:n], r["lambda"][:n], r["gammas"],
                          r["gamma_opponent"], AGAINST, law) for r in mine]
         own = [evidence(r["own_ranks"], r["match"][:len(r["own_ranks"])], r["own_lambda"],
-                        AGAINST, r["gamma_opponent"], AGAINST, law)
+                        AGAINST, r["gamma_opponent"], AGAINST, unpooled)
                for r in mine if r["own_ranks"]]
         out[preset] = {"loop_search": _medians(rows),
                        "per_candidate": _medians(own) if own else None}
@@ -273,7 +287,6 @@ def _best_gamma(recs: list[dict], law: Law, presets: list[str]) -> dict:
     the preset's observations best, all its loops pooled (unweighted log likelihood),
     before ``BY_S`` and from then on (a law that finds the opponent likelier at another
     gamma than its own is biased there)."""
-    from .opponent_law import law_likelihood
     out = {}
     for preset, mine, n in _by_preset(recs, presets):
         total = np.zeros((2, len(mine[0]["gammas"])))
