@@ -66,18 +66,18 @@ def coverage(modes: np.ndarray, covs: np.ndarray, gt: np.ndarray, best: np.ndarr
 
     ``modes [B, K, T, 2]``, ``covs [B, K, T, 2, 2]``, ``gt [B, T, 2]``.
     """
-    inside = _inside(modes, covs, gt, best)
+    inside = inside_ellipses(modes, covs, gt, best)
     return {f"{lv:g}": float(np.mean(inside(lv))) for lv in levels}
 
 
 def coverage_by_step(modes: np.ndarray, covs: np.ndarray, gt: np.ndarray, best: np.ndarray,
                      levels=(0.5, 0.9, 0.95)) -> dict[str, list[float]]:
     """:func:`coverage` per horizon step: ``{"L": [T values]}``."""
-    inside = _inside(modes, covs, gt, best)
+    inside = inside_ellipses(modes, covs, gt, best)
     return {f"{lv:g}": [float(v) for v in np.mean(inside(lv), 0)] for lv in levels}
 
 
-def _inside(modes, covs, gt, best):
+def inside_ellipses(modes, covs, gt, best):
     """``level -> [B, T]`` bool: the ground-truth points inside mode ``best``'s level
     ellipse (the chi-square(2) quantile ``-2 ln(1 - level)``)."""
     rows = np.arange(len(gt))

@@ -107,10 +107,16 @@ class EnsemblePredictor:
         """Combined members (:func:`models.ensemble.combine_parts`), calibrated for the
         samples' current speeds."""
         modes, probs, aleatoric, epistemic = combine_parts(*raw)
+        return modes, probs, self.covariance(aleatoric, epistemic, samples)
+
+    def covariance(self, aleatoric: np.ndarray, epistemic: np.ndarray,
+                   samples: dict) -> np.ndarray:
+        """The calibrated ``[B, K, F, 2, 2]`` from the members' own part and their spread
+        (same shape, :func:`models.ensemble.combine_parts`)."""
         cal = self.calibration
         if cal is not None:
-            return modes, probs, cal.apply(aleatoric, epistemic, current_speed(samples))
-        return modes, probs, (aleatoric + epistemic) * self.cov_scale
+            return cal.apply(aleatoric, epistemic, current_speed(samples))
+        return (aleatoric + epistemic) * self.cov_scale
 
     def predict(self, samples: dict, agent_ids, t0s) -> list[Prediction]:
         """One :class:`Prediction` per sample (``t0s``: current timestamps in s)."""

@@ -157,14 +157,24 @@ def cmd_train(args) -> int:
     return 0
 
 
+def _by_disagreement(d: dict) -> str:
+    """``"< 0.1: 0.912 (24%), 0.1-0.2: ..."`` (empty bins: ``-``)."""
+    e = d["edges"]
+    names = ([f"< {e[0]:g}"] + [f"{a:g}-{b:g}" for a, b in zip(e, e[1:])]
+             + [f">= {e[-1]:g}"])
+    return ", ".join(f"{n}: " + ("-" if c is None else f"{c:.3f}") + f" ({s:.0%})"
+                     for n, c, s in zip(names, d["coverage"], d["share"]))
+
+
 def cmd_evaluate(args) -> int:
     import torch
 
     from data.dataset import parse_file_list
     from models.checkpoint import provenance
     from models.predictor import EnsemblePredictor
-    from training.evaluate import EVAL_STRIDE, constant_velocity, coverage_by_step, \
-        member_nll, plot_coverage, round_floats, score
+    from models.ensemble import combine_parts
+    from training.evaluate import EVAL_STRIDE, constant_velocity, coverage_by_disagreement, \
+        coverage_by_step, member_nll, plot_coverage, round_floats, score
     from training.windows import build_windows
 
     if args.plot:
@@ -193,11 +203,14 @@ def cmd_evaluate(args) -> int:
     ws = build_windows(args.data_root, {args.scenario: files}, pred.cfg.features,
                        EVAL_STRIDE, _cache(args))
     raw = pred.members_raw(ws.samples, torch.from_numpy(ws.chunks))
-    modes, probs, covs = pred.combine(raw, ws.samples)
+    modes, probs, aleatoric, epistemic = combine_parts(*raw)
+    covs = pred.covariance(aleatoric, epistemic, ws.samples)
     doc = {"windows": len(ws), "model": score(modes, probs, covs, ws.samples),
            "constant_velocity": constant_velocity(ws.samples),
            "member_nll": member_nll(raw, ws.samples), "members": len(pred.nets),
            "coverage_by_step": coverage_by_step(modes, covs, ws.samples),
+           "coverage_by_disagreement": coverage_by_disagreement(
+               modes, covs, aleatoric, epistemic, ws.samples),
            "files": files, "split": args.split, "scenario": args.scenario,
            "calibration": pred.calibration_name,
            "wall_time_s": time.perf_counter() - t0,
@@ -219,5 +232,7 @@ def cmd_evaluate(args) -> int:
           f"{m['FDE1']:.3f}  NLL {m['NLL']:.3f}  coverage "
           + " ".join(f"{lv}:{v:.3f}" for lv, v in m["coverage"].items()))
     print(f"member NLL: {', '.join(f'{v:.3f}' for v in doc['member_nll'])}")
+    print("90% coverage by the members' disagreement tr(E)/tr(A): "
+          + _by_disagreement(doc["coverage_by_disagreement"]))
     print(f"constant velocity: ADE {cv['ADE']:.3f}  FDE {cv['FDE']:.3f}  MR {cv['MR']:.3f}")
     return 0

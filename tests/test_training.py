@@ -57,6 +57,9 @@ def test_evaluate_json(tiny_checkpoint, synthetic_dataset, tmp_path, capsys):
     assert ck["members"] == 2 and ck["threads"] >= 1 and ck["train_wall_s"] > 0
     assert ck["files"] == {"SYN_Roundabout": [0, 1]} and ck["epochs"] >= 1
     assert doc["calibration"] == "banded"
+    by = doc["coverage_by_disagreement"]  # the spread as a flag of under-coverage
+    assert len(by["share"]) == len(by["coverage"]) == len(by["edges"]) + 1
+    assert abs(sum(by["share"]) - 1) < 1e-3
     code = main(["evaluate", "--checkpoint", str(tiny_checkpoint), "--data-root",
                  str(synthetic_dataset), "--scenario", "SYN_Roundabout", "--json",
                  "--cache-dir", str(tmp_path), "--calibration", "none"])
@@ -246,3 +249,21 @@ def test_evaluate_plots_the_coverage_by_horizon(tiny_checkpoint, synthetic_datas
     assert (tmp_path / "cov.png").stat().st_size > 1000
     assert main(args + ["--plot", str(tmp_path / "cov.txt")]) == 2  # checked first
     assert not (tmp_path / "cov.txt").exists()
+
+
+def test_coverage_by_disagreement_bins_windows_by_the_spread_share():
+    from training.evaluate import coverage_by_disagreement
+    b, f = 40, 3
+    eye = np.eye(2)[None, None, None]
+    a = np.broadcast_to(eye, (b, 1, f, 2, 2)).copy()
+    e = np.zeros_like(a)
+    e[20:] = 0.5 * a[20:]  # windows 0-19: no spread (bin 0); 20-39: 0.5 x A (bin 3)
+    modes = np.zeros((b, 1, f, 2))
+    fut = np.zeros((b, f, 2))
+    fut[:20, :, 0] = 0.1  # inside any 90% ellipse
+    fut[20:30, :, 0] = 10.0  # far outside
+    doc = coverage_by_disagreement(modes, a + e, a, e, {"fut": fut})
+    assert doc["edges"] == [0.1, 0.2, 0.4, 0.8]
+    assert doc["share"] == [0.5, 0.0, 0.0, 0.5, 0.0]
+    assert doc["coverage"][0] == 1.0 and doc["coverage"][3] == 0.5
+    assert doc["coverage"][1] is None

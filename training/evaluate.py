@@ -42,6 +42,37 @@ def coverage_by_step(modes: np.ndarray, covs: np.ndarray, samples: dict,
     return M.coverage_by_step(modes, covs, gt, best, levels)
 
 
+DISAGREEMENT_EDGES = (0.1, 0.2, 0.4, 0.8)  # tr(spread) / tr(members' own), per window
+
+
+def coverage_by_disagreement(modes: np.ndarray, covs: np.ndarray, aleatoric: np.ndarray,
+                             epistemic: np.ndarray, samples: dict, level: float = 0.9,
+                             edges=DISAGREEMENT_EDGES) -> dict[str, list[float]]:
+    """The ``level`` coverage of the minADE mode's ellipses (all steps) in bins of the
+    members' disagreement: per window, the mean over the horizon of ``tr(E) / tr(A)``
+    (the spread's share against the members' own variance, :func:`models.ensemble.
+    combine_parts`) of that mode; bins cut at the fixed ``edges``. ``modes [B, K, F, 2]``,
+    ``covs``, ``aleatoric``, ``epistemic [B, K, F, 2, 2]``. Returns ``{"edges", "share"
+    (of the windows per bin), "coverage" (None: an empty bin)}``. Whether the spread can
+    flag the windows a calibration under-covers: if coverage is flat across the bins on
+    the calibration's own roundabout, no rule of the spread fitted there can widen a new
+    roundabout's ellipses more than the spread itself already does."""
+    gt = samples["fut"].astype(np.float64)
+    _, _, best = M.min_ade_fde(modes, gt)
+    rows = np.arange(len(gt))
+    tr_a = np.trace(aleatoric[rows, best], axis1=-2, axis2=-1)
+    tr_e = np.trace(epistemic[rows, best], axis1=-2, axis2=-1)
+    ratio = np.mean(tr_e / np.maximum(tr_a, 1e-12), axis=1)  # [B]
+    inside = M.inside_ellipses(modes, covs, gt, best)(level)  # [B, F]
+    b = np.searchsorted(np.asarray(edges, float), ratio, side="right")
+    share, cov = [], []
+    for c in range(len(edges) + 1):
+        sel = b == c
+        share.append(float(sel.mean()))
+        cov.append(float(inside[sel].mean()) if sel.any() else None)
+    return {"edges": [float(e) for e in edges], "share": share, "coverage": cov}
+
+
 def plot_coverage(by_step: dict[str, list[float]], dt: float = FRAME_DT, ax=None,
                   title: str = ""):
     """Reliability of the covariances by horizon: each level's coverage per step against
