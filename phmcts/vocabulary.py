@@ -20,7 +20,7 @@ __all__ = ["SPLITS", "TRAFFIC_SOURCES", "add_traffic_arg", "GUIDING", "HEURISTIC
            "add_inference_args", "add_searches_arg", "add_law_args", "inference_config"]
 
 INFERENCE_SWITCHES = ("searches", "run_length", "evidence_weight", "iterations", "temperature",
-                      "pool_width", "lapse", "prune")
+                      "pool_width", "lapse", "prune", "anchor_searches")
 LANE_ENCODERS = ("flat", "pointnet")  # models.net.LANE_ENCODERS, spelt here without torch
 
 
@@ -69,17 +69,23 @@ def add_inference_args(p) -> None:
                    help="inference: every observation counts fully (lambda = 1)")
     p.add_argument("--inference-iterations", type=budget, metavar="N",
                    help="inference: iterations per search (default: the planners')")
+    p.add_argument("--anchor-searches", type=int, default=InferenceConfig.anchor_searches,
+                   metavar="N", help="inference, --searches anchors: how many of the three "
+                   "anchors are searched per step (1..3; the others' latest is read)")
     p.add_argument("--prune", type=float, default=InferenceConfig.prune, metavar="P",
                    help="inference, one search per candidate: a candidate below P times "
                         "the largest weight is not searched (in [0, 1))")
     add_law_args(p)
 
 
-def add_searches_arg(p) -> None:
-    """``--searches estimate|candidates``."""
+def add_searches_arg(p, modes: tuple[str, ...] | None = None) -> None:
+    """``--searches estimate|candidates|anchors`` (or only ``modes``)."""
     from planner.inference import SEARCHES, InferenceConfig
-    p.add_argument("--searches", choices=SEARCHES, default=InferenceConfig.searches,
-                   help="inference: one search at the estimate, or one per candidate")
+    what = {"estimate": "one search at the estimate", "candidates": "one per candidate",
+            "anchors": "at three anchors about the posterior's mean and spread"}
+    modes = modes or SEARCHES
+    p.add_argument("--searches", choices=modes, default=InferenceConfig.searches,
+                   help="inference: " + "; ".join(f"{m}: {what[m]}" for m in modes))
 
 
 def add_law_args(p) -> None:
@@ -105,4 +111,5 @@ def inference_config(args):
                            evidence_weight=not args.no_evidence_weight,
                            iterations=args.inference_iterations,
                            temperature=args.temperature, pool_width=args.pool_width,
-                           lapse=args.lapse, prune=args.prune)
+                           lapse=args.lapse, prune=args.prune,
+                           anchor_searches=args.anchor_searches)

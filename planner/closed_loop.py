@@ -46,6 +46,7 @@ from .config import HEURISTICS, PRESETS, PlannerConfig
 from .dynamics import advance, pose
 from .extraction import action_stats
 from .game import Agent, game_arrays, ranges_from_prediction
+from .anchors import anchor_candidates
 from .inference import GammaEstimator, InferenceConfig, evidence
 from .loop_traffic import LoopTraffic, TrafficSeen, TrafficWorld
 from .plan import plan
@@ -181,12 +182,23 @@ def inference_values(e: Agent, o: Agent, cfg: PlannerConfig, ranges, est: GammaE
     with standard errors, and the evidence weight (:mod:`planner.inference`). With
     ``searches="estimate"`` one search at the current estimate serves all candidates;
     with ``"candidates"`` each live candidate searches its own game (all with the same
-    seed: common random numbers); ``obstacles``: the traffic the searches check."""
+    seed: common random numbers); with ``"anchors"`` only the three candidates about the
+    posterior's mean and spread (:func:`~planner.anchors.anchor_candidates`),
+    ``anchor_searches`` of them per step, the others' latest search read (at most
+    ``anchor_age`` steps old); ``obstacles``: the traffic the searches check."""
     tr = {"obstacles": obstacles, "t_root": t_root}
     if est.cfg.searches == "estimate":
         return est.decision(_first_move_stats(e, replace(o, gamma=est.estimate), cfg,
                                               ranges, iterations, seed, tr))
     m, a = len(est.gammas), cfg.n_actions
+    if est.cfg.searches == "anchors":
+        anchors = anchor_candidates(est.weights, est.gammas)
+        for i in est.searches.due(anchors, est.cfg.anchor_searches):
+            stats = _first_move_stats(e, replace(o, gamma=float(est.gammas[i])), cfg,
+                                      ranges, iterations, seed, tr)
+            est.searches.store(i, *stats.values(float(est.gammas[i])),
+                               evidence(stats.ego, stats.ego_noise))
+        return est.searches.read(anchors, est.weights, (m, a), est.cfg.anchor_age)
     values, se = np.full((m, a), np.nan), np.full((m, a), np.nan)
     lam = np.zeros(m)
     for i in np.flatnonzero(est.live):

@@ -120,6 +120,10 @@ posterior mean. Each observation ``o_k`` (the opponent's acceleration over the l
   favours the neighbour whose searches are more decisive; both pull a courteous
   opponent's estimate towards 0.3 (measured on the same training loops).
 
+* **Anchors** (``searches="anchors"``): only three candidates about the posterior's
+  mean and spread are searched, a budgeted middle way, measured and not the default
+  (:mod:`planner.anchors`).
+
 **Pruning.** With ``searches="candidates"`` a candidate whose weight falls below
 ``prune`` times the largest is not searched any more (its likelihood is then the
 smallest of the searched candidates' without pooling, so it never gains; with pooling, its
@@ -135,9 +139,13 @@ from scipy.special import ndtr
 
 from data.errors import DataError
 
-SEARCHES = ("estimate", "candidates")
-# each mode's law (temperature T, pool width h, lapse epsilon); see *Pooling and lapses*
-LAWS = {"estimate": (0.3, 0.0, 0.0), "candidates": (0.08, 0.13, 0.045)}
+from .anchors import N_ANCHORS, SearchCache
+
+SEARCHES = ("estimate", "candidates", "anchors")
+# each mode's law (temperature T, pool width h, lapse epsilon); see *Pooling and lapses*;
+# the anchors' searches are per-candidate searches, read with the law fitted for those
+LAWS = {"estimate": (0.3, 0.0, 0.0), "candidates": (0.08, 0.13, 0.045),
+        "anchors": (0.08, 0.13, 0.045)}
 
 
 @dataclass(frozen=True)
@@ -154,6 +162,7 @@ class InferenceConfig:
     run_length: float = 1.5  # observations per independent decision (kappa = 1 / it)
     pool_width: float | None = None  # h: each candidate's law pooled over its neighbours
     lapse: float | None = None  # epsilon: the share of actions taken at random
+    anchor_searches: int = 2  # searches="anchors": anchors searched per step (1..3)
 
     def __post_init__(self) -> None:
         if self.searches not in SEARCHES:
@@ -175,6 +184,14 @@ class InferenceConfig:
             raise DataError("run_length (observations per independent decision) must be >= 1")
         if not (self.pool_width >= 0 and 0 <= self.lapse < 1):
             raise DataError("pool_width >= 0 and 0 <= lapse < 1 are required")
+        if not 1 <= self.anchor_searches <= N_ANCHORS:
+            raise DataError(f"anchor_searches must be in 1..{N_ANCHORS}")
+
+    @property
+    def anchor_age(self) -> int:
+        """How many steps old an anchor's search may be when read: each of the
+        :data:`N_ANCHORS` anchors is searched every ``ceil(3 / anchor_searches)`` steps."""
+        return -(-N_ANCHORS // self.anchor_searches) - 1
 
     def weight(self, lam: float) -> float:
         """An observation's weight ``kappa lambda`` (``kappa = min(1, window /
@@ -265,7 +282,10 @@ def observation_likelihood(pi: np.ndarray, match: np.ndarray) -> np.ndarray:
     law gets the smallest likelihood of the others, and an observation where none has
     one carries no evidence (all ones)."""
     have = np.isfinite(pi).any(2)
-    lik = np.einsum("kma,ka->km", np.nan_to_num(pi), np.asarray(match, dtype=float))
+    # a matrix product per observation, as the loop's estimator has always summed it (an
+    # einsum sums in another order: the last bits differ, and a closed loop, which plans
+    # with the estimate, then follows another path)
+    lik = np.matmul(np.nan_to_num(pi), np.asarray(match, dtype=float)[..., None])[..., 0]
     low = np.min(np.where(have, lik, np.inf), axis=1, keepdims=True)
     return np.where(have, lik, np.where(np.isfinite(low), low, 1.0))
 
@@ -275,6 +295,7 @@ class GammaEstimator:
 
     def __init__(self, cfg: InferenceConfig | None = None) -> None:
         self.cfg = cfg or InferenceConfig()
+        self.searches = SearchCache()  # searches="anchors": the anchors' latest searches
         self.gammas = np.asarray(self.cfg.candidates, dtype=float)
         prior = (np.ones(len(self.gammas)) if self.cfg.prior is None
                  else np.asarray(self.cfg.prior, dtype=float))
