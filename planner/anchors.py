@@ -65,7 +65,7 @@ class SearchCache:
              max_age: int) -> tuple[np.ndarray, np.ndarray, float]:
         """``(R [M, A], se [M, A], lambda)``: the anchors' values at most ``max_age``
         steps old (NaN elsewhere: the law pools them from those), lambda their
-        posterior-weighted mean; then the next step begins."""
+        posterior-weighted mean."""
         values, se = np.full(shape, np.nan), np.full(shape, np.nan)
         lam, w = [], []
         for i in anchors:
@@ -74,6 +74,9 @@ class SearchCache:
                 values[i], se[i] = got[2], got[3]
                 lam.append(got[4])
                 w.append(weights[i])
-        self.step += 1
         total = float(np.sum(w))
         return values, se, float(np.dot(w, lam) / total) if total > 0 else 0.0
+
+    def advance(self) -> None:
+        """The next step begins (the stored searches age by one)."""
+        self.step += 1

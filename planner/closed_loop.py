@@ -42,11 +42,11 @@ from data.constants import FRAME_DT
 from data.errors import DataError
 from data.prediction import Prediction
 
+from .anchors import anchor_candidates
 from .config import HEURISTICS, PRESETS, PlannerConfig
 from .dynamics import advance, pose
 from .extraction import action_stats
 from .game import Agent, game_arrays, ranges_from_prediction
-from .anchors import anchor_candidates
 from .inference import GammaEstimator, InferenceConfig, evidence
 from .loop_traffic import LoopTraffic, TrafficSeen, TrafficWorld
 from .plan import plan
@@ -191,21 +191,23 @@ def inference_values(e: Agent, o: Agent, cfg: PlannerConfig, ranges, est: GammaE
         return est.decision(_first_move_stats(e, replace(o, gamma=est.estimate), cfg,
                                               ranges, iterations, seed, tr))
     m, a = len(est.gammas), cfg.n_actions
+
+    def own_game(i: int):  # candidate i's search of its own game: (R [A], se [A], lambda)
+        g = float(est.gammas[i])
+        stats = _first_move_stats(e, replace(o, gamma=g), cfg, ranges, iterations, seed, tr)
+        return (*stats.values(g), evidence(stats.ego, stats.ego_noise))
+
     if est.cfg.searches == "anchors":
-        anchors = anchor_candidates(est.weights, est.gammas)
-        for i in est.searches.due(anchors, est.cfg.anchor_searches):
-            stats = _first_move_stats(e, replace(o, gamma=float(est.gammas[i])), cfg,
-                                      ranges, iterations, seed, tr)
-            est.searches.store(i, *stats.values(float(est.gammas[i])),
-                               evidence(stats.ego, stats.ego_noise))
-        return est.searches.read(anchors, est.weights, (m, a), est.cfg.anchor_age)
+        cache, anchors = est.anchor_cache, anchor_candidates(est.weights, est.gammas)
+        for i in cache.due(anchors, est.cfg.anchor_searches):
+            cache.store(i, *own_game(i))
+        decision = cache.read(anchors, est.weights, (m, a), est.cfg.anchor_age)
+        cache.advance()
+        return decision
     values, se = np.full((m, a), np.nan), np.full((m, a), np.nan)
     lam = np.zeros(m)
     for i in np.flatnonzero(est.live):
-        stats = _first_move_stats(e, replace(o, gamma=float(est.gammas[i])), cfg, ranges,
-                                  iterations, seed, tr)
-        values[i], se[i] = stats.values(float(est.gammas[i]))
-        lam[i] = evidence(stats.ego, stats.ego_noise)
+        values[i], se[i], lam[i] = own_game(i)
     w = est.weights * est.live
     return values, se, float(w @ lam / w.sum())
 

@@ -144,8 +144,8 @@ from .anchors import N_ANCHORS, SearchCache
 SEARCHES = ("estimate", "candidates", "anchors")
 # each mode's law (temperature T, pool width h, lapse epsilon); see *Pooling and lapses*;
 # the anchors' searches are per-candidate searches, read with the law fitted for those
-LAWS = {"estimate": (0.3, 0.0, 0.0), "candidates": (0.08, 0.13, 0.045),
-        "anchors": (0.08, 0.13, 0.045)}
+LAWS = {"estimate": (0.3, 0.0, 0.0), "candidates": (0.08, 0.13, 0.045)}
+LAWS["anchors"] = LAWS["candidates"]
 
 
 @dataclass(frozen=True)
@@ -295,7 +295,7 @@ class GammaEstimator:
 
     def __init__(self, cfg: InferenceConfig | None = None) -> None:
         self.cfg = cfg or InferenceConfig()
-        self.searches = SearchCache()  # searches="anchors": the anchors' latest searches
+        self.anchor_cache = SearchCache()  # searches="anchors": their latest searches
         self.gammas = np.asarray(self.cfg.candidates, dtype=float)
         prior = (np.ones(len(self.gammas)) if self.cfg.prior is None
                  else np.asarray(self.cfg.prior, dtype=float))

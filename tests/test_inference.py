@@ -346,6 +346,7 @@ def test_anchor_searches_rotate_and_are_read_while_fresh(n, age):
         for i in due:
             cache.store(i, np.full(6, float(step)), np.full(6, 0.1), 0.5)
         values, se, lam = cache.read(anchors, w, (11, 6), age)
+        cache.advance()
         have = np.isfinite(values).any(1)
         # from the first full round on, every anchor is read, nothing else
         if step >= age:
@@ -360,6 +361,7 @@ def test_a_stale_anchor_is_not_read():
     cache = SearchCache()
     cache.store(5, np.zeros(6), np.ones(6), 1.0)
     cache.read(np.array([5]), np.ones(11), (11, 6), 0)  # step 0: fresh
+    cache.advance()
     values, _, lam = cache.read(np.array([5]), np.ones(11), (11, 6), 0)  # step 1: stale
     assert not np.isfinite(values).any() and lam == 0.0
 

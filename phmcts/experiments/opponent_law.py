@@ -89,16 +89,21 @@ def fit(records: list[dict], free: tuple[str, ...]) -> Law:
     return law(res.x)
 
 
+def record_likelihood(record: dict, law: Law) -> np.ndarray:
+    """``p(o_k | gamma^i) [K, M]`` of one loop's observations under a law (each
+    observation's previous action from the record, for the inertia term)."""
+    prev = np.array([-1] + record["actions"][:-1])
+    return law_likelihood(np.array(record["ranks"], dtype=float), np.array(record["match"]),
+                          law, record["gammas"], prev)
+
+
 def replay(record: dict, law: Law) -> np.ndarray:
     """``[K + 1]`` the posterior mean from the prior on, re-run on one loop's decisions
     under a law, each observation weighted ``kappa lambda`` as in the loop."""
     from planner.inference import GammaEstimator
     est = GammaEstimator()
-    prev = np.array([-1] + record["actions"][:-1])
-    lik = law_likelihood(np.array(record["ranks"], dtype=float), np.array(record["match"]),
-                         law, record["gammas"], prev)
     out = [est.estimate]
-    for row, lam in zip(lik, record["lambda"]):
+    for row, lam in zip(record_likelihood(record, law), record["lambda"]):
         out.append(est.update(row, est.cfg.weight(lam)))
     return np.array(out)
 

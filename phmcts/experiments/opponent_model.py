@@ -67,8 +67,8 @@ from .opponent_law import (
     criteria,
     evidence,
     fit,
-    law_likelihood,
     nll,
+    record_likelihood,
     replay,
     stack,
 )
@@ -292,10 +292,7 @@ def _best_gamma(recs: list[dict], law: Law, presets: list[str]) -> dict:
     for preset, mine, n in _by_preset(recs, presets):
         total = np.zeros((2, len(mine[0]["gammas"])))
         for r in mine:
-            prev = np.array([-1] + r["actions"][:-1])
-            log = np.log(np.maximum(law_likelihood(np.array(r["ranks"], dtype=float),
-                                                   np.array(r["match"]), law, r["gammas"],
-                                                   prev), 1e-300))
+            log = np.log(np.maximum(record_likelihood(r, law), 1e-300))
             total += [log[:n].sum(0), log[n:].sum(0)]
         g = np.asarray(mine[0]["gammas"])
         out[preset] = {"before": float(g[np.argmax(total[0])]),
