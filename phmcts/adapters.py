@@ -15,7 +15,23 @@ from data.constants import FRAME_DT
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "ensemble_ft.pt"
 
+DEFAULT_LAW = DEFAULT_CHECKPOINT.parent / "law_ft.pt"
+
 _PREDICTORS: dict = {}
+_LAWS: dict = {}
+
+
+def opponent_law(checkpoint=None):
+    """The learned :class:`planner.law.OpponentLaw` (:class:`models.law_net.LearnedLaw`)
+    of ``checkpoint`` (default: the shipped one), loaded once per process, on one thread."""
+    import torch
+
+    from models.law_net import LearnedLaw
+    key = str(checkpoint or DEFAULT_LAW)
+    if key not in _LAWS:
+        torch.set_num_threads(1)
+        _LAWS[key] = LearnedLaw.load(key)
+    return _LAWS[key]
 
 
 def predictor_for(checkpoint: str, road_map):

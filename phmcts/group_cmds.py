@@ -99,6 +99,7 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
         if args.heuristic == "learned" else GroupHeuristic(args.heuristic)
     traffic = planning.loop_traffic(args.traffic, fd, gs, args.duration, FRAME_DT,
                                     args.checkpoint)
+    args.law = "search"  # the learned law's features describe a pair's game, not a group's
     sim = SimConfig(duration_s=args.duration, iterations=args.iterations,
                     inference=inference_config(args))
     t0 = time.perf_counter()

@@ -20,6 +20,7 @@ from .vocabulary import (
     add_traffic_arg,
     budget,
     inference_config,
+    loop_law,
 )
 
 
@@ -147,7 +148,7 @@ def cmd_simulate(args) -> int:
     sim = SimConfig(duration_s=args.duration, iterations=args.iterations,
                     inference=inference_config(args))
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, heuristic,
-                   args.seed, traffic)
+                   args.seed, traffic, law=loop_law(sim.inference, args.law_checkpoint))
     wall = time.perf_counter() - t0
     sizes = ((ego.length, ego.width), (opp.length, opp.width))
     if args.plot:

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 
+from data.errors import DataError
+
 from data.dataset import SPLITS
 from data.traffic import TRAFFIC_SOURCES
 from models.calibration import CALIBRATIONS
@@ -17,10 +19,11 @@ from planner.config import GUIDING, HEURISTICS, MAX_ITERATIONS, METHODS, PRESETS
 
 __all__ = ["SPLITS", "TRAFFIC_SOURCES", "add_traffic_arg", "GUIDING", "HEURISTICS", "MAX_ITERATIONS", "METHODS", "PRESETS",
            "RANGE_SPACES", "INFERENCE_SWITCHES", "LANE_ENCODERS", "CALIBRATIONS", "non_negative_int", "positive_int", "budget",
-           "add_inference_args", "add_searches_arg", "add_law_args", "inference_config"]
+           "add_inference_args", "add_searches_arg", "add_law_args", "inference_config",
+           "loop_law"]
 
-INFERENCE_SWITCHES = ("searches", "run_length", "evidence_weight", "iterations", "temperature",
-                      "pool_width", "lapse", "prune", "anchor_searches")
+INFERENCE_SWITCHES = ("law", "searches", "run_length", "evidence_weight", "iterations", "temperature",
+                      "pool_width", "lapse", "prune")
 LANE_ENCODERS = ("flat", "pointnet")  # models.net.LANE_ENCODERS, spelt here without torch
 
 
@@ -61,17 +64,21 @@ def add_traffic_arg(p) -> None:
 
 def add_inference_args(p) -> None:
     """The inference's ablation switches (``experiment closed-loop`` and ``simulate``)."""
-    from planner.inference import InferenceConfig
+    from planner.inference import LAW_SOURCES, RUN_LENGTHS, InferenceConfig
+    p.add_argument("--law", choices=LAW_SOURCES, default="learned",
+                   help="inference: each candidate's law of the opponent's first action "
+                        "from the learned law (default; --law-checkpoint) or from searches "
+                        "(the ablation; the switches below tune it)")
+    p.add_argument("--law-checkpoint", metavar="PT",
+                   help="the learned law (default: checkpoints/law_ft.pt)")
     add_searches_arg(p)
-    p.add_argument("--run-length", type=float, default=InferenceConfig.run_length,
-                   metavar="L", help="inference: observations per independent decision")
+    p.add_argument("--run-length", type=float, default=None, metavar="L",
+                   help="inference: observations per independent decision (default per "
+                        "law: " + ", ".join(f"{k} {v:g}" for k, v in RUN_LENGTHS.items()) + ")")
     p.add_argument("--no-evidence-weight", action="store_true",
                    help="inference: every observation counts fully (lambda = 1)")
     p.add_argument("--inference-iterations", type=budget, metavar="N",
                    help="inference: iterations per search (default: the planners')")
-    p.add_argument("--anchor-searches", type=int, default=InferenceConfig.anchor_searches,
-                   metavar="N", help="inference, --searches anchors: how many of the three "
-                   "anchors are searched per step (1..3; the others' latest is read)")
     p.add_argument("--prune", type=float, default=InferenceConfig.prune, metavar="P",
                    help="inference, one search per candidate: a candidate below P times "
                         "the largest weight is not searched (in [0, 1))")
@@ -79,10 +86,9 @@ def add_inference_args(p) -> None:
 
 
 def add_searches_arg(p, modes: tuple[str, ...] | None = None) -> None:
-    """``--searches estimate|candidates|anchors`` (or only ``modes``)."""
+    """``--searches estimate|candidates`` (or only ``modes``)."""
     from planner.inference import SEARCHES, InferenceConfig
-    what = {"estimate": "one search at the estimate", "candidates": "one per candidate",
-            "anchors": "at three anchors about the posterior's mean and spread"}
+    what = {"estimate": "one search at the estimate", "candidates": "one per candidate"}
     modes = modes or SEARCHES
     p.add_argument("--searches", choices=modes, default=InferenceConfig.searches,
                    help="inference: " + "; ".join(f"{m}: {what[m]}" for m in modes))
@@ -107,9 +113,19 @@ def inference_config(args):
     """The :class:`planner.inference.InferenceConfig` of the ablation switches (its
     fields :data:`INFERENCE_SWITCHES`)."""
     from planner.inference import InferenceConfig
-    return InferenceConfig(searches=args.searches, run_length=args.run_length,
+    if args.law == "learned" and args.searches != "estimate":
+        raise DataError("--searches is a switch of --law search")
+    return InferenceConfig(law=args.law, searches=args.searches, run_length=args.run_length,
                            evidence_weight=not args.no_evidence_weight,
                            iterations=args.inference_iterations,
                            temperature=args.temperature, pool_width=args.pool_width,
-                           lapse=args.lapse, prune=args.prune,
-                           anchor_searches=args.anchor_searches)
+                           lapse=args.lapse, prune=args.prune)
+
+
+def loop_law(inference, checkpoint=None):
+    """The learned law the loop needs for ``inference`` (an
+    :class:`~planner.inference.InferenceConfig`), or None for the search law."""
+    if inference.law != "learned":
+        return None
+    from .adapters import opponent_law
+    return opponent_law(checkpoint)

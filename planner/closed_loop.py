@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -42,18 +42,17 @@ from data.constants import FRAME_DT
 from data.errors import DataError
 from data.prediction import Prediction
 
-from .anchors import anchor_candidates
 from .config import HEURISTICS, PRESETS, PlannerConfig
 from .dynamics import advance, pose
-from .extraction import action_stats
 from .game import Agent, game_arrays, ranges_from_prediction
 from .inference import GammaEstimator, InferenceConfig, evidence
+from .law import OpponentLaw, first_move, law_decision, law_features
 from .loop_traffic import LoopTraffic, TrafficSeen, TrafficWorld
 from .plan import plan
 from .sim_record import Outcome, Recorder, SimResult, loop_joint
 
-__all__ = ["PRESETS", "SimConfig", "LoopHeuristic", "Observer", "LoopTraffic", "SimResult",
-           "loop_joint", "simulate", "inference_values"]
+__all__ = ["PRESETS", "SimConfig", "LoopHeuristic", "Observer", "StateHook", "GameState",
+           "LoopTraffic", "SimResult", "loop_joint", "simulate", "inference_values"]
 
 
 @dataclass(frozen=True)
@@ -80,6 +79,31 @@ class Observer(Protocol):
         """Called after each inference update, at step ``k``: the ``decision`` ``(R [M,
         A], se [M, A], lambda)`` it read, the opponent's speed at the decision and now,
         and the index of the action the opponent took."""
+
+
+class GameState(NamedTuple):
+    """The opponent's game at step ``k`` as the loop played it: the ego ``ego`` and the
+    opponent ``opponent`` (its true gamma) at their states, the confidence ranges on the
+    ego that guide the inference (the opponent's own with the learned heuristic), the
+    traffic the searches check at ``t_root``, the law's features ``x [F]``
+    (:func:`planner.law.law_features`), the index of the action the opponent took and the
+    ego's posterior over its candidates ``weights [M]`` before this step's observation."""
+
+    k: int
+    ego: Agent
+    opponent: Agent
+    ranges: object
+    obstacles: list
+    t_root: float
+    features: np.ndarray
+    action: int
+    weights: np.ndarray
+
+
+class StateHook(Protocol):
+    def __call__(self, state: GameState) -> None:
+        """Called at every step with the opponent's game (``phmcts train-law`` labels
+        the states a loop visits with more searches of it)."""
 
 
 @dataclass(frozen=True)
@@ -143,6 +167,9 @@ class _Loop:
     est: GammaEstimator = None
     plans: dict = field(default_factory=lambda: {0: None, 1: None})
     seen: TrafficSeen = None
+    s_ip: tuple = (0.0, 0.0)
+    law: OpponentLaw | None = None
+    on_state: StateHook | None = None
 
     def __post_init__(self) -> None:
         self.g0 = game_arrays(self.ego, self.opponent, self.cfg)
@@ -182,10 +209,7 @@ def inference_values(e: Agent, o: Agent, cfg: PlannerConfig, ranges, est: GammaE
     with standard errors, and the evidence weight (:mod:`planner.inference`). With
     ``searches="estimate"`` one search at the current estimate serves all candidates;
     with ``"candidates"`` each live candidate searches its own game (all with the same
-    seed: common random numbers); with ``"anchors"`` only the three candidates about the
-    posterior's mean and spread (:func:`~planner.anchors.anchor_candidates`),
-    ``anchor_searches`` of them per step, the others' latest search read (at most
-    ``anchor_age`` steps old); ``obstacles``: the traffic the searches check."""
+    seed: common random numbers); ``obstacles``: the traffic the searches check."""
     tr = {"obstacles": obstacles, "t_root": t_root}
     if est.cfg.searches == "estimate":
         return est.decision(_first_move_stats(e, replace(o, gamma=est.estimate), cfg,
@@ -197,13 +221,6 @@ def inference_values(e: Agent, o: Agent, cfg: PlannerConfig, ranges, est: GammaE
         stats = _first_move_stats(e, replace(o, gamma=g), cfg, ranges, iterations, seed, tr)
         return (*stats.values(g), evidence(stats.ego, stats.ego_noise))
 
-    if est.cfg.searches == "anchors":
-        cache, anchors = est.anchor_cache, anchor_candidates(est.weights, est.gammas)
-        for i in cache.due(anchors, est.cfg.anchor_searches):
-            cache.store(i, *own_game(i))
-        decision = cache.read(anchors, est.weights, (m, a), est.cfg.anchor_age)
-        cache.advance()
-        return decision
     values, se = np.full((m, a), np.nan), np.full((m, a), np.nan)
     lam = np.zeros(m)
     for i in np.flatnonzero(est.live):
@@ -216,12 +233,7 @@ def _first_move_stats(e: Agent, o: Agent, cfg: PlannerConfig, ranges, iterations
                       seed: int, traffic: dict):
     """:class:`~planner.extraction.ActionStats` of the opponent's first move, below the
     ego's first action that the search of the opponent's game extracts."""
-    res = plan(e, o, cfg, "ph-mcts", ranges, "heuristic", iterations, seed, keep_tree=True,
-               **traffic)
-    tree = res.tree
-    first = cfg.actions.index(res.ego_actions[0]) if res.safe else -1
-    node = int(tree.arrays.child[0, first]) if first >= 0 else -1
-    return action_stats(tree, node, cfg.n_actions)
+    return first_move(e, o, cfg, ranges, iterations, seed, **traffic)[1]
 
 
 def _decide(loop: _Loop, k: int, st: np.ndarray, rec: Recorder):
@@ -257,10 +269,20 @@ def _decide(loop: _Loop, k: int, st: np.ndarray, rec: Recorder):
                                                 sim.noise_m, t_now), e, cfg, 0)
     elif loop.heuristic.kind == "learned":  # the ego would compute the same prediction
         ego_ms += pred_e_ms  # (deterministic, so it is computed once and timed for both)
-    decision = inference_values(e, o, cfg, ranges_e, est,
-                                sim.inference.iterations or sim.iterations,
-                                loop.seed * 1_000_003 + 500_000 + k, **tr)
+    x = None
+    if loop.law is not None or loop.on_state is not None:
+        x = law_features(e, o, loop.s_ip, ranges_e, tr["obstacles"], t_now)
+    if loop.law is not None:  # the learned law: every candidate in one call
+        decision = law_decision(loop.law, x, est.gammas, e.gamma, cfg.n_actions)
+    else:
+        decision = inference_values(e, o, cfg, ranges_e, est,
+                                    sim.inference.iterations or sim.iterations,
+                                    loop.seed * 1_000_003 + 500_000 + k, **tr)
     ms["inference_ms"] = (time.perf_counter() - t0) * 1000
+    if loop.on_state is not None:
+        loop.on_state(GameState(k, e, o, ranges_e, tr["obstacles"], t_now, x,
+                                cfg.actions.index(opp_plan.opponent_actions[0]),
+                                est.weights.copy()))
     ms["ego_step_ms"] = ego_ms + ms["inference_ms"]
     loop.plans[1] = np.asarray(opp_plan.opponent_actions)
     predicted = None if pred_o is None else pred_o.resample(cfg.dt, cfg.horizon).most_likely()
@@ -290,13 +312,20 @@ def _warm_up(loop: _Loop, st: np.ndarray) -> None:
 
 def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: PlannerConfig,
              sim: SimConfig, heuristic: LoopHeuristic | None = None, seed: int = 0,
-             traffic: LoopTraffic | None = None, observer: Observer | None = None
+             traffic: LoopTraffic | None = None, observer: Observer | None = None, *,
+             law: OpponentLaw | None = None, on_state: StateHook | None = None
              ) -> SimResult:
     """Runs the closed loop from the agents' states; ``ego.gamma``/``opponent.gamma`` are
     the true gammas; ``traffic``: the replayed vehicles and the planners' view of them
     (:mod:`planner.loop_traffic`; none by default); ``observer``: sees every inference
-    update (for studies of the inference, e.g. ``experiment opponent-model``)."""
-    loop = _Loop(ego, opponent, cfg, sim, heuristic or LoopHeuristic(), seed)
+    update (for studies of the inference, e.g. ``experiment opponent-model``); ``law``:
+    the learned law of the opponent's first action, required with
+    ``sim.inference.law == "learned"`` and only there (:mod:`planner.law`);
+    ``on_state``: sees the opponent's game at every step (:class:`GameState`)."""
+    if (sim.inference.law == "learned") != (law is not None):
+        raise ValueError("a law is needed for the learned law source, and only there")
+    loop = _Loop(ego, opponent, cfg, sim, heuristic or LoopHeuristic(), seed,
+                 s_ip=tuple(s_ip), law=law, on_state=on_state)
     traffic = traffic or LoopTraffic()
     loop.seen = TrafficSeen(traffic)
     world = TrafficWorld(traffic, ((ego.length, ego.width), (opponent.length, opponent.width)),

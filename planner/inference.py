@@ -120,10 +120,6 @@ posterior mean. Each observation ``o_k`` (the opponent's acceleration over the l
   favours the neighbour whose searches are more decisive; both pull a courteous
   opponent's estimate towards 0.3 (measured on the same training loops).
 
-* **Anchors** (``searches="anchors"``): only three candidates about the posterior's
-  mean and spread are searched, a budgeted middle way, measured and not the default
-  (:mod:`planner.anchors`).
-
 **Pruning.** With ``searches="candidates"`` a candidate whose weight falls below
 ``prune`` times the largest is not searched any more (its likelihood is then the
 smallest of the searched candidates' without pooling, so it never gains; with pooling, its
@@ -139,13 +135,18 @@ from scipy.special import ndtr
 
 from data.errors import DataError
 
-from .anchors import N_ANCHORS, SearchCache
+from .law import LawDecision
 
-SEARCHES = ("estimate", "candidates", "anchors")
+SEARCHES = ("estimate", "candidates")
+# where each candidate's law of the opponent's first action comes from: a learned law
+# (:mod:`planner.law`, handed in by the composition root) or the searches above
+LAW_SOURCES = ("learned", "search")
+# observations per independent decision by law source (*Correlated observations*): a
+# search's law errs alike at nearly the same state, the learned law is the law over the
+# opponent's seeds, and those are independent from step to step
+RUN_LENGTHS = {"search": 1.5, "learned": 1.0}
 # each mode's law (temperature T, pool width h, lapse epsilon); see *Pooling and lapses*;
-# the anchors' searches are per-candidate searches, read with the law fitted for those
 LAWS = {"estimate": (0.3, 0.0, 0.0), "candidates": (0.08, 0.13, 0.045)}
-LAWS["anchors"] = LAWS["candidates"]
 
 
 @dataclass(frozen=True)
@@ -159,12 +160,16 @@ class InferenceConfig:
     prune: float = 1e-4
     searches: str = "estimate"
     evidence_weight: bool = True  # lambda; False: every observation counts fully
-    run_length: float = 1.5  # observations per independent decision (kappa = 1 / it)
+    run_length: float | None = None  # observations per decision (kappa = 1 / it); RUN_LENGTHS
     pool_width: float | None = None  # h: each candidate's law pooled over its neighbours
     lapse: float | None = None  # epsilon: the share of actions taken at random
-    anchor_searches: int = 2  # searches="anchors": anchors searched per step (1..3)
+    law: str = "search"  # LAW_SOURCES; "learned" needs a law handed to the loop
 
     def __post_init__(self) -> None:
+        if self.law not in LAW_SOURCES:
+            raise DataError(f"law must be one of {', '.join(LAW_SOURCES)}")
+        if self.run_length is None:
+            object.__setattr__(self, "run_length", RUN_LENGTHS[self.law])
         if self.searches not in SEARCHES:
             raise DataError(f"searches must be one of {', '.join(SEARCHES)}")
         for name, value in zip(("temperature", "pool_width", "lapse"), LAWS[self.searches]):
@@ -184,14 +189,6 @@ class InferenceConfig:
             raise DataError("run_length (observations per independent decision) must be >= 1")
         if not (self.pool_width >= 0 and 0 <= self.lapse < 1):
             raise DataError("pool_width >= 0 and 0 <= lapse < 1 are required")
-        if not 1 <= self.anchor_searches <= N_ANCHORS:
-            raise DataError(f"anchor_searches must be in 1..{N_ANCHORS}")
-
-    @property
-    def anchor_age(self) -> int:
-        """How many steps old an anchor's search may be when read: each of the
-        :data:`N_ANCHORS` anchors is searched every ``ceil(3 / anchor_searches)`` steps."""
-        return -(-N_ANCHORS // self.anchor_searches) - 1
 
     def weight(self, lam: float) -> float:
         """An observation's weight ``kappa lambda`` (``kappa = min(1, window /
@@ -295,7 +292,6 @@ class GammaEstimator:
 
     def __init__(self, cfg: InferenceConfig | None = None) -> None:
         self.cfg = cfg or InferenceConfig()
-        self.anchor_cache = SearchCache()  # searches="anchors": their latest searches
         self.gammas = np.asarray(self.cfg.candidates, dtype=float)
         prior = (np.ones(len(self.gammas)) if self.cfg.prior is None
                  else np.asarray(self.cfg.prior, dtype=float))
@@ -364,13 +360,21 @@ class GammaEstimator:
     def observe(self, decision, v_then: float, v_now: float, span: float, vmax: float,
                 actions) -> float:
         """The update from the observed agent's speed ``v_then`` at the ``decision``
+        (``(R, se, lambda)`` of a search, or a :class:`~planner.law.LawDecision`)
         ``span`` seconds ago and ``v_now``: every action of ``actions`` read as the
         acceleration it would have shown (:func:`planner.dynamics.advance` caps the
         speed), weighted by ``kappa lambda``; returns that weight."""
-        values, se, lam = decision
         shown = shown_accelerations(v_then, span, vmax, actions)
+        a_obs = (v_now - v_then) / span
+        if isinstance(decision, LawDecision):  # a law's pi [M, A] directly
+            lik = observation_likelihood(decision.pi[None],
+                                         self.match(shown, a_obs)[None])[0]
+            lam = decision.lam
+        else:
+            values, se, lam = decision
+            lik = self.likelihood(values, shown, a_obs, se)
         weight = self.cfg.weight(lam)
-        self.update(self.likelihood(values, shown, (v_now - v_then) / span, se), weight)
+        self.update(lik, weight)
         return weight
 
     def update(self, likelihood: np.ndarray, weight: float = 1.0) -> float:

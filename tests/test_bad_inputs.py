@@ -203,7 +203,3 @@ def test_inference_prune_in_range(capsys, value):
          capsys, "0 <= prune < 1")
 
 
-@pytest.mark.parametrize("value", ["0", "4"])
-def test_inference_anchor_searches_in_range(capsys, value):
-    _bad(["simulate", "--synthetic", "--setting", "both-egoistic", "--searches", "anchors",
-          "--anchor-searches", value], capsys, "anchor_searches must be in 1..3")

@@ -7,7 +7,6 @@ import pytest
 from data.errors import DataError
 from planner.closed_loop import PRESETS, LoopHeuristic, SimConfig, simulate
 from planner.config import PlannerConfig
-from planner.anchors import SearchCache, anchor_candidates
 from planner.inference import (
     LAWS,
     GammaEstimator,
@@ -320,80 +319,6 @@ def test_the_record_until_a_step_is_what_the_predictor_saw(synthetic_scene):
     for k, rec in enumerate(steps):
         for key, arr in r.record_until(k).items():
             np.testing.assert_array_equal(np.asarray(arr), rec[key])
-
-
-def test_anchors_sit_about_the_posterior_mean_and_spread():
-    g = np.linspace(0, 1, 11)
-    assert anchor_candidates(np.full(11, 1 / 11), g).tolist() == [2, 5, 8]  # 0.5 -+ 0.32
-    for mode, want in ((0, [0, 1, 2]), (5, [4, 5, 6]), (10, [8, 9, 10])):
-        w = np.zeros(11)
-        w[mode] = 1.0  # a sharp posterior: its mode and the candidates beside it
-        assert anchor_candidates(w, g).tolist() == want
-    w = np.zeros(11)
-    w[[3, 4]] = 0.5  # m 0.35, sd 0.05: 0.3 and 0.4 (0.35 ties to 0.3), then one below
-    assert anchor_candidates(w, g).tolist() == [2, 3, 4]
-
-
-@pytest.mark.parametrize("n, age", [(1, 2), (2, 1), (3, 0)])
-def test_anchor_searches_rotate_and_are_read_while_fresh(n, age):
-    assert InferenceConfig(searches="anchors", anchor_searches=n).anchor_age == age
-    cache, anchors, w = SearchCache(), np.array([2, 5, 8]), np.full(11, 1 / 11)
-    searched = []
-    for step in range(6):
-        due = cache.due(anchors, n)
-        assert len(due) == n
-        searched.append(due)
-        for i in due:
-            cache.store(i, np.full(6, float(step)), np.full(6, 0.1), 0.5)
-        values, se, lam = cache.read(anchors, w, (11, 6), age)
-        cache.advance()
-        have = np.isfinite(values).any(1)
-        # from the first full round on, every anchor is read, nothing else
-        if step >= age:
-            assert np.flatnonzero(have).tolist() == [2, 5, 8] and lam == 0.5
-        assert not have[[0, 1, 3, 4, 6, 7, 9, 10]].any()
-        assert np.all(step - values[have, 0] <= age)
-    flat = [i for due in searched for i in due]
-    assert all(flat.count(i) == 6 * n // 3 for i in (2, 5, 8))  # each in turn
-
-
-def test_a_stale_anchor_is_not_read():
-    cache = SearchCache()
-    cache.store(5, np.zeros(6), np.ones(6), 1.0)
-    cache.read(np.array([5]), np.ones(11), (11, 6), 0)  # step 0: fresh
-    cache.advance()
-    values, _, lam = cache.read(np.array([5]), np.ones(11), (11, 6), 0)  # step 1: stale
-    assert not np.isfinite(values).any() and lam == 0.0
-
-
-def test_inference_values_with_anchors_search_at_most_n_per_step(synthetic_scene,
-                                                                 monkeypatch):
-    from data.mining import mine_pairs
-    from data.scene import build_scene
-    from phmcts import planning
-    from planner import closed_loop
-    table = synthetic_scene.tracks()
-    scene = build_scene(table, mine_pairs(table, 0, synthetic_scene.road_map)[0],
-                        synthetic_scene.road_map)
-    ego, opp = planning.agents(scene, *PRESETS["both-egoistic"])
-    est = GammaEstimator(InferenceConfig(searches="anchors", anchor_searches=2))
-    calls = []
-    real = closed_loop._first_move_stats
-
-    def counted(e, o, *args):
-        calls.append(o.gamma)
-        return real(e, o, *args)
-
-    monkeypatch.setattr(closed_loop, "_first_move_stats", counted)
-    for step in range(2):
-        values, se, lam = closed_loop.inference_values(ego, opp, PlannerConfig(), None, est,
-                                                       2000, step)
-        assert len(calls) == 2 * (step + 1) and 0 <= lam <= 1
-    ok = np.isfinite(values).any(1)
-    assert np.flatnonzero(ok).tolist() == [2, 5, 8]  # the uniform prior's anchors
-    assert sorted(set(calls)) == [0.2, 0.5, 0.8]
-    pi = est.policy(values, se)  # the others' law pooled from the anchors'
-    assert np.all(np.isfinite(pi).any(1)) and np.allclose(np.nansum(pi, 1), 1)
 
 
 def test_the_likelihood_sums_as_a_matrix_product_bit_for_bit():

@@ -51,6 +51,7 @@ from ..vocabulary import (
     add_inference_args,
     budget,
     inference_config,
+    loop_law,
 )
 from .common import ci_text as _ci, mean_ci, pair_settings, scene_for, select_pairs
 
@@ -131,7 +132,8 @@ def build(args) -> tuple[dict, list[dict]]:
         "duration_s": duration, "max_gap_s": gap, "inference": inference}
     jobs = [{"pair": p, "pair_index": i, "seed": s, "preset": name, "data_root":
              args.data_root, "checkpoint": args.checkpoint, "heuristic": args.heuristic,
-             "iterations": its, "duration_s": duration, "inference": inference}
+             "iterations": its, "duration_s": duration, "inference": inference,
+             "law_checkpoint": args.law_checkpoint}
             for i, p in enumerate(pairs) for s in range(args.seeds) for name in presets]
     return settings, jobs
 
@@ -149,11 +151,13 @@ class LoopRun(NamedTuple):
     traffic: object = None  # the loop's planner.loop_traffic.LoopTraffic
 
 
-def run_loop(job: dict, sim, heuristic: str, observer=None) -> LoopRun:
-    """The closed loop of a job (``pair``, ``preset``, ``seed``, ``pair_index``,
-    ``data_root``, ``checkpoint``, ``traffic``: default none) as this experiment runs it,
-    with the loop's seed ``seed * 10007 + pair index``; one torch thread; ``observer``:
-    see :func:`planner.closed_loop.simulate`."""
+def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,
+             on_state=None) -> LoopRun:
+    """The closed loop of a job (``pair``, ``preset`` or ``gamma_ego`` and
+    ``gamma_opponent``, ``seed``, ``pair_index``, ``data_root``, ``checkpoint``,
+    ``traffic``: default none) as this experiment runs it, with the loop's seed ``seed *
+    10007 + pair index``; one torch thread; ``observer``, ``law``, ``on_state``: see
+    :func:`planner.closed_loop.simulate`."""
     import time
 
     import torch
@@ -164,14 +168,17 @@ def run_loop(job: dict, sim, heuristic: str, observer=None) -> LoopRun:
     from .. import adapters, planning
     torch.set_num_threads(1)
     fd, scene = scene_for(job)
-    ego, opp = planning.agents(scene, *PRESETS[job["preset"]])
+    gammas = (PRESETS[job["preset"]] if "preset" in job
+              else (job["gamma_ego"], job["gamma_opponent"]))
+    ego, opp = planning.agents(scene, *gammas)
     h = adapters.loop_heuristic(heuristic, fd, scene, job["checkpoint"],
                                 job.get("traffic", "none"), sim.duration_s)
     traffic = planning.loop_traffic(job.get("traffic", "none"), fd, scene, sim.duration_s,
                                     sim.sim_dt, job["checkpoint"])
     t0 = time.perf_counter()
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(), sim, h,
-                   job["seed"] * 10007 + job["pair_index"], traffic, observer)
+                   job["seed"] * 10007 + job["pair_index"], traffic, observer, law=law,
+                   on_state=on_state)
     return LoopRun(res, fd, scene, (ego, opp), h, time.perf_counter() - t0, traffic)
 
 
@@ -182,7 +189,8 @@ def run_job(job: dict) -> dict:
     ge, go = PRESETS[job["preset"]]
     sim = SimConfig(duration_s=job["duration_s"], iterations=job["iterations"],
                     inference=InferenceConfig(**job["inference"]))
-    res, fd, scene, _, _, wall, _ = run_loop(job, sim, job["heuristic"])
+    res, fd, scene, _, _, wall, _ = run_loop(
+        job, sim, job["heuristic"], law=loop_law(sim.inference, job.get("law_checkpoint")))
     cfg = PlannerConfig()
     grid = np.arange(0.0, job["duration_s"] + 1e-9, GRID_S)
     err = np.abs(np.interp(grid, res.t, res.gamma_estimate) - go)

@@ -1,0 +1,170 @@
+"""The learned law of the opponent's first action, ``pi_theta(a | x, gamma_O, gamma_E)``.
+
+An ensemble of small MLPs over the game's features ``x [F]`` (:mod:`planner.law`,
+standardised with the training set's mean and spread), the candidate's gamma and the
+ego's gamma. Each member gives ``softmax(f(x, gamma_O, gamma_E))``; the ensemble's law is
+the members' mean, mixed with a probability floor:
+
+.. math::
+
+    \\pi_\\theta(a) = (1 - \\epsilon)\\,\\frac{1}{M}\\sum_m \\mathrm{softmax}(f_m)_a
+    + \\frac{\\epsilon}{A}
+
+``epsilon`` (``LawNetConfig.floor``) bounds what one observation can tell at ``(1 -
+epsilon + epsilon / A) / (epsilon / A)`` against an action the net thinks impossible.
+Members are trained with the soft cross-entropy to the empirical law of the searches'
+first actions (:mod:`training.law`), whose minimiser is the law over the search's seeds.
+
+Checkpoints (:func:`save_law`, :func:`load_law`) are plain dicts of tensors and types
+read with ``weights_only=True``, written atomically; a bad file raises
+:class:`~models.checkpoint.CheckpointError` with one line.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import warnings
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from .checkpoint import CheckpointError
+
+FORMAT, VERSION = "phmcts-law", 1
+
+
+@dataclass(frozen=True)
+class LawNetConfig:
+    n_features: int
+    n_actions: int = 6
+    hidden: int = 96
+    layers: int = 3
+    floor: float = 0.01
+
+    def __post_init__(self) -> None:
+        if not (self.n_features >= 1 and 1 <= self.n_actions <= 8):
+            raise ValueError("n_features >= 1 and 1 <= n_actions <= 8 are required")
+        if not (self.hidden >= 1 and self.layers >= 1 and 0 <= self.floor < 1):
+            raise ValueError("hidden >= 1, layers >= 1 and 0 <= floor < 1 are required")
+
+
+class LawNet(nn.Module):
+    """One member: ``logits [B, A]`` from ``x [B, F]`` (standardised) and ``g [B, 2]``
+    (the candidate's and the ego's gamma)."""
+
+    def __init__(self, cfg: LawNetConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        dims = [cfg.n_features + 2] + [cfg.hidden] * cfg.layers
+        blocks = []
+        for a, b in zip(dims[:-1], dims[1:]):
+            blocks += [nn.Linear(a, b), nn.SiLU()]
+        self.body = nn.Sequential(*blocks)
+        self.head = nn.Linear(cfg.hidden, cfg.n_actions)
+
+    def forward(self, x: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        return self.head(self.body(torch.cat([x, g], dim=1)))
+
+
+def law_probs(nets: list[LawNet], floor: float, x: torch.Tensor, g: torch.Tensor
+              ) -> torch.Tensor:
+    """``pi [B, A]``: the ensemble's floored law (module docstring)."""
+    p = torch.stack([torch.softmax(n(x, g), dim=1) for n in nets]).mean(0)
+    return (1 - floor) * p + floor / p.shape[1]
+
+
+class LearnedLaw:
+    """The :class:`planner.law.OpponentLaw` of a trained ensemble: every candidate's law
+    in one batched call (numpy in, numpy out)."""
+
+    def __init__(self, cfg: LawNetConfig, nets: list[LawNet], mean: np.ndarray,
+                 scale: np.ndarray, meta: dict | None = None) -> None:
+        self.cfg, self.nets, self.meta = cfg, [n.eval() for n in nets], meta or {}
+        self.mean = torch.as_tensor(np.asarray(mean), dtype=torch.float32)
+        self.scale = torch.as_tensor(np.asarray(scale), dtype=torch.float32)
+
+    @classmethod
+    def load(cls, path: str | Path) -> "LearnedLaw":
+        return cls(*load_law(path))
+
+    def batch(self, features: np.ndarray, gammas: np.ndarray, gamma_ego: np.ndarray
+              ) -> np.ndarray:
+        """``pi [B, A]`` for rows of ``features [B, F]``, ``gammas [B]``, ``gamma_ego [B]``."""
+        x = (torch.as_tensor(np.asarray(features), dtype=torch.float32) - self.mean) \
+            / self.scale
+        g = torch.stack([torch.as_tensor(np.asarray(gammas), dtype=torch.float32),
+                         torch.as_tensor(np.asarray(gamma_ego), dtype=torch.float32)], 1)
+        with torch.inference_mode():
+            return law_probs(self.nets, self.cfg.floor, x, g).double().numpy()
+
+    def __call__(self, features: np.ndarray, gammas: np.ndarray, gamma_ego: float
+                 ) -> np.ndarray:
+        f = np.asarray(features, dtype=float)
+        if f.shape != (self.cfg.n_features,):
+            raise ValueError(f"the law takes {self.cfg.n_features} features, got {f.shape}")
+        m = len(gammas)
+        return self.batch(np.tile(f, (m, 1)), gammas, np.full(m, gamma_ego))
+
+
+def save_law(path: str | Path, cfg: LawNetConfig, nets: list[LawNet], mean: np.ndarray,
+             scale: np.ndarray, meta: dict) -> Path:
+    """Writes the ensemble atomically (a temporary file in the same folder, renamed)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    doc = {"format": FORMAT, "version": VERSION, "config": asdict(cfg),
+           "members": [n.state_dict() for n in nets],
+           "mean": torch.as_tensor(np.asarray(mean), dtype=torch.float64),
+           "scale": torch.as_tensor(np.asarray(scale), dtype=torch.float64),
+           "meta": json.loads(json.dumps(meta, default=str))}
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        torch.save(doc, tmp)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def _read(path: Path) -> dict:
+    if not path.is_file():
+        raise CheckpointError(f"law checkpoint {path} not found")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            doc = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # torch raises many types for a bad file
+        raise CheckpointError(f"law checkpoint {path} is corrupt or not a torch file "
+                              f"({type(e).__name__})") from None
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise CheckpointError(f"{path} is not a phmcts law checkpoint")
+    if doc.get("version") != VERSION:
+        raise CheckpointError(f"{path} has law format version {doc.get('version')}, this "
+                              f"phmcts reads version {VERSION}")
+    return doc
+
+
+def load_law(path: str | Path):
+    """``(cfg, nets, mean [F], scale [F], meta)`` of a law checkpoint, validated."""
+    path = Path(path)
+    doc = _read(path)
+    try:
+        cfg = LawNetConfig(**doc["config"])
+        mean, scale = doc["mean"].numpy(), doc["scale"].numpy()
+        if mean.shape != (cfg.n_features,) or scale.shape != (cfg.n_features,) \
+                or not np.all(scale > 0):
+            raise ValueError("feature mean/scale do not match n_features")
+        nets = []
+        for state in doc["members"]:
+            net = LawNet(cfg)
+            net.load_state_dict(state)
+            nets.append(net)
+    except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as e:
+        raise CheckpointError(f"{path}: invalid law checkpoint "
+                              f"({type(e).__name__}: {str(e).splitlines()[0]})") from None
+    if not nets:
+        raise CheckpointError(f"{path} holds no trained member")
+    return cfg, nets, mean, scale, doc.get("meta", {})
