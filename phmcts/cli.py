@@ -110,7 +110,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim_cmds.add_evaluate_joint(sub, positive_int, non_negative_int)
     from . import law_cmds
     law_cmds.add_train_law(sub, positive_int, non_negative_int)
-    law_cmds.add_evaluate_law(sub, positive_int, non_negative_int)
+    from . import law_eval_cmds
+    law_eval_cmds.add_evaluate_law(sub, positive_int, non_negative_int)
     from .experiments.cli import add_experiment
     add_experiment(sub, positive_int, non_negative_int)
     return parser

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -22,6 +21,7 @@ from data.errors import DataError
 from data.outputs import check_file
 
 DEFAULT_SCENARIO = "DR_USA_Roundabout_FT"
+PROGRESS = "progress.json"  # the wall time spent on a work folder, over resumed runs
 
 
 def add_train_law(sub, positive_int, non_negative_int) -> None:
@@ -32,9 +32,8 @@ def add_train_law(sub, positive_int, non_negative_int) -> None:
                    help="default: $INTERACTION_ROOT")
     p.add_argument("--scenario", default=DEFAULT_SCENARIO, metavar="NAME")
     p.add_argument("--pairs", type=positive_int, default=40,
-                   help="contested pairs of the training files (round 0)")
-    p.add_argument("--relabel-pairs", type=positive_int, metavar="N",
-                   help="pairs per relabelling round (default: --pairs)")
+                   help="contested pairs of the training files per round (each round "
+                        "its own: round r takes the r-th N of the split's pairs)")
     p.add_argument("--rounds", type=non_negative_int, default=1,
                    help="relabelling rounds after the first (DAgger)")
     p.add_argument("--random-pairs", type=non_negative_int, default=1,
@@ -77,10 +76,10 @@ def _settings(args) -> dict:
     if args.twin_every % args.label_every:
         raise DataError("--twin-every must be a multiple of --label-every")
     if args.quick:
-        args.pairs, args.relabel_pairs, args.duration = 1, 1, min(args.duration, 1.0)
+        args.pairs, args.duration = 1, min(args.duration, 1.0)
         args.iterations, args.epochs, args.random_pairs = min(args.iterations, 1000), 3, 0
     return {"scenario": args.scenario, "split": "train", "pairs": args.pairs,
-            "relabel_pairs": args.relabel_pairs or args.pairs, "rounds": args.rounds,
+            "rounds": args.rounds,
             "random_pairs": args.random_pairs, "extra": args.extra,
             "label_every": args.label_every, "twin_every": args.twin_every,
             "iterations": args.iterations,
@@ -124,15 +123,22 @@ def _save(path: Path, cfg, tc, fit, meta: dict) -> None:
 def _prepare_work(args) -> Path:
     work = Path(args.work or f"{args.out}.parts")
     if work.exists() and not args.resume:  # a fresh run starts from no parts
-        for old in list(work.glob("r*/job*.npz")) + list(work.glob("law_r*.pt")):
-            old.unlink()
+        for old in list(work.glob("r*/job*.npz")) + list(work.glob("law_r*.pt")) + [
+                work / PROGRESS]:
+            old.unlink(missing_ok=True)
     work.mkdir(parents=True, exist_ok=True)
     return work
 
 
-def cmd_train_law(args) -> int:
-    import torch
+def _earlier_wall(work: Path) -> float:
+    """The wall seconds earlier runs spent on this work folder (to each round's end)."""
+    try:
+        return float(json.loads((work / PROGRESS).read_text())["wall_s"])
+    except (FileNotFoundError, KeyError, ValueError, TypeError):
+        return 0.0
 
+
+def cmd_train_law(args) -> int:
     from planner.law import FEATURES
 
     from .experiments.closed_loop import contested_pairs
@@ -141,15 +147,18 @@ def cmd_train_law(args) -> int:
     settings = _settings(args)
     out = check_file(args.out, (".pt",), "law checkpoint")
     work = _prepare_work(args)
-    args.split = "train"
+    earlier = _earlier_wall(work)
+    args.split, per_round = "train", args.pairs
+    args.pairs = per_round * (args.rounds + 1)
     pairs = contested_pairs(args)
+    args.pairs = per_round
     base = {"data_root": args.data_root, "checkpoint": args.checkpoint,
             "iterations": args.iterations, "duration_s": args.duration,
             "extra": args.extra, "label_every": args.label_every,
             "twin_every": args.twin_every, "work": str(work)}
     all_jobs, stats, law = [], [], None
     for r in range(args.rounds + 1):
-        chosen = pairs if r == 0 else pairs[:settings["relabel_pairs"]]
+        chosen = pairs[r * per_round:(r + 1) * per_round]
         jobs = jobs_for(chosen, r, args.random_pairs, args.seed, base | {"law": law})
         todo = [j for j in jobs if not part_path(work, j).exists()]
         if len(todo) < len(jobs):
@@ -161,6 +170,8 @@ def cmd_train_law(args) -> int:
         cfg, tc, fit = _fit(rows, args, args.threads)
         law = str(work / f"law_r{r}.pt")
         _save(Path(law), cfg, tc, fit, {"round": r})
+        (work / PROGRESS).write_text(json.dumps(
+            {"wall_s": earlier + time.perf_counter() - t0, "round": r}))
         print(f"round {r}: {len(rows['action']):,} rows, dev nats per member "
               + ", ".join(f"{d:.3f}" for d in fit.dev_nats), file=sys.stderr)
     states = len({(int(g), int(k)) for g, k in zip(rows["group"], rows["step"])})
@@ -172,7 +183,8 @@ def cmd_train_law(args) -> int:
             "threads": {"workers": args.workers, "torch_fit": args.threads,
                         "torch_loops": 1, "cores": os.cpu_count()},
             "command": getattr(args, "command_line", None)}
-    meta["train_wall_s"] = round(time.perf_counter() - t0, 1)
+    meta["train_wall_s"] = round(earlier + time.perf_counter() - t0, 1)
+    meta["resumed"] = earlier > 0
     _save(out, cfg, tc, fit, meta)
     doc = {"out": str(out), **{k: meta[k] for k in ("train_wall_s", "states", "rows",
                                                        "searches", "loops", "noise_floor")},
@@ -186,151 +198,3 @@ def cmd_train_law(args) -> int:
               + f"; two seeds agree {doc['noise_floor']['agreement']}")
     return 0
 
-
-def add_evaluate_law(sub, positive_int, non_negative_int) -> None:
-    from .vocabulary import SPLITS, budget
-    p = sub.add_parser("evaluate-law", help="the learned law against the search law and "
-                       "a reference of many searches, and the belief's calibration")
-    p.add_argument("--data-root", default=os.environ.get("INTERACTION_ROOT"), metavar="DIR",
-                   help="default: $INTERACTION_ROOT")
-    p.add_argument("--scenario", default=DEFAULT_SCENARIO, metavar="NAME")
-    p.add_argument("--split", choices=SPLITS, default="val")
-    p.add_argument("--pairs", type=positive_int, default=10)
-    p.add_argument("--presets", default="courteous-opponent,both-egoistic")
-    p.add_argument("--gammas", default="0,0.2,0.5,0.8,1",
-                   help="gammas the laws are compared at (the truth added)")
-    p.add_argument("--draws", type=positive_int, default=8,
-                   help="reference searches per gamma and state")
-    p.add_argument("--until", type=float, default=1.5, metavar="S",
-                   help="seconds of each loop whose states are scored")
-    p.add_argument("--sbc", type=non_negative_int, default=30, metavar="N",
-                   help="calibration loops with gammas drawn from the prior (0: none)")
-    p.add_argument("--sbc-at", default="1.5,8", metavar="S,S",
-                   help="times at which the truth's rank in the posterior is read")
-    p.add_argument("--iterations", type=budget, default=30000)
-    p.add_argument("--max-gap", type=float, default=0.3, metavar="S")
-    p.add_argument("--law", metavar="PT", help="the learned law (default: the shipped one)")
-    p.add_argument("--checkpoint", metavar="PATH", help="the predictor")
-    p.add_argument("--workers", type=positive_int, default=1)
-    p.add_argument("--seed", type=non_negative_int, default=0)
-    p.add_argument("--quick", action="store_true",
-                   help="1 pair, 0.3 s, 2 draws of 1,000 iterations, 2 calibration loops")
-    p.add_argument("--json", action="store_true")
-    p.add_argument("--out", metavar="DIR", help="results.json, report.md, calibration.png")
-    p.set_defaults(run=cmd_evaluate_law)
-
-
-def _eval_jobs(args, pairs: list[dict]) -> tuple[list[dict], list[dict]]:
-    from planner.inference import InferenceConfig
-
-    from .experiments.closed_loop import parse_presets
-    from .experiments.identifiability import _gammas
-    from .vocabulary import PRESETS
-    presets, gammas = parse_presets(args.presets), _gammas(args.gammas)
-    base = {"data_root": args.data_root, "checkpoint": args.checkpoint, "law": args.law,
-            "iterations": args.iterations, "traffic": "none"}
-    laws = [base | {"pair": p, "pair_index": i, "seed": args.seed, "preset": name,
-                    "gamma_opponent": PRESETS[name][1], "gammas": gammas,
-                    "draws": args.draws, "until_s": args.until}
-            for i, p in enumerate(pairs) for name in presets]
-    grid = InferenceConfig().candidates
-    rng = np.random.default_rng(args.seed)
-    at = sorted({float(t) for t in args.sbc_at.split(",") if t.strip()})
-    sbc = [base | {"pair": pairs[n % len(pairs)], "pair_index": n % len(pairs),
-                   "seed": args.seed + 1 + n, "gamma_ego": float(rng.choice(grid)),
-                   "gamma_opponent": float(rng.choice(grid)), "at_s": at}
-           for n in range(args.sbc)]
-    return laws, sbc
-
-
-def _law_summary(records: list[dict]) -> dict:
-    out = {}
-    for name in ("learned", "search", "reference"):
-        s = [r["scores"][name] for r in records]
-        n = sum(r["steps"] for r in records)
-        out[name] = {"kl_to_reference": round(sum(x["kl_sum"] for x in s)
-                                              / max(1, sum(x["kl_n"] for x in s)), 4),
-                     "nats_per_observation": round(sum(x["nats_sum"] for x in s) / max(n, 1), 4),
-                     "agreement": round(sum(x["agree"] for x in s) / max(n, 1), 4)}
-    return out
-
-
-def _evidence(records: list[dict]) -> dict:
-    """Per preset and compared gamma: the evidence for the truth by ``until`` (median over
-    loops) under each law, and the learned law's share of the ideal observer's."""
-    out = {}
-    for name in sorted({r["preset"] for r in records}):
-        rows = [r for r in records if r["preset"] == name]
-        per = {}
-        for i, g in enumerate(rows[0]["gammas"]):
-            if i == rows[0]["truth"]:
-                continue
-            ev = {k: [r["scores"][k]["evidence"][i] for r in rows]
-                  for k in ("learned", "search", "reference")}
-            total = sum(ev["reference"])
-            per[f"{g:g}"] = {k: round(float(np.median(v)), 3) for k, v in ev.items()} | {
-                "learned_share": None if total <= 0 else round(sum(ev["learned"]) / total, 3)}
-        out[name] = per
-    return out
-
-
-def cmd_evaluate_law(args) -> int:
-    from . import adapters
-    from .experiments.closed_loop import contested_pairs
-    from .experiments.common import run_jobs
-    from .law_eval import run_law_job, run_sbc_job, sbc_summary
-    from models.law_net import load_law
-    if not args.data_root:
-        raise DataError("--data-root is required (or set INTERACTION_ROOT)")
-    if not 0 < args.until <= 8:
-        raise DataError("--until must be in (0, 8] s")
-    out = None
-    if args.out:
-        from data.outputs import check_folder
-        out = check_folder(args.out)
-    if args.quick:
-        args.pairs, args.until, args.draws = 1, min(args.until, 0.3), min(args.draws, 2)
-        args.iterations, args.sbc = min(args.iterations, 1000), min(args.sbc, 2)
-    args.law = str(args.law or adapters.DEFAULT_LAW)
-    meta = load_law(args.law)[4]
-    t0 = time.perf_counter()
-    pairs = contested_pairs(args)
-    laws, sbc = _eval_jobs(args, pairs)
-    records = run_jobs(run_law_job, laws, args.workers, "law loops")
-    cal = run_jobs(run_sbc_job, sbc, args.workers, "calibration loops") if sbc else []
-    doc = {"scenario": args.scenario, "split": args.split, "pairs": len(pairs),
-           "states": sum(r["steps"] for r in records), "laws": _law_summary(records),
-           "evidence": _evidence(records),
-           "calibration": sbc_summary(cal, sbc[0]["at_s"]) if cal else None,
-           "checkpoint": {"path": args.law} | {k: meta.get(k) for k in (
-               "train_wall_s", "threads", "states", "searches", "noise_floor")},
-           "wall_time_s": round(time.perf_counter() - t0, 1)}
-    if out is not None:
-        _write_eval(out, doc, records, cal, getattr(args, "command_line", None))
-    if args.json:
-        print(json.dumps(doc))
-        return 0
-    print(f"{doc['states']} states of {len(records)} loops ({args.scenario}, {args.split}):")
-    for name, v in doc["laws"].items():
-        print(f"  {name:9s} KL to reference {v['kl_to_reference']:.3f}, nats/obs at the truth "
-              f"{v['nats_per_observation']:.3f}, agreement {v['agreement']:.1%}")
-    for name, per in doc["evidence"].items():
-        print(f"  evidence by {args.until:g} s, {name}: " + "; ".join(
-            f"vs {g}: learned {v['learned']:.2f} / ideal {v['reference']:.2f}"
-            for g, v in per.items()))
-    for t, c in (doc["calibration"] or {}).items():
-        print(f"  calibration at {t} s: ranks {c['histogram']} (chi2 p {c['chi2_p']}, "
-              f"KS p {c['ks_p']})")
-    return 0
-
-
-def _write_eval(out: Path, doc: dict, records: list, cal: list, command) -> None:
-    from data.plotting import save
-
-    from .experiments.store import write_json
-    from .law_plot import plot_calibration
-    out.mkdir(parents=True, exist_ok=True)
-    write_json(out / "results.json", doc | {"command": command, "records": records,
-                                            "calibration_records": cal})
-    if cal:
-        save(plot_calibration(cal, list(doc["calibration"])), out / "calibration.png")

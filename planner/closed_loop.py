@@ -271,7 +271,7 @@ def _decide(loop: _Loop, k: int, st: np.ndarray, rec: Recorder):
         ego_ms += pred_e_ms  # (deterministic, so it is computed once and timed for both)
     x = None
     if loop.law is not None or loop.on_state is not None:
-        x = law_features(e, o, loop.s_ip, ranges_e, tr["obstacles"], t_now)
+        x = law_features(e, o, loop.s_ip, ranges_e, tr["obstacles"], t_now, cfg)
     if loop.law is not None:  # the learned law: every candidate in one call
         decision = law_decision(loop.law, x, est.gammas, e.gamma, cfg.n_actions)
     else:

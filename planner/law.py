@@ -16,8 +16,10 @@ paths to the interaction point, speeds, speed limits and times to arrive at the 
 speed; the crossing angle at the point; the boxes' summed length; the path left; the
 prediction of the ego that the opponent's search is guided by, as its probability-weighted
 progress ``s_t - s_0``, speed ``v_t`` and along-path spread at each planning step ``t =
-1..N`` (the confidence ranges in ``(s, v)``); and the nearest non-reactive vehicle ahead
-on each path at the root time (gap and speed). Lengths in metres over 20, speeds in m/s
+1..N`` (the confidence ranges in ``(s, v)``) and its modes' likeliest, least and most
+progress at the last step; the nearest non-reactive vehicle ahead on each path at the
+root time (gap and speed); and, per agent and step, how far ahead the nearest stretch
+of its path lies that the traffic can reach then (the intervals the game compiles). Lengths in metres over 20, speeds in m/s
 over 10, times in seconds over 4: every feature is O(1).
 
 **Labels** (:func:`first_move`): one search of the opponent's game at a given gamma and
@@ -33,9 +35,11 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from .config import PlannerConfig
+from .dynamics import uniform_path
 from .extraction import ActionStats, action_stats
 from .game import Agent, Ranges
 from .plan import plan
+from .traffic import traffic_arrays
 
 HORIZON = 5  # the planner's default horizon; the features describe that many steps
 FEATURES = (
@@ -61,7 +65,12 @@ FEATURES = (
     ("speed_ahead_opponent", "its speed / 10 m/s (0: none)"),
     ("gap_ahead_ego", "nearest vehicle ahead on the ego's path, capped 40 m, / 40"),
     ("speed_ahead_ego", "its speed / 10 m/s (0: none)"),
-)
+    ("pred_ds_top", "the likeliest mode's ego progress at the last step / 20 m"),
+    ("pred_ds_min", "the least ego progress of any mode at the last step / 20 m"),
+    ("pred_ds_max", "the most ego progress of any mode at the last step / 20 m"),
+) + tuple((f"blocked_{who}_{t}", f"{who}'s arc ahead to the nearest stretch of its path "
+           f"that traffic can reach in step {t}, capped 40 m, / 40")
+          for who in ("opponent", "ego") for t in range(1, HORIZON + 1))
 N_FEATURES = len(FEATURES)
 AHEAD_M = 40.0  # how far ahead a vehicle counts
 LANE_M = 2.5  # lateral offset from a path within which a vehicle is on it
@@ -86,8 +95,10 @@ def _tta(d: float, v: float) -> float:
 
 
 def _prediction(e: Agent, ranges: Ranges | None) -> np.ndarray:
-    """``[3 N + 1]``: the prediction of the ego as progress, speed and spread per step."""
-    out = np.zeros(3 * HORIZON + 1)
+    """``[3 N + 1]``: the prediction of the ego as progress, speed and spread per step,
+    and whether there is one; ``[3]``: the likeliest, least and most progress of its
+    modes at the last step."""
+    out = np.zeros(3 * HORIZON + 4)
     if ranges is None or ranges.k == 0:
         return out
     p = ranges.probs / ranges.probs.sum()
@@ -106,7 +117,34 @@ def _prediction(e: Agent, ranges: Ranges | None) -> np.ndarray:
     out[:n] = (mean_s - e.s0) / 20.0
     out[HORIZON:HORIZON + n] = (p @ v) / 10.0
     out[2 * HORIZON:2 * HORIZON + n] = np.sqrt(spread) / 5.0
-    out[-1] = 1.0
+    out[3 * HORIZON] = 1.0
+    last = (s[:, -1] - e.s0) / 20.0
+    out[3 * HORIZON + 1:] = last[np.argmax(p)], last.min(), last.max()
+    return out
+
+
+def _blocked(e: Agent, o: Agent, cfg: PlannerConfig, obstacles, t_root: float
+             ) -> np.ndarray:
+    """``[2 N]``: per agent (opponent, then ego) and planning step, the arc from its
+    position to the nearest stretch of its path ahead that some vehicle of the traffic
+    can reach in that step (the intervals the game compiles,
+    :func:`planner.traffic.traffic_arrays`), capped at :data:`AHEAD_M`, over it."""
+    out = np.ones(2 * HORIZON)
+    if not obstacles:
+        return out
+    agents = (o, e)
+    paths = [uniform_path(a.path.points)[:2] for a in agents]
+    m = cfg.collision_margin_m
+    radii = [float(np.hypot(a.length / 2 + m, a.width / 2 + m)) for a in agents]
+    tr = traffic_arrays(obstacles, paths, [a.s0 for a in agents], [a.vmax for a in agents],
+                        radii, cfg, t_root)
+    for i, a in enumerate(agents):
+        for t in range(min(HORIZON, cfg.horizon)):
+            k = tr.count[i, t]
+            lo = tr.lo[i, t, :k]
+            ahead = lo[lo > a.s0 - 1.0] - a.s0  # stretches from behind it are not its own
+            if len(ahead):
+                out[i * HORIZON + t] = min(max(float(ahead.min()), 0.0), AHEAD_M) / AHEAD_M
     return out
 
 
@@ -128,7 +166,8 @@ def _ahead(agent: Agent, obstacles, t_root: float) -> tuple[float, float]:
 
 
 def law_features(e: Agent, o: Agent, s_ip: tuple[float, float], ranges: Ranges | None,
-                 obstacles=None, t_root: float = 0.0) -> np.ndarray:
+                 obstacles=None, t_root: float = 0.0, cfg: PlannerConfig | None = None
+                 ) -> np.ndarray:
     """``x [F]`` (:data:`FEATURES`) of the opponent's game: the ego ``e`` and opponent
     ``o`` at their present states, the interaction point's arc lengths ``s_ip = (s_E,
     s_O)`` on their paths, the confidence ranges on the ego that guide the opponent's
@@ -141,7 +180,9 @@ def law_features(e: Agent, o: Agent, s_ip: tuple[float, float], ranges: Ranges |
             (e.length + o.length) / 10.0, min(o.path.length - o.s0, 60.0) / 60.0,
             min(e.path.length - e.s0, 60.0) / 60.0]
     tail = [*_ahead(o, obstacles, t_root), *_ahead(e, obstacles, t_root)]
-    x = np.concatenate([head, _prediction(e, ranges), tail])
+    pred = _prediction(e, ranges)
+    x = np.concatenate([head, pred[:3 * HORIZON + 1], tail, pred[3 * HORIZON + 1:],
+                        _blocked(e, o, cfg or PlannerConfig(), obstacles, t_root)])
     assert x.shape == (N_FEATURES,)
     return x
 

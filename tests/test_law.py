@@ -27,11 +27,17 @@ def test_features_in_path_coordinates():
     assert f["cos_crossing"] == pytest.approx(0.0, abs=1e-6)  # a right-angle crossing
     assert f["has_prediction"] == 0 and f["gap_ahead_opponent"] == 1.0
     # a car stopped 10 m ahead of the opponent on its path
-    ob = Obstacle(np.array([[0.0, -8.0]] * 3), np.full(3, np.pi / 2), np.ones(3, bool),
+    ob = Obstacle(np.array([[0.0, -8.0]] * 30), np.full(30, np.pi / 2), np.ones(30, bool),
                   4.5, 1.8, 0.1, 0.0, 99)
     f = dict(zip((n for n, _ in FEATURES), law_features(ego, opp, (40, 40), None, [ob], 0.0)))
     assert f["gap_ahead_opponent"] == pytest.approx(10 / 40, abs=0.01)
     assert f["speed_ahead_opponent"] == 0.0 and f["gap_ahead_ego"] == 1.0
+    # the stretch of the opponent's path the stopped car blocks: its centre 10 m ahead,
+    # less the two bounding radii (about 5.5 m with margins) and a path sample; the
+    # ego's path passes 8 m from it, out of reach
+    blocked = [f[f"blocked_opponent_{t}"] for t in range(1, 6)]
+    assert blocked == pytest.approx([(10 - 5.5) / 40] * 5, abs=0.02)
+    assert all(f[f"blocked_ego_{t}"] == 1.0 for t in range(1, 6))
 
 
 def test_features_of_a_prediction():
@@ -44,6 +50,7 @@ def test_features_of_a_prediction():
     r = ranges_from_prediction(pred, ego, PlannerConfig(), agent=0)
     f = dict(zip((n for n, _ in FEATURES), law_features(ego, opp, (40, 40), r)))
     assert f["has_prediction"] == 1
+    assert f["pred_ds_top"] == f["pred_ds_min"] == f["pred_ds_max"] == f["pred_ds_5"]
     for t in range(1, 6):  # constant speed: 4 m a planning step
         assert f[f"pred_ds_{t}"] == pytest.approx(4 * t / 20, abs=0.02)
         assert f[f"pred_v_{t}"] == pytest.approx(0.8, abs=0.02)
