@@ -7,9 +7,11 @@ the members' mean, mixed with a probability floor:
 
 .. math::
 
-    \\pi_\\theta(a) = (1 - \\epsilon)\\,\\frac{1}{M}\\sum_m \\mathrm{softmax}(f_m)_a
+    \\pi_\\theta(a) = (1 - \\epsilon)\\,\\frac{1}{M}\\sum_m \\mathrm{softmax}(f_m / \\tau)_a
     + \\frac{\\epsilon}{A}
 
+``tau`` is one temperature fitted after training on held-out loops (a network is more
+sure on the states it was trained on than on new ones; :mod:`training.law`), and
 ``epsilon`` (``LawNetConfig.floor``) bounds what one observation can tell at ``(1 -
 epsilon + epsilon / A) / (epsilon / A)`` against an action the net thinks impossible.
 Members are trained with the soft cross-entropy to the empirical law of the searches'
@@ -65,9 +67,11 @@ class LawNet(nn.Module):
             blocks += [nn.Linear(a, b), nn.SiLU()]
         self.body = nn.Sequential(*blocks)
         self.head = nn.Linear(cfg.hidden, cfg.n_actions)
+        # the logits' temperature, fitted after training on held-out loops (1: none)
+        self.register_buffer("temperature", torch.ones(1))
 
     def forward(self, x: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
-        return self.head(self.body(torch.cat([x, g], dim=1)))
+        return self.head(self.body(torch.cat([x, g], dim=1))) / self.temperature
 
 
 def law_probs(nets: list[LawNet], floor: float, x: torch.Tensor, g: torch.Tensor

@@ -117,7 +117,9 @@ def _save(path: Path, cfg, tc, fit, meta: dict) -> None:
     from models.law_net import save_law
     save_law(path, cfg, fit.nets, fit.mean, fit.scale,
              meta | {"train_config": asdict(tc), "dev_nats": [round(d, 4) for d in fit.dev_nats],
-                     "best_epochs": fit.epochs, "fit_wall_s": round(fit.wall_s, 1)})
+                     "best_epochs": fit.epochs, "fit_wall_s": round(fit.wall_s, 1),
+                     "temperature": round(fit.temperature, 4),
+                     "ensemble_dev_nats": list(fit.ensemble_dev_nats)})
 
 
 def _prepare_work(args) -> Path:

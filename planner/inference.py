@@ -8,122 +8,48 @@ posterior mean. Each observation ``o_k`` (the opponent's acceleration over the l
 
     \\log w^i_k = \\log w^i_{k-1} + \\kappa\\,\\lambda_k \\log p(o_k \\mid \\gamma^i),\\qquad
     p(o \\mid \\gamma^i) = \\sum_j m_j(o)\\, \\pi_{ij},\\qquad
+    \\kappa = \\min\\!\\left(1, \\frac{r}{L}\\right),
+
+``m_j(o) ∝ exp(-(o - a_j)^2 / (2 sigma_a^2))`` matching the observation against the
+acceleration each action ``j`` *would have shown* over the window (a speed cannot leave
+``[0, v_max]``, so at the bounds several actions show the same; ``sigma_a = 0.25
+m/s^2``), ``L`` the observations per independent decision (:data:`RUN_LENGTHS`). The law
+``pi_ij`` of the opponent's first action under candidate ``i`` comes from one of two
+sources (``InferenceConfig.law``):
+
+* ``"learned"``: a :class:`~planner.law.LawDecision` ``(pi [M, A], lambda = 1)`` from an
+  :class:`~planner.law.OpponentLaw` the composition root hands to the loop, the
+  opponent's law over its search seeds (learned offline, ``docs/law.md``); ``L = 1``.
+* ``"search"``: values ``R [M, A]`` from searches of the opponent's own game
+  (:func:`planner.closed_loop.inference_values`; one at the estimate, or one per
+  candidate), turned into a law of ranks:
+
+.. math::
+
     \\pi_{ij} = (1 - \\epsilon) \\frac{\\sum_{i'} K_h(\\gamma^i - \\gamma^{i'})\\,
     \\hat\\pi_{i'j}}{\\sum_{i'} K_h(\\gamma^i - \\gamma^{i'})} + \\frac{\\epsilon}{A_i},\\qquad
     \\hat\\pi_{ij} \\propto \\exp\\!\\big(-\\bar\\rho_j(\\gamma^i) / T\\big),
 
     \\bar\\rho_j(\\gamma) = \\sum_{k \\ne j} \\Phi\\!\\left(\\frac{R_k(\\gamma) - R_j(\\gamma)}
     {\\sqrt{\\sigma_k(\\gamma)^2 + \\sigma_j(\\gamma)^2}}\\right),\\qquad
-    \\lambda = \\max\\!\\left(0,\\ 1 - \\frac{\\overline{\\sigma_E^2}}{D_E^2}\\right),\\qquad
-    \\kappa = \\min\\!\\left(1, \\frac{r}{L}\\right).
+    \\lambda = \\max\\!\\left(0,\\ 1 - \\frac{\\overline{\\sigma_E^2}}{D_E^2}\\right),
 
-  ``K_h(d) = exp(-d^2 / (2 h^2))`` over the candidates ``i'`` that have values (for
-  ``h = 0`` each candidate's own law, ``hat pi_i``), ``A_i`` the number of actions
-  available to candidate ``i``. The law per mode (:data:`LAWS`, ``(T, h, epsilon)``):
-  one search at the estimate ``(0.3, 0, 0)``, one search per candidate ``(0.08, 0.13,
-  0.045)`` (*Pooling and lapses* below).
-
-* **Action values.** ``R_j(gamma) = gamma E_O,j + (1 - gamma) E_E,j``: the opponent's
-  mean searched reward of its first action ``j`` in *its own game* (the ego leading, the
-  opponent knowing the ego's gamma, guided by a prediction of the ego), where ``E_O,j``
-  and ``E_E,j`` are the opponent's and the ego's mean normalised egoism over the
-  roll-outs through ``j`` (a colliding roll-out scoring 0 for both), read from the
-  tree's per-node sums; ``sigma_j(gamma)`` is its standard error from the per-node sums
-  of squares (:func:`planner.extraction.action_stats`). Because ``R`` is linear in
-  gamma, one search gives every candidate's values: ``searches="estimate"`` (default)
-  searches once, at the current estimate, so the continuations below ``j`` are those of
-  the most probable opponent; ``searches="candidates"`` searches once per live
-  candidate (each candidate's own continuations; M times the cost). Measured on 8
-  contested pairs of the FT *training* files (not the evaluation pairs), 8 s loops,
-  courteous-opponent / both-egoistic: staying within 0.1 from 1.5 s in 3/8 and 0/8 loops
-  with one search at the estimate, 4/8 and 2/8 with one full search per candidate (the
-  ego's step 2.7 x as long), 0/8 and 0/8 with searches of 3,000 iterations per
-  candidate, and 0/8 and 0/8 with three searches of 10,000 at gamma 1/6, 1/2 and 5/6
-  (each candidate read from the nearest): the budget is better spent on one deep search
-  than on several shallow ones.
-* **Matching** ``m_j(o) ∝ exp(-(o - a_j)^2 / (2 sigma_a^2))`` against the acceleration
-  each action *would have shown* over the window (a speed cannot leave ``[0, v_max]``:
-  a stopped opponent reads 0 whatever it braked with, so all brakes explain it).
-* **Ranks, not values, and noise-aware.** ``rho_j`` is the *expected* rank of ``j``
-  under the search noise (how many actions beat it, each counted with the probability
-  that it truly does), ``sigma`` the larger of each mean's standard error and its
-  split-half error (see *Evidence weight*). Ranks give every candidate the same
-  rationality (a softmax of the raw values would let a candidate win by sharpness, since
-  the opponent's own egoism, weighted by gamma, spreads its values most); the
-  noise-aware rank replaces the former absolute tie tolerance (0.001) by the search's
-  own errors, so no threshold with a scale of its own is left.
-* **Rationality T = 0.3**, fitted, not tuned: on the synthetic contested scene (seeds 1
-  and 2, all three presets, 480 observations) the simulated opponent's chosen action had
-  a mean expected rank of 0.036 under the true candidate; a rank law ``∝ exp(-rank /
-  T)`` (geometric) has that mean at T = 0.30 (0.34 on the informative steps alone). The
-  former T = 0.5 was chosen by eye when every observation counted fully. On real pairs
-  (``experiment opponent-model``, 12 contested pairs of the FT training files) the
-  maximum-likelihood T is 0.73: the law predicts real opponents' actions 0.31 nats per
-  observation better there, but learns gamma no better (replayed: within 0.1 from 1.5 s
-  in 1 and 1 of 12 loops against 3 and 0), so T = 0.3 stays the default
-  (``temperature``).
-* **Matching sigma_a = 0.25 m/s^2**: the loop observes the simulated speed exactly, so
-  the kernel only has to place an observation between actions (at the speed bounds);
-  a quarter of the 1 m/s^2 action spacing gives a neighbouring action e^-8 of the
-  weight. (The former 0.5 gave it e^-2 and so blurred every observation into its
-  neighbours.) For recorded, noisy speeds it should be the speed noise's scale.
-* **Evidence weight lambda.** Every gamma > 0 ranks the actions alike when the ego's
-  egoism ``E_E,j`` does not depend on the opponent's action (before the two meet and
-  once the leader is through): then what would separate the candidates is only tie
-  bias and search noise, and we measured estimates drifting after the interaction from
-  exactly that. ``D_E^2`` is the sample variance of ``E_E,j`` across the available
-  first actions and ``mean sigma_E^2`` the mean squared error of those means: under
-  noise alone ``E[D_E^2] = mean sigma_E^2``, so ``lambda`` is the share of the observed
-  spread that is signal (0 when it is all noise; no tuning constant). The error is the
-  larger of the standard error and the *split-half* error (half the difference between
-  the means over the search's first and second halves): the roll-outs through a node are
-  not independent draws, the tree below keeps improving, and a rarely visited action's
-  mean still rises late in the search; measured on the synthetic scene after the
-  leader had passed, that drift made ``E_E`` spread 0.006 across the actions, ten times
-  the standard errors (lambda 0.9), and the split-half error takes it for what it is
-  (lambda 0 to 0.2), while during the interaction lambda stays 0.95-0.99. With one search
-  per candidate, ``lambda`` is the posterior-weighted mean of the candidates'.
-* **Correlated observations, kappa = 1 / run_length.** The opponent re-plans every
-  ``Delta t_sim`` (0.1 s) from nearly the same state as before, so consecutive
-  observations are not independent decisions. We count each observation as
-  ``1 / L`` of one, ``L`` the mean length of a run of correlated observations (a power
-  posterior with the effective sample size of autocorrelated data). Measured on the
-  synthetic scene (the same 480 observations): the opponent's deviations from its
-  modelled best action come in runs (4 back-to-back pairs among 12 deviations, 0.3
-  expected if independent), of mean length 1.5 steps, so ``L = 1.5`` (kappa 0.67). The
-  planning grid bounds it: were every decision repeated for a whole 0.5 s step, ``L``
-  would be 5 (kappa 0.2); measured with ``L = 5`` the estimates stop at 0.42 and 0.66 for
-  opponents of 0.2 and 0.8: too little evidence is left to learn from.
-
-* **Pooling and lapses (one search per candidate).** Each candidate's own search is
-  one draw of a noisy process: where several of the opponent's first actions are worth
-  about the same, the search commits to one of them, explores its subtree, and that
-  child's mean ends up far above the others' (measured on a real pair: 0.75 against
-  0.43, standard errors 0.03), so its law puts 0.99 on it; which action the
-  neighbouring candidates' searches commit to changes from one gamma to the next
-  (``1 1 3 2 3 2 3 3`` over gamma 0.3 ... 1.0 in one step). The opponent's own search is
-  another draw, so a single draw's law is overconfident: one observation could move a
-  candidate's weight by e^-30 and, once pruned, it never came back. Neighbouring
-  candidates' searches are nearly independent draws of nearly the same law, so the
-  kernel mean over them estimates a candidate's law over seeds (``h``), and a lapse
-  ``epsilon`` of the opponent's actions (ones no candidate's search ranks high) bounds
-  what one observation can tell: ``(1 - epsilon + epsilon / A) / (epsilon / A)``. A
-  pruned candidate gets its neighbours' law, so it can regain weight. ``T``, ``h`` and
-  ``epsilon`` are fitted by maximum likelihood at the truth on 1,920 observations of 12
-  contested pairs of the FT *training* files (``experiment opponent-model --searches
-  candidates --temperature 0.3 --pool-width 0 --lapse 0``, loops run with the former law:
-  0.61 nats per observation against 1.09 for that law, ``T = 0.3`` unpooled, on the same
-  searches), never on the evaluation pairs; refitted on loops run with the fitted law
-  itself it moves to (0.067, 0.175, 0.033), 0.004 nats better. Kernel smoothing has a
-  cost: where the likelihood over gamma is skewed (a 0.2 opponent: steep towards 0, shallow
-  towards 1), the smoothed peak moves towards the shallow side, and a single draw's law
-  favours the neighbour whose searches are more decisive; both pull a courteous
-  opponent's estimate towards 0.3 (measured on the same training loops).
+  ``R_j(gamma) = gamma E_O,j + (1 - gamma) E_E,j`` the opponent's mean searched reward
+  of its first action ``j`` (``E_O``, ``E_E`` the two agents' mean normalised egoism
+  through ``j``; linear in gamma, so one search gives every candidate's values),
+  ``sigma`` the larger of a mean's standard error and its split-half error
+  (:class:`planner.extraction.ActionStats`), ``rho`` the expected rank of ``j`` under
+  that noise, ``D_E^2`` the sample variance of ``E_E`` across the available actions and
+  ``mean sigma_E^2`` its mean squared error (``lambda``: the share of the spread that is
+  signal), ``K_h(d) = exp(-d^2 / (2 h^2))`` over the candidates that have values,
+  ``A_i`` the actions available to candidate ``i``; ``(T, h, epsilon)`` per mode in
+  :data:`LAWS`, ``L = 1.5``. With one search per candidate, ``lambda`` is the
+  posterior-weighted mean of the candidates'.
 
 **Pruning.** With ``searches="candidates"`` a candidate whose weight falls below
 ``prune`` times the largest is not searched any more (its likelihood is then the
-smallest of the searched candidates' without pooling, so it never gains; with pooling, its
-neighbours' law).
+smallest of the searched candidates' without pooling, so it never gains; with pooling,
+its neighbours' law). How each constant was measured: ``docs/search_law.md``.
 """
 
 from __future__ import annotations

@@ -18,8 +18,11 @@ prediction of the ego that the opponent's search is guided by, as its probabilit
 progress ``s_t - s_0``, speed ``v_t`` and along-path spread at each planning step ``t =
 1..N`` (the confidence ranges in ``(s, v)``) and its modes' likeliest, least and most
 progress at the last step; the nearest non-reactive vehicle ahead on each path at the
-root time (gap and speed); and, per agent and step, how far ahead the nearest stretch
-of its path lies that the traffic can reach then (the intervals the game compiles). Lengths in metres over 20, speeds in m/s
+root time (gap and speed); per agent and step, how far ahead the nearest stretch of its
+path lies that the traffic can reach then (the intervals the game compiles); and, per
+action of the opponent held over the horizon, how close it would come to the ego as
+predicted and what egoism it would earn: the game's constraint and reward in a form no
+layout owns. Lengths in metres over 20, speeds in m/s
 over 10, times in seconds over 4: every feature is O(1).
 
 **Labels** (:func:`first_move`): one search of the opponent's game at a given gamma and
@@ -70,7 +73,13 @@ FEATURES = (
     ("pred_ds_max", "the most ego progress of any mode at the last step / 20 m"),
 ) + tuple((f"blocked_{who}_{t}", f"{who}'s arc ahead to the nearest stretch of its path "
            f"that traffic can reach in step {t}, capped 40 m, / 40")
-          for who in ("opponent", "ego") for t in range(1, HORIZON + 1))
+          for who in ("opponent", "ego") for t in range(1, HORIZON + 1)) + tuple(
+    (f"gap_{j}_{kind}", f"holding action {j}: the closest the two centres come within the "
+     f"horizon, the ego as predicted ({kind} over its modes), capped 20 m, / 20")
+    for j in range(6) for kind in ("mean", "min")) + tuple(
+    (f"egoism_{j}", f"holding action {j}: the opponent's egoism over the horizon / N")
+    for j in range(6))
+N_PROBE_ACTIONS = 6  # the per-action features describe the default action set
 N_FEATURES = len(FEATURES)
 AHEAD_M = 40.0  # how far ahead a vehicle counts
 LANE_M = 2.5  # lateral offset from a path within which a vehicle is on it
@@ -165,6 +174,53 @@ def _ahead(agent: Agent, obstacles, t_root: float) -> tuple[float, float]:
     return best / AHEAD_M, speed / 10.0
 
 
+def _ego_tracks(e: Agent, ranges: Ranges | None, times: np.ndarray, dt: float):
+    """``(s [K, U], probs [K])``: the ego's predicted arc lengths at ``times [U]``
+    (linear between the planning steps' range centres; constant speed without)."""
+    if ranges is None or ranges.k == 0 or ranges.space != "sv":
+        return (e.s0 + e.v0 * times)[None], np.ones(1)
+    grid = dt * np.arange(ranges.mean.shape[1] + 1)
+    s = np.stack([np.interp(times, grid, np.r_[e.s0, m[:, 0]]) for m in ranges.mean])
+    return s, ranges.probs / ranges.probs.sum()
+
+
+def held(s0: float, v0: float, accels: np.ndarray, times: np.ndarray, vmax: float):
+    """``(s [A, U], v [A, U])`` after holding each acceleration ``accels [A]`` for
+    ``times [U]`` s from ``(s0, v0)``, the speed kept in ``[0, vmax]`` (what
+    :func:`planner.dynamics.advance` gives step by step, in closed form)."""
+    a, t = np.asarray(accels, dtype=float)[:, None], np.asarray(times, dtype=float)[None]
+    safe_a = np.where(a == 0, 1.0, a)
+    t_end = np.where(a > 0, np.maximum(vmax - v0, 0.0) / safe_a,
+                     np.where(a < 0, v0 / -safe_a, np.inf))  # reaching vmax or 0
+    tc = np.minimum(t, t_end)
+    v_end = np.clip(v0 + a * tc, 0.0, vmax)
+    s = s0 + v0 * tc + 0.5 * a * tc * tc + v_end * (t - tc)
+    return s, np.broadcast_to(v_end, s.shape)
+
+
+def _probes(e: Agent, o: Agent, ranges: Ranges | None, cfg: PlannerConfig) -> np.ndarray:
+    """``[3 A]``: per action ``j`` of the default set, held over the horizon from the
+    opponent's state (:func:`held`): the closest approach of the two centres to the ego
+    as predicted (probability-weighted over its modes, and the closest of any mode),
+    capped at 20 m, over 20; then the opponent's egoism of it (comfort plus progress at
+    each planning step, :mod:`planner.config`) over the horizon's steps."""
+    u = int(round(cfg.horizon * cfg.dt / cfg.substep_s))
+    times = cfg.substep_s * np.arange(1, u + 1)
+    s_e, probs = _ego_tracks(e, ranges, times, cfg.dt)
+    xy_e = e.path.xy(s_e)  # [K, U, 2]
+    acts = np.asarray(cfg.actions[:N_PROBE_ACTIONS], dtype=float)
+    s_o, _ = held(o.s0, o.v0, acts, times, o.vmax)
+    xy_o = o.path.xy(s_o)  # [A, U, 2]
+    d = np.linalg.norm(xy_e[None] - xy_o[:, None], axis=-1).min(-1)  # [A, K]
+    closest = np.minimum(d, 20.0) / 20.0
+    gaps = np.stack([closest @ probs, closest.min(1)], 1)
+    _, v = held(o.s0, o.v0, acts, cfg.dt * np.arange(1, cfg.horizon + 1), o.vmax)
+    rw = cfg.reward
+    score = (rw.theta[0] * np.exp(-rw.alpha * acts ** 2) * cfg.horizon
+             + rw.theta[1] * (1 - np.exp(-rw.beta * v ** 2)).sum(1))
+    return np.concatenate([gaps.ravel(), score / cfg.reward_scale])
+
+
 def law_features(e: Agent, o: Agent, s_ip: tuple[float, float], ranges: Ranges | None,
                  obstacles=None, t_root: float = 0.0, cfg: PlannerConfig | None = None
                  ) -> np.ndarray:
@@ -181,8 +237,9 @@ def law_features(e: Agent, o: Agent, s_ip: tuple[float, float], ranges: Ranges |
             min(e.path.length - e.s0, 60.0) / 60.0]
     tail = [*_ahead(o, obstacles, t_root), *_ahead(e, obstacles, t_root)]
     pred = _prediction(e, ranges)
+    cfg = cfg or PlannerConfig()
     x = np.concatenate([head, pred[:3 * HORIZON + 1], tail, pred[3 * HORIZON + 1:],
-                        _blocked(e, o, cfg or PlannerConfig(), obstacles, t_root)])
+                        _blocked(e, o, cfg, obstacles, t_root), _probes(e, o, ranges, cfg)])
     assert x.shape == (N_FEATURES,)
     return x
 

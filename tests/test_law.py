@@ -237,3 +237,27 @@ def test_bad_law_input_is_one_line(synthetic_dataset, tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("phmcts: error:")
     assert not (tmp_path / "x.pt").exists()
+
+
+@pytest.mark.parametrize("s0,v0,vmax", [(3.0, 4.0, 12.0), (0.0, 11.5, 12.0), (1.0, 0.5, 12.0)])
+def test_held_actions_in_closed_form_equal_the_planners_steps(s0, v0, vmax):
+    from planner.dynamics import advance
+    from planner.law import held
+    acts, times = np.array([-3.0, -2, -1, 0, 1, 2]), 0.1 * np.arange(1, 26)
+    s, v = held(s0, v0, acts, times, vmax)
+    for j, a in enumerate(acts):
+        sj, vj = s0, v0
+        for k in range(len(times)):
+            sj, vj = advance(sj, vj, a, 0.1, vmax)
+            assert s[j, k] == pytest.approx(sj, abs=1e-9) and v[j, k] == pytest.approx(vj)
+
+
+def test_probes_see_the_conflict_and_the_reward():
+    ego, opp = _crossing(v_e=8.0, v_o=8.0, s_e=20.0, s_o=22.0)  # both 2.5 s from the point
+    f = dict(zip((n for n, _ in FEATURES), law_features(ego, opp, (40, 40), None)))
+    # braking hardest keeps the opponent farthest from a constant-speed ego; holding
+    # its speed meets it nearly at the point
+    assert f["gap_0_mean"] == max(f[f"gap_{j}_mean"] for j in range(6))
+    assert f["gap_3_mean"] < 0.1 and f["gap_3_mean"] == f["gap_3_min"]  # one mode
+    # comfort and progress: holding 0 m/s^2 at 8 m/s beats braking at -3 m/s^2
+    assert f["egoism_3"] > f["egoism_0"] and 0 < f["egoism_0"] < 1

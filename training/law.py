@@ -14,7 +14,10 @@ Each member minimises the soft cross-entropy
 seeds, which no single search gives (a search's argmax is one draw of it). Whole loops
 (``groups``) are held out for the dev loss that picks each member's epoch, so near-equal
 consecutive states never sit on both sides. Members differ by initialisation and the
-order of the batches (seeded).
+order of the batches (seeded). Then one temperature ``tau`` of the members' logits is
+fitted on the dev loops (:func:`calibrate`): a network is surer on the states it was
+trained on than on new ones, and an overconfident law lets a flatter candidate win the
+likelihood where the sharp one errs.
 """
 
 from __future__ import annotations
@@ -57,6 +60,8 @@ class LawFit:
     epochs: list
     rows: int
     wall_s: float
+    temperature: float = 1.0
+    ensemble_dev_nats: tuple = (None, None)  # before and after the temperature
 
 
 def soft_cross_entropy(p: torch.Tensor, counts: torch.Tensor) -> torch.Tensor:
@@ -135,7 +140,28 @@ def fit_law(x: np.ndarray, gammas: np.ndarray, counts: np.ndarray, groups: np.nd
         epochs.append(e)
         if progress is not None:
             progress(m)
-    return LawFit(nets, mean, scale, devs, epochs, len(x), time.perf_counter() - t0)
+    temp, before, after = calibrate(nets, cfg.floor, dev)
+    return LawFit(nets, mean, scale, devs, epochs, len(x), time.perf_counter() - t0, temp,
+                  (round(before, 4), round(after, 4)))
+
+
+TEMPERATURES = np.exp(np.linspace(np.log(0.5), np.log(4.0), 61))
+
+
+def calibrate(nets: list, floor: float, dev) -> tuple[float, float, float]:
+    """Sets the members' logit temperature to the one of :data:`TEMPERATURES` that
+    minimises the ensemble's soft cross-entropy on the held-out ``dev`` rows (the
+    members pick their epochs on those rows too, so this reuses them, as temperature
+    scaling does on a validation set); returns ``(tau, nats before, nats after)``."""
+    def nats(tau: float) -> float:
+        for n in nets:
+            n.temperature.fill_(tau)
+        with torch.no_grad():
+            return float(soft_cross_entropy(law_probs(nets, floor, dev[0], dev[1]), dev[2]))
+    before = nats(1.0)
+    scores = [nats(float(t)) for t in TEMPERATURES]
+    best = float(TEMPERATURES[int(np.argmin(scores))])
+    return best, before, nats(best)
 
 
 def config_dict(tc: LawTrainConfig) -> dict:
