@@ -119,9 +119,9 @@ def run_demo(out: Path, seed: int = 0) -> dict:
 def _closed_loop(seed: int, out: Path, figures: list):
     """The ``both-egoistic`` setting on the contested synthetic scene (generator seed
     ``seed``), where the styles, not the arrival order, decide who goes first, at the
-    planners' full budget, the ego inferring with the learned law (the default)."""
+    planners' full budget: with fewer iterations the inference's candidate searches
+    cannot tell the gammas apart."""
     from planner.closed_loop import PRESETS, SimConfig, simulate
-    from planner.inference import InferenceConfig
     from planner.sim_plot import animate, plot_closed_loop
 
     from .sources import scene_of, synthetic_file
@@ -129,10 +129,8 @@ def _closed_loop(seed: int, out: Path, figures: list):
     scene = scene_of(fd, 0)
     ego, opp = planning.agents(scene, *PRESETS[SETTING])
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(),
-                   SimConfig(duration_s=6.0, iterations=ITERATIONS,
-                             inference=InferenceConfig(law="learned")),
-                   adapters.loop_heuristic("learned", fd, scene), seed,
-                   law=adapters.opponent_law())
+                   SimConfig(duration_s=6.0, iterations=ITERATIONS),
+                   adapters.loop_heuristic("learned", fd, scene), seed)
     sizes = ((ego.length, ego.width), (opp.length, opp.width))
     figures.append(str(save(plot_closed_loop(res, sizes, fd.road_map).axes[0],
                             out / "closed_loop.png")))

@@ -65,10 +65,11 @@ def add_traffic_arg(p) -> None:
 def add_inference_args(p) -> None:
     """The inference's ablation switches (``experiment closed-loop`` and ``simulate``)."""
     from planner.inference import LAW_SOURCES, RUN_LENGTHS, InferenceConfig
-    p.add_argument("--law", choices=LAW_SOURCES, default="learned",
+    p.add_argument("--law", choices=LAW_SOURCES, default="search",
                    help="inference: each candidate's law of the opponent's first action "
-                        "from the learned law (default; --law-checkpoint) or from searches "
-                        "(the ablation; the switches below tune it)")
+                        "from searches (default; the switches below tune it) or from the "
+                        "learned law (--law-checkpoint; not yet the default: it holds the "
+                        "belief less often, docs/law.md)")
     p.add_argument("--law-checkpoint", metavar="PT",
                    help="the learned law (default: checkpoints/law_ft.pt)")
     add_searches_arg(p)
