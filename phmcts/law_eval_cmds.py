@@ -162,3 +162,36 @@ def _write_eval(out: Path, doc: dict, records: list, cal: list, command) -> None
                                             "calibration_records": cal})
     if cal:
         save(plot_calibration(cal, list(doc["calibration"])), out / "calibration.png")
+    (out / "report.md").write_text(report_text(doc | {"command": command}))
+
+
+def report_text(doc: dict) -> str:
+    """The run's ``report.md``: the three laws, the evidence, the calibration."""
+    lines = ["# The learned law against the search law", "", f"Command: `{doc['command']}`",
+             "", f"{doc['states']} states of {doc['pairs']} contested pairs of "
+             f"{doc['scenario']} ({doc['split']} files); the reference: searches of the "
+             "opponent's own game per gamma and state, smoothed by half a draw.", "",
+             "| law | KL to the reference | nats per observation at the truth | agreement |",
+             "| --- | --- | --- | --- |"]
+    for name, v in doc["laws"].items():
+        lines.append(f"| {name} | {v['kl_to_reference']:.3f} | "
+                     f"{v['nats_per_observation']:.3f} | {v['agreement']:.1%} |")
+    lines += ["", "Evidence for the truth by the end of the scored seconds (median over "
+              "loops, nats; *share*: the learned law's sum over the ideal observer's):", "",
+              "| preset | against | learned | search | ideal observer | share |",
+              "| --- | --- | --- | --- | --- | --- |"]
+    for name, per in doc["evidence"].items():
+        for g, v in per.items():
+            share = "–" if v["learned_share"] is None else f"{v['learned_share']:.2f}"
+            lines.append(f"| {name} | {g} | {v['learned']:.2f} | {v['search']:.2f} | "
+                         f"{v['reference']:.2f} | {share} |")
+    if doc.get("calibration"):
+        lines += ["", "Calibration (the truth's rank in the posterior over loops with "
+                  "gammas drawn from the prior; uniform when calibrated):", "",
+                  "| at | loops | histogram (5 bins) | chi-square p | KS p |",
+                  "| --- | --- | --- | --- | --- |"]
+        for t, c in doc["calibration"].items():
+            lines.append(f"| {t} s | {c['n']} | {c['histogram']} | {c['chi2_p']} | "
+                         f"{c['ks_p']} |")
+        lines += ["", "![calibration](calibration.png)"]
+    return "\n".join(lines) + "\n"

@@ -221,6 +221,10 @@ def test_train_and_evaluate_law_quick(synthetic_dataset, tmp_path, capsys):
     assert ev["laws"]["reference"]["kl_to_reference"] == pytest.approx(0.0, abs=1e-6)
     assert ev["checkpoint"]["states"] == doc["states"] and ev["calibration"]["1.5"]["n"] == 2
     assert (tmp_path / "eval" / "calibration.png").stat().st_size > 5_000
+    report = (tmp_path / "eval" / "report.md").read_text()
+    for name, v in ev["laws"].items():
+        assert f"| {name} | {v['kl_to_reference']:.3f} | {v['nats_per_observation']:.3f} |" \
+            in report
 
 
 def test_bad_law_input_is_one_line(synthetic_dataset, tmp_path, capsys):
