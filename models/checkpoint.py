@@ -46,25 +46,34 @@ def save_checkpoint(path: str | Path, cfg: NetConfig, members: list[dict], meta:
     return path
 
 
-def read_checkpoint(path: str | Path) -> dict:
-    """The checkpoint's dict, validated (format, version, config)."""
+def load_doc(path: str | Path, fmt: str, version: int, what: str) -> dict:
+    """The dict of a phmcts torch file of format ``fmt`` and ``version`` (``what`` names
+    it in the one-line :class:`CheckpointError` a missing, corrupt, foreign or other
+    version's file raises); read with ``weights_only=True``."""
     path = Path(path)
     if path.is_dir():
-        raise CheckpointError(f"checkpoint {path} is a folder, not a checkpoint file")
+        raise CheckpointError(f"{what} {path} is a folder, not a checkpoint file")
     if not path.is_file():
-        raise CheckpointError(f"checkpoint {path} not found")
+        raise CheckpointError(f"{what} {path} not found")
     try:
         with warnings.catch_warnings():  # a refused pickle is reported below, once
             warnings.simplefilter("ignore")
             doc = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises many types for a bad file
-        raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file "
+        raise CheckpointError(f"{what} {path} is corrupt or not a torch file "
                               f"({type(e).__name__})") from None
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise CheckpointError(f"{path} is not a phmcts ensemble checkpoint")
-    if doc.get("version") != VERSION:
+    if not isinstance(doc, dict) or doc.get("format") != fmt:
+        raise CheckpointError(f"{path} is not a phmcts {what}")
+    if doc.get("version") != version:
         raise CheckpointError(f"{path} has format version {doc.get('version')}, this "
-                              f"phmcts reads version {VERSION}")
+                              f"phmcts reads version {version}")
+    return doc
+
+
+def read_checkpoint(path: str | Path) -> dict:
+    """The checkpoint's dict, validated (format, version, config)."""
+    path = Path(path)
+    doc = load_doc(path, FORMAT, VERSION, "checkpoint")
     _check_schema(path, doc)
     try:
         doc["net_config"] = NetConfig.from_dict(doc["config"])

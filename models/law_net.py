@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import json
 import os
-import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -34,7 +33,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .checkpoint import CheckpointError
+from .checkpoint import CheckpointError, load_doc
 
 FORMAT, VERSION = "phmcts-law", 1
 
@@ -133,28 +132,10 @@ def save_law(path: str | Path, cfg: LawNetConfig, nets: list[LawNet], mean: np.n
     return path
 
 
-def _read(path: Path) -> dict:
-    if not path.is_file():
-        raise CheckpointError(f"law checkpoint {path} not found")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            doc = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # torch raises many types for a bad file
-        raise CheckpointError(f"law checkpoint {path} is corrupt or not a torch file "
-                              f"({type(e).__name__})") from None
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise CheckpointError(f"{path} is not a phmcts law checkpoint")
-    if doc.get("version") != VERSION:
-        raise CheckpointError(f"{path} has law format version {doc.get('version')}, this "
-                              f"phmcts reads version {VERSION}")
-    return doc
-
-
 def load_law(path: str | Path):
     """``(cfg, nets, mean [F], scale [F], meta)`` of a law checkpoint, validated."""
     path = Path(path)
-    doc = _read(path)
+    doc = load_doc(path, FORMAT, VERSION, "law checkpoint")
     try:
         cfg = LawNetConfig(**doc["config"])
         mean, scale = doc["mean"].numpy(), doc["scale"].numpy()

@@ -24,13 +24,18 @@ DEFAULT_SCENARIO = "DR_USA_Roundabout_FT"
 PROGRESS = "progress.json"  # the wall time spent on a work folder, over resumed runs
 
 
+def add_source_args(p) -> None:
+    """``--data-root`` (default ``$INTERACTION_ROOT``) and ``--scenario`` (FT)."""
+    p.add_argument("--data-root", default=os.environ.get("INTERACTION_ROOT"), metavar="DIR",
+                   help="default: $INTERACTION_ROOT")
+    p.add_argument("--scenario", default=DEFAULT_SCENARIO, metavar="NAME")
+
+
 def add_train_law(sub, positive_int, non_negative_int) -> None:
     from .vocabulary import budget
     p = sub.add_parser("train-law", help="learn the opponent's law of its first action "
                        "from the planner's own searches (resumable)")
-    p.add_argument("--data-root", default=os.environ.get("INTERACTION_ROOT"), metavar="DIR",
-                   help="default: $INTERACTION_ROOT")
-    p.add_argument("--scenario", default=DEFAULT_SCENARIO, metavar="NAME")
+    add_source_args(p)
     p.add_argument("--pairs", type=positive_int, default=40,
                    help="contested pairs of the training files per round (each round "
                         "its own: round r takes the r-th N of the split's pairs)")

@@ -4,7 +4,6 @@ searches on loops never trained on, and the belief's calibration (:mod:`.law_eva
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 
@@ -12,16 +11,14 @@ import numpy as np
 
 from data.errors import DataError
 
-from .law_cmds import DEFAULT_SCENARIO
+from .law_cmds import add_source_args
 
 
 def add_evaluate_law(sub, positive_int, non_negative_int) -> None:
     from .vocabulary import SPLITS, budget
     p = sub.add_parser("evaluate-law", help="the learned law against the search law and "
                        "a reference of many searches, and the belief's calibration")
-    p.add_argument("--data-root", default=os.environ.get("INTERACTION_ROOT"), metavar="DIR",
-                   help="default: $INTERACTION_ROOT")
-    p.add_argument("--scenario", default=DEFAULT_SCENARIO, metavar="NAME")
+    add_source_args(p)
     p.add_argument("--split", choices=SPLITS, default="val")
     p.add_argument("--pairs", type=positive_int, default=10)
     p.add_argument("--presets", default="courteous-opponent,both-egoistic")
