@@ -10,9 +10,8 @@ from __future__ import annotations
 
 import argparse
 
-from data.errors import DataError
-
 from data.dataset import SPLITS
+from data.errors import DataError
 from data.traffic import TRAFFIC_SOURCES
 from models.calibration import CALIBRATIONS
 from planner.config import GUIDING, HEURISTICS, MAX_ITERATIONS, METHODS, PRESETS, RANGE_SPACES
