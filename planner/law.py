@@ -104,9 +104,11 @@ def _tta(d: float, v: float) -> float:
 
 
 def _prediction(e: Agent, ranges: Ranges | None) -> np.ndarray:
-    """``[3 N + 1]``: the prediction of the ego as progress, speed and spread per step,
-    and whether there is one; ``[3]``: the likeliest, least and most progress of its
-    modes at the last step."""
+    """``[3 N + 4]``: the prediction of the ego as progress, speed and spread per step
+    (``3 N``), whether there is one (``1``), and the likeliest, least and most progress
+    of its modes at the last step (``3``); all 0 without one. World-position ranges
+    (``range_space="xy"``) are projected on the ego's path, their speeds differenced
+    over the default 0.5 s step."""
     out = np.zeros(3 * HORIZON + 4)
     if ranges is None or ranges.k == 0:
         return out
