@@ -163,7 +163,7 @@ def cmd_train_law(args) -> int:
             "iterations": args.iterations, "duration_s": args.duration,
             "extra": args.extra, "label_every": args.label_every,
             "twin_every": args.twin_every, "work": str(work)}
-    all_jobs, stats, law = [], [], None
+    all_jobs, law = [], None
     for r in range(args.rounds + 1):
         chosen = pairs[r * per_round:(r + 1) * per_round]
         jobs = jobs_for(chosen, r, args.random_pairs, args.seed, base | {"law": law})
@@ -171,7 +171,7 @@ def cmd_train_law(args) -> int:
         if len(todo) < len(jobs):
             print(f"resume: round {r}: {len(jobs) - len(todo)} of {len(jobs)} loops done",
                   file=sys.stderr)
-        stats += [s for s in _run(todo, args, f"round {r} loops") if s]
+        _run(todo, args, f"round {r} loops")
         all_jobs += jobs
         rows = load_parts(work, all_jobs)
         cfg, tc, fit = _fit(rows, args, args.threads)
@@ -182,7 +182,9 @@ def cmd_train_law(args) -> int:
         print(f"round {r}: {len(rows['action']):,} rows, dev nats per member "
               + ", ".join(f"{d:.3f}" for d in fit.dev_nats), file=sys.stderr)
     states = len({(int(g), int(k)) for g, k in zip(rows["group"], rows["step"])})
-    searches = sum(s["searches"] for s in stats)
+    # every row is one search (the loop's own opponent or a label search), every twin one
+    # more: counted from the parts, so a resumed run counts the earlier runs' too
+    searches = int(len(rows["action"]) + (rows["twin"] >= 0).sum())
     meta = {"settings": settings, "files": sorted({p["file"] for p in pairs}),
             "states": states, "rows": int(len(rows["action"])), "searches": searches,
             "loops": len(all_jobs), "noise_floor": noise_floor(rows),
