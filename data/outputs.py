@@ -15,6 +15,21 @@ from .errors import DataError
 FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
 
 
+def write_atomic(path: str | os.PathLike, write) -> Path:
+    """Writes ``path`` through ``write(tmp)`` into a temporary file of the same suffix in
+    the same folder, then renames it: a crash or a failed write never leaves a truncated
+    ``path``, and the temporary file is removed either way."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
+    try:
+        write(tmp)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
 def _writable_parent(path: Path) -> None:
     """The nearest existing ancestor of ``path`` must be a folder this user may write."""
     for parent in path.absolute().parents:

@@ -14,13 +14,13 @@ leaves a truncated checkpoint behind. A corrupt, foreign or mismatched file rais
 from __future__ import annotations
 
 import json
-import os
 import warnings
 from pathlib import Path
 
 import torch
 
 from data.errors import DataError
+from data.outputs import write_atomic
 
 from .net import NetConfig, TrajectoryNet
 
@@ -33,17 +33,17 @@ class CheckpointError(DataError):
 
 def save_checkpoint(path: str | Path, cfg: NetConfig, members: list[dict], meta: dict,
                     resume: dict | None = None) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     plain = json.loads(json.dumps(meta, default=str))  # only plain types go in
     doc = {"format": FORMAT, "version": VERSION, "config": cfg.to_dict(),
            "members": members, "meta": plain}
     if resume is not None:
         doc["resume"] = resume
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    torch.save(doc, tmp)
-    tmp.replace(path)
-    return path
+    return save_doc(path, doc)
+
+
+def save_doc(path: str | Path, doc: dict) -> Path:
+    """Writes a checkpoint's dict atomically (:func:`data.outputs.write_atomic`)."""
+    return write_atomic(path, lambda tmp: torch.save(doc, tmp))
 
 
 def load_doc(path: str | Path, fmt: str, version: int, what: str) -> dict:

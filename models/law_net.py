@@ -25,7 +25,6 @@ read with ``weights_only=True``, written atomically; a bad file raises
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -33,7 +32,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .checkpoint import CheckpointError, load_doc
+from .checkpoint import CheckpointError, load_doc, save_doc
 
 FORMAT, VERSION = "phmcts-law", 1
 
@@ -116,20 +115,12 @@ class LearnedLaw:
 def save_law(path: str | Path, cfg: LawNetConfig, nets: list[LawNet], mean: np.ndarray,
              scale: np.ndarray, meta: dict) -> Path:
     """Writes the ensemble atomically (a temporary file in the same folder, renamed)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     doc = {"format": FORMAT, "version": VERSION, "config": asdict(cfg),
            "members": [n.state_dict() for n in nets],
            "mean": torch.as_tensor(np.asarray(mean), dtype=torch.float64),
            "scale": torch.as_tensor(np.asarray(scale), dtype=torch.float64),
            "meta": json.loads(json.dumps(meta, default=str))}
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        torch.save(doc, tmp)
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    return save_doc(path, doc)
 
 
 def load_law(path: str | Path):

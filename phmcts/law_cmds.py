@@ -32,6 +32,7 @@ def add_source_args(p) -> None:
 
 
 def add_train_law(sub, positive_int, non_negative_int) -> None:
+    from .experiments.closed_loop import add_contest_args
     from .vocabulary import budget
     p = sub.add_parser("train-law", help="learn the opponent's law of its first action "
                        "from the planner's own searches (resumable)")
@@ -52,8 +53,7 @@ def add_train_law(sub, positive_int, non_negative_int) -> None:
                         "(the targets' noise floor)")
     p.add_argument("--iterations", type=budget, default=30000, help="per search")
     p.add_argument("--duration", type=float, default=8.0, metavar="S")
-    p.add_argument("--max-gap", type=float, default=0.3, metavar="S",
-                   help="contested pairs only: free-drive arrival gap at most S")
+    add_contest_args(p)
     p.add_argument("--members", type=positive_int, default=3)
     p.add_argument("--epochs", type=positive_int, default=60)
     p.add_argument("--threads", type=positive_int, default=2, help="torch threads to fit")

@@ -26,15 +26,15 @@ run resumes where it stopped.
 
 from __future__ import annotations
 
-import os
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-PRESET_PAIRS = {"courteous-ego": (0.2, 0.9), "courteous-opponent": (0.9, 0.2),
-                "both-egoistic": (1.0, 0.8)}
+from data.outputs import write_atomic
+from planner.config import PRESETS
+
 ROW_FIELDS = ("x", "gamma", "gamma_ego", "action", "twin", "visits", "opp", "ego",
               "opp_se", "ego_se", "step")
 
@@ -44,7 +44,7 @@ def jobs_for(pairs: list[dict], round_: int, random_pairs: int, seed: int, base:
     """The round's jobs: per pair one preset's gamma pair (the presets in turn over the
     pairs and rounds) and ``random_pairs`` drawn ones (a ``Generator`` seeded by
     ``seed``, the round and the pair), traffic alternating ``none`` / ``predicted``."""
-    jobs, presets = [], list(PRESET_PAIRS.values())
+    jobs, presets = [], list(PRESETS.values())
     for i, p in enumerate(pairs):
         rng = np.random.default_rng([seed, round_, i])
         gp = [presets[(i + round_) % len(presets)]] + [
@@ -63,23 +63,12 @@ def part_path(work: Path, job: dict) -> Path:
     return Path(work) / f"r{job['round']}" / f"job{job['job_index']:05d}.npz"
 
 
-def _save(path: Path, rows: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
-    try:
-        np.savez_compressed(tmp, **rows)
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 class Labeller:
     """The :class:`planner.closed_loop.StateHook` that labels a loop's states."""
 
     def __init__(self, job: dict, cfg, rng: np.random.Generator) -> None:
         self.job, self.cfg, self.rng = job, cfg, rng
         self.rows = {k: [] for k in ROW_FIELDS}
-        self.searches = 0
 
     def _row(self, state, gamma, action, twin, stats) -> None:
         a = self.cfg.n_actions
@@ -92,7 +81,6 @@ class Labeller:
 
     def _search(self, state, gamma: float, d: int):
         from planner.law import first_move
-        self.searches += 1
         seed = 9_000_000 + self.job["seed"] % 100_000 * 10_000 + state.k * 10 + d
         return first_move(state.ego, replace(state.opponent, gamma=gamma), self.cfg,
                           state.ranges, self.job["iterations"], seed, state.obstacles,
@@ -121,36 +109,29 @@ def uniform_law(features: np.ndarray, gammas: np.ndarray, gamma_ego: float) -> n
 
 
 def run_label_job(job: dict) -> dict:
-    """Runs one job's loop with its labeller and writes its part (see the module
-    docstring); returns ``{"rows", "searches", "steps", "wall_s"}``."""
-    import torch
-
-    from planner.closed_loop import SimConfig, simulate
+    """Runs one job's loop with its labeller (the loop of ``experiment closed-loop``,
+    :func:`~phmcts.experiments.closed_loop.run_loop`, with the job's own loop seed) and
+    writes its part (see the module docstring); returns ``{"rows", "steps", "wall_s"}``."""
+    from planner.closed_loop import SimConfig
     from planner.config import PlannerConfig
     from planner.inference import InferenceConfig
 
-    from . import adapters, planning
-    from .experiments.common import scene_for
-    torch.set_num_threads(1)
+    from . import adapters
+    from .experiments.closed_loop import run_loop
     t0 = time.perf_counter()
-    fd, scene = scene_for(job)
-    ego, opp = planning.agents(scene, job["gamma_ego"], job["gamma_opponent"])
-    h = adapters.loop_heuristic("learned", fd, scene, job["checkpoint"], job["traffic"],
-                                job["duration_s"])
-    traffic = planning.loop_traffic(job["traffic"], fd, scene, job["duration_s"], 0.1,
-                                    job["checkpoint"])
     law = adapters.opponent_law(job["law"]) if job["law"] else uniform_law
     sim = SimConfig(duration_s=job["duration_s"], iterations=job["iterations"],
                     inference=InferenceConfig(law="learned"))
     cfg = PlannerConfig()
-    assert cfg.n_actions == 6
+    assert cfg.n_actions == 6  # uniform_law's
     lab = Labeller(job, cfg, np.random.default_rng([job["seed"], 7]))
-    res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, h,
-                   job["seed"] % 1_000_003, traffic, law=law, on_state=lab)
+    res = run_loop(job | {"loop_seed": job["seed"] % 1_000_003}, sim, "learned", law=law,
+                   on_state=lab).res
     rows = lab.arrays()
-    _save(part_path(Path(job["work"]), job), rows)
-    return {"rows": int(len(rows["action"])), "searches": lab.searches + len(res.t) - 1,
-            "steps": int(len(res.t) - 1), "wall_s": time.perf_counter() - t0}
+    write_atomic(part_path(Path(job["work"]), job),
+                 lambda tmp: np.savez_compressed(tmp, **rows))
+    return {"rows": int(len(rows["action"])), "steps": int(len(res.t) - 1),
+            "wall_s": time.perf_counter() - t0}
 
 
 def load_parts(work: Path, jobs: list[dict]) -> dict:

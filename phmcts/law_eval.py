@@ -39,16 +39,15 @@ def _floored(p: np.ndarray) -> np.ndarray:
     return p / p.sum(-1, keepdims=True)
 
 
-def search_law(state, cfg, gammas, estimate: float, iterations: int, seed: int
-               ) -> np.ndarray:
-    """``pi [G, A]``: today's default law at ``gammas`` from one search at ``estimate``."""
-    from planner.inference import LAWS, expected_ranks, rank_law
+def search_law(state, cfg, est, estimate: float, iterations: int, seed: int) -> np.ndarray:
+    """``pi [G, A]``: today's default law at the gammas of ``est`` (a
+    :class:`~planner.inference.GammaEstimator` with the default law) from one search at
+    ``estimate``, read as the loop's inference reads it (``decision``, ``policy``)."""
     from planner.law import first_move
     stats = first_move(state.ego, replace(state.opponent, gamma=estimate), cfg, state.ranges,
                        iterations, seed, state.obstacles, state.t_root)[1]
-    vals = np.array([stats.values(g) for g in gammas])  # [G, 2, A]
-    ranks = expected_ranks(vals[:, 0], vals[:, 1])
-    pi = rank_law(ranks[None], np.asarray(gammas), LAWS["estimate"][0])[0]
+    values, se, _ = est.decision(stats)
+    pi = est.policy(values, se)
     return np.where(np.isfinite(pi), pi, 1.0 / cfg.n_actions)
 
 
@@ -65,10 +64,10 @@ def reference_counts(state, cfg, gammas, draws: int, iterations: int) -> np.ndar
     return counts
 
 
-def _match(cfg, v: float, vmax: float, action: int) -> np.ndarray:
-    from planner.inference import GammaEstimator, shown_accelerations
+def _match(est, cfg, v: float, vmax: float, action: int) -> np.ndarray:
+    from planner.inference import shown_accelerations
     shown = shown_accelerations(v, 0.1, vmax, cfg.actions)
-    return GammaEstimator().match(shown, shown[action])
+    return est.match(shown, shown[action])
 
 
 def run_law_job(job: dict) -> dict:
@@ -76,13 +75,14 @@ def run_law_job(job: dict) -> dict:
     match of the action taken; the per-loop sums."""
     from planner.closed_loop import SimConfig
     from planner.config import PlannerConfig
-    from planner.inference import InferenceConfig
+    from planner.inference import GammaEstimator, InferenceConfig
 
     from . import adapters
     from .experiments.closed_loop import run_loop
     t0 = time.perf_counter()
     cfg, law = PlannerConfig(), adapters.opponent_law(job["law"])
     gammas = sorted(set(job["gammas"]) | {job["gamma_opponent"]})
+    at = GammaEstimator(InferenceConfig(candidates=tuple(gammas)))  # the search law there
     truth = gammas.index(job["gamma_opponent"])
     grid = np.asarray(InferenceConfig().candidates, dtype=float)
     per = {"learned": [], "search": [], "reference": [], "match": [], "action": []}
@@ -94,9 +94,9 @@ def run_law_job(job: dict) -> dict:
         ref = reference_counts(state, cfg, gammas, job["draws"], job["iterations"]) + 0.5
         per["reference"].append(ref / ref.sum(1, keepdims=True))
         per["learned"].append(law(state.features, np.asarray(gammas), state.ego.gamma))
-        per["search"].append(search_law(state, cfg, gammas, est, job["iterations"],
+        per["search"].append(search_law(state, cfg, at, est, job["iterations"],
                                         job["seed"] * 1_000_003 + 500_000 + state.k))
-        per["match"].append(_match(cfg, state.opponent.v0, state.opponent.vmax,
+        per["match"].append(_match(at, cfg, state.opponent.v0, state.opponent.vmax,
                                    state.action))
         per["action"].append(state.action)
 

@@ -15,6 +15,7 @@ from .law_cmds import add_source_args
 
 
 def add_evaluate_law(sub, positive_int, non_negative_int) -> None:
+    from .experiments.closed_loop import add_contest_args
     from .vocabulary import SPLITS, budget
     p = sub.add_parser("evaluate-law", help="the learned law against the search law and "
                        "a reference of many searches, and the belief's calibration")
@@ -33,7 +34,7 @@ def add_evaluate_law(sub, positive_int, non_negative_int) -> None:
     p.add_argument("--sbc-at", default="1.5,8", metavar="S,S",
                    help="times at which the truth's rank in the posterior is read")
     p.add_argument("--iterations", type=budget, default=30000)
-    p.add_argument("--max-gap", type=float, default=0.3, metavar="S")
+    add_contest_args(p)
     p.add_argument("--law", metavar="PT", help="the learned law (default: the shipped one)")
     p.add_argument("--checkpoint", metavar="PATH", help="the predictor")
     p.add_argument("--workers", type=positive_int, default=1)
@@ -49,9 +50,9 @@ def _eval_jobs(args, pairs: list[dict]) -> tuple[list[dict], list[dict]]:
     from planner.inference import InferenceConfig
 
     from .experiments.closed_loop import parse_presets
-    from .experiments.identifiability import _gammas
+    from .experiments.identifiability import parse_gammas
     from .vocabulary import PRESETS
-    presets, gammas = parse_presets(args.presets), _gammas(args.gammas)
+    presets, gammas = parse_presets(args.presets), parse_gammas(args.gammas)
     base = {"data_root": args.data_root, "checkpoint": args.checkpoint, "law": args.law,
             "iterations": args.iterations, "traffic": "none"}
     laws = [base | {"pair": p, "pair_index": i, "seed": args.seed, "preset": name,

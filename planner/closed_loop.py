@@ -76,8 +76,8 @@ class Predictor(Protocol):
 
 class Observer(Protocol):
     def __call__(self, k: int, decision, v_then: float, v_now: float, action: int) -> None:
-        """Called after each inference update, at step ``k``: the ``decision`` ``(R [M,
-        A], se [M, A], lambda)`` it read, the opponent's speed at the decision and now,
+        """Called after each inference update, at step ``k``: the ``decision`` it read
+        (a search's ``(R [M, A], se [M, A], lambda)`` or a :class:`planner.law.LawDecision`), the opponent's speed at the decision and now,
         and the index of the action the opponent took."""
 
 
@@ -212,13 +212,13 @@ def inference_values(e: Agent, o: Agent, cfg: PlannerConfig, ranges, est: GammaE
     seed: common random numbers); ``obstacles``: the traffic the searches check."""
     tr = {"obstacles": obstacles, "t_root": t_root}
     if est.cfg.searches == "estimate":
-        return est.decision(_first_move_stats(e, replace(o, gamma=est.estimate), cfg,
-                                              ranges, iterations, seed, tr))
+        return est.decision(first_move(e, replace(o, gamma=est.estimate), cfg, ranges,
+                                       iterations, seed, **tr)[1])
     m, a = len(est.gammas), cfg.n_actions
 
     def own_game(i: int):  # candidate i's search of its own game: (R [A], se [A], lambda)
         g = float(est.gammas[i])
-        stats = _first_move_stats(e, replace(o, gamma=g), cfg, ranges, iterations, seed, tr)
+        stats = first_move(e, replace(o, gamma=g), cfg, ranges, iterations, seed, **tr)[1]
         return (*stats.values(g), evidence(stats.ego, stats.ego_noise))
 
     values, se = np.full((m, a), np.nan), np.full((m, a), np.nan)
@@ -227,13 +227,6 @@ def inference_values(e: Agent, o: Agent, cfg: PlannerConfig, ranges, est: GammaE
         values[i], se[i], lam[i] = own_game(i)
     w = est.weights * est.live
     return values, se, float(w @ lam / w.sum())
-
-
-def _first_move_stats(e: Agent, o: Agent, cfg: PlannerConfig, ranges, iterations: int,
-                      seed: int, traffic: dict):
-    """:class:`~planner.extraction.ActionStats` of the opponent's first move, below the
-    ego's first action that the search of the opponent's game extracts."""
-    return first_move(e, o, cfg, ranges, iterations, seed, **traffic)[1]
 
 
 def _decide(loop: _Loop, k: int, st: np.ndarray, rec: Recorder):
@@ -271,7 +264,8 @@ def _decide(loop: _Loop, k: int, st: np.ndarray, rec: Recorder):
         ego_ms += pred_e_ms  # (deterministic, so it is computed once and timed for both)
     x = None
     if loop.law is not None or loop.on_state is not None:
-        x = law_features(e, o, loop.s_ip, ranges_e, tr["obstacles"], t_now, cfg)
+        x = law_features(e, o, loop.s_ip, ranges_e, tr["obstacles"], t_now, cfg,
+                         paths=(loop.g0.path(1), loop.g0.path(0)))
     if loop.law is not None:  # the learned law: every candidate in one call
         decision = law_decision(loop.law, x, est.gammas, e.gamma, cfg.n_actions)
     else:

@@ -134,17 +134,19 @@ def _prediction(e: Agent, ranges: Ranges | None) -> np.ndarray:
     return out
 
 
-def _blocked(e: Agent, o: Agent, cfg: PlannerConfig, obstacles, t_root: float
-             ) -> np.ndarray:
+def _blocked(e: Agent, o: Agent, cfg: PlannerConfig, obstacles, t_root: float,
+             paths=None) -> np.ndarray:
     """``[2 N]``: per agent (opponent, then ego) and planning step, the arc from its
     position to the nearest stretch of its path ahead that some vehicle of the traffic
     can reach in that step (the intervals the game compiles,
-    :func:`planner.traffic.traffic_arrays`), capped at :data:`AHEAD_M`, over it."""
+    :func:`planner.traffic.traffic_arrays`), capped at :data:`AHEAD_M`, over it;
+    ``paths``: the two uniform paths ``[(path [5, n], ds)]``, opponent's first, where the
+    caller has them compiled (:meth:`planner.game.GameArrays.path`)."""
     out = np.ones(2 * HORIZON)
     if not obstacles:
         return out
     agents = (o, e)
-    paths = [uniform_path(a.path.points)[:2] for a in agents]
+    paths = paths or [uniform_path(a.path.points)[:2] for a in agents]
     m = cfg.collision_margin_m
     radii = [float(np.hypot(a.length / 2 + m, a.width / 2 + m)) for a in agents]
     tr = traffic_arrays(obstacles, paths, [a.s0 for a in agents], [a.vmax for a in agents],
@@ -224,12 +226,13 @@ def _probes(e: Agent, o: Agent, ranges: Ranges | None, cfg: PlannerConfig) -> np
 
 
 def law_features(e: Agent, o: Agent, s_ip: tuple[float, float], ranges: Ranges | None,
-                 obstacles=None, t_root: float = 0.0, cfg: PlannerConfig | None = None
-                 ) -> np.ndarray:
+                 obstacles=None, t_root: float = 0.0, cfg: PlannerConfig | None = None,
+                 paths=None) -> np.ndarray:
     """``x [F]`` (:data:`FEATURES`) of the opponent's game: the ego ``e`` and opponent
     ``o`` at their present states, the interaction point's arc lengths ``s_ip = (s_E,
     s_O)`` on their paths, the confidence ranges on the ego that guide the opponent's
-    search (None: unguided) and the non-reactive vehicles at ``t_root``."""
+    search (None: unguided) and the non-reactive vehicles at ``t_root``; ``paths``: the
+    uniform paths, opponent's first, where the caller has compiled them."""
     d_e, d_o = s_ip[0] - e.s0, s_ip[1] - o.s0
     h_e = float(e.path.heading(np.clip(s_ip[0], 0.0, e.path.length)))
     h_o = float(o.path.heading(np.clip(s_ip[1], 0.0, o.path.length)))
@@ -241,7 +244,8 @@ def law_features(e: Agent, o: Agent, s_ip: tuple[float, float], ranges: Ranges |
     pred = _prediction(e, ranges)
     cfg = cfg or PlannerConfig()
     x = np.concatenate([head, pred[:3 * HORIZON + 1], tail, pred[3 * HORIZON + 1:],
-                        _blocked(e, o, cfg, obstacles, t_root), _probes(e, o, ranges, cfg)])
+                        _blocked(e, o, cfg, obstacles, t_root, paths),
+                        _probes(e, o, ranges, cfg)])
     assert x.shape == (N_FEATURES,)
     return x
 

@@ -22,6 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from data.dataset import Dataset
+from data.outputs import write_atomic
 from data.maps import load_map
 from data.tracks import load_tracks
 from models.features import FeatureConfig, LaneBank, concat, windows
@@ -71,10 +72,7 @@ def _file_windows(path: Path, bank: LaneBank | None, map_path: Path | None,
                 pass  # a damaged cache entry is rebuilt
     out = windows(load_tracks(path), bank, cfg, stride)
     if target is not None:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = target.with_name(f".{target.stem}.{os.getpid()}.tmp.npz")
-        np.savez(tmp, **out)
-        tmp.replace(target)
+        write_atomic(target, lambda tmp: np.savez(tmp, **out))
     return out
 
 

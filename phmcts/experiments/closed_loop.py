@@ -156,7 +156,7 @@ def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,
     """The closed loop of a job (``pair``, ``preset`` or ``gamma_ego`` and
     ``gamma_opponent``, ``seed``, ``pair_index``, ``data_root``, ``checkpoint``,
     ``traffic``: default none) as this experiment runs it, with the loop's seed ``seed *
-    10007 + pair index``; one torch thread; ``observer``, ``law``, ``on_state``: see
+    10007 + pair index`` (or ``loop_seed``); one torch thread; ``observer``, ``law``, ``on_state``: see
     :func:`planner.closed_loop.simulate`."""
     import time
 
@@ -177,7 +177,8 @@ def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,
                                     sim.sim_dt, job["checkpoint"])
     t0 = time.perf_counter()
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(), sim, h,
-                   job["seed"] * 10007 + job["pair_index"], traffic, observer, law=law,
+                   job.get("loop_seed", job["seed"] * 10007 + job["pair_index"]), traffic,
+                   observer, law=law,
                    on_state=on_state)
     return LoopRun(res, fd, scene, (ego, opp), h, time.perf_counter() - t0, traffic)
 

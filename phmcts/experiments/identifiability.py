@@ -60,7 +60,7 @@ def add_args(p, positive_int) -> None:
     add_contest_args(p)
 
 
-def _gammas(text: str) -> list[float]:
+def parse_gammas(text: str) -> list[float]:
     try:
         g = sorted({round(float(t), 4) for t in text.split(",") if t.strip()})
     except ValueError:
@@ -72,7 +72,7 @@ def _gammas(text: str) -> list[float]:
 
 def build(args) -> tuple[dict, list[dict]]:
     presets = parse_presets(args.presets)
-    gammas = _gammas(args.gammas)
+    gammas = parse_gammas(args.gammas)
     if not 0 < args.until <= 8:
         raise DataError("--until must be in (0, 8] s")
     until, draws, its = args.until, args.draws, args.iterations
