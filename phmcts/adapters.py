@@ -23,14 +23,18 @@ _LAWS: dict = {}
 
 def opponent_law(checkpoint=None):
     """The learned :class:`planner.law.OpponentLaw` (:class:`models.law_net.LearnedLaw`)
-    of ``checkpoint`` (default: the shipped one), loaded once per process, on one thread."""
+    of ``checkpoint`` (default: the shipped one), loaded once per process, on one thread;
+    a law that reads a probe search gets its per-candidate inputs from
+    :func:`planner.law.gamma_inputs`."""
     import torch
 
-    from models.law_net import LearnedLaw
+    from models.law_net import LearnedLaw, load_law
+    from planner.law import gamma_inputs
     key = str(checkpoint or DEFAULT_LAW)
     if key not in _LAWS:
         torch.set_num_threads(1)
-        _LAWS[key] = LearnedLaw.load(key)
+        parts = load_law(key)
+        _LAWS[key] = LearnedLaw(*parts, derive=gamma_inputs if parts[0].per_action else None)
     return _LAWS[key]
 
 

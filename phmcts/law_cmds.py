@@ -22,6 +22,7 @@ from data.outputs import check_file
 
 DEFAULT_SCENARIO = "DR_USA_Roundabout_FT"
 PROGRESS = "progress.json"  # the wall time spent on a work folder, over resumed runs
+PROBE_ITERATIONS = 6000  # a fifth of the planner's budget: the probe's share of the step
 
 
 def add_source_args(p) -> None:
@@ -52,6 +53,9 @@ def add_train_law(sub, positive_int, non_negative_int) -> None:
                    help="every K-th step (a multiple of --label-every) a second seed "
                         "(the targets' noise floor)")
     p.add_argument("--iterations", type=budget, default=30000, help="per search")
+    p.add_argument("--probe-iterations", type=non_negative_int, default=PROBE_ITERATIONS,
+                   metavar="N", help="the probe search the law reads at every step, at "
+                   "gamma 0.5 (0: the game's features alone)")
     p.add_argument("--duration", type=float, default=8.0, metavar="S")
     add_contest_args(p)
     p.add_argument("--members", type=positive_int, default=3)
@@ -83,11 +87,12 @@ def _settings(args) -> dict:
     if args.quick:
         args.pairs, args.duration = 1, min(args.duration, 1.0)
         args.iterations, args.epochs, args.random_pairs = min(args.iterations, 1000), 3, 0
+        args.probe_iterations = min(args.probe_iterations, 250)
     return {"scenario": args.scenario, "split": "train", "pairs": args.pairs,
             "rounds": args.rounds,
             "random_pairs": args.random_pairs, "extra": args.extra,
             "label_every": args.label_every, "twin_every": args.twin_every,
-            "iterations": args.iterations,
+            "iterations": args.iterations, "probe_iterations": args.probe_iterations,
             "duration_s": args.duration, "max_gap_s": args.max_gap, "seed": args.seed}
 
 
@@ -104,15 +109,24 @@ def _fit(rows: dict, args, torch_threads: int):
     import torch
 
     from models.law_net import LawNetConfig
-    from planner.law import N_FEATURES
+    from planner.law import GAMMA_INPUTS, N_FEATURES, N_PROBE, gamma_inputs
     from training.law import LawTrainConfig, fit_law
 
     from .law_data import counts_of
     torch.set_num_threads(torch_threads)
-    cfg = LawNetConfig(n_features=N_FEATURES)
+    x = rows["x"]
+    probed = args.probe_iterations > 0
+    if x.shape[1] != N_FEATURES + (N_PROBE if probed else 0):
+        raise DataError(f"the parts hold {x.shape[1]} features per state, this run needs "
+                        f"{N_FEATURES + (N_PROBE if probed else 0)}: start afresh "
+                        "(without --resume) or match --probe-iterations")
+    if probed:  # each row's per-action inputs at its own gamma
+        x = np.concatenate([x, gamma_inputs(x, rows["gamma"])], 1)
+    cfg = LawNetConfig(n_features=x.shape[1], per_action=len(GAMMA_INPUTS) if probed else 0,
+                       probe_iterations=args.probe_iterations)
     tc = LawTrainConfig(members=args.members, epochs=args.epochs, seed=args.seed)
     g = np.stack([rows["gamma"], rows["gamma_ego"]], 1)
-    fit = fit_law(rows["x"], g, counts_of(rows, cfg.n_actions), rows["group"], cfg, tc)
+    fit = fit_law(x, g, counts_of(rows, cfg.n_actions), rows["group"], cfg, tc)
     return cfg, tc, fit
 
 
@@ -161,8 +175,8 @@ def cmd_train_law(args) -> int:
     args.pairs = per_round
     base = {"data_root": args.data_root, "checkpoint": args.checkpoint,
             "iterations": args.iterations, "duration_s": args.duration,
-            "extra": args.extra, "label_every": args.label_every,
-            "twin_every": args.twin_every, "work": str(work)}
+            "probe_iterations": args.probe_iterations, "extra": args.extra,
+            "label_every": args.label_every, "twin_every": args.twin_every, "work": str(work)}
     all_jobs, law = [], None
     for r in range(args.rounds + 1):
         chosen = pairs[r * per_round:(r + 1) * per_round]
@@ -187,6 +201,8 @@ def cmd_train_law(args) -> int:
     searches = int(len(rows["action"]) + (rows["twin"] >= 0).sum())
     meta = {"settings": settings, "files": sorted({p["file"] for p in pairs}),
             "states": states, "rows": int(len(rows["action"])), "searches": searches,
+            # one probe of --probe-iterations per state (the loop's, which the law reads)
+            "probe_searches": states if args.probe_iterations else 0,
             "loops": len(all_jobs), "noise_floor": noise_floor(rows),
             "features": [f for f, _ in FEATURES],
             "threads": {"workers": args.workers, "torch_fit": args.threads,

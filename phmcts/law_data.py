@@ -2,12 +2,14 @@
 
 A *job* is one closed loop (:func:`planner.closed_loop.simulate`, the learned heuristic)
 from a contested pair's start, for one gamma pair: one of the three presets (in turn
-over the pairs) and ``random_pairs`` pairs drawn uniformly from ``[0, 1]^2``, with the planners' view of the
-traffic ``none`` or ``predicted`` (alternating over a pair's jobs). In the first round
-the ego plans with the prior's mean for the opponent (:func:`uniform_law`: no
-observation moves it, and no inference search is paid for); in a relabelling round it
-infers with the previous round's learned law, so the states are those the learned loop
-visits (the state shift DAgger corrects). The states are labelled by:
+over the pairs) and ``random_pairs`` pairs drawn uniformly from ``[0, 1]^2``, with the
+planners' view of the traffic ``none`` or ``predicted`` (alternating over a pair's
+jobs). In the first round the ego plans with the prior's mean for the opponent
+(:class:`UniformLaw`: no observation moves it, and only the probe search is paid for);
+in a relabelling round it infers with the previous round's learned law, so the states
+are those the learned loop visits (the state shift DAgger corrects). Every state's
+features hold the probe (``probe_iterations``, :func:`planner.law.probe_block`). The
+states are labelled by:
 
 * at every step, the loop's own opponent: its first action at its true gamma (a search
   it made anyway);
@@ -102,10 +104,17 @@ class Labeller:
         return {k: np.asarray(v) for k, v in self.rows.items()}
 
 
-def uniform_law(features: np.ndarray, gammas: np.ndarray, gamma_ego: float) -> np.ndarray:
+class UniformLaw:
     """The :class:`planner.law.OpponentLaw` that tells nothing: every action alike for
-    every candidate (the estimate stays the prior's mean)."""
-    return np.full((len(gammas), 6), 1.0 / 6)
+    every candidate (the estimate stays the prior's mean); its probe is run all the same,
+    so that the round's states carry the features a probed law reads."""
+
+    def __init__(self, probe_iterations: int = 0) -> None:
+        self.probe_iterations = probe_iterations
+
+    def __call__(self, features: np.ndarray, gammas: np.ndarray, gamma_ego: float
+                 ) -> np.ndarray:
+        return np.full((len(gammas), 6), 1.0 / 6)
 
 
 def run_label_job(job: dict) -> dict:
@@ -119,11 +128,15 @@ def run_label_job(job: dict) -> dict:
     from . import adapters
     from .experiments.closed_loop import run_loop
     t0 = time.perf_counter()
-    law = adapters.opponent_law(job["law"]) if job["law"] else uniform_law
+    probe_n = job.get("probe_iterations", 0)
+    law = adapters.opponent_law(job["law"]) if job["law"] else UniformLaw(probe_n)
+    if law.probe_iterations != probe_n:
+        raise ValueError(f"the round's law probes with {law.probe_iterations} iterations, "
+                         f"the job with {probe_n}")
     sim = SimConfig(duration_s=job["duration_s"], iterations=job["iterations"],
                     inference=InferenceConfig(law="learned"))
     cfg = PlannerConfig()
-    assert cfg.n_actions == 6  # uniform_law's
+    assert cfg.n_actions == 6  # UniformLaw's
     lab = Labeller(job, cfg, np.random.default_rng([job["seed"], 7]))
     res = run_loop(job | {"loop_seed": job["seed"] % 1_000_003}, sim, "learned", law=law,
                    on_state=lab).res

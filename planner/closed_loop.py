@@ -46,7 +46,7 @@ from .config import HEURISTICS, PRESETS, PlannerConfig
 from .dynamics import advance, pose
 from .game import Agent, game_arrays, ranges_from_prediction
 from .inference import GammaEstimator, InferenceConfig, evidence
-from .law import OpponentLaw, first_move, law_decision, law_features
+from .law import OpponentLaw, first_move, law_decision, law_features, probe, probe_block
 from .loop_traffic import LoopTraffic, TrafficSeen, TrafficWorld
 from .plan import plan
 from .sim_record import Outcome, Recorder, SimResult, loop_joint
@@ -86,7 +86,8 @@ class GameState(NamedTuple):
     opponent ``opponent`` (its true gamma) at their states, the confidence ranges on the
     ego that guide the inference (the opponent's own with the learned heuristic), the
     traffic the searches check at ``t_root``, the law's features ``x [F]``
-    (:func:`planner.law.law_features`), the index of the action the opponent took and the
+    (:func:`planner.law.law_features`, and the probe's :func:`planner.law.probe_block`
+    after them where the law has a probe), the index of the action the opponent took and the
     ego's posterior over its candidates ``weights [M]`` before this step's observation."""
 
     k: int
@@ -266,6 +267,10 @@ def _decide(loop: _Loop, k: int, st: np.ndarray, rec: Recorder):
     if loop.law is not None or loop.on_state is not None:
         x = law_features(e, o, loop.s_ip, ranges_e, tr["obstacles"], t_now, cfg,
                          paths=(loop.g0.path(1), loop.g0.path(0)))
+        probe_n = int(getattr(loop.law, "probe_iterations", 0) or 0)
+        if probe_n:  # the law reads a small search of the opponent's game too
+            x = np.concatenate([x, probe_block(probe(
+                e, o, cfg, ranges_e, probe_n, loop.seed * 1_000_003 + 700_000 + k, **tr))])
     if loop.law is not None:  # the learned law: every candidate in one call
         decision = law_decision(loop.law, x, est.gammas, e.gamma, cfg.n_actions)
     else:

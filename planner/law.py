@@ -25,6 +25,14 @@ predicted and what egoism it would earn: the game's constraint and reward in a f
 layout owns. Lengths in metres over 20, speeds in m/s
 over 10, times in seconds over 4: every feature is O(1).
 
+**The probe** (:func:`probe`, :func:`probe_block`, :func:`gamma_inputs`): a law may
+also read one small search of the opponent's game at :data:`PROBE_GAMMA` whatever the
+belief (its ``probe_iterations``; the loop runs it and appends its first move's
+statistics per action, :data:`PROBE_STATS`, to the features). The opponent's searched
+reward is linear in its gamma, ``R_j(gamma) = gamma E_O,j + (1 - gamma) E_E,j``, so the
+one probe gives every candidate's values; :func:`gamma_inputs` reads each candidate's
+advantage and expected rank per action from it.
+
 **Labels** (:func:`first_move`): one search of the opponent's game at a given gamma and
 seed returns the first action the opponent would take (its plan's first acceleration,
 below the ego's first planned action) and the :class:`~planner.extraction.ActionStats`
@@ -33,6 +41,7 @@ of its first move there (visits, mean egoisms and errors).
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import NamedTuple, Protocol
 
 import numpy as np
@@ -81,11 +90,23 @@ FEATURES = (
     for j in range(6))
 N_PROBE_ACTIONS = 6  # the per-action features describe the default action set
 N_FEATURES = len(FEATURES)
+# the probe: one small search of the opponent's game at a fixed gamma, per action j of its
+# first move (action-major in the features, after FEATURES): these statistics
+PROBE_GAMMA = 0.5
+PROBE_STATS = ("available", "share", "opp", "ego", "opp_se", "ego_se")
+N_PROBE = len(PROBE_STATS) * N_PROBE_ACTIONS
+# per candidate gamma and action, read from the probe (:func:`gamma_inputs`)
+GAMMA_INPUTS = ("advantage", "rank")
 AHEAD_M = 40.0  # how far ahead a vehicle counts
 LANE_M = 2.5  # lateral offset from a path within which a vehicle is on it
 
 
 class OpponentLaw(Protocol):
+    """``probe_iterations``: the budget of the probe search whose statistics the law
+    reads after :data:`FEATURES` (:func:`probe_block`; 0: none, the features alone)."""
+
+    probe_iterations: int
+
     def __call__(self, features: np.ndarray, gammas: np.ndarray, gamma_ego: float
                  ) -> np.ndarray:
         """``pi [M, A]``: each candidate ``gammas [M]``'s law of the opponent's first
@@ -278,3 +299,52 @@ def first_move(e: Agent, o: Agent, cfg: PlannerConfig, ranges: Ranges | None,
     node = int(res.tree.arrays.child[0, first]) if first >= 0 else -1
     return cfg.actions.index(res.opponent_actions[0]), action_stats(res.tree, node,
                                                                     cfg.n_actions)
+
+
+def probe(e: Agent, o: Agent, cfg: PlannerConfig, ranges: Ranges | None, iterations: int,
+          seed: int, obstacles=None, t_root: float = 0.0) -> ActionStats:
+    """The probe: one search of the opponent's game at :data:`PROBE_GAMMA` (whatever
+    the opponent's gamma, so that it never depends on a belief) with ``iterations``;
+    the :class:`~planner.extraction.ActionStats` of its first move."""
+    return first_move(e, replace(o, gamma=PROBE_GAMMA), cfg, ranges, iterations, seed,
+                      obstacles, t_root)[1]
+
+
+def probe_block(stats: ActionStats) -> np.ndarray:
+    """``[N_PROBE]``: per action of the default set (action-major) :data:`PROBE_STATS`:
+    1 where the probe tried it safely (else 0 and its statistics 0), its share of the
+    first move's visits, the mean normalised egoisms of opponent and ego and their
+    errors (the larger of the standard and split-half errors)."""
+    a = N_PROBE_ACTIONS
+    vis = np.nan_to_num(stats.visits[:a])
+    ok = np.isfinite(stats.opp[:a]) & np.isfinite(stats.ego[:a]) & (vis > 0)
+    share = vis / max(float(vis.sum()), 1.0)
+    opp_noise = np.maximum(stats.opp_se[:a], np.abs(np.nan_to_num(stats.opp_split[:a])))
+    cols = np.stack([ok.astype(float), share, stats.opp[:a], stats.ego[:a], opp_noise,
+                     stats.ego_noise[:a]], 1)
+    return np.where(ok[:, None], np.nan_to_num(cols), 0.0).ravel()
+
+
+def gamma_inputs(features: np.ndarray, gammas: np.ndarray) -> np.ndarray:
+    """``[M, A, 2]``-flattened ``[M, 2 A]``: per candidate ``gammas [M]`` and action
+    ``j`` (action-major) :data:`GAMMA_INPUTS`, read from the probe block at the end of
+    ``features [F]`` (or one row per candidate, ``[M, F]``): the advantage ``R_j(gamma)
+    - max_k R_k(gamma)`` of ``R_j = gamma E_O,j + (1 - gamma) E_E,j`` (the probe's mean
+    egoisms; R is linear in gamma, so one probe gives every candidate's values) in units
+    of 0.05, clipped to [-8, 0], and the expected rank of ``j`` under the values' noise
+    (:func:`planner.inference.expected_ranks`, 0 best); an action the probe did not try
+    safely: advantage -8, rank ``A - 1``."""
+    from .inference import expected_ranks
+    f = np.asarray(features, dtype=float)
+    g = np.asarray(gammas, dtype=float)
+    blk = f[..., N_FEATURES:N_FEATURES + N_PROBE].reshape(*f.shape[:-1], N_PROBE_ACTIONS,
+                                                         len(PROBE_STATS))
+    blk = np.broadcast_to(blk, (len(g), N_PROBE_ACTIONS, len(PROBE_STATS)))
+    ok = blk[..., 0] > 0
+    w = g[:, None]
+    r = np.where(ok, w * blk[..., 2] + (1 - w) * blk[..., 3], np.nan)
+    se = np.sqrt((w * blk[..., 4]) ** 2 + ((1 - w) * blk[..., 5]) ** 2)
+    top = np.max(np.where(ok, r, -np.inf), axis=1, keepdims=True)
+    adv = np.where(ok & np.isfinite(top), np.clip((r - top) / 0.05, -8.0, 0.0), -8.0)
+    rank = np.where(ok, np.nan_to_num(expected_ranks(r, se)), N_PROBE_ACTIONS - 1.0)
+    return np.stack([adv, rank], 2).reshape(len(g), -1)
