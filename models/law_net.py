@@ -1,6 +1,6 @@
 """The learned law of the opponent's first action, ``pi_theta(a | x, gamma_O, gamma_E)``.
 
-An ensemble of small MLPs over the game's features ``x [F]`` (:mod:`planner.law`,
+An ensemble of small MLPs over the game's features ``x [F]`` (:mod:`planner.inference.law`,
 standardised with the training set's mean and spread), the candidate's gamma and the
 ego's gamma; where the features hold a probe search, also per candidate and action the
 inputs ``u_a(gamma_O)`` read from it (``LawNetConfig.per_action``), which reach that
@@ -114,7 +114,7 @@ def law_probs(nets: list[LawNet], floor: float, x: torch.Tensor, g: torch.Tensor
 
 
 class LearnedLaw:
-    """The :class:`planner.law.OpponentLaw` of a trained ensemble: every candidate's law
+    """The :class:`planner.inference.OpponentLaw` of a trained ensemble: every candidate's law
     in one batched call (numpy in, numpy out)."""
 
     def __init__(self, cfg: LawNetConfig, nets: list[LawNet], mean: np.ndarray,

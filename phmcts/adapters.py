@@ -1,7 +1,7 @@
 """The one place where the learned predictor meets the planner: the default checkpoint,
 the ensemble loaded once per (checkpoint, map) in a process, its one-shot prediction of
 a scene's opponent, and the closed loop's heuristic callback (``learned | noisy-gt |
-none``, :class:`planner.closed_loop.LoopHeuristic`). The commands import this; they do
+none``, :class:`planner.loop.LoopHeuristic`). The commands import this; they do
 not import each other for it.
 """
 
@@ -22,14 +22,14 @@ _LAWS: dict = {}
 
 
 def opponent_law(checkpoint=None):
-    """The learned :class:`planner.law.OpponentLaw` (:class:`models.law_net.LearnedLaw`)
+    """The learned :class:`planner.inference.OpponentLaw` (:class:`models.law_net.LearnedLaw`)
     of ``checkpoint`` (default: the shipped one), loaded once per process, on one thread;
     a law that reads a probe search gets its per-candidate inputs from
-    :func:`planner.law.gamma_inputs`."""
+    :func:`planner.inference.gamma_inputs`."""
     import torch
 
     from models.law_net import LearnedLaw, load_law
-    from planner.law import gamma_inputs
+    from planner.inference.probing import gamma_inputs
     key = str(checkpoint or DEFAULT_LAW)
     if key not in _LAWS:
         torch.set_num_threads(1)
@@ -75,11 +75,11 @@ def _history(rec, a: int, recorded: np.ndarray, h: int):
 
 def loop_heuristic(kind: str, fd, scene, checkpoint=None, traffic: str = "none",
                    duration_s: float = 8.0):
-    """The :class:`planner.closed_loop.LoopHeuristic` of ``kind`` (``learned | noisy-gt |
+    """The :class:`planner.loop.LoopHeuristic` of ``kind`` (``learned | noisy-gt |
     none``) for a scene, the learned predictor wired in for ``learned``; with ``traffic``
     other than ``none`` the learned predictor also sees the replayed vehicles' recorded
     histories as neighbours (over a loop of ``duration_s``)."""
-    from planner.closed_loop import LoopHeuristic
+    from planner.loop.closed_loop import LoopHeuristic
     if kind != "learned":
         return LoopHeuristic(kind)
     neighbours = ()
@@ -92,7 +92,7 @@ def loop_heuristic(kind: str, fd, scene, checkpoint=None, traffic: str = "none",
 
 
 def learned_heuristic(fd, scene, checkpoint, neighbours=()):
-    """``predict(who, rec)`` (a :class:`planner.closed_loop.Predictor`): the ensemble on
+    """``predict(who, rec)`` (a :class:`planner.loop.closed_loop.Predictor`): the ensemble on
     the recorded history before the start frame followed by the simulated states, the
     other planned car and the ``neighbours`` tracks present at the loop's frame (their
     recorded histories: the world replays them) as its neighbours."""
@@ -153,7 +153,7 @@ def traffic_predictor(fd, tracks, case_id=None, checkpoint=None):
 
 
 def learned_group_heuristic(fd, gs, checkpoint=None):
-    """``predict(who, rec)`` for a group's loop (:class:`planner.group_loop.
+    """``predict(who, rec)`` for a group's loop (:class:`planner.loop.group_loop.
     GroupHeuristic`): the ensemble on member ``who``'s recorded history before the start
     frame followed by its simulated states, the other members as its neighbours."""
     import torch

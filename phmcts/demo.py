@@ -24,9 +24,9 @@ from data.plotting import plot_map, plot_scene, save
 from data.scene import build_scene
 from data.synthetic import NAME, generate
 from data.tracks import load_tracks
-from planner.config import PlannerConfig
-from planner.plan import plan
-from planner.plot import plot_search
+from planner.game.config import PlannerConfig
+from planner.search.plan import plan
+from planner.viz.plot import plot_search
 
 from . import adapters, planning
 from .sources import FileData
@@ -121,8 +121,8 @@ def _closed_loop(seed: int, out: Path, figures: list):
     ``seed``), where the styles, not the arrival order, decide who goes first, at the
     planners' full budget: with fewer iterations the inference's candidate searches
     cannot tell the gammas apart."""
-    from planner.closed_loop import PRESETS, SimConfig, simulate
-    from planner.sim_plot import animate, plot_closed_loop
+    from planner.loop.closed_loop import PRESETS, SimConfig, simulate
+    from planner.viz.sim_plot import animate, plot_closed_loop
 
     from .sources import scene_of, synthetic_file
     fd = synthetic_file(seed, contested=True)

@@ -21,10 +21,10 @@ def _group_source(args):
 
 
 def cmd_plan_group(args) -> int:
-    from planner.config import PlannerConfig
-    from planner.group_game import group_arrays
-    from planner.group_plan import GROUP_METHODS, action_indices, plan_group
-    from planner.group_value import follower_value
+    from planner.game.config import PlannerConfig
+    from planner.game.group_game import group_arrays
+    from planner.search.group_plan import GROUP_METHODS, action_indices, plan_group
+    from planner.values.group_value import follower_value
 
     from . import group_planning
     if args.agents not in (2, 3):
@@ -52,7 +52,7 @@ def cmd_plan_group(args) -> int:
     ids = [a.track.track_id for a in gs.agents[:m]]
     if args.plot:
         from data.plotting import save
-        from planner.plot import plot_group_plan
+        from planner.viz.plot import plot_group_plan
         save(plot_group_plan(gs, res, obstacles), args.plot)
     if args.json:
         print(json.dumps({"agents": ids, "frame": gs.group.frame} | res.to_json()
@@ -81,9 +81,9 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
     import time
 
     from data.constants import FRAME_DT
-    from planner.closed_loop import SimConfig
-    from planner.config import PlannerConfig
-    from planner.group_loop import GroupHeuristic, simulate_group
+    from planner.loop.closed_loop import SimConfig
+    from planner.game.config import PlannerConfig
+    from planner.loop.group_loop import GroupHeuristic, simulate_group
 
     from . import adapters, group_planning, planning
     from .sim_cmds import loop_summary, print_traffic
@@ -110,11 +110,11 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
     sizes = [(a.length, a.width) for a in agents]
     if args.plot:
         from data.plotting import save
-        from planner.sim_plot import plot_group_loop
+        from planner.viz.sim_plot import plot_group_loop
         save(plot_group_loop(res, sizes, [f"#{i}" for i in ids], fd.road_map).axes[0],
              args.plot)
     if args.animate:
-        from planner.sim_plot import animate
+        from planner.viz.sim_plot import animate
         animate(res, sizes, args.animate, fd.road_map)
     doc = {"agents": ids, "gammas": list(res.gammas), "collision": res.collision,
            "min_distance_m": round(res.min_distance_m, 3),

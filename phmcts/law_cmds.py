@@ -109,7 +109,8 @@ def _fit(rows: dict, args, torch_threads: int):
     import torch
 
     from models.law_net import LawNetConfig
-    from planner.law import GAMMA_INPUTS, N_FEATURES, N_PROBE, gamma_inputs
+    from planner.inference.law import N_FEATURES
+    from planner.inference.probing import GAMMA_INPUTS, N_PROBE, gamma_inputs
     from training.law import LawTrainConfig, fit_law
 
     from .law_data import counts_of
@@ -160,7 +161,7 @@ def _earlier_wall(work: Path) -> float:
 
 
 def cmd_train_law(args) -> int:
-    from planner.law import FEATURES
+    from planner.inference.law import FEATURES
 
     from .experiments.closed_loop import contested_pairs
     from .law_data import jobs_for, load_parts, noise_floor, part_path

@@ -1,6 +1,6 @@
 """The learned law's training data, from the planner's own searches (``phmcts train-law``).
 
-A *job* is one closed loop (:func:`planner.closed_loop.simulate`, the learned heuristic)
+A *job* is one closed loop (:func:`planner.loop.simulate`, the learned heuristic)
 from a contested pair's start, for one gamma pair: one of the three presets (in turn
 over the pairs) and ``random_pairs`` pairs drawn uniformly from ``[0, 1]^2``, with the
 planners' view of the traffic ``none`` or ``predicted`` (alternating over a pair's
@@ -8,14 +8,14 @@ jobs). In the first round the ego plans with the prior's mean for the opponent
 (:class:`UniformLaw`: no observation moves it, and only the probe search is paid for);
 in a relabelling round it infers with the previous round's learned law, so the states
 are those the learned loop visits (the state shift DAgger corrects). Every state's
-features hold the probe (``probe_iterations``, :func:`planner.law.probe_block`). The
+features hold the probe (``probe_iterations``, :func:`planner.inference.probe_block`). The
 states are labelled by:
 
 * at every step, the loop's own opponent: its first action at its true gamma (a search
   it made anyway);
 * at every ``label_every``-th step, ``extra`` searches of the opponent's own game at
   gammas drawn uniformly from [0, 1], each with a seed of its own, storing the first
-  action taken and the first move's :class:`~planner.extraction.ActionStats` (visits,
+  action taken and the first move's :class:`~planner.search.ActionStats` (visits,
   mean egoisms, their errors); consecutive states 0.1 s apart are nearly the same game,
   so the searches are spread over more loops instead;
 * at every ``twin_every``-th step (a multiple of ``label_every``), a second seed at the
@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from data.outputs import write_atomic
-from planner.config import PRESETS
+from planner.game.config import PRESETS
 
 ROW_FIELDS = ("x", "gamma", "gamma_ego", "action", "twin", "visits", "opp", "ego",
               "opp_se", "ego_se", "step")
@@ -66,7 +66,7 @@ def part_path(work: Path, job: dict) -> Path:
 
 
 class Labeller:
-    """The :class:`planner.closed_loop.StateHook` that labels a loop's states."""
+    """The :class:`planner.loop.closed_loop.StateHook` that labels a loop's states."""
 
     def __init__(self, job: dict, cfg, rng: np.random.Generator) -> None:
         self.job, self.cfg, self.rng = job, cfg, rng
@@ -82,7 +82,7 @@ class Labeller:
             self.rows[k].append(v)
 
     def _search(self, state, gamma: float, d: int):
-        from planner.law import first_move
+        from planner.inference.law import first_move
         seed = 9_000_000 + self.job["seed"] % 100_000 * 10_000 + state.k * 10 + d
         return first_move(state.ego, replace(state.opponent, gamma=gamma), self.cfg,
                           state.ranges, self.job["iterations"], seed, state.obstacles,
@@ -105,7 +105,7 @@ class Labeller:
 
 
 class UniformLaw:
-    """The :class:`planner.law.OpponentLaw` that tells nothing: every action alike for
+    """The :class:`planner.inference.OpponentLaw` that tells nothing: every action alike for
     every candidate (the estimate stays the prior's mean); its probe is run all the same,
     so that the round's states carry the features a probed law reads."""
 
@@ -121,9 +121,9 @@ def run_label_job(job: dict) -> dict:
     """Runs one job's loop with its labeller (the loop of ``experiment closed-loop``,
     :func:`~phmcts.experiments.closed_loop.run_loop`, with the job's own loop seed) and
     writes its part (see the module docstring); returns ``{"rows", "steps", "wall_s"}``."""
-    from planner.closed_loop import SimConfig
-    from planner.config import PlannerConfig
-    from planner.inference import InferenceConfig
+    from planner.loop.closed_loop import SimConfig
+    from planner.game.config import PlannerConfig
+    from planner.inference.inference import InferenceConfig
 
     from . import adapters
     from .experiments.closed_loop import run_loop

@@ -9,7 +9,7 @@
 * the *learned* law ``pi_theta(. | x_k, gamma, gamma_E)``, one batched call;
 * the *search* law, today's default: one search of the opponent's game at the loop's
   estimate, every gamma's values read from it (``R`` is linear in gamma), ranked and
-  softened with ``T = 0.3`` (:func:`planner.inference.rank_law`).
+  softened with ``T = 0.3`` (:func:`planner.inference.inference.rank_law`).
 
 Per law: ``kl_to_reference`` ``KL(P_gamma,k || pi_gamma,k)`` (the law floored at 1e-6),
 mean over states and gammas; ``nats_per_observation`` ``-log p(o_k | gamma_truth)`` on
@@ -43,7 +43,7 @@ def search_law(state, cfg, est, estimate: float, iterations: int, seed: int) -> 
     """``pi [G, A]``: today's default law at the gammas of ``est`` (a
     :class:`~planner.inference.GammaEstimator` with the default law) from one search at
     ``estimate``, read as the loop's inference reads it (``decision``, ``policy``)."""
-    from planner.law import first_move
+    from planner.inference.law import first_move
     stats = first_move(state.ego, replace(state.opponent, gamma=estimate), cfg, state.ranges,
                        iterations, seed, state.obstacles, state.t_root)[1]
     values, se, _ = est.decision(stats)
@@ -53,7 +53,7 @@ def search_law(state, cfg, est, estimate: float, iterations: int, seed: int) -> 
 
 def reference_counts(state, cfg, gammas, draws: int, iterations: int) -> np.ndarray:
     """``[G, A]``: the opponent's first actions over ``draws`` seeds per gamma."""
-    from planner.law import first_move
+    from planner.inference.law import first_move
     counts = np.zeros((len(gammas), cfg.n_actions))
     for i, g in enumerate(gammas):
         for d in range(draws):
@@ -65,7 +65,7 @@ def reference_counts(state, cfg, gammas, draws: int, iterations: int) -> np.ndar
 
 
 def _match(est, cfg, v: float, vmax: float, action: int) -> np.ndarray:
-    from planner.inference import shown_accelerations
+    from planner.inference.inference import shown_accelerations
     shown = shown_accelerations(v, 0.1, vmax, cfg.actions)
     return est.match(shown, shown[action])
 
@@ -73,9 +73,9 @@ def _match(est, cfg, v: float, vmax: float, action: int) -> np.ndarray:
 def run_law_job(job: dict) -> dict:
     """One law job (module docstring): per state the three laws at the gammas, the
     match of the action taken; the per-loop sums."""
-    from planner.closed_loop import SimConfig
-    from planner.config import PlannerConfig
-    from planner.inference import GammaEstimator, InferenceConfig
+    from planner.loop.closed_loop import SimConfig
+    from planner.game.config import PlannerConfig
+    from planner.inference.inference import GammaEstimator, InferenceConfig
 
     from . import adapters
     from .experiments.closed_loop import run_loop
@@ -130,8 +130,8 @@ def law_scores(arr: dict, truth: int) -> dict:
 def run_sbc_job(job: dict) -> dict:
     """One calibration loop: the truth's randomised rank in the posterior at each time
     of ``at_s`` (the last step where the loop ended earlier)."""
-    from planner.closed_loop import SimConfig
-    from planner.inference import InferenceConfig
+    from planner.loop.closed_loop import SimConfig
+    from planner.inference.inference import InferenceConfig
 
     from . import adapters
     from .experiments.closed_loop import run_loop

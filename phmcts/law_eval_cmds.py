@@ -47,7 +47,7 @@ def add_evaluate_law(sub, positive_int, non_negative_int) -> None:
 
 
 def _eval_jobs(args, pairs: list[dict]) -> tuple[list[dict], list[dict]]:
-    from planner.inference import InferenceConfig
+    from planner.inference.inference import InferenceConfig
 
     from .experiments.closed_loop import parse_presets
     from .experiments.identifiability import parse_gammas

@@ -81,7 +81,7 @@ def _check_gamma(*values) -> None:
 
 
 def cmd_plan(args) -> int:
-    from planner.config import PlannerConfig
+    from planner.game.config import PlannerConfig
 
     from . import planning
     _check_gamma(args.gamma_ego, args.gamma_opponent)
@@ -106,7 +106,7 @@ def cmd_plan(args) -> int:
     res, _, ranges = run(args.iterations)
     if args.plot:  # a joint tree (checked before the work)
         from data.plotting import save
-        from planner.plot import plot_search
+        from planner.viz.plot import plot_search
         save(plot_search(res.tree, res, ranges, cfg, scene=scene, obstacles=obstacles)
              .axes[0], args.plot)
     value = planning.game_value(res, scene, cfg, (args.gamma_ego, args.gamma_opponent),
@@ -142,7 +142,7 @@ def bench_problem(traffic: int = 0):
     (K = 6, seed 0); with ``traffic`` vehicles also their recorded futures (the log)."""
     from data.synthetic import SyntheticConfig, generate
     from data.scene import build_scene
-    from planner.config import PlannerConfig
+    from planner.game.config import PlannerConfig
 
     from . import planning, sources
     gen = generate(np.random.default_rng(0), SyntheticConfig(traffic=traffic))
@@ -168,7 +168,7 @@ def _timed(runs, repeats: int) -> list[np.ndarray]:
 
 
 def cmd_bench(args) -> int:
-    from planner.plan import plan
+    from planner.search.plan import plan
     if not 0 <= args.traffic <= 50:
         raise DataError(f"--traffic takes 0 to 50 vehicles, got {args.traffic}")
     ego, opp, cfg, ranges, obstacles, t_root = bench_problem(args.traffic)

@@ -26,8 +26,8 @@ from data.errors import DataError
 from data.prediction import Prediction
 from data.scene import Scene
 from data.traffic import present
-from planner.config import PlannerConfig
-from planner.game import Agent, Ranges, ranges_from_prediction
+from planner.game.config import PlannerConfig
+from planner.game.game import Agent, Ranges, ranges_from_prediction
 
 from . import adapters
 from .sources import FileData
@@ -104,7 +104,7 @@ TRAFFIC_LOG_FRAMES = 30  # 3 s of the log: the horizon and the age of a refreshe
 
 def loop_traffic(kind: str, fd: FileData, scene, duration_s: float, sim_dt: float,
                  checkpoint=None, every: int = 5):
-    """The :class:`planner.loop_traffic.LoopTraffic` of a closed loop from the start of
+    """The :class:`planner.loop.LoopTraffic` of a closed loop from the start of
     ``scene`` (a pair's :class:`data.scene.Scene` or a :class:`data.scene.GroupScene`):
     the world replays every other vehicle recorded over the loop and the planner's
     horizon; the planners see them as ``kind`` says (``predicted``: the ensemble at the
@@ -113,7 +113,7 @@ def loop_traffic(kind: str, fd: FileData, scene, duration_s: float, sim_dt: floa
     from dataclasses import replace
 
     from data.traffic import check_source, log_obstacles, traffic_tracks
-    from planner.loop_traffic import LoopTraffic
+    from planner.loop.loop_traffic import LoopTraffic
     check_source(kind)
     frame, members, case = _anchor(scene)
     step = int(round(sim_dt / scene.dt))
@@ -151,7 +151,7 @@ class ScenePlan(NamedTuple):
     """A planned scene: the plan, the heuristic's prediction and its ranges (``None``
     without a heuristic)."""
 
-    result: object  # planner.plan.PlanResult
+    result: object  # planner.search.PlanResult
     prediction: Prediction | None
     ranges: Ranges | None
 
@@ -162,9 +162,9 @@ def plan_scene(fd: FileData, scene: Scene, cfg: PlannerConfig, method: str, heur
                noise_m: float = NOISE_M, keep_tree: bool = False,
                obstacles=None) -> "ScenePlan":
     """Plans a mined scene: agents with ``gammas``, the heuristic's prediction (drawn from
-    ``rng`` for noisy GT) as confidence ranges, then :func:`planner.plan.plan` (its
+    ``rng`` for noisy GT) as confidence ranges, then :func:`planner.search.plan.plan` (its
     result holding the tree with ``keep_tree``)."""
-    from planner.plan import plan
+    from planner.search.plan import plan
     ego, opp = agents(scene, *gammas)
     pred = heuristic_prediction(heuristic, fd, scene, rng, checkpoint, noise_m)
     ranges = ranges_for(pred, opp, cfg)
@@ -175,19 +175,19 @@ def plan_scene(fd: FileData, scene: Scene, cfg: PlannerConfig, method: str, heur
 
 def game_value(res, scene: Scene, cfg: PlannerConfig, gammas: tuple[float, float],
                obstacles=None):
-    """:class:`planner.best_response.BestResponse`: the plan's value in the Stackelberg
+    """:class:`planner.values.BestResponse`: the plan's value in the Stackelberg
     game, against the opponent's exact best response to the ego's planned actions (amid
     the same ``obstacles`` as the plan)."""
-    from planner.best_response import stackelberg_value
+    from planner.values.best_response import stackelberg_value
     return stackelberg_value(*agents(scene, *gammas), cfg, res.ego_actions, obstacles,
                              scene.pair.frame * scene.dt)
 
 
 def scene_coupling(scene: Scene, cfg: PlannerConfig):
-    """:class:`planner.coupling.Coupling` of a scene's start: whether it holds a game
+    """:class:`planner.game.Coupling` of a scene's start: whether it holds a game
     (egoism only, so the gammas do not enter)."""
-    from planner.coupling import coupling
-    from planner.game import game_arrays
+    from planner.game.coupling import coupling
+    from planner.game.game import game_arrays
     return coupling(game_arrays(*agents(scene, 0.5, 0.5), cfg), cfg)
 
 

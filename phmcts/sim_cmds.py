@@ -123,8 +123,8 @@ def print_traffic(doc: dict) -> None:
 
 
 def cmd_simulate(args) -> int:
-    from planner.closed_loop import SimConfig, loop_joint, simulate
-    from planner.config import PlannerConfig
+    from planner.loop.closed_loop import SimConfig, loop_joint, simulate
+    from planner.game.config import PlannerConfig
 
     from . import adapters, planning
     ge, go = _gammas(args)
@@ -153,10 +153,10 @@ def cmd_simulate(args) -> int:
     sizes = ((ego.length, ego.width), (opp.length, opp.width))
     if args.plot:
         from data.plotting import save
-        from planner.sim_plot import plot_closed_loop
+        from planner.viz.sim_plot import plot_closed_loop
         save(plot_closed_loop(res, sizes, fd.road_map).axes[0], args.plot)
     if args.animate:
-        from planner.sim_plot import animate
+        from planner.viz.sim_plot import animate
         animate(res, sizes, args.animate, fd.road_map)
     doc = {"gamma_ego": ge, "gamma_opponent": go, "collision": res.collision,
            "min_distance_m": round(res.min_distance_m, 3), "first_through": res.first_through,

@@ -1,9 +1,9 @@
 """The command line's vocabulary, defined once where the code it names lives and used by
-every parser: methods, heuristics, range spaces and presets (:mod:`planner.config`),
+every parser: methods, heuristics, range spaces and presets (:mod:`planner.game.config`),
 splits (:mod:`data.dataset`), the argparse types of whole numbers and budgets, and the
 inference's ablation switches (``simulate`` and ``experiment closed-loop``).
 
-Importing this is light: :mod:`planner.config` loads numpy but not numba.
+Importing this is light: :mod:`planner.game.config` loads numpy but not numba.
 """
 
 from __future__ import annotations
@@ -14,7 +14,8 @@ from data.dataset import SPLITS
 from data.errors import DataError
 from data.traffic import TRAFFIC_SOURCES
 from models.calibration import CALIBRATIONS
-from planner.config import GUIDING, HEURISTICS, MAX_ITERATIONS, METHODS, PRESETS, RANGE_SPACES
+from planner.game.config import (GUIDING, HEURISTICS, MAX_ITERATIONS, METHODS, PRESETS,
+                                 RANGE_SPACES)
 
 __all__ = ["SPLITS", "TRAFFIC_SOURCES", "add_traffic_arg", "GUIDING", "HEURISTICS", "MAX_ITERATIONS", "METHODS", "PRESETS",
            "RANGE_SPACES", "INFERENCE_SWITCHES", "LANE_ENCODERS", "CALIBRATIONS", "non_negative_int", "positive_int", "budget",
@@ -44,7 +45,7 @@ def positive_int(text: str) -> int:
 
 
 def budget(text: str) -> int:
-    """An iteration budget: 1 to :data:`~planner.config.MAX_ITERATIONS`."""
+    """An iteration budget: 1 to :data:`~planner.game.config.MAX_ITERATIONS`."""
     v = positive_int(text)
     if v > MAX_ITERATIONS:
         raise argparse.ArgumentTypeError(
@@ -63,7 +64,7 @@ def add_traffic_arg(p) -> None:
 
 def add_inference_args(p) -> None:
     """The inference's ablation switches (``experiment closed-loop`` and ``simulate``)."""
-    from planner.inference import LAW_SOURCES, RUN_LENGTHS, InferenceConfig
+    from planner.inference.inference import LAW_SOURCES, RUN_LENGTHS, InferenceConfig
     p.add_argument("--law", choices=LAW_SOURCES, default="search",
                    help="inference: each candidate's law of the opponent's first action "
                         "from searches (default; the switches below tune it) or from the "
@@ -87,7 +88,7 @@ def add_inference_args(p) -> None:
 
 def add_searches_arg(p, modes: tuple[str, ...] | None = None) -> None:
     """``--searches estimate|candidates`` (or only ``modes``)."""
-    from planner.inference import SEARCHES, InferenceConfig
+    from planner.inference.inference import SEARCHES, InferenceConfig
     what = {"estimate": "one search at the estimate", "candidates": "one per candidate"}
     modes = modes or SEARCHES
     p.add_argument("--searches", choices=modes, default=InferenceConfig.searches,
@@ -96,8 +97,8 @@ def add_searches_arg(p, modes: tuple[str, ...] | None = None) -> None:
 
 def add_law_args(p) -> None:
     """The law's ``--temperature``, ``--pool-width`` and ``--lapse`` (default: the
-    mode's, :data:`planner.inference.LAWS`)."""
-    from planner.inference import LAWS
+    mode's, :data:`planner.inference.inference.LAWS`)."""
+    from planner.inference.inference import LAWS
     laws = "; ".join(f"{m}: {', '.join(f'{v:g}' for v in law)}" for m, law in LAWS.items())
     p.add_argument("--temperature", type=float, metavar="T",
                    help="inference: the law's rationality T (> 0; `experiment opponent-model` "
@@ -112,7 +113,7 @@ def add_law_args(p) -> None:
 def inference_config(args):
     """The :class:`planner.inference.InferenceConfig` of the ablation switches (its
     fields :data:`INFERENCE_SWITCHES`)."""
-    from planner.inference import InferenceConfig
+    from planner.inference.inference import InferenceConfig
     if args.law == "learned" and args.searches != "estimate":
         raise DataError("--searches is a switch of --law search")
     return InferenceConfig(law=args.law, searches=args.searches, run_length=args.run_length,

@@ -10,13 +10,13 @@ from data.scene import build_scene
 from data.synthetic import SyntheticConfig, generate
 from phmcts import group_planning, planning, sources
 from phmcts.cli import main
-from planner.best_response import best_response
-from planner.config import PlannerConfig
-from planner.game import game_arrays
-from planner.group_game import group_arrays, group_guide
-from planner.group_plan import _search, action_indices, plan_group, replay_group
-from planner.group_value import follower_value
-from planner.search import search
+from planner.values.best_response import best_response
+from planner.game.config import PlannerConfig
+from planner.game.game import game_arrays
+from planner.game.group_game import group_arrays, group_guide
+from planner.search.group_plan import _search, action_indices, plan_group, replay_group
+from planner.values.group_value import follower_value
+from planner.search.search import search
 
 FT = "DR_USA_Roundabout_FT"
 
@@ -50,8 +50,8 @@ def test_two_agent_group_game_is_the_pair_game_bit_for_bit():
 def test_member_stats_are_the_pair_trees_action_stats_at_two():
     """What the group loop's inference reads of a follower equals what the pair loop's
     reads of its opponent (split halves aside, which the group tree does not keep)."""
-    from planner.extraction import action_stats
-    from planner.group_plan import member_stats, node_after
+    from planner.search.extraction import action_stats
+    from planner.search.group_plan import member_stats, node_after
     fd, scene = _busy_pair()
     cfg = PlannerConfig()
     ego, opp = planning.agents(scene, 0.5, 0.5)
@@ -156,8 +156,8 @@ def doc_groups_ids(root, i):
 
 
 def test_group_closed_loop_infers_each_opponent(ft000):
-    from planner.closed_loop import SimConfig
-    from planner.group_loop import GroupHeuristic, simulate_group
+    from planner.loop.closed_loop import SimConfig
+    from planner.loop.group_loop import GroupHeuristic, simulate_group
     gs = group_planning.group_scene_of(ft000, 1)
     agents = group_planning.group_agents(gs, [0.9, 0.2, 0.2], 3)
     traffic = planning.loop_traffic("log", ft000, gs, 1.0, 0.1)

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from data.errors import DataError
-from planner.closed_loop import PRESETS, LoopHeuristic, SimConfig, simulate
-from planner.config import PlannerConfig
-from planner.inference import (
+from planner.loop.closed_loop import PRESETS, LoopHeuristic, SimConfig, simulate
+from planner.game.config import PlannerConfig
+from planner.inference.inference import (
     LAWS,
     GammaEstimator,
     InferenceConfig,
@@ -250,7 +250,7 @@ def test_closed_loop_invariants(synthetic_scene):
 
 
 def test_joint_errors_in_the_loop_by_hand():
-    from planner.closed_loop import SimResult
+    from planner.loop.closed_loop import SimResult
     n, horizon, stride = 12, 2, 5  # 1.1 s at 0.1 s; two 0.5 s planning steps
     xy = np.zeros((n, 2, 2))
     xy[:, 1, 0] = np.arange(n)  # the opponent moves 1 m per step along x
@@ -273,7 +273,7 @@ def test_inference_values_in_every_search_mode(searches, synthetic_scene):
     from data.mining import mine_pairs
     from data.scene import build_scene
     from phmcts import planning
-    from planner.closed_loop import inference_values
+    from planner.loop.closed_loop import inference_values
     table = synthetic_scene.tracks()
     scene = build_scene(table, mine_pairs(table, 0, synthetic_scene.road_map)[0],
                         synthetic_scene.road_map)
@@ -325,7 +325,7 @@ def test_the_likelihood_sums_as_a_matrix_product_bit_for_bit():
     """The closed loop plans with the estimate, so a likelihood summed in another order
     (an einsum's) changes its last bits and sends real loops down other paths: the
     per-observation likelihood is the law's matrix product with the matches, exactly."""
-    from planner.inference import observation_likelihood
+    from planner.inference.inference import observation_likelihood
     rng = np.random.default_rng(3)
     pi = rng.dirichlet(np.ones(6), size=(4, 11))  # [K, M, A]
     match = rng.dirichlet(np.ones(6), size=4)  # [K, A]

@@ -10,10 +10,11 @@ import pytest
 
 from data.errors import DataError
 from data.traffic import Obstacle
-from planner.closed_loop import LoopHeuristic, SimConfig, simulate
-from planner.config import PlannerConfig
-from planner.inference import GammaEstimator, InferenceConfig
-from planner.law import FEATURES, N_FEATURES, LawDecision, law_decision, law_features
+from planner.loop.closed_loop import LoopHeuristic, SimConfig, simulate
+from planner.game.config import PlannerConfig
+from planner.inference.inference import GammaEstimator, InferenceConfig
+from planner.inference.law import (FEATURES, N_FEATURES, LawDecision, law_decision,
+                                   law_features)
 from tests.test_planner import _crossing
 
 
@@ -42,7 +43,7 @@ def test_features_in_path_coordinates():
 
 def test_features_of_a_prediction():
     from data.prediction import Prediction
-    from planner.game import ranges_from_prediction
+    from planner.game.game import ranges_from_prediction
     ego, opp = _crossing(v_e=8.0)
     pts = np.stack([ego.path.xy(20.0 + 8.0 * 0.1 * (k + 1)) for k in range(30)])
     pred = Prediction(pts[None], np.ones(1), np.broadcast_to(np.eye(2) * 0.04, (1, 30, 2, 2)),
@@ -245,8 +246,8 @@ def test_bad_law_input_is_one_line(synthetic_dataset, tmp_path, capsys):
 
 @pytest.mark.parametrize("s0,v0,vmax", [(3.0, 4.0, 12.0), (0.0, 11.5, 12.0), (1.0, 0.5, 12.0)])
 def test_held_actions_in_closed_form_equal_the_planners_steps(s0, v0, vmax):
-    from planner.dynamics import advance
-    from planner.law import held
+    from planner.game.dynamics import advance
+    from planner.inference.law import held
     acts, times = np.array([-3.0, -2, -1, 0, 1, 2]), 0.1 * np.arange(1, 26)
     s, v = held(s0, v0, acts, times, vmax)
     for j, a in enumerate(acts):

@@ -8,12 +8,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from planner.closed_loop import LoopHeuristic, SimConfig, simulate
-from planner.config import PlannerConfig
-from planner.extraction import ActionStats
-from planner.inference import InferenceConfig, expected_ranks
-from planner.law import (GAMMA_INPUTS, N_FEATURES, N_PROBE, N_PROBE_ACTIONS, PROBE_STATS,
-                         gamma_inputs, probe, probe_block)
+from planner.loop.closed_loop import LoopHeuristic, SimConfig, simulate
+from planner.game.config import PlannerConfig
+from planner.search.extraction import ActionStats
+from planner.inference.inference import InferenceConfig, expected_ranks
+from planner.inference.law import N_FEATURES, N_PROBE_ACTIONS
+from planner.inference.probing import (GAMMA_INPUTS, N_PROBE, PROBE_STATS, gamma_inputs, probe,
+                                       probe_block)
 from tests.test_planner import _crossing
 
 

@@ -15,8 +15,9 @@ from phmcts.experiments.opponent_model import (
     loop_law,
     posterior_mean,
 )
-from planner.config import PlannerConfig
-from planner.inference import LAWS, GammaEstimator, InferenceConfig, expected_ranks
+from planner.game.config import PlannerConfig
+from planner.inference.inference import (LAWS, GammaEstimator, InferenceConfig,
+                                         expected_ranks)
 
 GAMMAS = np.round(np.linspace(0, 1, 11), 2)
 

@@ -8,14 +8,14 @@ import pytest
 
 from data.prediction import Prediction
 from data.refpath import ReferencePath
-from planner.config import PlannerConfig
-from planner.dynamics import advance
-from planner.game import Agent, game_arrays, ranges_from_prediction
-from planner.plan import plan
-from planner.tree import UNSAFE
-from planner.extraction import replay
-from planner.safety import boxes_overlap, joint_step_safe
-from planner.search import search
+from planner.game.config import PlannerConfig
+from planner.game.dynamics import advance
+from planner.game.game import Agent, game_arrays, ranges_from_prediction
+from planner.search.plan import plan
+from planner.search.tree import UNSAFE
+from planner.search.extraction import replay
+from planner.game.safety import boxes_overlap, joint_step_safe
+from planner.search.search import search
 
 
 def _line(start, direction, length=200.0):
@@ -166,9 +166,9 @@ def test_ibr_spends_at_most_the_budget():
 def test_ibr_converged_stops_at_a_fixed_point_of_the_best_responses():
     """Run to convergence, the last round's best responses (same seeds every round)
     reproduce the returned sequences; the capped variant stays within its budget."""
-    from planner.plan import IBR_MAX_ROUNDS, _fixed
-    from planner.search import search
-    from planner.extraction import extract
+    from planner.search.plan import IBR_MAX_ROUNDS, _fixed
+    from planner.search.search import search
+    from planner.search.extraction import extract
     cfg = PlannerConfig()
     ego, opp = _crossing()
     res = plan(ego, opp, cfg, "ibr-converged", iterations=3000, seed=3)
@@ -243,7 +243,7 @@ def test_heuristic_concentrates_opponent_layers():
 def test_sequence_numbers_decode_to_every_sequence_once():
     """The best response and the interaction gain enumerate a^N sequence numbers: each
     must decode to a distinct sequence, digit t the action of step t."""
-    from planner.best_response import decode
+    from planner.values.best_response import decode
     for a, n in ((3, 4), (6, 2)):
         seq = np.zeros(n, np.int64)
         seen = []
@@ -257,7 +257,7 @@ def test_sequence_numbers_decode_to_every_sequence_once():
 
 def _reference_step_safe(g, cfg, se, ve, ae, so, vo, ao):
     """Every sub-step's box test written out, with no pruning."""
-    from planner.dynamics import pose
+    from planner.game.dynamics import pose
     if advance(se, ve, ae, cfg.dt, g.vmax_e)[0] > g.len_e:
         return False
     if advance(so, vo, ao, cfg.dt, g.vmax_o)[0] > g.len_o:
@@ -298,7 +298,7 @@ def test_pruned_collision_checks_equal_the_substep_tests(scene):
 
 
 def test_clearance_is_a_lower_bound():
-    from planner.dynamics import pose
+    from planner.game.dynamics import pose
     cfg = PlannerConfig()
     ego, opp = _crossing(s_e=25.0, s_o=28.0)
     g = game_arrays(ego, opp, cfg)
@@ -313,7 +313,7 @@ def test_clearance_is_a_lower_bound():
 
 
 def test_action_stats_read_the_tree():
-    from planner.extraction import action_stats
+    from planner.search.extraction import action_stats
     cfg, g, t = _tree(iterations=6000)
     a = t.arrays
     node = int(a.child[0][a.child[0] >= 0][0])
@@ -330,7 +330,7 @@ def test_action_stats_read_the_tree():
 
 
 def test_the_search_generator():
-    from planner.rng import new_state, uniform
+    from planner.search.rng import new_state, uniform
     s1, s2 = new_state(5), new_state(5)
     x = np.array([uniform(s1) for _ in range(20000)])
     assert np.array_equal(x[:10], [uniform(s2) for _ in range(10)])
@@ -342,7 +342,7 @@ def test_best_response_is_exhaustive():
     import itertools
 
     from data.errors import DataError
-    from planner.best_response import best_response, stackelberg_value
+    from planner.values.best_response import best_response, stackelberg_value
     cfg = PlannerConfig()
     for gammas, ego_idx in (((1.0, 0.8), [5, 5, 4, 4, 3]), ((0.2, 0.9), [0, 1, 2, 3, 3])):
         g = game_arrays(*_crossing(gamma=gammas), cfg)
@@ -367,7 +367,7 @@ def test_best_response_is_exhaustive():
 def test_interaction_gain_by_brute_force():
     import itertools
 
-    from planner.coupling import coupling
+    from planner.game.coupling import coupling
     cfg = PlannerConfig(actions=(-3.0, 0.0, 2.0), horizon=3)
     for s_o, coupled in ((27.0, True), (0.0, False)):  # both near the crossing; or not
         g = game_arrays(*_crossing(s_e=26.0, s_o=s_o, gamma=(1.0, 1.0)), cfg)
@@ -402,9 +402,9 @@ def test_the_planner_runs_without_torch():
         "            raise ImportError('torch is blocked in this test')\n"
         "sys.meta_path.insert(0, Block())\n"
         "from tests.test_planner import _crossing\n"
-        "from planner.config import PlannerConfig\n"
-        "from planner.plan import plan\n"
-        "from planner.closed_loop import LoopHeuristic, SimConfig, simulate\n"
+        "from planner.game.config import PlannerConfig\n"
+        "from planner.search.plan import plan\n"
+        "from planner.loop.closed_loop import LoopHeuristic, SimConfig, simulate\n"
         "ego, opp = _crossing()\n"
         "r = plan(ego, opp, PlannerConfig(), 'mcts', iterations=500, seed=0)\n"
         "s = simulate(ego, opp, (40.0, 40.0), PlannerConfig(), SimConfig(duration_s=0.3,"

@@ -10,10 +10,10 @@ from data.errors import DataError
 from data.scene import build_scene
 from data.synthetic import SyntheticConfig, generate
 from data.traffic import Obstacle, log_obstacles, obstacles_from_prediction, traffic_tracks
-from planner.config import PlannerConfig
-from planner.game import game_arrays
-from planner.plan import plan
-from planner.safety import boxes_overlap, traffic_safe
+from planner.game.config import PlannerConfig
+from planner.game.game import game_arrays
+from planner.search.plan import plan
+from planner.game.safety import boxes_overlap, traffic_safe
 from phmcts import planning, sources
 
 
@@ -140,7 +140,7 @@ def test_a_plan_amid_traffic_never_overlaps_it():
         out = 0
         for acc in r.ego_actions:
             for _ in range(cfg.substeps):
-                from planner.dynamics import advance
+                from planner.game.dynamics import advance
                 s, v = advance(s, v, acc, cfg.substep_s, ego.vmax)
                 x, y = ego.path.xy(np.array([s]))[0]
                 h = float(ego.path.heading(np.array([s]))[0])
@@ -152,7 +152,7 @@ def test_a_plan_amid_traffic_never_overlaps_it():
 
 
 def test_closed_loop_replays_and_counts_traffic():
-    from planner.closed_loop import SimConfig, simulate
+    from planner.loop.closed_loop import SimConfig, simulate
     fd, scene = _traffic_scene(10)
     ego, opp = planning.agents(scene, 0.9, 0.2)
     cfg, sim = PlannerConfig(), SimConfig(duration_s=3.0, iterations=1500)
@@ -176,7 +176,7 @@ def test_closed_loop_replays_and_counts_traffic():
 
 
 def test_loop_traffic_rejects_bad_sources():
-    from planner.loop_traffic import LoopTraffic
+    from planner.loop.loop_traffic import LoopTraffic
     with pytest.raises(DataError):
         LoopTraffic("everything")
     with pytest.raises(DataError):
@@ -224,7 +224,7 @@ def test_the_learned_loop_heuristic_sees_the_replayed_traffic(interaction_root):
     """With traffic, the closed loop's predictor takes the replayed vehicles' recorded
     histories as neighbours (as in training); without, only the other planned car."""
     from phmcts import adapters
-    from planner.sim_record import Recorder
+    from planner.loop.sim_record import Recorder
     fd = sources.load_file(str(interaction_root), "DR_USA_Roundabout_FT", 3)
     scene = sources.scene_of(fd, 2)
     rec = Recorder(5)

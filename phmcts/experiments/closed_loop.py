@@ -1,6 +1,6 @@
 """``phmcts experiment closed-loop``: the paper's three settings over many real pairs.
 
-Every job is one closed loop (:func:`planner.closed_loop.simulate`: both agents PH-MCTS
+Every job is one closed loop (:func:`planner.loop.simulate`: both agents PH-MCTS
 every 0.1 s, the ego inferring the opponent's gamma) from a mined pair's start state,
 for one preset and seed (the loop's seed is ``Generator`` input ``seed * 10007 + pair
 index``). Heuristic: the learned predictor on the simulated histories (default) or
@@ -21,11 +21,11 @@ expectation (``courteous-ego``: the opponent; the others: the ego), against the
 free-drive arrival order and against the recorded order (who of the two humans
 reached the interaction point first), the minimum distance, the absolute error of the gamma
 estimate every 0.5 s, when it converged (stays within 0.1 of the truth), and the ego's
-planner as a joint predictor in the loop (:meth:`planner.closed_loop.SimResult.joint_errors`:
+planner as a joint predictor in the loop (:meth:`planner.loop.SimResult.joint_errors`:
 the inferred and the predicted opponent positions against the simulated ones), and
 the share of loops that hit a vehicle the world replays from the log (at all, and not
 from behind; the planners see the traffic as ``--traffic`` says,
-:mod:`planner.loop_traffic`). And
+:mod:`planner.loop.loop_traffic`). And
 pair by pair (:func:`by_pair`): whether every run of every preset passed in the expected
 order, without a collision, and converged by 1.5 s where the estimate should settle
 (``courteous-opponent``, ``both-egoistic``).
@@ -87,7 +87,7 @@ def add_contest_args(p, what: str = "contested pairs only") -> None:
 
 
 def parse_presets(text: str) -> list[str]:
-    """A comma list of :data:`~planner.config.PRESETS` names."""
+    """A comma list of :data:`~planner.game.PRESETS` names."""
     presets = [t.strip() for t in text.split(",") if t.strip()]
     if not presets or any(p not in PRESETS for p in presets):
         raise DataError(f"bad --presets {text!r}: choose from {', '.join(PRESETS)}")
@@ -148,7 +148,7 @@ class LoopRun(NamedTuple):
     agents: tuple
     heuristic: object
     wall_s: float
-    traffic: object = None  # the loop's planner.loop_traffic.LoopTraffic
+    traffic: object = None  # the loop's planner.loop.LoopTraffic
 
 
 def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,
@@ -157,13 +157,13 @@ def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,
     ``gamma_opponent``, ``seed``, ``pair_index``, ``data_root``, ``checkpoint``,
     ``traffic``: default none) as this experiment runs it, with the loop's seed ``seed *
     10007 + pair index`` (or ``loop_seed``); one torch thread; ``observer``, ``law``, ``on_state``: see
-    :func:`planner.closed_loop.simulate`."""
+    :func:`planner.loop.simulate`."""
     import time
 
     import torch
 
-    from planner.closed_loop import simulate
-    from planner.config import PlannerConfig
+    from planner.loop.closed_loop import simulate
+    from planner.game.config import PlannerConfig
 
     from .. import adapters, planning
     torch.set_num_threads(1)
@@ -184,9 +184,9 @@ def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,
 
 
 def run_job(job: dict) -> dict:
-    from planner.closed_loop import SimConfig, loop_joint
-    from planner.config import PlannerConfig
-    from planner.inference import InferenceConfig
+    from planner.loop.closed_loop import SimConfig, loop_joint
+    from planner.game.config import PlannerConfig
+    from planner.inference.inference import InferenceConfig
     ge, go = PRESETS[job["preset"]]
     sim = SimConfig(duration_s=job["duration_s"], iterations=job["iterations"],
                     inference=InferenceConfig(**job["inference"]))

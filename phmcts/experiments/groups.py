@@ -7,7 +7,7 @@ predicted member, and general MCTS), for every seed, at one budget (gammas 0.5).
 
 Reported per (method, M): the tree's depth (and as a share of the M N layers), the
 chosen node's visits V_Max per layer, iterations/s of the search alone, and the ego's
-value against best-responding followers (:func:`planner.group_plan.follower_value`:
+value against best-responding followers (:func:`planner.search.group_plan.follower_value`:
 exact at M = 2, the followers' iterated best response at M = 3). Paired over
 (group, seed): PH-MCTS minus MCTS in depth and value at each M. *Tamed* is read off
 the depth: general MCTS at a fixed budget reaches about ``log_b(iterations)`` layers
@@ -29,7 +29,7 @@ from data.errors import DataError
 from data.groups import Group
 from data.plotting import new_axes, save
 from data.scene import build_group_scene
-from planner.group_plan import GROUP_METHODS
+from planner.search.group_plan import GROUP_METHODS
 
 from .. import sources
 from ..vocabulary import GUIDING, budget
@@ -109,10 +109,10 @@ def group_scene(job: dict):
 def run_job(job: dict) -> dict:
     import torch
 
-    from planner.config import PlannerConfig
-    from planner.group_game import group_arrays
-    from planner.group_plan import action_indices, plan_group
-    from planner.group_value import follower_value
+    from planner.game.config import PlannerConfig
+    from planner.game.group_game import group_arrays
+    from planner.search.group_plan import action_indices, plan_group
+    from planner.values.group_value import follower_value
 
     from .. import group_planning as gp
     torch.set_num_threads(1)

@@ -109,7 +109,7 @@ def opponent_view(res, heuristic, agents, cfg, k: int):
     """``(ego, opponent, ranges)``: the two agents at step ``k`` of the loop result
     ``res`` and the confidence ranges on the ego that the opponent's own planner had
     there (the learned prediction, recomputed from the loop's record)."""
-    from planner.game import ranges_from_prediction
+    from planner.game.game import ranges_from_prediction
     ego, opp = agents
     e = replace(ego, s0=float(res.s[k, 0]), v0=float(res.v[k, 0]))
     o = replace(opp, s0=float(res.s[k, 1]), v0=float(res.v[k, 1]))
@@ -120,13 +120,13 @@ def opponent_view(res, heuristic, agents, cfg, k: int):
 def run_job(job: dict) -> dict:
     import time
 
-    from planner.closed_loop import SimConfig
-    from planner.config import PlannerConfig
-    from planner.plan import plan
+    from planner.loop.closed_loop import SimConfig
+    from planner.game.config import PlannerConfig
+    from planner.search.plan import plan
     t0 = time.perf_counter()
     go = PRESETS[job["preset"]][1]
     cfg = PlannerConfig()
-    from planner.loop_traffic import TrafficSeen
+    from planner.loop.loop_traffic import TrafficSeen
     res, _, _, agents, h, _, traffic = run_loop(
         job, SimConfig(duration_s=job["until_s"], iterations=job["iterations"]), "learned")
     seen = TrafficSeen(traffic)

@@ -17,7 +17,7 @@ from .closed_loop import BY_S, TOL  # the belief criterion: within TOL from BY_S
 
 
 class Law(NamedTuple):
-    """The law's parameters (:func:`planner.inference.rank_law`): rationality ``T``,
+    """The law's parameters (:func:`planner.inference.inference.rank_law`): rationality ``T``,
     an ``inertia`` bonus for repeating the previous action, the ``pool_width`` h over
     the candidates and the ``lapse`` epsilon."""
 
@@ -42,9 +42,9 @@ def law_likelihood(ranks: np.ndarray, match: np.ndarray, law: Law, gammas=None,
     """``p(o_k | gamma^i) [K, M]`` of ``K`` observations from the expected ranks ``[K, M,
     A]`` (NaN: unavailable), the matches ``m [K, A]``, the candidates ``gammas [M]``
     (needed to pool) and, with ``law.inertia``, the previous actions ``prev [K]`` (-1:
-    none): :func:`planner.inference.rank_law` and
-    :func:`planner.inference.observation_likelihood`, as the loop's estimator."""
-    from planner.inference import observation_likelihood, rank_law
+    none): :func:`planner.inference.inference.rank_law` and
+    :func:`planner.inference.inference.observation_likelihood`, as the loop's estimator."""
+    from planner.inference.inference import observation_likelihood, rank_law
     r = np.asarray(ranks, dtype=float)
     bonus = None
     if law.inertia and prev is not None:
@@ -100,7 +100,7 @@ def record_likelihood(record: dict, law: Law) -> np.ndarray:
 def replay(record: dict, law: Law) -> np.ndarray:
     """``[K + 1]`` the posterior mean from the prior on, re-run on one loop's decisions
     under a law, each observation weighted ``kappa lambda`` as in the loop."""
-    from planner.inference import GammaEstimator
+    from planner.inference.inference import GammaEstimator
     est = GammaEstimator()
     out = [est.estimate]
     for row, lam in zip(record_likelihood(record, law), record["lambda"]):
@@ -111,7 +111,7 @@ def replay(record: dict, law: Law) -> np.ndarray:
 def criteria(record: dict, estimate: np.ndarray) -> dict:
     """The belief criteria of an estimate ``[K + 1]`` of the record's loop: whether it
     stays within ``TOL`` from ``BY_S`` s or earlier, its error then and at the end."""
-    from planner.sim_record import converged_at
+    from planner.loop.sim_record import converged_at
     t = np.arange(len(estimate)) * record["sim_dt"]
     at = converged_at(t, estimate, record["gamma_opponent"], TOL)
     k = min(int(round(BY_S / record["sim_dt"])), len(estimate) - 1)
@@ -126,7 +126,7 @@ def evidence(ranks, match, lam, gammas, truth: float, against, law: Law) -> dict
     the observations of ``ranks [K, M, A]``, ``match [K, A]``: weighted ``kappa lambda``
     (``lam [K]``) as the loop weighs them, and unweighted (compare ``experiment
     identifiability``'s *realised* column: the ideal observer's)."""
-    from planner.inference import InferenceConfig
+    from planner.inference.inference import InferenceConfig
     gammas = np.asarray(gammas)
     lik = law_likelihood(np.array(ranks, dtype=float), np.array(match), law, gammas)
     log = np.log(np.maximum(lik, 1e-300))

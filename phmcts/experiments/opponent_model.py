@@ -1,6 +1,6 @@
 """``phmcts experiment opponent-model``: how well the inference's law predicts the opponent.
 
-The loop's inference (:mod:`planner.inference`) scores each observed opponent action
+The loop's inference (:mod:`planner.inference.inference`) scores each observed opponent action
 with the law ``pi_j(gamma) ∝ exp(-rho_j(gamma) / T)`` over the expected ranks ``rho`` of
 one search's action values. This experiment runs the closed loop of ``closed-loop`` on
 contested pairs, by default of the **training** files (so that a law fitted here is never
@@ -17,9 +17,9 @@ opponent took. From these:
     maximum likelihood. The inertia term (the opponent repeats its previous action) does
     not depend on gamma: it changes only how much an observation tells.
   - ``fitted-pooled``: ``T``, the pool width ``h`` and the lapse ``epsilon`` of
-    :func:`planner.inference.rank_law` by maximum likelihood (meant for ``--searches
+    :func:`planner.inference.inference.rank_law` by maximum likelihood (meant for ``--searches
     candidates``, where every candidate has its own search; the candidates mode's
-    default law, :data:`planner.inference.LAWS`, is this fit on the training files).
+    default law, :data:`planner.inference.inference.LAWS`, is this fit on the training files).
 
   ``--searches candidates`` runs the loop's inference with one search per candidate,
   unpruned, so that every candidate's ranks are recorded at every step and a replay
@@ -109,10 +109,10 @@ def build(args) -> tuple[dict, list[dict]]:
 def run_job(job: dict) -> dict:
     import time
 
-    from planner.closed_loop import SimConfig
-    from planner.config import PlannerConfig
-    from planner.inference import GammaEstimator, shown_accelerations
-    from planner.loop_traffic import TrafficSeen
+    from planner.loop.closed_loop import SimConfig
+    from planner.game.config import PlannerConfig
+    from planner.inference.inference import GammaEstimator, shown_accelerations
+    from planner.loop.loop_traffic import TrafficSeen
     t0 = time.perf_counter()
     cfg, sim = PlannerConfig(), SimConfig(duration_s=job["duration_s"],
                                           iterations=job["iterations"],
@@ -146,7 +146,7 @@ LAW_SWITCHES = ("searches", "temperature", "pool_width", "lapse")
 
 def _law_switches(args) -> dict:
     """The loop's inference settings (its mode and law, the mode's defaults filled in)."""
-    from planner.inference import InferenceConfig
+    from planner.inference.inference import InferenceConfig
     c = InferenceConfig(searches=args.searches, temperature=args.temperature,
                         pool_width=args.pool_width, lapse=args.lapse)
     return {k: getattr(c, k) for k in LAW_SWITCHES}
@@ -155,14 +155,14 @@ def _law_switches(args) -> dict:
 def _inference(switches: dict):
     """The loop's inference; with one search per candidate, no pruning (every
     candidate's ranks are recorded, so a replay under any law is exact)."""
-    from planner.inference import InferenceConfig
+    from planner.inference.inference import InferenceConfig
     prune = {"prune": 0.0} if switches["searches"] == "candidates" else {}
     return InferenceConfig(**switches, **prune)
 
 
 def loop_law(settings: dict) -> Law:
     """The law the loop ran with (runs from before the switches: the estimate mode's)."""
-    from planner.inference import InferenceConfig
+    from planner.inference.inference import InferenceConfig
     c = InferenceConfig(**{k: v for k, v in settings.get("inference", {}).items()
                            if k in LAW_SWITCHES})
     return Law(c.temperature, 0.0, c.pool_width, c.lapse)
@@ -174,10 +174,10 @@ def _more_searches(res, heuristic, agents, seen, steps: int, iterations: int,
     own game (its true gamma, another seed; ``second_search``: the first action it
     chose), and at the first ``own_steps`` steps one search of each :data:`AGAINST`
     gamma's own game (``own_ranks [k, 5, A]``, ``own_lambda [k]``)."""
-    from planner.closed_loop import inference_values
-    from planner.config import PlannerConfig
-    from planner.inference import GammaEstimator, InferenceConfig
-    from planner.plan import plan
+    from planner.loop.closed_loop import inference_values
+    from planner.game.config import PlannerConfig
+    from planner.inference.inference import GammaEstimator, InferenceConfig
+    from planner.search.plan import plan
     cfg = PlannerConfig()
     own = GammaEstimator(InferenceConfig(candidates=AGAINST, searches="candidates"))
     out = {"second_search": [], "own_ranks": [], "own_lambda": []}
@@ -197,7 +197,7 @@ def _more_searches(res, heuristic, agents, seen, steps: int, iterations: int,
 
 def _ranks(values: np.ndarray, se: np.ndarray) -> list:
     """The expected ranks ``[M, A]`` of one decision as JSON (None: unavailable)."""
-    from planner.inference import expected_ranks
+    from planner.inference.inference import expected_ranks
     return [[round(float(x), 6) if np.isfinite(x) else None for x in row]
             for row in expected_ranks(values, se)]
 

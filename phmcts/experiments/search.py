@@ -8,7 +8,7 @@ default parameters, the same for every method; starts: the mined frames or, with
 (pair, seed) is drawn from ``Generator([seed, pair index])``, so every method and budget
 sees the same prediction. Methods: PH-MCTS with either heuristic, general MCTS, IBR
 capped at the budget and IBR run to convergence (``ibr-converged``: the budget is per
-best-response search, its total beside it; see :mod:`planner.plan`).
+best-response search, its total beside it; see :mod:`planner.search.plan`).
 
 Each plan is valued against the opponent's exact best response (the plan's value in the
 Stackelberg game) and, as the old score, against its own opponent actions. Reported
@@ -32,7 +32,7 @@ import numpy as np
 
 from data.errors import DataError
 from data.plotting import save
-from planner.config import HEURISTICS, METHODS, RANGE_SPACES, PlannerConfig
+from planner.game.config import HEURISTICS, METHODS, RANGE_SPACES, PlannerConfig
 
 from .. import planning
 from .closed_loop import add_contest_args, contested_pairs
@@ -211,7 +211,7 @@ def _coupling_line(s: dict) -> str:
     g = s["interaction_gain_by_pair"]
     coupled = [i for i, v in g.items() if v is not None and v > 0]
     return (f"Pairs holding a game (interaction gain > 0: the solo optima are not safe "
-            f"together, `planner.coupling`): {s['coupled_pairs']} of {len(g)}"
+            f"together, `planner.game.coupling`): {s['coupled_pairs']} of {len(g)}"
             + (f" (pairs {', '.join(coupled)})." if coupled else "."))
 
 

@@ -1,6 +1,6 @@
-"""The compiled search loop (paper Algorithms 1 and 2) over :class:`planner.tree.TreeArrays`.
+"""The compiled search loop (paper Algorithms 1 and 2) over :class:`planner.search.TreeArrays`.
 
-Layers alternate (see :mod:`planner.tree`): an opponent action completes the joint step
+Layers alternate (see :mod:`planner.search.tree`): an opponent action completes the joint step
 and creates the ego node at depth ``2t + 2`` with state ``x_{t+1}``; depth ``2N`` is
 terminal. One iteration:
 
@@ -8,12 +8,12 @@ terminal. One iteration:
   C)`` (``Q_s^E`` below ego nodes, ``Q_s^O`` below opponent nodes); rewards are in [0, 1].
 * **Expansion**: a random untried action of the mover; an unsafe child (ego leaving its
   path or meeting traffic; for opponent actions, a collision at any sub-step, either
-  vehicle leaving its path or the opponent meeting traffic, :mod:`planner.traffic`) is
-  never created (:data:`~planner.tree.UNSAFE`) and the next untried action is
+  vehicle leaving its path or the opponent meeting traffic, :mod:`planner.game.traffic`) is
+  never created (:data:`~planner.search.tree.UNSAFE`) and the next untried action is
   tried (Algorithm 2). A node all of whose actions are unsafe is *dead*; dead nodes are
   skipped by selection, and a parent whose children are all dead dies too. A dead root
   means no safe plan exists.
-* **Roll-out** to the horizon (:func:`planner.rollout.rollout`).
+* **Roll-out** to the horizon (:func:`planner.search.rollout.rollout`).
 * **Back-propagation** of both agents' egoism (and its squares) and of ``q_s = w_conf
   q``, where ``w_conf`` is the sum of the p_i of the ranges containing the guided agent
   at that node (the nodes its actions reach; 1 elsewhere and without a heuristic). Every
@@ -30,10 +30,10 @@ import math
 
 from numba import njit
 
-from .dynamics import advance
+from ..game.dynamics import advance
 from .rng import below
 from .rollout import progress, range_pick, rollout
-from .safety import joint_step_safe, traffic_safe
+from ..game.safety import joint_step_safe, traffic_safe
 from .tree import EGO, OPPONENT, UNSAFE, UNTRIED
 
 

@@ -30,10 +30,10 @@ from numba import njit
 
 from data.errors import DataError
 
-from .config import PlannerConfig
-from .game import Agent, GameArrays, game_arrays
-from .rollout import play
-from .search import search_params
+from ..game.config import PlannerConfig
+from ..game.game import Agent, GameArrays, game_arrays
+from ..search.rollout import play
+from ..search.search import search_params
 
 
 @njit(cache=True, _nrt=False)

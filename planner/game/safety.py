@@ -20,7 +20,7 @@ vehicles staying on their paths.
      still cover in the step.
 * :func:`pair_step_safe` is that check for any two vehicles (the M-agent game's pairs);
   :func:`traffic_safe` / :func:`traffic_clear` check one planned vehicle against the
-  game's non-reactive traffic at the same sub-steps (:mod:`planner.traffic`).
+  game's non-reactive traffic at the same sub-steps (:mod:`planner.game.traffic`).
 """
 
 from __future__ import annotations
@@ -158,7 +158,7 @@ def traffic_clear(tr, agent, t, path, ds, vmax, hl, hw, ra, s, v, a, dt, substep
     """Whether a planned vehicle (index ``agent`` of the traffic arrays ``tr``, its path,
     speed limit, grown half sizes and bounding radius ``ra``) moving from ``(s, v)`` at
     acceleration ``a`` in step ``t`` stays clear of the traffic at the step's sub-steps
-    (:mod:`planner.traffic`: culled by arc-length intervals; an overlap from behind does
+    (:mod:`planner.game.traffic`: culled by arc-length intervals; an overlap from behind does
     not count)."""
     n = tr.count[agent, t]
     if n == 0:

@@ -28,12 +28,12 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .best_response import allowed, decode
+from ..values.best_response import allowed, decode
 from .config import PlannerConfig
 from .dynamics import advance
 from .game import GameArrays
-from .rollout import play, step_egoism
-from .search import search_params
+from ..search.rollout import play, step_egoism
+from ..search.search import search_params
 
 
 @njit(cache=True, _nrt=False)

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .config import PlannerConfig
-from .safety import boxes_overlap
+from ..game.config import PlannerConfig
+from ..game.safety import boxes_overlap
 
 TIMINGS = ("ego_step_ms", "opponent_step_ms", "inference_ms")
 
@@ -60,7 +60,7 @@ class SimResult(LoopStates):
     last step); ``timing``: per decision step (``[n - 1]`` each) the wall milliseconds
     of the ego's step (its heuristic, plan and inference), the opponent's step (its
     heuristic and plan) and the ego's inference alone. The replayed traffic
-    (:mod:`planner.loop_traffic`) as in :class:`TrafficRecord`, and ``traffic_outcome``
+    (:mod:`planner.loop.loop_traffic`) as in :class:`TrafficRecord`, and ``traffic_outcome``
     (``traffic_collisions``, ``traffic_collisions_at_fault``, ``traffic_hit``,
     ``traffic_contacts``)."""
 
@@ -83,7 +83,7 @@ class SimResult(LoopStates):
 
     def record_until(self, k: int) -> dict:
         """The states of steps ``0..k`` in the :class:`Recorder`'s ``rec`` layout (the
-        fields a :class:`planner.closed_loop.Predictor` reads), as the loop held them
+        fields a :class:`planner.loop.closed_loop.Predictor` reads), as the loop held them
         at step ``k``."""
         return {"t": list(self.t[:k + 1]), "s": self.s[:k + 1], "v": self.v[:k + 1],
                 "xy": self.xy[:k + 1], "heading": self.heading[:k + 1]}
@@ -202,7 +202,7 @@ class Recorder:
 
 
 def traffic_fields(world, n: int) -> dict:
-    """The :class:`SimResult` traffic fields of a :class:`planner.loop_traffic.
+    """The :class:`SimResult` traffic fields of a :class:`planner.loop.loop_traffic.
     TrafficWorld` that saw ``n`` steps (none: empty)."""
     if world is None:
         return {}

@@ -154,17 +154,17 @@ def _slope_weights(dt: float, steps: int, grid_dt: float, n: int,
 
 
 class GameArrays(NamedTuple):
-    """The compiled game (what :mod:`planner.mcts` and :mod:`planner.safety` read).
+    """The compiled game (what :mod:`planner.search.mcts` and :mod:`planner.game.safety` read).
 
     ``path_e [5, n_e]`` / ``path_o [5, n_o]``: the paths resampled every ``ds_e`` /
-    ``ds_o`` m (x, y, heading, cos, sin; :func:`planner.dynamics.uniform_path`), of arc
+    ``ds_o`` m (x, y, heading, cos, sin; :func:`planner.game.uniform_path`), of arc
     lengths ``len_e`` / ``len_o``; ``clear_e [n_e]`` / ``clear_o [n_o]``: lower bounds on
     each path sample's distance to the other path inside the game's reachable window
-    (:func:`planner.safety.clearance`); ``hl_*``/``hw_*``: half length and width of each
+    (:func:`planner.game.safety.clearance`); ``hl_*``/``hw_*``: half length and width of each
     box grown by the collision margin, ``r_e``/``r_o`` their bounding-circle radii and
     ``r_sum`` the sum; ``state0 [4]``: (sE, vE, sO, vO); ``vmax_*`` speed limits;
     ``gamma_*`` the agents' courtesy; ``traffic``: the non-reactive vehicles both agents'
-    safety checks include (:mod:`planner.traffic`; none by default).
+    safety checks include (:mod:`planner.game.traffic`; none by default).
     """
 
     path_e: np.ndarray

@@ -2,9 +2,9 @@
 
 **Budget**: ``iterations`` (deterministic for a seed) or ``time_budget_s`` (anytime: the
 search runs in chunks of ``chunk`` iterations until the time is up). Each tree owns its
-generator (:mod:`planner.rng`), seeded from ``seed``, so a seed gives the same tree.
+generator (:mod:`planner.search.rng`), seeded from ``seed``, so a seed gives the same tree.
 
-Plan extraction and re-simulation are in :mod:`planner.extraction`.
+Plan extraction and re-simulation are in :mod:`planner.search.extraction`.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ import numpy as np
 
 from data.errors import DataError
 
-from .config import MAX_ITERATIONS, PlannerConfig
-from .game import GameArrays, Ranges
+from ..game.config import MAX_ITERATIONS, PlannerConfig
+from ..game.game import GameArrays, Ranges
 from .mcts import run
 from .tree import RANGE_SPACE_CODES, GuideArrays, SearchParams, TreeArrays, make_tree
 

@@ -33,11 +33,11 @@ import numpy as np
 from data.errors import DataError
 from data.traffic import vehicle_count
 
-from .config import METHODS, PlannerConfig
-from .game import Agent, GameArrays, Ranges, game_arrays
+from ..game.config import METHODS, PlannerConfig
+from ..game.game import Agent, GameArrays, Ranges, game_arrays
 from .extraction import extract, positions, replay
 from .search import Tree, full_mask, search
-from .traffic import near_vehicles
+from ..game.traffic import near_vehicles
 
 IBR_ROUNDS = 5
 IBR_MAX_ROUNDS = 50
@@ -159,7 +159,7 @@ def plan(ego: Agent, opponent: Agent, cfg: PlannerConfig, method: str = "ph-mcts
     """Plans one joint step sequence; ``keep_tree``: the result holds the joint tree in
     ``tree`` (``None`` for IBR, whose trees are per agent); ``obstacles``: non-reactive
     traffic both agents' safety checks include (:class:`data.traffic.Obstacle`, on a
-    clock reading ``t_root`` now; :mod:`planner.traffic`)."""
+    clock reading ``t_root`` now; :mod:`planner.game.traffic`)."""
     if method not in METHODS:
         raise DataError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
     g = game_arrays(ego, opponent, cfg, obstacles, t_root)

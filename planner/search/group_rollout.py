@@ -1,6 +1,6 @@
-"""The M-agent game's roll-out and replay (:mod:`planner.group_mcts`'s simulation):
+"""The M-agent game's roll-out and replay (:mod:`planner.search.group_mcts`'s simulation):
 the safety of one agent's step (path end, traffic) and of a pair's, the range pick
-and the guided roll-out action of a predicted agent (:mod:`planner.rollout`'s rules
+and the guided roll-out action of a predicted agent (:mod:`planner.search.rollout`'s rules
 with an agent axis), the roll-out to the horizon and the replay of fixed sequences.
 """
 
@@ -8,10 +8,10 @@ from __future__ import annotations
 
 from numba import njit
 
-from .dynamics import advance, pose
+from ..game.dynamics import advance, pose
 from .rng import below, uniform
 from .rollout import mahalanobis2, pick_inside, step_egoism
-from .safety import pair_step_safe, traffic_clear
+from ..game.safety import pair_step_safe, traffic_clear
 from .tree import RANGE_XY
 
 

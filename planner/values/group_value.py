@@ -1,7 +1,7 @@
 """A leader's plan in the M-agent game, valued against best-responding followers.
 
 The ego (agent 0) commits to its N actions; the followers answer. With one follower that is
-its exact best response (every sequence enumerated, as :mod:`planner.best_response`).
+its exact best response (every sequence enumerated, as :mod:`planner.values.best_response`).
 With more, an exact joint best response of the followers (an equilibrium of their
 sub-game) would enumerate ``|A|^(N (M - 1))`` joint sequences (60 million at M = 3), so
 the followers play iterated best response among themselves: each in turn answers the
@@ -16,10 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .config import PlannerConfig
-from .group_game import GroupArrays
-from .group_rollout import play_group
-from .search import full_mask, search_params
+from ..game.config import PlannerConfig
+from ..game.group_game import GroupArrays
+from ..search.group_rollout import play_group
+from ..search.search import full_mask, search_params
 
 FOLLOWER_ROUNDS = 20
 

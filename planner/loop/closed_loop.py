@@ -11,7 +11,7 @@ tree, the opponent the follower — in the ego's tree and in the opponent's own 
   ego (ranges on the ego's layers).
 
 Both execute the first planned acceleration for one step of ``sim_dt`` (0.1 s) and plan
-again. **Inference** (:func:`inference_values`, :mod:`planner.inference`): at every step
+again. **Inference** (:func:`inference_values`, :mod:`planner.inference.inference`): at every step
 the ego also searches the opponent's game from the same state (the opponent's ranges on
 the ego: the same learned prediction the opponent gets, or the ego's own fresh noisy
 draw of its plan), and the next observed opponent acceleration updates the posterior,
@@ -27,7 +27,7 @@ point, K = 6 (before any plan exists, constant velocity); ``none`` plans without
 **Joint prediction in the loop.** Every step records the opponent's positions at the
 planning steps in the ego's joint plan (the *inferred* trajectory) and the most probable
 mode of the ego's heuristic about the opponent (the *prediction*), see
-:meth:`planner.sim_record.SimResult.joint_errors`.
+:meth:`planner.loop.SimResult.joint_errors`.
 """
 
 from __future__ import annotations
@@ -42,13 +42,14 @@ from data.constants import FRAME_DT
 from data.errors import DataError
 from data.prediction import Prediction
 
-from .config import HEURISTICS, PRESETS, PlannerConfig
-from .dynamics import advance, pose
-from .game import Agent, game_arrays, ranges_from_prediction
-from .inference import GammaEstimator, InferenceConfig, evidence
-from .law import OpponentLaw, first_move, law_decision, law_features, probe, probe_block
+from ..game.config import HEURISTICS, PRESETS, PlannerConfig
+from ..game.dynamics import advance, pose
+from ..game.game import Agent, game_arrays, ranges_from_prediction
+from ..inference.inference import GammaEstimator, InferenceConfig, evidence
+from ..inference.law import OpponentLaw, first_move, law_decision, law_features
+from ..inference.probing import probe, probe_block
 from .loop_traffic import LoopTraffic, TrafficSeen, TrafficWorld
-from .plan import plan
+from ..search.plan import plan
 from .sim_record import Outcome, Recorder, SimResult, loop_joint
 
 __all__ = ["PRESETS", "SimConfig", "LoopHeuristic", "Observer", "StateHook", "GameState",
@@ -77,8 +78,9 @@ class Predictor(Protocol):
 class Observer(Protocol):
     def __call__(self, k: int, decision, v_then: float, v_now: float, action: int) -> None:
         """Called after each inference update, at step ``k``: the ``decision`` it read
-        (a search's ``(R [M, A], se [M, A], lambda)`` or a :class:`planner.law.LawDecision`), the opponent's speed at the decision and now,
-        and the index of the action the opponent took."""
+        (a search's ``(R [M, A], se [M, A], lambda)`` or a
+        :class:`planner.inference.LawDecision`), the opponent's speed at the decision and
+        now, and the index of the action the opponent took."""
 
 
 class GameState(NamedTuple):
@@ -86,9 +88,10 @@ class GameState(NamedTuple):
     opponent ``opponent`` (its true gamma) at their states, the confidence ranges on the
     ego that guide the inference (the opponent's own with the learned heuristic), the
     traffic the searches check at ``t_root``, the law's features ``x [F]``
-    (:func:`planner.law.law_features`, and the probe's :func:`planner.law.probe_block`
-    after them where the law has a probe), the index of the action the opponent took and the
-    ego's posterior over its candidates ``weights [M]`` before this step's observation."""
+    (:func:`planner.inference.law_features`, and the probe's
+    :func:`planner.inference.probe_block` after them where the law has a probe), the index
+    of the action the opponent took and the ego's posterior over its candidates ``weights
+    [M]`` before this step's observation."""
 
     k: int
     ego: Agent
@@ -207,7 +210,7 @@ def inference_values(e: Agent, o: Agent, cfg: PlannerConfig, ranges, est: GammaE
                      iterations: int, seed: int, obstacles=None, t_root: float = 0.0):
     """``(R [M, A], se [M, A], lambda)``: every candidate's value of each first action of
     the opponent in its own game from the current state (NaN: unsafe, untried or pruned)
-    with standard errors, and the evidence weight (:mod:`planner.inference`). With
+    with standard errors, and the evidence weight (:mod:`planner.inference.inference`). With
     ``searches="estimate"`` one search at the current estimate serves all candidates;
     with ``"candidates"`` each live candidate searches its own game (all with the same
     seed: common random numbers); ``obstacles``: the traffic the searches check."""
@@ -316,10 +319,10 @@ def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Planne
              ) -> SimResult:
     """Runs the closed loop from the agents' states; ``ego.gamma``/``opponent.gamma`` are
     the true gammas; ``traffic``: the replayed vehicles and the planners' view of them
-    (:mod:`planner.loop_traffic`; none by default); ``observer``: sees every inference
+    (:mod:`planner.loop.loop_traffic`; none by default); ``observer``: sees every inference
     update (for studies of the inference, e.g. ``experiment opponent-model``); ``law``:
     the learned law of the opponent's first action, required with
-    ``sim.inference.law == "learned"`` and only there (:mod:`planner.law`);
+    ``sim.inference.law == "learned"`` and only there (:mod:`planner.inference.law`);
     ``on_state``: sees the opponent's game at every step (:class:`GameState`)."""
     if (sim.inference.law == "learned") != (law is not None):
         raise ValueError("a law is needed for the learned law source, and only there")

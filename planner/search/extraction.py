@@ -7,7 +7,7 @@ over a handful of visits is noise (children outside the confidence ranges are vi
 rarely by design), so the share rule keeps the plan on well-visited nodes. Below the
 deepest node reached this way the plan is completed with that node's best safe roll-out
 (by the ego's reward), so a full N-step joint plan is always returned (a plan that is
-unsafe when re-simulated is handled by :mod:`planner.plan`).
+unsafe when re-simulated is handled by :mod:`planner.search.plan`).
 """
 
 from __future__ import annotations
@@ -18,9 +18,9 @@ import math
 
 import numpy as np
 
-from .config import PlannerConfig
-from .dynamics import pose
-from .game import GameArrays
+from ..game.config import PlannerConfig
+from ..game.dynamics import pose
+from ..game.game import GameArrays
 from .rollout import play
 from .search import Tree, search_params
 

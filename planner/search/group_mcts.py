@@ -1,4 +1,4 @@
-"""The compiled search of the M-agent game (:mod:`planner.group_game`): Algorithms 1-2 with
+"""The compiled search of the M-agent game (:mod:`planner.game.group_game`): Algorithms 1-2 with
 one layer per agent per step.
 
 A node at depth ``d = t M + m`` has agent m to move in step t; agents ``0..m-1`` have
@@ -7,8 +7,8 @@ chosen their step-t actions (``last``), the state is still ``x_t``. Its expansio
 boxes against every agent that has already moved in the step (so a pair is checked as
 soon as both have chosen); the last mover's child applies the joint step. Roll-outs pick
 every agent's action at random within the jerk limit, or, for a guided agent, within
-its range mode (:mod:`planner.rollout`'s rule); an unsafe roll-out scores 0 for all.
-Back-propagation adds each agent's reward (mean-courtesy, :func:`planner.group_game.
+its range mode (:mod:`planner.search.rollout`'s rule); an unsafe roll-out scores 0 for all.
+Back-propagation adds each agent's reward (mean-courtesy, :func:`planner.game.group_game.
 rewards`) times the node's ``w_conf`` (the summed probability of the ranges containing
 the agent whose action reached it; 1 elsewhere).
 """
@@ -20,7 +20,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from .dynamics import advance
+from ..game.dynamics import advance
 from .group_rollout import own_ok, pair_ok, range_pick, rollout_group
 from .mcts import _kill, _untried_action, attach_child, select_child
 from .rng import new_state
@@ -29,7 +29,7 @@ from .tree import UNSAFE, UNTRIED
 
 
 class GroupTree(NamedTuple):
-    """Node arrays as :class:`planner.tree.TreeArrays` with an agent axis ``M``:
+    """Node arrays as :class:`planner.search.TreeArrays` with an agent axis ``M``:
     ``qs``/``eg``/``acc`` ``[C, M]``, ``oth [C, M]`` (summed mean egoism of the others of
     each agent, ``o_i``), ``sq [C, M, 3]`` (summed ``eg_i^2, o_i^2, eg_i o_i``, for
     standard errors), ``state [C, M, 2]``, ``last [C, M]``, ``mode [C, M]``,

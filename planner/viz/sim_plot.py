@@ -111,7 +111,7 @@ def plot_closed_loop(res, sizes, road_map=None, axes=None, every: int = 5):
 
 
 def plot_group_loop(res, sizes, names, road_map=None, axes=None, every: int = 5):
-    """A group's loop (:class:`planner.group_loop.GroupSimResult`): the time-lapse, the
+    """A group's loop (:class:`planner.loop.GroupSimResult`): the time-lapse, the
     speeds and the ego's estimate of each follower against its truth."""
     fig, axes = _axes(axes)
     _timelapse(axes[0], res, sizes, road_map, every, names)

@@ -8,7 +8,7 @@ All functions are ``numba.njit(cache=True)`` and callable from Python as well.
 * Paths are resampled uniformly (spacing ``ds``) into ``[5, n]`` arrays: x, y, segment
   heading and its cosine and sine; a pose is a linear interpolation.
 
-Collision and the path constraints are in :mod:`planner.safety`.
+Collision and the path constraints are in :mod:`planner.game.safety`.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """Planning the M-agent game: PH-MCTS, general MCTS and IBR; and a plan's value against
 best-responding followers.
 
-* ``ph-mcts`` / ``mcts``: one tree (:mod:`planner.group_mcts`), with ranges on every
-  predicted agent or none. Extraction is :func:`planner.extraction.extract`'s rule
+* ``ph-mcts`` / ``mcts``: one tree (:mod:`planner.search.group_mcts`), with ranges on every
+  predicted agent or none. Extraction is :func:`planner.search.extract`'s rule
   with M movers: per layer the child of the highest mean reward of its mover among those
   holding ``min_visit_share`` of the parent's visits (else the most visited), completed
   below the deepest such node by its best safe roll-out.
@@ -11,7 +11,7 @@ best-responding followers.
   (the same tree, the others' layers restricted to their actions) with ``iterations //
   (M * IBR_ROUNDS)`` iterations, until a round changes nothing.
 
-A plan's value against best-responding followers: :mod:`planner.group_value`.
+A plan's value against best-responding followers: :mod:`planner.values.group_value`.
 """
 
 from __future__ import annotations
@@ -24,14 +24,14 @@ import numpy as np
 from data.errors import DataError
 from data.traffic import vehicle_count
 
-from .config import MAX_ITERATIONS, PlannerConfig
-from .dynamics import pose
-from .group_game import GroupArrays, group_arrays, group_guide, rewards
+from ..game.config import MAX_ITERATIONS, PlannerConfig
+from ..game.dynamics import pose
+from ..game.group_game import GroupArrays, group_arrays, group_guide, rewards
 from .group_mcts import make_group_tree, run_group
 from .group_rollout import play_group
 from .plan import IBR_ROUNDS, _random_sequence
 from .search import full_mask, search_params
-from .traffic import near_vehicles
+from ..game.traffic import near_vehicles
 
 GROUP_METHODS = ("ph-mcts", "mcts", "ibr")
 
@@ -160,7 +160,7 @@ def plan_group(agents, cfg: PlannerConfig, method: str = "ph-mcts", ranges=None,
                obstacles=None, t_root: float = 0.0, keep_tree: bool = False) -> GroupPlan:
     """Plans the M-agent game of ``agents`` (right-of-way order); ``ranges``: one
     :class:`planner.game.Ranges` or None per agent (ph-mcts only); ``keep_tree``: the
-    result holds the :class:`planner.group_mcts.GroupTree` (tree methods)."""
+    result holds the :class:`planner.search.group_mcts.GroupTree` (tree methods)."""
     if method not in GROUP_METHODS:
         raise DataError(f"unknown group method {method!r} (choose from "
                         f"{', '.join(GROUP_METHODS)})")
@@ -193,7 +193,7 @@ def action_indices(cfg: PlannerConfig, actions) -> np.ndarray:
 
 
 def member_stats(T, node: int, who: int, n_actions: int):
-    """:class:`planner.extraction.ActionStats` of agent ``who``'s actions at ``node`` (a
+    """:class:`planner.search.ActionStats` of agent ``who``'s actions at ``node`` (a
     node where it moves), in the pair's terms: ``opp`` its own mean egoism, ``ego`` the
     others' mean egoism ``o``, with standard errors and covariance from the sums of
     squares (no split halves: NaN), so that ``values(gamma)`` is its reward ``gamma

@@ -47,8 +47,9 @@ class TreeArrays(NamedTuple):
     used, iterations run), ``first [C, 3]`` (the egoism sums ``eg`` and the visits of the
     search's first half: split-half means expose how far a node's mean still drifts as
     the tree below it improves, which its per-roll-out variance does not), ``half [1]``
-    (the iteration count at which that half ends; 0: no split), ``rng [1]`` (the tree's generator state, :mod:`planner.rng`), ``seq [2, N]``
-    (scratch: the current iteration's joint actions)."""
+    (the iteration count at which that half ends; 0: no split), ``rng [1]`` (the tree's
+    generator state, :mod:`planner.search.rng`), ``seq [2, N]`` (scratch: the current
+    iteration's joint actions)."""
 
     parent: np.ndarray
     depth: np.ndarray

@@ -19,9 +19,9 @@ import math
 
 from numba import njit
 
-from .dynamics import advance, pose
+from ..game.dynamics import advance, pose
 from .rng import below, uniform
-from .safety import joint_step_safe, traffic_safe
+from ..game.safety import joint_step_safe, traffic_safe
 from .tree import EGO, OPPONENT, RANGE_XY
 
 
@@ -142,7 +142,7 @@ def rollout(t0, pending, st, last, acc, mode, seq, g, guide, p, rng):
     """Plays joint steps ``t0..N-1`` into ``seq [2, N]`` from state ``st [4]`` with the
     agents' previous actions ``last [2]`` and egoism so far ``acc [2]``; ``pending``: the
     ego's action already chosen at step ``t0`` (-1: none); ``rng``: the tree's generator
-    (:mod:`planner.rng`). Returns ``(safe, eg_E,
+    (:mod:`planner.search.rng`). Returns ``(safe, eg_E,
     eg_O)``, the normalised egoism of both (0, 0 when unsafe)."""
     se, ve, so, vo = st[0], st[1], st[2], st[3]
     le, lo = last[0], last[1]

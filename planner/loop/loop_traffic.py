@@ -12,7 +12,7 @@ and the collisions with it.
 * **Collisions** with traffic are counted apart from the pair's: a (planned agent,
   traffic vehicle) pair counts once, at the first step their true boxes overlap; it is
   *at fault* unless the traffic vehicle ran into the planned one from behind (its centre
-  behind the planned vehicle's rear, the rule of :mod:`planner.traffic`) or the planned
+  behind the planned vehicle's rear, the rule of :mod:`planner.game.traffic`) or the planned
   one was standing (speed below :data:`STOPPED_MPS`): a replayed vehicle cannot brake
   for a planned one that drives slower than the recorded car did (nuPlan's at-fault
   rule leaves out the same two cases).
@@ -28,7 +28,7 @@ import numpy as np
 from data.errors import DataError
 from data.traffic import TRAFFIC_SOURCES
 
-from .safety import boxes_overlap
+from ..game.safety import boxes_overlap
 
 STOPPED_MPS = 0.1
 

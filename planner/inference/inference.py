@@ -17,11 +17,11 @@ m/s^2``), ``L`` the observations per independent decision (:data:`RUN_LENGTHS`).
 ``pi_ij`` of the opponent's first action under candidate ``i`` comes from one of two
 sources (``InferenceConfig.law``):
 
-* ``"learned"``: a :class:`~planner.law.LawDecision` ``(pi [M, A], lambda = 1)`` from an
-  :class:`~planner.law.OpponentLaw` the composition root hands to the loop, the
+* ``"learned"``: a :class:`~planner.inference.LawDecision` ``(pi [M, A], lambda = 1)`` from an
+  :class:`~planner.inference.OpponentLaw` the composition root hands to the loop, the
   opponent's law over its search seeds (learned offline, ``docs/law.md``); ``L = 1``.
 * ``"search"``: values ``R [M, A]`` from searches of the opponent's own game
-  (:func:`planner.closed_loop.inference_values`; one at the estimate, or one per
+  (:func:`planner.loop.closed_loop.inference_values`; one at the estimate, or one per
   candidate), turned into a law of ranks:
 
 .. math::
@@ -38,7 +38,7 @@ sources (``InferenceConfig.law``):
   of its first action ``j`` (``E_O``, ``E_E`` the two agents' mean normalised egoism
   through ``j``; linear in gamma, so one search gives every candidate's values),
   ``sigma`` the larger of a mean's standard error and its split-half error
-  (:class:`planner.extraction.ActionStats`), ``rho`` the expected rank of ``j`` under
+  (:class:`planner.search.ActionStats`), ``rho`` the expected rank of ``j`` under
   that noise, ``D_E^2`` the sample variance of ``E_E`` across the available actions and
   ``mean sigma_E^2`` its mean squared error (``lambda``: the share of the spread that is
   signal), ``K_h(d) = exp(-d^2 / (2 h^2))`` over the candidates that have values,
@@ -65,7 +65,7 @@ from .law import LawDecision
 
 SEARCHES = ("estimate", "candidates")
 # where each candidate's law of the opponent's first action comes from: a learned law
-# (:mod:`planner.law`, handed in by the composition root) or the searches above
+# (:mod:`planner.inference.law`, handed in by the composition root) or the searches above
 LAW_SOURCES = ("learned", "search")
 # observations per independent decision by law source (*Correlated observations*): a
 # search's law errs alike at nearly the same state, the learned law is the law over the
@@ -145,9 +145,9 @@ def expected_ranks(values: np.ndarray, se: np.ndarray) -> np.ndarray:
 
 def shown_accelerations(v_then: float, span: float, vmax: float, actions) -> list[float]:
     """``[A]``: the acceleration each of ``actions`` would show over ``span`` seconds from
-    the speed ``v_then`` (:func:`planner.dynamics.advance` keeps the speed in ``[0,
+    the speed ``v_then`` (:func:`planner.game.advance` keeps the speed in ``[0,
     vmax]``, so at the bounds several actions show the same)."""
-    from .dynamics import advance
+    from ..game.dynamics import advance
     return [(advance(0.0, v_then, a, span, vmax)[1] - v_then) / span for a in actions]
 
 
@@ -275,7 +275,7 @@ class GammaEstimator:
 
     def decision(self, stats) -> tuple[np.ndarray, np.ndarray, float]:
         """``(R [M, A], se [M, A], lambda)`` for every candidate from one search's
-        :class:`planner.extraction.ActionStats` of the observed agent's first move (R is
+        :class:`planner.search.ActionStats` of the observed agent's first move (R is
         linear in gamma, so one search serves all candidates)."""
         m, a = len(self.gammas), len(stats.visits)
         values, se = np.full((m, a), np.nan), np.full((m, a), np.nan)
@@ -286,9 +286,9 @@ class GammaEstimator:
     def observe(self, decision, v_then: float, v_now: float, span: float, vmax: float,
                 actions) -> float:
         """The update from the observed agent's speed ``v_then`` at the ``decision``
-        (``(R, se, lambda)`` of a search, or a :class:`~planner.law.LawDecision`)
+        (``(R, se, lambda)`` of a search, or a :class:`~planner.inference.LawDecision`)
         ``span`` seconds ago and ``v_now``: every action of ``actions`` read as the
-        acceleration it would have shown (:func:`planner.dynamics.advance` caps the
+        acceleration it would have shown (:func:`planner.game.advance` caps the
         speed), weighted by ``kappa lambda``; returns that weight."""
         shown = shown_accelerations(v_then, span, vmax, actions)
         a_obs = (v_now - v_then) / span

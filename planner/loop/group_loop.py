@@ -1,8 +1,8 @@
 """The closed loop of M agents: every agent planned by PH-MCTS in the group's game every
 simulation step, the ego (agent 0) inferring each opponent's gamma.
 
-As in the pair's loop (:mod:`planner.closed_loop`), with one game of M layers a step
-(:mod:`planner.group_plan`):
+As in the pair's loop (:mod:`planner.loop.closed_loop`), with one game of M layers a step
+(:mod:`planner.search.group_plan`):
 
 * **Each agent's game.** All plan the same tree (right-of-way order). The ego plans with
   its true gamma and its current estimate of every opponent's; each opponent knows
@@ -13,11 +13,11 @@ As in the pair's loop (:mod:`planner.closed_loop`), with one game of M layers a 
   plan re-simulated from its state with N(0, 0.4^2) m per point, K = 6 (constant speed
   before a plan exists); ``learned`` — a callback ``predict(who, record)`` (the
   composition root's ensemble on the simulated histories); ``none``.
-* **Inference**, per opponent j (Algorithm 3, :class:`planner.inference.
+* **Inference**, per opponent j (Algorithm 3, :class:`planner.inference.inference.
   GammaEstimator` each): every step the ego searches opponent j's view of the game (the
   gammas at the ego's estimates, ranges on everyone but j: the expectation of j's
   noisy-GT view, or the same learned predictions) and reads j's first-move values
-  below the first actions of the agents before it (:func:`planner.group_plan.
+  below the first actions of the agents before it (:func:`planner.search.group_plan.
   member_stats`: j's reward ``gamma eg_j + (1 - gamma) o_j`` per action, ``o_j`` the
   others' mean egoism); the observed acceleration of j ``window`` steps later updates
   its posterior with the pair loop's likelihood and evidence weight (``o_j`` in the
@@ -35,14 +35,14 @@ import numpy as np
 from data.errors import DataError
 from data.prediction import Prediction
 
-from .config import HEURISTICS, PlannerConfig
-from .dynamics import advance, pose
-from .game import Agent, ranges_from_prediction
-from .group_game import group_arrays
-from .group_plan import member_stats, node_after, plan_group
-from .inference import GammaEstimator
+from ..game.config import HEURISTICS, PlannerConfig
+from ..game.dynamics import advance, pose
+from ..game.game import Agent, ranges_from_prediction
+from ..game.group_game import group_arrays
+from ..search.group_plan import member_stats, node_after, plan_group
+from ..inference.inference import GammaEstimator
 from .loop_traffic import LoopTraffic, TrafficSeen, TrafficWorld
-from .safety import boxes_overlap
+from ..game.safety import boxes_overlap
 from .sim_record import LoopStates, converged_at, traffic_fields
 
 
@@ -65,8 +65,8 @@ class GroupSimResult(LoopStates):
     truth); ``collision`` (any two planned cars), ``min_distance_m`` (over pairs),
     ``order`` (agent indices in the order they reached their interaction points; those
     that did not are left out), ``timing`` (ms per step: ``step_ms`` all plans and
-    inference), ``traffic_outcome`` (:class:`planner.loop_traffic.TrafficWorld`) and
-    the replayed traffic (:class:`planner.sim_record.TrafficRecord`)."""
+    inference), ``traffic_outcome`` (:class:`planner.loop.loop_traffic.TrafficWorld`) and
+    the replayed traffic (:class:`planner.loop.sim_record.TrafficRecord`)."""
 
     estimates: np.ndarray
     gammas: tuple
@@ -172,7 +172,7 @@ def simulate_group(agents: list[Agent], s_ip, cfg: PlannerConfig, sim,
                    heuristic: GroupHeuristic | None = None, seed: int = 0,
                    traffic: LoopTraffic | None = None) -> GroupSimResult:
     """Runs the loop of ``agents`` (right-of-way order, true gammas; ``sim``: a
-    :class:`planner.closed_loop.SimConfig`); ``s_ip [M]``: each agent's arc length at
+    :class:`planner.loop.SimConfig`); ``s_ip [M]``: each agent's arc length at
     its interaction point."""
     loop = _GroupLoop(agents, cfg, sim, heuristic or GroupHeuristic(), seed,
                       traffic or LoopTraffic())

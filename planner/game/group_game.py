@@ -3,7 +3,7 @@ right of way, one layer per agent per step.
 
 Agent 0 moves first in every step, agent M - 1 last; the order is the caller's (the
 group miner's: the map's right of way, then arrival). Everything per agent is as in the
-pair's game (:mod:`planner.game`): a path, ``(s0, v0)``, a box and a courtesy gamma.
+pair's game (:mod:`planner.game.game`): a path, ``(s0, v0)``, a box and a courtesy gamma.
 
 **Reward of M agents.** Agent i's reward is ``gamma_i R_egoism(i) + (1 - gamma_i)
 mean_{j != i} R_egoism(j)``: its courtesy is the mean egoism of the others, so that it
@@ -29,7 +29,7 @@ from .dynamics import uniform_path
 from .game import CLEARANCE_STRIDE, Agent, Ranges
 from .safety import clearance
 from .traffic import TrafficArrays, traffic_arrays
-from .tree import RANGE_SPACE_CODES
+from ..search.tree import RANGE_SPACE_CODES
 
 MAX_AGENTS = 4
 
@@ -39,8 +39,8 @@ class GroupArrays(NamedTuple):
     last sample to the longest), ``ds``, ``length``, ``vmax``, ``gamma``, ``hl``, ``hw``
     (grown half sizes), ``radius`` (bounding radii): ``[M]`` each; ``state0 [M, 2]``
     (s, v); ``clear [M, M, n]``: clearance of agent i's samples to agent j's path
-    (:func:`planner.safety.clearance`, ``-inf`` outside the reachable window);
-    ``traffic``: :class:`planner.traffic.TrafficArrays` with one row per agent."""
+    (:func:`planner.game.safety.clearance`, ``-inf`` outside the reachable window);
+    ``traffic``: :class:`planner.game.TrafficArrays` with one row per agent."""
 
     path: np.ndarray
     ds: np.ndarray

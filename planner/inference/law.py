@@ -1,7 +1,7 @@
 """The opponent's law of its first action, as a plain-array contract: the game's features,
 the learned law's callback and the searches that label it (torch-free).
 
-**The law.** The inference (:mod:`planner.inference`) needs, for every candidate gamma,
+**The law.** The inference (:mod:`planner.inference.inference`) needs, for every candidate gamma,
 the probability ``pi_ij = P(a_j | x, gamma^i, gamma_E)`` that the opponent, planning its
 own game from the state ``x`` (its search, its budget, its heuristic, the ego's gamma
 known to it), takes the first action ``j``. Its search is a random process (the seed),
@@ -25,33 +25,24 @@ predicted and what egoism it would earn: the game's constraint and reward in a f
 layout owns. Lengths in metres over 20, speeds in m/s
 over 10, times in seconds over 4: every feature is O(1).
 
-**The probe** (:func:`probe`, :func:`probe_block`, :func:`gamma_inputs`): a law may
-also read one small search of the opponent's game at :data:`PROBE_GAMMA` whatever the
-belief (its ``probe_iterations``; the loop runs it and appends its first move's
-statistics per action, :data:`PROBE_STATS`, to the features). The opponent's searched
-reward is linear in its gamma, ``R_j(gamma) = gamma E_O,j + (1 - gamma) E_E,j``, so the
-one probe gives every candidate's values; :func:`gamma_inputs` reads each candidate's
-advantage and expected rank per action from it.
-
 **Labels** (:func:`first_move`): one search of the opponent's game at a given gamma and
 seed returns the first action the opponent would take (its plan's first acceleration,
-below the ego's first planned action) and the :class:`~planner.extraction.ActionStats`
+below the ego's first planned action) and the :class:`~planner.search.ActionStats`
 of its first move there (visits, mean egoisms and errors).
 """
 
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from .config import PlannerConfig
-from .dynamics import uniform_path
-from .extraction import ActionStats, action_stats
-from .game import Agent, Ranges
-from .plan import plan
-from .traffic import traffic_arrays
+from ..game.config import PlannerConfig
+from ..game.dynamics import uniform_path
+from ..game.game import Agent, Ranges
+from ..game.traffic import traffic_arrays
+from ..search.extraction import ActionStats, action_stats
+from ..search.plan import plan
 
 HORIZON = 5  # the planner's default horizon; the features describe that many steps
 FEATURES = (
@@ -90,20 +81,14 @@ FEATURES = (
     for j in range(6))
 N_PROBE_ACTIONS = 6  # the per-action features describe the default action set
 N_FEATURES = len(FEATURES)
-# the probe: one small search of the opponent's game at a fixed gamma, per action j of its
-# first move (action-major in the features, after FEATURES): these statistics
-PROBE_GAMMA = 0.5
-PROBE_STATS = ("available", "share", "opp", "ego", "opp_se", "ego_se")
-N_PROBE = len(PROBE_STATS) * N_PROBE_ACTIONS
-# per candidate gamma and action, read from the probe (:func:`gamma_inputs`)
-GAMMA_INPUTS = ("advantage", "rank")
 AHEAD_M = 40.0  # how far ahead a vehicle counts
 LANE_M = 2.5  # lateral offset from a path within which a vehicle is on it
 
 
 class OpponentLaw(Protocol):
     """``probe_iterations``: the budget of the probe search whose statistics the law
-    reads after :data:`FEATURES` (:func:`probe_block`; 0: none, the features alone)."""
+    reads after :data:`FEATURES` (:mod:`planner.inference.probing`; 0: none, the features
+    alone)."""
 
     probe_iterations: int
 
@@ -160,7 +145,7 @@ def _blocked(e: Agent, o: Agent, cfg: PlannerConfig, obstacles, t_root: float,
     """``[2 N]``: per agent (opponent, then ego) and planning step, the arc from its
     position to the nearest stretch of its path ahead that some vehicle of the traffic
     can reach in that step (the intervals the game compiles,
-    :func:`planner.traffic.traffic_arrays`), capped at :data:`AHEAD_M`, over it;
+    :func:`planner.game.traffic_arrays`), capped at :data:`AHEAD_M`, over it;
     ``paths``: the two uniform paths ``[(path [5, n], ds)]``, opponent's first, where the
     caller has them compiled (:meth:`planner.game.GameArrays.path`)."""
     out = np.ones(2 * HORIZON)
@@ -212,7 +197,7 @@ def _ego_tracks(e: Agent, ranges: Ranges | None, times: np.ndarray, dt: float):
 def held(s0: float, v0: float, accels: np.ndarray, times: np.ndarray, vmax: float):
     """``(s [A, U], v [A, U])`` after holding each acceleration ``accels [A]`` for
     ``times [U]`` s from ``(s0, v0)``, the speed kept in ``[0, vmax]`` (what
-    :func:`planner.dynamics.advance` gives step by step, in closed form)."""
+    :func:`planner.game.advance` gives step by step, in closed form)."""
     a, t = np.asarray(accels, dtype=float)[:, None], np.asarray(times, dtype=float)[None]
     safe_a = np.where(a == 0, 1.0, a)
     t_end = np.where(a > 0, np.maximum(vmax - v0, 0.0) / safe_a,
@@ -228,7 +213,7 @@ def _probes(e: Agent, o: Agent, ranges: Ranges | None, cfg: PlannerConfig) -> np
     opponent's state (:func:`held`): the closest approach of the two centres to the ego
     as predicted (probability-weighted over its modes, and the closest of any mode),
     capped at 20 m, over 20; then the opponent's egoism of it (comfort plus progress at
-    each planning step, :mod:`planner.config`) over the horizon's steps."""
+    each planning step, :mod:`planner.game.config`) over the horizon's steps."""
     u = int(round(cfg.horizon * cfg.dt / cfg.substep_s))
     times = cfg.substep_s * np.arange(1, u + 1)
     s_e, probs = _ego_tracks(e, ranges, times, cfg.dt)
@@ -291,7 +276,7 @@ def first_move(e: Agent, o: Agent, cfg: PlannerConfig, ranges: Ranges | None,
                ) -> tuple[int, ActionStats]:
     """``(j, stats)``: one search of the opponent's game (PH-MCTS guided by ``ranges`` on
     the ego; general MCTS without), the index of the first action its plan takes and the
-    :class:`~planner.extraction.ActionStats` of its first move below the ego's first
+    :class:`~planner.search.ActionStats` of its first move below the ego's first
     planned action (all NaN without a safe plan)."""
     res = plan(e, o, cfg, "ph-mcts", ranges, "heuristic", iterations, seed, keep_tree=True,
                obstacles=obstacles, t_root=t_root)
@@ -300,51 +285,3 @@ def first_move(e: Agent, o: Agent, cfg: PlannerConfig, ranges: Ranges | None,
     return cfg.actions.index(res.opponent_actions[0]), action_stats(res.tree, node,
                                                                     cfg.n_actions)
 
-
-def probe(e: Agent, o: Agent, cfg: PlannerConfig, ranges: Ranges | None, iterations: int,
-          seed: int, obstacles=None, t_root: float = 0.0) -> ActionStats:
-    """The probe: one search of the opponent's game at :data:`PROBE_GAMMA` (whatever
-    the opponent's gamma, so that it never depends on a belief) with ``iterations``;
-    the :class:`~planner.extraction.ActionStats` of its first move."""
-    return first_move(e, replace(o, gamma=PROBE_GAMMA), cfg, ranges, iterations, seed,
-                      obstacles, t_root)[1]
-
-
-def probe_block(stats: ActionStats) -> np.ndarray:
-    """``[N_PROBE]``: per action of the default set (action-major) :data:`PROBE_STATS`:
-    1 where the probe tried it safely (else 0 and its statistics 0), its share of the
-    first move's visits, the mean normalised egoisms of opponent and ego and their
-    errors (the larger of the standard and split-half errors)."""
-    a = N_PROBE_ACTIONS
-    vis = np.nan_to_num(stats.visits[:a])
-    ok = np.isfinite(stats.opp[:a]) & np.isfinite(stats.ego[:a]) & (vis > 0)
-    share = vis / max(float(vis.sum()), 1.0)
-    opp_noise = np.maximum(stats.opp_se[:a], np.abs(np.nan_to_num(stats.opp_split[:a])))
-    cols = np.stack([ok.astype(float), share, stats.opp[:a], stats.ego[:a], opp_noise,
-                     stats.ego_noise[:a]], 1)
-    return np.where(ok[:, None], np.nan_to_num(cols), 0.0).ravel()
-
-
-def gamma_inputs(features: np.ndarray, gammas: np.ndarray) -> np.ndarray:
-    """``[M, A, 2]``-flattened ``[M, 2 A]``: per candidate ``gammas [M]`` and action
-    ``j`` (action-major) :data:`GAMMA_INPUTS`, read from the probe block at the end of
-    ``features [F]`` (or one row per candidate, ``[M, F]``): the advantage ``R_j(gamma)
-    - max_k R_k(gamma)`` of ``R_j = gamma E_O,j + (1 - gamma) E_E,j`` (the probe's mean
-    egoisms; R is linear in gamma, so one probe gives every candidate's values) in units
-    of 0.05, clipped to [-8, 0], and the expected rank of ``j`` under the values' noise
-    (:func:`planner.inference.expected_ranks`, 0 best); an action the probe did not try
-    safely: advantage -8, rank ``A - 1``."""
-    from .inference import expected_ranks
-    f = np.asarray(features, dtype=float)
-    g = np.asarray(gammas, dtype=float)
-    blk = f[..., N_FEATURES:N_FEATURES + N_PROBE].reshape(*f.shape[:-1], N_PROBE_ACTIONS,
-                                                         len(PROBE_STATS))
-    blk = np.broadcast_to(blk, (len(g), N_PROBE_ACTIONS, len(PROBE_STATS)))
-    ok = blk[..., 0] > 0
-    w = g[:, None]
-    r = np.where(ok, w * blk[..., 2] + (1 - w) * blk[..., 3], np.nan)
-    se = np.sqrt((w * blk[..., 4]) ** 2 + ((1 - w) * blk[..., 5]) ** 2)
-    top = np.max(np.where(ok, r, -np.inf), axis=1, keepdims=True)
-    adv = np.where(ok & np.isfinite(top), np.clip((r - top) / 0.05, -8.0, 0.0), -8.0)
-    rank = np.where(ok, np.nan_to_num(expected_ranks(r, se)), N_PROBE_ACTIONS - 1.0)
-    return np.stack([adv, rank], 2).reshape(len(g), -1)
