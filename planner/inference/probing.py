@@ -18,6 +18,7 @@ import numpy as np
 from ..game.config import PlannerConfig
 from ..game.game import Agent, Ranges
 from ..search.extraction import ActionStats
+from .inference import expected_ranks
 from .law import N_FEATURES, N_PROBE_ACTIONS, first_move
 
 # the probe: one small search of the opponent's game at a fixed gamma, per action j of its
@@ -60,9 +61,8 @@ def gamma_inputs(features: np.ndarray, gammas: np.ndarray) -> np.ndarray:
     - max_k R_k(gamma)`` of ``R_j = gamma E_O,j + (1 - gamma) E_E,j`` (the probe's mean
     egoisms; R is linear in gamma, so one probe gives every candidate's values) in units
     of 0.05, clipped to [-8, 0], and the expected rank of ``j`` under the values' noise
-    (:func:`planner.inference.inference.expected_ranks`, 0 best); an action the probe did not try
-    safely: advantage -8, rank ``A - 1``."""
-    from .inference import expected_ranks
+    (:func:`planner.inference.inference.expected_ranks`, 0 best); an action the probe
+    did not try safely: advantage -8, rank ``A - 1``."""
     f = np.asarray(features, dtype=float)
     g = np.asarray(gammas, dtype=float)
     blk = f[..., N_FEATURES:N_FEATURES + N_PROBE].reshape(*f.shape[:-1], N_PROBE_ACTIONS,
