@@ -43,6 +43,7 @@ from data.contest import ContestConfig, contested_start, free_drive_gap_s
 from data.errors import DataError
 from data.plotting import new_axes, save
 from data.scene import speed_limit_mps
+from planner.game.config import BELIEF_TOL
 
 from ..vocabulary import (
     GUIDING,
@@ -64,7 +65,7 @@ TIMING_KEYS = ("wall_time_s", "ego_step_ms_median", "ego_step_ms_p99", "opponent
 EXPECTED = {"courteous-ego": "opponent", "courteous-opponent": "ego", "both-egoistic": "ego"}
 assert set(EXPECTED) == set(PRESETS)
 GRID_S = 0.5
-TOL = 0.1
+TOL = BELIEF_TOL
 BY_S = 1.5
 CONVERGE = ("courteous-opponent", "both-egoistic")  # presets whose estimate should settle
 JOINT_KEYS = ("inferred_ade", "inferred_fde", "prediction_ade", "prediction_fde")

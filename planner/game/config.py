@@ -35,6 +35,9 @@ PRESETS = {  # the paper's closed-loop settings: (gamma ego, gamma opponent)
     "courteous-opponent": (0.9, 0.2),  # the reverse
     "both-egoistic": (1.0, 0.8),       # both egoistic, the ego more so
 }
+# how near the truth the gamma estimate must stay to count as converged (the criterion
+# the closed-loop results are read by)
+BELIEF_TOL = 0.1
 # A tree's arrays take about 220 bytes a node and a search adds up to one node an
 # iteration, so 10,000,000 iterations need about 2.2 GB per tree; visit counts are int32.
 MAX_ITERATIONS = 10_000_000

@@ -35,7 +35,7 @@ import numpy as np
 from data.errors import DataError
 from data.prediction import Prediction
 
-from ..game.config import HEURISTICS, PlannerConfig
+from ..game.config import BELIEF_TOL, HEURISTICS, PlannerConfig
 from ..game.dynamics import advance, pose
 from ..game.game import Agent, ranges_from_prediction
 from ..game.group_game import group_arrays
@@ -76,7 +76,7 @@ class GroupSimResult(LoopStates):
     timing: dict
     traffic_outcome: dict
 
-    def converged_at_s(self, j: int, tol: float = 0.1) -> float | None:
+    def converged_at_s(self, j: int, tol: float = BELIEF_TOL) -> float | None:
         """First time from which the estimate of opponent ``j`` (1-based agent index)
         stays within ``tol`` of the truth."""
         return converged_at(self.t, self.estimates[:, j - 1], self.gammas[j], tol)

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..game.config import PlannerConfig
+from ..game.config import BELIEF_TOL, PlannerConfig
 from ..game.safety import boxes_overlap
 
 TIMINGS = ("ego_step_ms", "opponent_step_ms", "inference_ms")
@@ -77,7 +77,7 @@ class SimResult(LoopStates):
     timing: dict = field(default_factory=dict)
     traffic_outcome: dict = field(default_factory=dict)
 
-    def converged_at_s(self, tol: float = 0.1) -> float | None:
+    def converged_at_s(self, tol: float = BELIEF_TOL) -> float | None:
         """First time from which the estimate stays within ``tol`` of the truth."""
         return converged_at(self.t, self.gamma_estimate, self.gamma_opponent, tol)
 
@@ -115,7 +115,7 @@ class SimResult(LoopStates):
 
 
 def converged_at(t: np.ndarray, estimate: np.ndarray, truth: float,
-                 tol: float = 0.1) -> float | None:
+                 tol: float = BELIEF_TOL) -> float | None:
     """The first of the times ``t [n]`` from which ``estimate [n]`` stays within ``tol``
     of ``truth`` (None if it ends outside)."""
     ok = np.abs(estimate - truth) <= tol + 1e-9
