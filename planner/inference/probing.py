@@ -48,9 +48,8 @@ def probe_block(stats: ActionStats) -> np.ndarray:
     vis = np.nan_to_num(stats.visits[:a])
     ok = np.isfinite(stats.opp[:a]) & np.isfinite(stats.ego[:a]) & (vis > 0)
     share = vis / max(float(vis.sum()), 1.0)
-    opp_noise = np.maximum(stats.opp_se[:a], np.abs(np.nan_to_num(stats.opp_split[:a])))
-    cols = np.stack([ok.astype(float), share, stats.opp[:a], stats.ego[:a], opp_noise,
-                     stats.ego_noise[:a]], 1)
+    cols = np.stack([ok.astype(float), share, stats.opp[:a], stats.ego[:a],
+                     stats.opp_noise[:a], stats.ego_noise[:a]], 1)
     return np.where(ok[:, None], np.nan_to_num(cols), 0.0).ravel()
 
 

@@ -117,6 +117,11 @@ class ActionStats:
         """``[A]``: the error of ``ego`` (the larger of standard and split-half error)."""
         return np.maximum(self.ego_se, np.abs(np.nan_to_num(self.ego_split)))
 
+    @property
+    def opp_noise(self) -> np.ndarray:
+        """``[A]``: the error of ``opp`` (the larger of standard and split-half error)."""
+        return np.maximum(self.opp_se, np.abs(np.nan_to_num(self.opp_split)))
+
 
 def visited_children(T, node: int) -> tuple[list[tuple[int, int]], int]:
     """``([(action, child)], their summed visits)`` of ``node``'s live, visited children
