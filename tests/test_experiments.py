@@ -285,6 +285,9 @@ def test_identifiability_quick_report_matches_results(synthetic_dataset, tmp_pat
         v = p["against"]["0.5"]
         assert cells[1] == "0.5" and cells[2].startswith(f"{v['expected_median']:.2f} [")
         assert cells[4] == f"{v['sure']}/1"
+    for name, p in doc["summary"]["by_preset"].items():
+        assert f"- {name} ({p['truth']}): {p['ideal_held_by_1_5_s']}/1 " in report
+        assert len(p["ideal_held_from_s"]) == 1
     assert (out / "information.png").stat().st_size > 10_000
     assert _run("identifiability", synthetic_dataset, tmp_path / "b", "--gammas", "2") == 2
 
@@ -301,6 +304,21 @@ def test_information_by_hand():
     assert llr[1] == pytest.approx(2 * np.log(9.5 / 0.5))
     same, _ = information(np.ones((4, 2, 3)), 0, np.zeros(4, int))
     np.testing.assert_allclose(same, 0)  # laws alike: nothing to learn
+
+
+def test_ideal_belief_by_hand():
+    """Two gammas, laws [9.5, .5, .5]/10.5 and [.5, 9.5, .5]/10.5: each observed action 0
+    multiplies the odds for the first by 19; the belief starts at the prior mean."""
+    from phmcts.experiments.identifiability import held_from, ideal_belief
+    counts = np.zeros((3, 2, 3))
+    counts[:, 0, 0] = counts[:, 1, 1] = 9
+    b = ideal_belief(counts, [0.2, 0.8], np.array([0, 1, 1]))
+    odds = np.array([1.0, 19.0, 1.0, 1 / 19])  # for 0.2 against 0.8 after 0..3 steps
+    np.testing.assert_allclose(b, (0.2 * odds + 0.8) / (odds + 1))
+    assert held_from(b[:2], 0.2, 0.1) == pytest.approx(0.1)  # from the first update on
+    assert held_from(b, 0.2, 0.1) is None  # the later actions pull it away
+    flat = ideal_belief(np.ones((2, 3, 4)), [0.0, 0.5, 1.0], np.zeros(2, int))
+    np.testing.assert_allclose(flat, 0.5)  # laws alike: the prior mean throughout
 
 
 def test_search_from_contested_starts(synthetic_dataset, tmp_path):

@@ -16,6 +16,15 @@ the actions the opponent actually took (its own, independent draws)
 
     L(gamma) = sum_k log P_truth,k(a_k) / P_gamma,k(a_k).
 
+Its *belief*: the posterior mean of gamma over ``--gammas`` (the truth added) from a
+uniform prior, updated with these laws on the actions taken, after each step,
+
+    gamma_hat_k = sum_g g w_k(g),  w_k(g) proportional to prod_{k' < k} P_g,k'(a_k'),
+
+and the first time from which it stays within the loops' belief tolerance
+(``planner.game.config.BELIEF_TOL``) of the truth to the end of ``--until``: what the
+closed loop's criterion ("within 0.1 from 1.5 s on") would read for this observer.
+
 Laws are smoothed by half a draw per action (so that a law from a few draws gives no
 action probability 0; with few draws this inflates ``I`` a little, so small values are
 the robust reading). With equal priors on the two, ``L = 3`` nats puts 95% on the
@@ -35,6 +44,7 @@ import numpy as np
 
 from data.errors import DataError
 from data.plotting import new_axes, save
+from planner.game.config import BELIEF_TOL, PlannerConfig
 
 from ..vocabulary import PRESETS, budget
 from .closed_loop import add_contest_args, contested_pairs, parse_presets, run_loop
@@ -47,6 +57,7 @@ TIMING_KEYS = ("wall_time_s",)
 PRESETS_DEFAULT = "courteous-opponent,both-egoistic"
 SURE_NATS = 3.0  # L at which equal priors give the truth 95%
 GAMMAS = (0.0, 0.2, 0.5, 0.8, 1.0)  # compared with the truth by default
+HELD_BY_S = 1.5  # the closed loop's belief criterion: within the tolerance from then on
 
 
 def add_args(p, positive_int) -> None:
@@ -105,6 +116,27 @@ def information(counts: np.ndarray, truth: int, observed: np.ndarray):
     return kl, llr
 
 
+def ideal_belief(counts: np.ndarray, gammas, observed: np.ndarray) -> np.ndarray:
+    """``[K + 1]``: the ideal observer's posterior mean of gamma before each of the ``K``
+    steps and after the last (see the module docstring), from the draws' action counts
+    ``[K, G, A]``, the ``G`` gammas and the observed action indices ``[K]`` (uniform prior,
+    the laws smoothed by half a draw as in :func:`information`)."""
+    c = np.asarray(counts, dtype=float) + 0.5
+    law = c / c.sum(2, keepdims=True)
+    k = np.arange(law.shape[0])
+    log_l = np.vstack([np.zeros(law.shape[1]),
+                       np.cumsum(np.log(law[k, :, np.asarray(observed)]), 0)])  # [K+1, G]
+    w = np.exp(log_l - log_l.max(1, keepdims=True))
+    return (w / w.sum(1, keepdims=True)) @ np.asarray(gammas, dtype=float)
+
+
+def held_from(belief: np.ndarray, truth: float, dt: float) -> float | None:
+    """The first time [s] from which ``belief [K + 1]`` (at ``0, dt, ..``) stays within
+    ``BELIEF_TOL`` of ``truth`` to its end (None if it ends outside)."""
+    from planner.loop.sim_record import converged_at
+    return converged_at(dt * np.arange(len(belief)), np.asarray(belief), truth)
+
+
 def opponent_view(res, heuristic, agents, cfg, k: int):
     """``(ego, opponent, ranges)``: the two agents at step ``k`` of the loop result
     ``res`` and the confidence ranges on the ego that the opponent's own planner had
@@ -121,7 +153,6 @@ def run_job(job: dict) -> dict:
     import time
 
     from planner.loop.closed_loop import SimConfig
-    from planner.game.config import PlannerConfig
     from planner.search.plan import plan
     t0 = time.perf_counter()
     go = PRESETS[job["preset"]][1]
@@ -146,7 +177,7 @@ def run_job(job: dict) -> dict:
     observed = [cfg.actions.index(a) for a in res.a[:steps, 1]]
     kl, llr = information(counts, gammas.index(go), np.asarray(observed))
     return {k: job[k] for k in ("pair_index", "seed", "preset")} | {
-        "gamma_opponent": go, "gammas": gammas, "steps": steps,
+        "gamma_opponent": go, "gammas": gammas, "steps": steps, "dt": cfg.dt,
         "counts": counts.tolist(), "observed": observed,
         "expected_nats": [round(float(x), 4) for x in kl],
         "realised_nats": [round(float(x), 4) for x in llr],
@@ -170,7 +201,12 @@ def aggregate(records: list[dict], settings: dict) -> dict:
                            "expected_max": float(e.max()),
                            "realised_median": float(np.median(rl)),
                            "sure": int((rl >= SURE_NATS).sum())}
-        out[name] = {"runs": len(rows), "truth": truth, "against": per}
+        held = [held_from(ideal_belief(r["counts"], gammas, r["observed"]), truth,
+                          r.get("dt", PlannerConfig().dt)) for r in rows]
+        out[name] = {"runs": len(rows), "truth": truth, "against": per,
+                     "ideal_held_by_1_5_s": sum(h is not None and h <= HELD_BY_S + 1e-9
+                                                for h in held),
+                     "ideal_held_from_s": held}
     return {"by_preset": out}
 
 
@@ -212,6 +248,14 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
             lines.append(f"| {name} ({p['truth']}) | {g} | {v['expected_median']:.2f} "
                          f"[{v['expected_min']:.2f}, {v['expected_max']:.2f}] | "
                          f"{v['realised_median']:.2f} | {v['sure']}/{p['runs']} |")
+    lines += ["", "The ideal observer's belief (posterior mean over these gammas from a "
+              f"uniform prior, updated with their laws on the actions taken) within "
+              f"{BELIEF_TOL:g} of the truth from {HELD_BY_S:g} s to the end of the "
+              f"{st['until_s']} s:", ""]
+    for name, p in s["by_preset"].items():
+        held = ", ".join("-" if h is None else f"{h:.1f}" for h in p["ideal_held_from_s"])
+        lines.append(f"- {name} ({p['truth']}): {p['ideal_held_by_1_5_s']}/{p['runs']} "
+                     f"(held from [s]: {held})")
     lines += ["", "![information](information.png)"]
     text = "\n".join(lines) + "\n"
     (out / "report.md").write_text(text)
