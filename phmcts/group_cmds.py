@@ -86,7 +86,7 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
     from planner.loop.group_loop import GroupHeuristic, simulate_group
 
     from . import adapters, group_planning, planning
-    from .sim_cmds import loop_summary, print_traffic
+    from .loop_report import loop_summary, print_traffic
     from .vocabulary import inference_config
     if args.agents != 3:
         raise DataError(f"--group needs --agents 3 (its whole group), got {args.agents}")

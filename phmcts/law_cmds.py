@@ -33,7 +33,7 @@ def add_source_args(p) -> None:
 
 
 def add_train_law(sub, positive_int, non_negative_int) -> None:
-    from .experiments.closed_loop import add_contest_args
+    from .experiments.loops import add_contest_args
     from .vocabulary import budget
     p = sub.add_parser("train-law", help="learn the opponent's law of its first action "
                        "from the planner's own searches (resumable)")
@@ -163,7 +163,7 @@ def _earlier_wall(work: Path) -> float:
 def cmd_train_law(args) -> int:
     from planner.inference.law import FEATURES
 
-    from .experiments.closed_loop import contested_pairs
+    from .experiments.loops import contested_pairs
     from .law_data import jobs_for, load_parts, noise_floor, part_path
     t0 = time.perf_counter()
     settings = _settings(args)

@@ -78,7 +78,7 @@ def run_law_job(job: dict) -> dict:
     from planner.inference.inference import GammaEstimator, InferenceConfig
 
     from . import adapters
-    from .experiments.closed_loop import run_loop
+    from .experiments.loops import run_loop
     t0 = time.perf_counter()
     cfg, law = PlannerConfig(), adapters.opponent_law(job["law"])
     gammas = sorted(set(job["gammas"]) | {job["gamma_opponent"]})
@@ -134,7 +134,7 @@ def run_sbc_job(job: dict) -> dict:
     from planner.inference.inference import InferenceConfig
 
     from . import adapters
-    from .experiments.closed_loop import run_loop
+    from .experiments.loops import run_loop
     law = adapters.opponent_law(job["law"])
     grid = np.asarray(InferenceConfig().candidates, dtype=float)
     seen = {}

@@ -15,7 +15,7 @@ from .law_cmds import add_source_args
 
 
 def add_evaluate_law(sub, positive_int, non_negative_int) -> None:
-    from .experiments.closed_loop import add_contest_args
+    from .experiments.loops import add_contest_args
     from .vocabulary import SPLITS, budget
     p = sub.add_parser("evaluate-law", help="the learned law against the search law and "
                        "a reference of many searches, and the belief's calibration")
@@ -49,7 +49,7 @@ def add_evaluate_law(sub, positive_int, non_negative_int) -> None:
 def _eval_jobs(args, pairs: list[dict]) -> tuple[list[dict], list[dict]]:
     from planner.inference.inference import InferenceConfig
 
-    from .experiments.closed_loop import parse_presets
+    from .experiments.loops import parse_presets
     from .experiments.identifiability import parse_gammas
     from .vocabulary import PRESETS
     presets, gammas = parse_presets(args.presets), parse_gammas(args.gammas)
@@ -102,7 +102,7 @@ def _evidence(records: list[dict]) -> dict:
 
 def cmd_evaluate_law(args) -> int:
     from . import adapters
-    from .experiments.closed_loop import contested_pairs
+    from .experiments.loops import contested_pairs
     from .experiments.common import run_jobs
     from .law_eval import run_law_job, run_sbc_job, sbc_summary
     from models.law_net import load_law

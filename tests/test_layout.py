@@ -42,3 +42,49 @@ def test_each_room_imports_alone_in_a_fresh_process():
         out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
                              text=True)
         assert out.returncode == 0, out.stderr[-1500:]
+
+
+def _imports(path: Path, package: str) -> set[str]:
+    """The first-party modules a file imports, at the top or inside a function."""
+    import ast
+    me = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+    base = me if path.name == "__init__.py" else me.rsplit(".", 1)[0]
+    base = base.removesuffix(".__init__")
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                parts = base.split(".")
+                mod = ".".join(parts[:len(parts) - node.level + 1] + ([node.module]
+                                                                   if node.module else []))
+            else:
+                mod = node.module or ""
+            names = [f"{mod}.{a.name}" for a in node.names] + [mod]
+        elif isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        else:
+            continue
+        out.update(n for n in names if n.split(".")[0] == package)
+    return out
+
+
+@pytest.mark.parametrize("package", ["planner", "phmcts"])
+def test_no_import_cycle_between_modules(package):
+    """Module by module (function-local imports count too; a package's ``__init__``
+    re-exports do not), the imports form no cycle."""
+    files = {".".join(p.relative_to(ROOT).with_suffix("").parts): p
+             for p in (ROOT / package).rglob("*.py") if p.name != "__init__.py"}
+    graph = {m: {n for n in _imports(p, package) if n in files and n != m}
+             for m, p in files.items()}
+    state: dict[str, int] = {}
+
+    def visit(m: str, trail: list[str]) -> None:
+        state[m] = 1
+        for n in sorted(graph[m]):
+            assert state.get(n) != 1, " -> ".join(trail + [m, n])
+            if n not in state:
+                visit(n, trail + [m])
+        state[m] = 2
+    for m in sorted(graph):
+        if m not in state:
+            visit(m, [])

@@ -35,15 +35,12 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
 
-from data.contest import ContestConfig, contested_start, free_drive_gap_s
-from data.errors import DataError
+from data.contest import free_drive_gap_s
 from data.plotting import new_axes, save
-from data.scene import speed_limit_mps
-from planner.game.config import BELIEF_TOL
+from planner.game.config import BELIEF_BY_S, BELIEF_TOL
 
 from ..vocabulary import (
     GUIDING,
@@ -54,7 +51,8 @@ from ..vocabulary import (
     inference_config,
     loop_law,
 )
-from .common import ci_text as _ci, mean_ci, pair_settings, scene_for, select_pairs
+from .common import ci_text as _ci, mean_ci, pair_settings
+from .loops import add_contest_args, contested_pairs, loop_budget, run_loop
 
 HELP = "the three presets in closed loop: collisions, who passes first, gamma inference"
 QUICK_HELP = "2 pairs, 1 seed, 3 s loops of 2,000 iterations per plan"
@@ -65,8 +63,6 @@ TIMING_KEYS = ("wall_time_s", "ego_step_ms_median", "ego_step_ms_p99", "opponent
 EXPECTED = {"courteous-ego": "opponent", "courteous-opponent": "ego", "both-egoistic": "ego"}
 assert set(EXPECTED) == set(PRESETS)
 GRID_S = 0.5
-TOL = BELIEF_TOL
-BY_S = 1.5
 CONVERGE = ("courteous-opponent", "both-egoistic")  # presets whose estimate should settle
 JOINT_KEYS = ("inferred_ade", "inferred_fde", "prediction_ade", "prediction_fde")
 TRAFFIC_KEYS = ("traffic_collisions", "traffic_collisions_at_fault", "traffic_contacts")
@@ -79,47 +75,6 @@ def add_args(p, positive_int) -> None:
     p.add_argument("--duration", type=float, default=8.0, metavar="S")
     add_contest_args(p)
     add_inference_args(p)
-
-
-def add_contest_args(p, what: str = "contested pairs only") -> None:
-    """``--max-gap`` of :func:`contested_pairs` (every experiment that uses them)."""
-    p.add_argument("--max-gap", type=float, default=ContestConfig.max_gap_s, metavar="S",
-                   help=f"{what}: free-drive arrival gap at most S")
-
-
-def parse_presets(text: str) -> list[str]:
-    """A comma list of :data:`~planner.game.PRESETS` names."""
-    presets = [t.strip() for t in text.split(",") if t.strip()]
-    if not presets or any(p not in PRESETS for p in presets):
-        raise DataError(f"bad --presets {text!r}: choose from {', '.join(PRESETS)}")
-    return presets
-
-
-def contested_pairs(args) -> list[dict]:
-    """``args.pairs`` pairs of ``args.split`` with a contested start (free-drive gap at
-    most ``args.max_gap``), each re-timed to that start."""
-    if not args.max_gap > 0:
-        raise DataError("--max-gap must be > 0")
-    contest = ContestConfig(max_gap_s=args.max_gap)
-    return select_pairs(
-        args.data_root, args.scenario, args.split, args.pairs,
-        pick=lambda p, fd, prepared: contested_start(
-            p, fd.tracks, speed_limit_mps(fd.road_map), contest, prepared=prepared),
-        what=f"contested pairs (free-drive gap <= {args.max_gap} s)")
-
-
-def loop_budget(args, quick_pairs: int, quick_s: float) -> tuple[list[str], float, int]:
-    """``(presets, duration, iterations)`` of a closed-loop experiment's arguments;
-    ``--quick`` caps the pairs at ``quick_pairs``, the seeds at 1, the loops at
-    ``quick_s`` seconds and the plans at 2,000 iterations."""
-    presets = parse_presets(args.presets)
-    if not 0 < args.duration <= 60:
-        raise DataError("--duration must be in (0, 60] s")
-    duration, its = args.duration, args.iterations
-    if args.quick:
-        args.pairs, args.seeds = min(args.pairs, quick_pairs), 1
-        duration, its = min(duration, quick_s), min(its, 2000)
-    return presets, duration, its
 
 
 def build(args) -> tuple[dict, list[dict]]:
@@ -137,51 +92,6 @@ def build(args) -> tuple[dict, list[dict]]:
              "law_checkpoint": args.law_checkpoint}
             for i, p in enumerate(pairs) for s in range(args.seeds) for name in presets]
     return settings, jobs
-
-
-class LoopRun(NamedTuple):
-    """One job's closed loop: the result, its scene and file, the two agents (true
-    gammas), the heuristic and the loop's wall time."""
-
-    res: object
-    fd: object
-    scene: object
-    agents: tuple
-    heuristic: object
-    wall_s: float
-    traffic: object = None  # the loop's planner.loop.LoopTraffic
-
-
-def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,
-             on_state=None) -> LoopRun:
-    """The closed loop of a job (``pair``, ``preset`` or ``gamma_ego`` and
-    ``gamma_opponent``, ``seed``, ``pair_index``, ``data_root``, ``checkpoint``,
-    ``traffic``: default none) as this experiment runs it, with the loop's seed ``seed *
-    10007 + pair index`` (or ``loop_seed``); one torch thread; ``observer``, ``law``, ``on_state``: see
-    :func:`planner.loop.simulate`."""
-    import time
-
-    import torch
-
-    from planner.loop.closed_loop import simulate
-    from planner.game.config import PlannerConfig
-
-    from .. import adapters, planning
-    torch.set_num_threads(1)
-    fd, scene = scene_for(job)
-    gammas = (PRESETS[job["preset"]] if "preset" in job
-              else (job["gamma_ego"], job["gamma_opponent"]))
-    ego, opp = planning.agents(scene, *gammas)
-    h = adapters.loop_heuristic(heuristic, fd, scene, job["checkpoint"],
-                                job.get("traffic", "none"), sim.duration_s)
-    traffic = planning.loop_traffic(job.get("traffic", "none"), fd, scene, sim.duration_s,
-                                    sim.sim_dt, job["checkpoint"])
-    t0 = time.perf_counter()
-    res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(), sim, h,
-                   job.get("loop_seed", job["seed"] * 10007 + job["pair_index"]), traffic,
-                   observer, law=law,
-                   on_state=on_state)
-    return LoopRun(res, fd, scene, (ego, opp), h, time.perf_counter() - t0, traffic)
 
 
 def run_job(job: dict) -> dict:
@@ -206,7 +116,7 @@ def run_job(job: dict) -> dict:
         "free_first": "opponent" if gap < 0 else "ego", "free_gap_s": round(float(gap), 4),
         "recorded_first": ("ego" if scene.pair.ego_time_s <= scene.pair.opponent_time_s
                            else "opponent"),
-        "converged_at_s": res.converged_at_s(TOL), "steps": int(len(res.t) - 1),
+        "converged_at_s": res.converged_at_s(BELIEF_TOL), "steps": int(len(res.t) - 1),
         "gamma_error": [None if not np.isfinite(e) else round(float(e), 4) for e in err],
         "final_estimate": round(float(res.gamma_estimate[-1]), 4), "wall_time_s": wall,
         **_step_times(res), "traffic": len(res.traffic_ids),
@@ -244,7 +154,7 @@ def by_pair(records: list[dict], presets: list[str], files: list[int]) -> list[d
                 "runs": len(rs), "collisions": sum(r["collision"] for r in rs),
                 "as_expected": sum(r["first_through"] == r["expected_first"] for r in rs),
                 "converged_by": sum(r["converged_at_s"] is not None
-                                    and r["converged_at_s"] <= BY_S + 1e-9 for r in rs)}
+                                    and r["converged_at_s"] <= BELIEF_BY_S + 1e-9 for r in rs)}
         order = all(c["runs"] and c["as_expected"] == c["runs"] for c in cells.values())
         meets = order and all(
             c["collisions"] == 0 and (n not in CONVERGE or c["converged_by"] == c["runs"])
@@ -276,7 +186,7 @@ def aggregate(records: list[dict], settings: dict) -> dict:
             "min_distance_m": mean_ci([r["min_distance_m"] for r in rows]),
             "gamma_error": [mean_ci(col) for col in err.T],
             "converged_by_1_5_s": _share(rows, lambda r: r["converged_at_s"] is not None
-                                         and r["converged_at_s"] <= BY_S + 1e-9),
+                                         and r["converged_at_s"] <= BELIEF_BY_S + 1e-9),
             "converged_share": _share(rows, lambda r: r["converged_at_s"] is not None),
             "convergence_time_s": mean_ci(conv),
             "joint": {k: mean_ci([r["joint"][k] for r in rows if r["joint"][k] is not None])
@@ -301,8 +211,8 @@ def plot_gamma_error(summary: dict, ax=None):
         ci = np.array([c["ci95"] if c["n"] else np.nan for c in s["gamma_error"]], float)
         ax.plot(t, mu, "-o", ms=3, label=f"{name} (true {s['gammas'][1]})")
         ax.fill_between(t, mu - ci, mu + ci, alpha=0.2)
-    ax.axhline(TOL, color="black", ls="--", lw=1, label=f"tolerance {TOL}")
-    ax.axvline(BY_S, color="grey", ls=":", lw=1)
+    ax.axhline(BELIEF_TOL, color="black", ls="--", lw=1, label=f"tolerance {BELIEF_TOL}")
+    ax.axvline(BELIEF_BY_S, color="grey", ls=":", lw=1)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("|gamma estimate - truth|")
     ax.grid(alpha=0.3)
@@ -327,12 +237,12 @@ def _pair_lines(s: dict) -> list[str]:
     presets = list(s["by_preset"])
     conv = [n for n in presets if n in CONVERGE]
     lines = ["## Pair by pair", "",
-             f"Runs in the expected order per preset, runs converged by {BY_S} s in "
+             f"Runs in the expected order per preset, runs converged by {BELIEF_BY_S} s in "
              f"{', '.join(conv) or '–'}; a pair *meets* the acceptance when all its runs "
              f"do and none collides: {s['pairs_meeting']} of {len(s['by_pair'])} pairs "
              f"(the expected order in every run: {s['pairs_paper_order']}).", "",
              "| pair | file | " + " | ".join(f"{n} first" for n in presets) + " | "
-             + " | ".join(f"{n} by {BY_S} s" for n in conv) + " | collisions | meets |",
+             + " | ".join(f"{n} by {BELIEF_BY_S} s" for n in conv) + " | collisions | meets |",
              "| --- |" + " --- |" * (len(presets) + len(conv) + 3)]
     for p in s["by_pair"]:
         c = p["presets"]
@@ -366,7 +276,7 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
              "| preset (gamma ego, opponent) | runs | collisions | first as expected | "
              "ego / opponent / none first | first as the free-drive order | "
              "first as recorded | "
-             f"min distance [m] | converged by {BY_S} s | converged at all | "
+             f"min distance [m] | converged by {BELIEF_BY_S} s | converged at all | "
              "convergence time [s] |", "| --- |" + " --- |" * 10]
     for name, p in s["by_preset"].items():
         f = p["first"]

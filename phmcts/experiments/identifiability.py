@@ -23,7 +23,7 @@ uniform prior, updated with these laws on the actions taken, after each step,
 
 and the first time from which it stays within the loops' belief tolerance
 (``planner.game.config.BELIEF_TOL``) of the truth to the end of ``--until``: what the
-closed loop's criterion ("within 0.1 from 1.5 s on") would read for this observer.
+closed loop's criterion (within that from ``BELIEF_BY_S`` on) reads for this observer.
 
 Laws are smoothed by half a draw per action (so that a law from a few draws gives no
 action probability 0; with few draws this inflates ``I`` a little, so small values are
@@ -44,10 +44,10 @@ import numpy as np
 
 from data.errors import DataError
 from data.plotting import new_axes, save
-from planner.game.config import BELIEF_TOL, PlannerConfig
+from planner.game.config import BELIEF_BY_S, BELIEF_TOL, PlannerConfig
 
 from ..vocabulary import PRESETS, budget
-from .closed_loop import add_contest_args, contested_pairs, parse_presets, run_loop
+from .loops import add_contest_args, contested_pairs, parse_presets, run_loop
 from .common import pair_settings
 
 HELP = "what the opponent's actions could tell of its gamma (ideal observer, per loop)"
@@ -57,7 +57,6 @@ TIMING_KEYS = ("wall_time_s",)
 PRESETS_DEFAULT = "courteous-opponent,both-egoistic"
 SURE_NATS = 3.0  # L at which equal priors give the truth 95%
 GAMMAS = (0.0, 0.2, 0.5, 0.8, 1.0)  # compared with the truth by default
-HELD_BY_S = 1.5  # the closed loop's belief criterion: within the tolerance from then on
 
 
 def add_args(p, positive_int) -> None:
@@ -204,7 +203,7 @@ def aggregate(records: list[dict], settings: dict) -> dict:
         held = [held_from(ideal_belief(r["counts"], gammas, r["observed"]), truth,
                           r.get("dt", PlannerConfig().dt)) for r in rows]
         out[name] = {"runs": len(rows), "truth": truth, "against": per,
-                     "ideal_held_by_1_5_s": sum(h is not None and h <= HELD_BY_S + 1e-9
+                     "ideal_held_by_1_5_s": sum(h is not None and h <= BELIEF_BY_S + 1e-9
                                                 for h in held),
                      "ideal_held_from_s": held}
     return {"by_preset": out}
@@ -250,7 +249,7 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
                          f"{v['realised_median']:.2f} | {v['sure']}/{p['runs']} |")
     lines += ["", "The ideal observer's belief (posterior mean over these gammas from a "
               f"uniform prior, updated with their laws on the actions taken) within "
-              f"{BELIEF_TOL:g} of the truth from {HELD_BY_S:g} s to the end of the "
+              f"{BELIEF_TOL:g} of the truth from {BELIEF_BY_S:g} s to the end of the "
               f"{st['until_s']} s:", ""]
     for name, p in s["by_preset"].items():
         held = ", ".join("-" if h is None else f"{h:.1f}" for h in p["ideal_held_from_s"])

@@ -13,7 +13,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.optimize import minimize
 
-from .closed_loop import BY_S, TOL  # the belief criterion: within TOL from BY_S s on
+from planner.game.config import BELIEF_BY_S, BELIEF_TOL  # the belief criterion
 
 
 class Law(NamedTuple):
@@ -110,13 +110,13 @@ def replay(record: dict, law: Law) -> np.ndarray:
 
 def criteria(record: dict, estimate: np.ndarray) -> dict:
     """The belief criteria of an estimate ``[K + 1]`` of the record's loop: whether it
-    stays within ``TOL`` from ``BY_S`` s or earlier, its error then and at the end."""
+    stays within ``BELIEF_TOL`` from ``BELIEF_BY_S`` s or earlier, its error then and at the end."""
     from planner.loop.sim_record import converged_at
     t = np.arange(len(estimate)) * record["sim_dt"]
-    at = converged_at(t, estimate, record["gamma_opponent"], TOL)
-    k = min(int(round(BY_S / record["sim_dt"])), len(estimate) - 1)
+    at = converged_at(t, estimate, record["gamma_opponent"], BELIEF_TOL)
+    k = min(int(round(BELIEF_BY_S / record["sim_dt"])), len(estimate) - 1)
     err = np.abs(estimate - record["gamma_opponent"])
-    return {"staying": at is not None and at <= BY_S + 1e-9, "error_by": float(err[k]),
+    return {"staying": at is not None and at <= BELIEF_BY_S + 1e-9, "error_by": float(err[k]),
             "error_end": float(err[-1])}
 
 

@@ -55,14 +55,14 @@ from pathlib import Path
 
 import numpy as np
 
+from planner.game.config import BELIEF_BY_S, BELIEF_TOL
+
 from ..vocabulary import PRESETS, add_law_args, add_searches_arg, budget
-from .closed_loop import add_contest_args, contested_pairs, loop_budget, run_loop
+from .loops import add_contest_args, contested_pairs, loop_budget, run_loop
 from .common import pair_settings
 from .identifiability import GAMMAS, opponent_view
 from .opponent_law import (
-    BY_S,
     FITS,
-    TOL,
     Law,
     criteria,
     evidence,
@@ -134,7 +134,7 @@ def run_job(job: dict) -> dict:
                                                             cfg.actions),
                                         (v1 - v0) / span), 8).tolist() for v0, v1 in speeds]
     more = _more_searches(res, h, agents, TrafficSeen(traffic), len(rows["actions"]),
-                          job["iterations"], round(BY_S / sim.sim_dt))
+                          job["iterations"], round(BELIEF_BY_S / sim.sim_dt))
     return {k: job[k] for k in ("pair_index", "seed", "preset")} | {
         "gamma_opponent": PRESETS[job["preset"]][1], "gammas": est.gammas.tolist(),
         "sim_dt": sim.sim_dt, "loop_estimate": [round(float(x), 6) for x in res.gamma_estimate],
@@ -211,11 +211,11 @@ def _records(records: list[dict]) -> list[dict]:
 
 
 def _by_preset(recs: list[dict], presets: list[str]):
-    """``(preset, its records, the observations before BY_S)`` of each preset run."""
+    """``(preset, its records, the observations before BELIEF_BY_S)`` of each preset run."""
     for preset in presets:
         mine = [r for r in recs if r["preset"] == preset]
         if mine:
-            yield preset, mine, int(round(BY_S / mine[0]["sim_dt"]))
+            yield preset, mine, int(round(BELIEF_BY_S / mine[0]["sim_dt"]))
 
 
 def _evidence_summary(recs: list[dict], presets: list[str], law: Law) -> dict:
@@ -233,8 +233,8 @@ def _evidence_summary(recs: list[dict], presets: list[str], law: Law) -> dict:
         out[preset]["within_by"] = {
             "runs": len(mine),
             "loop": sum(abs(r["loop_estimate"][min(n, len(r["loop_estimate"]) - 1)] - truth)
-                        <= TOL + 1e-9 for r in mine),
-            "per_candidate": sum(abs(posterior_mean(x) - truth) <= TOL + 1e-9 for x in own)}
+                        <= BELIEF_TOL + 1e-9 for r in mine),
+            "per_candidate": sum(abs(posterior_mean(x) - truth) <= BELIEF_TOL + 1e-9 for x in own)}
     return out
 
 
@@ -286,7 +286,7 @@ def aggregate(records: list[dict], settings: dict) -> dict:
 def _best_gamma(recs: list[dict], law: Law, presets: list[str]) -> dict:
     """``{preset: {"before": gamma, "after": gamma}}``: the candidate whose law explains
     the preset's observations best, all its loops pooled (unweighted log likelihood),
-    before ``BY_S`` and from then on (a law that finds the opponent likelier at another
+    before ``BELIEF_BY_S`` and from then on (a law that finds the opponent likelier at another
     gamma than its own is biased there)."""
     out = {}
     for preset, mine, n in _by_preset(recs, presets):
@@ -312,7 +312,7 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
              "row.", "",
              "| law | T | inertia | pool width | lapse | nats per observation at the truth | "
              + " | ".join(
-                 f"{p}: staying within {TOL} from <= {BY_S} s | {p}: error at {BY_S} s / end"
+                 f"{p}: staying within {BELIEF_TOL} from <= {BELIEF_BY_S} s | {p}: error at {BELIEF_BY_S} s / end"
                  for p in st["presets"]) + " |",
              "| --- | --- | --- | --- | --- | --- | " + " | ".join(
                  "--- | ---" for _ in st["presets"]) + " |"]
@@ -328,7 +328,7 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
                      f"{law['nll']:.4f} | " + " | ".join(cells) + " |")
     if any("best_gamma" in law for law in s["laws"].values()):
         lines += ["", f"The gamma whose law explains the opponent best, all loops of a preset "
-                      f"pooled, before {BY_S} s / from then on (truth: "
+                      f"pooled, before {BELIEF_BY_S} s / from then on (truth: "
                       + ", ".join(f"{p} {PRESETS[p][1]:g}" for p in st["presets"]) + "):", "",
                   "| law | " + " | ".join(st["presets"]) + " |",
                   "| --- | " + " | ".join("---" for _ in st["presets"]) + " |"]
@@ -338,7 +338,7 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
                 f"{b[p]['before']:g} / {b[p]['after']:g}" if p in b else ""
                 for p in st["presets"]) + " |")
     if s.get("evidence_by"):
-        lines += ["", f"The evidence by {BY_S} s: the log likelihood ratio [nats] for the "
+        lines += ["", f"The evidence by {BELIEF_BY_S} s: the log likelihood ratio [nats] for the "
                       "truth against each gamma, median over loops, weighted kappa lambda as "
                       "the loop weighs it (unweighted in brackets), from the loop's one search "
                       "and from one search of each candidate's own game (`experiment "
@@ -353,7 +353,7 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
                     lines.append(f"| {preset} | {what} | " + " | ".join(
                         f"{by[key][str(g)]['weighted_median']:.2f} "
                         f"({by[key][str(g)]['raw_median']:.2f})" for g in AGAINST) + " |")
-        lines += ["", f"Within {TOL} of the truth at {BY_S} s: the loop's estimate, and the "
+        lines += ["", f"Within {BELIEF_TOL} of the truth at {BELIEF_BY_S} s: the loop's estimate, and the "
                       "posterior mean over the gammas above (uniform prior) from the "
                       "per-candidate searches' weighted evidence:", "",
                   "| preset | the loop | per-candidate searches |", "| --- | --- | --- |"]

@@ -35,7 +35,7 @@ from data.plotting import save
 from planner.game.config import HEURISTICS, METHODS, RANGE_SPACES, PlannerConfig
 
 from .. import planning
-from .closed_loop import add_contest_args, contested_pairs
+from .loops import add_contest_args, contested_pairs
 from .common import check_gamma, pair_settings, parse_iterations, scene_for, select_pairs
 from .search_stats import (
     by_game,

@@ -35,9 +35,10 @@ PRESETS = {  # the paper's closed-loop settings: (gamma ego, gamma opponent)
     "courteous-opponent": (0.9, 0.2),  # the reverse
     "both-egoistic": (1.0, 0.8),       # both egoistic, the ego more so
 }
-# how near the truth the gamma estimate must stay to count as converged (the criterion
-# the closed-loop results are read by)
+# the belief criterion the closed-loop results are read by: the gamma estimate within
+# BELIEF_TOL of the truth from BELIEF_BY_S seconds (or earlier) to the end of the loop
 BELIEF_TOL = 0.1
+BELIEF_BY_S = 1.5
 # A tree's arrays take about 220 bytes a node and a search adds up to one node an
 # iteration, so 10,000,000 iterations need about 2.2 GB per tree; visit counts are int32.
 MAX_ITERATIONS = 10_000_000

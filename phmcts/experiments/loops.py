@@ -1,0 +1,105 @@
+"""The contested pairs and the one closed loop that every experiment runs.
+
+:func:`contested_pairs` picks pairs by their *contested start*
+(:func:`data.contest.contested_start`, read from the start state only, never an
+outcome); :func:`run_loop` runs one job's closed loop (:func:`planner.loop.simulate`)
+with the experiments' seed rule ``seed * 10007 + pair index``; :func:`loop_budget` and
+:func:`parse_presets` read the arguments the closed-loop experiments share.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from data.contest import ContestConfig, contested_start
+from data.errors import DataError
+from data.scene import speed_limit_mps
+
+from ..vocabulary import PRESETS
+from .common import scene_for, select_pairs
+
+
+def add_contest_args(p, what: str = "contested pairs only") -> None:
+    """``--max-gap`` of :func:`contested_pairs` (every experiment that uses them)."""
+    p.add_argument("--max-gap", type=float, default=ContestConfig.max_gap_s, metavar="S",
+                   help=f"{what}: free-drive arrival gap at most S")
+
+
+def parse_presets(text: str) -> list[str]:
+    """A comma list of :data:`~planner.game.PRESETS` names."""
+    presets = [t.strip() for t in text.split(",") if t.strip()]
+    if not presets or any(p not in PRESETS for p in presets):
+        raise DataError(f"bad --presets {text!r}: choose from {', '.join(PRESETS)}")
+    return presets
+
+
+def contested_pairs(args) -> list[dict]:
+    """``args.pairs`` pairs of ``args.split`` with a contested start (free-drive gap at
+    most ``args.max_gap``), each re-timed to that start."""
+    if not args.max_gap > 0:
+        raise DataError("--max-gap must be > 0")
+    contest = ContestConfig(max_gap_s=args.max_gap)
+    return select_pairs(
+        args.data_root, args.scenario, args.split, args.pairs,
+        pick=lambda p, fd, prepared: contested_start(
+            p, fd.tracks, speed_limit_mps(fd.road_map), contest, prepared=prepared),
+        what=f"contested pairs (free-drive gap <= {args.max_gap} s)")
+
+
+def loop_budget(args, quick_pairs: int, quick_s: float) -> tuple[list[str], float, int]:
+    """``(presets, duration, iterations)`` of a closed-loop experiment's arguments;
+    ``--quick`` caps the pairs at ``quick_pairs``, the seeds at 1, the loops at
+    ``quick_s`` seconds and the plans at 2,000 iterations."""
+    presets = parse_presets(args.presets)
+    if not 0 < args.duration <= 60:
+        raise DataError("--duration must be in (0, 60] s")
+    duration, its = args.duration, args.iterations
+    if args.quick:
+        args.pairs, args.seeds = min(args.pairs, quick_pairs), 1
+        duration, its = min(duration, quick_s), min(its, 2000)
+    return presets, duration, its
+
+
+class LoopRun(NamedTuple):
+    """One job's closed loop: the result, its scene and file, the two agents (true
+    gammas), the heuristic and the loop's wall time."""
+
+    res: object
+    fd: object
+    scene: object
+    agents: tuple
+    heuristic: object
+    wall_s: float
+    traffic: object = None  # the loop's planner.loop.LoopTraffic
+
+
+def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,
+             on_state=None) -> LoopRun:
+    """The closed loop of a job (``pair``, ``preset`` or ``gamma_ego`` and
+    ``gamma_opponent``, ``seed``, ``pair_index``, ``data_root``, ``checkpoint``,
+    ``traffic``: default none) as this experiment runs it, with the loop's seed ``seed *
+    10007 + pair index`` (or ``loop_seed``); one torch thread; ``observer``, ``law``, ``on_state``: see
+    :func:`planner.loop.simulate`."""
+    import time
+
+    import torch
+
+    from planner.loop.closed_loop import simulate
+    from planner.game.config import PlannerConfig
+
+    from .. import adapters, planning
+    torch.set_num_threads(1)
+    fd, scene = scene_for(job)
+    gammas = (PRESETS[job["preset"]] if "preset" in job
+              else (job["gamma_ego"], job["gamma_opponent"]))
+    ego, opp = planning.agents(scene, *gammas)
+    h = adapters.loop_heuristic(heuristic, fd, scene, job["checkpoint"],
+                                job.get("traffic", "none"), sim.duration_s)
+    traffic = planning.loop_traffic(job.get("traffic", "none"), fd, scene, sim.duration_s,
+                                    sim.sim_dt, job["checkpoint"])
+    t0 = time.perf_counter()
+    res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(), sim, h,
+                   job.get("loop_seed", job["seed"] * 10007 + job["pair_index"]), traffic,
+                   observer, law=law,
+                   on_state=on_state)
+    return LoopRun(res, fd, scene, (ego, opp), h, time.perf_counter() - t0, traffic)
