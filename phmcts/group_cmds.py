@@ -27,13 +27,7 @@ def cmd_plan_group(args) -> int:
     from planner.values.group_value import follower_value
 
     from . import group_planning
-    if args.agents not in (2, 3):
-        raise DataError(f"--agents must be 2 or 3 for a group, got {args.agents}")
-    if args.method not in GROUP_METHODS:
-        raise DataError(f"--method {args.method} is not for groups (choose from "
-                        f"{', '.join(GROUP_METHODS)})")
-    if args.plot:
-        check_file(args.plot, what="figure")
+    _check_plan_group(args, GROUP_METHODS)
     fd, gs = _group_source(args)
     m = args.agents
     cfg = PlannerConfig(range_space=args.range_space)
@@ -57,11 +51,26 @@ def cmd_plan_group(args) -> int:
     if args.json:
         print(json.dumps({"agents": ids, "frame": gs.group.frame} | res.to_json()
                          | value.to_json()))
-        return 0
+    else:
+        _print_group_plan(args, res, value, ids, gs.group.frame, m * cfg.horizon)
+    return 0
+
+
+def _check_plan_group(args, methods) -> None:
+    if args.agents not in (2, 3):
+        raise DataError(f"--agents must be 2 or 3 for a group, got {args.agents}")
+    if args.method not in methods:
+        raise DataError(f"--method {args.method} is not for groups (choose from "
+                        f"{', '.join(methods)})")
+    if args.plot:
+        check_file(args.plot, what="figure")
+
+
+def _print_group_plan(args, res, value, ids, frame: int, layers: int) -> None:
     print(f"{res.method} ({res.heuristic}) on group {' > '.join(map(str, ids))} at frame "
-          f"{gs.group.frame}, {res.iterations} iterations in {res.wall_time_s * 1000:.1f} ms: "
+          f"{frame}, {res.iterations} iterations in {res.wall_time_s * 1000:.1f} ms: "
           f"{'safe' if res.safe else 'UNSAFE (braking fallback)'}, max depth {res.max_depth} "
-          f"of {m * cfg.horizon}, {res.nodes} nodes")
+          f"of {layers}, {res.nodes} nodes")
     for vid, acts, r in zip(ids, res.actions, res.rewards):
         print(f"  #{vid}: actions {list(acts)}  R {r:.3f}")
     print(f"ego value against best-responding followers "
@@ -72,7 +81,6 @@ def cmd_plan_group(args) -> int:
           f"{len(res.near_ids)} within reach")
     if res.visits_by_layer:
         print("V_max/V_other by layer: " + "  ".join(f"{a}/{b}" for a, b in res.visits_by_layer))
-    return 0
 
 
 def cmd_simulate_group(args, ge: float, go: float) -> int:
@@ -107,25 +115,9 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
                          args.seed, traffic)
     wall = time.perf_counter() - t0
     ids = [a.track.track_id for a in gs.agents]
-    sizes = [(a.length, a.width) for a in agents]
-    if args.plot:
-        from data.plotting import save
-        from planner.viz.sim_plot import plot_group_loop
-        save(plot_group_loop(res, sizes, [f"#{i}" for i in ids], fd.road_map).axes[0],
-             args.plot)
-    if args.animate:
-        from planner.viz.sim_plot import animate
-        animate(res, sizes, args.animate, fd.road_map)
-    doc = {"agents": ids, "gammas": list(res.gammas), "collision": res.collision,
-           "min_distance_m": round(res.min_distance_m, 3),
-           "order": [ids[i] for i in res.order], "steps": int(len(res.t) - 1),
-           "gamma_estimates": {str(ids[j]): [[round(float(t), 2), round(float(e), 4)]
-                                             for t, e in zip(res.t, res.estimates[:, j - 1])]
-                               for j in range(1, 3)},
-           "final_estimates": {str(ids[j]): round(float(res.estimates[-1, j - 1]), 4)
-                               for j in range(1, 3)},
-           "converged_at_s": {str(ids[j]): res.converged_at_s(j) for j in range(1, 3)},
-           **loop_summary(args, wall, res.timing, traffic, res.traffic_outcome)}
+    _group_figures(args, res, [(a.length, a.width) for a in agents], ids, fd.road_map)
+    doc = _group_loop_doc(res, ids) | loop_summary(args, wall, res.timing, traffic,
+                                                   res.traffic_outcome)
     if args.json:
         print(json.dumps(doc))
         return 0
@@ -139,3 +131,28 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
               f"{doc['converged_at_s'][vid]} s)")
     print_traffic(doc)
     return 0
+
+
+def _group_loop_doc(res, ids: list[int]) -> dict:
+    """``simulate --agents 3 --json``'s fields of the loop itself (ids: the vehicles)."""
+    return {"agents": ids, "gammas": list(res.gammas), "collision": res.collision,
+            "min_distance_m": round(res.min_distance_m, 3),
+            "order": [ids[i] for i in res.order], "steps": int(len(res.t) - 1),
+            "gamma_estimates": {str(ids[j]): [[round(float(t), 2), round(float(e), 4)]
+                                              for t, e in zip(res.t, res.estimates[:, j - 1])]
+                                for j in range(1, 3)},
+            "final_estimates": {str(ids[j]): round(float(res.estimates[-1, j - 1]), 4)
+                                for j in range(1, 3)},
+            "converged_at_s": {str(ids[j]): res.converged_at_s(j) for j in range(1, 3)}}
+
+
+def _group_figures(args, res, sizes, ids, road_map) -> None:
+    """``--plot`` and ``--animate`` of a group loop."""
+    if args.plot:
+        from data.plotting import save
+        from planner.viz.sim_plot import plot_group_loop
+        save(plot_group_loop(res, sizes, [f"#{i}" for i in ids], road_map).axes[0],
+             args.plot)
+    if args.animate:
+        from planner.viz.sim_plot import animate
+        animate(res, sizes, args.animate, road_map)

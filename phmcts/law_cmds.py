@@ -161,10 +161,8 @@ def _earlier_wall(work: Path) -> float:
 
 
 def cmd_train_law(args) -> int:
-    from planner.inference.law import FEATURES
-
     from .experiments.loops import contested_pairs
-    from .law_data import jobs_for, load_parts, noise_floor, part_path
+    from .law_data import jobs_for, load_parts, part_path
     t0 = time.perf_counter()
     settings = _settings(args)
     out = check_file(args.out, (".pt",), "law checkpoint")
@@ -196,31 +194,43 @@ def cmd_train_law(args) -> int:
             {"wall_s": earlier + time.perf_counter() - t0, "round": r}))
         print(f"round {r}: {len(rows['action']):,} rows, dev nats per member "
               + ", ".join(f"{d:.3f}" for d in fit.dev_nats), file=sys.stderr)
-    states = len({(int(g), int(k)) for g, k in zip(rows["group"], rows["step"])})
-    # every row is one search (the loop's own opponent or a label search), every twin one
-    # more: counted from the parts, so a resumed run counts the earlier runs' too
-    searches = int(len(rows["action"]) + (rows["twin"] >= 0).sum())
-    meta = {"settings": settings, "files": sorted({p["file"] for p in pairs}),
-            "states": states, "rows": int(len(rows["action"])), "searches": searches,
-            # one probe of --probe-iterations per state (the loop's, which the law reads)
-            "probe_searches": states if args.probe_iterations else 0,
-            "loops": len(all_jobs), "noise_floor": noise_floor(rows),
-            "features": [f for f, _ in FEATURES],
-            "threads": {"workers": args.workers, "torch_fit": args.threads,
-                        "torch_loops": 1, "cores": os.cpu_count()},
-            "command": getattr(args, "command_line", None)}
+    meta = _meta(args, settings, rows, pairs, len(all_jobs))
     meta["train_wall_s"] = round(earlier + time.perf_counter() - t0, 1)
     meta["resumed"] = earlier > 0
     _save(out, cfg, tc, fit, meta)
     doc = {"out": str(out), **{k: meta[k] for k in ("train_wall_s", "states", "rows",
                                                        "searches", "loops", "noise_floor")},
            "dev_nats": [round(d, 4) for d in fit.dev_nats], "threads": meta["threads"]}
+    _print_done(args, doc)
+    return 0
+
+
+def _meta(args, settings: dict, rows: dict, pairs: list[dict], loops: int) -> dict:
+    """The checkpoint's record of how it was made (without its wall time)."""
+    from planner.inference.law import FEATURES
+
+    from .law_data import noise_floor
+    states = len({(int(g), int(k)) for g, k in zip(rows["group"], rows["step"])})
+    # every row is one search (the loop's own opponent or a label search), every twin one
+    # more: counted from the parts, so a resumed run counts the earlier runs' too
+    searches = int(len(rows["action"]) + (rows["twin"] >= 0).sum())
+    return {"settings": settings, "files": sorted({p["file"] for p in pairs}),
+            "states": states, "rows": int(len(rows["action"])), "searches": searches,
+            # one probe of --probe-iterations per state (the loop's, which the law reads)
+            "probe_searches": states if args.probe_iterations else 0,
+            "loops": loops, "noise_floor": noise_floor(rows),
+            "features": [f for f, _ in FEATURES],
+            "threads": {"workers": args.workers, "torch_fit": args.threads,
+                        "torch_loops": 1, "cores": os.cpu_count()},
+            "command": getattr(args, "command_line", None)}
+
+
+def _print_done(args, doc: dict) -> None:
     if args.json:
         print(json.dumps(doc))
     else:
-        print(f"law written to {out}: {doc['states']:,} states, {doc['rows']:,} rows, "
+        print(f"law written to {doc['out']}: {doc['states']:,} states, {doc['rows']:,} rows, "
               f"{doc['searches']:,} searches in {doc['train_wall_s']:.0f} s; dev nats "
               + ", ".join(f"{d:.3f}" for d in doc["dev_nats"])
               + f"; two seeds agree {doc['noise_floor']['agreement']}")
-    return 0
 

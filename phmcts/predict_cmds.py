@@ -84,20 +84,11 @@ def _cache(args) -> Path:
     return Path(args.cache_dir) if args.cache_dir else default_cache_dir()
 
 
-def cmd_train(args) -> int:
-    import torch
-
+def _train_configs(args):
+    """``(TrainConfig, NetConfig)`` from ``train``'s arguments (bad values: DataError)."""
     from models.features import FeatureConfig
     from models.net import NetConfig
-    from training.members import WindowSpec
-    from training.train import TrainConfig, maybe_init_distributed, split_train_dev, \
-        train_ensemble
-
-    distributed = maybe_init_distributed()
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    ds = Dataset.open(args.data_root)
-    scenarios = _scenarios(ds, args.scenario)
+    from training.train import TrainConfig
     try:
         cfg = TrainConfig(members=args.members, epochs=args.epochs, batch_size=args.batch_size,
                           lr=args.lr, stride=args.stride, seed=args.seed,
@@ -108,6 +99,12 @@ def cmd_train(args) -> int:
                             use_map=not args.no_map)
     except ValueError as e:
         raise DataError(str(e)) from None
+    return cfg, net_cfg
+
+
+def _train_outputs(args) -> Path:
+    """The checkpoint path, after checking every output ``train`` writes (before any
+    work): writable files and folders, tensorboard importable, no unasked overwrite."""
     out = check_file(args.out, (".pt",), "checkpoint")
     if args.log:
         check_file(args.log, (".csv",), "log")
@@ -122,6 +119,22 @@ def cmd_train(args) -> int:
                             "pip install 'phmcts[tensorboard]'") from None
     if out.exists() and not args.resume:
         raise DataError(f"{out} exists: pass --resume to continue it, or choose another --out")
+    return out
+
+
+def cmd_train(args) -> int:
+    import torch
+
+    from training.members import WindowSpec
+    from training.train import maybe_init_distributed, split_train_dev, train_ensemble
+
+    distributed = maybe_init_distributed()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    ds = Dataset.open(args.data_root)
+    scenarios = _scenarios(ds, args.scenario)
+    cfg, net_cfg = _train_configs(args)
+    out = _train_outputs(args)
     train_files, dev_files = split_train_dev(ds, scenarios, cfg.dev_fraction)
     if args.max_files:
         train_files = {s: f[:args.max_files] for s, f in train_files.items()}
@@ -169,7 +182,6 @@ def _by_disagreement(d: dict) -> str:
 def cmd_evaluate(args) -> int:
     import torch
 
-    from data.dataset import parse_file_list
     from models.checkpoint import provenance
     from models.predictor import EnsemblePredictor
     from models.ensemble import combine_parts
@@ -183,22 +195,8 @@ def cmd_evaluate(args) -> int:
     ds.check_scenario(args.scenario)
     pred = EnsemblePredictor.load(args.checkpoint).with_calibration(args.calibration)
     made = provenance(pred.meta)  # (before --members narrows the ensemble)
-    if args.members:
-        keep = parse_file_list(args.members)
-        if max(keep) >= len(pred.nets):
-            raise DataError(f"--members {args.members}: the ensemble has {len(pred.nets)}")
-        pred = EnsemblePredictor(pred.cfg, [pred.nets[i] for i in keep],
-                                 pred.meta if len(keep) == len(pred.nets) else {})
-    files = ds.split_files(args.scenario, args.split)
-    if args.files:
-        wanted = parse_file_list(args.files)
-        missing = sorted(set(wanted) - set(files))
-        if missing:
-            raise DataError(f"files {missing} are not in the {args.split} split of "
-                            f"{args.scenario}")
-        files = wanted
-    if not files:
-        raise DataError(f"the {args.split} split of {args.scenario} has no files")
+    pred = _members(pred, args.members)
+    files = _eval_files(ds, args)
     t0 = time.perf_counter()
     ws = build_windows(args.data_root, {args.scenario: files}, pred.cfg.features,
                        EVAL_STRIDE, _cache(args))
@@ -223,11 +221,44 @@ def cmd_evaluate(args) -> int:
              args.plot)
     if args.json:
         print(json.dumps(doc))
-        return 0
+    else:
+        _print_evaluation(doc, pred.cfg.modes)
+    return 0
+
+
+def _members(pred, spec: str | None):
+    """The ensemble narrowed to ``--members`` (a file-list spec of member indices)."""
+    from data.dataset import parse_file_list
+    from models.predictor import EnsemblePredictor
+    if not spec:
+        return pred
+    keep = parse_file_list(spec)
+    if max(keep) >= len(pred.nets):
+        raise DataError(f"--members {spec}: the ensemble has {len(pred.nets)}")
+    return EnsemblePredictor(pred.cfg, [pred.nets[i] for i in keep],
+                             pred.meta if len(keep) == len(pred.nets) else {})
+
+
+def _eval_files(ds, args) -> list[int]:
+    """The files ``evaluate`` scores: ``--files`` of the split, or the whole split."""
+    from data.dataset import parse_file_list
+    files = ds.split_files(args.scenario, args.split)
+    if args.files:
+        wanted = parse_file_list(args.files)
+        missing = sorted(set(wanted) - set(files))
+        if missing:
+            raise DataError(f"files {missing} are not in the {args.split} split of "
+                            f"{args.scenario}")
+        files = wanted
+    if not files:
+        raise DataError(f"the {args.split} split of {args.scenario} has no files")
+    return files
+
+
+def _print_evaluation(doc: dict, k: int) -> None:
     m, cv = doc["model"], doc["constant_velocity"]
-    k = pred.cfg.modes
-    print(f"{args.scenario} {args.split} files {files}: {doc['windows']} windows")
-    print(f"model ({len(pred.nets)} members): minADE{k} {m[f'minADE{k}']:.3f}  minFDE{k} "
+    print(f"{doc['scenario']} {doc['split']} files {doc['files']}: {doc['windows']} windows")
+    print(f"model ({doc['members']} members): minADE{k} {m[f'minADE{k}']:.3f}  minFDE{k} "
           f"{m[f'minFDE{k}']:.3f}  MR{k} {m[f'MR{k}']:.3f}  ADE1 {m['ADE1']:.3f}  FDE1 "
           f"{m['FDE1']:.3f}  NLL {m['NLL']:.3f}  coverage "
           + " ".join(f"{lv}:{v:.3f}" for lv, v in m["coverage"].items()))
@@ -235,4 +266,3 @@ def cmd_evaluate(args) -> int:
     print("90% coverage by the members' disagreement tr(E)/tr(A): "
           + _by_disagreement(doc["coverage_by_disagreement"]))
     print(f"constant velocity: ADE {cv['ADE']:.3f}  FDE {cv['FDE']:.3f}  MR {cv['MR']:.3f}")
-    return 0

@@ -109,7 +109,7 @@ def cmd_simulate(args) -> int:
     from planner.game.config import PlannerConfig
 
     from . import adapters, planning
-    from .loop_report import loop_summary, print_traffic
+    from .loop_report import loop_summary
     ge, go = _gammas(args)
     if not 0 < args.duration <= 60:
         raise DataError("--duration must be in (0, 60] s")
@@ -133,14 +133,8 @@ def cmd_simulate(args) -> int:
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, heuristic,
                    args.seed, traffic, law=loop_law(sim.inference, args.law_checkpoint))
     wall = time.perf_counter() - t0
-    sizes = ((ego.length, ego.width), (opp.length, opp.width))
-    if args.plot:
-        from data.plotting import save
-        from planner.viz.sim_plot import plot_closed_loop
-        save(plot_closed_loop(res, sizes, fd.road_map).axes[0], args.plot)
-    if args.animate:
-        from planner.viz.sim_plot import animate
-        animate(res, sizes, args.animate, fd.road_map)
+    _loop_figures(args, res, ((ego.length, ego.width), (opp.length, opp.width)),
+                  fd.road_map)
     doc = {"gamma_ego": ge, "gamma_opponent": go, "collision": res.collision,
            "min_distance_m": round(res.min_distance_m, 3), "first_through": res.first_through,
            "gamma_estimate": [[round(float(t), 2), round(float(g), 4)]
@@ -151,11 +145,30 @@ def cmd_simulate(args) -> int:
                           contacts=True)}
     if args.json:
         print(json.dumps(doc))
-        return 0
-    print(f"gamma ego {ge}, opponent {go} ({args.heuristic} heuristic), {doc['steps']} steps "
-          f"in {wall:.1f} s: {'COLLISION' if res.collision else 'no collision'}, min distance "
-          f"{res.min_distance_m:.2f} m, first through: {res.first_through}; gamma estimate "
-          f"{res.gamma_estimate[-1]:.2f} (converged at {doc['converged_at_s']} s)")
+    else:
+        _print_loop(doc, args.heuristic)
+    return 0
+
+
+def _loop_figures(args, res, sizes, road_map) -> None:
+    """``--plot`` and ``--animate`` of a two-agent loop."""
+    if args.plot:
+        from data.plotting import save
+        from planner.viz.sim_plot import plot_closed_loop
+        save(plot_closed_loop(res, sizes, road_map).axes[0], args.plot)
+    if args.animate:
+        from planner.viz.sim_plot import animate
+        animate(res, sizes, args.animate, road_map)
+
+
+def _print_loop(doc: dict, heuristic: str) -> None:
+    from .loop_report import print_traffic
+    print(f"gamma ego {doc['gamma_ego']}, opponent {doc['gamma_opponent']} ({heuristic} "
+          f"heuristic), {doc['steps']} steps in {doc['wall_time_s']:.1f} s: "
+          f"{'COLLISION' if doc['collision'] else 'no collision'}, min distance "
+          f"{doc['min_distance_m']:.2f} m, first through: {doc['first_through']}; gamma "
+          f"estimate {doc['gamma_estimate'][-1][1]:.2f} (converged at "
+          f"{doc['converged_at_s']} s)")
     print_traffic(doc)
     tm = doc["timing"]
     if tm["ego_step_ms"] is not None:
@@ -166,7 +179,6 @@ def cmd_simulate(args) -> int:
     if j["inferred"] is not None:
         print(f"joint prediction in the loop: inferred ADE {j['inferred']['ADE']:.3f} m, "
               f"the heuristic's {j['prediction']['ADE']:.3f} m")
-    return 0
 
 
 def joint_errors(fd, scene, heuristic: str, seed: int, pair_index: int, iterations: int,

@@ -51,6 +51,10 @@ def test_show_and_synth_and_demo(tmp_path, capsys):
     assert (tmp_path / "demo" / "closed_loop.gif").read_bytes()[:3] == b"GIF"
     assert doc["closed_loop"]["collision"] is False
     assert all(p["safe"] and len(p["ego_actions"]) == 5 for p in doc["plans"].values())
+    for p in doc["plans"].values():  # scored as the game scores a plan, beside its own R
+        assert len(p["opponent_best_response_actions"]) == 5
+        assert f"value against the best response {p['ego_value_vs_best_response']:.3f}" \
+            in doc["text"]
 
 
 @pytest.fixture()

@@ -255,6 +255,35 @@ def _pair_lines(s: dict) -> list[str]:
     return lines
 
 
+def _error_lines(s: dict) -> list[str]:
+    """The gamma estimate's error every ``grid_s`` seconds, one row per preset."""
+    lines = ["## Gamma-estimate error over time (mean ± 95% interval)", ""]
+    for name, p in s["by_preset"].items():
+        cells = [_ci(c) for c in p["gamma_error"]]
+        if name == next(iter(s["by_preset"])):
+            times = (f"{k * s['grid_s']:g} s" for k in range(len(cells)))
+            lines += ["| preset | " + " | ".join(times) + " |",
+                      "| --- |" + " --- |" * len(cells)]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return lines + ["", "![gamma error](gamma_error.png)"]
+
+
+def _joint_lines(s: dict) -> list[str]:
+    """The ego's planner as a joint predictor in the loop, one row per preset."""
+    lines = ["## The ego's planner as a joint predictor in the loop", "",
+             "At every step, the opponent positions 0.5 ... 2.5 s ahead in the ego's joint "
+             "plan (*inferred*) and in its heuristic's most probable mode (*prediction*) "
+             "against where the simulated opponent then was; mean per loop, then mean ± "
+             "95% interval over loops.", "",
+             "| preset | inferred ADE | inferred FDE | prediction ADE | prediction FDE | "
+             "inferred better |", "| --- | --- | --- | --- | --- | --- |"]
+    for name, p in s["by_preset"].items():
+        j = p["joint"]
+        lines.append(f"| {name} | " + " | ".join(_ci(j[k], ".3f") for k in JOINT_KEYS)
+                     + f" | {_ci(p['joint_inferred_better'])} |")
+    return lines
+
+
 def report(doc: dict, timings: list[dict], out: Path) -> str:
     s, st = doc["summary"], doc["settings"]
     save(plot_gamma_error(s), out / "gamma_error.png")
@@ -295,27 +324,7 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
     lines += [f"| {name} | {_ci(p['traffic_hit'])} | {_ci(p['traffic_hit_at_fault'])} |"
               for name, p in s["by_preset"].items() if "traffic_hit" in p]
     lines += ["", "![who passed first](first_through.png)", ""] + _pair_lines(s) + [
-              "",
-              "## Gamma-estimate error over time (mean ± 95% interval)", ""]
-    for name, p in s["by_preset"].items():
-        cells = [_ci(c) for c in p["gamma_error"]]
-        if name == next(iter(s["by_preset"])):
-            times = (f"{k * s['grid_s']:g} s" for k in range(len(cells)))
-            lines += ["| preset | " + " | ".join(times) + " |",
-                      "| --- |" + " --- |" * len(cells)]
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    lines += ["", "![gamma error](gamma_error.png)", "",
-              "## The ego's planner as a joint predictor in the loop", "",
-              "At every step, the opponent positions 0.5 ... 2.5 s ahead in the ego's joint "
-              "plan (*inferred*) and in its heuristic's most probable mode (*prediction*) "
-              "against where the simulated opponent then was; mean per loop, then mean ± "
-              "95% interval over loops.", "",
-              "| preset | inferred ADE | inferred FDE | prediction ADE | prediction FDE | "
-              "inferred better |", "| --- | --- | --- | --- | --- | --- |"]
-    for name, p in s["by_preset"].items():
-        j = p["joint"]
-        lines.append(f"| {name} | " + " | ".join(_ci(j[k], ".3f") for k in JOINT_KEYS)
-                     + f" | {_ci(p['joint_inferred_better'])} |")
+              ""] + _error_lines(s) + [""] + _joint_lines(s)
     text = "\n".join(lines) + "\n"
     (out / "report.md").write_text(text)
     print(text, file=sys.stderr)

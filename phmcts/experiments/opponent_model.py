@@ -300,6 +300,54 @@ def _best_gamma(recs: list[dict], law: Law, presets: list[str]) -> dict:
     return out
 
 
+def _best_gamma_lines(s: dict, st: dict) -> list[str]:
+    """The table of the gamma whose law explains the opponent best (if computed)."""
+    if not any("best_gamma" in law for law in s["laws"].values()):
+        return []
+    lines = ["", f"The gamma whose law explains the opponent best, all loops of a preset "
+                  f"pooled, before {BELIEF_BY_S} s / from then on (truth: "
+                  + ", ".join(f"{p} {PRESETS[p][1]:g}" for p in st["presets"]) + "):", "",
+              "| law | " + " | ".join(st["presets"]) + " |",
+              "| --- | " + " | ".join("---" for _ in st["presets"]) + " |"]
+    for name in [n for n in LAWS if "best_gamma" in s["laws"].get(n, {})]:
+        b = s["laws"][name]["best_gamma"]
+        lines.append(f"| {name} | " + " | ".join(
+            f"{b[p]['before']:g} / {b[p]['after']:g}" if p in b else ""
+            for p in st["presets"]) + " |")
+    return lines
+
+
+def _evidence_lines(s: dict) -> list[str]:
+    """The evidence by BELIEF_BY_S and the estimates within BELIEF_TOL then (if
+    computed)."""
+    if not s.get("evidence_by"):
+        return []
+    lines = ["", f"The evidence by {BELIEF_BY_S} s: the log likelihood ratio [nats] for the "
+                  "truth against each gamma, median over loops, weighted kappa lambda as "
+                  "the loop weighs it (unweighted in brackets), from the loop's one search "
+                  "and from one search of each candidate's own game (`experiment "
+                  "identifiability`'s *realised* column is the ideal observer's):", "",
+              "| preset | evidence from | " + " | ".join(
+                  f"against {g:g}" for g in AGAINST) + " |",
+              "| --- | --- | " + " | ".join("---" for _ in AGAINST) + " |"]
+    for preset, by in s["evidence_by"].items():
+        for what, key in (("the loop's search", "loop_search"),
+                          ("per-candidate searches", "per_candidate")):
+            if by[key] is not None:
+                lines.append(f"| {preset} | {what} | " + " | ".join(
+                    f"{by[key][str(g)]['weighted_median']:.2f} "
+                    f"({by[key][str(g)]['raw_median']:.2f})" for g in AGAINST) + " |")
+    lines += ["", f"Within {BELIEF_TOL} of the truth at {BELIEF_BY_S} s: the loop's estimate, "
+                  "and the posterior mean over the gammas above (uniform prior) from the "
+                  "per-candidate searches' weighted evidence:", "",
+              "| preset | the loop | per-candidate searches |", "| --- | --- | --- |"]
+    for preset, by in s["evidence_by"].items():
+        w = by["within_by"]
+        lines.append(f"| {preset} | {w['loop']}/{w['runs']} | "
+                     f"{w['per_candidate']}/{w['runs']} |")
+    return lines
+
+
 def report(doc: dict, timings: list[dict], out: Path) -> str:
     s, st = doc["summary"], doc["settings"]
     lines = ["# How well the inference's law predicts the opponent", "",
@@ -312,7 +360,8 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
              "row.", "",
              "| law | T | inertia | pool width | lapse | nats per observation at the truth | "
              + " | ".join(
-                 f"{p}: staying within {BELIEF_TOL} from <= {BELIEF_BY_S} s | {p}: error at {BELIEF_BY_S} s / end"
+                 f"{p}: staying within {BELIEF_TOL} from <= {BELIEF_BY_S} s | "
+                 f"{p}: error at {BELIEF_BY_S} s / end"
                  for p in st["presets"]) + " |",
              "| --- | --- | --- | --- | --- | --- | " + " | ".join(
                  "--- | ---" for _ in st["presets"]) + " |"]
@@ -326,41 +375,7 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
         lines.append(f"| {name} | {law['temperature']:.3f} | {law['inertia']:.3f} | "
                      f"{law['pool_width']:.3f} | {law['lapse']:.4f} | "
                      f"{law['nll']:.4f} | " + " | ".join(cells) + " |")
-    if any("best_gamma" in law for law in s["laws"].values()):
-        lines += ["", f"The gamma whose law explains the opponent best, all loops of a preset "
-                      f"pooled, before {BELIEF_BY_S} s / from then on (truth: "
-                      + ", ".join(f"{p} {PRESETS[p][1]:g}" for p in st["presets"]) + "):", "",
-                  "| law | " + " | ".join(st["presets"]) + " |",
-                  "| --- | " + " | ".join("---" for _ in st["presets"]) + " |"]
-        for name in [n for n in LAWS if "best_gamma" in s["laws"].get(n, {})]:
-            b = s["laws"][name]["best_gamma"]
-            lines.append(f"| {name} | " + " | ".join(
-                f"{b[p]['before']:g} / {b[p]['after']:g}" if p in b else ""
-                for p in st["presets"]) + " |")
-    if s.get("evidence_by"):
-        lines += ["", f"The evidence by {BELIEF_BY_S} s: the log likelihood ratio [nats] for the "
-                      "truth against each gamma, median over loops, weighted kappa lambda as "
-                      "the loop weighs it (unweighted in brackets), from the loop's one search "
-                      "and from one search of each candidate's own game (`experiment "
-                      "identifiability`'s *realised* column is the ideal observer's):", "",
-                  "| preset | evidence from | " + " | ".join(
-                      f"against {g:g}" for g in AGAINST) + " |",
-                  "| --- | --- | " + " | ".join("---" for _ in AGAINST) + " |"]
-        for preset, by in s["evidence_by"].items():
-            for what, key in (("the loop's search", "loop_search"),
-                              ("per-candidate searches", "per_candidate")):
-                if by[key] is not None:
-                    lines.append(f"| {preset} | {what} | " + " | ".join(
-                        f"{by[key][str(g)]['weighted_median']:.2f} "
-                        f"({by[key][str(g)]['raw_median']:.2f})" for g in AGAINST) + " |")
-        lines += ["", f"Within {BELIEF_TOL} of the truth at {BELIEF_BY_S} s: the loop's estimate, and the "
-                      "posterior mean over the gammas above (uniform prior) from the "
-                      "per-candidate searches' weighted evidence:", "",
-                  "| preset | the loop | per-candidate searches |", "| --- | --- | --- |"]
-        for preset, by in s["evidence_by"].items():
-            w = by["within_by"]
-            lines.append(f"| {preset} | {w['loop']}/{w['runs']} | "
-                         f"{w['per_candidate']}/{w['runs']} |")
+    lines += _best_gamma_lines(s, st) + _evidence_lines(s)
     a = s["agreement"]
     if a:
         lines += ["", f"The opponent took the loop law's best action at its true gamma in "
