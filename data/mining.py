@@ -213,12 +213,12 @@ def _pair(a: _Agent, b: _Agent, file: int, road_map: RoadMap | None,
     a_is_ego = a_leads == (cfg.ego == "leader")
     ego, opp = (a, b) if a_is_ego else (b, a)
     s_ego, s_opp, f_ego, f_opp = (sa, sb, fa, fb) if a_is_ego else (sb, sa, fb, fa)
-    return _assemble(ego, opp, s_ego, s_opp, f_ego, f_opp, start, ip, a_leads == a_is_ego,
-                     kind, rule, file)
+    return _assemble(ego, opp, s_ego, s_opp, f_ego, f_opp, start=start, ip=ip,
+                     ego_leads=a_leads == a_is_ego, kind=kind, rule=rule, file=file)
 
 
 def _assemble(ego: _Agent, opp: _Agent, s_ego: float, s_opp: float, f_ego: int, f_opp: int,
-              start: int, ip: np.ndarray, ego_leads: bool, kind: str, rule: str,
+              *, start: int, ip: np.ndarray, ego_leads: bool, kind: str, rule: str,
               file: int) -> InteractionPair:
     """The pair record: distances along each path and times from ``start`` to the
     interaction point at arc lengths ``s_*`` reached at frames ``f_*``."""
@@ -299,7 +299,8 @@ def pair_for(table: TrackTable, ego_id: int, opponent_id: int, frame: int, file:
     if fe is None or fo is None or min(fe, fo) <= frame:
         raise DataError(f"at frame {frame} a vehicle has already passed the interaction point")
     ego_leads, rule = _leader_first(ego, opp, se, so, fe, fo, road_map, cfg)
-    return _assemble(ego, opp, se, so, fe, fo, frame, ip, ego_leads, kind, rule, file)
+    return _assemble(ego, opp, se, so, fe, fo, start=frame, ip=ip, ego_leads=ego_leads,
+                     kind=kind, rule=rule, file=file)
 
 
 def constant_velocity_gap_s(pair: InteractionPair, table: TrackTable,

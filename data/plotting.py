@@ -82,7 +82,7 @@ def box_corners(x: float, y: float, psi: float, length: float, width: float) -> 
     return np.array([x, y]) + half @ np.array([[c, s], [-s, c]])
 
 
-def plot_box(ax, x, y, psi, length, width, color, alpha=0.9, label=None, zorder=20):
+def plot_box(ax, x, y, psi, length, width, *, color, alpha=0.9, label=None, zorder=20):
     ax.add_patch(Polygon(box_corners(x, y, psi, length, width), closed=True,
                          facecolor=color, edgecolor="black", alpha=alpha, label=label,
                          zorder=zorder))
@@ -106,7 +106,7 @@ def plot_scene(scene, ax=None, margin_m: float = 25.0, checked=(), obstacles=())
             ax.plot(f[:, 0], f[:, 1], "--", color=color, linewidth=1.5, zorder=15)
         t = agent.track
         i = agent.start
-        plot_box(ax, t.xy[i, 0], t.xy[i, 1], t.psi[i], t.length, t.width, color,
+        plot_box(ax, t.xy[i, 0], t.xy[i, 1], t.psi[i], t.length, t.width, color=color,
                  label=f"{role} #{t.track_id} ({agent.v0:.1f} m/s)")
         pts += [h, f[:30]] if len(f) else [h]
     plot_traffic(ax, scene.traffic, scene.pair.frame, checked, obstacles)
@@ -139,7 +139,7 @@ def plot_traffic(ax, tracks, frame: int, checked=(), obstacles=()):
             continue
         i = tr.index(frame)
         plot_box(ax, tr.xy[i, 0], tr.xy[i, 1], tr.psi[i], tr.length, tr.width,
-                 CHECKED_COLOR if tr.track_id in checked else TRAFFIC_COLOR, alpha=0.7,
+                 color=CHECKED_COLOR if tr.track_id in checked else TRAFFIC_COLOR, alpha=0.7,
                  zorder=12)
     for ob in obstacles:
         xy = ob.xy[ob.valid]

@@ -100,7 +100,7 @@ def _path(track: Track, road_map: RoadMap | None, source: str) -> tuple[Referenc
 
 
 def _agent(track: Track, frame: int, ip: np.ndarray, ahead_m: float,
-           road_map: RoadMap | None, source: str, history_frames: int,
+           road_map: RoadMap | None, *, source: str, history_frames: int,
            future_frames: int | None, arrival_frame: int | None = None) -> AgentScene:
     """``ahead_m``: roughly how far ahead of ``frame`` the vehicle meets ``ip`` (or
     ``arrival_frame``: the frame at which it does), the hint for its projection."""
@@ -127,7 +127,8 @@ def build_scene(table: TrackTable, pair: InteractionPair, road_map: RoadMap | No
                         f"{', '.join(PATH_SOURCES)})")
     ip = np.asarray(pair.interaction_point)
     agents = [_agent(table.by_id(i, pair.case_id), pair.frame, ip, ahead, road_map,
-                     path_source, history_frames, future_frames)
+                     source=path_source, history_frames=history_frames,
+                     future_frames=future_frames)
               for i, ahead in ((pair.ego_id, pair.ego_distance_m),
                                (pair.opponent_id, pair.opponent_distance_m))]
     traffic = traffic_tracks(table, (pair.ego_id, pair.opponent_id), pair.frame,
@@ -172,8 +173,9 @@ def build_group_scene(table: TrackTable, group, pairs, road_map: RoadMap | None 
                                  / FRAME_DT), p) for p in links if vid in (p.ego_id, p.opponent_id)]
         arrival, link = min(mine, key=lambda x: x[0])
         agents.append(_agent(table.by_id(vid, group.case_id), group.frame,
-                             np.asarray(link.interaction_point), 0.0, road_map, path_source,
-                             10, None, arrival_frame=arrival))
+                             np.asarray(link.interaction_point), 0.0, road_map,
+                             source=path_source, history_frames=10, future_frames=None,
+                             arrival_frame=arrival))
     traffic = traffic_tracks(table, group.agent_ids, group.frame, traffic_frames,
                              group.case_id)
     return GroupScene(group, tuple(agents), road_map, speed_limit_mps(road_map),

@@ -38,9 +38,10 @@ def cmd_plan_group(args) -> int:
                                          np.random.default_rng(args.seed), args.checkpoint)
     obstacles = group_planning.group_traffic(args.traffic, fd, gs, m, args.checkpoint)
     t_root = gs.group.frame * gs.dt
-    plan_group(agents, cfg, args.method, ranges, heuristic, 10, args.seed, obstacles, t_root)
+    plan_group(agents, cfg, args.method, ranges, heuristic, 10, args.seed,
+               obstacles=obstacles, t_root=t_root)  # load the compiled search
     res = plan_group(agents, cfg, args.method, ranges, heuristic, args.iterations, args.seed,
-                     obstacles, t_root)
+                     obstacles=obstacles, t_root=t_root)
     value = follower_value(group_arrays(agents, cfg, obstacles, t_root), cfg,
                            action_indices(cfg, res.actions))
     ids = [a.track.track_id for a in gs.agents[:m]]

@@ -100,8 +100,8 @@ def cmd_plan(args) -> int:
     def run(iterations):
         return planning.plan_scene(fd, scene, cfg, args.method, heuristic, iterations,
                                    args.seed, np.random.default_rng(args.seed),
-                                   (args.gamma_ego, args.gamma_opponent), args.checkpoint,
-                                   keep_tree=True, obstacles=obstacles)
+                                   gammas=(args.gamma_ego, args.gamma_opponent),
+                                   checkpoint=args.checkpoint, keep_tree=True, obstacles=obstacles)
     run(10)  # loads the compiled search, so the reported time is the search's
     res, _, ranges = run(args.iterations)
     if args.plot:  # a joint tree (checked before the work)

@@ -158,7 +158,7 @@ class ScenePlan(NamedTuple):
 
 def plan_scene(fd: FileData, scene: Scene, cfg: PlannerConfig, method: str, heuristic: str,
                iterations: int, seed: int, rng: np.random.Generator,
-               gammas: tuple[float, float] = (0.5, 0.5), checkpoint=None,
+               *, gammas: tuple[float, float] = (0.5, 0.5), checkpoint=None,
                noise_m: float = NOISE_M, keep_tree: bool = False,
                obstacles=None) -> "ScenePlan":
     """Plans a mined scene: agents with ``gammas``, the heuristic's prediction (drawn from
@@ -209,13 +209,13 @@ def opponent_errors(res, pred: Prediction | None, scene: Scene,
 
 
 def plan_errors(fd: FileData, scene: Scene, heuristic: str, iterations: int, seed: int,
-                pair_index: int, gammas: tuple[float, float] = (0.5, 0.5), checkpoint=None,
+                pair_index: int, *, gammas: tuple[float, float] = (0.5, 0.5), checkpoint=None,
                 noise_m: float = NOISE_M, obstacles=None):
     """PH-MCTS on a mined scene with the default planner (the noisy-GT draw from
     ``Generator([seed, pair_index])``; amid ``obstacles``), then :func:`opponent_errors`. Returns
     ``(result, errors)``."""
     cfg = PlannerConfig()
     res, pred, _ = plan_scene(fd, scene, cfg, "ph-mcts", heuristic, iterations, seed,
-                              np.random.default_rng([seed, pair_index]), gammas, checkpoint,
-                              noise_m, obstacles=obstacles)
+                              np.random.default_rng([seed, pair_index]), gammas=gammas,
+                              checkpoint=checkpoint, noise_m=noise_m, obstacles=obstacles)
     return res, opponent_errors(res, pred, scene, cfg)

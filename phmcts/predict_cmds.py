@@ -160,7 +160,7 @@ def cmd_train(args) -> int:
             "world_size": torch.distributed.get_world_size() if distributed else 1}
     log = Path(args.log) if args.log else out.with_suffix(".csv")
     result = train_ensemble(train, dev, net_cfg, cfg, out, meta, args.resume, log,
-                            Path(args.tensorboard) if args.tensorboard else None,
+                            tensorboard_dir=Path(args.tensorboard) if args.tensorboard else None,
                             jobs=args.jobs, spec=spec, threads=torch.get_num_threads(),
                             device=args.device)
     if rank0:

@@ -129,7 +129,7 @@ def _cpu_state(net: TrajectoryNet) -> dict:
 
 
 def train_member(train: WindowSet, dev: WindowSet | None, net_cfg: NetConfig, cfg, m: int,
-                 out: Path, log: Path | None, tb=None, progress: bool = True,
+                 out: Path, log: Path | None, *, tb=None, progress: bool = True,
                  position: int = 0, device: str = "cpu") -> tuple[dict, dict]:
     """Trains member ``m`` on ``device`` (resuming from its part file); returns
     ``(state_dict, row)`` with ``row`` its last epoch's log row."""
@@ -201,7 +201,7 @@ def _optimiser_to(opt: torch.optim.Optimizer, device: str) -> None:
 
 
 def member_worker(spec: WindowSpec, net_cfg: NetConfig, cfg, m: int, out: str,
-                  log: str | None, threads: int, slot: int,
+                  log: str | None, *, threads: int, slot: int,
                   device: str = "cpu") -> tuple[int, dict, dict]:
     """Entry point of a ``--jobs`` worker process: member ``m`` on ``threads`` threads."""
     torch.set_num_threads(threads)

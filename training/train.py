@@ -85,7 +85,7 @@ def split_train_dev(ds: Dataset, scenarios: list[str], dev_fraction: float):
 
 def train_ensemble(train: WindowSet, dev: WindowSet | None, net_cfg: NetConfig,
                    cfg: TrainConfig, out: Path, meta: dict, resume: bool = False,
-                   log_csv: Path | None = None, tensorboard_dir: Path | None = None,
+                   log_csv: Path | None = None, *, tensorboard_dir: Path | None = None,
                    progress: bool = True, jobs: int = 1, spec: WindowSpec | None = None,
                    threads: int = 1, device: str = "cpu") -> dict:
     """Trains ``cfg.members`` members, ``jobs`` at a time (``jobs`` > 1: worker
@@ -131,8 +131,8 @@ def train_ensemble(train: WindowSet, dev: WindowSet | None, net_cfg: NetConfig,
         per = max(1, threads // jobs)
         with ctx.Pool(min(jobs, len(todo))) as pool:
             handles = [pool.apply_async(member_worker, (spec, net_cfg, cfg, m, str(out),
-                                                        str(log) if log else None, per,
-                                                        i % jobs, device))
+                                                        str(log) if log else None),
+                                        {"threads": per, "slot": i % jobs, "device": device})
                        for i, m in enumerate(todo)]
             for h in handles:
                 m, state, row = h.get()
@@ -142,8 +142,8 @@ def train_ensemble(train: WindowSet, dev: WindowSet | None, net_cfg: NetConfig,
             pool.join()
     else:
         for m in todo:
-            finish(m, *train_member(train, dev, net_cfg, cfg, m, out, log, tb, progress,
-                                    device=device))
+            finish(m, *train_member(train, dev, net_cfg, cfg, m, out, log, tb=tb,
+                                    progress=progress, device=device))
     final = _meta(meta, cfg, done, t_all)
     if rank == 0 and dev is not None and len(dev) and len(done) == cfg.members:
         cal, scale = calibrate(net_cfg, [done[i][0] for i in sorted(done)], dev)

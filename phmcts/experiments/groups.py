@@ -127,7 +127,7 @@ def run_job(job: dict) -> dict:
     obstacles = gp.group_traffic(job.get("traffic", "none"), fd, gs, m, job.get("checkpoint"))
     t_root = gs.group.frame * gs.dt
     res = plan_group(agents, cfg, method, ranges, heuristic, job["iterations"], job["seed"],
-                     obstacles, t_root)
+                     obstacles=obstacles, t_root=t_root)
     value = follower_value(group_arrays(agents, cfg, obstacles, t_root), cfg,
                            action_indices(cfg, res.actions))
     return {k: job[k] for k in ("group_index", "seed", "method", "agents")} | {

@@ -70,9 +70,10 @@ def errors_job(job: dict, heuristic: str, noise_m: float | None = None) -> tuple
     fd, scene = scene_for(job)
     obstacles = planning.traffic_obstacles(job.get("traffic", "none"), fd, scene,
                                            checkpoint=job.get("checkpoint"))
-    return planning.plan_errors(fd, scene, heuristic, job["iterations"], job["seed"],
-                                job["pair_index"], tuple(job["gammas"]), job.get("checkpoint"),
-                                planning.NOISE_M if noise_m is None else noise_m, obstacles)
+    return planning.plan_errors(
+        fd, scene, heuristic, job["iterations"], job["seed"], job["pair_index"],
+        gammas=tuple(job["gammas"]), checkpoint=job.get("checkpoint"),
+        noise_m=planning.NOISE_M if noise_m is None else noise_m, obstacles=obstacles)
 
 
 def run_job(job: dict) -> dict:

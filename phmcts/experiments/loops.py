@@ -100,6 +100,5 @@ def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,
     t0 = time.perf_counter()
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(), sim, h,
                    job.get("loop_seed", job["seed"] * 10007 + job["pair_index"]), traffic,
-                   observer, law=law,
-                   on_state=on_state)
+                   observer=observer, law=law, on_state=on_state)
     return LoopRun(res, fd, scene, (ego, opp), h, time.perf_counter() - t0, traffic)

@@ -84,8 +84,8 @@ def run_job(job: dict) -> dict:
     res, _, _ = planning.plan_scene(
         fd, scene, cfg, method, heuristic, job["iterations"],
         job["seed"], np.random.default_rng([job["seed"], job["pair_index"]]),
-        gammas, job.get("checkpoint"), job.get("noise_m", planning.NOISE_M),
-        obstacles=obstacles)
+        gammas=gammas, checkpoint=job.get("checkpoint"),
+        noise_m=job.get("noise_m", planning.NOISE_M), obstacles=obstacles)
     value = planning.game_value(res, scene, cfg, gammas, obstacles).to_json()
     coupled = _coupling(json.dumps(job["pair"], sort_keys=True), job["data_root"])
     return {k: job[k] for k in ("pair_index", "seed", "method", "iterations")} | value | {

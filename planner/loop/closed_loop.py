@@ -207,7 +207,7 @@ def _ranges(pred, agent: Agent, cfg: PlannerConfig, about: int):
 
 
 def inference_values(e: Agent, o: Agent, cfg: PlannerConfig, ranges, est: GammaEstimator,
-                     iterations: int, seed: int, obstacles=None, t_root: float = 0.0):
+                     iterations: int, seed: int, *, obstacles=None, t_root: float = 0.0):
     """``(R [M, A], se [M, A], lambda)``: every candidate's value of each first action of
     the opponent in its own game from the current state (NaN: unsafe, untried or pruned)
     with standard errors, and the evidence weight (:mod:`planner.inference.inference`). With
@@ -314,7 +314,7 @@ def _warm_up(loop: _Loop, st: np.ndarray) -> None:
 
 def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: PlannerConfig,
              sim: SimConfig, heuristic: LoopHeuristic | None = None, seed: int = 0,
-             traffic: LoopTraffic | None = None, observer: Observer | None = None, *,
+             traffic: LoopTraffic | None = None, *, observer: Observer | None = None,
              law: OpponentLaw | None = None, on_state: StateHook | None = None
              ) -> SimResult:
     """Runs the closed loop from the agents' states; ``ego.gamma``/``opponent.gamma`` are

@@ -115,7 +115,7 @@ def replay_group(g: GroupArrays, cfg: PlannerConfig, seq: np.ndarray):
     return safe, states, rewards(eg, g.gamma)
 
 
-def _result(g, cfg, method, heuristic, seed, seq, iterations, depth, nodes, layers, wall,
+def _result(g, cfg, method, heuristic, seed, seq, iterations, *, depth, nodes, layers, wall,
             rounds=1) -> GroupPlan:
     seq = np.where(seq < 0, int(np.argmin(cfg.actions)), seq)
     safe, states, r = replay_group(g, cfg, seq)
@@ -152,12 +152,13 @@ def _ibr(g, cfg, iterations, seed):
             depth, nodes = max(depth, int(T.depth[:T.count[0]].max())), nodes + int(T.count[0])
         if np.array_equal(before, seq):
             break
-    return _result(g, cfg, "ibr", "none", seed, seq, used, depth, nodes, [], wall, r + 1)
+    return _result(g, cfg, "ibr", "none", seed, seq, used, depth=depth, nodes=nodes, layers=[],
+                   wall=wall, rounds=r + 1)
 
 
 def plan_group(agents, cfg: PlannerConfig, method: str = "ph-mcts", ranges=None,
                heuristic: str = "none", iterations: int = 30000, seed: int = 0,
-               obstacles=None, t_root: float = 0.0, keep_tree: bool = False) -> GroupPlan:
+               *, obstacles=None, t_root: float = 0.0, keep_tree: bool = False) -> GroupPlan:
     """Plans the M-agent game of ``agents`` (right-of-way order); ``ranges``: one
     :class:`planner.game.Ranges` or None per agent (ph-mcts only); ``keep_tree``: the
     result holds the :class:`planner.search.group_mcts.GroupTree` (tree methods)."""
@@ -178,7 +179,8 @@ def plan_group(agents, cfg: PlannerConfig, method: str = "ph-mcts", ranges=None,
         seq, layers = _extract(T, g, cfg)
         n = int(T.count[0])
         res = _result(g, cfg, method, heuristic if guide.guided.any() else "none", seed, seq,
-                      int(T.count[1]), int(T.depth[:n].max()), n, layers, wall)
+                      int(T.count[1]), depth=int(T.depth[:n].max()), nodes=n, layers=layers,
+                      wall=wall)
         if keep_tree:
             seen["tree"] = T
     return replace(res, **seen)

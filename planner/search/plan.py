@@ -85,7 +85,7 @@ class PlanResult:
                 "traffic_near": self.traffic_near}
 
 
-def _result(g, cfg, method, heuristic, seed, e_idx, o_idx, iterations, depth, nodes, layers,
+def _result(g, cfg, method, heuristic, seed, e_idx, o_idx, iterations, *, depth, nodes, layers,
             wall) -> PlanResult:
     safe, states, re, ro = replay(g, cfg, e_idx, o_idx)
     if not safe:  # no safe joint plan: both brake as hard as they can
@@ -104,8 +104,8 @@ def _from_tree(g, cfg, method, heuristic, seed, tree: Tree) -> PlanResult:
     e, o, layers = extract(tree, cfg)
     e = np.where(e < 0, int(np.argmin(cfg.actions)), e)
     o = np.where(o < 0, int(np.argmin(cfg.actions)), o)
-    return _result(g, cfg, method, heuristic, seed, e, o, tree.iterations, tree.max_depth,
-                   tree.nodes, layers, tree.wall_s)
+    return _result(g, cfg, method, heuristic, seed, e, o, tree.iterations,
+                   depth=tree.max_depth, nodes=tree.nodes, layers=layers, wall=tree.wall_s)
 
 
 def _random_sequence(rng: np.random.Generator, cfg: PlannerConfig) -> np.ndarray:
@@ -148,13 +148,14 @@ def _ibr(g: GameArrays, cfg: PlannerConfig, iterations: int, seed: int,
         if done or (converge and (tuple(ue), tuple(uo)) in seen):
             break
     method = "ibr-converged" if converge else "ibr"
-    res = _result(g, cfg, method, "none", seed, ue, uo, used, depth, nodes, [], wall)
+    res = _result(g, cfg, method, "none", seed, ue, uo, used, depth=depth, nodes=nodes,
+                  layers=[], wall=wall)
     return replace(res, rounds=r + 1, converged=bool(done))
 
 
 def plan(ego: Agent, opponent: Agent, cfg: PlannerConfig, method: str = "ph-mcts",
          ranges: Ranges | None = None, heuristic: str = "none", iterations: int | None = 30000,
-         seed: int = 0, time_budget_s: float | None = None,
+         seed: int = 0, *, time_budget_s: float | None = None,
          keep_tree: bool = False, obstacles=None, t_root: float = 0.0) -> PlanResult:
     """Plans one joint step sequence; ``keep_tree``: the result holds the joint tree in
     ``tree`` (``None`` for IBR, whose trees are per agent); ``obstacles``: non-reactive

@@ -114,7 +114,7 @@ class Tree:
 
 
 def search(g: GameArrays, ranges: Ranges | None, cfg: PlannerConfig, iterations: int | None,
-           seed: int, allowed: np.ndarray | None = None, time_budget_s: float | None = None,
+           seed: int, allowed: np.ndarray | None = None, *, time_budget_s: float | None = None,
            chunk: int = 2000, last_actions=(-1, -1)) -> Tree:
     """Builds the tree; exactly one of ``iterations`` / ``time_budget_s`` is needed.
     ``last_actions``: the agents' previous action indices for the jerk limit (-1: none)."""

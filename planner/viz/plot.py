@@ -42,7 +42,7 @@ def plot_group_plan(gs, result, obstacles=(), ax=None):
         t = a.track
         ax.plot(*a.path.points.T, color=color, lw=0.8, alpha=0.5, zorder=8)
         plot_box(ax, t.xy[a.start, 0], t.xy[a.start, 1], t.psi[a.start], t.length, t.width,
-                 color, label=f"#{t.track_id} (order {i})")
+                 color=color, label=f"#{t.track_id} (order {i})")
         ax.plot(xy[:, 0], xy[:, 1], "-o", color=color, ms=3, lw=2, zorder=30)
         pts.append(xy)
     allp = np.concatenate(pts)
