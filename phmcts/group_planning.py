@@ -21,7 +21,7 @@ from planner.game.game import Agent, ranges_from_prediction
 
 from . import adapters
 from .planning import K_NOISY, NOISE_M
-from .sources import FileData, mined
+from .sources import FileData, mined, nth
 
 
 def groups_of(fd: FileData, pairs=None) -> list:
@@ -32,13 +32,8 @@ def groups_of(fd: FileData, pairs=None) -> list:
 
 def group_scene_of(fd: FileData, index: int) -> GroupScene:
     pairs = mined(fd)
-    groups = groups_of(fd, pairs)
-    if not groups:
-        raise DataError(f"no groups of three in {fd.scenario} file {fd.file:03d}")
-    if not 0 <= index < len(groups):
-        raise DataError(f"--group {index} out of range: {fd.scenario} file {fd.file:03d} "
-                        f"has {len(groups)} groups (0..{len(groups) - 1})")
-    return build_group_scene(fd.tracks, groups[index], pairs, fd.road_map)
+    group = nth(groups_of(fd, pairs), index, fd, ("groups of three", "groups", "--group"))
+    return build_group_scene(fd.tracks, group, pairs, fd.road_map)
 
 
 def group_agents(gs: GroupScene, gammas, m: int) -> list[Agent]:

@@ -67,10 +67,17 @@ def mined(fd: FileData, config: MiningConfig | None = None,
 def scene_of(fd: FileData, pair_index: int, config: MiningConfig | None = None,
              path_source: str = "recorded") -> Scene:
     """The ``pair_index``-th mined pair of the file as a :class:`Scene`."""
-    pairs = mined(fd, config)
-    if not pairs:
-        raise DataError(f"no interaction pairs in {fd.scenario} file {fd.file:03d}")
-    if not 0 <= pair_index < len(pairs):
-        raise DataError(f"--pair {pair_index} out of range: {fd.scenario} file "
-                        f"{fd.file:03d} has {len(pairs)} pairs (0..{len(pairs) - 1})")
-    return build_scene(fd.tracks, pairs[pair_index], fd.road_map, path_source)
+    pair = nth(mined(fd, config), pair_index, fd, ("interaction pairs", "pairs", "--pair"))
+    return build_scene(fd.tracks, pair, fd.road_map, path_source)
+
+
+def nth(items: list, index: int, fd: FileData, names: tuple[str, str, str]):
+    """``items[index]`` of a file, or one line saying there are none or naming the range;
+    ``names``: what they are, their short name and the flag that chose the index."""
+    what, short, flag = names
+    if not items:
+        raise DataError(f"no {what} in {fd.scenario} file {fd.file:03d}")
+    if not 0 <= index < len(items):
+        raise DataError(f"{flag} {index} out of range: {fd.scenario} file {fd.file:03d} "
+                        f"has {len(items)} {short} (0..{len(items) - 1})")
+    return items[index]

@@ -19,7 +19,7 @@ from planner.game.config import (GUIDING, HEURISTICS, MAX_ITERATIONS, METHODS, P
 
 __all__ = ["SPLITS", "TRAFFIC_SOURCES", "add_traffic_arg", "GUIDING", "HEURISTICS", "MAX_ITERATIONS", "METHODS", "PRESETS",
            "RANGE_SPACES", "INFERENCE_SWITCHES", "LANE_ENCODERS", "CALIBRATIONS", "non_negative_int", "positive_int", "budget",
-           "add_inference_args", "add_searches_arg", "add_law_args", "inference_config",
+           "add_inference_args", "add_searches_arg", "add_law_args", "from_flags", "inference_config",
            "loop_law"]
 
 INFERENCE_SWITCHES = ("law", "searches", "run_length", "evidence_weight", "iterations", "temperature",
@@ -110,17 +110,27 @@ def add_law_args(p) -> None:
                    help="inference: the share of actions the law takes at random, in [0, 1)")
 
 
+def from_flags(build, /, *args, **kwargs):
+    """``build(*args, **kwargs)`` for a config made from command-line values: its
+    ``ValueError`` (a field out of range) is bad input, a :class:`DataError` (exit 2)."""
+    try:
+        return build(*args, **kwargs)
+    except DataError:
+        raise
+    except ValueError as e:
+        raise DataError(str(e)) from None
+
+
 def inference_config(args):
     """The :class:`planner.inference.InferenceConfig` of the ablation switches (its
     fields :data:`INFERENCE_SWITCHES`)."""
     from planner.inference.inference import InferenceConfig
     if args.law == "learned" and args.searches != "estimate":
         raise DataError("--searches is a switch of --law search")
-    return InferenceConfig(law=args.law, searches=args.searches, run_length=args.run_length,
-                           evidence_weight=not args.no_evidence_weight,
-                           iterations=args.inference_iterations,
-                           temperature=args.temperature, pool_width=args.pool_width,
-                           lapse=args.lapse, prune=args.prune)
+    return from_flags(InferenceConfig, law=args.law, searches=args.searches,
+                      run_length=args.run_length, evidence_weight=not args.no_evidence_weight,
+                      iterations=args.inference_iterations, temperature=args.temperature,
+                      pool_width=args.pool_width, lapse=args.lapse, prune=args.prune)
 
 
 def loop_law(inference, checkpoint=None):

@@ -4,7 +4,6 @@ invariants (time step, no teleporting, speeds within bounds)."""
 import numpy as np
 import pytest
 
-from data.errors import DataError
 from planner.loop.closed_loop import PRESETS, LoopHeuristic, SimConfig, simulate
 from planner.game.config import PlannerConfig
 from planner.inference.inference import (
@@ -118,7 +117,7 @@ def test_a_weighted_update_counts_that_share_of_the_observation():
     np.testing.assert_allclose(half.log_w - half.log_w.max(),
                                0.5 * (full.log_w - full.log_w.max()))
     assert none.estimate == pytest.approx(0.5)
-    with pytest.raises(DataError):
+    with pytest.raises(ValueError):
         GammaEstimator().update(lik, 1.5)
 
 
@@ -185,30 +184,30 @@ def test_a_lapse_bounds_what_one_observation_can_tell():
 
 
 def test_bad_inference_inputs():
-    with pytest.raises(DataError):
+    with pytest.raises(ValueError):
         InferenceConfig(lapse=1.0)
-    with pytest.raises(DataError):
+    with pytest.raises(ValueError):
         InferenceConfig(pool_width=-0.1)
-    with pytest.raises(DataError):
+    with pytest.raises(ValueError):
         InferenceConfig(candidates=(0.5,))
-    with pytest.raises(DataError):
+    with pytest.raises(ValueError):
         InferenceConfig(prior=(1.0, 2.0))
-    with pytest.raises(DataError):
+    with pytest.raises(ValueError):
         InferenceConfig(iterations=0)
-    with pytest.raises(DataError):
+    with pytest.raises(ValueError):
         InferenceConfig(searches="all")
-    with pytest.raises(DataError):
+    with pytest.raises(ValueError):
         InferenceConfig(run_length=0.5)
-    with pytest.raises(DataError):
+    with pytest.raises(ValueError):
         LoopHeuristic("learned")  # needs a predictor
-    with pytest.raises(DataError):
+    with pytest.raises(ValueError):
         LoopHeuristic("noisy-plan")
-    with pytest.raises(DataError):
+    with pytest.raises(ValueError):
         GammaEstimator().policy(np.zeros((3, 6)))
     est = GammaEstimator()
-    with pytest.raises(DataError):
+    with pytest.raises(ValueError):
         est.update(np.ones(3))
-    with pytest.raises(DataError):
+    with pytest.raises(ValueError):
         est.update(np.full(11, np.nan))
 
 

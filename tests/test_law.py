@@ -8,7 +8,6 @@ import json
 import numpy as np
 import pytest
 
-from data.errors import DataError
 from data.traffic import Obstacle
 from planner.loop.closed_loop import LoopHeuristic, SimConfig, simulate
 from planner.game.config import PlannerConfig
@@ -84,7 +83,7 @@ def test_law_source_and_its_run_length():
     assert InferenceConfig().law == "search" and InferenceConfig().run_length == 1.5
     assert InferenceConfig(law="learned").run_length == 1.0
     assert InferenceConfig(law="learned", run_length=2.0).run_length == 2.0
-    with pytest.raises(DataError):
+    with pytest.raises(ValueError):
         InferenceConfig(law="oracle")
 
 

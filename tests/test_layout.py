@@ -88,3 +88,26 @@ def test_no_import_cycle_between_modules(package):
     for m in sorted(graph):
         if m not in state:
             visit(m, [])
+
+
+def test_the_planner_raises_no_bad_input_errors():
+    """``DataError`` (exit 2) is for outside input, which enters through ``data`` and
+    the composition root; the planner checks its contracts with ``ValueError`` /
+    ``TypeError``, so a broken one deep in a run is reported as the bug it is."""
+    import ast
+    for path in (ROOT / "planner").rglob("*.py"):
+        names = {n.id for n in ast.walk(ast.parse(path.read_text())) if isinstance(n, ast.Name)}
+        names |= {a.name for n in ast.walk(ast.parse(path.read_text()))
+                  if isinstance(n, ast.ImportFrom) for a in n.names}
+        assert "DataError" not in names, path.relative_to(ROOT)
+
+
+def test_a_config_built_from_flags_turns_its_value_error_into_bad_input():
+    from data.errors import DataError
+    from phmcts.vocabulary import from_flags
+    from planner.inference.inference import InferenceConfig
+    with pytest.raises(ValueError) as raw:
+        InferenceConfig(temperature=-1.0)
+    assert not isinstance(raw.value, DataError)
+    with pytest.raises(DataError, match="temperature"):
+        from_flags(InferenceConfig, temperature=-1.0)

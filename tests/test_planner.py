@@ -341,7 +341,6 @@ def test_the_search_generator():
 def test_best_response_is_exhaustive():
     import itertools
 
-    from data.errors import DataError
     from planner.values.best_response import best_response, stackelberg_value
     cfg = PlannerConfig()
     for gammas, ego_idx in (((1.0, 0.8), [5, 5, 4, 4, 3]), ((0.2, 0.9), [0, 1, 2, 3, 3])):
@@ -358,9 +357,9 @@ def test_best_response_is_exhaustive():
         answer = [cfg.actions.index(a) for a in br.opponent_actions]
         safe, _, re, _ = replay(g, cfg, ego_idx, answer)
         assert (re if safe else 0.0) == pytest.approx(br.ego_value)
-    with pytest.raises(DataError):
+    with pytest.raises(ValueError):
         best_response(g, cfg, [0, 1, 2])
-    with pytest.raises(DataError):
+    with pytest.raises(ValueError):
         stackelberg_value(*_crossing(), cfg, [0.5] * cfg.horizon)
 
 

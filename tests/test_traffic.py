@@ -177,9 +177,9 @@ def test_closed_loop_replays_and_counts_traffic():
 
 def test_loop_traffic_rejects_bad_sources():
     from planner.loop.loop_traffic import LoopTraffic
-    with pytest.raises(DataError):
+    with pytest.raises(ValueError):
         LoopTraffic("everything")
-    with pytest.raises(DataError):
+    with pytest.raises(ValueError):
         LoopTraffic("predicted")  # no view
     with pytest.raises(DataError):
         planning.traffic_obstacles("oracle", None, None)

@@ -57,7 +57,7 @@ import numpy as np
 
 from planner.game.config import BELIEF_BY_S, BELIEF_TOL
 
-from ..vocabulary import PRESETS, add_law_args, add_searches_arg, budget
+from ..vocabulary import PRESETS, add_law_args, add_searches_arg, budget, from_flags
 from .loops import add_contest_args, contested_pairs, loop_budget, run_loop
 from .common import pair_settings
 from .identifiability import GAMMAS, opponent_view
@@ -147,8 +147,8 @@ LAW_SWITCHES = ("searches", "temperature", "pool_width", "lapse")
 def _law_switches(args) -> dict:
     """The loop's inference settings (its mode and law, the mode's defaults filled in)."""
     from planner.inference.inference import InferenceConfig
-    c = InferenceConfig(searches=args.searches, temperature=args.temperature,
-                        pool_width=args.pool_width, lapse=args.lapse)
+    c = from_flags(InferenceConfig, searches=args.searches, temperature=args.temperature,
+                   pool_width=args.pool_width, lapse=args.lapse)
     return {k: getattr(c, k) for k in LAW_SWITCHES}
 
 

@@ -24,7 +24,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from data.errors import DataError
 
 METHODS = ("ph-mcts", "mcts", "ibr", "ibr-converged")
 HEURISTICS = ("learned", "noisy-gt", "none")
@@ -52,9 +51,9 @@ class RewardConfig:
 
     def __post_init__(self) -> None:
         if not (self.alpha > 0 and self.beta > 0):
-            raise DataError("reward alpha and beta must be positive")
+            raise ValueError("reward alpha and beta must be positive")
         if len(self.theta) != 2 or min(self.theta) < 0 or sum(self.theta) <= 0:
-            raise DataError("reward theta must be two non-negative weights, not both 0")
+            raise ValueError("reward theta must be two non-negative weights, not both 0")
 
 
 @dataclass(frozen=True)
@@ -74,17 +73,17 @@ class PlannerConfig:
     def __post_init__(self) -> None:
         a = np.asarray(self.actions, dtype=float)
         if len(a) < 1 or len(a) > 8 or not np.all(np.isfinite(a)) or len(set(a)) != len(a):
-            raise DataError("actions must be 1 to 8 distinct finite accelerations")
+            raise ValueError("actions must be 1 to 8 distinct finite accelerations")
         if not (self.dt > 0 and 1 <= self.horizon <= 10):
-            raise DataError("dt must be > 0 and horizon between 1 and 10")
+            raise ValueError("dt must be > 0 and horizon between 1 and 10")
         if not (self.c >= 0 and self.rho > 0 and self.j_comf >= 0):
-            raise DataError("c >= 0, rho > 0 and j_comf >= 0 are required")
+            raise ValueError("c >= 0, rho > 0 and j_comf >= 0 are required")
         if not (0 < self.substep_s <= self.dt and self.collision_margin_m >= 0):
-            raise DataError("0 < substep_s <= dt and collision_margin_m >= 0 are required")
+            raise ValueError("0 < substep_s <= dt and collision_margin_m >= 0 are required")
         if self.range_space not in RANGE_SPACES:
-            raise DataError(f"range_space must be one of {', '.join(RANGE_SPACES)}")
+            raise ValueError(f"range_space must be one of {', '.join(RANGE_SPACES)}")
         if not 0 <= self.min_visit_share < 1:
-            raise DataError("min_visit_share must be in [0, 1)")
+            raise ValueError("min_visit_share must be in [0, 1)")
 
     @property
     def n_actions(self) -> int:

@@ -35,7 +35,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-from data.errors import DataError
 from data.prediction import Prediction
 from data.refpath import ReferencePath
 
@@ -59,11 +58,11 @@ class Agent:
 
     def __post_init__(self) -> None:
         if not 0 <= self.gamma <= 1:
-            raise DataError(f"gamma must be in [0, 1], got {self.gamma}")
+            raise ValueError(f"gamma must be in [0, 1], got {self.gamma}")
         if not (self.length > 0 and self.width > 0 and self.vmax > 0):
-            raise DataError("agent length, width and vmax must be positive")
+            raise ValueError("agent length, width and vmax must be positive")
         if not 0 <= self.s0 <= self.path.length:
-            raise DataError(f"s0 = {self.s0:.2f} is off the path (length {self.path.length:.2f})")
+            raise ValueError(f"s0 = {self.s0:.2f} is off the path (length {self.path.length:.2f})")
         object.__setattr__(self, "v0", float(np.clip(self.v0, 0.0, self.vmax)))
 
 

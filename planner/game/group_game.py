@@ -22,7 +22,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-from data.errors import DataError
 
 from .config import PlannerConfig
 from .dynamics import uniform_path
@@ -73,7 +72,7 @@ class GroupGuide(NamedTuple):
 def group_arrays(agents: list[Agent], cfg: PlannerConfig, obstacles=None,
                  t_root: float = 0.0) -> GroupArrays:
     if not 2 <= len(agents) <= MAX_AGENTS:
-        raise DataError(f"a group game takes 2 to {MAX_AGENTS} agents, got {len(agents)}")
+        raise ValueError(f"a group game takes 2 to {MAX_AGENTS} agents, got {len(agents)}")
     paths = [uniform_path(a.path.points) for a in agents]
     n = max(p.shape[1] for p, _, _ in paths)
     m = len(agents)
@@ -107,7 +106,7 @@ def group_guide(ranges: list[Ranges | None] | None, m: int, cfg: PlannerConfig) 
     """The compiled ranges of agents ``0..m-1`` (``ranges[i]`` None: agent i unguided)."""
     ranges = list(ranges or [None] * m)
     if len(ranges) != m:
-        raise DataError(f"{m} agents need {m} range entries, got {len(ranges)}")
+        raise ValueError(f"{m} agents need {m} range entries, got {len(ranges)}")
     k = max([r.k for r in ranges if r is not None] + [1])
     mean = np.zeros((m, k, cfg.horizon, 2))
     inv = np.zeros((m, k, cfg.horizon, 4))
@@ -117,7 +116,7 @@ def group_guide(ranges: list[Ranges | None] | None, m: int, cfg: PlannerConfig) 
         if r is None or not r.k:
             continue
         if r.space != cfg.range_space:
-            raise DataError("every agent's ranges must be in the planner's range space")
+            raise ValueError("every agent's ranges must be in the planner's range space")
         mean[i, :r.k], inv[i, :r.k], prob[i, :r.k] = r.mean, r.inv, r.probs
         guided[i] = True
     return GroupGuide(mean, inv, prob, guided, RANGE_SPACE_CODES[cfg.range_space])

@@ -59,7 +59,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import ndtr
 
-from data.errors import DataError
 
 from .law import LawDecision
 
@@ -93,28 +92,28 @@ class InferenceConfig:
 
     def __post_init__(self) -> None:
         if self.law not in LAW_SOURCES:
-            raise DataError(f"law must be one of {', '.join(LAW_SOURCES)}")
+            raise ValueError(f"law must be one of {', '.join(LAW_SOURCES)}")
         if self.run_length is None:
             object.__setattr__(self, "run_length", RUN_LENGTHS[self.law])
         if self.searches not in SEARCHES:
-            raise DataError(f"searches must be one of {', '.join(SEARCHES)}")
+            raise ValueError(f"searches must be one of {', '.join(SEARCHES)}")
         for name, value in zip(("temperature", "pool_width", "lapse"), LAWS[self.searches]):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
         c = np.asarray(self.candidates, dtype=float)
         if len(c) < 2 or np.any((c < 0) | (c > 1)):
-            raise DataError("gamma candidates: at least two values in [0, 1]")
+            raise ValueError("gamma candidates: at least two values in [0, 1]")
         if self.prior is not None and (len(self.prior) != len(c) or min(self.prior) < 0
                                        or sum(self.prior) <= 0):
-            raise DataError("the prior needs one non-negative weight per candidate")
+            raise ValueError("the prior needs one non-negative weight per candidate")
         if not (self.window >= 1 and self.temperature > 0 and self.accel_sigma > 0):
-            raise DataError("window >= 1, temperature > 0 and accel_sigma > 0 are required")
+            raise ValueError("window >= 1, temperature > 0 and accel_sigma > 0 are required")
         if not ((self.iterations is None or self.iterations >= 1) and 0 <= self.prune < 1):
-            raise DataError("iterations >= 1 (or None) and 0 <= prune < 1 are required")
+            raise ValueError("iterations >= 1 (or None) and 0 <= prune < 1 are required")
         if not self.run_length >= 1:
-            raise DataError("run_length (observations per independent decision) must be >= 1")
+            raise ValueError("run_length (observations per independent decision) must be >= 1")
         if not (self.pool_width >= 0 and 0 <= self.lapse < 1):
-            raise DataError("pool_width >= 0 and 0 <= lapse < 1 are required")
+            raise ValueError("pool_width >= 0 and 0 <= lapse < 1 are required")
 
     def weight(self, lam: float) -> float:
         """An observation's weight ``kappa lambda`` (``kappa = min(1, window /
@@ -244,10 +243,10 @@ class GammaEstimator:
         pruned candidate, or no safe action) gets NaN."""
         r = np.asarray(values, dtype=float)
         if r.ndim != 2 or r.shape[0] != len(self.gammas):
-            raise DataError("the action values need shape [candidates, actions]")
+            raise ValueError("the action values need shape [candidates, actions]")
         s = np.zeros_like(r) if se is None else np.asarray(se, dtype=float)
         if s.shape != r.shape:
-            raise DataError("one standard error per action value is needed")
+            raise ValueError("one standard error per action value is needed")
         return rank_law(expected_ranks(r, s)[None], self.gammas, self.cfg.temperature,
                         self.cfg.pool_width, self.cfg.lapse)[0]
 
@@ -260,7 +259,7 @@ class GammaEstimator:
         neighbours' law; without it, the smallest likelihood of the others."""
         pi = self.policy(values, se)
         if pi.shape[1] != len(actions):
-            raise DataError("one action value per action is needed")
+            raise ValueError("one action value per action is needed")
         return observation_likelihood(pi[None], self.match(actions, a_obs)[None])[0]
 
     def match(self, actions, a_obs: float) -> np.ndarray:
@@ -308,11 +307,11 @@ class GammaEstimator:
         [0, 1]: ``kappa lambda``); returns the new estimate."""
         lik = np.asarray(likelihood, dtype=float)
         if lik.ndim == 0:
-            raise DataError("the likelihood needs one value per candidate")
+            raise ValueError("the likelihood needs one value per candidate")
         if lik.shape != self.gammas.shape or np.any(~np.isfinite(lik)) or np.any(lik < 0):
-            raise DataError("the likelihood needs one finite, non-negative value per candidate")
+            raise ValueError("the likelihood needs one finite, non-negative value per candidate")
         if not 0 <= weight <= 1:
-            raise DataError(f"an observation's weight must be in [0, 1], got {weight}")
+            raise ValueError(f"an observation's weight must be in [0, 1], got {weight}")
         if lik.max() > 0 and weight > 0:
             self.log_w = self.log_w + weight * np.log(np.maximum(lik, 1e-300))
             self.log_w -= self.log_w.max()

@@ -39,7 +39,6 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from data.constants import FRAME_DT
-from data.errors import DataError
 from data.prediction import Prediction
 
 from ..game.config import HEURISTICS, PRESETS, PlannerConfig
@@ -66,7 +65,7 @@ class SimConfig:
 
     def __post_init__(self) -> None:
         if not (self.duration_s > 0 and 0 < self.sim_dt <= 0.5 and self.iterations >= 1):
-            raise DataError("duration_s > 0, 0 < sim_dt <= 0.5 and iterations >= 1 required")
+            raise ValueError("duration_s > 0, 0 < sim_dt <= 0.5 and iterations >= 1 required")
 
 
 class Predictor(Protocol):
@@ -120,10 +119,10 @@ class LoopHeuristic:
 
     def __post_init__(self) -> None:
         if self.kind not in HEURISTICS:
-            raise DataError(f"unknown heuristic {self.kind!r} (choose from "
+            raise ValueError(f"unknown heuristic {self.kind!r} (choose from "
                             f"{', '.join(HEURISTICS)})")
         if (self.kind == "learned") != (self.predict is not None):
-            raise DataError("a predictor is needed for the learned heuristic, and only there")
+            raise ValueError("a predictor is needed for the learned heuristic, and only there")
 
 
 def _plan_points(g, cfg: PlannerConfig, who: int, st: np.ndarray, plan_actions):

@@ -32,7 +32,6 @@ from typing import Callable
 
 import numpy as np
 
-from data.errors import DataError
 from data.prediction import Prediction
 
 from ..game.config import BELIEF_TOL, HEURISTICS, PlannerConfig
@@ -53,9 +52,9 @@ class GroupHeuristic:
 
     def __post_init__(self) -> None:
         if self.kind not in HEURISTICS:
-            raise DataError(f"unknown heuristic {self.kind!r}")
+            raise ValueError(f"unknown heuristic {self.kind!r}")
         if (self.kind == "learned") != (self.predict is not None):
-            raise DataError("a predictor is needed for the learned heuristic, and only there")
+            raise ValueError("a predictor is needed for the learned heuristic, and only there")
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,6 @@ from typing import Callable
 
 import numpy as np
 
-from data.errors import DataError
 from data.traffic import TRAFFIC_SOURCES
 
 from ..game.safety import boxes_overlap
@@ -42,12 +41,12 @@ class LoopTraffic:
 
     def __post_init__(self) -> None:
         if self.kind not in TRAFFIC_SOURCES:
-            raise DataError(f"unknown traffic source {self.kind!r} (choose from "
+            raise ValueError(f"unknown traffic source {self.kind!r} (choose from "
                             f"{', '.join(TRAFFIC_SOURCES)})")
         if (self.kind == "predicted") != (self.view is not None):
-            raise DataError("a traffic view is needed for predicted traffic, and only there")
+            raise ValueError("a traffic view is needed for predicted traffic, and only there")
         if self.every < 1:
-            raise DataError("the traffic view's refresh period must be >= 1 step")
+            raise ValueError("the traffic view's refresh period must be >= 1 step")
         object.__setattr__(self, "world", tuple(self.world))
 
     @property

@@ -21,7 +21,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from data.errors import DataError
 from data.traffic import vehicle_count
 
 from ..game.config import MAX_ITERATIONS, PlannerConfig
@@ -163,10 +162,10 @@ def plan_group(agents, cfg: PlannerConfig, method: str = "ph-mcts", ranges=None,
     :class:`planner.game.Ranges` or None per agent (ph-mcts only); ``keep_tree``: the
     result holds the :class:`planner.search.group_mcts.GroupTree` (tree methods)."""
     if method not in GROUP_METHODS:
-        raise DataError(f"unknown group method {method!r} (choose from "
+        raise ValueError(f"unknown group method {method!r} (choose from "
                         f"{', '.join(GROUP_METHODS)})")
     if not 1 <= iterations <= MAX_ITERATIONS:
-        raise DataError(f"iterations must be 1 to {MAX_ITERATIONS:,}, got {iterations:,}")
+        raise ValueError(f"iterations must be 1 to {MAX_ITERATIONS:,}, got {iterations:,}")
     g = group_arrays(list(agents), cfg, obstacles, t_root)
     seen = {"traffic": vehicle_count(obstacles or ()),
             "near_ids": near_vehicles(g.traffic, list(obstacles or ()))}
@@ -191,7 +190,7 @@ def action_indices(cfg: PlannerConfig, actions) -> np.ndarray:
     try:
         return np.array([[cfg.actions.index(float(a)) for a in row] for row in actions])
     except ValueError:
-        raise DataError("a plan holds an acceleration outside the action set") from None
+        raise ValueError("a plan holds an acceleration outside the action set") from None
 
 
 def member_stats(T, node: int, who: int, n_actions: int):

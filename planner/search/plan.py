@@ -30,7 +30,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from data.errors import DataError
 from data.traffic import vehicle_count
 
 from ..game.config import METHODS, PlannerConfig
@@ -162,14 +161,14 @@ def plan(ego: Agent, opponent: Agent, cfg: PlannerConfig, method: str = "ph-mcts
     traffic both agents' safety checks include (:class:`data.traffic.Obstacle`, on a
     clock reading ``t_root`` now; :mod:`planner.game.traffic`)."""
     if method not in METHODS:
-        raise DataError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
+        raise ValueError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
     g = game_arrays(ego, opponent, cfg, obstacles, t_root)
     near = near_vehicles(g.traffic, list(obstacles or ()))
     seen = {"traffic": vehicle_count(obstacles or ()), "traffic_near": len(near),
             "near_ids": near}
     if method.startswith("ibr"):
         if iterations is None:
-            raise DataError(f"{method} needs an iteration budget")
+            raise ValueError(f"{method} needs an iteration budget")
         res = _ibr(g, cfg, iterations, seed, converge=method == "ibr-converged")
         return replace(res, **seen)
     use = ranges if method == "ph-mcts" and ranges is not None and ranges.k else None

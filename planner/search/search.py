@@ -15,7 +15,6 @@ from functools import lru_cache
 
 import numpy as np
 
-from data.errors import DataError
 
 from ..game.config import MAX_ITERATIONS, PlannerConfig
 from ..game.game import GameArrays, Ranges
@@ -119,9 +118,9 @@ def search(g: GameArrays, ranges: Ranges | None, cfg: PlannerConfig, iterations:
     """Builds the tree; exactly one of ``iterations`` / ``time_budget_s`` is needed.
     ``last_actions``: the agents' previous action indices for the jerk limit (-1: none)."""
     if (iterations is None) == (time_budget_s is None):
-        raise DataError("give exactly one of iterations or time_budget_s")
+        raise ValueError("give exactly one of iterations or time_budget_s")
     if iterations is not None and not 1 <= iterations <= MAX_ITERATIONS:
-        raise DataError(f"iterations must be 1 to {MAX_ITERATIONS:,} (a tree's arrays take "
+        raise ValueError(f"iterations must be 1 to {MAX_ITERATIONS:,} (a tree's arrays take "
                         f"about 220 bytes an iteration), got {iterations:,}")
     p = search_params(cfg, allowed)
     guide = guide_arrays(ranges, cfg)

@@ -28,7 +28,6 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from data.errors import DataError
 
 from ..game.config import PlannerConfig
 from ..game.game import Agent, GameArrays, game_arrays
@@ -93,7 +92,7 @@ def best_response(g: GameArrays, cfg: PlannerConfig, ego_idx) -> BestResponse:
     the game ``g``."""
     e = np.asarray(ego_idx, np.int64)
     if e.shape != (cfg.horizon,) or e.min() < 0 or e.max() >= cfg.n_actions:
-        raise DataError(f"the ego's plan needs {cfg.horizon} action indices")
+        raise ValueError(f"the ego's plan needs {cfg.horizon} action indices")
     seq, best = np.zeros(cfg.horizon, np.int64), np.zeros(cfg.horizon, np.int64)
     ve, vo = _enumerate(g, e, search_params(cfg), seq, best,
                         np.zeros((cfg.horizon + 1, 4)))
@@ -109,5 +108,5 @@ def stackelberg_value(ego: Agent, opponent: Agent, cfg: PlannerConfig,
     try:
         idx = [cfg.actions.index(float(a)) for a in ego_actions]
     except ValueError:
-        raise DataError("the ego's plan holds an acceleration outside the action set")
+        raise ValueError("the ego's plan holds an acceleration outside the action set")
     return best_response(game_arrays(ego, opponent, cfg, obstacles, t_root), cfg, idx)
