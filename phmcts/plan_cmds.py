@@ -114,14 +114,19 @@ def cmd_plan(args) -> int:
     coupled = planning.scene_coupling(scene, cfg)
     if args.json:
         print(json.dumps(res.to_json() | value.to_json() | coupled.to_json()))
-        return 0
+    else:
+        _print_plan(res, value, coupled, scene, args.traffic)
+    return 0
+
+
+def _print_plan(res, value, coupled, scene, traffic: str) -> None:
     print(f"{res.method} ({res.heuristic}) on pair {scene.pair.ego_id} vs "
           f"{scene.pair.opponent_id} at frame {scene.pair.frame}, {res.iterations} iterations "
           f"in {res.wall_time_s * 1000:.1f} ms"
           + (f", {res.rounds} rounds, {'converged' if res.converged else 'not converged'}"
              if res.converged is not None else ""))
     print(f"ego actions {list(res.ego_actions)}  opponent actions {list(res.opponent_actions)}")
-    print(f"traffic ({args.traffic}): {res.traffic} vehicles checked, {res.traffic_near} "
+    print(f"traffic ({traffic}): {res.traffic} vehicles checked, {res.traffic_near} "
           "within reach of the plan")
     print(f"ego R {res.ego_reward:.3f}  opponent R {res.opponent_reward:.3f}  "
           f"{'safe' if res.safe else 'UNSAFE (braking fallback)'}  max depth {res.max_depth}  "
@@ -134,7 +139,6 @@ def cmd_plan(args) -> int:
           + ("none (no safe joint plan)" if gain is None else f"{gain:.3f}"))
     if res.visits_by_layer:
         print("V_max/V_other by layer: " + "  ".join(f"{a}/{b}" for a, b in res.visits_by_layer))
-    return 0
 
 
 def bench_problem(traffic: int = 0):

@@ -140,17 +140,8 @@ def train_member(train: WindowSet, dev: WindowSet | None, net_cfg: NetConfig, cf
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     steps = cfg.epochs * len(epoch_order(len(train), 0, 0, cfg.batch_size, 0, wsize))
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=steps)
-    part, first, row = part_path(out, m), 0, {}
-    if part.is_file():
-        whole = read_checkpoint(part)
-        if whole["config"] != net_cfg.to_dict():
-            raise DataError(f"{part} was written for another network config: remove it or "
-                            "train with the same options")
-        doc = whole["resume"]
-        net.load_state_dict(doc["model"])
-        opt.load_state_dict(doc["optim"])
-        sched.load_state_dict(doc["sched"])
-        first, row = int(doc["epoch"]), dict(doc.get("row", {}))
+    part = part_path(out, m)
+    first, row = _resume_member(part, net_cfg, net, opt, sched)
     net.to(device)  # (in place: the optimiser keeps its parameters)
     _optimiser_to(opt, device)
     chunks = torch.from_numpy(train.chunks).to(device)
@@ -178,11 +169,7 @@ def train_member(train: WindowSet, dev: WindowSet | None, net_cfg: NetConfig, cf
         row = {"member": m, "epoch": epoch + 1, "train_loss": total / len(order),
                "lr": sched.get_last_lr()[0], "epoch_s": time.perf_counter() - t0}
         if rank == 0:
-            if dev is not None and len(dev):
-                s = dev_metrics(net, net_cfg, dev)
-                k = net_cfg.modes
-                row |= {"minADE": s[f"minADE{k}"], "minFDE": s[f"minFDE{k}"],
-                        "MR": s[f"MR{k}"], "NLL": s["NLL"], "cov90": s["coverage"]["0.9"]}
+            row |= _dev_row(net, net_cfg, dev)
             write_log_row(log, row, tb)
             state = _cpu_state(net)
             save_checkpoint(part, net_cfg, [], {"member": m}, {
@@ -191,6 +178,32 @@ def train_member(train: WindowSet, dev: WindowSet | None, net_cfg: NetConfig, cf
         if wsize > 1:
             dist.barrier()
     return _cpu_state(net), row
+
+
+def _resume_member(part: Path, net_cfg: NetConfig, net, opt, sched) -> tuple[int, dict]:
+    """``(first epoch, last row)``: the member's part file loaded into ``net``, ``opt``
+    and ``sched`` where an earlier run left one (else ``(0, {})``)."""
+    if not part.is_file():
+        return 0, {}
+    whole = read_checkpoint(part)
+    if whole["config"] != net_cfg.to_dict():
+        raise DataError(f"{part} was written for another network config: remove it or "
+                        "train with the same options")
+    doc = whole["resume"]
+    net.load_state_dict(doc["model"])
+    opt.load_state_dict(doc["optim"])
+    sched.load_state_dict(doc["sched"])
+    return int(doc["epoch"]), dict(doc.get("row", {}))
+
+
+def _dev_row(net, net_cfg: NetConfig, dev: WindowSet | None) -> dict:
+    """The epoch's dev metrics for the log row (none without dev windows)."""
+    if dev is None or not len(dev):
+        return {}
+    s = dev_metrics(net, net_cfg, dev)
+    k = net_cfg.modes
+    return {"minADE": s[f"minADE{k}"], "minFDE": s[f"minFDE{k}"], "MR": s[f"MR{k}"],
+            "NLL": s["NLL"], "cov90": s["coverage"]["0.9"]}
 
 
 def _optimiser_to(opt: torch.optim.Optimizer, device: str) -> None:

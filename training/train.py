@@ -96,15 +96,7 @@ def train_ensemble(train: WindowSet, dev: WindowSet | None, net_cfg: NetConfig,
     last dev metrics in ``member_metrics``); with ``resume`` the members already in it
     are kept and the others continue from their part files."""
     rank, wsize = world()
-    done: dict[int, tuple[dict, dict]] = {}
-    prior_wall = 0.0
-    if resume and out.is_file():
-        doc = read_checkpoint(out)
-        rows = list(doc["meta"].get("member_metrics", []))
-        for i, state in enumerate(doc["members"]):
-            row = rows[i] if i < len(rows) else {}
-            done[int(row.get("member", i))] = (state, row)
-        prior_wall = float(doc["meta"].get("train_wall_s", 0.0))
+    done, prior_wall = _resumed(out) if resume else ({}, 0.0)
     if not resume and rank == 0:  # a fresh run never continues an old run's members
         for m in range(cfg.members):
             part_path(out, m).unlink(missing_ok=True)
@@ -124,22 +116,10 @@ def train_ensemble(train: WindowSet, dev: WindowSet | None, net_cfg: NetConfig,
 
     todo = [m for m in range(cfg.members) if m not in done]
     if jobs > 1 and len(todo) > 1:
-        if wsize > 1 or spec is None:
-            raise ValueError("train --jobs > 1 needs one process (not torchrun) and a "
-                             "window spec")
-        ctx = mp.get_context("spawn")
-        per = max(1, threads // jobs)
-        with ctx.Pool(min(jobs, len(todo))) as pool:
-            handles = [pool.apply_async(member_worker, (spec, net_cfg, cfg, m, str(out),
-                                                        str(log) if log else None),
-                                        {"threads": per, "slot": i % jobs, "device": device})
-                       for i, m in enumerate(todo)]
-            for h in handles:
-                m, state, row = h.get()
-                finish(m, state, row)
-                replay_log_rows(log, m, tb)  # the worker wrote the CSV; TensorBoard here
-            pool.close()  # let the workers exit (the with-block alone terminates them)
-            pool.join()
+        for m, state, row in _in_workers(todo, spec, net_cfg, cfg, out, log, jobs=jobs,
+                                         threads=threads, device=device):
+            finish(m, state, row)
+            replay_log_rows(log, m, tb)  # the worker wrote the CSV; TensorBoard here
     else:
         for m in todo:
             finish(m, *train_member(train, dev, net_cfg, cfg, m, out, log, tb=tb,
@@ -151,6 +131,38 @@ def train_ensemble(train: WindowSet, dev: WindowSet | None, net_cfg: NetConfig,
         final["train_wall_s"] = round(time.perf_counter() - t_all, 1)
         save_checkpoint(out, net_cfg, [done[i][0] for i in sorted(done)], final)
     return final
+
+
+def _in_workers(todo: list[int], spec: WindowSpec, net_cfg: NetConfig, cfg: TrainConfig,
+                out: Path, log: Path | None, *, jobs: int, threads: int, device: str):
+    """Yields ``(member, state, row)`` as ``jobs`` spawned processes of ``threads // jobs``
+    threads each train the members ``todo`` (in their order)."""
+    if world()[1] > 1 or spec is None:
+        raise ValueError("train --jobs > 1 needs one process (not torchrun) and a window spec")
+    per = max(1, threads // jobs)
+    with mp.get_context("spawn").Pool(min(jobs, len(todo))) as pool:
+        handles = [pool.apply_async(member_worker, (spec, net_cfg, cfg, m, str(out),
+                                                    str(log) if log else None),
+                                    {"threads": per, "slot": i % jobs, "device": device})
+                   for i, m in enumerate(todo)]
+        for h in handles:
+            yield h.get()
+        pool.close()  # let the workers exit (the with-block alone terminates them)
+        pool.join()
+
+
+def _resumed(out: Path) -> tuple[dict[int, tuple[dict, dict]], float]:
+    """``({member: (state, metrics row)}, wall seconds spent)`` of the members an earlier
+    run finished into ``out`` (none when it does not exist yet)."""
+    if not out.is_file():
+        return {}, 0.0
+    doc = read_checkpoint(out)
+    rows = list(doc["meta"].get("member_metrics", []))
+    done = {}
+    for i, state in enumerate(doc["members"]):
+        row = rows[i] if i < len(rows) else {}
+        done[int(row.get("member", i))] = (state, row)
+    return done, float(doc["meta"].get("train_wall_s", 0.0))
 
 
 def _meta(meta: dict, cfg: TrainConfig, done: dict, t_all: float) -> dict:

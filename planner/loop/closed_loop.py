@@ -265,14 +265,7 @@ def _decide(loop: _Loop, k: int, st: np.ndarray, rec: Recorder):
                                                 sim.noise_m, t_now), e, cfg, 0)
     elif loop.heuristic.kind == "learned":  # the ego would compute the same prediction
         ego_ms += pred_e_ms  # (deterministic, so it is computed once and timed for both)
-    x = None
-    if loop.law is not None or loop.on_state is not None:
-        x = law_features(e, o, loop.s_ip, ranges_e, tr["obstacles"], t_now, cfg,
-                         paths=(loop.g0.path(1), loop.g0.path(0)))
-        probe_n = int(getattr(loop.law, "probe_iterations", 0) or 0)
-        if probe_n:  # the law reads a small search of the opponent's game too
-            x = np.concatenate([x, probe_block(probe(
-                e, o, cfg, ranges_e, probe_n, loop.seed * 1_000_003 + 700_000 + k, **tr))])
+    x = _law_input(loop, k, e, o, ranges_e, tr)
     if loop.law is not None:  # the learned law: every candidate in one call
         decision = law_decision(loop.law, x, est.gammas, e.gamma, cfg.n_actions)
     else:
@@ -289,6 +282,21 @@ def _decide(loop: _Loop, k: int, st: np.ndarray, rec: Recorder):
     predicted = None if pred_o is None else pred_o.resample(cfg.dt, cfg.horizon).most_likely()
     return ((loop.plans[0][0], loop.plans[1][0]), decision, ego_plan.opponent_xy[1:],
             predicted, ms, ego_plan.near_ids)
+
+
+def _law_input(loop: _Loop, k: int, e: Agent, o: Agent, ranges_e, tr: dict):
+    """The learned law's input at step ``k`` (the opponent's game as features, and the
+    probe search's block where the law reads one), or None where no law or state hook
+    needs it."""
+    if loop.law is None and loop.on_state is None:
+        return None
+    x = law_features(e, o, loop.s_ip, ranges_e, tr["obstacles"], tr["t_root"], loop.cfg,
+                     paths=(loop.g0.path(1), loop.g0.path(0)))
+    probe_n = int(getattr(loop.law, "probe_iterations", 0) or 0)
+    if probe_n:  # the law reads a small search of the opponent's game too
+        x = np.concatenate([x, probe_block(probe(
+            e, o, loop.cfg, ranges_e, probe_n, loop.seed * 1_000_003 + 700_000 + k, **tr))])
+    return x
 
 
 def _observe(loop: _Loop, decision, v_then: float, v_now: float) -> float:

@@ -206,6 +206,14 @@ def simulate_group(agents: list[Agent], s_ip, cfg: PlannerConfig, sim,
         if len(history) >= r:
             for j in range(1, loop.m):
                 _observe(loop, j, history[-r][j - 1], loop.rec["v"][-r][j], st[j, 1])
+    return _group_result(loop, rows, reached, collision, world)
+
+
+def _group_result(loop: _GroupLoop, rows: dict, reached: dict, collision: bool,
+                  world) -> GroupSimResult:
+    """The loop's record as a :class:`GroupSimResult` (``reached``: agent -> the step it
+    reached its interaction point)."""
+    agents = loop.agents
     xy = np.asarray(loop.rec["xy"], float)
     n = len(xy)
     dist = min(float(np.hypot(*(xy[:, i] - xy[:, j]).T).min())
