@@ -111,3 +111,31 @@ def test_a_config_built_from_flags_turns_its_value_error_into_bad_input():
     assert not isinstance(raw.value, DataError)
     with pytest.raises(DataError, match="temperature"):
         from_flags(InferenceConfig, temperature=-1.0)
+
+
+def _functions():
+    """``(path, node, compiled)`` for every function of the packages (not the tests)."""
+    import ast
+    for package in ("data", "models", "training", "planner", "phmcts"):
+        for path in (ROOT / package).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    compiled = any("jit" in ast.unparse(d) for d in node.decorator_list)
+                    yield path.relative_to(ROOT), node, compiled
+
+
+def test_no_function_is_longer_than_50_lines():
+    long = [f"{p}:{n.lineno} {n.name} ({n.end_lineno - n.lineno + 1} lines)"
+            for p, n, _ in _functions() if n.end_lineno - n.lineno + 1 > 50]
+    assert not long, long
+
+
+def test_parameters_past_8_are_keyword_only():
+    """Compiled kernels excepted: numba takes per-vehicle scalars positionally (see the
+    design's conventions)."""
+    many = []
+    for p, n, compiled in _functions():
+        pos = [a for a in n.args.posonlyargs + n.args.args if a.arg not in ("self", "cls")]
+        if len(pos) > 8 and not compiled:
+            many.append(f"{p}:{n.lineno} {n.name} ({len(pos)} positional)")
+    assert not many, many
