@@ -72,6 +72,9 @@ def add_inference_args(p) -> None:
                         "belief less often, docs/law.md)")
     p.add_argument("--law-checkpoint", metavar="PT",
                    help="the learned law (default: checkpoints/law_ft.pt)")
+    p = p.add_argument_group(
+        "inference ablations", "the search law's variants measured against its defaults "
+        "(docs/results: Closed loop, Opponent model); the defaults are the measured best")
     add_searches_arg(p)
     p.add_argument("--run-length", type=float, default=None, metavar="L",
                    help="inference: observations per independent decision (default per "
