@@ -20,6 +20,7 @@ from pathlib import Path
 from .errors import DataError
 
 TRACK_RE = re.compile(r"^vehicle_tracks_(\d+)\.csv$")
+MAX_FILE_INDEX = 99_999  # a --files list's bound (the release numbers its files 000-...)
 VAL_LIST_NAME = "validation-set-list_INTERACTION-dataset_v1.txt"
 SPLITS = ("train", "val", "all")
 
@@ -85,11 +86,15 @@ class Dataset:
     def track_files(self, scenario: str) -> dict[int, Path]:
         """``{file index: path}`` of the scenario's ``vehicle_tracks_NNN.csv``."""
         self.check_scenario(scenario)
-        found = {}
-        for f in (self.tracks_dir / scenario).iterdir():
+        found: dict[int, Path] = {}
+        for f in sorted((self.tracks_dir / scenario).iterdir()):
             m = TRACK_RE.match(f.name)
             if m:
-                found[int(m.group(1))] = f
+                i = int(m.group(1))
+                if i in found:
+                    raise DataError(f"{found[i].name} and {f.name} in {f.parent} are both "
+                                    f"track file {i:03d}: keep one")
+                found[i] = f
         return dict(sorted(found.items()))
 
     def track_file(self, scenario: str, index: int) -> Path:
@@ -144,6 +149,9 @@ def parse_file_list(text: str) -> list[int]:
         b = int(m.group(2)) if m.group(2) else a
         if b < a:
             raise DataError(f"bad file range {part!r} in {text!r}")
+        if b > MAX_FILE_INDEX:
+            raise DataError(f"bad file list {text!r}: file indices are at most "
+                            f"{MAX_FILE_INDEX:,}")
         out.update(range(a, b + 1))
     return sorted(out)
 

@@ -260,6 +260,16 @@ def _internal_error(e: BaseException, debug: bool) -> int:
     return 1
 
 
+def _no_empty_values(argv: list[str]) -> None:
+    """No argument may be empty (``--plot ""``, ``--files=``): an empty path or list is
+    never what was meant, and read as "none" or "all" it would run the wrong job."""
+    for i, a in enumerate(argv):
+        if a == "" or (a.startswith("--") and a.endswith("=")):
+            flag = a.rstrip("=") or (argv[i - 1] if i and argv[i - 1].startswith("--")
+                                     else f"argument {i + 1}")
+            raise DataError(f"{flag} is empty: give a value")
+
+
 def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -269,6 +279,7 @@ def main(argv: list[str] | None = None) -> int:
         if not debug:
             warnings.simplefilter("ignore")
         try:
+            _no_empty_values(argv)
             args = build_parser().parse_args(argv)
             args.command_line = "phmcts " + " ".join(shlex.quote(a) for a in argv)
             return args.run(args)

@@ -203,3 +203,25 @@ def test_inference_prune_in_range(capsys, value):
          capsys, "0 <= prune < 1")
 
 
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--plot", ""], "--plot is empty"),
+    (["--plot="], "--plot is empty"),
+    (["--json", "--seed", ""], "--seed is empty"),
+])
+def test_an_empty_value_is_never_read_as_none(root, capsys, tmp_path, args, says):
+    """(issue 30) ``--plot ""`` was ignored with exit 0; ``--files ""`` meant every file."""
+    _bad(["plan", "--data-root", root, "--scenario", SCEN, "--file", "0", "--pair", "0",
+          *args], capsys, says)
+    _bad(["scenes", "--data-root", root, "--scenario", SCEN, "--files", ""], capsys,
+         "--files is empty")
+    assert not list(tmp_path.glob("*.png"))
+
+
+def test_two_names_of_one_track_file_and_unbounded_file_lists(root, capsys):
+    _bad(["scenes", "--data-root", root, "--scenario", SCEN, "--files", "0-99999999999"],
+         capsys, "at most 99,999")
+    shutil.copy(_csv(root), _csv(root).with_name("vehicle_tracks_0000.csv"))
+    _bad(["scenes", "--data-root", root, "--scenario", SCEN], capsys,
+         "vehicle_tracks_000.csv and vehicle_tracks_0000.csv", "both track file 000")
