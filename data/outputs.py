@@ -41,12 +41,18 @@ def _writable_parent(path: Path) -> None:
             return
 
 
+MAX_NAME_BYTES = 255  # a file name's bound on the file systems here (NAME_MAX)
+
+
 def check_file(path: str | os.PathLike, suffixes=FIGURE_SUFFIXES, what: str = "file") -> Path:
     """An output file: one of ``suffixes``, not a folder, in a folder that can be made."""
     p = Path(path)
     if p.suffix.lower() not in suffixes:
         raise DataError(f"{p}: expected a {' or '.join(suffixes)} {what}"
                         + (f", not {p.suffix}" if p.suffix else ""))
+    if len(os.fsencode(p.name)) > MAX_NAME_BYTES - 16:  # room for a temporary's suffix
+        raise DataError(f"{p.name[:40]}...: a {what} name is at most "
+                        f"{MAX_NAME_BYTES - 16} bytes")
     if p.is_dir():
         raise DataError(f"{p} is a folder; give a {what} name")
     _writable_parent(p)

@@ -177,7 +177,16 @@ def _check_header(path: Path, header: list[str]) -> tuple[bool, list[str]]:
     return has_case, header
 
 
+MAX_TRACK_BYTES = 1 << 30  # 1 GiB (the largest track file of the release here is 3 MB)
+
+
 def _read_header(path: Path) -> list[str]:
+    if path.exists() and not path.is_dir():
+        if not path.is_file():  # a pipe or device would hang or never end
+            raise TrackFormatError(path, "not a regular file (a pipe or a device)")
+        if path.stat().st_size > MAX_TRACK_BYTES:
+            raise TrackFormatError(path, f"{path.stat().st_size:,} bytes: a track file is at "
+                                         f"most {MAX_TRACK_BYTES:,}")
     try:
         with open(path, encoding=ENCODING) as f:
             first = f.readline()

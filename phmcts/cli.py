@@ -291,6 +291,10 @@ def main(argv: list[str] | None = None) -> int:
         except BrokenPipeError:  # e.g. `phmcts scenes ... | head`
             sys.stdout = open(os.devnull, "w")
             return 0
+        except OSError as e:  # a write that failed: a full disk, a name too long
+            where = e.filename or "standard output"
+            print(f"phmcts: error: {e.strerror or e}: {where}", file=sys.stderr)
+            return 2
         except KeyboardInterrupt:
             print(f"phmcts: interrupted after {time.perf_counter() - t0:.1f} s",
                   file=sys.stderr)

@@ -225,3 +225,32 @@ def test_two_names_of_one_track_file_and_unbounded_file_lists(root, capsys):
     shutil.copy(_csv(root), _csv(root).with_name("vehicle_tracks_0000.csv"))
     _bad(["scenes", "--data-root", root, "--scenario", SCEN], capsys,
          "vehicle_tracks_000.csv and vehicle_tracks_0000.csv", "both track file 000")
+
+
+def test_a_track_file_that_is_a_pipe_or_a_device(root, capsys, tmp_path):
+    """(issue 30) a FIFO hung forever, a link to /dev/zero grew past 3 GB."""
+    import os
+    csv = _csv(root)
+    csv.unlink()
+    os.mkfifo(tmp_path / "pipe")
+    csv.symlink_to(tmp_path / "pipe")
+    _bad(["scenes", "--data-root", root, "--scenario", SCEN], capsys, "not a regular file")
+    csv.unlink()
+    csv.symlink_to("/dev/zero")
+    _bad(["scenes", "--data-root", root, "--scenario", SCEN], capsys, "not a regular file")
+
+
+def test_writes_that_fail_are_one_line(root, capsys, tmp_path):
+    """(issue 30) a name too long, and --json on a full device: exit 2, one line."""
+    import subprocess
+    import sys
+    args = ["plan", "--data-root", root, "--scenario", SCEN, "--file", "0", "--pair", "0"]
+    _bad(args + ["--plot", tmp_path / ("x" * 300 + ".png")], capsys, "at most 239 bytes")
+    assert not list(tmp_path.glob("x*"))
+    with open("/dev/full", "w") as full:
+        out = subprocess.run([sys.executable, "-m", "phmcts.cli", *map(str, args), "--json",
+                              "--iterations", "100"], stdout=full, stderr=subprocess.PIPE,
+                             text=True)
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2 and len(lines) == 1, out.stderr
+    assert "No space left on device: standard output" in lines[0]
