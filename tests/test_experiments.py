@@ -273,7 +273,7 @@ def test_identifiability_quick_report_matches_results(synthetic_dataset, tmp_pat
     assert st["until_s"] == 0.3 and st["draws"] == 3 and len(doc["records"]) == 2
     for r in doc["records"]:
         truth = r["gamma_opponent"]
-        assert r["gammas"] == sorted({0.5, truth}) and r["steps"] == 3
+        assert r["gammas"] == sorted({0.5, truth}) and r["steps"] == 3 and r["sim_dt"] == 0.1
         counts = np.array(r["counts"])
         assert counts.shape == (3, 2, 6) and np.all(counts.sum(2) == 3)
         i = r["gammas"].index(truth)

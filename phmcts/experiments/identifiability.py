@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from data.constants import FRAME_DT
 from data.errors import DataError
 from data.plotting import new_axes, save
 from planner.game.config import BELIEF_BY_S, BELIEF_TOL, PlannerConfig
@@ -157,8 +158,8 @@ def run_job(job: dict) -> dict:
     go = PRESETS[job["preset"]][1]
     cfg = PlannerConfig()
     from planner.loop.loop_traffic import TrafficSeen
-    res, _, _, agents, h, _, traffic = run_loop(
-        job, SimConfig(duration_s=job["until_s"], iterations=job["iterations"]), "learned")
+    sim = SimConfig(duration_s=job["until_s"], iterations=job["iterations"])
+    res, _, _, agents, h, _, traffic = run_loop(job, sim, "learned")
     seen = TrafficSeen(traffic)
     gammas = sorted(set(job["gammas"]) | {go})
     steps = len(res.t) - 1
@@ -176,7 +177,7 @@ def run_job(job: dict) -> dict:
     observed = [cfg.actions.index(a) for a in res.a[:steps, 1]]
     kl, llr = information(counts, gammas.index(go), np.asarray(observed))
     return {k: job[k] for k in ("pair_index", "seed", "preset")} | {
-        "gamma_opponent": go, "gammas": gammas, "steps": steps, "dt": cfg.dt,
+        "gamma_opponent": go, "gammas": gammas, "steps": steps, "sim_dt": sim.sim_dt,
         "counts": counts.tolist(), "observed": observed,
         "expected_nats": [round(float(x), 4) for x in kl],
         "realised_nats": [round(float(x), 4) for x in llr],
@@ -201,11 +202,11 @@ def aggregate(records: list[dict], settings: dict) -> dict:
                            "realised_median": float(np.median(rl)),
                            "sure": int((rl >= SURE_NATS).sum())}
         held = [held_from(ideal_belief(r["counts"], gammas, r["observed"]), truth,
-                          r.get("dt", PlannerConfig().dt)) for r in rows]
+                          r.get("sim_dt", FRAME_DT)) for r in rows]
         out[name] = {"runs": len(rows), "truth": truth, "against": per,
                      "ideal_held_by_1_5_s": sum(h is not None and h <= BELIEF_BY_S + 1e-9
                                                 for h in held),
-                     "ideal_held_from_s": held}
+                     "ideal_held_from_s": [None if h is None else round(h, 3) for h in held]}
     return {"by_preset": out}
 
 
