@@ -287,6 +287,7 @@ def test_identifiability_quick_report_matches_results(synthetic_dataset, tmp_pat
         assert cells[4] == f"{v['sure']}/1"
     for name, p in doc["summary"]["by_preset"].items():
         assert f"- {name} ({p['truth']}): {p['ideal_held_by_1_5_s']}/1 " in report
+        assert f"linearly between these: {p['ideal_held_by_1_5_s_interpolated']}/1" in report
         assert len(p["ideal_held_from_s"]) == 1
     assert (out / "information.png").stat().st_size > 10_000
     assert _run("identifiability", synthetic_dataset, tmp_path / "b", "--gammas", "2") == 2
@@ -319,6 +320,11 @@ def test_ideal_belief_by_hand():
     assert held_from(b, 0.2, 0.1) is None  # the later actions pull it away
     flat = ideal_belief(np.ones((2, 3, 4)), [0.0, 0.5, 1.0], np.zeros(2, int))
     np.testing.assert_allclose(flat, 0.5)  # laws alike: the prior mean throughout
+    fine = ideal_belief(counts, [0.2, 0.8], np.array([0, 0, 0]), grid=[0.2, 0.5, 0.8])
+    law = np.array([9.5, 0.5, 0.5]) / 10.5, np.array([0.5, 9.5, 0.5]) / 10.5
+    mid = (law[0] + law[1]) / 2  # 0.5's law: halfway between the measured ones
+    w = np.array([law[0][0], mid[0], law[1][0]]) ** 3
+    assert fine[-1] == pytest.approx(w @ [0.2, 0.5, 0.8] / w.sum())
 
 
 def test_search_from_contested_starts(synthetic_dataset, tmp_path):

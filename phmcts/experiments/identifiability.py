@@ -116,18 +116,28 @@ def information(counts: np.ndarray, truth: int, observed: np.ndarray):
     return kl, llr
 
 
-def ideal_belief(counts: np.ndarray, gammas, observed: np.ndarray) -> np.ndarray:
+def ideal_belief(counts: np.ndarray, gammas, observed: np.ndarray,
+                 grid=None) -> np.ndarray:
     """``[K + 1]``: the ideal observer's posterior mean of gamma before each of the ``K``
     steps and after the last (see the module docstring), from the draws' action counts
     ``[K, G, A]``, the ``G`` gammas and the observed action indices ``[K]`` (uniform prior,
-    the laws smoothed by half a draw as in :func:`information`)."""
+    the laws smoothed by half a draw as in :func:`information`). With ``grid`` the
+    candidates are those gammas instead, each one's law interpolated linearly in gamma
+    between the measured ones (a sensitivity check of the grid, not a measured law)."""
     c = np.asarray(counts, dtype=float) + 0.5
     law = c / c.sum(2, keepdims=True)
+    g = np.asarray(gammas, dtype=float)
+    if grid is not None:
+        grid = np.asarray(grid, dtype=float)
+        law = np.stack([np.interp(grid, g, law[k, :, a]) for k in range(law.shape[0])
+                        for a in range(law.shape[2])]).reshape(law.shape[0], law.shape[2],
+                                                               len(grid)).transpose(0, 2, 1)
+        law, g = law / law.sum(2, keepdims=True), grid
     k = np.arange(law.shape[0])
     log_l = np.vstack([np.zeros(law.shape[1]),
                        np.cumsum(np.log(law[k, :, np.asarray(observed)]), 0)])  # [K+1, G]
     w = np.exp(log_l - log_l.max(1, keepdims=True))
-    return (w / w.sum(1, keepdims=True)) @ np.asarray(gammas, dtype=float)
+    return (w / w.sum(1, keepdims=True)) @ g
 
 
 def held_from(belief: np.ndarray, truth: float, dt: float) -> float | None:
@@ -201,13 +211,24 @@ def aggregate(records: list[dict], settings: dict) -> dict:
                            "expected_max": float(e.max()),
                            "realised_median": float(np.median(rl)),
                            "sure": int((rl >= SURE_NATS).sum())}
-        held = [held_from(ideal_belief(r["counts"], gammas, r["observed"]), truth,
-                          r.get("sim_dt", FRAME_DT)) for r in rows]
+        held, fine = ([held_from(ideal_belief(r["counts"], gammas, r["observed"], grid),
+                                 truth, r.get("sim_dt", FRAME_DT)) for r in rows]
+                      for grid in (None, _loop_candidates()))
         out[name] = {"runs": len(rows), "truth": truth, "against": per,
-                     "ideal_held_by_1_5_s": sum(h is not None and h <= BELIEF_BY_S + 1e-9
-                                                for h in held),
-                     "ideal_held_from_s": [None if h is None else round(h, 3) for h in held]}
+                     "ideal_held_by_1_5_s": _held_by(held),
+                     "ideal_held_from_s": [None if h is None else round(h, 3) for h in held],
+                     "ideal_held_by_1_5_s_interpolated": _held_by(fine)}
     return {"by_preset": out}
+
+
+def _loop_candidates() -> tuple[float, ...]:
+    """The closed loop's candidate gammas (``InferenceConfig.candidates``)."""
+    from planner.inference.inference import InferenceConfig
+    return InferenceConfig.candidates
+
+
+def _held_by(held: list) -> int:
+    return sum(h is not None and h <= BELIEF_BY_S + 1e-9 for h in held)
 
 
 def plot_information(summary: dict, records: list[dict], ax=None):
@@ -255,7 +276,9 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
     for name, p in s["by_preset"].items():
         held = ", ".join("-" if h is None else f"{h:.1f}" for h in p["ideal_held_from_s"])
         lines.append(f"- {name} ({p['truth']}): {p['ideal_held_by_1_5_s']}/{p['runs']} "
-                     f"(held from [s]: {held})")
+                     f"(held from [s]: {held}); on the loop's {len(_loop_candidates())} "
+                     "candidates, their laws interpolated linearly between these: "
+                     f"{p['ideal_held_by_1_5_s_interpolated']}/{p['runs']}")
     lines += ["", "![information](information.png)"]
     text = "\n".join(lines) + "\n"
     (out / "report.md").write_text(text)
