@@ -11,7 +11,7 @@ from data.constants import FRAME_DT
 from data.errors import DataError
 from data.outputs import check_file
 
-from .vocabulary import HEURISTICS, METHODS, RANGE_SPACES, add_traffic_arg, budget
+from .vocabulary import HEURISTICS, METHODS, RANGE_SPACES, add_traffic_arg, at_most, budget
 
 
 def add_plan(sub, positive_int, non_negative_int) -> None:
@@ -213,7 +213,7 @@ def add_bench_predictor(sub, positive_int) -> None:
     p = sub.add_parser("bench-predictor", help="predictor latency: one agent, and a batch")
     p.add_argument("--checkpoint", metavar="PATH")
     p.add_argument("--repeats", type=positive_int, default=50)
-    p.add_argument("--batch", type=positive_int, default=256)
+    p.add_argument("--batch", type=at_most(65_536, "windows in one batch"), default=256)
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=cmd_bench_predictor)
 

@@ -18,7 +18,7 @@ from planner.game.config import (GUIDING, HEURISTICS, MAX_ITERATIONS, METHODS, P
                                  RANGE_SPACES)
 
 __all__ = ["SPLITS", "TRAFFIC_SOURCES", "add_traffic_arg", "GUIDING", "HEURISTICS", "MAX_ITERATIONS", "METHODS", "PRESETS",
-           "RANGE_SPACES", "INFERENCE_SWITCHES", "LANE_ENCODERS", "CALIBRATIONS", "non_negative_int", "positive_int", "budget",
+           "RANGE_SPACES", "INFERENCE_SWITCHES", "LANE_ENCODERS", "CALIBRATIONS", "non_negative_int", "positive_int", "at_most", "budget",
            "add_inference_args", "add_searches_arg", "add_law_args", "from_flags", "inference_config",
            "loop_law"]
 
@@ -42,6 +42,17 @@ def positive_int(text: str) -> int:
     if v == 0:
         raise argparse.ArgumentTypeError("expected a number >= 1, got 0")
     return v
+
+
+def at_most(limit: int, what: str):
+    """An argparse type: a whole number from 1 to ``limit`` (``what`` names the bound's
+    reason in the message), so that a count is refused before it is allocated."""
+    def parse(text: str) -> int:
+        v = positive_int(text)
+        if v > limit:
+            raise argparse.ArgumentTypeError(f"at most {limit:,} ({what}), got {v:,}")
+        return v
+    return parse
 
 
 def budget(text: str) -> int:

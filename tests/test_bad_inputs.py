@@ -254,3 +254,13 @@ def test_writes_that_fail_are_one_line(root, capsys, tmp_path):
     lines = out.stderr.strip().splitlines()
     assert out.returncode == 2 and len(lines) == 1, out.stderr
     assert "No space left on device: standard output" in lines[0]
+
+
+@pytest.mark.parametrize("args, says", [
+    (["experiment", "search", "--scenario", SCEN, "--seeds", "1000000000", "--out", "o"],
+     "--seeds: at most 1,000"),
+    (["bench-predictor", "--batch", "1000000000"], "--batch: at most 65,536"),
+])
+def test_counts_are_bounded_before_they_are_allocated(capsys, args, says):
+    """(issue 30) --seeds 1e9 and --batch 1e9 grew past 3 GB (MemoryError, exit 1)."""
+    _bad(args, capsys, says)

@@ -34,7 +34,7 @@ from data.dataset import SPLITS
 from data.outputs import check_folder
 
 from . import closed_loop, groups, heuristics, identifiability, joint, opponent_model, search
-from ..vocabulary import add_traffic_arg
+from ..vocabulary import add_traffic_arg, at_most
 from .common import parse_shard, run_jobs, shard
 from .store import Journal, load_results, load_run, merged_records, resumed, write_json
 
@@ -54,8 +54,9 @@ def add_experiment(sub, positive_int, non_negative_int) -> None:
         split = getattr(mod, "DEFAULT_SPLIT", "val")
         s.add_argument("--split", choices=SPLITS, default=split,
                        help=f"which files the pairs come from (default: {split})")
-        s.add_argument("--pairs", type=positive_int, default=mod.DEFAULT_PAIRS)
-        s.add_argument("--seeds", type=positive_int, default=5)
+        s.add_argument("--pairs", type=at_most(100_000, "pairs to run"),
+                       default=mod.DEFAULT_PAIRS)
+        s.add_argument("--seeds", type=at_most(1_000, "seeds per pair"), default=5)
         mod.add_args(s, positive_int)
         s.add_argument("--checkpoint", metavar="PATH",
                        help="predictor of the learned heuristic and of predicted traffic")
