@@ -264,3 +264,16 @@ def test_writes_that_fail_are_one_line(root, capsys, tmp_path):
 def test_counts_are_bounded_before_they_are_allocated(capsys, args, says):
     """(issue 30) --seeds 1e9 and --batch 1e9 grew past 3 GB (MemoryError, exit 1)."""
     _bad(args, capsys, says)
+
+
+@pytest.mark.parametrize("address, says", [
+    ("garbage", "expected auto, host:port or ray://host:port"),
+    ("ray://127.0.0.1:1", "nothing answers at 127.0.0.1:1"),
+])
+def test_a_ray_address_is_checked_before_any_output(root, capsys, tmp_path, address, says):
+    """(issue 30) `garbage` exited 1, an address with nothing there hung; both left
+    their --out folder behind."""
+    _bad(["experiment", "search", "--data-root", root, "--scenario", SCEN, "--split", "all",
+          "--pairs", "1", "--quick", "--backend", "ray", "--address", address,
+          "--out", tmp_path / "o"], capsys, says)
+    assert not (tmp_path / "o").exists()

@@ -103,6 +103,9 @@ def cmd_run(args) -> int:
     mod = EXPERIMENTS[args.experiment]
     if args.address and args.backend != "ray":
         raise DataError("--address needs --backend ray")
+    if args.address:
+        from .ray_backend import check_address
+        check_address(args.address)
     spec = parse_shard(args.shard)
     out = check_folder(args.out)
     settings, jobs = mod.build(args)

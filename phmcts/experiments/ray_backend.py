@@ -19,6 +19,7 @@ from data.errors import DataError
 from .common import collect
 
 RETRIES = 3
+CONNECT_TIMEOUT_S = 3.0
 
 
 def _ray():
@@ -27,6 +28,24 @@ def _ray():
     except ImportError:
         raise DataError("--backend ray needs Ray: pip install 'phmcts[ray]'") from None
     return ray
+
+
+def check_address(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    """Refuses a ``--address`` that is not ``auto``, ``host:port`` or
+    ``ray://host:port``, or where nothing accepts a connection within ``timeout_s``
+    (Ray itself would wait for minutes), before any output is made."""
+    import socket
+    if address == "auto":
+        return  # the local cluster's own file names it; ray.init reports its absence
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise DataError(f"--address {address!r}: expected auto, host:port or "
+                        "ray://host:port")
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as e:
+        raise DataError(f"--address {address}: nothing answers at {host}:{port} within "
+                        f"{timeout_s:g} s ({e.strerror or e})") from None
 
 
 def _call(fn, job: dict) -> dict:
