@@ -23,6 +23,12 @@ MPH = 0.44704
 KMH = 1 / 3.6
 COVER_MARGIN_M = 50.0  # tracks may start or end a little off the mapped lanes
 COVER_SHARE = 0.5  # ... but most of them lie on the map
+# ... and on its lanelets: a file's map puts 90-98% of its vehicle positions on them
+# (every file of the four scenarios here), another scene's map in the same local frame
+# at most about 60%; below half, the map is not the file's
+LANE_SHARE = 0.5
+LANE_GROW_M = 0.5  # a lanelet's polygon grown this much (positions on a bound count)
+LANE_SAMPLE = 50_000  # positions tested at most (evenly strided)
 
 
 @dataclass(frozen=True)
@@ -172,6 +178,30 @@ def check_covers(road_map: RoadMap, xy: np.ndarray, source: str,
         raise MapError(f"map {road_map.name} does not cover {source}: "
                        f"{100 * inside.mean():.0f}% of its positions lie within "
                        f"{margin_m:g} m of the map (x {x0:.0f}..{x1:.0f}, y {y0:.0f}..{y1:.0f})")
+    on = lane_share(road_map, pts)
+    if len(pts) and on < LANE_SHARE:
+        raise MapError(f"map {road_map.name} does not fit {source}: {100 * on:.0f}% of its "
+                       f"positions lie on the map's lanelets (at least "
+                       f"{100 * LANE_SHARE:.0f}% for the file's own map)")
+
+
+def lane_share(road_map: RoadMap, xy: np.ndarray, grow_m: float = LANE_GROW_M) -> float:
+    """The share of the positions ``xy [n, 2]`` (at most :data:`LANE_SAMPLE` of them,
+    evenly strided) inside a lanelet: the polygon of its left and right bounds, grown
+    by ``grow_m``."""
+    from matplotlib.path import Path as Polygon
+    pts = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    pts = pts[::max(1, len(pts) // LANE_SAMPLE)]
+    if not len(pts):
+        return 1.0
+    on = np.zeros(len(pts), bool)
+    for lane in road_map.lanes:
+        ring = np.vstack([lane.left, lane.right[::-1]])
+        lo, hi = ring.min(0) - grow_m, ring.max(0) + grow_m
+        near = np.flatnonzero(~on & np.all((pts >= lo) & (pts <= hi), axis=1))
+        if len(near):
+            on[near[Polygon(ring).contains_points(pts[near], radius=grow_m)]] = True
+    return float(on.mean())
 
 
 def write_osm(road_map: RoadMap, path: str | Path) -> None:

@@ -5,6 +5,7 @@ import pickle
 import re
 import shutil
 
+import numpy as np
 import pytest
 
 from phmcts.cli import main
@@ -277,3 +278,23 @@ def test_a_ray_address_is_checked_before_any_output(root, capsys, tmp_path, addr
           "--pairs", "1", "--quick", "--backend", "ray", "--address", address,
           "--out", tmp_path / "o"], capsys, says)
     assert not (tmp_path / "o").exists()
+
+
+def test_another_scenes_map_does_not_fit_the_tracks(interaction_root, tmp_path, capsys):
+    """(issue 30) EP's map was accepted for FT's tracks (a fifth of their positions on its
+    lanelets); the file's own map puts 90% or more on them."""
+    from data.maps import lane_share, load_map
+    from data.tracks import load_tracks
+    scen, tracks = "DR_USA_Roundabout_FT", "vehicle_tracks_000.csv"
+    real = interaction_root / "recorded_trackfiles" / scen / tracks
+    (tmp_path / "maps").mkdir()
+    shutil.copy(interaction_root / "maps" / "DR_USA_Roundabout_EP.osm",
+                tmp_path / "maps" / f"{scen}.osm")
+    (tmp_path / "recorded_trackfiles" / scen).mkdir(parents=True)
+    (tmp_path / "recorded_trackfiles" / scen / tracks).symlink_to(real)
+    _bad(["scenes", "--data-root", tmp_path, "--scenario", scen], capsys,
+         "does not fit", "% of its positions lie on the map's lanelets")
+    t = load_tracks(real)
+    own = lane_share(load_map(interaction_root / "maps" / f"{scen}.osm"),
+                     np.stack([t.columns["x"], t.columns["y"]], 1))
+    assert own >= 0.9
