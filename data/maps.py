@@ -23,11 +23,11 @@ MPH = 0.44704
 KMH = 1 / 3.6
 COVER_MARGIN_M = 50.0  # tracks may start or end a little off the mapped lanes
 COVER_SHARE = 0.5  # ... but most of them lie on the map
-# ... and on its lanelets: a file's map puts 90-98% of its vehicle positions on them
-# (every file of the four scenarios here), another scene's map in the same local frame
-# at most about 60%; below half, the map is not the file's
+# ... and on its lanelets: a file's own map puts 97.5-100% of its vehicle positions on
+# them (every file of the four scenarios here), another scene's map in the same local
+# frame up to about 70%; below half, the map is not the file's (kept low, so that a
+# layout with more driving off its mapped lanes is not refused)
 LANE_SHARE = 0.5
-LANE_GROW_M = 0.5  # a lanelet's polygon grown this much (positions on a bound count)
 LANE_SAMPLE = 50_000  # positions tested at most (evenly strided)
 
 
@@ -185,23 +185,12 @@ def check_covers(road_map: RoadMap, xy: np.ndarray, source: str,
                        f"{100 * LANE_SHARE:.0f}% for the file's own map)")
 
 
-def lane_share(road_map: RoadMap, xy: np.ndarray, grow_m: float = LANE_GROW_M) -> float:
+def lane_share(road_map: RoadMap, xy: np.ndarray) -> float:
     """The share of the positions ``xy [n, 2]`` (at most :data:`LANE_SAMPLE` of them,
-    evenly strided) inside a lanelet: the polygon of its left and right bounds, grown
-    by ``grow_m``."""
-    from matplotlib.path import Path as Polygon
+    evenly strided) on the map's lanelets (:meth:`RoadMap.drivable`)."""
     pts = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     pts = pts[::max(1, len(pts) // LANE_SAMPLE)]
-    if not len(pts):
-        return 1.0
-    on = np.zeros(len(pts), bool)
-    for lane in road_map.lanes:
-        ring = np.vstack([lane.left, lane.right[::-1]])
-        lo, hi = ring.min(0) - grow_m, ring.max(0) + grow_m
-        near = np.flatnonzero(~on & np.all((pts >= lo) & (pts <= hi), axis=1))
-        if len(near):
-            on[near[Polygon(ring).contains_points(pts[near], radius=grow_m)]] = True
-    return float(on.mean())
+    return float(road_map.drivable(pts).mean()) if len(pts) else 1.0
 
 
 def write_osm(road_map: RoadMap, path: str | Path) -> None:

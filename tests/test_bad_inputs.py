@@ -282,7 +282,7 @@ def test_a_ray_address_is_checked_before_any_output(root, capsys, tmp_path, addr
 
 def test_another_scenes_map_does_not_fit_the_tracks(interaction_root, tmp_path, capsys):
     """(issue 30) EP's map was accepted for FT's tracks (a fifth of their positions on its
-    lanelets); the file's own map puts 90% or more on them."""
+    lanelets); the file's own map puts 97% or more on them."""
     from data.maps import lane_share, load_map
     from data.tracks import load_tracks
     scen, tracks = "DR_USA_Roundabout_FT", "vehicle_tracks_000.csv"
@@ -297,4 +297,4 @@ def test_another_scenes_map_does_not_fit_the_tracks(interaction_root, tmp_path, 
     t = load_tracks(real)
     own = lane_share(load_map(interaction_root / "maps" / f"{scen}.osm"),
                      np.stack([t.columns["x"], t.columns["y"]], 1))
-    assert own >= 0.9
+    assert own >= 0.97
