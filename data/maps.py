@@ -128,6 +128,31 @@ def _attr(obj, key: str, default: str = "") -> str:
     return obj.attributes[key] if key in obj.attributes else default
 
 
+def _check_nodes(path: Path) -> None:
+    """Every ``<node>`` of the ``.osm`` has a numeric, finite ``lat`` in [-90, 90] and
+    ``lon`` in [-180, 180] (lanelet2 reads a bad one as 0 and goes on)."""
+    import xml.etree.ElementTree as ET
+    try:
+        for _, el in ET.iterparse(path):
+            if el.tag == "node":
+                _check_node(path, el.attrib)
+            el.clear()
+    except ET.ParseError as e:
+        raise MapError(f"{path}: not well-formed XML ({e})") from None
+
+
+def _check_node(path: Path, attrib: dict) -> None:
+    for key, bound in (("lat", 90.0), ("lon", 180.0)):
+        text = attrib.get(key)
+        try:
+            value = float(text)
+        except (TypeError, ValueError):
+            value = float("nan")
+        if not abs(value) <= bound:
+            raise MapError(f"{path}: node {attrib.get('id', '?')} has {key}={text!r} "
+                           f"(a number in [-{bound:g}, {bound:g}] is needed)")
+
+
 def load_map(path: str | Path) -> RoadMap:
     """Loads a Lanelet2 ``.osm`` (lat/lon around origin (0, 0)) as a :class:`RoadMap`."""
     import lanelet2
@@ -137,6 +162,7 @@ def load_map(path: str | Path) -> RoadMap:
     path = Path(path)
     if not path.is_file():
         raise MapError(f"map file {path} not found")
+    _check_nodes(path)
     try:
         lmap, errors = lanelet2.io.loadRobust(str(path), UtmProjector(Origin(0, 0)))
     except Exception as e:  # lanelet2 raises its own C++ exception types

@@ -298,3 +298,11 @@ def test_another_scenes_map_does_not_fit_the_tracks(interaction_root, tmp_path, 
     own = lane_share(load_map(interaction_root / "maps" / f"{scen}.osm"),
                      np.stack([t.columns["x"], t.columns["y"]], 1))
     assert own >= 0.97
+
+
+@pytest.mark.parametrize("value", ["north", "nan", "1e400", "95"])
+def test_a_map_node_without_a_coordinate(root, capsys, value):
+    """(issue 30) a non-numeric ``lat`` was read as 0 by lanelet2, and the run went on."""
+    text = _osm(root).read_text()
+    _osm(root).write_text(re.sub(r'lat="([-\d.]+)"', f'lat="{value}"', text, count=1))
+    _bad(_scenes(root), capsys, "SYN_Roundabout.osm: node", f"lat='{value}'")
