@@ -55,14 +55,8 @@ def at_most(limit: int, what: str):
     return parse
 
 
-def budget(text: str) -> int:
-    """An iteration budget: 1 to :data:`~planner.game.config.MAX_ITERATIONS`."""
-    v = positive_int(text)
-    if v > MAX_ITERATIONS:
-        raise argparse.ArgumentTypeError(
-            f"at most {MAX_ITERATIONS:,} iterations (a tree takes about 220 bytes an "
-            f"iteration), got {v:,}")
-    return v
+budget = at_most(MAX_ITERATIONS, "a tree takes about 220 bytes an iteration")
+budget.__doc__ = "An iteration budget: 1 to :data:`~planner.game.config.MAX_ITERATIONS`."
 
 
 def add_traffic_arg(p) -> None:

@@ -127,11 +127,11 @@ def ideal_belief(counts: np.ndarray, gammas, observed: np.ndarray,
     c = np.asarray(counts, dtype=float) + 0.5
     law = c / c.sum(2, keepdims=True)
     g = np.asarray(gammas, dtype=float)
-    if grid is not None:
+    if grid is not None:  # linear in gamma between the bracketing measured laws
         grid = np.asarray(grid, dtype=float)
-        law = np.stack([np.interp(grid, g, law[k, :, a]) for k in range(law.shape[0])
-                        for a in range(law.shape[2])]).reshape(law.shape[0], law.shape[2],
-                                                               len(grid)).transpose(0, 2, 1)
+        lo = np.clip(np.searchsorted(g, grid, side="right") - 1, 0, len(g) - 2)
+        w = np.clip((grid - g[lo]) / (g[lo + 1] - g[lo]), 0.0, 1.0)[None, :, None]
+        law = law[:, lo] * (1 - w) + law[:, lo + 1] * w
         law, g = law / law.sum(2, keepdims=True), grid
     k = np.arange(law.shape[0])
     log_l = np.vstack([np.zeros(law.shape[1]),
