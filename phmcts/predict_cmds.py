@@ -12,7 +12,7 @@ from data.errors import DataError
 from data.outputs import check_file, check_folder
 
 from .adapters import DEFAULT_CHECKPOINT
-from .vocabulary import CALIBRATIONS, LANE_ENCODERS, SPLITS
+from .vocabulary import EVAL_CALIBRATIONS, LANE_ENCODERS, SPLITS
 
 
 def add_train(sub, positive_int, non_negative_int) -> None:
@@ -61,11 +61,15 @@ def add_evaluate(sub) -> None:
     p.add_argument("--split", choices=SPLITS, default="val")
     p.add_argument("--files", metavar="LIST", help="only these file indices of the split")
     p.add_argument("--members", metavar="LIST", help="evaluate only these members, e.g. 0")
-    p.add_argument("--calibration", choices=CALIBRATIONS, default="banded",
+    p.add_argument("--calibration", choices=EVAL_CALIBRATIONS, default="banded",
                    help="the covariance calibration: as fitted (per speed band and step), "
-                        "the previous single scale, or none (the ablation)")
+                        "the previous single scale, none (the ablation), online (tracked "
+                        "as the windows resolve, in recording time) or oracle (fitted on "
+                        "the evaluated windows: hindsight, the bound on sharpness)")
     p.add_argument("--cache-dir", metavar="DIR")
     p.add_argument("--plot", metavar="PNG", help="the coverage by horizon step, as a figure")
+    p.add_argument("--plot-time", metavar="PNG",
+                   help="the 90%% coverage per minute of recording, online against offline")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=cmd_evaluate)
 
@@ -185,15 +189,19 @@ def cmd_evaluate(args) -> int:
     from models.checkpoint import provenance
     from models.predictor import EnsemblePredictor
     from models.ensemble import combine_parts
+    from training import stream
     from training.evaluate import EVAL_STRIDE, constant_velocity, coverage_by_disagreement, \
-        coverage_by_step, member_nll, plot_coverage, round_floats, score
+        coverage_by_step, member_nll, round_floats, score
     from training.windows import build_windows
 
-    if args.plot:
-        check_file(args.plot, what="figure")
+    for path in (args.plot, args.plot_time):
+        if path:
+            check_file(path, what="figure")
     ds = Dataset.open(args.data_root)
     ds.check_scenario(args.scenario)
-    pred = EnsemblePredictor.load(args.checkpoint).with_calibration(args.calibration)
+    offline = args.calibration in stream.OFFLINE
+    pred = EnsemblePredictor.load(args.checkpoint).with_calibration(
+        args.calibration if offline else "banded")
     made = provenance(pred.meta)  # (before --members narrows the ensemble)
     pred = _members(pred, args.members)
     files = _eval_files(ds, args)
@@ -202,28 +210,49 @@ def cmd_evaluate(args) -> int:
                        EVAL_STRIDE, _cache(args))
     raw = pred.members_raw(ws.samples, torch.from_numpy(ws.chunks))
     modes, probs, aleatoric, epistemic = combine_parts(*raw)
-    covs = pred.covariance(aleatoric, epistemic, ws.samples)
-    doc = {"windows": len(ws), "model": score(modes, probs, covs, ws.samples),
+    cals = stream.calibrations(pred, modes, aleatoric, epistemic, ws.samples, ws.source)
+    covs = stream.chosen_covariance(args.calibration, pred, cals, modes, aleatoric,
+                                    epistemic, ws.samples)
+    chosen = cals.table[args.calibration]
+    model = score(modes, probs, covs, ws.samples)
+    model["coverage"], model["area90"] = chosen["coverage"], chosen["area90"]
+    doc = {"windows": len(ws), "model": model,
            "constant_velocity": constant_velocity(ws.samples),
            "member_nll": member_nll(raw, ws.samples), "members": len(pred.nets),
-           "coverage_by_step": coverage_by_step(modes, covs, ws.samples),
+           "coverage_by_step": chosen["coverage_by_step"],
            "coverage_by_disagreement": coverage_by_disagreement(
                modes, covs, aleatoric, epistemic, ws.samples),
+           "calibrations": {k: {"coverage": v["coverage"], "area90": v["area90"]}
+                            for k, v in cals.table.items()},
+           "coverage_over_time": stream.over_time(
+               cals.stream, {"offline": stream.offline_thresholds(cals.stream),
+                             "online": cals.thresholds}, ws.sources),
+           "online": cals.tracker.state(),
            "files": files, "split": args.split, "scenario": args.scenario,
-           "calibration": pred.calibration_name,
+           "calibration": args.calibration if not offline else pred.calibration_name,
            "wall_time_s": time.perf_counter() - t0,
            "checkpoint": made}
     doc = round_floats(doc)
-    if args.plot:
-        from data.plotting import save
-        save(plot_coverage(doc["coverage_by_step"], title=f"{args.scenario} {args.split}\n"
-                           f"minADE mode's ellipses, {doc['calibration']} calibration"),
-             args.plot)
+    _evaluation_plots(args, doc)
     if args.json:
         print(json.dumps(doc))
     else:
         _print_evaluation(doc, pred.cfg.modes)
     return 0
+
+
+def _evaluation_plots(args, doc: dict) -> None:
+    from data.plotting import save
+    from training.evaluate import plot_coverage
+    from training.stream import plot_over_time
+    if args.plot:
+        save(plot_coverage(doc["coverage_by_step"], title=f"{args.scenario} {args.split}\n"
+                           f"minADE mode's ellipses, {doc['calibration']} calibration"),
+             args.plot)
+    if args.plot_time:
+        save(plot_over_time(doc["coverage_over_time"],
+                            title=f"{args.scenario} {args.split}: 90% coverage per minute, "
+                                  f"offline (banded) and online calibration"), args.plot_time)
 
 
 def _members(pred, spec: str | None):
@@ -266,3 +295,6 @@ def _print_evaluation(doc: dict, k: int) -> None:
     print("90% coverage by the members' disagreement tr(E)/tr(A): "
           + _by_disagreement(doc["coverage_by_disagreement"]))
     print(f"constant velocity: ADE {cv['ADE']:.3f}  FDE {cv['FDE']:.3f}  MR {cv['MR']:.3f}")
+    print("90% coverage / mean 90% ellipse area by calibration: " + ", ".join(
+        f"{k} {v['coverage']['0.9']:.3f} / {v['area90']:.2f} m2"
+        for k, v in doc["calibrations"].items()))

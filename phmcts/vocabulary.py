@@ -14,16 +14,18 @@ from data.dataset import SPLITS
 from data.errors import DataError
 from data.traffic import TRAFFIC_SOURCES
 from models.calibration import CALIBRATIONS
+from training.stream import EVAL_CALIBRATIONS
 from planner.game.config import (GUIDING, HEURISTICS, MAX_ITERATIONS, METHODS, PRESETS,
                                  RANGE_SPACES)
 
 __all__ = ["SPLITS", "TRAFFIC_SOURCES", "add_traffic_arg", "GUIDING", "HEURISTICS", "MAX_ITERATIONS", "METHODS", "PRESETS",
-           "RANGE_SPACES", "INFERENCE_SWITCHES", "LANE_ENCODERS", "CALIBRATIONS", "non_negative_int", "positive_int", "at_most", "budget",
+           "RANGE_SPACES", "INFERENCE_SWITCHES", "LANE_ENCODERS", "CALIBRATIONS", "EVAL_CALIBRATIONS", "LOOP_CALIBRATIONS", "non_negative_int", "positive_int", "at_most", "budget",
            "add_inference_args", "add_searches_arg", "add_law_args", "from_flags", "inference_config",
            "loop_law"]
 
 INFERENCE_SWITCHES = ("law", "searches", "run_length", "evidence_weight", "iterations", "temperature",
                       "pool_width", "lapse", "prune")
+LOOP_CALIBRATIONS = ("banded", "online")  # the loop's predictions: as fitted, or tracked
 LANE_ENCODERS = ("flat", "pointnet")  # models.net.LANE_ENCODERS, spelt here without torch
 
 

@@ -48,7 +48,7 @@ def test_evaluate_json(tiny_checkpoint, synthetic_dataset, tmp_path, capsys):
     doc = json.loads(capsys.readouterr().out)
     assert doc["windows"] > 10 and doc["files"] == [3]
     assert set(doc["model"]) == {"minADE6", "minFDE6", "MR6", "ADE1", "FDE1", "NLL",
-                                 "coverage"}
+                                 "coverage", "area90"}
     assert set(doc["model"]["coverage"]) == {"0.5", "0.9", "0.95"}
     assert set(doc["constant_velocity"]) == {"ADE", "FDE", "MR"}
     assert len(doc["member_nll"]) == 2
