@@ -14,9 +14,11 @@ leaves a truncated checkpoint behind. A corrupt, foreign or mismatched file rais
 from __future__ import annotations
 
 import json
+import math
 import warnings
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from data.errors import DataError
@@ -80,6 +82,11 @@ def read_checkpoint(path: str | Path) -> dict:
     except (KeyError, TypeError, ValueError, AttributeError) as e:
         raise CheckpointError(f"{path} has an invalid config ({type(e).__name__}: {e})") \
             from None
+    cal = doc["meta"].get("cov_calibration")
+    steps = doc["net_config"].features.future
+    if cal is not None and np.asarray(cal["scales"]).shape[1] != steps:
+        raise CheckpointError(f"{path}: meta 'cov_calibration' has "
+                              f"{np.asarray(cal['scales']).shape[1]} steps, the network {steps}")
     return doc
 
 
@@ -98,6 +105,39 @@ def _check_schema(path: Path, doc: dict) -> None:
         raise CheckpointError(f"{path}: field 'meta' missing or not a dict")
     if "resume" in doc and not isinstance(doc["resume"], dict):
         raise CheckpointError(f"{path}: field 'resume' is not a dict")
+    _check_meta(path, doc["meta"])
+
+
+def _check_meta(path: Path, meta: dict) -> None:
+    """The metadata fields the predictor reads: ``train_config`` a dict with whole
+    ``members``/``epochs``, ``cov_scale`` a finite positive number, ``cov_calibration``
+    a valid :class:`models.calibration.CovCalibration`."""
+    from .calibration import CovCalibration
+    tc = meta.get("train_config", {})
+    if not isinstance(tc, dict):
+        raise CheckpointError(f"{path}: meta 'train_config' is not a dict")
+    for k in ("members", "epochs"):
+        if k in tc and (not isinstance(tc[k], int) or isinstance(tc[k], bool) or tc[k] < 1):
+            raise CheckpointError(f"{path}: meta train_config.{k} is not a whole number >= 1")
+    if "cov_scale" in meta and not _positive(meta["cov_scale"]):
+        raise CheckpointError(f"{path}: meta 'cov_scale' is not a finite number > 0")
+    if "cov_calibration" in meta:
+        doc = meta["cov_calibration"]
+        try:
+            if not isinstance(doc, dict) or set(doc) != {"edges", "scales", "level"}:
+                raise ValueError("keys edges, scales, level")
+            cal = CovCalibration.from_meta(doc)
+            if not (np.all(np.isfinite(cal.scales)) and np.all(np.isfinite(cal.edges))
+                    and np.isfinite(cal.level)):
+                raise ValueError("finite values")
+        except (TypeError, ValueError, KeyError) as e:
+            raise CheckpointError(f"{path}: meta 'cov_calibration' is invalid "
+                                  f"({str(e).splitlines()[0]})") from None
+
+
+def _positive(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) \
+        and v > 0
 
 
 def load_members(path: str | Path) -> tuple[NetConfig, list[TrajectoryNet], dict]:
@@ -112,6 +152,10 @@ def load_members(path: str | Path) -> tuple[NetConfig, list[TrajectoryNet], dict
         except (RuntimeError, KeyError, TypeError) as e:
             raise CheckpointError(f"{path}: member {i} does not match its config "
                                   f"({str(e).splitlines()[0]})") from None
+        bad = [k for k, v in state.items() if v.is_floating_point() and not
+               bool(torch.isfinite(v).all())]
+        if bad:
+            raise CheckpointError(f"{path}: member {i} has non-finite weights ({bad[0]})")
         nets.append(net.eval())
     if not nets:
         raise CheckpointError(f"{path} holds no trained member")

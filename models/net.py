@@ -30,6 +30,10 @@ MAX_RHO = 0.95
 LANE_ENCODERS = ("flat", "pointnet")
 
 
+MAX_HIDDEN = 4096  # ~330 M parameters (they grow as hidden^2): past what this machine trains
+MAX_MODES = 64
+
+
 @dataclass(frozen=True)
 class NetConfig:
     modes: int = 6
@@ -41,8 +45,15 @@ class NetConfig:
     use_map: bool = True  # False: the lane tokens are masked out (the map ablation)
 
     def __post_init__(self) -> None:
-        if self.modes < 1 or self.hidden < 8 or self.hidden % self.heads:
-            raise ValueError("NetConfig: modes >= 1, hidden >= 8 and divisible by heads")
+        for k in ("modes", "hidden", "heads"):
+            v = getattr(self, k)
+            if not isinstance(v, int) or isinstance(v, bool):
+                raise ValueError(f"NetConfig.{k}: a whole number, got {v!r}")
+        if not (1 <= self.modes <= MAX_MODES and 8 <= self.hidden <= MAX_HIDDEN
+                and self.heads >= 1 and self.hidden % self.heads == 0):
+            raise ValueError(f"NetConfig: modes in [1, {MAX_MODES}], hidden in [8, "
+                             f"{MAX_HIDDEN}] and divisible by heads, got modes "
+                             f"{self.modes}, hidden {self.hidden}, heads {self.heads}")
         if self.lane_encoder not in LANE_ENCODERS:
             raise ValueError(f"NetConfig.lane_encoder: one of {', '.join(LANE_ENCODERS)}")
 

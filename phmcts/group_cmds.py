@@ -94,7 +94,7 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
     from planner.game.config import PlannerConfig
     from planner.loop.group_loop import GroupHeuristic, simulate_group
 
-    from . import adapters, group_planning, planning
+    from . import adapters, group_planning, online, planning
     from .loop_report import loop_summary, print_traffic
     from .vocabulary import inference_config
     if args.agents != 3:
@@ -104,10 +104,13 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
     args.pair = args.ego = args.opponent = args.frame = None
     fd, gs = _group_source(args)
     agents = group_planning.group_agents(gs, [ge, go, go], 3)
+    cal = online.loop_calibration(args.calibration, fd, gs.group.frame, gs.group.case_id,
+                                  args.checkpoint)
     h = GroupHeuristic("learned", adapters.learned_group_heuristic(fd, gs, args.checkpoint)) \
         if args.heuristic == "learned" else GroupHeuristic(args.heuristic)
+    h = online.calibrated(h, cal)
     traffic = planning.loop_traffic(args.traffic, fd, gs, args.duration, FRAME_DT,
-                                    args.checkpoint)
+                                    args.checkpoint, calibration=cal)
     args.law = "search"  # the learned law's features describe a pair's game, not a group's
     sim = SimConfig(duration_s=args.duration, iterations=args.iterations,
                     inference=inference_config(args))
@@ -118,7 +121,8 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
     ids = [a.track.track_id for a in gs.agents]
     _group_figures(args, res, [(a.length, a.width) for a in agents], ids, fd.road_map)
     doc = _group_loop_doc(res, ids) | loop_summary(args, wall, res.timing, traffic,
-                                                   res.traffic_outcome)
+                                                   res.traffic_outcome) | {
+        "calibration": online.summary(cal)}
     if args.json:
         print(json.dumps(doc))
         return 0

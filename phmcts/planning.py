@@ -103,13 +103,14 @@ TRAFFIC_LOG_FRAMES = 30  # 3 s of the log: the horizon and the age of a refreshe
 
 
 def loop_traffic(kind: str, fd: FileData, scene, duration_s: float, sim_dt: float,
-                 checkpoint=None, every: int = 5):
+                 checkpoint=None, every: int = 5, calibration=None):
     """The :class:`planner.loop.LoopTraffic` of a closed loop from the start of
     ``scene`` (a pair's :class:`data.scene.Scene` or a :class:`data.scene.GroupScene`):
     the world replays every other vehicle recorded over the loop and the planner's
     horizon; the planners see them as ``kind`` says (``predicted``: the ensemble at the
-    loop's current frame, refreshed every ``every`` steps). Obstacles are put on the
-    loop's clock (t = 0 at the start frame)."""
+    loop's current frame, refreshed every ``every`` steps, fed to and scaled by
+    ``calibration``, a :class:`phmcts.online.LoopCalibration`, where one is given).
+    Obstacles are put on the loop's clock (t = 0 at the start frame)."""
     from dataclasses import replace
 
     from data.traffic import check_source, log_obstacles, traffic_tracks
@@ -126,7 +127,9 @@ def loop_traffic(kind: str, fd: FileData, scene, duration_s: float, sim_dt: floa
     world = clock(log_obstacles(tracks, frame, frames))
     if kind != "predicted":
         return LoopTraffic(kind, world, every=every)
-    predict = adapters.traffic_predictor(fd, tracks, case, checkpoint)  # (loads lazily)
+    from .online import calibrated_traffic
+    predict = calibrated_traffic(adapters.traffic_predictor(fd, tracks, case, checkpoint),
+                                 calibration)  # (loads lazily)
 
     def view(k: int):
         return clock(obstacles_at("predicted", fd, tracks, frame + k * step, case,

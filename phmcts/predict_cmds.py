@@ -139,6 +139,9 @@ def cmd_train(args) -> int:
     scenarios = _scenarios(ds, args.scenario)
     cfg, net_cfg = _train_configs(args)
     out = _train_outputs(args)
+    if args.resume:
+        from training.train import check_resume
+        check_resume(out, net_cfg, cfg)  # (before the windows are built)
     train_files, dev_files = split_train_dev(ds, scenarios, cfg.dev_fraction)
     if args.max_files:
         train_files = {s: f[:args.max_files] for s, f in train_files.items()}

@@ -17,6 +17,7 @@ from .vocabulary import (
     HEURISTICS,
     PRESETS,
     add_inference_args,
+    add_calibration_arg,
     add_traffic_arg,
     budget,
     inference_config,
@@ -46,6 +47,7 @@ def add_simulate(sub, positive_int, non_negative_int) -> None:
     p.add_argument("--plot", metavar="PNG")
     p.add_argument("--animate", metavar="GIF|MP4")
     add_traffic_arg(p)
+    add_calibration_arg(p)
     p.add_argument("--agents", type=int, default=2, metavar="M",
                    help="3: the loop of a mined group of three (with --group)")
     p.add_argument("--group", type=non_negative_int, default=None, metavar="I",
@@ -108,7 +110,7 @@ def cmd_simulate(args) -> int:
     from planner.loop.closed_loop import SimConfig, loop_joint, simulate
     from planner.game.config import PlannerConfig
 
-    from . import adapters, planning
+    from . import adapters, online, planning
     from .loop_report import loop_summary
     ge, go = _gammas(args)
     if not 0 < args.duration <= 60:
@@ -122,10 +124,12 @@ def cmd_simulate(args) -> int:
         return cmd_simulate_group(args, ge, go)
     fd, scene = _sim_scene(args)
     ego, opp = planning.agents(scene, ge, go)
-    heuristic = adapters.loop_heuristic(args.heuristic, fd, scene, args.checkpoint,
-                                        args.traffic, args.duration)
+    cal = online.loop_calibration(args.calibration, fd, scene.pair.frame,
+                                  scene.pair.case_id, args.checkpoint)
+    heuristic = online.calibrated(adapters.loop_heuristic(
+        args.heuristic, fd, scene, args.checkpoint, args.traffic, args.duration), cal)
     traffic = planning.loop_traffic(args.traffic, fd, scene, args.duration, FRAME_DT,
-                                    args.checkpoint)
+                                    args.checkpoint, calibration=cal)
     t0 = time.perf_counter()
     cfg = PlannerConfig()
     sim = SimConfig(duration_s=args.duration, iterations=args.iterations,
@@ -142,7 +146,7 @@ def cmd_simulate(args) -> int:
            "converged_at_s": res.converged_at_s(), "steps": int(len(res.t) - 1),
            "joint": loop_joint(res, cfg, sim),
            **loop_summary(args, wall, res.timing_summary(), traffic, res.traffic_outcome,
-                          contacts=True)}
+                          contacts=True), "calibration": online.summary(cal)}
     if args.json:
         print(json.dumps(doc))
     else:

@@ -18,7 +18,7 @@ from training.stream import EVAL_CALIBRATIONS
 from planner.game.config import (GUIDING, HEURISTICS, MAX_ITERATIONS, METHODS, PRESETS,
                                  RANGE_SPACES)
 
-__all__ = ["SPLITS", "TRAFFIC_SOURCES", "add_traffic_arg", "GUIDING", "HEURISTICS", "MAX_ITERATIONS", "METHODS", "PRESETS",
+__all__ = ["SPLITS", "TRAFFIC_SOURCES", "add_traffic_arg", "add_calibration_arg", "GUIDING", "HEURISTICS", "MAX_ITERATIONS", "METHODS", "PRESETS",
            "RANGE_SPACES", "INFERENCE_SWITCHES", "LANE_ENCODERS", "CALIBRATIONS", "EVAL_CALIBRATIONS", "LOOP_CALIBRATIONS", "non_negative_int", "positive_int", "at_most", "budget",
            "add_inference_args", "add_searches_arg", "add_law_args", "from_flags", "inference_config",
            "loop_law"]
@@ -67,6 +67,15 @@ def add_traffic_arg(p) -> None:
                    help="the other recorded vehicles the safety check includes: the "
                         "predictor's modes from their histories (default), their recorded "
                         "futures (an oracle) or none (the two-car world)")
+
+
+def add_calibration_arg(p) -> None:
+    """``--calibration banded|online`` of the loop's predictions (``simulate`` and the
+    experiments; :mod:`phmcts.online`)."""
+    p.add_argument("--calibration", choices=LOOP_CALIBRATIONS, default="banded",
+                   help="the predictions' covariances: the offline calibration as fitted, "
+                        "or online (tracked from the recording's resolved predictions, "
+                        "warmed up on the file before the start frame)")
 
 
 def add_inference_args(p) -> None:

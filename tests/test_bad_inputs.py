@@ -136,6 +136,21 @@ def _checkpoint(tmp_path, doc):
     (lambda d: d.__setitem__("members", [[1, 2]]), "members[0] is not a state dict"),
     (lambda d: d.__setitem__("meta", "a string"), "field 'meta'"),
     (lambda d: d.__setitem__("config", [1]), "field 'config'"),
+    (lambda d: d["meta"].__setitem__("train_config", [4]), "'train_config' is not a dict"),
+    (lambda d: d["meta"]["train_config"].__setitem__("members", "4"), "train_config.members"),
+    (lambda d: d["meta"].__setitem__("cov_scale", "0.6"), "'cov_scale'"),
+    (lambda d: d["meta"].__setitem__("cov_scale", float("nan")), "'cov_scale'"),
+    (lambda d: d["meta"]["cov_calibration"].pop("level"), "'cov_calibration' is invalid"),
+    (lambda d: d["meta"]["cov_calibration"].__setitem__("level", float("nan")),
+     "'cov_calibration' is invalid"),
+    (lambda d: d["meta"]["cov_calibration"].__setitem__("scales", "big"),
+     "'cov_calibration' is invalid"),
+    (lambda d: d["meta"]["cov_calibration"].__setitem__(
+        "scales", [r[:10] for r in d["meta"]["cov_calibration"]["scales"]]), "has 10 steps"),
+    (lambda d: d["config"].__setitem__("hidden", 2 ** 30), "invalid config"),
+    (lambda d: d["config"].__setitem__("modes", 6.5), "invalid config"),
+    (lambda d: [v.fill_(float("nan")) for m in d["members"] for v in m.values()
+                if v.is_floating_point()], "non-finite weights"),
 ])
 def test_checkpoints_against_their_schema(tmp_path, capsys, change, says):
     from models.checkpoint import read_checkpoint

@@ -151,3 +151,85 @@ def test_evaluate_online_json(interaction_root, tmp_path, capsys):
     off = json.loads(capsys.readouterr().out)
     assert off["calibration"] == "banded" and off["calibrations"] == cal
     assert off["model"]["minADE6"] == doc["model"]["minADE6"]
+
+
+def _calibration(scene):
+    from phmcts.online import LoopCalibration
+    return LoopCalibration(QuantileTracker(30), scene.tracks())
+
+
+def _from_truth(track, frame, shift=0.0):
+    from data.prediction import Prediction
+    i = track.index(frame)
+    fut = track.xy[i + 1:i + 31] + shift
+    return Prediction(fut[None], np.ones(1), np.broadcast_to(0.01 * np.eye(2), (1, 30, 2, 2)),
+                      0.1, frame * 0.1, track.track_id)
+
+
+def test_loop_calibration_scores_traffic_only_once_resolved(synthetic_scene):
+    """A traffic prediction made at frame t feeds the tracker at the first refresh at or
+    after t + 30, against the recorded track; far off, it widens the next predictions."""
+    cal = _calibration(synthetic_scene)
+    track = synthetic_scene.tracks().tracks()[0]
+    t = track.first_frame + 10
+    p = _from_truth(track, t, shift=5.0)  # 5 m off: a miss at every step
+    cal.feed(t, [p])
+    cal.feed(t + 29, [])
+    assert cal.tracker.updates == 0 and len(cal.pending) == 1
+    cal.feed(t + 30, [])
+    assert cal.tracker.updates == 1 and not cal.pending
+    assert np.all(cal.tracker.factors() > 1)
+    scaled = cal.scaled(_from_truth(track, t))
+    np.testing.assert_allclose(scaled.covs[0, :, 0, 0], 0.01 * cal.tracker.factors())
+    exact = _calibration(synthetic_scene)
+    exact.feed(t, [_from_truth(track, t)])
+    exact.feed(t + 40, [])
+    assert np.all(exact.tracker.factors() < 1)  # inside every ellipse: they narrow
+
+
+def test_loop_calibration_drops_a_vehicle_that_left(synthetic_scene):
+    cal = _calibration(synthetic_scene)
+    track = synthetic_scene.tracks().tracks()[0]
+    late = track.last_frame - 31
+    p = _from_truth(track, late)
+    from dataclasses import replace
+    cal.feed(late + 5, [replace(p, t0=(late + 5) * 0.1)])  # held as made 5 frames later
+    cal.feed(late + 40, [])
+    assert cal.tracker.updates == 0 and not cal.pending
+
+
+def test_loop_warm_start_uses_only_what_resolved_before_the_start(synthetic_scene):
+    from phmcts import online
+    from phmcts.sources import FileData
+    fd = FileData("synthetic", 0, synthetic_scene.tracks(), synthetic_scene.road_map)
+    from phmcts.adapters import DEFAULT_CHECKPOINT
+    st = online.file_stream(fd, str(DEFAULT_CHECKPOINT))
+    frame = int(np.median(st.frame)) + 30
+    cal = online.loop_calibration("online", fd, frame)
+    assert cal.warm_updates == int(np.sum(st.frame + 30 <= frame)) > 0
+    assert online.loop_calibration("banded", fd, frame) is None
+    assert online.summary(None) == {"kind": "banded"}
+    with pytest.raises(ValueError):
+        online.loop_calibration("oracle", fd, frame)
+
+
+
+def test_simulate_and_experiment_with_online_calibration(interaction_root, tmp_path, capsys):
+    """EP, predicted traffic: the loop's tracker is warmed on the file and fed in the loop
+    (predictions at 0-0.5 s resolve by 3.5 s); the experiments record it per loop."""
+    from phmcts.cli import main
+    args = ["simulate", "--data-root", str(interaction_root), "--scenario",
+            "DR_USA_Roundabout_EP", "--file", "0", "--pair", "3", "--setting",
+            "both-egoistic", "--duration", "3.6", "--iterations", "1000", "--json"]
+    assert main(args + ["--calibration", "online"]) == 0
+    cal = json.loads(capsys.readouterr().out)["calibration"]
+    assert cal["kind"] == "online" and cal["loop_updates"] > 0 and cal["warm_updates"] > 0
+    assert 0.01 <= cal["factor90_mean"] <= 100
+    out = tmp_path / "cl"
+    assert main(["experiment", "closed-loop", "--data-root", str(interaction_root),
+                 "--scenario", "DR_USA_Roundabout_EP", "--split", "all", "--pairs", "1",
+                 "--presets", "both-egoistic", "--quick", "--calibration", "online",
+                 "--out", str(out)]) == 0
+    doc = json.loads((out / "results.json").read_text())
+    assert doc["settings"]["calibration"] == "online"
+    assert all(r["calibration"]["kind"] == "online" for r in doc["records"])

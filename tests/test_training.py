@@ -267,3 +267,29 @@ def test_coverage_by_disagreement_bins_windows_by_the_spread_share():
     assert doc["share"] == [0.5, 0.0, 0.0, 0.5, 0.0]
     assert doc["coverage"][0] == 1.0 and doc["coverage"][3] == 0.5
     assert doc["coverage"][1] is None
+
+
+def test_resume_refuses_another_config_or_a_member_that_does_not_fit(
+        tiny_checkpoint, synthetic_dataset, tmp_path, capsys):
+    """``train --resume`` continues only the run it was asked for (issue 30): other
+    network or training switches, more members than asked, or a member of another shape
+    are one line, before any windows are built."""
+    import shutil
+    out = tmp_path / "m.pt"
+    shutil.copy(tiny_checkpoint, out)
+    rest = [a for i, a in enumerate(TINY) if "--hidden" not in TINY[max(0, i - 1):i + 1]]
+    for extra, says in ((["--members", "2", "--hidden", "32"], "another network: hidden 16"),
+                        (["--members", "1", "--hidden", "16"], "holds 2 members, --members asks 1"),
+                        (["--members", "2", "--hidden", "16", "--lr", "0.01"],
+                         "lr 0.002 (asked 0.01)")):
+        assert main(["train", "--data-root", str(synthetic_dataset), "--scenario",
+                     "SYN_Roundabout", "--out", str(out), "--cache-dir", str(tmp_path / "c"),
+                     *rest, "--resume", *extra]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and says in err[0], err
+    doc = read_checkpoint(out)
+    doc.pop("net_config")
+    doc["members"][0] = {k: v[..., :1] if v.ndim else v for k, v in doc["members"][0].items()}
+    torch.save(doc, out)
+    assert _train(synthetic_dataset, out, tmp_path / "c", "--members", "2", "--resume") == 2
+    assert "does not" in capsys.readouterr().err

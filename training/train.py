@@ -96,7 +96,7 @@ def train_ensemble(train: WindowSet, dev: WindowSet | None, net_cfg: NetConfig,
     last dev metrics in ``member_metrics``); with ``resume`` the members already in it
     are kept and the others continue from their part files."""
     rank, wsize = world()
-    done, prior_wall = _resumed(out) if resume else ({}, 0.0)
+    done, prior_wall = _resumed(out, net_cfg, cfg) if resume else ({}, 0.0)
     if not resume and rank == 0:  # a fresh run never continues an old run's members
         for m in range(cfg.members):
             part_path(out, m).unlink(missing_ok=True)
@@ -151,12 +151,46 @@ def _in_workers(todo: list[int], spec: WindowSpec, net_cfg: NetConfig, cfg: Trai
         pool.join()
 
 
-def _resumed(out: Path) -> tuple[dict[int, tuple[dict, dict]], float]:
-    """``({member: (state, metrics row)}, wall seconds spent)`` of the members an earlier
-    run finished into ``out`` (none when it does not exist yet)."""
+def check_resume(out: Path, net_cfg: NetConfig, cfg: TrainConfig) -> dict | None:
+    """The checkpoint in ``out`` that ``--resume`` continues (None: none yet), after
+    checking that it was trained with this network and training config (``members``
+    may grow, not shrink) and that every member fits the network (else :class:`DataError`, one line)."""
     if not out.is_file():
-        return {}, 0.0
+        return None
     doc = read_checkpoint(out)
+    if doc["config"] != net_cfg.to_dict():
+        old = doc["net_config"]
+        diff = [f"{k} {getattr(old, k)!r} (asked {getattr(net_cfg, k)!r})"
+                for k in ("modes", "hidden", "heads", "cumulative", "features",
+                          "lane_encoder", "use_map") if getattr(old, k) != getattr(net_cfg, k)]
+        raise DataError(f"--resume: {out} was trained with another network: "
+                        f"{', '.join(diff)}; pass the same switches or another --out")
+    old = doc["meta"].get("train_config", {})
+    diff = [f"{k} {old.get(k)!r} (asked {v!r})" for k, v in asdict(cfg).items()
+            if k in old and old[k] != v and k != "members"]  # (more members: it grows)
+    if diff:
+        raise DataError(f"--resume: {out} was trained with {', '.join(diff)}; pass the "
+                        "same switches or another --out")
+    if len(doc["members"]) > cfg.members:
+        raise DataError(f"--resume: {out} holds {len(doc['members'])} members, "
+                        f"--members asks {cfg.members}")
+    for i, state in enumerate(doc["members"]):
+        try:
+            TrajectoryNet(net_cfg).load_state_dict(state)
+        except (RuntimeError, KeyError, TypeError) as e:
+            raise DataError(f"--resume: {out} member {i} does not fit the network "
+                            f"({str(e).splitlines()[0]})") from None
+    return doc
+
+
+def _resumed(out: Path, net_cfg: NetConfig, cfg: TrainConfig,
+             ) -> tuple[dict[int, tuple[dict, dict]], float]:
+    """``({member: (state, metrics row)}, wall seconds spent)`` of the members an earlier
+    run finished into ``out`` (none when it does not exist yet; checked by
+    :func:`check_resume`)."""
+    doc = check_resume(out, net_cfg, cfg)
+    if doc is None:
+        return {}, 0.0
     rows = list(doc["meta"].get("member_metrics", []))
     done = {}
     for i, state in enumerate(doc["members"]):

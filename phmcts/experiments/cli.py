@@ -34,7 +34,7 @@ from data.dataset import SPLITS
 from data.outputs import check_folder
 
 from . import closed_loop, groups, heuristics, identifiability, joint, opponent_model, search
-from ..vocabulary import add_traffic_arg, at_most
+from ..vocabulary import add_calibration_arg, add_traffic_arg, at_most
 from .common import parse_shard, run_jobs, shard
 from .store import Journal, load_results, load_run, merged_records, resumed, write_json
 
@@ -61,6 +61,7 @@ def add_experiment(sub, positive_int, non_negative_int) -> None:
         s.add_argument("--checkpoint", metavar="PATH",
                        help="predictor of the learned heuristic and of predicted traffic")
         add_traffic_arg(s)
+        add_calibration_arg(s)
         s.add_argument("--workers", type=positive_int, default=1,
                        help="processes (with --backend ray and no --address: Ray's CPUs)")
         s.add_argument("--backend", choices=("processes", "ray"), default="processes",
@@ -109,9 +110,11 @@ def cmd_run(args) -> int:
     spec = parse_shard(args.shard)
     out = check_folder(args.out)
     settings, jobs = mod.build(args)
-    settings = settings | {"n_jobs": len(jobs), "traffic": args.traffic}
+    settings = settings | {"n_jobs": len(jobs), "traffic": args.traffic,
+                           "calibration": args.calibration}
     for k, job in enumerate(jobs):
         job["job_index"], job["traffic"] = k, args.traffic
+        job["calibration"] = args.calibration
     mine = shard(jobs, spec)
     done, in_journal = resumed(out, mine, settings) if args.resume else ({}, True)
     if done:

@@ -42,6 +42,7 @@ from data.contest import free_drive_gap_s
 from data.plotting import new_axes, save
 from planner.game.config import BELIEF_BY_S, BELIEF_TOL
 
+from .. import online
 from ..vocabulary import (
     GUIDING,
     INFERENCE_SWITCHES,
@@ -101,8 +102,9 @@ def run_job(job: dict) -> dict:
     ge, go = PRESETS[job["preset"]]
     sim = SimConfig(duration_s=job["duration_s"], iterations=job["iterations"],
                     inference=InferenceConfig(**job["inference"]))
-    res, fd, scene, _, _, wall, _ = run_loop(
-        job, sim, job["heuristic"], law=loop_law(sim.inference, job.get("law_checkpoint")))
+    run = run_loop(job, sim, job["heuristic"],
+                   law=loop_law(sim.inference, job.get("law_checkpoint")))
+    res, fd, scene, wall = run.res, run.fd, run.scene, run.wall_s
     cfg = PlannerConfig()
     grid = np.arange(0.0, job["duration_s"] + 1e-9, GRID_S)
     err = np.abs(np.interp(grid, res.t, res.gamma_estimate) - go)
@@ -120,6 +122,7 @@ def run_job(job: dict) -> dict:
         "gamma_error": [None if not np.isfinite(e) else round(float(e), 4) for e in err],
         "final_estimate": round(float(res.gamma_estimate[-1]), 4), "wall_time_s": wall,
         **_step_times(res), "traffic": len(res.traffic_ids),
+        "calibration": online.summary(run.calibration),
         **{k: res.traffic_outcome[k] for k in TRAFFIC_KEYS},
         "joint": {f"{k}_{m.lower()}": None if v is None else v[m]
                   for k, v in joint.items() for m in ("ADE", "FDE")}}

@@ -169,7 +169,7 @@ def run_job(job: dict) -> dict:
     cfg = PlannerConfig()
     from planner.loop.loop_traffic import TrafficSeen
     sim = SimConfig(duration_s=job["until_s"], iterations=job["iterations"])
-    res, _, _, agents, h, _, traffic = run_loop(job, sim, "learned")
+    res, _, _, agents, h, _, traffic, _ = run_loop(job, sim, "learned")
     seen = TrafficSeen(traffic)
     gammas = sorted(set(job["gammas"]) | {go})
     steps = len(res.t) - 1

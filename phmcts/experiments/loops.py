@@ -71,13 +71,14 @@ class LoopRun(NamedTuple):
     heuristic: object
     wall_s: float
     traffic: object = None  # the loop's planner.loop.LoopTraffic
+    calibration: object = None  # its phmcts.online.LoopCalibration (None: offline)
 
 
 def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,
              on_state=None) -> LoopRun:
     """The closed loop of a job (``pair``, ``preset`` or ``gamma_ego`` and
     ``gamma_opponent``, ``seed``, ``pair_index``, ``data_root``, ``checkpoint``,
-    ``traffic``: default none) as this experiment runs it, with the loop's seed ``seed *
+    ``traffic``: default none, ``calibration``: default banded) as this experiment runs it, with the loop's seed ``seed *
     10007 + pair index`` (or ``loop_seed``); one torch thread; ``observer``, ``law``, ``on_state``: see
     :func:`planner.loop.simulate`."""
     import time
@@ -87,18 +88,21 @@ def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,
     from planner.loop.closed_loop import simulate
     from planner.game.config import PlannerConfig
 
-    from .. import adapters, planning
+    from .. import adapters, online, planning
     torch.set_num_threads(1)
     fd, scene = scene_for(job)
     gammas = (PRESETS[job["preset"]] if "preset" in job
               else (job["gamma_ego"], job["gamma_opponent"]))
     ego, opp = planning.agents(scene, *gammas)
-    h = adapters.loop_heuristic(heuristic, fd, scene, job["checkpoint"],
-                                job.get("traffic", "none"), sim.duration_s)
+    cal = online.loop_calibration(job.get("calibration", "banded"), fd, scene.pair.frame,
+                                  scene.pair.case_id, job["checkpoint"])
+    h = online.calibrated(adapters.loop_heuristic(
+        heuristic, fd, scene, job["checkpoint"], job.get("traffic", "none"), sim.duration_s),
+        cal)
     traffic = planning.loop_traffic(job.get("traffic", "none"), fd, scene, sim.duration_s,
-                                    sim.sim_dt, job["checkpoint"])
+                                    sim.sim_dt, job["checkpoint"], calibration=cal)
     t0 = time.perf_counter()
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(), sim, h,
                    job.get("loop_seed", job["seed"] * 10007 + job["pair_index"]), traffic,
                    observer=observer, law=law, on_state=on_state)
-    return LoopRun(res, fd, scene, (ego, opp), h, time.perf_counter() - t0, traffic)
+    return LoopRun(res, fd, scene, (ego, opp), h, time.perf_counter() - t0, traffic, cal)

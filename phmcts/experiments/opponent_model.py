@@ -128,7 +128,7 @@ def run_job(job: dict) -> dict:
         rows["actions"].append(int(action))
         speeds.append((v_then, v_now))
 
-    res, _, _, agents, h, _, traffic = run_loop(job, sim, "learned", observer)
+    res, _, _, agents, h, _, traffic, _ = run_loop(job, sim, "learned", observer)
     span = sim.inference.window * sim.sim_dt
     rows["match"] = [np.round(est.match(shown_accelerations(v0, span, agents[1].vmax,
                                                             cfg.actions),
