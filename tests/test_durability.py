@@ -110,3 +110,57 @@ def test_merge_refuses_disagreeing_shards_and_dedupes_identical(synthetic_datase
     (s2 / "run.json").write_text("{not json")
     code = main(["experiment", "merge", str(s1), str(s2), "--out", str(tmp_path / "m3")])
     assert code == 2 and "run.json is not valid JSON" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("change, says", [
+    (lambda r: r.__setitem__("job_index", 99), "is job 99 of a run of 16 jobs"),
+    (lambda r: r.__setitem__("pair_index", 50), "pair_index 50, not one of the run's pairs"),
+    (lambda r: r.__setitem__("method", "ph-mcts/oracle"), "method 'ph-mcts/oracle'"),
+    (lambda r: r.__setitem__("seed", 7), "seed 7, not one of the run's seeds"),
+])
+def test_merge_refuses_a_record_outside_its_runs_grid(synthetic_dataset, tmp_path, capsys,
+                                                       change, says):
+    """A record naming a job, a pair, a method or a seed its run never had is refused,
+    not left out of the report (issue 30)."""
+    s1 = tmp_path / "s1"
+    assert main(_args(synthetic_dataset, s1, "--shard", "1/2")) == 0
+    doc = json.loads((s1 / "results.json").read_text())
+    change(doc["records"][-1])
+    bad = _results(tmp_path, "bad", doc)
+    capsys.readouterr()
+    assert main(["experiment", "merge", str(bad), "--out", str(tmp_path / "m")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0], err
+    assert not (tmp_path / "m").exists()
+
+
+def test_resume_refuses_a_corrupt_record_before_running_anything(synthetic_dataset, tmp_path,
+                                                                  capsys):
+    """A journal line with a valid fingerprint and a record the report cannot read: one
+    line at the start, no job run, the journal left as it was."""
+    out = tmp_path / "r"
+    _kill_after(_args(synthetic_dataset, out), out / "journal.jsonl", 2)
+    lines = (out / "journal.jsonl").read_text().splitlines()
+    entry = json.loads(lines[0])
+    del entry["record"]["interaction_gain"]
+    lines[0] = json.dumps(entry)
+    (out / "journal.jsonl").write_text("\n".join(lines) + "\n")
+    before = (out / "journal.jsonl").read_text()
+    capsys.readouterr()
+    assert main(_args(synthetic_dataset, out, "--resume")) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not complete records" in err[0], err
+    assert (out / "journal.jsonl").read_text() == before
+    entry["record"]["job_index"] = 5
+    (out / "journal.jsonl").write_text(json.dumps(entry) + "\n")
+    assert main(_args(synthetic_dataset, out, "--resume")) == 2
+    assert "is not job" in capsys.readouterr().err
+
+
+def test_a_bad_checkpoint_is_found_before_the_output_folder(synthetic_dataset, tmp_path,
+                                                             capsys):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    out = tmp_path / "never"
+    assert main(_args(synthetic_dataset, out, "--checkpoint", str(bad))) == 2
+    assert "corrupt" in capsys.readouterr().err and not out.exists()

@@ -109,6 +109,7 @@ def cmd_run(args) -> int:
         check_address(args.address)
     spec = parse_shard(args.shard)
     out = check_folder(args.out)
+    _check_checkpoints(args)  # (before any work, and before --out is made)
     settings, jobs = mod.build(args)
     settings = settings | {"n_jobs": len(jobs), "traffic": args.traffic,
                            "calibration": args.calibration}
@@ -118,6 +119,7 @@ def cmd_run(args) -> int:
     mine = shard(jobs, spec)
     done, in_journal = resumed(out, mine, settings) if args.resume else ({}, True)
     if done:
+        _check_aggregates(mod, list(done.values()), settings, out)
         print(f"resume: {len(done)} of {len(mine)} jobs already done", file=sys.stderr)
     journal = Journal(out, resume=args.resume)
     if not in_journal:  # from results.json: into the journal, which then holds them all
@@ -137,6 +139,28 @@ def cmd_run(args) -> int:
     _publish(mod, out, doc, timings, args.command_line, spec)
     journal.close(remove=True)
     return 0
+
+
+def _check_checkpoints(args) -> None:
+    """The predictor's and the learned law's checkpoints load (else one line, exit 2)."""
+    if args.checkpoint:
+        from models.checkpoint import load_members
+        load_members(args.checkpoint)
+    if getattr(args, "law_checkpoint", None):
+        from models.law_net import load_law
+        load_law(args.law_checkpoint)
+
+
+def _check_aggregates(mod, records: list[dict], settings: dict, out: Path) -> None:
+    """The resumed records make a summary (a record the journal holds but the report
+    could not read is found now, not after every remaining job has run)."""
+    det, _ = _split_timing(sorted(records, key=lambda r: r["job_index"]), mod.TIMING_KEYS)
+    try:
+        mod.aggregate(det, settings)
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as e:
+        raise DataError(f"{out}: the resumed records are not complete records of this "
+                        f"experiment ({type(e).__name__}: {e}); run without --resume to "
+                        "start over") from None
 
 
 def cmd_merge(args) -> int:

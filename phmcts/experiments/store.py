@@ -77,7 +77,11 @@ def resumed(out: Path, jobs: list[dict], settings: dict) -> tuple[dict[int, dict
             if key not in want:
                 raise DataError(f"{path}, line {k + 1}: a job of another run (other "
                                 "settings); run without --resume to start over")
+            if not isinstance(record, dict) or record.get("job_index") != want[key]:
+                raise DataError(f"{path}, line {k + 1}: its record is not job "
+                                f"{want[key]}'s; run without --resume to start over")
             done[want[key]] = record
+        check_records(list(done.values()), settings, str(path))
         return done, True
     if (out / "results.json").is_file():
         doc = load_results([out])[0]
@@ -88,6 +92,40 @@ def resumed(out: Path, jobs: list[dict], settings: dict) -> tuple[dict[int, dict
             if r["job_index"] in want.values():
                 done[r["job_index"]] = r
     return done, False
+
+
+AXES = (("pair_index", "pairs"), ("group_index", "groups"), ("seed", "seeds"),
+        ("preset", "presets"), ("method", "methods"), ("heuristic", "heuristics"),
+        ("agents", "agents"))  # record field -> the settings field that spans it
+
+
+def check_records(records: list, settings: dict, where: str) -> None:
+    """Every record inside its run's job grid: ``job_index`` below ``n_jobs``, and each
+    field of :data:`AXES` among the settings' values (an ``_index`` below their count,
+    ``seed`` below ``seeds``); else :class:`DataError` naming ``where``."""
+    n_jobs = settings.get("n_jobs")
+    for k, r in enumerate(records):
+        if not isinstance(r, dict) or not _whole(r.get("job_index")):
+            raise DataError(f"{where}: record {k} has no job_index (a whole number >= 0)")
+        if isinstance(n_jobs, int) and r["job_index"] >= n_jobs:
+            raise DataError(f"{where}: record {k} is job {r['job_index']} of a run of "
+                            f"{n_jobs} jobs")
+        for key, axis in AXES:
+            if key in r and axis in settings and not _on_axis(r[key], settings[axis], key):
+                raise DataError(f"{where}: record {k} has {key} {r[key]!r}, not one of the "
+                                f"run's {axis}")
+
+
+def _whole(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+
+
+def _on_axis(value, allowed, key: str) -> bool:
+    if isinstance(allowed, int) and not isinstance(allowed, bool):
+        return _whole(value) and value < allowed
+    if key.endswith("_index"):
+        return _whole(value) and value < len(allowed)
+    return isinstance(allowed, list) and value in allowed
 
 
 def _load_json(f: Path):
@@ -106,10 +144,7 @@ def _check_doc(doc, f: Path) -> dict:
     for key, kind in (("experiment", str), ("settings", dict), ("records", list)):
         if not isinstance(doc.get(key), kind):
             raise DataError(f"{f}: field '{key}' missing or not a {kind.__name__}")
-    for k, r in enumerate(doc["records"]):
-        if not isinstance(r, dict) or not isinstance(r.get("job_index"), int) \
-                or isinstance(r.get("job_index"), bool) or r["job_index"] < 0:
-            raise DataError(f"{f}: record {k} has no job_index (a whole number >= 0)")
+    check_records(doc["records"], doc["settings"], str(f))
     return doc
 
 
