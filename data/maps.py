@@ -18,6 +18,7 @@ import numpy as np
 from matplotlib.path import Path as MplPath
 
 from .errors import MapError
+from .outputs import write_atomic
 
 MPH = 0.44704
 KMH = 1 / 3.6
@@ -249,5 +250,5 @@ def write_osm(road_map: RoadMap, path: str | Path) -> None:
             made[i].addRegulatoryElement(reg)
     for ll in made.values():
         lmap.add(ll)
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    lanelet2.io.write(str(path), lmap, UtmProjector(Origin(0, 0)))
+    write_atomic(path, lambda tmp: lanelet2.io.write(str(tmp), lmap,
+                                                     UtmProjector(Origin(0, 0))))

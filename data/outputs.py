@@ -8,6 +8,8 @@ instead, with one line naming the path, and leaves nothing behind.
 from __future__ import annotations
 
 import os
+import shutil
+from contextlib import contextmanager
 from pathlib import Path
 
 from .errors import DataError
@@ -25,9 +27,32 @@ def write_atomic(path: str | os.PathLike, write) -> Path:
     try:
         write(tmp)
         tmp.replace(path)
+    except OSError as e:  # (named by the file asked for, not the temporary one)
+        raise OSError(e.errno, e.strerror or str(e), str(path)) from None
     finally:
         tmp.unlink(missing_ok=True)
     return path
+
+
+@contextmanager
+def made_folder(path: str | os.PathLike):
+    """``with made_folder(p) as folder:`` the output folder ``p``, made if absent; if the
+    block fails, a folder it made is removed with everything written into it (a folder
+    that was there before is left, with only what the failed block wrote)."""
+    p = Path(path)
+    made = not p.exists()
+    p.mkdir(parents=True, exist_ok=True)
+    try:
+        yield p
+    except BaseException:
+        if made:
+            shutil.rmtree(p, ignore_errors=True)
+        raise
+
+
+def write_text(path: str | os.PathLike, text: str) -> Path:
+    """:func:`write_atomic` of a UTF-8 text."""
+    return write_atomic(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
 def _writable_parent(path: Path) -> None:

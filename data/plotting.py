@@ -16,6 +16,7 @@ import numpy as np
 from matplotlib.patches import Polygon
 
 from .maps import RoadMap
+from .outputs import write_atomic
 
 EGO_COLOR, OPPONENT_COLOR = "tab:blue", "tab:red"
 
@@ -153,13 +154,11 @@ def plot_traffic(ax, tracks, frame: int, checked=(), obstacles=()):
 
 def save(ax, path: str | Path, dpi: int = 120) -> Path:
     """Writes the axes' figure atomically (temp file, then rename) and closes it."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
     fig = ax.figure
-    if fig.get_layout_engine() is None:
-        fig.tight_layout()
-    fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".") or "png")
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    try:
+        if fig.get_layout_engine() is None:
+            fig.tight_layout()
+        return write_atomic(path, lambda tmp: fig.savefig(
+            tmp, dpi=dpi, format=Path(path).suffix.lstrip(".") or "png"))
+    finally:
+        plt.close(fig)

@@ -34,6 +34,7 @@ import numpy as np
 import pandas as pd
 
 from .maps import Lane, RightOfWay, RoadMap, write_osm
+from .outputs import write_atomic
 from .refpath import ReferencePath
 from .tracks import COLUMNS, FRAME_DT, TrackTable, table_from_frame
 
@@ -194,8 +195,8 @@ class SyntheticScene:
         """Writes the release layout under ``root``; returns the track file's path."""
         root = Path(root)
         csv = root / "recorded_trackfiles" / NAME / "vehicle_tracks_000.csv"
-        csv.parent.mkdir(parents=True, exist_ok=True)
-        self.frame.to_csv(csv, index=False, float_format="%.3f")
+        write_atomic(csv, lambda tmp: self.frame.to_csv(tmp, index=False,
+                                                        float_format="%.3f"))
         write_osm(self.road_map, root / "maps" / f"{NAME}.osm")
         return csv
 

@@ -23,7 +23,7 @@ import warnings
 from pathlib import Path
 
 from data.errors import DataError
-from data.outputs import check_file, check_folder
+from data.outputs import check_file, check_folder, made_folder
 
 from .vocabulary import non_negative_int, positive_int
 
@@ -227,7 +227,8 @@ def _cmd_synth(args) -> int:
 
     from data.synthetic import generate
     check_folder(args.out)
-    csv = generate(np.random.default_rng(args.seed)).write(args.out)
+    with made_folder(args.out):
+        csv = generate(np.random.default_rng(args.seed)).write(args.out)
     print(f"wrote {csv} and {Path(args.out) / 'maps'}")
     return 0
 
@@ -235,7 +236,8 @@ def _cmd_synth(args) -> int:
 def _cmd_demo(args) -> int:
     from .demo import run_demo
     check_folder(args.out)
-    summary = run_demo(Path(args.out), args.seed)
+    with made_folder(args.out) as out:
+        summary = run_demo(out, args.seed)
     print(json.dumps(summary, indent=2) if args.json else summary["text"])
     return 0
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from data.errors import DataError
-from data.outputs import check_file
+from data.outputs import check_file, write_text
 
 DEFAULT_SCENARIO = "DR_USA_Roundabout_FT"
 PROGRESS = "progress.json"  # the wall time spent on a work folder, over resumed runs
@@ -190,7 +190,7 @@ def cmd_train_law(args) -> int:
         cfg, tc, fit = _fit(rows, args, args.threads)
         law = str(work / f"law_r{r}.pt")
         _save(Path(law), cfg, tc, fit, {"round": r})
-        (work / PROGRESS).write_text(json.dumps(
+        write_text(work / PROGRESS, json.dumps(
             {"wall_s": earlier + time.perf_counter() - t0, "round": r}))
         print(f"round {r}: {len(rows['action']):,} rows, dev nats per member "
               + ", ".join(f"{d:.3f}" for d in fit.dev_nats), file=sys.stderr)

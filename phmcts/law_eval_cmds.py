@@ -151,6 +151,7 @@ def cmd_evaluate_law(args) -> int:
 
 
 def _write_eval(out: Path, doc: dict, records: list, cal: list, command) -> None:
+    from data.outputs import write_text
     from data.plotting import save
 
     from .experiments.store import write_json
@@ -160,7 +161,7 @@ def _write_eval(out: Path, doc: dict, records: list, cal: list, command) -> None
                                             "calibration_records": cal})
     if cal:
         save(plot_calibration(cal, list(doc["calibration"])), out / "calibration.png")
-    (out / "report.md").write_text(report_text(doc | {"command": command}))
+    write_text(out / "report.md", report_text(doc | {"command": command}))
 
 
 def report_text(doc: dict) -> str:

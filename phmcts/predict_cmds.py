@@ -194,7 +194,7 @@ def cmd_evaluate(args) -> int:
     from models.ensemble import combine_parts
     from training import stream
     from training.evaluate import EVAL_STRIDE, constant_velocity, coverage_by_disagreement, \
-        coverage_by_step, member_nll, round_floats, score
+        member_nll, round_floats, score
     from training.windows import build_windows
 
     for path in (args.plot, args.plot_time):

@@ -321,3 +321,68 @@ def test_a_map_node_without_a_coordinate(root, capsys, value):
     text = _osm(root).read_text()
     _osm(root).write_text(re.sub(r'lat="([-\d.]+)"', f'lat="{value}"', text, count=1))
     _bad(_scenes(root), capsys, "SYN_Roundabout.osm: node", f"lat='{value}'")
+
+
+def _full_disk(real):
+    """A writer that puts a few bytes down, then fails as a full disk does."""
+    import errno
+
+    def write(self, target, *a, **kw):
+        with open(target, "wb") as f:
+            f.write(b"partial")
+        raise OSError(errno.ENOSPC, "No space left on device")
+    return write
+
+
+def _leftovers(folder):
+    return sorted(p.name for p in folder.rglob("*") if ".tmp" in p.name)
+
+
+def test_a_write_that_fails_leaves_nothing_behind(root, capsys, tmp_path, monkeypatch):
+    """(issue 30) a full disk while writing a figure, results.json, a synth track file
+    or the demo's folder: exit 2 naming the file asked for, no partial or temporary file,
+    no folder the command made."""
+    import matplotlib.figure
+    import pandas as pd
+    plot = tmp_path / "figs" / "plan.png"
+    with monkeypatch.context() as m:
+        m.setattr(matplotlib.figure.Figure, "savefig", _full_disk(None))
+        _bad(["plan", "--data-root", root, "--scenario", SCEN, "--file", "0", "--pair", "0",
+              "--iterations", "200", "--plot", plot], capsys, "No space left", "plan.png")
+    assert not plot.exists() and _leftovers(tmp_path) == []
+    out = tmp_path / "exp"
+    from pathlib import Path
+    real_write_text = Path.write_text
+
+    def failing(self, text, *a, **kw):
+        if self.name.endswith(".json"):
+            return _full_disk(None)(None, self)
+        return real_write_text(self, text, *a, **kw)
+    with monkeypatch.context() as m:
+        m.setattr(Path, "write_text", failing)
+        _bad(["experiment", "search", "--data-root", root, "--scenario", SCEN, "--split",
+              "all", "--pairs", "1", "--seeds", "1", "--methods", "mcts", "--iterations",
+              "100", "--out", out],
+             capsys, "No space left", "results.json")
+    assert not (out / "results.json").exists() and _leftovers(out) == []
+    assert (out / "journal.jsonl").exists()  # kept: --resume takes the finished jobs
+    with monkeypatch.context() as m:
+        m.setattr(pd.DataFrame, "to_csv", _full_disk(None))
+        _bad(["synth", "--out", tmp_path / "syn"], capsys, "No space left", "vehicle_tracks")
+    assert not (tmp_path / "syn").exists()
+    import phmcts.demo
+    with monkeypatch.context() as m:
+        m.setattr(phmcts.demo.adapters, "learned_prediction", lambda *a: _full_disk(None)(
+            None, tmp_path / "demo" / "x"))
+        _bad(["demo", "--out", tmp_path / "demo"], capsys, "No space left")
+    assert not (tmp_path / "demo").exists()
+
+
+def test_write_atomic_names_the_file_and_keeps_the_old_one(tmp_path):
+    from data.outputs import write_atomic
+    target = tmp_path / "ckpt.pt"
+    target.write_bytes(b"the old checkpoint")
+    with pytest.raises(OSError) as e:
+        write_atomic(target, lambda tmp: _full_disk(None)(None, tmp))
+    assert e.value.filename == str(target) and "No space" in e.value.strerror
+    assert target.read_bytes() == b"the old checkpoint" and _leftovers(tmp_path) == []

@@ -33,15 +33,6 @@ def score(modes: np.ndarray, probs: np.ndarray, covs: np.ndarray, samples: dict)
             "coverage": M.coverage(modes, covs, gt, best)}
 
 
-def coverage_by_step(modes: np.ndarray, covs: np.ndarray, samples: dict,
-                     levels=(0.5, 0.9, 0.95)) -> dict[str, list[float]]:
-    """Per horizon step, the share of ground-truth points inside the minADE mode's
-    level-L ellipse: ``{"L": [F values]}`` (the calibration's reliability by step)."""
-    gt = samples["fut"].astype(np.float64)
-    _, _, best = M.min_ade_fde(modes, gt)
-    return M.coverage_by_step(modes, covs, gt, best, levels)
-
-
 DISAGREEMENT_EDGES = (0.1, 0.2, 0.4, 0.8)  # tr(spread) / tr(members' own), per window
 
 

@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from data.contest import free_drive_gap_s
+from data.outputs import write_text
 from data.plotting import new_axes, save
 from planner.game.config import BELIEF_BY_S, BELIEF_TOL
 
@@ -329,6 +330,6 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
     lines += ["", "![who passed first](first_through.png)", ""] + _pair_lines(s) + [
               ""] + _error_lines(s) + [""] + _joint_lines(s)
     text = "\n".join(lines) + "\n"
-    (out / "report.md").write_text(text)
+    write_text(out / "report.md", text)
     print(text, file=sys.stderr)
     return text

@@ -27,6 +27,7 @@ import numpy as np
 from data.dataset import Dataset
 from data.errors import DataError
 from data.groups import Group
+from data.outputs import write_text
 from data.plotting import new_axes, save
 from data.scene import build_group_scene
 from planner.search.group_plan import GROUP_METHODS
@@ -226,6 +227,6 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
             v + ["–"] * (15 - len(v))) + " |")
     lines += ["", "![depth share](depth.png)"]
     text = "\n".join(lines) + "\n"
-    (out / "report.md").write_text(text)
+    write_text(out / "report.md", text)
     print(text, file=sys.stderr)
     return text

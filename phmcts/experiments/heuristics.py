@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 from data.errors import DataError
+from data.outputs import write_text
 from data.plotting import save
 
 from .common import pair_settings, parse_iterations, select_pairs
@@ -106,6 +107,6 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
               *error_rows(s["joint_at_max_iterations"]), "",
               "![joint errors](joint_errors.png)"]
     text = "\n".join(lines) + "\n"
-    (out / "report.md").write_text(text)
+    write_text(out / "report.md", text)
     print(text, file=sys.stderr)
     return text

@@ -44,6 +44,7 @@ import numpy as np
 
 from data.constants import FRAME_DT
 from data.errors import DataError
+from data.outputs import write_text
 from data.plotting import new_axes, save
 from planner.game.config import BELIEF_BY_S, BELIEF_TOL, PlannerConfig
 
@@ -281,6 +282,6 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
                      f"{p['ideal_held_by_1_5_s_interpolated']}/{p['runs']}")
     lines += ["", "![information](information.png)"]
     text = "\n".join(lines) + "\n"
-    (out / "report.md").write_text(text)
+    write_text(out / "report.md", text)
     print(text, file=sys.stderr)
     return text

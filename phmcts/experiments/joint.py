@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from data.outputs import write_text
 from data.plotting import new_axes, save
 
 from ..vocabulary import budget
@@ -143,6 +144,6 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
              "the recorded opponent over the 2.5 s horizon (mean ± 95% interval).", "",
              *error_rows(s["by_heuristic"]), "", "![errors by step](joint_errors.png)"]
     text = "\n".join(lines) + "\n"
-    (out / "report.md").write_text(text)
+    write_text(out / "report.md", text)
     print(text, file=sys.stderr)
     return text

@@ -55,6 +55,7 @@ from pathlib import Path
 
 import numpy as np
 
+from data.outputs import write_text
 from planner.game.config import BELIEF_BY_S, BELIEF_TOL
 
 from ..vocabulary import PRESETS, add_law_args, add_searches_arg, budget, from_flags
@@ -382,6 +383,6 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
                       f"{a['law_best']:.1%} of the observations; a second search of its own "
                       f"game with another seed chose what it chose in {a['second_search']:.1%}."]
     text = "\n".join(lines) + "\n"
-    (out / "report.md").write_text(text)
+    write_text(out / "report.md", text)
     print(text, file=sys.stderr)
     return text

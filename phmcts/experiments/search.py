@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from data.errors import DataError
+from data.outputs import write_text
 from data.plotting import save
 from planner.game.config import HEURISTICS, METHODS, RANGE_SPACES, PlannerConfig
 
@@ -300,6 +301,6 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
                            "opponent actions (the old score)"), "",
              "![rewards](rewards.png)"]
     text = "\n".join(lines) + "\n"
-    (out / "report.md").write_text(text)
+    write_text(out / "report.md", text)
     print(text, file=sys.stderr)
     return text

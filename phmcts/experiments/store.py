@@ -21,6 +21,7 @@ import os
 from pathlib import Path
 
 from data.errors import DataError
+from data.outputs import write_text
 
 JOURNAL = "journal.jsonl"
 
@@ -30,9 +31,7 @@ def fingerprint(job: dict) -> str:
 
 
 def write_json(path: Path, doc: dict) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(doc, indent=1, sort_keys=True))
-    tmp.replace(path)
+    write_text(path, json.dumps(doc, indent=1, sort_keys=True))
 
 
 class Journal:

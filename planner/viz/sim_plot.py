@@ -12,6 +12,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Polygon
 
+from data.outputs import write_atomic
+
 COLORS = ("tab:blue", "tab:red", "tab:green", "tab:purple")
 NAMES = ("ego", "opponent")
 TRAFFIC, CHECKED = "0.6", "tab:orange"
@@ -172,15 +174,13 @@ def animate(res, sizes, path: str | Path, road_map=None, fps: int = 10) -> Path:
         return boxes
 
     anim = animation.FuncAnimation(fig, draw, frames=len(res.t), blit=False)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
     if path.suffix.lower() == ".mp4":
         import imageio_ffmpeg
         plt.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
         writer = animation.FFMpegWriter(fps=fps)
     else:
         writer = animation.PillowWriter(fps=fps)
-    anim.save(str(tmp), writer=writer)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    try:
+        return write_atomic(path, lambda tmp: anim.save(str(tmp), writer=writer))
+    finally:
+        plt.close(fig)
