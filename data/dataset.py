@@ -13,6 +13,7 @@ exist under ``recorded_trackfiles`` (or files under ``train``/``val``).
 
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,7 +34,13 @@ def parse_validation_list(path: str | Path) -> dict[str, set[int]]:
     """
     out: dict[str, set[int]] = {}
     current = None
-    for raw in Path(path).read_text(encoding="utf-8").splitlines():
+    try:
+        text = Path(path).read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as e:
+        line = Path(path).read_bytes()[:e.start].count(b"\n") + 1
+        raise DataError(f"{path}, line {line}: not UTF-8 text (byte {e.object[e.start]:#x})"
+                        ) from None
+    for raw in text.splitlines():
         line = raw.strip()
         if not line:
             current = None
@@ -132,8 +139,16 @@ class Dataset:
 
 
 def _optional_file(p: Path, what: str) -> Path | None:
+    """``p`` if it is a readable regular file, None if nothing is there; a folder, a
+    pipe or device, a dangling link or a link loop in its place is an error (never
+    "none")."""
+    if p.is_symlink() and not p.exists():
+        raise DataError(f"{p} should be the {what} file but is a link to nothing "
+                        "(dangling, or a loop)")
     if p.exists() and not p.is_file():
-        raise DataError(f"{p} should be the {what} file but is not a file")
+        raise DataError(f"{p} should be the {what} file but is not a regular file")
+    if p.exists() and not os.access(p, os.R_OK):
+        raise DataError(f"{p}: the {what} file cannot be read (no permission)")
     return p if p.exists() else None
 
 

@@ -221,6 +221,22 @@ def _parse(path: Path, names: list[str]) -> pd.DataFrame:
     return df
 
 
+def _line(path, row) -> int:
+    """The file line (from 1) of data row ``row`` (from 0), counting the blank lines the
+    parser skips; ``row + 2`` for a table not read from a file. Only on an error."""
+    p = Path(path)
+    if p.is_file():
+        seen = -1
+        with open(p, "rb") as f:
+            next(f, None)  # the header
+            for k, raw in enumerate(f, start=2):
+                if raw.strip():
+                    seen += 1
+                    if seen == int(row):
+                        return k
+    return int(row) + 2
+
+
 def _first_non_utf8_line(path: Path) -> int:
     for k, line in enumerate(path.read_bytes().split(b"\n")):
         try:
@@ -242,7 +258,7 @@ def _locate_bad_cell(path: Path, numeric: list[str], err: Exception) -> None:
         if len(bad):
             row = int(bad[0])
             raise TrackFormatError(path, f"non-numeric value {raw[col].iloc[row]!r}",
-                                   line=row + 2, column=col)
+                                   line=_line(path, row), column=col)
 
 
 def _validate_values(path: Path, df: pd.DataFrame, names: list[str]) -> None:
@@ -253,18 +269,18 @@ def _validate_values(path: Path, df: pd.DataFrame, names: list[str]) -> None:
         nan = np.flatnonzero(~np.isfinite(v))
         if len(nan):
             raise TrackFormatError(path, "missing, NaN or infinite value",
-                                   line=int(df.index[nan[0]]) + 2, column=col)
+                                   line=_line(path, df.index[nan[0]]), column=col)
         if col in INTEGER or col == CASE_COLUMN:
             frac = np.flatnonzero(v != np.round(v))
             if len(frac):
                 raise TrackFormatError(path, f"expected an integer, got {v[frac[0]]}",
-                                       line=int(df.index[frac[0]]) + 2, column=col)
+                                       line=_line(path, df.index[frac[0]]), column=col)
     for col in ("length", "width"):
         bad = np.flatnonzero(df[col].to_numpy(np.float64) <= 0)
         if len(bad):
             raise TrackFormatError(path, f"vehicle size must be positive, got "
                                    f"{df[col].iloc[bad[0]]}",
-                                   line=int(df.index[bad[0]]) + 2, column=col)
+                                   line=_line(path, df.index[bad[0]]), column=col)
     for col in (c for c in names if c in LIMITS):
         lo, hi = LIMITS[col]
         v = df[col].to_numpy(np.float64)
@@ -272,11 +288,11 @@ def _validate_values(path: Path, df: pd.DataFrame, names: list[str]) -> None:
         if len(bad):
             raise TrackFormatError(path, f"{v[bad[0]]:g} is not a value a vehicle has "
                                    f"(expected {lo:g} to {hi:g})",
-                                   line=int(df.index[bad[0]]) + 2, column=col)
+                                   line=_line(path, df.index[bad[0]]), column=col)
 
 
 def _validate_frames(path: Path, case: np.ndarray, track: np.ndarray,
-                     frame: np.ndarray, lines: np.ndarray) -> np.ndarray:
+                     frame: np.ndarray, rows: np.ndarray) -> np.ndarray:
     """Checks frame order per track in file order; returns the sorting permutation."""
     same = (case[1:] == case[:-1]) & (track[1:] == track[:-1])
     back = np.flatnonzero(same & (frame[1:] < frame[:-1]))
@@ -284,7 +300,7 @@ def _validate_frames(path: Path, case: np.ndarray, track: np.ndarray,
         i = back[0] + 1
         raise TrackFormatError(path, f"frames not increasing in track {int(track[i])} "
                                f"({int(frame[i - 1])} then {int(frame[i])})",
-                               line=int(lines[i]), column="frame_id")
+                               line=_line(path, rows[i]), column="frame_id")
     order = np.lexsort((frame, track, case))
     c, tr, fr = case[order], track[order], frame[order]
     same = (c[1:] == c[:-1]) & (tr[1:] == tr[:-1])
@@ -293,13 +309,14 @@ def _validate_frames(path: Path, case: np.ndarray, track: np.ndarray,
     if len(dup):
         i = order[dup[0] + 1]
         raise TrackFormatError(path, f"duplicate frame {int(frame[i])} of track "
-                               f"{int(track[i])}", line=int(lines[i]), column="frame_id")
+                               f"{int(track[i])}", line=_line(path, rows[i]),
+                               column="frame_id")
     gap = np.flatnonzero(same & (step > 1))
     if len(gap):
         i = order[gap[0] + 1]
         raise TrackFormatError(path, f"gap in track {int(track[i])}: frame "
                                f"{int(fr[gap[0]])} is followed by {int(fr[gap[0] + 1])}",
-                               line=int(lines[i]), column="frame_id")
+                               line=_line(path, rows[i]), column="frame_id")
     return order
 
 
@@ -324,10 +341,10 @@ def table_from_frame(df: pd.DataFrame, source: str = "<memory>") -> TrackTable:
         raise TrackFormatError(source, "no vehicle rows")
     names = [CASE_COLUMN, *COLUMNS] if has_case else list(COLUMNS)
     _validate_values(source, df, names)
-    lines = df.index.to_numpy() + 2
+    rows = df.index.to_numpy()
     case = df[CASE_COLUMN].to_numpy(np.float64) if has_case else np.zeros(len(df))
     order = _validate_frames(source, case, df["track_id"].to_numpy(np.float64),
-                             df["frame_id"].to_numpy(np.float64), lines)
+                             df["frame_id"].to_numpy(np.float64), rows)
     cols = {c: df[c].to_numpy(np.float64)[order] for c in NUMERIC}
     case_sorted = case[order]
     key_change = np.flatnonzero((np.diff(cols["track_id"]) != 0) | (np.diff(case_sorted) != 0))

@@ -386,3 +386,32 @@ def test_write_atomic_names_the_file_and_keeps_the_old_one(tmp_path):
         write_atomic(target, lambda tmp: _full_disk(None)(None, tmp))
     assert e.value.filename == str(target) and "No space" in e.value.strerror
     assert target.read_bytes() == b"the old checkpoint" and _leftovers(tmp_path) == []
+
+
+def test_an_error_after_blank_lines_names_its_own_line(root, capsys):
+    """(issue 30) the parser skips blank lines; the message still names the file's line."""
+    _set_cell(root, 9, "vx", "fast")
+    rows = _csv(root).read_text().splitlines()
+    rows[3:3] = ["", "   "]  # two blank lines before the bad cell: it moves to line 11
+    _csv(root).write_text("\n".join(rows) + "\n")
+    _bad(_scenes(root), capsys, "line 11", "'vx'", "'fast'")
+    _set_cell(root, 11, "vx", "1e9")
+    _bad(_scenes(root), capsys, "line 11", "'vx'")
+
+
+def test_a_map_link_to_nothing_is_an_error_not_no_map(root, capsys, tmp_path):
+    osm = _osm(root)
+    osm.unlink()
+    osm.symlink_to(tmp_path / "gone.osm")
+    _bad(_scenes(root), capsys, "link to nothing")
+    osm.unlink()
+    osm.symlink_to(osm)  # a loop
+    _bad(_scenes(root), capsys, "link to nothing")
+
+
+def test_a_validation_list_that_is_not_utf8(root, capsys):
+    from data.dataset import VAL_LIST_NAME
+    val = root / "recorded_trackfiles" / VAL_LIST_NAME
+    val.write_bytes(b"SYN_Roundabout\nvehicle_tracks_000\n\xff\xfe\n")
+    _bad(["experiment", "search", "--data-root", root, "--scenario", SCEN, "--out",
+          root / "o"], capsys, "line 3: not UTF-8 text")
