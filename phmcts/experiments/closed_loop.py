@@ -288,6 +288,20 @@ def _joint_lines(s: dict) -> list[str]:
     return lines
 
 
+def _calibration_text(doc: dict) -> str:
+    """``, calibrated online (...)`` where the loops' predictions were (else empty)."""
+    cals = [r["calibration"] for r in doc["records"]
+            if r.get("calibration", {}).get("kind") == "online"]
+    if not cals:
+        return ""
+    med = {k: float(np.median([c[k] for c in cals]))
+           for k in ("warm_updates", "loop_updates", "factor90_mean")}
+    return (f", every prediction calibrated online (median per loop: "
+            f"{med['warm_updates']:.0f} resolved predictions of the file before the start, "
+            f"{med['loop_updates']:.0f} in the loop, mean 90% factor "
+            f"{med['factor90_mean']:.2f} at the end)")
+
+
 def report(doc: dict, timings: list[dict], out: Path) -> str:
     s, st = doc["summary"], doc["settings"]
     save(plot_gamma_error(s), out / "gamma_error.png")
@@ -321,7 +335,8 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
             f"{_ci(p['min_distance_m'])} | {_ci(p['converged_by_1_5_s'])} | "
             f"{_ci(p['converged_share'])} | {_ci(p['convergence_time_s'])} |")
     lines += ["", f"Traffic: the planners see the other recorded vehicles as "
-              f"`{st.get('traffic', 'none')}`; the world replays them from the log. Loops "
+              f"`{st.get('traffic', 'none')}`{_calibration_text(doc)}; the world replays "
+              "them from the log. Loops "
               "that hit a replayed vehicle (at all / at fault: neither run into from behind "
               "nor standing):", "",
               "| preset | hit traffic | hit traffic, at fault |", "| --- | --- | --- |"]
