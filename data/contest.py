@@ -30,11 +30,11 @@ what the humans then did.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 
 from .errors import DataError
 from .mining import InteractionPair, MiningConfig, _prepare
+from .rules import free_drive_time_s
 from .tracks import FRAME_DT, TrackTable
 
 
@@ -54,20 +54,6 @@ class ContestConfig:
                 raise DataError(f"ContestConfig.{name} must be positive")
         if not (self.max_back_s >= 0 and self.min_speed_mps >= 0):
             raise DataError("ContestConfig.max_back_s and min_speed_mps must be >= 0")
-
-
-def free_drive_time_s(distance_m: float, speed_mps: float, accel_mps2: float,
-                      vmax_mps: float) -> float:
-    """Seconds to cover ``distance_m`` from ``speed_mps`` at ``accel_mps2`` (> 0), the
-    speed capped at ``vmax_mps``."""
-    v = min(max(speed_mps, 0.0), vmax_mps)
-    if distance_m <= 0:
-        return 0.0
-    t_top = (vmax_mps - v) / accel_mps2
-    d_top = v * t_top + 0.5 * accel_mps2 * t_top ** 2
-    if distance_m <= d_top:
-        return (-v + math.sqrt(v * v + 2 * accel_mps2 * distance_m)) / accel_mps2
-    return t_top + (distance_m - d_top) / vmax_mps
 
 
 def _free_drive(pair: InteractionPair, table: TrackTable, vmax_mps: float,

@@ -69,6 +69,14 @@ class RightOfWay:
 
 
 @dataclass(frozen=True)
+class AllWayStop:
+    """An all-way stop: its lanelets and, for each, the stop line ``[m, 2]`` it ends at."""
+
+    lanelets: tuple[int, ...]
+    lines: tuple[np.ndarray, ...]
+
+
+@dataclass(frozen=True)
 class RoadMap:
     """A lane-level map in world x/y (metres)."""
 
@@ -77,6 +85,7 @@ class RoadMap:
     rules: tuple[RightOfWay, ...] = ()
     speed_limit_mps: float | None = None
     name: str = ""
+    stops: tuple[AllWayStop, ...] = ()
     _paths: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -173,11 +182,16 @@ def load_map(path: str | Path) -> RoadMap:
                   for ll in lmap.laneletLayer)
     lines = tuple(MapLine(ls.id, _attr(ls, "type"), _attr(ls, "subtype"), _xy(ls))
                   for ls in lmap.lineStringLayer)
-    rules, limit = [], None
+    rules, stops, limit = [], [], None
     for re_ in lmap.regulatoryElementLayer:
         if hasattr(re_, "yieldLanelets"):
             rules.append(RightOfWay(tuple(x.id for x in re_.rightOfWayLanelets()),
                                     tuple(x.id for x in re_.yieldLanelets())))
+        elif hasattr(re_, "stopLines") and hasattr(re_, "lanelets"):
+            pairs = [(ll.id, _xy(line)) for ll, line in zip(re_.lanelets(), re_.stopLines())
+                     if len(line) >= 2]
+            if pairs:
+                stops.append(AllWayStop(tuple(p[0] for p in pairs), tuple(p[1] for p in pairs)))
         sign = _attr(re_, "sign_type")
         if _attr(re_, "subtype") == "speed_limit" and sign:
             limit = parse_speed_limit(sign) or limit
@@ -190,7 +204,7 @@ def load_map(path: str | Path) -> RoadMap:
                 first = f"; first: {str(errors[0]).splitlines()[0][:120]}" if errors else ""
                 raise MapError(f"{path}: lanelet {lane.id} has a {side} of {len(pts)} "
                                f"usable points ({len(errors)} load errors{first})")
-    return RoadMap(lanes, lines, tuple(rules), limit, name=path.stem)
+    return RoadMap(lanes, lines, tuple(rules), limit, name=path.stem, stops=tuple(stops))
 
 
 def check_covers(road_map: RoadMap, xy: np.ndarray, source: str,

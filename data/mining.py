@@ -18,12 +18,12 @@ together long enough:
 3. **Start frame.** The latest frame at least ``horizon_s`` before the first arrival at
    which both vehicles have ``history_s`` of history (the start frame and the
    ``history_s / 0.1`` frames before it) and are observed until the horizon's end.
-4. **Right of way.** The vehicle already circulating has priority over the entering one.
-   With a map: a vehicle is *entering* when its path in the ``yield_lookback_m`` before the
-   interaction point runs on a lanelet that yields under one of the map's right-of-way
-   regulatory elements; when exactly one of the two is entering, the other leads
-   (``rule = "map"``). Otherwise (no map, no such element, or both/neither yielding) the
-   vehicle that actually passed the interaction point first leads (``rule = "arrival"``).
+4. **Right of way**, from what is known at the start frame (:mod:`data.rules`): the
+   map's right of way (``rule = "map"``: exactly one of the two paths yields in the
+   ``yield_lookback_m`` before the interaction point, or only one still has an all-way
+   stop's line before it), else the all-way stop's order of arrival at the stop lines
+   (``"stop"``), else the earlier free-drive arrival at the interaction point
+   (``"free"``). Never the order in which the two then passed.
 5. **Roles.** The ego is the leader by default (the paper's convention; ``ego="follower"``
    swaps them).
 
@@ -38,6 +38,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import DataError
+from . import rules
 from .mapmatch import match_points
 from .maps import RoadMap
 from .refpath import ReferencePath, longitudinal_states, path_from_positions
@@ -92,6 +93,12 @@ class InteractionPair:
     kind: str
     rule: str
     case_id: int | None = None
+
+    @property
+    def recorded_first(self) -> str:
+        """Who of the two reached the interaction point first in the recording (hindsight:
+        a check of the rule, never an input)."""
+        return "ego" if self.ego_time_s <= self.opponent_time_s else "opponent"
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -168,20 +175,45 @@ def _start_frame(a: Track, b: Track, first_arrival: int, cfg: MiningConfig) -> i
     return start
 
 
-def _entering(agent: _Agent, s_ip: float, road_map: RoadMap, cfg: MiningConfig) -> bool:
+def _lanes_before(agent: _Agent, s_ip: float, road_map: RoadMap,
+                  cfg: MiningConfig) -> np.ndarray:
+    """The lanelet ids matched every metre of the ``yield_lookback_m`` before ``s_ip``."""
     s = np.arange(max(0.0, s_ip - cfg.yield_lookback_m), s_ip + 1e-9, 1.0)
-    ids = match_points(road_map, agent.path.xy(s), agent.path.heading(s))
-    return bool(set(ids.tolist()) & road_map.yielding_ids)
+    return match_points(road_map, agent.path.xy(s), agent.path.heading(s))
 
 
-def _leader_first(a: _Agent, b: _Agent, sa: float, sb: float, fa: int, fb: int,
+def _leader_first(a: _Agent, b: _Agent, sa: float, sb: float, start: int,
                   road_map: RoadMap | None, cfg: MiningConfig) -> tuple[bool, str]:
-    """Whether ``a`` leads, and by which rule."""
-    if road_map is not None and road_map.yielding_ids:
-        ea, eb = _entering(a, sa, road_map, cfg), _entering(b, sb, road_map, cfg)
+    """Whether ``a`` leads, and by which rule of :mod:`data.rules` (what is known at
+    the ``start`` frame only)."""
+    vmax = rules.speed_limit_mps(road_map)
+    if road_map is not None and (road_map.yielding_ids or road_map.stops):
+        lanes = [_lanes_before(x, s, road_map, cfg) for x, s in ((a, sa), (b, sb))]
+        ea, eb = (bool(set(ln.tolist()) & road_map.yielding_ids) for ln in lanes)
         if ea != eb:
             return eb, "map"
-    return (fa, a.track.track_id) <= (fb, b.track.track_id), "arrival"
+        stop = [rules.stop_line_s(x.path, s, ln, road_map, cfg.yield_lookback_m)
+                for x, s, ln in ((a, sa, lanes[0]), (b, sb, lanes[1]))]
+        if (stop[0] is None) != (stop[1] is None):
+            return stop[0] is None, "map"  # the other one is past its line already
+        if stop[0] is not None:
+            ta, tb = (rules.stop_arrival_s(x.s, x.track.frames, st, start, x.track.length,
+                                           _speed(x, start), vmax, FRAME_DT)
+                      for x, st in ((a, stop[0]), (b, stop[1])))
+            return (ta, _to_go(a, sa, start)) <= (tb, _to_go(b, sb, start)), "stop"
+    ta, tb = (rules.free_drive_time_s(_to_go(x, s, start), _speed(x, start),
+                                      rules.FREE_ACCEL_MPS2, vmax)
+              for x, s in ((a, sa), (b, sb)))
+    return (ta, a.track.track_id) <= (tb, b.track.track_id), "free"
+
+
+def _speed(agent: _Agent, frame: int) -> float:
+    return float(agent.track.speed[agent.track.index(frame)])
+
+
+def _to_go(agent: _Agent, s_ip: float, frame: int) -> float:
+    """Metres along the path from the vehicle at ``frame`` to ``s_ip``."""
+    return s_ip - float(agent.s[agent.track.index(frame)])
 
 
 def _overlap_ok(a: Track, b: Track, cfg: MiningConfig) -> bool:
@@ -209,7 +241,7 @@ def _pair(a: _Agent, b: _Agent, file: int, road_map: RoadMap | None,
     start = _start_frame(a.track, b.track, min(fa, fb), cfg)
     if start is None:
         return None
-    a_leads, rule = _leader_first(a, b, sa, sb, fa, fb, road_map, cfg)
+    a_leads, rule = _leader_first(a, b, sa, sb, start, road_map, cfg)
     a_is_ego = a_leads == (cfg.ego == "leader")
     ego, opp = (a, b) if a_is_ego else (b, a)
     s_ego, s_opp, f_ego, f_opp = (sa, sb, fa, fb) if a_is_ego else (sb, sa, fb, fa)
@@ -298,7 +330,7 @@ def pair_for(table: TrackTable, ego_id: int, opponent_id: int, frame: int, file:
     fe, fo = _arrival(ego, se), _arrival(opp, so)
     if fe is None or fo is None or min(fe, fo) <= frame:
         raise DataError(f"at frame {frame} a vehicle has already passed the interaction point")
-    ego_leads, rule = _leader_first(ego, opp, se, so, fe, fo, road_map, cfg)
+    ego_leads, rule = _leader_first(ego, opp, se, so, frame, road_map, cfg)
     return _assemble(ego, opp, se, so, fe, fo, start=frame, ip=ip, ego_leads=ego_leads,
                      kind=kind, rule=rule, file=file)
 

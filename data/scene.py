@@ -24,11 +24,11 @@ from .mapmatch import centerline_path
 from .maps import RoadMap
 from .mining import InteractionPair
 from .refpath import ReferencePath, longitudinal_states, path_from_positions
+from .rules import speed_limit_mps
 from .tracks import FRAME_DT, Track, TrackTable
 from .traffic import traffic_tracks
 
 PATH_SOURCES = ("recorded", "map", "auto")
-DEFAULT_SPEED_LIMIT = 25 * 0.44704  # m/s, used when the map has no speed limit
 TRAFFIC_FRAMES = 105  # 10.5 s: an 8 s loop and a 2.5 s horizon
 
 
@@ -135,12 +135,6 @@ def build_scene(table: TrackTable, pair: InteractionPair, road_map: RoadMap | No
                              traffic_frames, pair.case_id)
     return Scene(pair, agents[0], agents[1], road_map, speed_limit_mps(road_map),
                  traffic=traffic)
-
-
-def speed_limit_mps(road_map: RoadMap | None) -> float:
-    """The map's speed limit, or :data:`DEFAULT_SPEED_LIMIT` without one."""
-    limit = road_map.speed_limit_mps if road_map and road_map.speed_limit_mps else None
-    return limit or DEFAULT_SPEED_LIMIT
 
 
 @dataclass(frozen=True)

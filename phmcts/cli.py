@@ -148,10 +148,15 @@ def _cmd_scenes(args) -> int:
     pairs = []
     for f in tqdm(files, desc="mining", unit="file", disable=None, file=sys.stderr):
         pairs += sources.mined(sources.load_file(args.data_root, args.scenario, f), cfg)
+    from data.rules import agreement
+    rules = agreement(pairs)
     if args.json:
-        print(json.dumps({"scenario": args.scenario, "pairs": [p.to_json() for p in pairs]}))
+        print(json.dumps({"scenario": args.scenario, "rules": rules, "pairs": [
+            p.to_json() | {"recorded_first": p.recorded_first} for p in pairs]}))
         return 0
-    print(f"{len(pairs)} pairs in {args.scenario} ({len(files)} files)")
+    print(f"{len(pairs)} pairs in {args.scenario} ({len(files)} files); the leader by rule "
+          "(the recording agreeing): " + ", ".join(
+              f"{k} {v['pairs']} ({v['recorded_agrees']:.0%})" for k, v in rules.items()))
     print(f"{'file':>4} {'ego':>5} {'opp':>5} {'frame':>6} {'leader':>8} {'kind':>5} "
           f"{'rule':>7} {'ego_m':>6} {'opp_m':>6} {'ego_s':>5} {'opp_s':>5}")
     for p in pairs:

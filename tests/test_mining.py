@@ -47,9 +47,9 @@ def test_synthetic_scene_has_the_circulating_vehicle_leading(seed):
     _check_pair(table, p)
 
 
-def test_without_a_map_the_first_through_leads(synthetic_scene):
+def test_without_a_map_the_free_drive_first_leads(synthetic_scene):
     (p,) = mine_pairs(synthetic_scene.tracks(), 0, None)
-    assert p.rule == "arrival" and p.ego_id == 1
+    assert p.rule == "free" and p.ego_id == 1
 
 
 def test_ego_role_follower_swaps(synthetic_scene):
@@ -123,7 +123,7 @@ def test_constant_velocity_gap_by_hand(synthetic_scene):
 
 
 def test_free_drive_time_by_hand():
-    from data.contest import free_drive_time_s
+    from data.rules import free_drive_time_s
     assert free_drive_time_s(10.0, 0.0, 1.0, 100.0) == pytest.approx(np.sqrt(20.0))
     # capped: 2 s to reach 2 m/s (2 m), then 8 m at 2 m/s
     assert free_drive_time_s(10.0, 0.0, 1.0, 2.0) == pytest.approx(6.0)
