@@ -36,13 +36,18 @@ def file_stream(fd, checkpoint: str):
     if key not in _STREAMS:
         from models.features import windows
         from training.evaluate import EVAL_STRIDE
-        from training.stream import stream_of
+        from training.stream import Stream, stream_of
 
         from .adapters import predictor_for
         pred = predictor_for(checkpoint, fd.road_map)
         s = windows(fd.tracks, pred.bank, pred.cfg.features, EVAL_STRIDE)
-        modes, _, covs = pred.predict_arrays(s)
-        _STREAMS[key] = stream_of(modes, covs, s, np.zeros(len(modes), np.int64))
+        if len(s["origin"]) == 0:  # no vehicle recorded long enough: nothing to warm on
+            f = pred.cfg.features.future
+            _STREAMS[key] = Stream(np.zeros((0, f)), np.zeros((0, f)), np.zeros(0, np.int64),
+                                   np.zeros(0, np.int64))
+        else:
+            modes, _, covs = pred.predict_arrays(s)
+            _STREAMS[key] = stream_of(modes, covs, s, np.zeros(len(modes), np.int64))
     return _STREAMS[key]
 
 
