@@ -62,11 +62,11 @@ def stop_line_s(path, s_ip: float, lanes: np.ndarray, road_map, lookback_m: floa
                 near_m: float = 1.0) -> float | None:
     """The arc length on ``path`` (a :class:`data.refpath.ReferencePath`) of the last
     all-way-stop line it crosses (comes within ``near_m`` of) in the ``lookback_m``
-    before ``s_ip`` (None: none);
-    ``lanes [n]`` the lanelet ids matched at ``s = s_ip - lookback_m ... s_ip`` every
-    metre."""
+    before ``s_ip``, or None; ``lanes [n]``: the lanelet ids matched along that stretch
+    (a line counts only for a lanelet the path runs on)."""
+    on = set(lanes.tolist())
     lines = [line for stop in road_map.stops for lane, line in zip(stop.lanelets, stop.lines)
-             if lane in set(lanes.tolist())]
+             if lane in on]
     if not lines:
         return None
     s = np.arange(max(0.0, s_ip - lookback_m), s_ip + 1e-9, 0.25)
