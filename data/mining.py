@@ -37,8 +37,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .errors import DataError
 from . import rules
+from .errors import DataError
 from .mapmatch import match_points
 from .maps import RoadMap
 from .refpath import ReferencePath, longitudinal_states, path_from_positions

@@ -84,17 +84,33 @@ def _print_group_plan(args, res, value, ids, frame: int, layers: int) -> None:
         print("V_max/V_other by layer: " + "  ".join(f"{a}/{b}" for a, b in res.visits_by_layer))
 
 
+def _group_predictions(args, fd, gs):
+    """``(heuristic, traffic, calibration)`` of a group's loop: the learned heuristic (or
+    the one asked for) and the traffic's view, both scaled by the loop's online
+    calibration where ``--calibration online`` asks for one."""
+    from data.constants import FRAME_DT
+    from planner.loop.group_loop import GroupHeuristic
+
+    from . import adapters, online, planning
+    cal = online.loop_calibration(args.calibration, fd, gs.group.frame, gs.group.case_id,
+                                  args.checkpoint)
+    h = GroupHeuristic("learned", adapters.learned_group_heuristic(fd, gs, args.checkpoint)) \
+        if args.heuristic == "learned" else GroupHeuristic(args.heuristic)
+    traffic = planning.loop_traffic(args.traffic, fd, gs, args.duration, FRAME_DT,
+                                    args.checkpoint, calibration=cal)
+    return online.calibrated(h, cal), traffic, cal
+
+
 def cmd_simulate_group(args, ge: float, go: float) -> int:
     """``simulate --agents 3 --group I``: the group's closed loop (every follower with
     courtesy ``go``)."""
     import time
 
-    from data.constants import FRAME_DT
     from planner.loop.closed_loop import SimConfig
     from planner.game.config import PlannerConfig
-    from planner.loop.group_loop import GroupHeuristic, simulate_group
+    from planner.loop.group_loop import simulate_group
 
-    from . import adapters, group_planning, online, planning
+    from . import group_planning, online
     from .loop_report import loop_summary, print_traffic
     from .vocabulary import inference_config
     if args.agents != 3:
@@ -104,13 +120,7 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
     args.pair = args.ego = args.opponent = args.frame = None
     fd, gs = _group_source(args)
     agents = group_planning.group_agents(gs, [ge, go, go], 3)
-    cal = online.loop_calibration(args.calibration, fd, gs.group.frame, gs.group.case_id,
-                                  args.checkpoint)
-    h = GroupHeuristic("learned", adapters.learned_group_heuristic(fd, gs, args.checkpoint)) \
-        if args.heuristic == "learned" else GroupHeuristic(args.heuristic)
-    h = online.calibrated(h, cal)
-    traffic = planning.loop_traffic(args.traffic, fd, gs, args.duration, FRAME_DT,
-                                    args.checkpoint, calibration=cal)
+    h, traffic, cal = _group_predictions(args, fd, gs)
     args.law = "search"  # the learned law's features describe a pair's game, not a group's
     sim = SimConfig(duration_s=args.duration, iterations=args.iterations,
                     inference=inference_config(args))

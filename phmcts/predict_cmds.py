@@ -191,10 +191,8 @@ def cmd_evaluate(args) -> int:
 
     from models.checkpoint import provenance
     from models.predictor import EnsemblePredictor
-    from models.ensemble import combine_parts
     from training import stream
-    from training.evaluate import EVAL_STRIDE, constant_velocity, coverage_by_disagreement, \
-        member_nll, round_floats, score
+    from training.evaluate import EVAL_STRIDE, round_floats
     from training.windows import build_windows
 
     for path in (args.plot, args.plot_time):
@@ -212,29 +210,10 @@ def cmd_evaluate(args) -> int:
     ws = build_windows(args.data_root, {args.scenario: files}, pred.cfg.features,
                        EVAL_STRIDE, _cache(args))
     raw = pred.members_raw(ws.samples, torch.from_numpy(ws.chunks))
-    modes, probs, aleatoric, epistemic = combine_parts(*raw)
-    cals = stream.calibrations(pred, modes, aleatoric, epistemic, ws.samples, ws.source)
-    covs = stream.chosen_covariance(args.calibration, pred, cals, modes, aleatoric,
-                                    epistemic, ws.samples)
-    chosen = cals.table[args.calibration]
-    model = score(modes, probs, covs, ws.samples)
-    model["coverage"], model["area90"] = chosen["coverage"], chosen["area90"]
-    doc = {"windows": len(ws), "model": model,
-           "constant_velocity": constant_velocity(ws.samples),
-           "member_nll": member_nll(raw, ws.samples), "members": len(pred.nets),
-           "coverage_by_step": chosen["coverage_by_step"],
-           "coverage_by_disagreement": coverage_by_disagreement(
-               modes, covs, aleatoric, epistemic, ws.samples),
-           "calibrations": {k: {"coverage": v["coverage"], "area90": v["area90"]}
-                            for k, v in cals.table.items()},
-           "coverage_over_time": stream.over_time(
-               cals.stream, {"offline": stream.offline_thresholds(cals.stream),
-                             "online": cals.thresholds}, ws.sources),
-           "online": cals.tracker.state(),
-           "files": files, "split": args.split, "scenario": args.scenario,
-           "calibration": args.calibration if not offline else pred.calibration_name,
-           "wall_time_s": time.perf_counter() - t0,
-           "checkpoint": made}
+    doc = _evaluation_doc(args, pred, raw, ws) | {
+        "files": files, "split": args.split, "scenario": args.scenario,
+        "calibration": args.calibration if not offline else pred.calibration_name,
+        "wall_time_s": time.perf_counter() - t0, "checkpoint": made}
     doc = round_floats(doc)
     _evaluation_plots(args, doc)
     if args.json:
@@ -242,6 +221,34 @@ def cmd_evaluate(args) -> int:
     else:
         _print_evaluation(doc, pred.cfg.modes)
     return 0
+
+
+def _evaluation_doc(args, pred, raw: tuple, ws) -> dict:
+    """The scores of the members' outputs ``raw`` on the window set ``ws`` under the
+    calibration ``args.calibration``, every calibration's coverage and area beside."""
+    from models.ensemble import combine_parts
+    from training import stream
+    from training.evaluate import constant_velocity, coverage_by_disagreement, member_nll, \
+        score
+    modes, probs, aleatoric, epistemic = combine_parts(*raw)
+    cals = stream.calibrations(pred, modes, aleatoric, epistemic, ws.samples, ws.source)
+    covs = stream.chosen_covariance(args.calibration, pred, cals, modes, aleatoric,
+                                    epistemic, ws.samples)
+    chosen = cals.table[args.calibration]
+    model = score(modes, probs, covs, ws.samples)
+    model["coverage"], model["area90"] = chosen["coverage"], chosen["area90"]
+    return {"windows": len(ws), "model": model,
+            "constant_velocity": constant_velocity(ws.samples),
+            "member_nll": member_nll(raw, ws.samples), "members": len(pred.nets),
+            "coverage_by_step": chosen["coverage_by_step"],
+            "coverage_by_disagreement": coverage_by_disagreement(
+                modes, covs, aleatoric, epistemic, ws.samples),
+            "calibrations": {k: {"coverage": v["coverage"], "area90": v["area90"]}
+                             for k, v in cals.table.items()},
+            "coverage_over_time": stream.over_time(
+                cals.stream, {"offline": stream.offline_thresholds(cals.stream),
+                              "online": cals.thresholds}, ws.sources),
+            "online": cals.tracker.state()}
 
 
 def _evaluation_plots(args, doc: dict) -> None:
