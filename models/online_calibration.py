@@ -111,11 +111,6 @@ class QuantileTracker:
         self.q = np.clip(step, self.lo, self.hi)
         self.updates += 1
 
-    def update_many(self, scores: np.ndarray) -> None:
-        """Several resolved predictions ``[n, F]``, in the given order."""
-        for row in np.asarray(scores, float):
-            self.update(row)
-
     def state(self) -> dict:
         return {"updates": self.updates, "clipped": self.clipped,
                 "factors": [float(v) for v in self.factors()]}

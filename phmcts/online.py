@@ -119,14 +119,6 @@ def calibrated_traffic(predict, cal: LoopCalibration | None):
     return wrapped
 
 
-def calibrated_heuristic(predict, cal: LoopCalibration | None):
-    """A loop heuristic's ``predict(who, rec)`` scaled by ``cal`` (None: itself)."""
-    if cal is None:
-        return predict
-    return lambda who, rec: cal.scaled(predict(who, rec))
-
-
-
 def summary(cal: LoopCalibration | None) -> dict:
     """The loop's ``calibration`` record (``{"kind": "banded"}`` without one)."""
     return cal.summary() if cal is not None else {"kind": "banded"}
@@ -137,4 +129,5 @@ def calibrated(heuristic, cal: LoopCalibration | None):
     (others, and ``cal`` None: itself)."""
     if cal is None or heuristic.predict is None:
         return heuristic
-    return replace(heuristic, predict=calibrated_heuristic(heuristic.predict, cal))
+    predict = heuristic.predict
+    return replace(heuristic, predict=lambda who, rec: cal.scaled(predict(who, rec)))

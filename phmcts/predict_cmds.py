@@ -200,9 +200,7 @@ def cmd_evaluate(args) -> int:
             check_file(path, what="figure")
     ds = Dataset.open(args.data_root)
     ds.check_scenario(args.scenario)
-    offline = args.calibration in stream.OFFLINE
-    pred = EnsemblePredictor.load(args.checkpoint).with_calibration(
-        args.calibration if offline else "banded")
+    pred = EnsemblePredictor.load(args.checkpoint)
     made = provenance(pred.meta)  # (before --members narrows the ensemble)
     pred = _members(pred, args.members)
     files = _eval_files(ds, args)
@@ -212,7 +210,8 @@ def cmd_evaluate(args) -> int:
     raw = pred.members_raw(ws.samples, torch.from_numpy(ws.chunks))
     doc = _evaluation_doc(args, pred, raw, ws) | {
         "files": files, "split": args.split, "scenario": args.scenario,
-        "calibration": args.calibration if not offline else pred.calibration_name,
+        "calibration": (pred.with_calibration(args.calibration).calibration_name
+                        if args.calibration in stream.OFFLINE else args.calibration),
         "wall_time_s": time.perf_counter() - t0, "checkpoint": made}
     doc = round_floats(doc)
     _evaluation_plots(args, doc)
@@ -231,10 +230,9 @@ def _evaluation_doc(args, pred, raw: tuple, ws) -> dict:
     from training.evaluate import constant_velocity, coverage_by_disagreement, member_nll, \
         score
     modes, probs, aleatoric, epistemic = combine_parts(*raw)
-    cals = stream.calibrations(pred, modes, aleatoric, epistemic, ws.samples, ws.source)
-    covs = stream.chosen_covariance(args.calibration, pred, cals, modes, aleatoric,
-                                    epistemic, ws.samples)
-    chosen = cals.table[args.calibration]
+    cals = stream.calibrations(pred, modes, aleatoric, epistemic, ws.samples, ws.source,
+                               args.calibration)
+    covs, chosen = cals.covariance, cals.table[args.calibration]
     model = score(modes, probs, covs, ws.samples)
     model["coverage"], model["area90"] = chosen["coverage"], chosen["area90"]
     return {"windows": len(ws), "model": model,

@@ -165,46 +165,42 @@ def plot_over_time(rows: list[dict], names=("offline", "online"), level: float =
     return ax
 
 
-OFFLINE = ("banded", "scalar", "none")  # models.calibration.CALIBRATIONS
+OFFLINE = calibration.CALIBRATIONS  # as fitted (the online one's base), one scale, none
 EVAL_CALIBRATIONS = OFFLINE + ("online", "oracle")
 
 
 @dataclass(frozen=True)
 class Calibrations:
     """Every calibration of one evaluation: ``table {name: {"coverage", "coverage_by_step",
-    "area90"}}``, the base calibration's ``stream``, the online ``thresholds [B, L, F]``
-    and the ``tracker`` after the stream."""
+    "area90"}}``, the base (banded) calibration's ``stream``, the online ``thresholds
+    [B, L, F]``, the ``tracker`` after the stream and the chosen calibration's
+    ``covariance [B, K, F, 2, 2]``."""
 
     table: dict
     stream: Stream
     thresholds: np.ndarray
     tracker: QuantileTracker
+    covariance: np.ndarray
 
 
 def calibrations(pred, modes, aleatoric, epistemic, samples: dict, source: np.ndarray,
-                 cfg: TrackerConfig = TrackerConfig()) -> Calibrations:
-    """Each calibration of ``EVAL_CALIBRATIONS`` scored on the same windows; ``pred``
-    (an :class:`models.predictor.EnsemblePredictor`) as loaded is the base of the
-    online one. ``modes [B, K, F, 2]``, parts ``[B, K, F, 2, 2]``."""
-    table = {}
-    for name in OFFLINE:
-        covs = pred.with_calibration(name).covariance(aleatoric, epistemic, samples)
-        st = stream_of(modes, covs, samples, source)
-        table[name] = coverage(st, offline_thresholds(st))
-    base = stream_of(modes, pred.covariance(aleatoric, epistemic, samples), samples, source)
+                 chosen: str = "banded", cfg: TrackerConfig = TrackerConfig()) -> Calibrations:
+    """Each calibration of ``EVAL_CALIBRATIONS`` scored on the same windows, each
+    covariance computed once; ``pred`` (an :class:`models.predictor.EnsemblePredictor`)
+    with its checkpoint's metadata; the online one tracks the banded one. ``modes [B, K,
+    F, 2]``, parts ``[B, K, F, 2, 2]``."""
+    if chosen not in EVAL_CALIBRATIONS:
+        raise ValueError(f"calibration: one of {', '.join(EVAL_CALIBRATIONS)}")
+    table, streams, kept = {}, {}, {}
+    for name in OFFLINE + ("oracle",):
+        covs = (oracle_covariance(modes, aleatoric, epistemic, samples) if name == "oracle"
+                else pred.with_calibration(name).covariance(aleatoric, epistemic, samples))
+        streams[name] = stream_of(modes, covs, samples, source)
+        table[name] = coverage(streams[name], offline_thresholds(streams[name]))
+        if name == chosen or (name == "banded" and chosen == "online"):
+            kept[name] = covs
+    base = streams["banded"]
     thr, tracker = run(base, cfg)
     table["online"] = coverage(base, thr)
-    oracle = stream_of(modes, oracle_covariance(modes, aleatoric, epistemic, samples),
-                       samples, source)
-    table["oracle"] = coverage(oracle, offline_thresholds(oracle))
-    return Calibrations(table, base, thr, tracker)
-
-
-def chosen_covariance(name: str, pred, cals: Calibrations, modes, aleatoric, epistemic,
-                      samples: dict) -> np.ndarray:
-    """``[B, K, F, 2, 2]`` of calibration ``name`` (``EVAL_CALIBRATIONS``)."""
-    if name in OFFLINE:
-        return pred.with_calibration(name).covariance(aleatoric, epistemic, samples)
-    if name == "oracle":
-        return oracle_covariance(modes, aleatoric, epistemic, samples)
-    return online_covariance(pred.covariance(aleatoric, epistemic, samples), cals.thresholds)
+    covs = online_covariance(kept["banded"], thr) if chosen == "online" else kept[chosen]
+    return Calibrations(table, base, thr, tracker, covs)

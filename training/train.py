@@ -28,7 +28,7 @@ import math
 import multiprocessing as mp
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -160,9 +160,8 @@ def check_resume(out: Path, net_cfg: NetConfig, cfg: TrainConfig) -> dict | None
     doc = read_checkpoint(out)
     if doc["config"] != net_cfg.to_dict():
         old = doc["net_config"]
-        diff = [f"{k} {getattr(old, k)!r} (asked {getattr(net_cfg, k)!r})"
-                for k in ("modes", "hidden", "heads", "cumulative", "features",
-                          "lane_encoder", "use_map") if getattr(old, k) != getattr(net_cfg, k)]
+        diff = [f"{f.name} {getattr(old, f.name)!r} (asked {getattr(net_cfg, f.name)!r})"
+                for f in fields(NetConfig) if getattr(old, f.name) != getattr(net_cfg, f.name)]
         raise DataError(f"--resume: {out} was trained with another network: "
                         f"{', '.join(diff)}; pass the same switches or another --out")
     old = doc["meta"].get("train_config", {})

@@ -117,8 +117,7 @@ def run_job(job: dict) -> dict:
         "min_distance_m": round(float(res.min_distance_m), 4),
         "first_through": res.first_through, "expected_first": EXPECTED[job["preset"]],
         "free_first": "opponent" if gap < 0 else "ego", "free_gap_s": round(float(gap), 4),
-        "recorded_first": ("ego" if scene.pair.ego_time_s <= scene.pair.opponent_time_s
-                           else "opponent"),
+        "recorded_first": scene.pair.recorded_first,
         "converged_at_s": res.converged_at_s(BELIEF_TOL), "steps": int(len(res.t) - 1),
         "gamma_error": [None if not np.isfinite(e) else round(float(e), 4) for e in err],
         "final_estimate": round(float(res.gamma_estimate[-1]), 4), "wall_time_s": wall,
