@@ -68,16 +68,16 @@ def _scene(seed: int):
 
 
 def _plans(scene, pred, cfg, seed: int, out: Path, figures: list) -> dict:
-    """``{name: (PlanResult, BestResponse)}`` for PH-MCTS (learned heuristic) and general
+    """``{name: (Plan, BestResponse)}`` for PH-MCTS (learned heuristic) and general
     MCTS at ``ITERATIONS``, each plan scored as the game scores it: the ego's reward when
     the opponent answers its planned accelerations with its exact best response."""
     gammas = (0.5, 0.5)
     ego, opp = planning.agents(scene, *gammas)
     ranges = planning.ranges_for(pred, opp, cfg)
-    plan(ego, opp, cfg, "ph-mcts", ranges, "learned", 10, seed)  # load the compiled search
+    plan([ego, opp], cfg, "ph-mcts", ranges, "learned", 10, seed)  # load the compiled search
     results = {}
     for name, rg in (("ph-mcts", ranges), ("mcts", None)):
-        res = plan(ego, opp, cfg, name, rg, "learned" if rg else "none", ITERATIONS, seed,
+        res = plan([ego, opp], cfg, name, rg, "learned" if rg else "none", ITERATIONS, seed,
                    keep_tree=True)
         results[name] = (res, planning.game_value(res, scene, cfg, gammas))
         figures.append(str(save(plot_search(res.tree, res, rg, cfg).axes[0],

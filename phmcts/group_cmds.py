@@ -22,8 +22,9 @@ def _group_source(args):
 
 def cmd_plan_group(args) -> int:
     from planner.game.config import PlannerConfig
-    from planner.game.group_game import group_arrays
-    from planner.search.group_plan import GROUP_METHODS, action_indices, plan_group
+    from planner.game.config import GROUP_METHODS
+    from planner.game.game import game_arrays
+    from planner.search.plan import action_indices, plan
     from planner.values.group_value import follower_value
 
     from . import group_planning
@@ -38,11 +39,11 @@ def cmd_plan_group(args) -> int:
                                          np.random.default_rng(args.seed), args.checkpoint)
     obstacles = group_planning.group_traffic(args.traffic, fd, gs, m, args.checkpoint)
     t_root = gs.group.frame * gs.dt
-    plan_group(agents, cfg, args.method, ranges, heuristic, 10, args.seed,
-               obstacles=obstacles, t_root=t_root)  # load the compiled search
-    res = plan_group(agents, cfg, args.method, ranges, heuristic, args.iterations, args.seed,
-                     obstacles=obstacles, t_root=t_root)
-    value = follower_value(group_arrays(agents, cfg, obstacles, t_root), cfg,
+    plan(agents, cfg, args.method, ranges, heuristic, 10, args.seed,
+         obstacles=obstacles, t_root=t_root)  # load the compiled search
+    res = plan(agents, cfg, args.method, ranges, heuristic, args.iterations, args.seed,
+               obstacles=obstacles, t_root=t_root)
+    value = follower_value(game_arrays(agents, cfg, obstacles, t_root), cfg,
                            action_indices(cfg, res.actions))
     ids = [a.track.track_id for a in gs.agents[:m]]
     if args.plot:

@@ -17,7 +17,8 @@ from data.groups import mine_groups
 from data.prediction import Prediction
 from data.scene import GroupScene, build_group_scene
 from planner.game.config import PlannerConfig
-from planner.game.game import Agent, ranges_from_prediction
+from planner.game.game import Agent
+from planner.game.ranges import ranges_from_prediction
 
 from . import adapters
 from .planning import K_NOISY, NOISE_M

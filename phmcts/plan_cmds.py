@@ -178,10 +178,10 @@ def cmd_bench(args) -> int:
     ego, opp, cfg, ranges, obstacles, t_root = bench_problem(args.traffic)
 
     def two(r):
-        return plan(ego, opp, cfg, "ph-mcts", ranges, "noisy-gt", args.iterations, r)
+        return plan([ego, opp], cfg, "ph-mcts", ranges, "noisy-gt", args.iterations, r)
 
     def amid(r):
-        return plan(ego, opp, cfg, "ph-mcts", ranges, "noisy-gt", args.iterations, r,
+        return plan([ego, opp], cfg, "ph-mcts", ranges, "noisy-gt", args.iterations, r,
                     obstacles=obstacles, t_root=t_root)
     two(0), amid(0)  # compile / load the cache
     t, tt = _timed([two, amid] if args.traffic else [two], args.repeats) + [None] * (

@@ -27,7 +27,8 @@ from data.prediction import Prediction
 from data.scene import Scene
 from data.traffic import present
 from planner.game.config import PlannerConfig
-from planner.game.game import Agent, Ranges, ranges_from_prediction
+from planner.game.game import Agent
+from planner.game.ranges import Ranges, ranges_from_prediction
 
 from . import adapters
 from .sources import FileData
@@ -154,7 +155,7 @@ class ScenePlan(NamedTuple):
     """A planned scene: the plan, the heuristic's prediction and its ranges (``None``
     without a heuristic)."""
 
-    result: object  # planner.search.PlanResult
+    result: object  # planner.search.Plan
     prediction: Prediction | None
     ranges: Ranges | None
 
@@ -171,7 +172,7 @@ def plan_scene(fd: FileData, scene: Scene, cfg: PlannerConfig, method: str, heur
     ego, opp = agents(scene, *gammas)
     pred = heuristic_prediction(heuristic, fd, scene, rng, checkpoint, noise_m)
     ranges = ranges_for(pred, opp, cfg)
-    res = plan(ego, opp, cfg, method, ranges, heuristic, iterations, seed,
+    res = plan([ego, opp], cfg, method, ranges, heuristic, iterations, seed,
                keep_tree=keep_tree, obstacles=obstacles, t_root=scene.pair.frame * scene.dt)
     return ScenePlan(res, pred, ranges)
 
@@ -191,7 +192,7 @@ def scene_coupling(scene: Scene, cfg: PlannerConfig):
     (egoism only, so the gammas do not enter)."""
     from planner.game.coupling import coupling
     from planner.game.game import game_arrays
-    return coupling(game_arrays(*agents(scene, 0.5, 0.5), cfg), cfg)
+    return coupling(game_arrays(agents(scene, 0.5, 0.5), cfg), cfg)
 
 
 def opponent_errors(res, pred: Prediction | None, scene: Scene,

@@ -1,6 +1,7 @@
 """Games of M agents and the groups of three they are played on (issue 15, items 2-3)."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,10 +14,9 @@ from phmcts.cli import main
 from planner.values.best_response import best_response
 from planner.game.config import PlannerConfig
 from planner.game.game import game_arrays
-from planner.game.group_game import group_arrays, group_guide
-from planner.search.group_plan import _search, action_indices, plan_group, replay_group
+from planner.search.extraction import replay
+from planner.search.plan import action_indices, plan
 from planner.values.group_value import follower_value
-from planner.search.search import search
 
 FT = "DR_USA_Roundabout_FT"
 
@@ -28,52 +28,40 @@ def _busy_pair():
     return fd, build_scene(fd.tracks, pair, fd.road_map)
 
 
-def test_two_agent_group_game_is_the_pair_game_bit_for_bit():
-    """The M-agent kernel at M = 2 grows the pair kernel's tree, node for node, with
-    ranges on the opponent and traffic around."""
-    fd, scene = _busy_pair()
-    cfg = PlannerConfig()
-    ego, opp = planning.agents(scene, 0.3, 0.8)
-    ranges = planning.ranges_for(planning.noisy_gt(scene, np.random.default_rng(0)), opp, cfg)
-    obs = planning.traffic_obstacles("log", fd, scene)
-    t0 = scene.pair.frame * scene.dt
-    tree = search(game_arrays(ego, opp, cfg, obs, t0), ranges, cfg, 8000, 3)
-    T, _ = _search(group_arrays([ego, opp], cfg, obs, t0),
-                   group_guide([None, ranges], 2, cfg), cfg, 8000, 3)
-    n = tree.nodes
-    assert n == int(T.count[0]) > 1000
-    assert np.array_equal(tree.arrays.visits[:n], T.visits[:n])
-    assert np.array_equal(tree.arrays.qs[:n], T.qs[:n])
-    assert np.array_equal(tree.arrays.child[:n], T.child[:n])
-
-
-def test_member_stats_are_the_pair_trees_action_stats_at_two():
-    """What the group loop's inference reads of a follower equals what the pair loop's
-    reads of its opponent (split halves aside, which the group tree does not keep)."""
-    from planner.search.extraction import action_stats
-    from planner.search.group_plan import member_stats, node_after
+def test_a_followers_stats_read_the_others_mean_at_three():
+    """At M = 3 a mover's ``ego`` statistic is the mean egoism of the two others, from
+    the tree's product sums (its standard error from their second moments)."""
+    from planner.search.extraction import action_stats, node_after
+    from planner.search.search import search
     fd, scene = _busy_pair()
     cfg = PlannerConfig()
     ego, opp = planning.agents(scene, 0.5, 0.5)
-    tree = search(game_arrays(ego, opp, cfg), None, cfg, 6000, 2)
-    T, _ = _search(group_arrays([ego, opp], cfg), group_guide(None, 2, cfg), cfg, 6000, 2)
-    first = int(np.argmax([tree.arrays.visits[c] if c >= 0 else -1
-                           for c in tree.arrays.child[0]]))
-    want = action_stats(tree, int(tree.arrays.child[0, first]), cfg.n_actions)
-    got = member_stats(T, node_after(T, [first]), 1, cfg.n_actions)
-    for name in ("visits", "ego", "opp", "ego_se", "opp_se", "cov"):
-        assert np.allclose(getattr(got, name), getattr(want, name), equal_nan=True), name
-    assert np.isfinite(got.opp).sum() >= 2
+    third = replace(opp, s0=max(0.0, opp.s0 - 12.0))
+    g = game_arrays([ego, opp, third], cfg)
+    tree = search(g, None, cfg, 6000, 2)
+    a = tree.arrays
+    first = int(np.argmax([a.visits[c] if c >= 0 else -1 for c in a.child[0]]))
+    node = node_after(tree, [first])
+    st = action_stats(tree, node, cfg.n_actions, 1)
+    seen = 0
+    for j, c in enumerate(a.child[node]):
+        if c < 0 or a.dead[c] or a.visits[c] < 2:
+            continue
+        n = a.visits[c]
+        assert st.opp[j] == pytest.approx(a.eg[c, 1] / n)
+        assert st.ego[j] == pytest.approx((a.eg[c, 0] + a.eg[c, 2]) / 2 / n)
+        seen += 1
+    assert seen >= 2
 
 
 def test_follower_value_is_the_exact_best_response_for_one_follower():
     fd, scene = _busy_pair()
     cfg = PlannerConfig()
     ego, opp = planning.agents(scene, 0.5, 0.5)
-    res = plan_group([ego, opp], cfg, "mcts", iterations=3000, seed=1)
+    res = plan([ego, opp], cfg, "mcts", iterations=3000, seed=1)
     idx = action_indices(cfg, res.actions)
-    got = follower_value(group_arrays([ego, opp], cfg), cfg, idx)
-    want = best_response(game_arrays(ego, opp, cfg), cfg, idx[0])
+    got = follower_value(game_arrays([ego, opp], cfg), cfg, idx)
+    want = best_response(game_arrays([ego, opp], cfg), cfg, idx[0])
     assert got.exact and got.converged
     assert got.ego_value == pytest.approx(want.ego_value, abs=1e-9)
     assert got.follower_actions[0] == want.opponent_actions
@@ -108,12 +96,12 @@ def test_three_agent_plans_on_a_real_group(ft000):
                                          np.random.default_rng(0))
     assert ranges[0] is None and all(r is not None and r.agent == i
                                      for i, r in enumerate(ranges) if i)
-    g = group_arrays(agents, cfg)
+    g = game_arrays(agents, cfg)
     for method in ("ph-mcts", "mcts", "ibr"):
-        res = plan_group(agents, cfg, method, ranges, "noisy-gt", 4000, 0)
+        res = plan(agents, cfg, method, ranges, "noisy-gt", 4000, 0)
         assert len(res.actions) == 3 and all(len(a) == cfg.horizon for a in res.actions)
         assert res.safe
-        safe, states, _ = replay_group(g, cfg, action_indices(cfg, res.actions))
+        safe, states, _ = replay(g, cfg, action_indices(cfg, res.actions))
         assert safe and states.shape == (cfg.horizon + 1, 3, 2)
         assert res.max_depth <= 3 * cfg.horizon
     val = follower_value(g, cfg, action_indices(cfg, res.actions))

@@ -42,7 +42,7 @@ def test_features_in_path_coordinates():
 
 def test_features_of_a_prediction():
     from data.prediction import Prediction
-    from planner.game.game import ranges_from_prediction
+    from planner.game.ranges import ranges_from_prediction
     ego, opp = _crossing(v_e=8.0)
     pts = np.stack([ego.path.xy(20.0 + 8.0 * 0.1 * (k + 1)) for k in range(30)])
     pred = Prediction(pts[None], np.ones(1), np.broadcast_to(np.eye(2) * 0.04, (1, 30, 2, 2)),

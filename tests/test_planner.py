@@ -10,11 +10,12 @@ from data.prediction import Prediction
 from data.refpath import ReferencePath
 from planner.game.config import PlannerConfig
 from planner.game.dynamics import advance
-from planner.game.game import Agent, game_arrays, ranges_from_prediction
+from planner.game.game import Agent, game_arrays
+from planner.game.ranges import ranges_from_prediction
 from planner.search.plan import plan
 from planner.search.tree import UNSAFE
 from planner.search.extraction import replay
-from planner.game.safety import boxes_overlap, joint_step_safe
+from planner.game.safety import boxes_overlap, step_clear
 from planner.search.search import search
 
 
@@ -52,21 +53,27 @@ def test_a_crossing_between_steps_is_caught_only_by_substeps():
     coarse = PlannerConfig(substep_s=0.5, collision_margin_m=0.0)
     fine = PlannerConfig(collision_margin_m=0.0)
     for cfg, expect in ((coarse, True), (fine, False)):
-        g = game_arrays(ego, opp, cfg)
-        assert joint_step_safe(g, cfg.dt, cfg.substeps, 35.0, 20.0, 0.0, 35.0, 20.0,
-                               0.0) is expect
-    g = game_arrays(ego, opp, fine)
+        g = game_arrays([ego, opp], cfg)
+        assert _step_safe(g, cfg, 35.0, 20.0, 0.0, 35.0, 20.0, 0.0) is expect
+    g = game_arrays([ego, opp], fine)
     keep = np.full(5, fine.actions.index(0.0))
-    assert not replay(g, fine, keep, keep)[0]
+    assert not replay(g, fine, [keep, keep])[0]
+
+
+def _step_safe(g, cfg, se, ve, ae, so, vo, ao):
+    """One joint step of a pair safe: each agent's check once both have chosen."""
+    s, v, a = np.array([se, so]), np.array([ve, vo]), np.array([ae, ao], float)
+    s1 = np.array([advance(s[i], v[i], a[i], cfg.dt, g.vmax[i])[0] for i in range(2)])
+    return all(step_clear(g, 0, k, s, v, a, s1, cfg.dt, cfg.substeps) for k in range(2))
 
 
 def _backward_induction(ego, opp, cfg):
     """Subgame-perfect values of the alternating tree by brute force."""
-    g = game_arrays(ego, opp, cfg)
+    g = game_arrays([ego, opp], cfg)
     n, a = cfg.horizon, cfg.n_actions
 
     def leaf(seq_e, seq_o):
-        safe, _, re, ro = replay(g, cfg, seq_e, seq_o)
+        safe, _, (re, ro) = replay(g, cfg, [seq_e, seq_o])
         return (re, ro) if safe else (0.0, 0.0)
 
     def value(seq_e, seq_o):
@@ -88,7 +95,7 @@ def test_tiny_game_reaches_the_known_optimum():
     cfg = PlannerConfig(actions=(-3.0, 0.0, 2.0), horizon=2, c=0.5, min_visit_share=0.2)
     ego, opp = _crossing(v_e=9.0, v_o=9.0, s_e=28.0, s_o=30.0, gamma=(1.0, 1.0))
     (ve, vo), (se, so) = _backward_induction(ego, opp, cfg)
-    res = plan(ego, opp, cfg, "mcts", iterations=20000, seed=3)
+    res = plan([ego, opp], cfg, "mcts", iterations=20000, seed=3)
     assert res.safe
     assert res.ego_reward == pytest.approx(ve, abs=1e-9)
     assert res.opponent_reward == pytest.approx(vo, abs=1e-9)
@@ -97,7 +104,7 @@ def test_tiny_game_reaches_the_known_optimum():
 def _tree(ranges=None, seed=0, iterations=5000):
     cfg = PlannerConfig()
     ego, opp = _crossing()
-    g = game_arrays(ego, opp, cfg)
+    g = game_arrays([ego, opp], cfg)
     return cfg, g, search(g, ranges, cfg, iterations, seed)
 
 
@@ -134,56 +141,58 @@ def test_same_seed_same_result_and_seeds_matter():
     for k in ("visits", "eg", "child", "state"):
         np.testing.assert_array_equal(getattr(t1.arrays, k), getattr(t2.arrays, k))
     assert not np.array_equal(t1.arrays.visits, t3.arrays.visits)
-    r1 = plan(*_crossing(), PlannerConfig(), "ibr", iterations=3000, seed=2)
-    r2 = plan(*_crossing(), PlannerConfig(), "ibr", iterations=3000, seed=2)
+    r1 = plan(_crossing(), PlannerConfig(), "ibr", iterations=3000, seed=2)
+    r2 = plan(_crossing(), PlannerConfig(), "ibr", iterations=3000, seed=2)
     assert r1.to_json() | {"wall_time_s": 0} == r2.to_json() | {"wall_time_s": 0}
 
 
 def test_no_safe_plan_brakes_and_flags():
     ego, opp = _crossing(s_e=40.0, s_o=40.0)  # overlapping at the crossing already
-    res = plan(ego, opp, PlannerConfig(), "ph-mcts", iterations=2000, seed=0)
+    res = plan([ego, opp], PlannerConfig(), "ph-mcts", iterations=2000, seed=0)
     assert not res.safe
     assert res.ego_actions == (-3.0,) * 5 and res.opponent_actions == (-3.0,) * 5
 
 
 def test_full_plan_even_when_the_tree_is_shallow():
-    res = plan(*_crossing(), PlannerConfig(), "mcts", iterations=50, seed=0)
+    res = plan(_crossing(), PlannerConfig(), "mcts", iterations=50, seed=0)
     assert len(res.ego_actions) == 5 and len(res.opponent_actions) == 5
     assert res.max_depth < 10 and res.safe
 
 
 def test_wall_time_budget_is_anytime():
-    res = plan(*_crossing(), PlannerConfig(), "ph-mcts", iterations=None, seed=0,
+    res = plan(_crossing(), PlannerConfig(), "ph-mcts", iterations=None, seed=0,
                time_budget_s=0.05)
     assert res.iterations > 1000 and len(res.ego_actions) == 5
 
 
 def test_ibr_spends_at_most_the_budget():
-    res = plan(*_crossing(), PlannerConfig(), "ibr", iterations=6000, seed=1)
+    res = plan(_crossing(), PlannerConfig(), "ibr", iterations=6000, seed=1)
     assert 0 < res.iterations <= 6000 and res.method == "ibr"
 
 
 def test_ibr_converged_stops_at_a_fixed_point_of_the_best_responses():
     """Run to convergence, the last round's best responses (same seeds every round)
     reproduce the returned sequences; the capped variant stays within its budget."""
-    from planner.search.plan import IBR_MAX_ROUNDS, _fixed
+    from planner.search.plan import IBR_MAX_ROUNDS, _others_fixed
     from planner.search.search import search
     from planner.search.extraction import extract
     cfg = PlannerConfig()
     ego, opp = _crossing()
-    res = plan(ego, opp, cfg, "ibr-converged", iterations=3000, seed=3)
+    res = plan([ego, opp], cfg, "ibr-converged", iterations=3000, seed=3)
     assert res.method == "ibr-converged" and 1 <= res.rounds <= IBR_MAX_ROUNDS
     assert res.iterations == 2 * 3000 * res.rounds  # the whole budget per search
     if res.converged:
         acts = np.asarray(cfg.actions)
         e = np.searchsorted(acts, res.ego_actions)
         o = np.searchsorted(acts, res.opponent_actions)
-        g = game_arrays(ego, opp, cfg)
-        e2 = extract(search(g, None, cfg, 3000, 3000, allowed=_fixed(cfg, 1, o)), cfg)[0]
-        o2 = extract(search(g, None, cfg, 3000, 3001, allowed=_fixed(cfg, 0, e)), cfg)[1]
+        g = game_arrays([ego, opp], cfg)
+        e2 = extract(search(g, None, cfg, 3000, 3000, allowed=_others_fixed(
+            cfg, np.stack([e, o]), 0)), cfg)[0][0]
+        o2 = extract(search(g, None, cfg, 3000, 3001, allowed=_others_fixed(
+            cfg, np.stack([e, o]), 1)), cfg)[0][1]
         np.testing.assert_array_equal(e2, e)
         np.testing.assert_array_equal(o2, o)
-    capped = plan(ego, opp, cfg, "ibr", iterations=3000, seed=3)
+    capped = plan([ego, opp], cfg, "ibr", iterations=3000, seed=3)
     assert capped.iterations <= 3000 and capped.converged in (True, False)
 
 
@@ -234,7 +243,7 @@ def test_heuristic_concentrates_opponent_layers():
     traj = opp.path.xy(opp.s0 + 8.0 * 0.1 * np.arange(1, 31))
     pred = Prediction.from_ground_truth(traj, 0.1, 0, 1, np.random.default_rng(0))
     ranges = ranges_from_prediction(pred, opp, cfg)
-    g = game_arrays(ego, opp, cfg)
+    g = game_arrays([ego, opp], cfg)
     guided = search(g, ranges, cfg, 20000, 0)
     plain = search(g, None, cfg, 20000, 0)
     assert _opponent_layer_share(guided) > _opponent_layer_share(plain) + 0.1
@@ -258,15 +267,15 @@ def test_sequence_numbers_decode_to_every_sequence_once():
 def _reference_step_safe(g, cfg, se, ve, ae, so, vo, ao):
     """Every sub-step's box test written out, with no pruning."""
     from planner.game.dynamics import pose
-    if advance(se, ve, ae, cfg.dt, g.vmax_e)[0] > g.len_e:
+    if advance(se, ve, ae, cfg.dt, g.vmax[0])[0] > g.length[0]:
         return False
-    if advance(so, vo, ao, cfg.dt, g.vmax_o)[0] > g.len_o:
+    if advance(so, vo, ao, cfg.dt, g.vmax[1])[0] > g.length[1]:
         return False
     for k in range(cfg.substeps + 1):
         tau = cfg.dt * k / cfg.substeps
-        pe = pose(g.path_e, g.ds_e, advance(se, ve, ae, tau, g.vmax_e)[0])
-        po = pose(g.path_o, g.ds_o, advance(so, vo, ao, tau, g.vmax_o)[0])
-        if boxes_overlap(*pe, g.hl_e, g.hw_e, *po, g.hl_o, g.hw_o):
+        pe = pose(g.path[0], g.ds[0], advance(se, ve, ae, tau, g.vmax[0])[0])
+        po = pose(g.path[1], g.ds[1], advance(so, vo, ao, tau, g.vmax[1])[0])
+        if boxes_overlap(*pe, g.hl[0], g.hw[0], *po, g.hl[1], g.hw[1]):
             return False
     return True
 
@@ -283,7 +292,7 @@ def test_pruned_collision_checks_equal_the_substep_tests(scene):
         fd = sources.synthetic_file(0, contested=True)
         sc = build_scene(fd.tracks, sources.mined(fd)[0], fd.road_map)
         ego, opp = planning.agents(sc, 0.5, 0.5)
-    g = game_arrays(ego, opp, cfg)
+    g = game_arrays([ego, opp], cfg)
     rng = np.random.default_rng(0)
     reach = cfg.horizon * cfg.dt * np.array([ego.vmax, opp.vmax])
     unsafe = 0
@@ -292,7 +301,7 @@ def test_pruned_collision_checks_equal_the_substep_tests(scene):
         ve, vo = rng.uniform(0, ego.vmax), rng.uniform(0, opp.vmax)
         ae, ao = rng.choice(cfg.actions, 2)
         want = _reference_step_safe(g, cfg, se, ve, ae, so, vo, ao)
-        assert joint_step_safe(g, cfg.dt, cfg.substeps, se, ve, ae, so, vo, ao) == want
+        assert _step_safe(g, cfg, se, ve, ae, so, vo, ao) == want
         unsafe += not want
     assert 30 < unsafe < 2970  # both answers were exercised
 
@@ -301,15 +310,16 @@ def test_clearance_is_a_lower_bound():
     from planner.game.dynamics import pose
     cfg = PlannerConfig()
     ego, opp = _crossing(s_e=25.0, s_o=28.0)
-    g = game_arrays(ego, opp, cfg)
+    g = game_arrays([ego, opp], cfg)
     s_o = np.linspace(opp.s0, opp.s0 + cfg.horizon * cfg.dt * opp.vmax, 2000)
-    pts_o = np.array([pose(g.path_o, g.ds_o, s)[:2] for s in s_o])
-    finite = np.flatnonzero(np.isfinite(g.clear_e))
+    pts_o = np.array([pose(g.path[1], g.ds[1], s)[:2] for s in s_o])
+    clear_e = g.clear[0, 1]
+    finite = np.flatnonzero(np.isfinite(clear_e))
     assert len(finite) > 50
     for i in finite:
-        d = np.hypot(*(pts_o - g.path_e[:2, i]).T).min()
-        assert g.clear_e[i] <= d + 1e-9
-    assert np.nanmax(np.where(np.isfinite(g.clear_e), g.clear_e, np.nan)) > 5.0
+        d = np.hypot(*(pts_o - g.path[0, :2, i]).T).min()
+        assert clear_e[i] <= d + 1e-9
+    assert np.nanmax(np.where(np.isfinite(clear_e), clear_e, np.nan)) > 5.0
 
 
 def test_action_stats_read_the_tree():
@@ -321,7 +331,7 @@ def test_action_stats_read_the_tree():
     kids = a.child[node]
     ok = kids >= 0
     np.testing.assert_array_equal(st.visits[ok], a.visits[kids[ok]])
-    r, noise = st.values(g.gamma_o)  # the tree's own gamma: its opponent mean reward
+    r, noise = st.values(g.gamma[1])  # the tree's own gamma: its opponent mean reward
     np.testing.assert_allclose(r[ok], t.q(kids[ok])[:, 1] / a.visits[kids[ok]])
     assert np.all(noise[ok] > 0) and np.all(np.isnan(r[~ok]))
     first = a.first[kids[ok], 2]
@@ -344,18 +354,18 @@ def test_best_response_is_exhaustive():
     from planner.values.best_response import best_response, stackelberg_value
     cfg = PlannerConfig()
     for gammas, ego_idx in (((1.0, 0.8), [5, 5, 4, 4, 3]), ((0.2, 0.9), [0, 1, 2, 3, 3])):
-        g = game_arrays(*_crossing(gamma=gammas), cfg)
+        g = game_arrays(_crossing(gamma=gammas), cfg)
         br = best_response(g, cfg, ego_idx)
         top_o, top_e = -1.0, -1.0
         for seq in itertools.product(range(cfg.n_actions), repeat=cfg.horizon):
-            safe, _, re, ro = replay(g, cfg, ego_idx, seq)
+            safe, _, (re, ro) = replay(g, cfg, [ego_idx, seq])
             re, ro = (re, ro) if safe else (0.0, 0.0)
             if ro > top_o or (ro == top_o and re > top_e):  # ties: the leader's favour
                 top_o, top_e = ro, re
         assert br.opponent_value == pytest.approx(top_o, abs=1e-12)
         assert br.ego_value == pytest.approx(top_e, abs=1e-12)
         answer = [cfg.actions.index(a) for a in br.opponent_actions]
-        safe, _, re, _ = replay(g, cfg, ego_idx, answer)
+        safe, _, (re, _) = replay(g, cfg, [ego_idx, answer])
         assert (re if safe else 0.0) == pytest.approx(br.ego_value)
     with pytest.raises(ValueError):
         best_response(g, cfg, [0, 1, 2])
@@ -369,12 +379,12 @@ def test_interaction_gain_by_brute_force():
     from planner.game.coupling import coupling
     cfg = PlannerConfig(actions=(-3.0, 0.0, 2.0), horizon=3)
     for s_o, coupled in ((27.0, True), (0.0, False)):  # both near the crossing; or not
-        g = game_arrays(*_crossing(s_e=26.0, s_o=s_o, gamma=(1.0, 1.0)), cfg)
+        g = game_arrays(_crossing(s_e=26.0, s_o=s_o, gamma=(1.0, 1.0)), cfg)
         seqs = list(itertools.product(range(3), repeat=3))
         joint, solo_e, solo_o = -1.0, -1.0, -1.0
         for se in seqs:
             for so in seqs:
-                safe, _, fe, fo = replay(g, cfg, se, so)  # gammas 1: R is own egoism
+                safe, _, (fe, fo) = replay(g, cfg, [se, so])  # gammas 1: R is own egoism
                 solo_e, solo_o = max(solo_e, fe), max(solo_o, fo)
                 if safe:
                     joint = max(joint, fe + fo)
@@ -383,7 +393,7 @@ def test_interaction_gain_by_brute_force():
         assert c.joint == pytest.approx(joint)
         assert (c.interaction_gain > 1e-9) == coupled
         assert c.interaction_gain == pytest.approx(solo_e + solo_o - joint, abs=1e-12)
-    g = game_arrays(*_crossing(s_e=28.0, s_o=29.0), cfg)  # too close to stop: no safe plan
+    g = game_arrays(_crossing(s_e=28.0, s_o=29.0), cfg)  # too close to stop: no safe plan
     assert coupling(g, cfg).interaction_gain is None
 
 
@@ -405,7 +415,7 @@ def test_the_planner_runs_without_torch():
         "from planner.search.plan import plan\n"
         "from planner.loop.closed_loop import LoopHeuristic, SimConfig, simulate\n"
         "ego, opp = _crossing()\n"
-        "r = plan(ego, opp, PlannerConfig(), 'mcts', iterations=500, seed=0)\n"
+        "r = plan([ego, opp], PlannerConfig(), 'mcts', iterations=500, seed=0)\n"
         "s = simulate(ego, opp, (40.0, 40.0), PlannerConfig(), SimConfig(duration_s=0.3,"
         " iterations=300), LoopHeuristic('none'), 0)\n"
         "assert 'torch' not in sys.modules\n"

@@ -13,9 +13,15 @@ from data.traffic import Obstacle, log_obstacles, obstacles_from_prediction, tra
 from planner.game.config import PlannerConfig
 from planner.game.game import game_arrays
 from planner.search.plan import plan
-from planner.game.safety import boxes_overlap, traffic_safe
+from planner.game.safety import boxes_overlap, traffic_clear
 from phmcts import planning, sources
 
+
+
+def traffic_safe(g, agent, t, s, v, a, dt, substeps):
+    """Planned agent ``agent`` of the game ``g`` clear of its traffic over step ``t``."""
+    return traffic_clear(g.traffic, agent, t, g.path[agent], g.ds[agent], g.vmax[agent],
+                         g.hl[agent], g.hw[agent], g.radius[agent], s, v, a, dt, substeps)
 
 def _traffic_scene(n=10, seed=0):
     gen = generate(np.random.default_rng(seed), SyntheticConfig(traffic=n))
@@ -84,7 +90,7 @@ def _blocked(gap_m=12.0):
 def test_traffic_makes_driving_into_a_standing_car_unsafe_and_rear_contact_not():
     ego, opp, ob = _blocked(12.0)
     cfg = PlannerConfig()
-    g = game_arrays(ego, opp, cfg, [ob])
+    g = game_arrays([ego, opp], cfg, [ob])
     assert g.traffic.count[0].sum() > 0  # the ego can reach it
     v = ego.v0
     # at its speed the ego covers ~10 m in two steps; at full braking it stops short
@@ -95,7 +101,7 @@ def test_traffic_makes_driving_into_a_standing_car_unsafe_and_rear_contact_not()
     # the same car just behind the ego, overlapping its rear: not the ego's fault
     s = ego.s0 - 3.0
     behind = _standing(ego.path.xy(np.array([s]))[0], float(ego.path.heading(np.array([s]))[0]))
-    g = game_arrays(ego, opp, cfg, [behind])
+    g = game_arrays([ego, opp], cfg, [behind])
     assert all(traffic_safe(g, 0, 0, ego.s0, 0.0, a, cfg.dt, cfg.substeps)
                for a in cfg.actions)
 
@@ -108,7 +114,7 @@ def test_culling_changes_no_answer():
     ego, opp = planning.agents(scene, 0.5, 0.5)
     obs = planning.traffic_obstacles("log", fd, scene)
     t_root = scene.pair.frame * scene.dt
-    g = game_arrays(ego, opp, cfg, obs, t_root)
+    g = game_arrays([ego, opp], cfg, obs, t_root)
     v = len(obs)
     brute = g._replace(traffic=g.traffic._replace(
         near=np.broadcast_to(np.arange(v, dtype=np.int32), (2, cfg.horizon, v)).copy(),
@@ -131,8 +137,8 @@ def test_culling_changes_no_answer():
 def test_a_plan_amid_traffic_never_overlaps_it():
     ego, opp, ob = _blocked(18.0)
     cfg = PlannerConfig()
-    free = plan(ego, opp, cfg, "mcts", iterations=5000, seed=0)
-    res = plan(ego, opp, cfg, "mcts", iterations=5000, seed=0, obstacles=[ob])
+    free = plan([ego, opp], cfg, "mcts", iterations=5000, seed=0)
+    res = plan([ego, opp], cfg, "mcts", iterations=5000, seed=0, obstacles=[ob])
     assert res.traffic == 1 and res.traffic_near == 1 and res.near_ids == (99,)
 
     def hits(r):
@@ -195,7 +201,7 @@ def test_real_pairs_carry_their_traffic(interaction_root):
     assert n_log >= 3 and 1 <= n_pred <= n_log
     assert all(o.vehicle_id not in (scene.pair.ego_id, scene.pair.opponent_id) for o in log)
     ego, opp = planning.agents(scene, 0.5, 0.5)
-    res = plan(ego, opp, PlannerConfig(), "ph-mcts", None, "none", 3000, 0, obstacles=pred,
+    res = plan([ego, opp], PlannerConfig(), "ph-mcts", None, "none", 3000, 0, obstacles=pred,
                t_root=scene.pair.frame * scene.dt)
     assert res.traffic == n_pred
     assert replace(res, tree=None).to_json()["traffic"] == n_pred

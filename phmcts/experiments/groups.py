@@ -7,7 +7,7 @@ predicted member, and general MCTS), for every seed, at one budget (gammas 0.5).
 
 Reported per (method, M): the tree's depth (and as a share of the M N layers), the
 chosen node's visits V_Max per layer, iterations/s of the search alone, and the ego's
-value against best-responding followers (:func:`planner.search.group_plan.follower_value`:
+value against best-responding followers (:func:`planner.values.group_value.follower_value`:
 exact at M = 2, the followers' iterated best response at M = 3). Paired over
 (group, seed): PH-MCTS minus MCTS in depth and value at each M. *Tamed* is read off
 the depth: general MCTS at a fixed budget reaches about ``log_b(iterations)`` layers
@@ -30,7 +30,7 @@ from data.groups import Group
 from data.outputs import write_text
 from data.plotting import new_axes, save
 from data.scene import build_group_scene
-from planner.search.group_plan import GROUP_METHODS
+from planner.game.config import GROUP_METHODS
 
 from .. import sources
 from ..vocabulary import GUIDING, budget
@@ -111,8 +111,8 @@ def run_job(job: dict) -> dict:
     import torch
 
     from planner.game.config import PlannerConfig
-    from planner.game.group_game import group_arrays
-    from planner.search.group_plan import action_indices, plan_group
+    from planner.game.game import game_arrays
+    from planner.search.plan import action_indices, plan
     from planner.values.group_value import follower_value
 
     from .. import group_planning as gp
@@ -127,9 +127,9 @@ def run_job(job: dict) -> dict:
                              job.get("checkpoint"))
     obstacles = gp.group_traffic(job.get("traffic", "none"), fd, gs, m, job.get("checkpoint"))
     t_root = gs.group.frame * gs.dt
-    res = plan_group(agents, cfg, method, ranges, heuristic, job["iterations"], job["seed"],
-                     obstacles=obstacles, t_root=t_root)
-    value = follower_value(group_arrays(agents, cfg, obstacles, t_root), cfg,
+    res = plan(agents, cfg, method, ranges, heuristic, job["iterations"], job["seed"],
+               obstacles=obstacles, t_root=t_root)
+    value = follower_value(game_arrays(agents, cfg, obstacles, t_root), cfg,
                            action_indices(cfg, res.actions))
     return {k: job[k] for k in ("group_index", "seed", "method", "agents")} | {
         "max_depth": res.max_depth, "layers": m * cfg.horizon, "nodes": res.nodes,

@@ -152,7 +152,7 @@ def opponent_view(res, heuristic, agents, cfg, k: int):
     """``(ego, opponent, ranges)``: the two agents at step ``k`` of the loop result
     ``res`` and the confidence ranges on the ego that the opponent's own planner had
     there (the learned prediction, recomputed from the loop's record)."""
-    from planner.game.game import ranges_from_prediction
+    from planner.game.ranges import ranges_from_prediction
     ego, opp = agents
     e = replace(ego, s0=float(res.s[k, 0]), v0=float(res.v[k, 0]))
     o = replace(opp, s0=float(res.s[k, 1]), v0=float(res.v[k, 1]))
@@ -181,7 +181,7 @@ def run_job(job: dict) -> dict:
         for i, g in enumerate(gammas):
             o = replace(o_k, gamma=g)
             for d in range(job["draws"]):
-                first = plan(e, o, cfg, "ph-mcts", ranges, "heuristic", job["iterations"],
+                first = plan([e, o], cfg, "ph-mcts", ranges, "heuristic", job["iterations"],
                              7_000_003 + 1000 * k + d, obstacles=obstacles,
                              t_root=float(res.t[k])).opponent_actions[0]
                 counts[k, i, cfg.actions.index(first)] += 1

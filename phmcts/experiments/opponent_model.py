@@ -185,7 +185,7 @@ def _more_searches(res, heuristic, agents, seen, steps: int, iterations: int,
     for k in range(steps):
         e, o, ranges = opponent_view(res, heuristic, agents, cfg, k)
         tr = {"obstacles": seen.at(k), "t_root": float(res.t[k])}
-        first = plan(e, o, cfg, "ph-mcts", ranges, "heuristic", iterations,
+        first = plan([e, o], cfg, "ph-mcts", ranges, "heuristic", iterations,
                      9_000_011 + 1000 * k, **tr).opponent_actions[0]
         out["second_search"].append(int(cfg.actions.index(first)))
         if k < own_steps:

@@ -1,7 +1,7 @@
-"""The game: its configuration (:mod:`.config`), motion (:mod:`.dynamics`), the
-safety constraints (:mod:`.safety`), the traffic's reach (:mod:`.traffic`), the pair's
-compiled arrays and confidence ranges (:mod:`.game`), the game of M agents
-(:mod:`.group_game`) and whether a scene holds a game (:mod:`.coupling`).
+"""The game of M agents: its configuration (:mod:`.config`), motion (:mod:`.dynamics`),
+the safety constraints (:mod:`.safety`), the traffic's reach (:mod:`.traffic`), the
+compiled game and its rewards (:mod:`.game`), confidence ranges from a prediction
+(:mod:`.ranges`) and whether a scene holds a game (:mod:`.coupling`).
 """
 
 from .. import _lazy_api
@@ -10,11 +10,9 @@ __getattr__, __all__ = _lazy_api(__name__, {
     "PlannerConfig": "config", "RewardConfig": "config", "PRESETS": "config",
     "HEURISTICS": "config",
     "advance": "dynamics", "pose": "dynamics", "uniform_path": "dynamics",
-    "Agent": "game", "Ranges": "game", "GameArrays": "game", "game_arrays": "game",
-    "ranges_from_prediction": "game",
-    "GroupArrays": "group_game", "GroupGuide": "group_game", "group_arrays": "group_game",
-    "group_guide": "group_game",
-    "pair_step_safe": "safety", "joint_step_safe": "safety", "traffic_safe": "safety",
+    "Agent": "game", "GameArrays": "game", "game_arrays": "game", "rewards": "game",
+    "Ranges": "ranges", "ranges_from_prediction": "ranges",
+    "pair_clear": "safety", "agent_clear": "safety", "step_clear": "safety",
     "TrafficArrays": "traffic", "traffic_arrays": "traffic", "no_traffic": "traffic",
     "Coupling": "coupling",
 })

@@ -26,6 +26,9 @@ import numpy as np
 
 
 METHODS = ("ph-mcts", "mcts", "ibr", "ibr-converged")
+# what the commands offer past two agents: ibr-converged spends the whole budget per
+# agent and round, for up to 50 rounds
+GROUP_METHODS = ("ph-mcts", "mcts", "ibr")
 HEURISTICS = ("learned", "noisy-gt", "none")
 GUIDING = ("learned", "noisy-gt")  # the heuristics that guide (not "none")
 RANGE_SPACES = ("sv", "xy")

@@ -10,7 +10,7 @@ together. Then
     interaction_gain = solo_E + solo_O - joint  >= 0,
 
 what the other's presence costs the two together, in raw egoism (the scale of
-``PlanResult`` rewards). It is 0 exactly when some pair of solo-optimal plans is safe
+``Plan`` rewards). It is 0 exactly when some pair of solo-optimal plans is safe
 together: then every gamma gives each agent its solo plan, the tree has no trade-off
 to find, and iterative best response is at its ideal. A positive gain is a scene where
 somebody has to give way within the horizon.
@@ -57,21 +57,22 @@ def _solo(s0, v0, vmax, length, agent, p, seq, out):
 
 
 @njit(cache=True, _nrt=False)
-def _joint(g, p, eg_e, eg_o, order_e, order_o, seq_e, seq_o, states):
-    """The largest ``eg_e + eg_o`` over jointly safe pairs (-1 if none)."""
+def _joint(g, p, eg_e, eg_o, order_e, order_o, seqs, states, eg, work):
+    """The largest ``eg_e + eg_o`` over jointly safe pairs (-1 if none; ``seqs [2, N]``,
+    ``states``, ``eg``, ``work``: scratch)."""
     a = p.actions.shape[0]
     best = -1.0
     for ie in range(order_e.shape[0]):
         ve = eg_e[order_e[ie]]
         if ve < 0 or ve + eg_o[order_o[0]] <= best:
             break
-        decode(order_e[ie], a, seq_e)
+        decode(order_e[ie], a, seqs[0])
         for io in range(order_o.shape[0]):
             vo = eg_o[order_o[io]]
             if vo < 0 or ve + vo <= best:
                 break
-            decode(order_o[io], a, seq_o)
-            safe, _, _ = play(g, seq_e, seq_o, p, states)
+            decode(order_o[io], a, seqs[1])
+            safe = play(g, seqs, p, states, eg, work)
             if safe:
                 best = ve + vo
                 break
@@ -95,20 +96,21 @@ class Coupling:
 
 
 def coupling(g: GameArrays, cfg: PlannerConfig) -> Coupling:
-    """:class:`Coupling` of the game ``g`` (its start state ``g.state0``)."""
+    """:class:`Coupling` of the two-agent game ``g`` (its start state ``g.state0``)."""
+    if g.m != 2:
+        raise ValueError(f"the coupling is defined for a game of 2, not {g.m}")
     p = search_params(cfg)
     n = cfg.n_actions ** cfg.horizon
     seq = np.zeros(cfg.horizon, np.int64)
     eg = []
-    for agent, (s0, v0, vmax, length) in enumerate(
-            ((g.state0[0], g.state0[1], g.vmax_e, g.len_e),
-             (g.state0[2], g.state0[3], g.vmax_o, g.len_o))):
+    for agent in range(2):
         out = np.empty(n)
-        _solo(float(s0), float(v0), float(vmax), float(length), agent, p, seq, out)
+        _solo(float(g.state0[agent, 0]), float(g.state0[agent, 1]), float(g.vmax[agent]),
+              float(g.length[agent]), agent, p, seq, out)
         eg.append(out)
     order = [np.argsort(-e, kind="stable").astype(np.int64) for e in eg]
-    joint = _joint(g, p, eg[0], eg[1], order[0], order[1], np.zeros(cfg.horizon, np.int64),
-                   np.zeros(cfg.horizon, np.int64), np.zeros((cfg.horizon + 1, 4)))
+    joint = _joint(g, p, eg[0], eg[1], order[0], order[1], np.zeros((2, cfg.horizon), np.int64),
+                   np.zeros((cfg.horizon + 1, 2, 2)), np.zeros(2), np.zeros((4, 2)))
     solo = [float(e.max()) if e.max() >= 0 else None for e in eg]
     if joint < 0:
         return Coupling(*solo, None, None)

@@ -4,9 +4,9 @@ vehicles staying on their paths.
 * Collision: separating-axis test of two oriented boxes grown by a margin, after a cheap
   bounding-circle rejection (two boxes can only overlap when their centres are at most
   ``r_sum``, the sum of their bounding-circle radii, apart).
-* :func:`joint_step_safe` checks one joint step of ``dt`` at ``substeps`` sub-steps. It
-  first rules out collisions it can prove impossible, cheapest first, and only then runs
-  the sub-step tests, so the answer is exactly that of the sub-step tests:
+* :func:`pair_clear` checks two agents over one step of ``dt`` at ``substeps``
+  sub-steps. It first rules out collisions it can prove impossible, cheapest first, and
+  only then runs the sub-step tests, so the answer is exactly that of the sub-step tests:
 
   1. *Clearance* (:func:`clearance`): for every sample of each path inside the game's
      reachable window, a lower bound on its distance to the other path's reachable
@@ -18,9 +18,11 @@ vehicles staying on their paths.
      lengths both cover in it.
   3. Sub-steps, stopping early once the distance left exceeds ``r_sum`` plus what both
      still cover in the step.
-* :func:`pair_step_safe` is that check for any two vehicles (the M-agent game's pairs);
-  :func:`traffic_safe` / :func:`traffic_clear` check one planned vehicle against the
-  game's non-reactive traffic at the same sub-steps (:mod:`planner.game.traffic`).
+* :func:`agent_clear` checks one agent's own constraints: its path end, and the game's
+  non-reactive traffic at the same sub-steps (:func:`traffic_clear`,
+  :mod:`planner.game.traffic`).
+* :func:`step_clear` is what one agent's action decides once the agents before it in
+  the step have chosen theirs: its own constraints and its pairs with each of them.
 """
 
 from __future__ import annotations
@@ -97,27 +99,19 @@ def _clear_of(clear, ds, s0, s1, r):
     return clear[i0] - (s1 - i0 * ds) > r
 
 
-@njit(cache=True, _nrt=False)
-def joint_step_safe(g, dt, substeps, sE, vE, aE, sO, vO, aO):
-    """Collision-free over ``substeps`` sub-steps of ``dt`` and both still on their paths,
-    for the game ``g`` (:class:`planner.game.GameArrays`)."""
-    return pair_step_safe(g.path_e, g.ds_e, g.len_e, g.vmax_e, g.hl_e, g.hw_e, g.clear_e,
-                          g.path_o, g.ds_o, g.len_o, g.vmax_o, g.hl_o, g.hw_o, g.clear_o,
-                          g.r_sum, dt, substeps, sE, vE, aE, sO, vO, aO)
-
-
 @njit(cache=True, inline="always", _nrt=False)
-def pair_step_safe(pa, ds_a, len_a, vmax_a, hl_a, hw_a, clear_a, pb, ds_b, len_b, vmax_b,
-                   hl_b, hw_b, clear_b, r, dt, substeps, sA, vA, aA, sB, vB, aB):
-    """:func:`joint_step_safe` of any two vehicles a and b: their uniform paths, arc
-    lengths, speed limits, grown half sizes, clearances (against each other's path) and
-    the sum ``r`` of their bounding radii."""
-    sa1, _ = advance(sA, vA, aA, dt, vmax_a)
-    sb1, _ = advance(sB, vB, aB, dt, vmax_b)
-    if sa1 > len_a or sb1 > len_b:
-        return False
-    if _clear_of(clear_a, ds_a, sA, sa1, r) or _clear_of(clear_b, ds_b, sB, sb1, r):
+def pair_clear(g, i, j, s, v, a, s1, dt, substeps):
+    """Agents i and j of the game ``g`` (:class:`planner.game.GameArrays`) stay clear of
+    each other over one step of ``dt`` at ``substeps`` sub-steps, from arc lengths ``s``
+    and speeds ``v`` at accelerations ``a`` to the step's end arc lengths ``s1`` (``[M]``
+    each; both still on their paths, which :func:`agent_clear` checks)."""
+    r = g.radius[i] + g.radius[j]
+    ds_a, ds_b = g.ds[i], g.ds[j]
+    sA, sB, sa1, sb1 = s[i], s[j], s1[i], s1[j]
+    if _clear_of(g.clear[i, j], ds_a, sA, sa1, r) or _clear_of(g.clear[j, i], ds_b, sB, sb1, r):
         return True
+    pa, pb = g.path[i], g.path[j]
+    hl_a, hw_a, hl_b, hw_b = g.hl[i], g.hw[i], g.hl[j], g.hw[j]
     xa, ya, ca, sna = pose_cs(pa, ds_a, sA)
     xb, yb, cb, snb = pose_cs(pb, ds_b, sB)
     reach = r + (sa1 - sA) + (sb1 - sB)
@@ -126,10 +120,11 @@ def pair_step_safe(pa, ds_a, len_a, vmax_a, hl_a, hw_a, clear_a, pb, ds_b, len_b
         return True
     if boxes_overlap_cs(xa, ya, ca, sna, hl_a, hw_a, xb, yb, cb, snb, hl_b, hw_b, r):
         return False
+    va, vb, aa, ab, vmax_a, vmax_b = v[i], v[j], a[i], a[j], g.vmax[i], g.vmax[j]
     for k in range(1, substeps + 1):
         tau = dt * k / substeps
-        sa, _ = advance(sA, vA, aA, tau, vmax_a)
-        sb, _ = advance(sB, vB, aB, tau, vmax_b)
+        sa, _ = advance(sA, va, aa, tau, vmax_a)
+        sb, _ = advance(sB, vb, ab, tau, vmax_b)
         xa, ya, ca, sna = pose_cs(pa, ds_a, sa)
         xb, yb, cb, snb = pose_cs(pb, ds_b, sb)
         if boxes_overlap_cs(xa, ya, ca, sna, hl_a, hw_a, xb, yb, cb, snb, hl_b, hw_b, r):
@@ -141,20 +136,32 @@ def pair_step_safe(pa, ds_a, len_a, vmax_a, hl_a, hw_a, clear_a, pb, ds_b, len_b
     return True
 
 
+@njit(cache=True, inline="always", _nrt=False)
+def agent_clear(g, t, i, s, v, a, s1, dt, substeps):
+    """Agent i still on its path at the end of step ``t`` and clear of the game's
+    traffic over it (arguments as :func:`pair_clear`)."""
+    if s1[i] > g.length[i]:
+        return False
+    return traffic_clear(g.traffic, i, t, g.path[i], g.ds[i], g.vmax[i], g.hl[i], g.hw[i],
+                         g.radius[i], s[i], v[i], a[i], dt, substeps)
+
+
 @njit(cache=True, _nrt=False)
-def traffic_safe(g, agent, t, s, v, a, dt, substeps):
-    """Whether planned agent ``agent`` (0 ego, 1 opponent) moving from ``(s, v)`` at
-    acceleration ``a`` in step ``t`` stays clear of the game's traffic at the step's
-    sub-steps (:func:`traffic_clear`)."""
-    if agent == 0:
-        return traffic_clear(g.traffic, 0, t, g.path_e, g.ds_e, g.vmax_e, g.hl_e, g.hw_e,
-                             g.r_e, s, v, a, dt, substeps)
-    return traffic_clear(g.traffic, 1, t, g.path_o, g.ds_o, g.vmax_o, g.hl_o, g.hw_o, g.r_o,
-                         s, v, a, dt, substeps)
+def step_clear(g, t, k, s, v, a, s1, dt, substeps):
+    """What agent k's step-t action decides once agents ``0..k`` have chosen theirs: its
+    own constraints (:func:`agent_clear`) and its pairs with each of ``0..k-1``
+    (:func:`pair_clear`). Checking every k of a joint step checks the whole step."""
+    if not agent_clear(g, t, k, s, v, a, s1, dt, substeps):
+        return False
+    for i in range(k):
+        if not pair_clear(g, i, k, s, v, a, s1, dt, substeps):
+            return False
+    return True
 
 
 @njit(cache=True, inline="always", _nrt=False)
 def traffic_clear(tr, agent, t, path, ds, vmax, hl, hw, ra, s, v, a, dt, substeps):
+
     """Whether a planned vehicle (index ``agent`` of the traffic arrays ``tr``, its path,
     speed limit, grown half sizes and bounding radius ``ra``) moving from ``(s, v)`` at
     acceleration ``a`` in step ``t`` stays clear of the traffic at the step's sub-steps

@@ -1,6 +1,6 @@
 """Non-reactive traffic in the game: obstacles compiled onto the tree's sub-step grid.
 
-The planned agents' safety check (:func:`planner.game.traffic_safe`) includes every
+The planned agents' safety check (:func:`planner.game.safety.agent_clear`) includes every
 obstacle (:class:`data.traffic.Obstacle`: a recorded future or a predicted mode) at the
 same sub-steps as the pair's own check: sub-step ``u`` of the tree is the time
 ``t_root + u dt / substeps``, ``u = 0 .. N substeps``. An overlap of an agent's grown

@@ -39,7 +39,8 @@ import numpy as np
 
 from ..game.config import PlannerConfig
 from ..game.dynamics import uniform_path
-from ..game.game import Agent, Ranges
+from ..game.game import Agent
+from ..game.ranges import Ranges
 from ..game.traffic import traffic_arrays
 from ..search.extraction import ActionStats, action_stats
 from ..search.plan import plan
@@ -278,7 +279,7 @@ def first_move(e: Agent, o: Agent, cfg: PlannerConfig, ranges: Ranges | None,
     the ego; general MCTS without), the index of the first action its plan takes and the
     :class:`~planner.search.ActionStats` of its first move below the ego's first
     planned action (all NaN without a safe plan)."""
-    res = plan(e, o, cfg, "ph-mcts", ranges, "heuristic", iterations, seed, keep_tree=True,
+    res = plan([e, o], cfg, "ph-mcts", ranges, "heuristic", iterations, seed, keep_tree=True,
                obstacles=obstacles, t_root=t_root)
     first = cfg.actions.index(res.ego_actions[0]) if res.safe else -1
     node = int(res.tree.arrays.child[0, first]) if first >= 0 else -1

@@ -16,7 +16,8 @@ from dataclasses import replace
 import numpy as np
 
 from ..game.config import PlannerConfig
-from ..game.game import Agent, Ranges
+from ..game.game import Agent
+from ..game.ranges import Ranges
 from ..search.extraction import ActionStats
 from .inference import expected_ranks
 from .law import N_FEATURES, N_PROBE_ACTIONS, first_move

@@ -43,7 +43,8 @@ from data.prediction import Prediction
 
 from ..game.config import HEURISTICS, PRESETS, PlannerConfig
 from ..game.dynamics import advance, pose
-from ..game.game import Agent, game_arrays, ranges_from_prediction
+from ..game.game import Agent, game_arrays
+from ..game.ranges import ranges_from_prediction
 from ..inference.inference import GammaEstimator, InferenceConfig, evidence
 from ..inference.law import OpponentLaw, first_move, law_decision, law_features
 from ..inference.probing import probe, probe_block
@@ -129,7 +130,7 @@ def _plan_points(g, cfg: PlannerConfig, who: int, st: np.ndarray, plan_actions):
     """``[N, 2]``: agent ``who``'s latest plan re-simulated from its state ``st [4]``
     (constant speed before any plan exists)."""
     s, v = st[2 * who], st[2 * who + 1]
-    path, ds = g.path(who)
+    path, ds = g.path_of(who)
     acts = plan_actions if plan_actions is not None else np.zeros(cfg.horizon)
     pts = []
     for a in acts:
@@ -175,7 +176,7 @@ class _Loop:
     on_state: StateHook | None = None
 
     def __post_init__(self) -> None:
-        self.g0 = game_arrays(self.ego, self.opponent, self.cfg)
+        self.g0 = game_arrays([self.ego, self.opponent], self.cfg)
         self.rng = np.random.default_rng(self.seed)
         self.est = GammaEstimator(self.sim.inference)
 
@@ -198,7 +199,7 @@ class _Loop:
 
 def _poses(g, st: np.ndarray) -> list:
     """``[(x, y, heading)] x 2``: both vehicles' poses at the state ``st [4]``."""
-    return [pose(*g.path(0), st[0]), pose(*g.path(1), st[2])]
+    return [pose(*g.path_of(0), st[0]), pose(*g.path_of(1), st[2])]
 
 
 def _ranges(pred, agent: Agent, cfg: PlannerConfig, about: int):
@@ -244,7 +245,7 @@ def _decide(loop: _Loop, k: int, st: np.ndarray, rec: Recorder):
     t0 = time.perf_counter()
     e, o = loop.agents(st, est.estimate)
     pred_o = loop.prediction(1, st, t_now, rec.rec)
-    ego_plan = plan(e, o, cfg, "ph-mcts", _ranges(pred_o, o, cfg, 1), "heuristic",
+    ego_plan = plan([e, o], cfg, "ph-mcts", _ranges(pred_o, o, cfg, 1), "heuristic",
                     sim.iterations, loop.step_seed(k, 0), **tr)
     loop.plans[0] = np.asarray(ego_plan.ego_actions)
     ego_ms = (time.perf_counter() - t0) * 1000
@@ -255,7 +256,7 @@ def _decide(loop: _Loop, k: int, st: np.ndarray, rec: Recorder):
     pred_e = loop.prediction(0, st, t_now, rec.rec)
     pred_e_ms = (time.perf_counter() - t1) * 1000
     ranges_e = _ranges(pred_e, e, cfg, 0)
-    opp_plan = plan(e, o, cfg, "ph-mcts", ranges_e, "heuristic", sim.iterations,
+    opp_plan = plan([e, o], cfg, "ph-mcts", ranges_e, "heuristic", sim.iterations,
                     loop.step_seed(k, 1), **tr)
     ms["opponent_step_ms"] = (time.perf_counter() - t0) * 1000
     # the ego's inference: the opponent's game, guided by a prediction of the ego
@@ -291,7 +292,7 @@ def _law_input(loop: _Loop, k: int, e: Agent, o: Agent, ranges_e, tr: dict):
     if loop.law is None and loop.on_state is None:
         return None
     x = law_features(e, o, loop.s_ip, ranges_e, tr["obstacles"], tr["t_root"], loop.cfg,
-                     paths=(loop.g0.path(1), loop.g0.path(0)))
+                     paths=(loop.g0.path_of(1), loop.g0.path_of(0)))
     probe_n = int(getattr(loop.law, "probe_iterations", 0) or 0)
     if probe_n:  # the law reads a small search of the opponent's game too
         x = np.concatenate([x, probe_block(probe(
@@ -312,7 +313,7 @@ def _warm_up(loop: _Loop, st: np.ndarray) -> None:
     timings measure steps, not numba's loading of its compiled kernels or the
     predictor's first call (a real-time system does this at start-up)."""
     e, o = loop.agents(st, loop.opponent.gamma)
-    plan(e, o, loop.cfg, "ph-mcts", None, "none", 50, 0)
+    plan([e, o], loop.cfg, "ph-mcts", None, "none", 50, 0)
     if loop.heuristic.kind == "learned":
         probe = Recorder(loop.cfg.horizon)
         probe.state(0.0, st, _poses(loop.g0, st), loop.est.estimate)
@@ -343,7 +344,7 @@ def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Planne
     outcome = Outcome(((ego.length, ego.width), (opponent.length, opponent.width)), s_ip,
                       (ego.path.length, opponent.path.length), steps)
     rec = Recorder(cfg.horizon)
-    st = loop.g0.state0.copy()
+    st = loop.g0.state0.reshape(-1).copy()  # (sE, vE, sO, vO)
     _warm_up(loop, st)
     decisions = []
     for k in range(steps + 1):

@@ -2,7 +2,7 @@
 simulation step, the ego (agent 0) inferring each opponent's gamma.
 
 As in the pair's loop (:mod:`planner.loop.closed_loop`), with one game of M layers a step
-(:mod:`planner.search.group_plan`):
+(:mod:`planner.search.plan`):
 
 * **Each agent's game.** All plan the same tree (right-of-way order). The ego plans with
   its true gamma and its current estimate of every opponent's; each opponent knows
@@ -17,8 +17,8 @@ As in the pair's loop (:mod:`planner.loop.closed_loop`), with one game of M laye
   GammaEstimator` each): every step the ego searches opponent j's view of the game (the
   gammas at the ego's estimates, ranges on everyone but j: the expectation of j's
   noisy-GT view, or the same learned predictions) and reads j's first-move values
-  below the first actions of the agents before it (:func:`planner.search.group_plan.
-  member_stats`: j's reward ``gamma eg_j + (1 - gamma) o_j`` per action, ``o_j`` the
+  below the first actions of the agents before it (:func:`planner.search.extraction.
+  action_stats`: j's reward ``gamma eg_j + (1 - gamma) o_j`` per action, ``o_j`` the
   others' mean egoism); the observed acceleration of j ``window`` steps later updates
   its posterior with the pair loop's likelihood and evidence weight (``o_j`` in the
   place of the ego's egoism).
@@ -36,9 +36,10 @@ from data.prediction import Prediction
 
 from ..game.config import BELIEF_TOL, HEURISTICS, PlannerConfig
 from ..game.dynamics import advance, pose
-from ..game.game import Agent, ranges_from_prediction
-from ..game.group_game import group_arrays
-from ..search.group_plan import member_stats, node_after, plan_group
+from ..game.game import Agent, game_arrays
+from ..game.ranges import ranges_from_prediction
+from ..search.extraction import action_stats, node_after
+from ..search.plan import plan
 from ..inference.inference import GammaEstimator
 from .loop_traffic import LoopTraffic, TrafficSeen, TrafficWorld
 from ..game.safety import boxes_overlap
@@ -95,7 +96,7 @@ class _GroupLoop:
     def __init__(self, agents, cfg, sim, heuristic, seed, traffic) -> None:
         self.agents, self.cfg, self.sim, self.h = list(agents), cfg, sim, heuristic
         self.m, self.seed = len(agents), seed
-        self.g0 = group_arrays(self.agents, cfg)
+        self.g0 = game_arrays(self.agents, cfg)
         self.rng = np.random.default_rng(seed)
         self.est = [GammaEstimator(sim.inference) for _ in range(self.m - 1)]
         self.plans = [None] * self.m
@@ -138,7 +139,7 @@ def _step(loop: _GroupLoop, k: int, st: np.ndarray):
     acts, near = [], ()
     for i in range(loop.m):
         agents = loop.view(st, ego_view if i == 0 else truth)
-        res = plan_group(agents, cfg, "ph-mcts", loop.ranges(agents, preds, i), loop.h.kind,
+        res = plan(agents, cfg, "ph-mcts", loop.ranges(agents, preds, i), loop.h.kind,
                          sim.iterations, loop.seed * 1_000_003 + loop.m * k + i, **tr)
         loop.plans[i] = np.asarray(res.actions[i])
         acts.append(loop.plans[i][0])
@@ -148,11 +149,13 @@ def _step(loop: _GroupLoop, k: int, st: np.ndarray):
                 else preds[j] for j in range(loop.m)]
     for j in range(1, loop.m):
         agents = loop.view(st, ego_view)
-        res = plan_group(agents, cfg, "ph-mcts", loop.ranges(agents, expected, j),
+        res = plan(agents, cfg, "ph-mcts", loop.ranges(agents, expected, j),
                          loop.h.kind, sim.inference.iterations or sim.iterations,
                          loop.seed * 1_000_003 + 500_000 + loop.m * k + j, keep_tree=True, **tr)
         first = [cfg.actions.index(res.actions[i][0]) for i in range(j)]
-        stats = member_stats(res.tree, node_after(res.tree, first), j, cfg.n_actions)
+        # without split halves, as the group loop's inference was measured (tested)
+        stats = action_stats(res.tree, node_after(res.tree, first), cfg.n_actions, j,
+                             split=False)
         decisions.append(loop.est[j - 1].decision(stats))
     return acts, decisions, (time.perf_counter() - t0) * 1000, near
 

@@ -20,24 +20,25 @@ import numpy as np
 
 from ..game.config import PlannerConfig
 from ..game.dynamics import pose
-from ..game.game import GameArrays
+from ..game.game import GameArrays, rewards
 from .rollout import play
 from .search import Tree, search_params
+from .tree import moment_index
 
 
-def extract(tree: Tree, cfg: PlannerConfig):
-    """``(ego action indices [N], opponent action indices [N], visits_by_layer)``."""
-    a = tree.arrays
+def extract(tree: Tree, cfg: PlannerConfig) -> tuple[np.ndarray, list]:
+    """``(seq [M, N] action indices, -1 where none, visits_by_layer)``."""
+    a, m = tree.arrays, tree.m
     q = tree.q()
-    seq = np.full((2, cfg.horizon), -1, np.int64)
+    seq = np.full((m, cfg.horizon), -1, np.int64)
     layers = []
     node = 0
-    for d in range(2 * cfg.horizon):
+    for d in range(m * cfg.horizon):
         kids = [c for c in a.child[node] if c >= 0 and not a.dead[c]]
         if not kids:
             break
         visits = np.array([a.visits[c] for c in kids])
-        who = d % 2
+        who = d % m
         ok = [c for c, v in zip(kids, visits) if v >= cfg.min_visit_share * a.visits[node]
               and v > 0]
         if ok:
@@ -46,29 +47,27 @@ def extract(tree: Tree, cfg: PlannerConfig):
             pick = kids[int(np.argmax(visits))]
         others = [v for c, v in zip(kids, visits) if c != pick]
         layers.append([int(a.visits[pick]), int(max(others)) if others else 0])
-        seq[who, d // 2] = a.act[pick]
+        seq[who, d // m] = a.act[pick]
         node = pick
     if a.best_q[node] >= 0:
         seq = np.where(seq < 0, a.best_seq[node], seq)
-    return seq[0], seq[1], layers
+    return seq, layers
 
 
-def replay(g: GameArrays, cfg: PlannerConfig, ego_idx, opp_idx):
-    """Re-simulates a joint plan of action indices: ``(safe, states [N + 1, 4], R_ego,
-    R_opp)`` with ``R`` each agent's reward ``gamma R_egoism(self) + (1 - gamma)
-    R_egoism(other)`` (raw, not normalised)."""
-    states = np.zeros((cfg.horizon + 1, 4))
-    safe, fe, fo = play(g, np.asarray(ego_idx, np.int64), np.asarray(opp_idx, np.int64),
-                        search_params(cfg), states)
-    ge, go = g.gamma
-    return safe, states, ge * fe + (1 - ge) * fo, go * fo + (1 - go) * fe
+def replay(g: GameArrays, cfg: PlannerConfig, seq) -> tuple[bool, np.ndarray, np.ndarray]:
+    """Re-simulates a joint plan of action indices ``seq [M, N]``: ``(safe, states [N + 1,
+    M, 2], rewards [M])``, each agent's reward (:func:`planner.game.rewards`, raw, not
+    normalised)."""
+    states, eg = np.zeros((cfg.horizon + 1, g.m, 2)), np.zeros(g.m)
+    safe = play(g, np.ascontiguousarray(seq, np.int64), search_params(cfg, agents=g.m),
+                states, eg, np.zeros((4, g.m)))
+    return bool(safe), states, rewards(eg, g.gamma)
 
 
-def positions(g: GameArrays, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World positions ``[N + 1, 2]`` of ego and opponent along a state sequence."""
-    pe = np.array([pose(g.path_e, g.ds_e, s)[:2] for s in states[:, 0]])
-    po = np.array([pose(g.path_o, g.ds_o, s)[:2] for s in states[:, 2]])
-    return pe, po
+def positions(g: GameArrays, states: np.ndarray) -> np.ndarray:
+    """World positions ``[M, N + 1, 2]`` of every agent along ``states [N + 1, M, 2]``."""
+    return np.array([[pose(g.path[i], g.ds[i], s)[:2] for s in states[:, i, 0]]
+                     for i in range(g.m)]).reshape(g.m, len(states), 2)
 
 
 def mean_se(total: float, squares: float, n: int, pooled_var: float) -> tuple[float, float]:
@@ -133,27 +132,59 @@ def visited_children(T, node: int) -> tuple[list[tuple[int, int]], int]:
     return kids, sum(int(T.visits[c]) for _, c in kids)
 
 
-def action_stats(tree: Tree, node: int, n_actions: int) -> ActionStats:
-    """:class:`ActionStats` of ``node``'s children (all NaN for ``node < 0`` or dead)."""
+def _moments(a, c: int, who: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """Node ``c``'s sums for agent ``who``: ``([eg_self, o], [eg_self^2, o^2], eg_self
+    o)`` with ``o`` the others' mean egoism (at M = 2 exactly the other's sums)."""
+    m = a.eg.shape[1]
+    others = [j for j in range(m) if j != who]
+    k = m - 1
+    prod = {}
+    for col, (i, j) in enumerate(moment_index(m)):
+        prod[i, j] = prod[j, i] = a.eg2[c, col]
+    o = sum(a.eg[c, j] for j in others) / k
+    oo = sum(prod[i, j] for i in others for j in others) / (k * k)
+    eo = sum(prod[who, j] for j in others) / k
+    return np.array([a.eg[c, who], o]), np.array([prod[who, who], oo]), eo
+
+
+def action_stats(tree: Tree, node: int, n_actions: int, who: int = 1, *,
+                 split: bool = True) -> ActionStats:
+    """:class:`ActionStats` of mover ``who``'s actions at ``node`` (all NaN for ``node <
+    0`` or dead), in the pair's terms: ``opp`` its own mean egoism, ``ego`` the others'
+    mean (at M = 2 the ego's), so that ``values(gamma)`` is its reward per action;
+    ``split=False``: no split-half errors (NaN)."""
     a = tree.arrays
     out = np.full((8, n_actions), np.nan)
     kids, n_all = visited_children(a, node)
     if n_all == 0:
         return ActionStats(*out)
-    eg = sum(a.eg[c] for _, c in kids)
-    eg2 = sum(a.eg2[c] for _, c in kids)
-    pooled = np.maximum(eg2[:2] / n_all - (eg / n_all) ** 2, 0.0)
-    for j, c in kids:
+    mom = [(j, c, *_moments(a, c, who)) for j, c in kids]
+    tot = sum(t for _, _, t, _, _ in mom)
+    sq = sum(q for _, _, _, q, _ in mom)
+    pooled = np.maximum(sq / n_all - (tot / n_all) ** 2, 0.0)
+    m = a.eg.shape[1]
+    for j, c, t, q, eo in mom:
         n = int(a.visits[c])
-        me, se_e = mean_se(a.eg[c, 0], a.eg2[c, 0], n, pooled[0])
-        mo, se_o = mean_se(a.eg[c, 1], a.eg2[c, 1], n, pooled[1])
-        cov = (a.eg2[c, 2] - n * me * mo) / n / n
-        n1 = a.first[c, 2]
-        if 0 < n1 < n:
-            first = a.first[c, :2] / n1
-            second = (a.eg[c] - a.first[c, :2]) / (n - n1)
-            split = (first - second) / 2
+        mo, se_o = mean_se(t[0], q[0], n, pooled[0])
+        me, se_e = mean_se(t[1], q[1], n, pooled[1])
+        cov = (eo - n * me * mo) / n / n
+        n1 = a.first[c, m]
+        if split and 0 < n1 < n:
+            raw = np.array([a.first[c, who], sum(a.first[c, k] for k in range(m)
+                                                 if k != who) / (m - 1)])
+            split_o, split_e = (raw / n1 - (t - raw) / (n - n1)) / 2
         else:
-            split = (np.nan, np.nan)
-        out[:, j] = (n, me, mo, se_e, se_o, cov, *split)
+            split_o = split_e = np.nan
+        out[:, j] = (n, me, mo, se_e, se_o, cov, split_e, split_o)
     return ActionStats(*out)
+
+
+def node_after(tree: Tree, first_actions) -> int:
+    """The node reached from the root by the action indices ``first_actions`` (the first
+    movers' step-0 actions); -1 where the tree has no such child."""
+    node = 0
+    for a in first_actions:
+        node = int(tree.arrays.child[node, int(a)])
+        if node < 0:
+            return -1
+    return node

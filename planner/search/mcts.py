@@ -1,24 +1,26 @@
-"""The compiled search loop (paper Algorithms 1 and 2) over :class:`planner.search.TreeArrays`.
+"""The compiled search loop (paper Algorithms 1 and 2) of the game of M agents over
+:class:`planner.search.TreeArrays`.
 
-Layers alternate (see :mod:`planner.search.tree`): an opponent action completes the joint step
-and creates the ego node at depth ``2t + 2`` with state ``x_{t+1}``; depth ``2N`` is
+One layer per agent per step (:mod:`planner.search.tree`): the last mover's action
+completes the joint step and creates the node of step ``t + 1``; depth ``M N`` is
 terminal. One iteration:
 
 * **Selection**: UCT on the mover's searching reward, ``Q_s/C + c sqrt(2 ln C(parent) /
-  C)`` (``Q_s^E`` below ego nodes, ``Q_s^O`` below opponent nodes); rewards are in [0, 1].
-* **Expansion**: a random untried action of the mover; an unsafe child (ego leaving its
-  path or meeting traffic; for opponent actions, a collision at any sub-step, either
-  vehicle leaving its path or the opponent meeting traffic, :mod:`planner.game.traffic`) is
-  never created (:data:`~planner.search.tree.UNSAFE`) and the next untried action is
-  tried (Algorithm 2). A node all of whose actions are unsafe is *dead*; dead nodes are
+  C)``; rewards are in [0, 1].
+* **Expansion**: a random untried action of the mover; an unsafe child is never created
+  (:data:`~planner.search.tree.UNSAFE`) and the next untried action is tried (Algorithm
+  2). What the mover's action decides is checked: its path end, its traffic
+  (:mod:`planner.game.traffic`) and its boxes against every agent that has already moved
+  in the step (:func:`planner.game.safety.step_clear`), so a pair is checked as soon as
+  both have chosen. A node all of whose actions are unsafe is *dead*; dead nodes are
   skipped by selection, and a parent whose children are all dead dies too. A dead root
   means no safe plan exists.
 * **Roll-out** to the horizon (:func:`planner.search.rollout.rollout`).
-* **Back-propagation** of both agents' egoism (and its squares) and of ``q_s = w_conf
-  q``, where ``w_conf`` is the sum of the p_i of the ranges containing the guided agent
-  at that node (the nodes its actions reach; 1 elsewhere and without a heuristic). Every
-  node keeps the best safe roll-out (by the ego's reward) that passed through it, for
-  completing a plan below the deepest node.
+* **Back-propagation** of every agent's egoism (and their products) and of ``q_s = w_conf
+  q_i``, where ``w_conf`` is the sum of the p_i of the ranges containing the agent whose
+  action reached the node (1 elsewhere, and for an unguided agent). Every node keeps the
+  best safe roll-out (by agent 0's reward) that passed through it, for completing a plan
+  below the deepest node.
 
 :func:`run` runs ``n_iter`` more iterations on a tree that may already hold earlier ones
 (so a wall-time budget can call it in chunks).
@@ -31,19 +33,19 @@ import math
 from numba import njit
 
 from ..game.dynamics import advance
+from ..game.safety import step_clear
 from .rng import below
 from .rollout import progress, range_pick, rollout
-from ..game.safety import joint_step_safe, traffic_safe
-from .tree import EGO, OPPONENT, UNSAFE, UNTRIED
+from .tree import UNSAFE, UNTRIED
 
 
 @njit(cache=True, _nrt=False)
-def _path_actions(T, node, seq):
-    """Writes the actions from the root to ``node`` into ``seq [2, N]``."""
+def _path_actions(T, W, node, p):
+    """Writes the actions from the root to ``node`` into ``W.seq [M, N]``."""
     n = node
     while T.parent[n] >= 0:
         d = T.depth[n] - 1
-        seq[d % 2, d // 2] = T.act[n]
+        W.seq[p.mover[d], p.step[d]] = T.act[n]
         n = T.parent[n]
 
 
@@ -63,169 +65,192 @@ def _kill(T, node, p):
 
 
 @njit(cache=True, _nrt=False)
-def _untried_action(T, node, row, n_actions):
+def _untried_action(child, rng, node, row, n_actions):
     """A uniformly random allowed action of ``node`` not tried yet."""
     k = 0
     for j in range(n_actions):
-        if row[j] and T.child[node, j] == UNTRIED:
+        if row[j] and child[node, j] == UNTRIED:
             k += 1
-    r = below(T.rng, k)
+    r = below(rng, k)
     for j in range(n_actions):
-        if row[j] and T.child[node, j] == UNTRIED:
+        if row[j] and child[node, j] == UNTRIED:
             if r == 0:
                 return j
             r -= 1
     return -1
 
 
-@njit(cache=True, inline="always", _nrt=False)
-def attach_child(T, node, j, d):
-    """Allocates the next free node as ``node``'s child by action ``j`` (``node`` at
-    depth ``d``) and returns it (any tree with these fields)."""
+@njit(cache=True, _nrt=False)
+def _safe_move(T, W, node, m, t, j, g, p):
+    """Whether mover ``m``'s action ``j`` at ``node`` (step ``t``) is safe given the
+    step-t actions of the agents before it (scratch rows filled for ``0..m``)."""
+    for i in range(m + 1):
+        W.s[i], W.v[i] = T.state[node, i, 0], T.state[node, i, 1]
+        W.a[i] = p.actions[T.last[node, i] if i < m else j]
+        W.s1[i], W.v1[i] = advance(W.s[i], W.v[i], W.a[i], p.dt, g.vmax[i])
+    return step_clear(g, t, m, W.s, W.v, W.a, W.s1, p.dt, p.substeps)
+
+
+@njit(cache=True, _nrt=False)
+def _attach(T, W, node, j, d, m, p):
+    """Allocates ``node``'s child by mover ``m``'s action ``j`` (``node`` at depth ``d``,
+    the scratch rows as :func:`_safe_move` left them); the last mover's child holds the
+    next step's state and egoism."""
+    m_all = T.qs.shape[1]
     c = T.count[0]
     T.count[0] += 1
     T.child[node, j] = c
     T.nlive[node] += 1
     T.parent[c], T.depth[c], T.act[c] = node, d + 1, j
+    T.wconf[c] = 1.0
+    for i in range(m_all):
+        T.last[c, i], T.mode[c, i] = T.last[node, i], T.mode[node, i]
+        T.state[c, i, 0], T.state[c, i, 1] = T.state[node, i, 0], T.state[node, i, 1]
+        T.acc[c, i] = T.acc[node, i]
+    T.last[c, m] = j
+    if m == m_all - 1:  # the step is complete: everyone moves
+        for i in range(m_all):
+            T.state[c, i, 0], T.state[c, i, 1] = W.s1[i], W.v1[i]
+            # (acc + comfort) + progress: the summation order of every reported result
+            T.acc[c, i] = T.acc[c, i] + p.comfort[T.last[c, i]] + progress(W.v1[i], p)
     return c
 
 
 @njit(cache=True, _nrt=False)
-def _expand(T, node, g, guide, p):
-    """Tries untried actions of ``node`` until one is safe; returns the child or -1."""
+def _expand(T, W, node, g, guide, p):
+    """Tries untried actions of ``node``'s mover until one is safe; returns the child or
+    -1."""
+    m_all = T.qs.shape[1]
     d = T.depth[node]
-    t, who = d // 2, d % 2
-    row = p.allowed[who, t]
+    t, m = p.step[d], p.mover[d]
+    row = p.allowed[m, t]
     while T.ntried[node] < p.allowed_count[d]:
-        j = _untried_action(T, node, row, p.actions.shape[0])
+        j = _untried_action(T.child, T.rng, node, row, p.actions.shape[0])
         T.ntried[node] += 1
-        se, ve, so, vo = T.state[node, 0], T.state[node, 1], T.state[node, 2], T.state[node, 3]
-        je = T.act[node]  # at an opponent node: the ego's action of this step
-        if who == EGO:
-            s1, v1 = advance(se, ve, p.actions[j], p.dt, g.vmax_e)
-            if s1 > g.len_e or (g.traffic.pose.shape[0] > 0 and not traffic_safe(
-                    g, EGO, t, se, ve, p.actions[j], p.dt, p.substeps)):
-                T.child[node, j] = UNSAFE
-                continue
-        elif not (joint_step_safe(g, p.dt, p.substeps, se, ve, p.actions[je], so, vo,
-                                  p.actions[j])
-                  and (g.traffic.pose.shape[0] == 0 or traffic_safe(
-                      g, OPPONENT, t, so, vo, p.actions[j], p.dt, p.substeps))):
+        if not _safe_move(T, W, node, m, t, j, g, p):
             T.child[node, j] = UNSAFE
             continue
-        c = attach_child(T, node, j, d)
-        T.wconf[c] = 1.0
-        T.mode[c] = T.mode[node]
-        if who == EGO:
-            for k in range(4):
-                T.state[c, k] = T.state[node, k]
-            T.last[c, 0], T.last[c, 1] = j, T.last[node, 1]
-            T.acc[c, 0], T.acc[c, 1] = T.acc[node, 0], T.acc[node, 1]
-            guided_s, guided_v = s1, v1
-        else:
-            ne_s, ne_v = advance(se, ve, p.actions[je], p.dt, g.vmax_e)
-            no_s, no_v = advance(so, vo, p.actions[j], p.dt, g.vmax_o)
-            T.state[c, 0], T.state[c, 1], T.state[c, 2], T.state[c, 3] = ne_s, ne_v, no_s, no_v
-            T.last[c, 0], T.last[c, 1] = je, j
-            # (acc + comfort) + progress: the summation order of every reported result
-            T.acc[c, 0] = T.acc[node, 0] + p.comfort[je] + progress(ne_v, p)
-            T.acc[c, 1] = T.acc[node, 1] + p.comfort[j] + progress(no_v, p)
-            guided_s, guided_v = no_s, no_v
-        if guide.agent == who:
-            w, m = range_pick(t + 1, guided_s, guided_v, g, guide, p, T.rng)
-            T.wconf[c] = w
-            if m >= 0:
-                T.mode[c] = m
+        c = _attach(T, W, node, j, d, m, p)
+        w, mode = range_pick(t + 1, m, W.s1[m], W.v1[m], g, guide, p, T.rng)
+        T.wconf[c] = w
+        if mode >= 0:
+            T.mode[c, m] = mode
         return c
     return -1
 
 
 @njit(cache=True, _nrt=False)
-def select_child(T, node, c_uct, who):
-    """UCT among ``node``'s live children on mover ``who``'s searching reward (any tree
-    with these fields: the pair's and the M-agent game's)."""
+def select_child(child, dead, visits, qs, node, c_uct, who):
+    """UCT among ``node``'s live children on mover ``who``'s searching reward (the tree's
+    arrays of those names)."""
     best, pick = -1e300, -1
-    explore = c_uct * math.sqrt(2.0 * math.log(max(T.visits[node], 1)))
-    for j in range(T.child.shape[1]):
-        c = T.child[node, j]
-        if c < 0 or T.dead[c]:
+    explore = c_uct * math.sqrt(2.0 * math.log(max(visits[node], 1)))
+    for j in range(child.shape[1]):
+        c = child[node, j]
+        if c < 0 or dead[c]:
             continue
-        inv = 1.0 / T.visits[c]
-        u = T.qs[c, who] * inv + explore * math.sqrt(inv)
+        inv = 1.0 / visits[c]
+        u = qs[c, who] * inv + explore * math.sqrt(inv)
         if u > best:
             best, pick = u, c
     return pick
 
 
 @njit(cache=True, _nrt=False)
-def _backprop(T, leaf, eg_e, eg_o, safe, seq, g):
-    qe = g.gamma_e * eg_e + (1.0 - g.gamma_e) * eg_o
-    qo = g.gamma_o * eg_o + (1.0 - g.gamma_o) * eg_e
-    ee, oo, eo = eg_e * eg_e, eg_o * eg_o, eg_e * eg_o
+def _leaf_values(W, safe, gamma, scale):
+    """The iteration's normalised egoism ``W.e`` (0 when unsafe), every agent's reward
+    ``W.q`` (the others' egoism summed one by one: at M = 2 exactly the other's) and the
+    products ``W.pr``."""
+    m_all = W.e.shape[0]
+    for i in range(m_all):
+        W.e[i] = W.e[i] / scale if safe else 0.0
+    for i in range(m_all):
+        others = 0.0
+        for k in range(m_all):
+            if k != i:
+                others += W.e[k]
+        W.q[i] = gamma[i] * W.e[i] + (1.0 - gamma[i]) * (others / (m_all - 1))
+    for k in range(W.pr.shape[0]):
+        W.pr[k] = W.e[W.pi[k]] * W.e[W.pj[k]]
+
+
+@njit(cache=True, _nrt=False)
+def _backprop(T, W, leaf, safe, g, p):
+    _leaf_values(W, safe, g.gamma, p.reward_scale)
+    m_all = T.qs.shape[1]
     first_half = T.count[1] <= T.half[0]
+    q0 = W.q[0]
     T.own[leaf] += 1
     n = leaf
     while n >= 0:
         T.visits[n] += 1
-        w = T.wconf[n]  # 1 except at the nodes the guided agent's actions reach
-        T.qs[n, 0] += w * qe
-        T.qs[n, 1] += w * qo
-        T.eg[n, 0] += eg_e
-        T.eg[n, 1] += eg_o
-        T.eg2[n, 0] += ee
-        T.eg2[n, 1] += oo
-        T.eg2[n, 2] += eo
+        w = T.wconf[n]  # 1 except at the nodes a guided agent's actions reach
+        _add(T.qs[n], W.q, w)
+        _add(T.eg[n], W.e, 1.0)
+        _add(T.eg2[n], W.pr, 1.0)
         if first_half:
-            T.first[n, 0] += eg_e
-            T.first[n, 1] += eg_o
-            T.first[n, 2] += 1.0
-        if safe and qe > T.best_q[n]:
-            T.best_q[n] = qe
-            for t in range(seq.shape[1]):
-                T.best_seq[n, 0, t], T.best_seq[n, 1, t] = seq[0, t], seq[1, t]
+            _add(T.first[n], W.e, 1.0)
+            T.first[n, m_all] += 1.0
+        if safe and q0 > T.best_q[n]:
+            T.best_q[n] = q0
+            _copy(T.best_seq[n], W.seq)
         n = T.parent[n]
 
 
+@njit(cache=True, inline="always", _nrt=False)
+def _add(row, x, w):
+    """``row[:len(x)] += w x``."""
+    for i in range(x.shape[0]):
+        row[i] += w * x[i]
+
+
+@njit(cache=True, inline="always", _nrt=False)
+def _copy(dst, src):
+    for i in range(src.shape[0]):
+        for t in range(src.shape[1]):
+            dst[i, t] = src[i, t]
+
+
 @njit(cache=True, _nrt=False)
-def _descend(T, g, guide, p, n2):
+def _descend(T, W, g, guide, p, terminal):
     """Selection and expansion from the root: the leaf where this iteration's roll-out
     starts (a dead node if the descent ran into one)."""
+    m_all = T.qs.shape[1]
     node = 0
     while True:
-        if T.depth[node] == n2:
+        if T.depth[node] == terminal:
             return node
         if T.ntried[node] < p.allowed_count[T.depth[node]]:
-            leaf = _expand(T, node, g, guide, p)
+            leaf = _expand(T, W, node, g, guide, p)
             if leaf >= 0:
                 return leaf
         if T.nlive[node] == 0:
             _kill(T, node, p)
             return node
-        node = select_child(T, node, p.c_uct, T.depth[node] % 2)
+        node = select_child(T.child, T.dead, T.visits, T.qs, node, p.c_uct,
+                            p.mover[T.depth[node]])
 
 
 @njit(cache=True, _nrt=False)
-def run(n_iter, T, g, guide, p):
-    """Runs ``n_iter`` more iterations with the tree's own generator ``T.rng``; returns
-    the total iterations run on this tree."""
-    n2 = 2 * p.horizon
-    seq = T.seq
+def run(n_iter, T, W, g, guide, p):
+    """Runs ``n_iter`` more iterations with the tree's own generator ``T.rng`` (``W``:
+    :class:`planner.search.tree.Work`); returns the total iterations run on this tree."""
+    m_all = T.qs.shape[1]
+    terminal = m_all * p.horizon
     cap = T.parent.shape[0]
     for _ in range(n_iter):
         if T.dead[0] or T.count[0] >= cap:
             break
         T.count[1] += 1
-        leaf = _descend(T, g, guide, p, n2)
-        _path_actions(T, leaf, seq)
-        d = T.depth[leaf]
+        leaf = _descend(T, W, g, guide, p, terminal)
+        _path_actions(T, W, leaf, p)
         if T.dead[leaf]:
-            safe, eg_e, eg_o = False, 0.0, 0.0
-        elif d == n2:
+            safe = False
+        elif T.depth[leaf] == terminal:
             safe = True
-            eg_e, eg_o = T.acc[leaf, 0] / p.reward_scale, T.acc[leaf, 1] / p.reward_scale
+            for i in range(m_all):
+                W.e[i] = T.acc[leaf, i]
         else:
-            pending = T.act[leaf] if d % 2 == OPPONENT else -1
-            safe, eg_e, eg_o = rollout(d // 2, pending, T.state[leaf], T.last[leaf],
-                                       T.acc[leaf], T.mode[leaf], seq, g, guide, p, T.rng)
-        _backprop(T, leaf, eg_e, eg_o, safe, seq, g)
+            safe = rollout(T, W, leaf, g, guide, p)
+        _backprop(T, W, leaf, safe, g, p)
     return T.count[1]

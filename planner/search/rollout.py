@@ -1,16 +1,20 @@
-"""Compiled roll-out and reward (paper Algorithm 1's simulation, Sec. III-B, Sec. VI).
+"""Compiled roll-out, reward and replay of the game of M agents (paper Algorithm 1's
+simulation, Sec. III-B, Sec. VI).
 
 **Reward.** Per step each agent's egoism features are comfort ``theta_c exp(-alpha a^2)``
 (a table per action, :attr:`SearchParams.comfort`) and progress ``theta_p (1 -
-exp(-beta v_{t+1}^2))``; each agent's reward is ``gamma R_egoism(self) + (1 - gamma)
-R_egoism(other)``, divided by ``N sum theta`` so that it lies in [0, 1].
+exp(-beta v_{t+1}^2))``; agent i's reward is ``gamma_i R_egoism(i) + (1 - gamma_i)
+mean_{j != i} R_egoism(j)`` (:func:`planner.game.rewards`; at M = 2 the paper's ``gamma
+R_egoism(self) + (1 - gamma) R_egoism(other)``), divided by ``N sum theta`` so that it
+lies in [0, 1].
 
 **Roll-out** to the horizon with random actions changing by at most ``j_comf`` per step
-(the precomputed candidate lists). With a heuristic the guided agent's actions are drawn
-among those that keep it inside the confidence range of the node's mode (the mode drawn,
-with weights p_i, among the ranges containing the node; for a node in none, a mode drawn
-by p_i), else the action nearest (Mahalanobis) to that mode. An unsafe roll-out scores 0
-for both agents (Algorithm 1).
+(the precomputed candidate lists). A guided agent's actions are drawn among those that
+keep it inside the confidence range of its node's mode (the mode drawn, with weights
+p_i, among the ranges containing the node; for a node in none, a mode drawn by p_i),
+else the action nearest (Mahalanobis) to that mode. Every step checks each agent's own
+constraints and every pair (:func:`planner.game.safety.step_clear`); an unsafe roll-out
+scores 0 for all (Algorithm 1).
 """
 
 from __future__ import annotations
@@ -20,9 +24,9 @@ import math
 from numba import njit
 
 from ..game.dynamics import advance, pose
+from ..game.safety import step_clear
 from .rng import below, uniform
-from ..game.safety import joint_step_safe, traffic_safe
-from .tree import EGO, OPPONENT, RANGE_XY
+from .tree import RANGE_XY
 
 
 @njit(cache=True, _nrt=False)
@@ -45,70 +49,47 @@ def mahalanobis2(d0, d1, inv):
 
 
 @njit(cache=True, _nrt=False)
-def _range_point(g, guide, agent, s, v):
-    """The point a confidence range tests: (s, v), or the world position."""
+def _point(g, guide, i, s, v):
+    """The point agent i's confidence ranges test: (s, v), or the world position."""
     if guide.space == RANGE_XY:
-        path, ds = (g.path_e, g.ds_e) if agent == EGO else (g.path_o, g.ds_o)
-        x, y, _ = pose(path, ds, s)
+        x, y, _ = pose(g.path[i], g.ds[i], s)
         return x, y
     return s, v
 
 
 @njit(cache=True, _nrt=False)
-def range_pick(t, s, v, g, guide, p, rng):
-    """``(w_conf, mode)`` of the guided agent's state at step ``t`` (1-based): the summed
-    probability of the ranges containing it and one of them drawn by probability (-1 if
-    none; ``(1, -1)`` without a heuristic)."""
-    if guide.prob.shape[0] == 0:
+def range_pick(t, i, s, v, g, guide, p, rng):
+    """``(w_conf, mode)`` of agent i's state at step ``t`` (1-based): the summed
+    probability of its ranges containing it and one of them drawn by probability (-1 if
+    none; ``(1, -1)`` for an unguided agent)."""
+    if not guide.guided[i]:
         return 1.0, -1
-    x, y = _range_point(g, guide, guide.agent, s, v)
+    x, y = _point(g, guide, i, s, v)
     w, chosen = 0.0, -1
-    for i in range(guide.prob.shape[0]):
-        if mahalanobis2(x - guide.mean[i, t - 1, 0], y - guide.mean[i, t - 1, 1],
-                        guide.inv[i, t - 1]) <= p.rho:
-            w += guide.prob[i]
-            if uniform(rng) * w < guide.prob[i]:  # weighted reservoir draw
-                chosen = i
+    for k in range(guide.prob.shape[1]):
+        pk = guide.prob[i, k]
+        if pk > 0 and mahalanobis2(x - guide.mean[i, k, t - 1, 0],
+                                   y - guide.mean[i, k, t - 1, 1],
+                                   guide.inv[i, k, t - 1]) <= p.rho:
+            w += pk
+            if uniform(rng) * w < pk:  # weighted reservoir draw
+                chosen = k
     return w, chosen
 
 
 @njit(cache=True, _nrt=False)
-def _draw_mode(prob, rng):
-    u, acc = uniform(rng), 0.0
-    for i in range(prob.shape[0]):
-        acc += prob[i]
-        if u <= acc:
-            return i
-    return prob.shape[0] - 1
-
-
-@njit(cache=True, _nrt=False)
-def random_action(p, agent, t, last, rng):
-    """A random action of ``agent`` at step ``t`` after action index ``last`` (-1: none)."""
-    row = last + 1
-    return p.cand[agent, t, row, below(rng, p.ncand[agent, t, row])]
-
-
-@njit(cache=True, _nrt=False)
-def guided_action(t, s, v, last, mode, g, guide, p, rng):
-    """An action keeping the guided agent in range ``mode`` at step ``t + 1`` (0-based t):
-    a random one among the candidates that do, else the candidate nearest to the mode."""
-    agent = guide.agent
-    vmax = g.vmax_e if agent == EGO else g.vmax_o
-    row = last + 1
-    n, best, best_j, inside = 0, 1e300, -1, 0
-    for k in range(p.ncand[agent, t, row]):
-        j = p.cand[agent, t, row, k]
-        s1, v1 = advance(s, v, p.actions[j], p.dt, vmax)
-        x, y = _range_point(g, guide, agent, s1, v1)
-        m2 = mahalanobis2(x - guide.mean[mode, t, 0], y - guide.mean[mode, t, 1],
-                          guide.inv[mode, t])
-        if m2 <= p.rho:
-            n += 1
-            inside |= 1 << j
-        if m2 < best:
-            best, best_j = m2, j
-    return pick_inside(n, inside, best_j, p.actions.shape[0], rng)
+def draw_mode(guide, i, rng):
+    """One of agent i's modes drawn by probability (the last one with a positive
+    probability if rounding leaves the draw above their sum)."""
+    u, acc, last = uniform(rng), 0.0, 0
+    for k in range(guide.prob.shape[1]):
+        pk = guide.prob[i, k]
+        if pk > 0:
+            acc += pk
+            last = k
+            if u <= acc:
+                return k
+    return last
 
 
 @njit(cache=True, inline="always", _nrt=False)
@@ -127,68 +108,93 @@ def pick_inside(n, inside, best_j, n_actions, rng):
 
 
 @njit(cache=True, _nrt=False)
-def _step_safe(g, p, t, se, ve, ae, so, vo, ao):
-    """Joint step ``t`` safe between the two and against the traffic."""
-    if not joint_step_safe(g, p.dt, p.substeps, se, ve, ae, so, vo, ao):
-        return False
-    if g.traffic.pose.shape[0] == 0:
-        return True
-    return (traffic_safe(g, EGO, t, se, ve, ae, p.dt, p.substeps)
-            and traffic_safe(g, OPPONENT, t, so, vo, ao, p.dt, p.substeps))
+def guided_action(t, i, s, v, last, mode, g, guide, p, rng):
+    """Agent i's roll-out action keeping it in range ``mode`` at step ``t + 1`` (0-based
+    t) after action index ``last``: a random one among the candidates that do, else the
+    candidate nearest to the mode."""
+    row = last + 1
+    n, best, best_j, inside = 0, 1e300, -1, 0
+    for k in range(p.ncand[i, t, row]):
+        j = p.cand[i, t, row, k]
+        s1, v1 = advance(s, v, p.actions[j], p.dt, g.vmax[i])
+        x, y = _point(g, guide, i, s1, v1)
+        m2 = mahalanobis2(x - guide.mean[i, mode, t, 0], y - guide.mean[i, mode, t, 1],
+                          guide.inv[i, mode, t])
+        if m2 <= p.rho:
+            n += 1
+            inside |= 1 << j
+        if m2 < best:
+            best, best_j = m2, j
+    return pick_inside(n, inside, best_j, p.actions.shape[0], rng)
 
 
 @njit(cache=True, _nrt=False)
-def rollout(t0, pending, st, last, acc, mode, seq, g, guide, p, rng):
-    """Plays joint steps ``t0..N-1`` into ``seq [2, N]`` from state ``st [4]`` with the
-    agents' previous actions ``last [2]`` and egoism so far ``acc [2]``; ``pending``: the
-    ego's action already chosen at step ``t0`` (-1: none); ``rng``: the tree's generator
-    (:mod:`planner.search.rng`). Returns ``(safe, eg_E,
-    eg_O)``, the normalised egoism of both (0, 0 when unsafe)."""
-    se, ve, so, vo = st[0], st[1], st[2], st[3]
-    le, lo = last[0], last[1]
-    acc_e, acc_o = acc[0], acc[1]
-    guided = guide.prob.shape[0] > 0
-    if guided and mode < 0:
-        mode = _draw_mode(guide.prob, rng)
+def random_action(p, i, t, last, rng):
+    """A random action of agent i at step ``t`` after action index ``last`` (-1: none)."""
+    row = last + 1
+    return p.cand[i, t, row, below(rng, p.ncand[i, t, row])]
+
+
+@njit(cache=True, _nrt=False)
+def _start(T, W, leaf, guide):
+    """Loads the leaf's state into the roll-out's scratch rows."""
+    for i in range(T.qs.shape[1]):
+        W.s[i], W.v[i] = T.state[leaf, i, 0], T.state[leaf, i, 1]
+        W.lst[i], W.e[i], W.md[i] = T.last[leaf, i], T.acc[leaf, i], T.mode[leaf, i]
+        if guide.guided[i] and W.md[i] < 0:
+            W.md[i] = draw_mode(guide, i, T.rng)
+
+
+@njit(cache=True, _nrt=False)
+def rollout(T, W, leaf, g, guide, p):
+    """Plays the leaf's remaining joint steps into ``W.seq``; returns whether they were
+    safe (the raw egoism so far left in ``W.e``). At an inner layer of a step the agents
+    that moved in the tree keep their actions (``last``)."""
+    m_all = T.qs.shape[1]
+    d = T.depth[leaf]
+    t0, m0 = p.step[d], p.mover[d]
+    _start(T, W, leaf, guide)
     for t in range(t0, p.horizon):
-        if t == t0 and pending >= 0:
-            je = pending
-        elif guided and guide.agent == EGO:
-            je = guided_action(t, se, ve, le, mode, g, guide, p, rng)
-        else:
-            je = random_action(p, EGO, t, le, rng)
-        if guided and guide.agent == OPPONENT:
-            jo = guided_action(t, so, vo, lo, mode, g, guide, p, rng)
-        else:
-            jo = random_action(p, OPPONENT, t, lo, rng)
-        ae, ao = p.actions[je], p.actions[jo]
-        if not _step_safe(g, p, t, se, ve, ae, so, vo, ao):
-            return False, 0.0, 0.0
-        se, ve = advance(se, ve, ae, p.dt, g.vmax_e)
-        so, vo = advance(so, vo, ao, p.dt, g.vmax_o)
-        acc_e += step_egoism(je, ve, p)
-        acc_o += step_egoism(jo, vo, p)
-        seq[0, t], seq[1, t] = je, jo
-        le, lo = je, jo
-    return True, acc_e / p.reward_scale, acc_o / p.reward_scale
+        for i in range(m_all):
+            if t == t0 and i < m0:
+                j = W.lst[i]  # chosen in the tree
+            elif guide.guided[i]:
+                j = guided_action(t, i, W.s[i], W.v[i], W.lst[i], W.md[i], g, guide, p, T.rng)
+            else:
+                j = random_action(p, i, t, W.lst[i], T.rng)
+            W.j[i] = j
+            W.a[i] = p.actions[j]
+            W.s1[i], W.v1[i] = advance(W.s[i], W.v[i], W.a[i], p.dt, g.vmax[i])
+        for i in range(m_all):
+            if not step_clear(g, t, i, W.s, W.v, W.a, W.s1, p.dt, p.substeps):
+                return False
+        for i in range(m_all):
+            W.s[i], W.v[i] = W.s1[i], W.v1[i]
+            W.e[i] += step_egoism(W.j[i], W.v[i], p)
+            W.seq[i, t] = W.j[i]
+            W.lst[i] = W.j[i]
+    return True
 
 
 @njit(cache=True, _nrt=False)
-def play(g, ego_seq, opp_seq, p, states):
-    """Plays fixed action-index sequences ``[N]`` from ``g.state0``, writing the states
-    into ``states [N + 1, 4]``; returns ``(safe, egoism_ego, egoism_opp)`` (raw sums, the
-    whole sequence played even after an unsafe step)."""
-    se, ve, so, vo = g.state0[0], g.state0[1], g.state0[2], g.state0[3]
-    states[0, 0], states[0, 1], states[0, 2], states[0, 3] = se, ve, so, vo
-    safe, fe, fo = True, 0.0, 0.0
-    for t in range(ego_seq.shape[0]):
-        je, jo = ego_seq[t], opp_seq[t]
-        ae, ao = p.actions[je], p.actions[jo]
-        if not _step_safe(g, p, t, se, ve, ae, so, vo, ao):
-            safe = False
-        se, ve = advance(se, ve, ae, p.dt, g.vmax_e)
-        so, vo = advance(so, vo, ao, p.dt, g.vmax_o)
-        fe += step_egoism(je, ve, p)
-        fo += step_egoism(jo, vo, p)
-        states[t + 1, 0], states[t + 1, 1], states[t + 1, 2], states[t + 1, 3] = se, ve, so, vo
-    return safe, fe, fo
+def play(g, seqs, p, states, eg, work):
+    """Plays action-index sequences ``seqs [M, N]`` from ``g.state0`` into ``states [N +
+    1, M, 2]`` and the raw egoism sums ``eg [M]`` (``work [4, M]``: scratch); returns
+    whether it was safe (the whole sequence is played even after an unsafe step)."""
+    m_all = g.ds.shape[0]
+    safe = True
+    for i in range(m_all):
+        states[0, i, 0], states[0, i, 1] = g.state0[i, 0], g.state0[i, 1]
+        eg[i] = 0.0
+    s, v, a, s1 = work[0], work[1], work[2], work[3]
+    for t in range(seqs.shape[1]):
+        for i in range(m_all):
+            s[i], v[i], a[i] = states[t, i, 0], states[t, i, 1], p.actions[seqs[i, t]]
+            s1[i], states[t + 1, i, 1] = advance(s[i], v[i], a[i], p.dt, g.vmax[i])
+            states[t + 1, i, 0] = s1[i]
+        for i in range(m_all):
+            if safe and not step_clear(g, t, i, s, v, a, s1, p.dt, p.substeps):
+                safe = False
+        for i in range(m_all):
+            eg[i] += step_egoism(seqs[i, t], states[t + 1, i, 1], p)
+    return safe

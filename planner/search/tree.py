@@ -2,13 +2,15 @@
 
 Three named tuples (numba compiles attribute access on them like plain variables):
 
-* :class:`TreeArrays` — the struct-of-arrays tree, ``capacity`` nodes preallocated;
+* :class:`TreeArrays` — the struct-of-arrays tree of the game of M agents, ``capacity``
+  nodes preallocated;
 * :class:`SearchParams` — the search's scalar settings and action tables;
-* :class:`GuideArrays` — the confidence ranges that guide it (empty: no heuristic).
+* :class:`GuideArrays` — the confidence ranges that guide it, per agent.
 
-The game itself is :class:`planner.game.GameArrays`. Node 0 is the root. A node at even
-depth ``2t`` is an *ego node* (state ``x_t``, the ego to move), at odd depth ``2t + 1``
-an *opponent node* (the ego's step-t action chosen, the state still ``x_t``).
+The game itself is :class:`planner.game.GameArrays`. Node 0 is the root. A node at depth
+``d = t M + m`` has agent ``m`` to move in step ``t``: agents ``0..m-1`` have chosen their
+step-t actions (``last``), the state is still ``x_t``; depth ``M N`` is terminal. At M = 2
+(the paper's game) even depths are ego nodes, odd depths opponent nodes.
 """
 
 from __future__ import annotations
@@ -29,27 +31,33 @@ RANGE_SPACE_CODES = {"sv": RANGE_SV, "xy": RANGE_XY}
 EGO, OPPONENT = 0, 1
 
 
+def moment_index(m: int) -> list[tuple[int, int]]:
+    """The agent pairs ``(i, j)`` of :attr:`TreeArrays.eg2`'s columns: the squares ``(i,
+    i)`` first, then the products ``i < j`` in order (at M = 2: E^2, O^2, E O)."""
+    return [(i, i) for i in range(m)] + [(i, j) for i in range(m) for j in range(i + 1, m)]
+
+
 class TreeArrays(NamedTuple):
-    """Node arrays (``C`` capacity, ``A`` actions, ``N`` horizon).
+    """Node arrays (``C`` capacity, ``M`` agents, ``A`` actions, ``N`` horizon, ``P = M (M
+    + 1) / 2``).
 
     ``parent [C]`` (-1 at the root), ``depth [C]``, ``act [C]`` (index of the action that
     led here), ``child [C, A]`` (node index, :data:`UNTRIED` or :data:`UNSAFE`),
     ``ntried [C]``, ``nlive [C]`` (live children), ``dead [C]``, ``visits [C]``, ``own
-    [C]`` (iterations that ended here), ``qs [C, 2]`` (summed *searched* reward
-    ``w_conf q`` of ego, opponent, which UCT reads), ``eg [C, 2]`` (summed egoism
-    ``R_egoism / (N sum theta)`` of ego and opponent, 0 for an unsafe roll-out: each
-    agent's reward is ``gamma eg_self + (1 - gamma) eg_other``), ``eg2 [C, 3]`` (summed
-    squares ``eg_E^2, eg_O^2, eg_E eg_O``, for standard errors), ``state [C, 4]``
-    (sE, vE, sO, vO), ``last [C, 2]`` (the agents' previous action indices, -1: none),
-    ``acc [C, 2]`` (raw egoism summed along the path from the root), ``mode [C]`` (the
-    range mode followed, -1: none), ``wconf [C]``, ``best_q [C]`` / ``best_seq [C, 2, N]``
-    (the best safe roll-out through the node, by the ego's reward), ``count [2]`` (nodes
-    used, iterations run), ``first [C, 3]`` (the egoism sums ``eg`` and the visits of the
+    [C]`` (iterations that ended here), ``qs [C, M]`` (summed *searched* reward ``w_conf
+    q_i`` of every agent, which UCT reads), ``eg [C, M]`` (summed normalised egoism
+    ``R_egoism / (N sum theta)``, 0 for an unsafe roll-out: each agent's reward is a gamma
+    mix of them, :func:`planner.game.rewards`), ``eg2 [C, P]`` (summed products ``eg_i
+    eg_j`` in :func:`moment_index`'s order, for standard errors), ``state [C, M, 2]`` (s,
+    v), ``last [C, M]`` (the agents' latest action indices, -1: none), ``acc [C, M]`` (raw
+    egoism summed along the path from the root), ``mode [C, M]`` (the range mode each
+    guided agent follows, -1: none), ``wconf [C]``, ``best_q [C]`` / ``best_seq [C, M, N]``
+    (the best safe roll-out through the node, by agent 0's reward), ``count [2]`` (nodes
+    used, iterations run), ``first [C, M + 1]`` (the egoism sums and the visits of the
     search's first half: split-half means expose how far a node's mean still drifts as
     the tree below it improves, which its per-roll-out variance does not), ``half [1]``
-    (the iteration count at which that half ends; 0: no split), ``rng [1]`` (the tree's
-    generator state, :mod:`planner.search.rng`), ``seq [2, N]`` (scratch: the current
-    iteration's joint actions)."""
+    (the iteration at which that half ends; 0: no split), ``rng [1]`` (the tree's
+    generator state, :mod:`planner.search.rng`)."""
 
     parent: np.ndarray
     depth: np.ndarray
@@ -74,36 +82,76 @@ class TreeArrays(NamedTuple):
     first: np.ndarray
     half: np.ndarray
     rng: np.ndarray
-    seq: np.ndarray
+
+    @property
+    def m(self) -> int:
+        return self.qs.shape[1]
 
 
-def make_tree(capacity: int, n_actions: int, horizon: int, seed: int = 0) -> TreeArrays:
-    """Preallocated node arrays for ``capacity`` nodes, the generator seeded with ``seed``."""
-    f8, i4 = np.float64, np.int32
+def make_tree(capacity: int, m: int, n_actions: int, horizon: int,
+              seed: int = 0) -> TreeArrays:
+    """Preallocated node arrays for ``capacity`` nodes of an ``m``-agent game, the
+    generator seeded with ``seed``."""
+    f8, i4, i8 = np.float64, np.int32, np.int64
+    pairs = moment_index(m)
     return TreeArrays(
         parent=np.full(capacity, -1, i4), depth=np.zeros(capacity, i4),
         act=np.full(capacity, -1, i4), child=np.full((capacity, n_actions), UNTRIED, i4),
         ntried=np.zeros(capacity, i4), nlive=np.zeros(capacity, i4),
         dead=np.zeros(capacity, np.bool_), visits=np.zeros(capacity, i4),
-        own=np.zeros(capacity, i4), qs=np.zeros((capacity, 2), f8),
-        eg=np.zeros((capacity, 2), f8), eg2=np.zeros((capacity, 3), f8),
-        state=np.zeros((capacity, 4), f8), last=np.full((capacity, 2), -1, i4),
-        acc=np.zeros((capacity, 2), f8), mode=np.full(capacity, -1, i4),
+        own=np.zeros(capacity, i4), qs=np.zeros((capacity, m), f8),
+        eg=np.zeros((capacity, m), f8), eg2=np.zeros((capacity, len(pairs)), f8),
+        state=np.zeros((capacity, m, 2), f8), last=np.full((capacity, m), -1, i4),
+        acc=np.zeros((capacity, m), f8), mode=np.full((capacity, m), -1, i4),
         wconf=np.ones(capacity, f8), best_q=np.full(capacity, -1.0, f8),
-        best_seq=np.zeros((capacity, 2, horizon), np.int8),
-        count=np.zeros(2, np.int64), first=np.zeros((capacity, 3), f8),
-        half=np.zeros(1, np.int64), rng=new_state(seed),
-        seq=np.zeros((2, horizon), np.int8))
+        best_seq=np.zeros((capacity, m, horizon), np.int8),
+        count=np.zeros(2, i8), first=np.zeros((capacity, m + 1), f8),
+        half=np.zeros(1, i8), rng=new_state(seed))
+
+
+class Work(NamedTuple):
+    """One iteration's scratch, apart from the tree so that the kernels' calls that do
+    not need it do not carry it: ``seq [M, N]`` (the iteration's joint actions), ``[M]``
+    rows ``s``, ``v`` (a step's start), ``s1``, ``v1`` (its end), ``a``
+    (accelerations), ``lst`` (latest actions), ``md`` (modes), ``j`` (action indices),
+    ``e`` (egoism), ``q`` (rewards); ``pr [P]`` (the products of ``e``) and ``pi``/``pj
+    [P]`` (their agent pairs, :func:`moment_index`)."""
+
+    seq: np.ndarray
+    s: np.ndarray
+    v: np.ndarray
+    s1: np.ndarray
+    v1: np.ndarray
+    a: np.ndarray
+    lst: np.ndarray
+    md: np.ndarray
+    j: np.ndarray
+    e: np.ndarray
+    q: np.ndarray
+    pr: np.ndarray
+    pi: np.ndarray
+    pj: np.ndarray
+
+
+def make_work(m: int, horizon: int) -> Work:
+    """The scratch of an ``m``-agent search."""
+    f8, i8 = np.float64, np.int64
+    pairs = np.array(moment_index(m), i8)
+    return Work(np.zeros((m, horizon), np.int8), *(np.zeros(m, f8) for _ in range(5)),
+                *(np.zeros(m, i8) for _ in range(3)), np.zeros(m, f8), np.zeros(m, f8),
+                np.zeros(len(pairs), f8), pairs[:, 0].copy(), pairs[:, 1].copy())
 
 
 class SearchParams(NamedTuple):
     """Scalars: ``dt``, ``c_uct``, ``rho`` (range threshold), reward ``alpha``, ``beta``,
     ``theta_progress``, ``reward_scale`` (``N sum theta``), ``substeps``, ``horizon``.
     Tables: ``actions [A]`` (m/s^2), ``comfort [A]`` (``theta_comfort exp(-alpha a^2)``,
-    the comfort feature of each action), ``allowed [2, N, A]`` (the actions each agent may
-    take at each step), ``allowed_count [2N + 1]`` (per depth), roll-out candidates
-    ``cand [2, N, A + 1, A]`` / ``ncand [2, N, A + 1]`` (per agent, step and previous
-    action index + 1: the allowed actions within ``j_comf`` of it)."""
+    the comfort feature of each action), ``allowed [M, N, A]`` (the actions each agent may
+    take at each step), ``allowed_count [M N + 1]`` (per depth), roll-out candidates
+    ``cand [M, N, A + 1, A]`` / ``ncand [M, N, A + 1]`` (per agent, step and previous
+    action index + 1: the allowed actions within ``j_comf`` of it); per depth ``d`` (``[M N
+    + 1]``) its ``step`` ``d // M`` and ``mover`` ``d % M`` (tables: a division by a
+    number known only at run time costs more than the load)."""
 
     dt: float
     c_uct: float
@@ -120,16 +168,18 @@ class SearchParams(NamedTuple):
     allowed_count: np.ndarray
     cand: np.ndarray
     ncand: np.ndarray
+    step: np.ndarray
+    mover: np.ndarray
 
 
 class GuideArrays(NamedTuple):
-    """Confidence ranges about agent ``agent`` (:data:`OPPONENT`, the paper's case, or
-    :data:`EGO` for the opponent's own planner) in ``space`` (:data:`RANGE_SV` or
-    :data:`RANGE_XY`): ``mean [K, N, 2]``, ``inv [K, N, 4]`` (flat inverse covariances),
-    ``prob [K]``. ``K = 0``: no heuristic."""
+    """Confidence ranges about every guided agent (the paper's case: the opponent; the
+    ego for the opponent's own planner; every predicted agent in a game of M), in
+    ``space`` (:data:`RANGE_SV` or :data:`RANGE_XY`): ``mean [M, K, N, 2]``, ``inv [M, K,
+    N, 4]`` (flat inverse covariances), ``prob [M, K]`` (0 for padding), ``guided [M]``."""
 
     mean: np.ndarray
     inv: np.ndarray
     prob: np.ndarray
-    agent: int
+    guided: np.ndarray
     space: int

@@ -6,7 +6,7 @@ In the game the ego (the leader) commits to its ``N`` planned actions and the op
 gamma) against them. The plan's value is the ego's reward (its gamma) at that answer.
 The opponent actions that the ego's own tree extracted are something else: a search
 of finite budget leaves them sub-optimal, and a heuristic pulls them towards the
-predicted (human) behaviour, so scoring a plan against them (``PlanResult.ego_reward``,
+predicted (human) behaviour, so scoring a plan against them (``Plan.ego_reward``,
 *the ego's reward against its plan's own opponent actions*) can favour a plan whose
 follower is assumed to cooperate.
 
@@ -17,7 +17,7 @@ follower is assumed to cooperate.
   ego plan that every answer collides with is worth 0.
 * **Ties** in the follower's reward are broken in the leader's favour (the *strong*
   Stackelberg equilibrium), then by the first sequence in index order.
-* Rewards are raw, on the scale of ``PlanResult.ego_reward``:
+* Rewards are raw, on the scale of ``Plan.ego_reward``:
   ``gamma R_egoism(self) + (1 - gamma) R_egoism(other)``.
 """
 
@@ -54,23 +54,38 @@ def allowed(p, agent, seq):
 
 
 @njit(cache=True, _nrt=False)
-def _enumerate(g, ego_seq, p, seq, best, states):
-    """Fills ``best [N]`` with the follower's best answer to ``ego_seq [N]``; returns
-    ``(ego value, opponent value)`` (``seq [N]``, ``states [N + 1, 4]``: scratch)."""
-    a = p.actions.shape[0]
-    top_o, top_e, found = -1.0, -1.0, False
-    for code in range(a ** seq.shape[0]):
-        decode(code, a, seq)
-        if not allowed(p, 1, seq):
+def _reward(g, eg, i):
+    """Agent i's reward from the raw egoism ``eg [M]`` (the others' summed one by one, as
+    :func:`planner.game.rewards`)."""
+    m = eg.shape[0]
+    others = 0.0
+    for k in range(m):
+        if k != i:
+            others += eg[k]
+    return g.gamma[i] * eg[i] + (1.0 - g.gamma[i]) * (others / (m - 1))
+
+
+@njit(cache=True, _nrt=False)
+def answer(g, seqs, who, p, states, eg, best, work):
+    """Agent ``who``'s exact best sequence against the others' ``seqs [M, N]`` (row
+    ``who`` is scratch; the answer is left in ``best [N]``; ``states``, ``eg``, ``work``:
+    :func:`planner.search.rollout.play`'s scratch). Ties go to agent 0 (the leader), then
+    to the first sequence in index order. Returns ``(agent 0's value, who's value)``;
+    an unsafe joint plan is worth 0 to both."""
+    a, n = p.actions.shape[0], seqs.shape[1]
+    top, top0, found = -1.0, -1.0, False
+    for code in range(a ** n):
+        decode(code, a, seqs[who])
+        if not allowed(p, who, seqs[who]):
             continue
-        safe, fe, fo = play(g, ego_seq, seq, p, states)
-        ve = g.gamma_e * fe + (1.0 - g.gamma_e) * fo if safe else 0.0
-        vo = g.gamma_o * fo + (1.0 - g.gamma_o) * fe if safe else 0.0
-        if not found or vo > top_o or (vo == top_o and ve > top_e):
-            top_o, top_e, found = vo, ve, True
-            for t in range(seq.shape[0]):
-                best[t] = seq[t]
-    return top_e, top_o
+        safe = play(g, seqs, p, states, eg, work)
+        v = _reward(g, eg, who) if safe else 0.0
+        v0 = _reward(g, eg, 0) if safe else 0.0
+        if not found or v > top or (v == top and v0 > top0):
+            top, top0, found = v, v0, True
+            for t in range(n):
+                best[t] = seqs[who, t]
+    return top0, top
 
 
 @dataclass(frozen=True)
@@ -89,13 +104,16 @@ class BestResponse:
 
 def best_response(g: GameArrays, cfg: PlannerConfig, ego_idx) -> BestResponse:
     """The opponent's exact best response to the ego's action indices ``ego_idx [N]`` in
-    the game ``g``."""
+    the two-agent game ``g``."""
     e = np.asarray(ego_idx, np.int64)
     if e.shape != (cfg.horizon,) or e.min() < 0 or e.max() >= cfg.n_actions:
         raise ValueError(f"the ego's plan needs {cfg.horizon} action indices")
-    seq, best = np.zeros(cfg.horizon, np.int64), np.zeros(cfg.horizon, np.int64)
-    ve, vo = _enumerate(g, e, search_params(cfg), seq, best,
-                        np.zeros((cfg.horizon + 1, 4)))
+    if g.m != 2:
+        raise ValueError(f"the best response of one follower needs a game of 2, not {g.m}")
+    seqs = np.stack([e, np.zeros(cfg.horizon, np.int64)])
+    best = np.zeros(cfg.horizon, np.int64)
+    ve, vo = answer(g, seqs, 1, search_params(cfg), np.zeros((cfg.horizon + 1, 2, 2)),
+                    np.zeros(2), best, np.zeros((4, 2)))
     acts = np.asarray(cfg.actions)
     return BestResponse(float(ve), float(vo), tuple(float(x) for x in acts[best]))
 
@@ -109,4 +127,4 @@ def stackelberg_value(ego: Agent, opponent: Agent, cfg: PlannerConfig,
         idx = [cfg.actions.index(float(a)) for a in ego_actions]
     except ValueError:
         raise ValueError("the ego's plan holds an acceleration outside the action set")
-    return best_response(game_arrays(ego, opponent, cfg, obstacles, t_root), cfg, idx)
+    return best_response(game_arrays([ego, opponent], cfg, obstacles, t_root), cfg, idx)

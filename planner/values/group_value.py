@@ -14,40 +14,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
-
 from ..game.config import PlannerConfig
-from ..game.group_game import GroupArrays
-from ..search.group_rollout import play_group
-from ..search.search import full_mask, search_params
+from ..game.game import GameArrays
+from ..search.search import search_params
+from .best_response import answer
 
 FOLLOWER_ROUNDS = 20
-
-
-@njit(cache=True, _nrt=False)
-def _answer(g, seqs, who, p, states, eg, best):
-    """Agent ``who``'s exact best sequence against the others' ``seqs [M, N]`` (``seqs``
-    row ``who`` is scratch; the answer is left in ``best [N]``); ties to agent 0."""
-    a, n, m = p.actions.shape[0], seqs.shape[1], g.ds.shape[0]
-    top, top0, found = -1.0, -1.0, False
-    for code in range(a ** n):
-        c = code
-        for t in range(n):
-            seqs[who, t] = c % a
-            c //= a
-        safe = play_group(g, seqs, p, states, eg)
-        total = 0.0
-        for i in range(m):
-            total += eg[i]
-        v = g.gamma[who] * eg[who] + (1 - g.gamma[who]) * (total - eg[who]) / (m - 1) \
-            if safe else 0.0
-        v0 = g.gamma[0] * eg[0] + (1 - g.gamma[0]) * (total - eg[0]) / (m - 1) \
-            if safe else 0.0
-        if not found or v > top or (v == top and v0 > top0):
-            top, top0, found = v, v0, True
-            for t in range(n):
-                best[t] = seqs[who, t]
-    return top0
 
 
 @dataclass(frozen=True)
@@ -68,19 +40,20 @@ class FollowerValue:
                 "best_response_exact": self.exact}
 
 
-def follower_value(g: GroupArrays, cfg: PlannerConfig, plan_seq: np.ndarray) -> FollowerValue:
+def follower_value(g: GameArrays, cfg: PlannerConfig, plan_seq: np.ndarray) -> FollowerValue:
     """See the module docstring; ``plan_seq [M, N]``: action indices, row 0 the ego's
     plan, the others the followers' starting sequences."""
-    p = search_params(cfg, full_mask(cfg, g.m))
+    p = search_params(cfg, agents=g.m)
     seqs = np.ascontiguousarray(plan_seq, np.int64).copy()
     states, eg, best = np.zeros((cfg.horizon + 1, g.m, 2)), np.zeros(g.m), \
         np.zeros(cfg.horizon, np.int64)
+    work = np.zeros((4, g.m))
     value, converged = 0.0, False
     for r in range(FOLLOWER_ROUNDS):
         changed = False
         for who in range(1, g.m):
             keep = seqs[who].copy()
-            value = _answer(g, seqs, who, p, states, eg, best)
+            value, _ = answer(g, seqs, who, p, states, eg, best, work)
             seqs[who] = best
             changed |= not np.array_equal(keep, best)
         if not changed:

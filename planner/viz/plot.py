@@ -78,11 +78,12 @@ def plot_search(tree, result, ranges=None, cfg=None, axes=None, max_points: int 
     t = d[sel] // 2 * dt
     rng = np.random.default_rng(0)
     jitter = rng.uniform(-0.08, 0.08, len(sel)) * dt
-    st, vis = a.state[sel], np.maximum(a.visits[sel], 1)
-    s0 = result.states[0]
-    panels = ((st[:, 0] - s0[0], result.states[:, 0] - s0[0], "ego s - s0 [m]"),
-              (st[:, 2] - s0[2], result.states[:, 2] - s0[2], "opponent s - s0 [m]"),
-              (st[:, 3], result.states[:, 3], "opponent v [m/s]"))
+    st, vis = a.state[sel], np.maximum(a.visits[sel], 1)  # [n, M, 2]
+    plan_st = result.states  # [N + 1, M, 2]
+    s0 = plan_st[0]
+    panels = ((st[:, 0, 0] - s0[0, 0], plan_st[:, 0, 0] - s0[0, 0], "ego s - s0 [m]"),
+              (st[:, 1, 0] - s0[1, 0], plan_st[:, 1, 0] - s0[1, 0], "opponent s - s0 [m]"),
+              (st[:, 1, 1], plan_st[:, 1, 1], "opponent v [m/s]"))
     norm = LogNorm(vmin=1, vmax=max(2, vis.max()))
     tt = np.arange(len(result.states)) * dt
     for ax, (y, plan_y, label) in zip(axes, panels):
@@ -95,7 +96,7 @@ def plot_search(tree, result, ranges=None, cfg=None, axes=None, max_points: int 
         cov = np.linalg.inv(ranges.inv.reshape(*ranges.inv.shape[:2], 2, 2))
         half = np.sqrt(cfg.rho * np.stack([cov[..., 0, 0], cov[..., 1, 1]], -1))
         for i in range(ranges.k):
-            for col, ax, off in ((0, axes[1], s0[2]), (1, axes[2], 0.0)):
+            for col, ax, off in ((0, axes[1], s0[1, 0]), (1, axes[2], 0.0)):
                 ax.errorbar(tt[1:] + 0.03 * (i - ranges.k / 2), ranges.mean[i, :, col] - off,
                             yerr=half[i, :, col], fmt="none", ecolor="orange", alpha=0.8,
                             capsize=2, label="confidence ranges" if i == 0 else None)

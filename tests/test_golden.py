@@ -1,0 +1,44 @@
+"""Golden plans of the game at M = 2 (issue 32): the one engine of M agents plans the
+pair as the pair's own engine did, on fixed seeds.
+
+``tests/golden/m2.json`` was written by ``phmcts plan`` / ``phmcts simulate`` on the
+embedded synthetic scene at b71ac2c, the last commit with the pair's own kernel (its
+``made_by`` fields name the commands). IBR's ``nodes`` and ``max_depth`` are left out:
+the pair's IBR counted only the opponent's searches there, the one engine counts every
+search."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from phmcts.cli import main
+
+GOLDEN = json.loads((Path(__file__).parent / "golden" / "m2.json").read_text())
+
+
+def _run(capsys, argv) -> dict:
+    assert main(argv) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+@pytest.mark.parametrize("name", sorted(GOLDEN["plans"]))
+def test_pair_plans_are_todays(name, capsys):
+    method, *rest = name.rsplit("_", 1)[0].split("/")
+    seed = name.rsplit("_", 1)[1]
+    argv = ["plan", "--method", method, "--iterations", "3000", "--seed", seed, "--json"]
+    if rest:
+        argv += ["--heuristic", rest[0]]
+    if rest[1:]:
+        argv += ["--range-space", rest[1]]
+    got = _run(capsys, argv)
+    for key, want in GOLDEN["plans"][name].items():
+        assert got[key] == want, key
+
+
+def test_the_pair_closed_loop_is_todays(capsys):
+    got = _run(capsys, ["simulate", "--synthetic", "--setting", "courteous-opponent",
+                        "--duration", "3", "--json"])
+    for key, want in GOLDEN["simulate"].items():
+        if key != "made_by":
+            assert got[key] == want, key
