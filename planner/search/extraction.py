@@ -29,7 +29,6 @@ from .tree import moment_index
 def extract(tree: Tree, cfg: PlannerConfig) -> tuple[np.ndarray, list]:
     """``(seq [M, N] action indices, -1 where none, visits_by_layer)``."""
     a, m = tree.arrays, tree.m
-    q = tree.q()
     seq = np.full((m, cfg.horizon), -1, np.int64)
     layers = []
     node = 0
@@ -42,7 +41,8 @@ def extract(tree: Tree, cfg: PlannerConfig) -> tuple[np.ndarray, list]:
         ok = [c for c, v in zip(kids, visits) if v >= cfg.min_visit_share * a.visits[node]
               and v > 0]
         if ok:
-            pick = max(ok, key=lambda c: q[c, who] / a.visits[c])
+            q = tree.q(np.array(ok))[:, who]  # the rewards of these children only
+            pick = ok[max(range(len(ok)), key=lambda k: q[k] / a.visits[ok[k]])]
         else:
             pick = kids[int(np.argmax(visits))]
         others = [v for c, v in zip(kids, visits) if c != pick]

@@ -45,7 +45,7 @@ def _path_actions(T, W, node, p):
     n = node
     while T.parent[n] >= 0:
         d = T.depth[n] - 1
-        W.seq[p.mover[d], p.step[d]] = T.act[n]
+        W.seq[d % len(p.agents), d // len(p.agents)] = T.act[n]
         n = T.parent[n]
 
 
@@ -65,15 +65,15 @@ def _kill(T, node, p):
 
 
 @njit(cache=True, _nrt=False)
-def _untried_action(child, rng, node, row, n_actions):
+def _untried_action(T, node, row, n_actions):
     """A uniformly random allowed action of ``node`` not tried yet."""
     k = 0
     for j in range(n_actions):
-        if row[j] and child[node, j] == UNTRIED:
+        if row[j] and T.child[node, j] == UNTRIED:
             k += 1
-    r = below(rng, k)
+    r = below(T.rng, k)
     for j in range(n_actions):
-        if row[j] and child[node, j] == UNTRIED:
+        if row[j] and T.child[node, j] == UNTRIED:
             if r == 0:
                 return j
             r -= 1
@@ -96,7 +96,7 @@ def _attach(T, W, node, j, d, m, p):
     """Allocates ``node``'s child by mover ``m``'s action ``j`` (``node`` at depth ``d``,
     the scratch rows as :func:`_safe_move` left them); the last mover's child holds the
     next step's state and egoism."""
-    m_all = T.qs.shape[1]
+    m_all = len(p.agents)
     c = T.count[0]
     T.count[0] += 1
     T.child[node, j] = c
@@ -120,102 +120,100 @@ def _attach(T, W, node, j, d, m, p):
 def _expand(T, W, node, g, guide, p):
     """Tries untried actions of ``node``'s mover until one is safe; returns the child or
     -1."""
-    m_all = T.qs.shape[1]
+    m_all = len(p.agents)
     d = T.depth[node]
-    t, m = p.step[d], p.mover[d]
+    t, m = d // m_all, d % m_all
     row = p.allowed[m, t]
     while T.ntried[node] < p.allowed_count[d]:
-        j = _untried_action(T.child, T.rng, node, row, p.actions.shape[0])
+        j = _untried_action(T, node, row, p.actions.shape[0])
         T.ntried[node] += 1
         if not _safe_move(T, W, node, m, t, j, g, p):
             T.child[node, j] = UNSAFE
             continue
         c = _attach(T, W, node, j, d, m, p)
-        w, mode = range_pick(t + 1, m, W.s1[m], W.v1[m], g, guide, p, T.rng)
-        T.wconf[c] = w
-        if mode >= 0:
-            T.mode[c, m] = mode
+        if guide.guided[m]:
+            w, mode = range_pick(t + 1, m, W.s1[m], W.v1[m], g, guide, p, T.rng)
+            T.wconf[c] = w
+            if mode >= 0:
+                T.mode[c, m] = mode
         return c
     return -1
 
 
 @njit(cache=True, _nrt=False)
-def select_child(child, dead, visits, qs, node, c_uct, who):
-    """UCT among ``node``'s live children on mover ``who``'s searching reward (the tree's
-    arrays of those names)."""
+def select_child(T, node, c_uct, who):
+    """UCT among ``node``'s live children on mover ``who``'s searching reward."""
     best, pick = -1e300, -1
-    explore = c_uct * math.sqrt(2.0 * math.log(max(visits[node], 1)))
-    for j in range(child.shape[1]):
-        c = child[node, j]
-        if c < 0 or dead[c]:
+    explore = c_uct * math.sqrt(2.0 * math.log(max(T.visits[node], 1)))
+    for j in range(T.child.shape[1]):
+        c = T.child[node, j]
+        if c < 0 or T.dead[c]:
             continue
-        inv = 1.0 / visits[c]
-        u = qs[c, who] * inv + explore * math.sqrt(inv)
+        inv = 1.0 / T.visits[c]
+        u = T.qs[c, who] * inv + explore * math.sqrt(inv)
         if u > best:
             best, pick = u, c
     return pick
 
 
-@njit(cache=True, _nrt=False)
-def _leaf_values(W, safe, gamma, scale):
+@njit(cache=True, inline="always", _nrt=False)
+def _leaf_values(W, safe, gamma, p):
     """The iteration's normalised egoism ``W.e`` (0 when unsafe), every agent's reward
     ``W.q`` (the others' egoism summed one by one: at M = 2 exactly the other's) and the
     products ``W.pr``."""
-    m_all = W.e.shape[0]
+    m_all = len(p.agents)
     for i in range(m_all):
-        W.e[i] = W.e[i] / scale if safe else 0.0
+        W.e[i] = W.e[i] / p.reward_scale if safe else 0.0
     for i in range(m_all):
         others = 0.0
         for k in range(m_all):
             if k != i:
                 others += W.e[k]
         W.q[i] = gamma[i] * W.e[i] + (1.0 - gamma[i]) * (others / (m_all - 1))
-    for k in range(W.pr.shape[0]):
-        W.pr[k] = W.e[W.pi[k]] * W.e[W.pj[k]]
+    for i in range(m_all):  # moment_index's order: the squares, then i < j
+        W.pr[i] = W.e[i] * W.e[i]
+    k = m_all
+    for i in range(m_all):
+        for j in range(i + 1, m_all):
+            W.pr[k] = W.e[i] * W.e[j]
+            k += 1
 
 
 @njit(cache=True, _nrt=False)
 def _backprop(T, W, leaf, safe, g, p):
-    _leaf_values(W, safe, g.gamma, p.reward_scale)
-    m_all = T.qs.shape[1]
+    _leaf_values(W, safe, g.gamma, p)
+    m_all = len(p.agents)
+    n_pr = m_all * (m_all + 1) // 2
     first_half = T.count[1] <= T.half[0]
-    q0 = W.q[0]
+    q, e, pr = W.q, W.e, W.pr
+    q0 = q[0]
     T.own[leaf] += 1
     n = leaf
     while n >= 0:
         T.visits[n] += 1
         w = T.wconf[n]  # 1 except at the nodes a guided agent's actions reach
-        _add(T.qs[n], W.q, w)
-        _add(T.eg[n], W.e, 1.0)
-        _add(T.eg2[n], W.pr, 1.0)
+        for i in range(m_all):
+            T.qs[n, i] += w * q[i]
+            T.eg[n, i] += e[i]
+        for k in range(n_pr):
+            T.eg2[n, k] += pr[k]
         if first_half:
-            _add(T.first[n], W.e, 1.0)
+            for i in range(m_all):
+                T.first[n, i] += e[i]
             T.first[n, m_all] += 1.0
         if safe and q0 > T.best_q[n]:
             T.best_q[n] = q0
-            _copy(T.best_seq[n], W.seq)
+            for i in range(m_all):
+                for t in range(p.horizon):
+                    T.best_seq[n, i, t] = W.seq[i, t]
         n = T.parent[n]
-
-
-@njit(cache=True, inline="always", _nrt=False)
-def _add(row, x, w):
-    """``row[:len(x)] += w x``."""
-    for i in range(x.shape[0]):
-        row[i] += w * x[i]
-
-
-@njit(cache=True, inline="always", _nrt=False)
-def _copy(dst, src):
-    for i in range(src.shape[0]):
-        for t in range(src.shape[1]):
-            dst[i, t] = src[i, t]
 
 
 @njit(cache=True, _nrt=False)
 def _descend(T, W, g, guide, p, terminal):
     """Selection and expansion from the root: the leaf where this iteration's roll-out
     starts (a dead node if the descent ran into one)."""
-    m_all = T.qs.shape[1]
+    m_all = len(p.agents)
     node = 0
     while True:
         if T.depth[node] == terminal:
@@ -227,15 +225,14 @@ def _descend(T, W, g, guide, p, terminal):
         if T.nlive[node] == 0:
             _kill(T, node, p)
             return node
-        node = select_child(T.child, T.dead, T.visits, T.qs, node, p.c_uct,
-                            p.mover[T.depth[node]])
+        node = select_child(T, node, p.c_uct, T.depth[node] % m_all)
 
 
 @njit(cache=True, _nrt=False)
 def run(n_iter, T, W, g, guide, p):
     """Runs ``n_iter`` more iterations with the tree's own generator ``T.rng`` (``W``:
     :class:`planner.search.tree.Work`); returns the total iterations run on this tree."""
-    m_all = T.qs.shape[1]
+    m_all = len(p.agents)
     terminal = m_all * p.horizon
     cap = T.parent.shape[0]
     for _ in range(n_iter):

@@ -136,9 +136,9 @@ def random_action(p, i, t, last, rng):
 
 
 @njit(cache=True, _nrt=False)
-def _start(T, W, leaf, guide):
+def _start(T, W, leaf, guide, m_all):
     """Loads the leaf's state into the roll-out's scratch rows."""
-    for i in range(T.qs.shape[1]):
+    for i in range(m_all):
         W.s[i], W.v[i] = T.state[leaf, i, 0], T.state[leaf, i, 1]
         W.lst[i], W.e[i], W.md[i] = T.last[leaf, i], T.acc[leaf, i], T.mode[leaf, i]
         if guide.guided[i] and W.md[i] < 0:
@@ -150,10 +150,10 @@ def rollout(T, W, leaf, g, guide, p):
     """Plays the leaf's remaining joint steps into ``W.seq``; returns whether they were
     safe (the raw egoism so far left in ``W.e``). At an inner layer of a step the agents
     that moved in the tree keep their actions (``last``)."""
-    m_all = T.qs.shape[1]
+    m_all = len(p.agents)
     d = T.depth[leaf]
-    t0, m0 = p.step[d], p.mover[d]
-    _start(T, W, leaf, guide)
+    t0, m0 = d // m_all, d % m_all
+    _start(T, W, leaf, guide, m_all)
     for t in range(t0, p.horizon):
         for i in range(m_all):
             if t == t0 and i < m0:
@@ -181,7 +181,7 @@ def play(g, seqs, p, states, eg, work):
     """Plays action-index sequences ``seqs [M, N]`` from ``g.state0`` into ``states [N +
     1, M, 2]`` and the raw egoism sums ``eg [M]`` (``work [4, M]``: scratch); returns
     whether it was safe (the whole sequence is played even after an unsafe step)."""
-    m_all = g.ds.shape[0]
+    m_all = len(p.agents)
     safe = True
     for i in range(m_all):
         states[0, i, 0], states[0, i, 1] = g.state0[i, 0], g.state0[i, 1]

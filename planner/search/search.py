@@ -80,7 +80,7 @@ def _params(cfg: PlannerConfig, allowed: np.ndarray) -> SearchParams:
                         float(r.beta), float(r.theta[1]), float(cfg.reward_scale),
                         int(cfg.substeps), int(cfg.horizon), acts,
                         r.theta[0] * np.exp(-r.alpha * acts ** 2), allowed, counts, cand, ncand,
-                        np.arange(m * cfg.horizon + 1) // m, np.arange(m * cfg.horizon + 1) % m)
+                        tuple(range(m)))
 
 
 def guide_arrays(ranges: Heuristic, m: int, cfg: PlannerConfig) -> GuideArrays:

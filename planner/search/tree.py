@@ -114,8 +114,8 @@ class Work(NamedTuple):
     not need it do not carry it: ``seq [M, N]`` (the iteration's joint actions), ``[M]``
     rows ``s``, ``v`` (a step's start), ``s1``, ``v1`` (its end), ``a``
     (accelerations), ``lst`` (latest actions), ``md`` (modes), ``j`` (action indices),
-    ``e`` (egoism), ``q`` (rewards); ``pr [P]`` (the products of ``e``) and ``pi``/``pj
-    [P]`` (their agent pairs, :func:`moment_index`)."""
+    ``e`` (egoism), ``q`` (rewards); ``pr [P]`` (the products of ``e`` in
+    :func:`moment_index`'s order)."""
 
     seq: np.ndarray
     s: np.ndarray
@@ -129,17 +129,14 @@ class Work(NamedTuple):
     e: np.ndarray
     q: np.ndarray
     pr: np.ndarray
-    pi: np.ndarray
-    pj: np.ndarray
 
 
 def make_work(m: int, horizon: int) -> Work:
     """The scratch of an ``m``-agent search."""
     f8, i8 = np.float64, np.int64
-    pairs = np.array(moment_index(m), i8)
     return Work(np.zeros((m, horizon), np.int8), *(np.zeros(m, f8) for _ in range(5)),
                 *(np.zeros(m, i8) for _ in range(3)), np.zeros(m, f8), np.zeros(m, f8),
-                np.zeros(len(pairs), f8), pairs[:, 0].copy(), pairs[:, 1].copy())
+                np.zeros(len(moment_index(m)), f8))
 
 
 class SearchParams(NamedTuple):
@@ -149,9 +146,10 @@ class SearchParams(NamedTuple):
     the comfort feature of each action), ``allowed [M, N, A]`` (the actions each agent may
     take at each step), ``allowed_count [M N + 1]`` (per depth), roll-out candidates
     ``cand [M, N, A + 1, A]`` / ``ncand [M, N, A + 1]`` (per agent, step and previous
-    action index + 1: the allowed actions within ``j_comf`` of it); per depth ``d`` (``[M N
-    + 1]``) its ``step`` ``d // M`` and ``mover`` ``d % M`` (tables: a division by a
-    number known only at run time costs more than the load)."""
+    action index + 1: the allowed actions within ``j_comf`` of it); ``agents``: ``(0, ..., M - 1)``, a tuple
+    so that numba compiles the kernels once per M with ``M = len(agents)`` a constant (the
+    loops over the agents unrolled, ``d // M`` and ``d % M`` without a division: measured
+    1.5 x on the tree's bookkeeping at M = 2 against M read from an array's shape)."""
 
     dt: float
     c_uct: float
@@ -168,8 +166,7 @@ class SearchParams(NamedTuple):
     allowed_count: np.ndarray
     cand: np.ndarray
     ncand: np.ndarray
-    step: np.ndarray
-    mover: np.ndarray
+    agents: tuple
 
 
 class GuideArrays(NamedTuple):
