@@ -21,8 +21,7 @@ def _group_source(args):
 
 
 def cmd_plan_group(args) -> int:
-    from planner.game.config import PlannerConfig
-    from planner.game.config import GROUP_METHODS
+    from planner.game.config import GROUP_METHODS, PlannerConfig
     from planner.game.game import game_arrays
     from planner.search.plan import action_indices, plan
     from planner.values.group_value import follower_value

@@ -28,7 +28,6 @@ RANGE_SV = 0  # confidence ranges in the guided agent's (s, v) along its path
 RANGE_XY = 1  # confidence ranges in world position
 RANGE_SPACE_CODES = {"sv": RANGE_SV, "xy": RANGE_XY}
 
-EGO, OPPONENT = 0, 1
 
 
 def moment_index(m: int) -> list[tuple[int, int]]:
