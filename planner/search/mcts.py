@@ -88,6 +88,8 @@ def _safe_move(T, W, node, m, t, j, g, p):
         W.s[i], W.v[i] = T.state[node, i, 0], T.state[node, i, 1]
         W.a[i] = p.actions[T.last[node, i] if i < m else j]
         W.s1[i], W.v1[i] = advance(W.s[i], W.v[i], W.a[i], p.dt, g.vmax[i])
+    if m == 0 and g.traffic.count[0, t] == 0:  # no pair, no traffic: the path end only
+        return W.s1[0] <= g.length[0]
     return step_clear(g, t, m, W.s, W.v, W.a, W.s1, p.dt, p.substeps)
 
 

@@ -165,7 +165,10 @@ def rollout(T, W, leaf, g, guide, p):
             W.j[i] = j
             W.a[i] = p.actions[j]
             W.s1[i], W.v1[i] = advance(W.s[i], W.v[i], W.a[i], p.dt, g.vmax[i])
-        for i in range(m_all):
+        if W.s1[0] > g.length[0] or (g.traffic.count[0, t] > 0 and not step_clear(
+                g, t, 0, W.s, W.v, W.a, W.s1, p.dt, p.substeps)):
+            return False  # agent 0 has no pair to check: its own constraints only
+        for i in range(1, m_all):
             if not step_clear(g, t, i, W.s, W.v, W.a, W.s1, p.dt, p.substeps):
                 return False
         for i in range(m_all):
