@@ -12,7 +12,7 @@ __getattr__, __all__ = _lazy_api(__name__, {
     "advance": "dynamics", "pose": "dynamics", "uniform_path": "dynamics",
     "Agent": "game", "GameArrays": "game", "game_arrays": "game", "rewards": "game",
     "Ranges": "ranges", "ranges_from_prediction": "ranges",
-    "pair_clear": "safety", "agent_clear": "safety", "step_clear": "safety",
+    "pair_clear": "safety", "agent_clear": "safety", "step_clear": "safety", "move_clear": "safety",
     "TrafficArrays": "traffic", "traffic_arrays": "traffic", "no_traffic": "traffic",
     "Coupling": "coupling",
 })

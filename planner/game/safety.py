@@ -23,6 +23,8 @@ vehicles staying on their paths.
   :mod:`planner.game.traffic`).
 * :func:`step_clear` is what one agent's action decides once the agents before it in
   the step have chosen theirs: its own constraints and its pairs with each of them.
+* :func:`move_clear` is :func:`step_clear` as the kernels call it: agent 0 with no
+  traffic in reach of the step has only its path end to test, which it tests in line.
 """
 
 from __future__ import annotations
@@ -157,6 +159,16 @@ def step_clear(g, t, k, s, v, a, s1, dt, substeps):
         if not pair_clear(g, i, k, s, v, a, s1, dt, substeps):
             return False
     return True
+
+
+@njit(cache=True, inline="always", _nrt=False)
+def move_clear(g, t, k, s, v, a, s1, dt, substeps):
+    """:func:`step_clear`, called only where it has something beyond agent k's path end
+    to check (an earlier mover, or traffic in reach of step t): a compiled call that takes
+    the game costs more than the test it would skip."""
+    if k == 0 and g.traffic.count[0, t] == 0:
+        return s1[0] <= g.length[0]
+    return step_clear(g, t, k, s, v, a, s1, dt, substeps)
 
 
 @njit(cache=True, inline="always", _nrt=False)

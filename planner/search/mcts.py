@@ -33,9 +33,9 @@ import math
 from numba import njit
 
 from ..game.dynamics import advance
-from ..game.safety import step_clear
+from ..game.safety import move_clear
 from .rng import below
-from .rollout import progress, range_pick, rollout
+from .rollout import agent_reward, progress, range_pick, rollout
 from .tree import UNSAFE, UNTRIED
 
 
@@ -88,9 +88,7 @@ def _safe_move(T, W, node, m, t, j, g, p):
         W.s[i], W.v[i] = T.state[node, i, 0], T.state[node, i, 1]
         W.a[i] = p.actions[T.last[node, i] if i < m else j]
         W.s1[i], W.v1[i] = advance(W.s[i], W.v[i], W.a[i], p.dt, g.vmax[i])
-    if m == 0 and g.traffic.count[0, t] == 0:  # no pair, no traffic: the path end only
-        return W.s1[0] <= g.length[0]
-    return step_clear(g, t, m, W.s, W.v, W.a, W.s1, p.dt, p.substeps)
+    return move_clear(g, t, m, W.s, W.v, W.a, W.s1, p.dt, p.substeps)
 
 
 @njit(cache=True, _nrt=False)
@@ -167,11 +165,7 @@ def _leaf_values(W, safe, gamma, p):
     for i in range(m_all):
         W.e[i] = W.e[i] / p.reward_scale if safe else 0.0
     for i in range(m_all):
-        others = 0.0
-        for k in range(m_all):
-            if k != i:
-                others += W.e[k]
-        W.q[i] = gamma[i] * W.e[i] + (1.0 - gamma[i]) * (others / (m_all - 1))
+        W.q[i] = agent_reward(gamma, W.e, i)
     for i in range(m_all):  # moment_index's order: the squares, then i < j
         W.pr[i] = W.e[i] * W.e[i]
     k = m_all

@@ -36,6 +36,7 @@ from data.traffic import vehicle_count
 
 from ..game.config import METHODS, PlannerConfig
 from ..game.game import Agent, GameArrays, game_arrays
+from ..game.ranges import Ranges
 from ..game.traffic import near_vehicles
 from .extraction import extract, positions, replay
 from .search import Heuristic, Tree, full_mask, search
@@ -221,7 +222,7 @@ def plan(agents: Sequence[Agent], cfg: PlannerConfig, method: str = "ph-mcts",
 def _any_ranges(ranges: Heuristic) -> bool:
     if ranges is None:
         return False
-    if hasattr(ranges, "k"):
+    if isinstance(ranges, Ranges):
         return ranges.k > 0
     return any(r is not None and r.k for r in ranges)
 

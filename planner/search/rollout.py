@@ -24,7 +24,7 @@ import math
 from numba import njit
 
 from ..game.dynamics import advance, pose
-from ..game.safety import step_clear
+from ..game.safety import move_clear
 from .rng import below, uniform
 from .tree import RANGE_XY
 
@@ -40,6 +40,19 @@ def step_egoism(j, v1, p):
     """One agent's raw egoism of one step: the comfort of action index ``j`` plus the
     progress of the speed ``v1`` it reaches."""
     return p.comfort[j] + progress(v1, p)
+
+
+@njit(cache=True, inline="always", _nrt=False)
+def agent_reward(gamma, eg, i):
+    """Agent i's reward ``gamma_i eg_i + (1 - gamma_i) mean_{k != i} eg_k`` from the
+    egoism ``eg [M]`` (the others summed one by one: at M = 2 exactly the other's, as
+    :func:`planner.game.rewards`)."""
+    m = eg.shape[0]
+    others = 0.0
+    for k in range(m):
+        if k != i:
+            others += eg[k]
+    return gamma[i] * eg[i] + (1.0 - gamma[i]) * (others / (m - 1))
 
 
 @njit(cache=True, _nrt=False)
@@ -165,11 +178,8 @@ def rollout(T, W, leaf, g, guide, p):
             W.j[i] = j
             W.a[i] = p.actions[j]
             W.s1[i], W.v1[i] = advance(W.s[i], W.v[i], W.a[i], p.dt, g.vmax[i])
-        if W.s1[0] > g.length[0] or (g.traffic.count[0, t] > 0 and not step_clear(
-                g, t, 0, W.s, W.v, W.a, W.s1, p.dt, p.substeps)):
-            return False  # agent 0 has no pair to check: its own constraints only
-        for i in range(1, m_all):
-            if not step_clear(g, t, i, W.s, W.v, W.a, W.s1, p.dt, p.substeps):
+        for i in range(m_all):
+            if not move_clear(g, t, i, W.s, W.v, W.a, W.s1, p.dt, p.substeps):
                 return False
         for i in range(m_all):
             W.s[i], W.v[i] = W.s1[i], W.v1[i]
@@ -196,7 +206,7 @@ def play(g, seqs, p, states, eg, work):
             s1[i], states[t + 1, i, 1] = advance(s[i], v[i], a[i], p.dt, g.vmax[i])
             states[t + 1, i, 0] = s1[i]
         for i in range(m_all):
-            if safe and not step_clear(g, t, i, s, v, a, s1, p.dt, p.substeps):
+            if safe and not move_clear(g, t, i, s, v, a, s1, p.dt, p.substeps):
                 safe = False
         for i in range(m_all):
             eg[i] += step_egoism(seqs[i, t], states[t + 1, i, 1], p)

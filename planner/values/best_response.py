@@ -31,7 +31,7 @@ from numba import njit
 
 from ..game.config import PlannerConfig
 from ..game.game import Agent, GameArrays, game_arrays
-from ..search.rollout import play
+from ..search.rollout import agent_reward, play
 from ..search.search import search_params
 
 
@@ -54,18 +54,6 @@ def allowed(p, agent, seq):
 
 
 @njit(cache=True, _nrt=False)
-def _reward(g, eg, i):
-    """Agent i's reward from the raw egoism ``eg [M]`` (the others' summed one by one, as
-    :func:`planner.game.rewards`)."""
-    m = eg.shape[0]
-    others = 0.0
-    for k in range(m):
-        if k != i:
-            others += eg[k]
-    return g.gamma[i] * eg[i] + (1.0 - g.gamma[i]) * (others / (m - 1))
-
-
-@njit(cache=True, _nrt=False)
 def answer(g, seqs, who, p, states, eg, best, work):
     """Agent ``who``'s exact best sequence against the others' ``seqs [M, N]`` (row
     ``who`` is scratch; the answer is left in ``best [N]``; ``states``, ``eg``, ``work``:
@@ -79,8 +67,8 @@ def answer(g, seqs, who, p, states, eg, best, work):
         if not allowed(p, who, seqs[who]):
             continue
         safe = play(g, seqs, p, states, eg, work)
-        v = _reward(g, eg, who) if safe else 0.0
-        v0 = _reward(g, eg, 0) if safe else 0.0
+        v = agent_reward(g.gamma, eg, who) if safe else 0.0
+        v0 = agent_reward(g.gamma, eg, 0) if safe else 0.0
         if not found or v > top or (v == top and v0 > top0):
             top, top0, found = v, v0, True
             for t in range(n):
