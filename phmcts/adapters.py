@@ -153,8 +153,8 @@ def traffic_predictor(fd, tracks, case_id=None, checkpoint=None):
 
 
 def learned_group_heuristic(fd, gs, checkpoint=None):
-    """``predict(who, rec)`` for a group's loop (:class:`planner.loop.group_loop.
-    GroupHeuristic`): the ensemble on member ``who``'s recorded history before the start
+    """``predict(who, rec)`` for a group's loop (:class:`planner.loop.skeleton.
+    LoopHeuristic`): the ensemble on member ``who``'s recorded history before the start
     frame followed by its simulated states, the other members as its neighbours."""
     import torch
 

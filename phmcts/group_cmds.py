@@ -89,13 +89,13 @@ def _group_predictions(args, fd, gs):
     the one asked for) and the traffic's view, both scaled by the loop's online
     calibration where ``--calibration online`` asks for one."""
     from data.constants import FRAME_DT
-    from planner.loop.group_loop import GroupHeuristic
+    from planner.loop.skeleton import LoopHeuristic
 
     from . import adapters, online, planning
     cal = online.loop_calibration(args.calibration, fd, gs.group.frame, gs.group.case_id,
                                   args.checkpoint)
-    h = GroupHeuristic("learned", adapters.learned_group_heuristic(fd, gs, args.checkpoint)) \
-        if args.heuristic == "learned" else GroupHeuristic(args.heuristic)
+    h = LoopHeuristic("learned", adapters.learned_group_heuristic(fd, gs, args.checkpoint)) \
+        if args.heuristic == "learned" else LoopHeuristic(args.heuristic)
     traffic = planning.loop_traffic(args.traffic, fd, gs, args.duration, FRAME_DT,
                                     args.checkpoint, calibration=cal)
     return online.calibrated(h, cal), traffic, cal
@@ -130,7 +130,7 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
     wall = time.perf_counter() - t0
     ids = [a.track.track_id for a in gs.agents]
     _group_figures(args, res, [(a.length, a.width) for a in agents], ids, fd.road_map)
-    doc = _group_loop_doc(res, ids) | loop_summary(args, wall, res.timing, traffic,
+    doc = _group_loop_doc(res, ids) | loop_summary(args, wall, res.timing_summary(), traffic,
                                                    res.traffic_outcome) | {
         "calibration": online.summary(cal)}
     if args.json:
@@ -158,7 +158,7 @@ def _group_loop_doc(res, ids: list[int]) -> dict:
                                 for j in range(1, 3)},
             "final_estimates": {str(ids[j]): round(float(res.estimates[-1, j - 1]), 4)
                                 for j in range(1, 3)},
-            "converged_at_s": {str(ids[j]): res.converged_at_s(j) for j in range(1, 3)}}
+            "converged_at_s": {str(ids[j]): res.converged_at_s(j=j) for j in range(1, 3)}}
 
 
 def _group_figures(args, res, sizes, ids, road_map) -> None:

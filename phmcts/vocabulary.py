@@ -23,8 +23,7 @@ __all__ = ["SPLITS", "TRAFFIC_SOURCES", "add_traffic_arg", "add_calibration_arg"
            "add_inference_args", "add_searches_arg", "add_law_args", "from_flags", "inference_config",
            "loop_law"]
 
-INFERENCE_SWITCHES = ("law", "searches", "run_length", "evidence_weight", "iterations", "temperature",
-                      "pool_width", "lapse", "prune")
+INFERENCE_SWITCHES = ("law", "searches")
 LOOP_CALIBRATIONS = ("banded", "online")  # the loop's predictions: as fitted, or tracked
 LANE_ENCODERS = ("flat", "pointnet")  # models.net.LANE_ENCODERS, spelt here without torch
 
@@ -79,54 +78,43 @@ def add_calibration_arg(p) -> None:
 
 
 def add_inference_args(p) -> None:
-    """The inference's ablation switches (``experiment closed-loop`` and ``simulate``)."""
-    from planner.inference.inference import LAW_SOURCES, RUN_LENGTHS, InferenceConfig
+    """The inference's law source (``experiment closed-loop`` and ``simulate``)."""
+    from planner.inference.inference import LAW_SOURCES
     p.add_argument("--law", choices=LAW_SOURCES, default="search",
                    help="inference: each candidate's law of the opponent's first action "
-                        "from searches (default; the switches below tune it) or from the "
-                        "learned law (--law-checkpoint; not yet the default: it holds the "
-                        "belief less often, docs/law.md)")
+                        "from searches (default) or from the learned law (--law-checkpoint; "
+                        "not yet the default: it holds the belief less often, docs/law.md)")
     p.add_argument("--law-checkpoint", metavar="PT",
                    help="the learned law (default: checkpoints/law_ft.pt)")
-    p = p.add_argument_group(
-        "inference ablations", "the search law's variants measured against its defaults "
-        "(docs/results: Closed loop, Opponent model); the defaults are the measured best")
     add_searches_arg(p)
-    p.add_argument("--run-length", type=float, default=None, metavar="L",
-                   help="inference: observations per independent decision (default per "
-                        "law: " + ", ".join(f"{k} {v:g}" for k, v in RUN_LENGTHS.items()) + ")")
-    p.add_argument("--no-evidence-weight", action="store_true",
-                   help="inference: every observation counts fully (lambda = 1)")
-    p.add_argument("--inference-iterations", type=budget, metavar="N",
-                   help="inference: iterations per search (default: the planners')")
-    p.add_argument("--prune", type=float, default=InferenceConfig.prune, metavar="P",
-                   help="inference, one search per candidate: a candidate below P times "
-                        "the largest weight is not searched (in [0, 1))")
-    add_law_args(p)
 
 
 def add_searches_arg(p, modes: tuple[str, ...] | None = None) -> None:
     """``--searches estimate|candidates`` (or only ``modes``)."""
     from planner.inference.inference import SEARCHES, InferenceConfig
-    what = {"estimate": "one search at the estimate", "candidates": "one per candidate"}
+    what = {"estimate": "one search at the estimate (default)",
+            "candidates": "one per candidate (the belief sooner, at about 3 x the step)"}
     modes = modes or SEARCHES
     p.add_argument("--searches", choices=modes, default=InferenceConfig.searches,
-                   help="inference: " + "; ".join(f"{m}: {what[m]}" for m in modes))
+                   help="inference, with --law search: " + "; ".join(f"{m}: {what[m]}"
+                                                                      for m in modes))
 
 
 def add_law_args(p) -> None:
-    """The law's ``--temperature``, ``--pool-width`` and ``--lapse`` (default: the
-    mode's, :data:`planner.inference.inference.LAWS`)."""
+    """The search law's ``--temperature``, ``--pool-width`` and ``--lapse`` (``experiment
+    opponent-model``, which fits them; default: the mode's,
+    :data:`planner.inference.inference.LAWS`)."""
     from planner.inference.inference import LAWS
-    laws = "; ".join(f"{m}: {', '.join(f'{v:g}' for v in law)}" for m, law in LAWS.items())
+    laws = "; ".join(f"{m}: {law.temperature:g}, {law.pool_width:g}, {law.lapse:g}"
+                     for m, law in LAWS.items())
     p.add_argument("--temperature", type=float, metavar="T",
-                   help="inference: the law's rationality T (> 0; `experiment opponent-model` "
-                        f"fits it). Defaults per --searches (T, H, E): {laws}")
+                   help="the loops' law: its rationality T (> 0). Defaults per --searches "
+                        f"(T, H, E): {laws}")
     p.add_argument("--pool-width", type=float, metavar="H",
-                   help="inference: each candidate's law pooled over the searched "
+                   help="the loops' law: each candidate's law pooled over the searched "
                         "candidates within about H of its gamma (>= 0; 0: its own)")
     p.add_argument("--lapse", type=float, metavar="E",
-                   help="inference: the share of actions the law takes at random, in [0, 1)")
+                   help="the loops' law: the share of actions taken at random, in [0, 1)")
 
 
 def from_flags(build, /, *args, **kwargs):
@@ -141,15 +129,12 @@ def from_flags(build, /, *args, **kwargs):
 
 
 def inference_config(args):
-    """The :class:`planner.inference.InferenceConfig` of the ablation switches (its
-    fields :data:`INFERENCE_SWITCHES`)."""
+    """The :class:`planner.inference.InferenceConfig` of ``--law`` and ``--searches``
+    (its fields :data:`INFERENCE_SWITCHES`)."""
     from planner.inference.inference import InferenceConfig
     if args.law == "learned" and args.searches != "estimate":
         raise DataError("--searches is a switch of --law search")
-    return from_flags(InferenceConfig, law=args.law, searches=args.searches,
-                      run_length=args.run_length, evidence_weight=not args.no_evidence_weight,
-                      iterations=args.inference_iterations, temperature=args.temperature,
-                      pool_width=args.pool_width, lapse=args.lapse, prune=args.prune)
+    return from_flags(InferenceConfig, law=args.law, searches=args.searches)
 
 
 def loop_law(inference, checkpoint=None):

@@ -8,10 +8,11 @@
   general MCTS, IBR; pair and M agents);
 * :mod:`planner.values`: a plan's value in the game, against the opponent's exact best
   response (pair) or best-responding followers (M agents);
-* :mod:`planner.inference`: the courtesy inference (Algorithm 3) and the opponent's
-  law as plain arrays;
-* :mod:`planner.loop`: the closed loops (pair and M agents), their recorder, outcome
-  and traffic;
+* :mod:`planner.inference`: the courtesy inference (Algorithm 3), its sources of the
+  opponent's law (one interface: a search at the estimate, one per candidate, the
+  learned law) and the opponent's law as plain arrays;
+* :mod:`planner.loop`: the closed loops (one skeleton for the pair and M agents), their
+  recorder, outcome, result and traffic;
 * :mod:`planner.viz`: plots (headless; they take an ``ax``).
 
 Each room names its public API in its ``__init__`` (read lazily: importing a room

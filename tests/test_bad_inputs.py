@@ -200,25 +200,16 @@ def test_budgets_beyond_memory(capsys, value, says):
          capsys, says)
 
 
-@pytest.mark.parametrize("value", ["0", "-1"])
-def test_inference_temperature_must_be_positive(capsys, value):
-    _bad(["simulate", "--synthetic", "--setting", "both-egoistic", "--temperature", value],
-         capsys, "temperature > 0")
-
-
-@pytest.mark.parametrize("flag, value", [("--lapse", "1"), ("--lapse", "-0.1"),
+@pytest.mark.parametrize("flag, value", [("--temperature", "0"), ("--temperature", "-1"),
+                                         ("--lapse", "1"), ("--lapse", "-0.1"),
                                          ("--pool-width", "-0.1"), ("--pool-width", "nan")])
-def test_inference_law_switches_in_range(capsys, flag, value):
-    _bad(["simulate", "--synthetic", "--setting", "both-egoistic", flag, value],
-         capsys, "pool_width >= 0 and 0 <= lapse < 1")
-
-
-@pytest.mark.parametrize("value", ["1", "-0.5"])
-def test_inference_prune_in_range(capsys, value):
-    _bad(["simulate", "--synthetic", "--setting", "both-egoistic", "--prune", value],
-         capsys, "0 <= prune < 1")
-
-
+def test_the_opponent_models_law_switches_in_range(root, tmp_path, capsys, flag, value):
+    """``experiment opponent-model`` runs its loops with the law it is given: a law out
+    of range is bad input, found before any data is read or any output written."""
+    out = tmp_path / "om"
+    _bad(["experiment", "opponent-model", "--data-root", str(root), "--scenario", SCEN,
+          "--out", str(out), flag, value], capsys, "temperature > 0, pool_width >= 0 and 0 <= lapse < 1")
+    assert not out.exists()
 
 
 @pytest.mark.parametrize("args, says", [

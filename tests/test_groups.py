@@ -145,13 +145,14 @@ def doc_groups_ids(root, i):
 
 def test_group_closed_loop_infers_each_opponent(ft000):
     from planner.loop.closed_loop import SimConfig
-    from planner.loop.group_loop import GroupHeuristic, simulate_group
+    from planner.loop.group_loop import simulate_group
+    from planner.loop.skeleton import LoopHeuristic
     gs = group_planning.group_scene_of(ft000, 1)
     agents = group_planning.group_agents(gs, [0.9, 0.2, 0.2], 3)
     traffic = planning.loop_traffic("log", ft000, gs, 1.0, 0.1)
     res = simulate_group(agents, [a.s_ip for a in gs.agents], PlannerConfig(),
                          SimConfig(duration_s=1.0, iterations=1500),
-                         GroupHeuristic("noisy-gt"), 0, traffic)
+                         LoopHeuristic("noisy-gt"), 0, traffic)
     assert res.xy.shape == (len(res.t), 3, 2) and res.estimates.shape == (len(res.t), 2)
     assert len(res.t) == 11 and not res.collision
     # the estimates move off the prior once observations arrive (window 1)

@@ -10,6 +10,7 @@ from planner.inference.inference import (
     LAWS,
     GammaEstimator,
     InferenceConfig,
+    RankLaw,
     evidence,
     expected_ranks,
     rank_law,
@@ -140,12 +141,13 @@ def test_pruned_candidates_are_not_searched():
     assert not est.live[:3].any() and est.live[3:].all()
 
 
-def test_each_mode_has_its_law_and_a_switch_overrides_it():
-    for mode, (t, h, e) in LAWS.items():
-        c = InferenceConfig(searches=mode)
-        assert (c.temperature, c.pool_width, c.lapse) == (t, h, e)
-    c = InferenceConfig(searches="candidates", temperature=0.5)
-    assert (c.temperature, c.pool_width) == (0.5, LAWS["candidates"][1])
+def test_each_mode_has_its_law_and_a_rank_law_overrides_it():
+    for mode, law in LAWS.items():
+        assert InferenceConfig(searches=mode).rank == law
+    c = InferenceConfig(searches="candidates", rank=RankLaw(0.5))
+    assert (c.rank.temperature, c.rank.pool_width) == (0.5, 0.0)
+    with pytest.raises(TypeError):
+        InferenceConfig(rank=(0.3, 0.0, 0.0))
 
 
 def test_a_pooled_law_is_the_kernel_mean_of_the_searched_laws():
@@ -161,7 +163,7 @@ def test_a_pooled_law_is_the_kernel_mean_of_the_searched_laws():
     np.testing.assert_allclose(pooled[0, 4], w @ np.nan_to_num(own[0]) / w.sum())
     np.testing.assert_allclose(pooled.sum(2), 1.0)
     # a pruned candidate's likelihood is its neighbours' law's, not the others' smallest
-    est = GammaEstimator(InferenceConfig(temperature=0.2, pool_width=0.1))
+    est = GammaEstimator(InferenceConfig(rank=RankLaw(0.2, 0.1)))
     acts = PlannerConfig().actions
     values = np.where(np.isfinite(ranks[0]), -ranks[0], np.nan)
     se = np.zeros_like(values)
@@ -172,32 +174,34 @@ def test_a_pooled_law_is_the_kernel_mean_of_the_searched_laws():
 
 
 def test_a_lapse_bounds_what_one_observation_can_tell():
-    est = GammaEstimator(InferenceConfig(temperature=0.01, lapse=0.05))
+    est = GammaEstimator(InferenceConfig(rank=RankLaw(0.01, 0.0, 0.05)))
     values = _values(est.gammas)
     acts = PlannerConfig().actions
     for a in acts:
         lik = est.likelihood(values, acts, a)
         assert lik.max() / lik.min() <= (1 - 0.05 + 0.05 / 6) / (0.05 / 6) + 1e-9
-    sharp = GammaEstimator(InferenceConfig(temperature=0.01))
+    sharp = GammaEstimator(InferenceConfig(rank=RankLaw(0.01)))
     lik = sharp.likelihood(values, acts, acts[0])
     assert lik.max() / lik.min() > 1e6  # without it, one action can all but rule out a gamma
 
 
 def test_bad_inference_inputs():
     with pytest.raises(ValueError):
-        InferenceConfig(lapse=1.0)
+        RankLaw(0.3, 0.0, 1.0)
     with pytest.raises(ValueError):
-        InferenceConfig(pool_width=-0.1)
+        RankLaw(0.3, -0.1)
+    with pytest.raises(ValueError):
+        RankLaw(0.0)
     with pytest.raises(ValueError):
         InferenceConfig(candidates=(0.5,))
     with pytest.raises(ValueError):
         InferenceConfig(prior=(1.0, 2.0))
     with pytest.raises(ValueError):
-        InferenceConfig(iterations=0)
+        InferenceConfig(window=0)
     with pytest.raises(ValueError):
         InferenceConfig(searches="all")
     with pytest.raises(ValueError):
-        InferenceConfig(run_length=0.5)
+        InferenceConfig(prune=1.0)
     with pytest.raises(ValueError):
         LoopHeuristic("learned")  # needs a predictor
     with pytest.raises(ValueError):
@@ -258,21 +262,23 @@ def test_joint_errors_in_the_loop_by_hand():
     inferred[:2] = [[[5, 0], [10, 0]], [[6, 0], [11, 0]]]  # exact
     predicted[:2] = [[[5, 3], [10, 4]], [[6, 3], [11, 4]]]  # 3 m, then 4 m off
     z = np.zeros(n)
-    r = SimResult(np.arange(n) * 0.1, z, z, z, xy, z, z, inferred, predicted, 0.5, 0.5,
-                  False, 1.0, "ego", (0.0, 0.0))
+    r = SimResult(np.arange(n) * 0.1, z, z, z, xy, z, z[:, None], (0.5, 0.5), inferred,
+                  predicted, False, 1.0, (0,), (0.0, 0.0))
+    assert r.first_through == "ego" and r.gamma_opponent == 0.5
     d = r.joint_errors(stride)
     np.testing.assert_allclose(d["inferred"], 0.0)
     np.testing.assert_allclose(d["prediction"], [[3, 4], [3, 4]])
 
 
 @pytest.mark.parametrize("searches", ["estimate", "candidates"])
-def test_inference_values_in_every_search_mode(searches, synthetic_scene):
-    """Each mode gives every candidate its values and errors, with lambda in [0, 1]; one
-    search at the estimate gives values linear in gamma (R = gamma E_O + (1 - gamma) E_E)."""
+def test_each_search_source_gives_every_candidate_its_values(searches, synthetic_scene):
+    """Each search source gives every candidate its values and errors, with lambda in
+    [0, 1]; one search at the estimate gives values linear in gamma (R = gamma E_O + (1 -
+    gamma) E_E)."""
     from data.mining import mine_pairs
     from data.scene import build_scene
     from phmcts import planning
-    from planner.loop.closed_loop import inference_values
+    from planner.inference.sources import OpponentGame, law_source
     table = synthetic_scene.tracks()
     scene = build_scene(table, mine_pairs(table, 0, synthetic_scene.road_map)[0],
                         synthetic_scene.road_map)
@@ -281,7 +287,9 @@ def test_inference_values_in_every_search_mode(searches, synthetic_scene):
     lik = np.ones(11)
     lik[:2] = 0.1  # candidates 0 and 0.1 pruned in "candidates" mode
     est.update(lik)
-    values, se, lam = inference_values(ego, opp, PlannerConfig(), None, est, 3000, 0)
+    source = law_source(est.cfg, 3000)
+    values, se, lam = source.decide(OpponentGame(ego, opp, PlannerConfig(), None, None, 0.0,
+                                                 0), est)
     assert values.shape == se.shape == (11, 6) and 0 <= lam <= 1
     ok = np.isfinite(values)
     assert ok[2:].any(axis=1).all() and np.all(se[ok] > 0)

@@ -82,7 +82,6 @@ def test_a_law_decision_updates_by_bayes_rule():
 def test_law_source_and_its_run_length():
     assert InferenceConfig().law == "search" and InferenceConfig().run_length == 1.5
     assert InferenceConfig(law="learned").run_length == 1.0
-    assert InferenceConfig(law="learned", run_length=2.0).run_length == 2.0
     with pytest.raises(ValueError):
         InferenceConfig(law="oracle")
 

@@ -107,10 +107,10 @@ def test_a_config_built_from_flags_turns_its_value_error_into_bad_input():
     from phmcts.vocabulary import from_flags
     from planner.inference.inference import InferenceConfig
     with pytest.raises(ValueError) as raw:
-        InferenceConfig(temperature=-1.0)
+        InferenceConfig(window=0)
     assert not isinstance(raw.value, DataError)
-    with pytest.raises(DataError, match="temperature"):
-        from_flags(InferenceConfig, temperature=-1.0)
+    with pytest.raises(DataError, match="window"):
+        from_flags(InferenceConfig, window=0)
 
 
 def _functions():

@@ -16,7 +16,7 @@ from phmcts.experiments.opponent_model import (
     posterior_mean,
 )
 from planner.game.config import PlannerConfig
-from planner.inference.inference import (LAWS, GammaEstimator, InferenceConfig,
+from planner.inference.inference import (LAWS, GammaEstimator, InferenceConfig, RankLaw,
                                          expected_ranks)
 
 GAMMAS = np.round(np.linspace(0, 1, 11), 2)
@@ -26,8 +26,8 @@ def test_law_likelihood_is_the_estimators_likelihood():
     rng = np.random.default_rng(3)
     acts = np.asarray(PlannerConfig().actions)
     for law in (Law(0.3), Law(0.9), Law(0.08, 0.0, 0.13, 0.045)):
-        est = GammaEstimator(InferenceConfig(temperature=law.temperature,
-                                             pool_width=law.pool_width, lapse=law.lapse))
+        est = GammaEstimator(InferenceConfig(rank=RankLaw(law.temperature, law.pool_width,
+                                                          law.lapse)))
         for _ in range(20):
             values = rng.uniform(0, 1, (11, 6))
             se = rng.uniform(0, 0.05, (11, 6))
@@ -118,7 +118,9 @@ def test_quick_run_replays_the_loops_own_posterior(searches, synthetic_dataset, 
     doc = json.loads((out / "results.json").read_text())
     assert doc["settings"]["inference"]["searches"] == searches
     law = loop_law(doc["settings"])
-    assert (law.temperature, law.pool_width, law.lapse) == LAWS[searches] and not law.inertia
+    want = LAWS[searches]
+    assert (law.temperature, law.pool_width, law.lapse) == (want.temperature, want.pool_width,
+                                                            want.lapse) and not law.inertia
     recs = _records(doc["records"])
     assert len(recs) == 2 and doc["summary"]["observations"] == sum(
         len(r["actions"]) for r in recs)

@@ -234,11 +234,11 @@ def test_the_learned_loop_heuristic_sees_the_replayed_traffic(interaction_root):
     fd = sources.load_file(str(interaction_root), "DR_USA_Roundabout_FT", 3)
     scene = sources.scene_of(fd, 2)
     rec = Recorder(5)
-    st = np.array([scene.ego.s0, scene.ego.v0, scene.opponent.s0, scene.opponent.v0])
+    st = np.array([[scene.ego.s0, scene.ego.v0], [scene.opponent.s0, scene.opponent.v0]])
     poses = [(*scene.ego.history[-1], float(scene.ego.track.psi[scene.ego.start])),
              (*scene.opponent.history[-1],
               float(scene.opponent.track.psi[scene.opponent.start]))]
-    rec.state(0.0, st, poses, 0.5)
+    rec.state(0.0, st, poses, [0.5])
     alone = adapters.loop_heuristic("learned", fd, scene).predict(1, rec.rec)
     amid = adapters.loop_heuristic("learned", fd, scene, traffic="log").predict(1, rec.rec)
     assert alone.modes.shape == amid.modes.shape

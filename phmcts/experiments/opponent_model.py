@@ -96,10 +96,11 @@ def add_args(p, positive_int) -> None:
 
 def build(args) -> tuple[dict, list[dict]]:
     presets, duration, its = loop_budget(args, 1, 1.0)
+    law = _law_switches(args)  # bad switches found before any data is read
     pairs = contested_pairs(args)
     settings = pair_settings(args, args.pairs, pairs) | {
         "presets": presets, "duration_s": duration, "iterations": its,
-        "max_gap_s": args.max_gap, "inference": _law_switches(args)}
+        "max_gap_s": args.max_gap, "inference": law}
     jobs = [{"pair": p, "pair_index": i, "seed": s, "preset": name, "data_root":
              args.data_root, "checkpoint": args.checkpoint, "duration_s": duration,
              "iterations": its, "inference": settings["inference"]}
@@ -147,26 +148,29 @@ LAW_SWITCHES = ("searches", "temperature", "pool_width", "lapse")
 
 def _law_switches(args) -> dict:
     """The loop's inference settings (its mode and law, the mode's defaults filled in)."""
-    from planner.inference.inference import InferenceConfig
-    c = from_flags(InferenceConfig, searches=args.searches, temperature=args.temperature,
-                   pool_width=args.pool_width, lapse=args.lapse)
-    return {k: getattr(c, k) for k in LAW_SWITCHES}
+    from planner.inference.inference import LAWS, RankLaw
+    d = LAWS[args.searches]
+    law = from_flags(RankLaw, *(getattr(d, k) if getattr(args, k) is None
+                                else getattr(args, k) for k in LAW_SWITCHES[1:]))
+    return {"searches": args.searches} | {k: getattr(law, k) for k in LAW_SWITCHES[1:]}
 
 
 def _inference(switches: dict):
     """The loop's inference; with one search per candidate, no pruning (every
     candidate's ranks are recorded, so a replay under any law is exact)."""
-    from planner.inference.inference import InferenceConfig
+    from planner.inference.inference import InferenceConfig, RankLaw
     prune = {"prune": 0.0} if switches["searches"] == "candidates" else {}
-    return InferenceConfig(**switches, **prune)
+    rank = RankLaw(*(switches[k] for k in LAW_SWITCHES[1:]))
+    return InferenceConfig(searches=switches["searches"], rank=rank, **prune)
 
 
 def loop_law(settings: dict) -> Law:
     """The law the loop ran with (runs from before the switches: the estimate mode's)."""
-    from planner.inference.inference import InferenceConfig
-    c = InferenceConfig(**{k: v for k, v in settings.get("inference", {}).items()
-                           if k in LAW_SWITCHES})
-    return Law(c.temperature, 0.0, c.pool_width, c.lapse)
+    from planner.inference.inference import LAWS
+    inf = settings.get("inference", {})
+    d = LAWS[inf.get("searches", "estimate")]
+    t, h, e = (inf.get(k, getattr(d, k)) for k in LAW_SWITCHES[1:])
+    return Law(t, 0.0, h, e)
 
 
 def _more_searches(res, heuristic, agents, seen, steps: int, iterations: int,
@@ -175,12 +179,13 @@ def _more_searches(res, heuristic, agents, seen, steps: int, iterations: int,
     own game (its true gamma, another seed; ``second_search``: the first action it
     chose), and at the first ``own_steps`` steps one search of each :data:`AGAINST`
     gamma's own game (``own_ranks [k, 5, A]``, ``own_lambda [k]``)."""
-    from planner.loop.closed_loop import inference_values
     from planner.game.config import PlannerConfig
     from planner.inference.inference import GammaEstimator, InferenceConfig
+    from planner.inference.sources import CandidateSearches, OpponentGame
     from planner.search.plan import plan
     cfg = PlannerConfig()
     own = GammaEstimator(InferenceConfig(candidates=AGAINST, searches="candidates"))
+    searches = CandidateSearches(iterations)
     out = {"second_search": [], "own_ranks": [], "own_lambda": []}
     for k in range(steps):
         e, o, ranges = opponent_view(res, heuristic, agents, cfg, k)
@@ -189,8 +194,8 @@ def _more_searches(res, heuristic, agents, seen, steps: int, iterations: int,
                      9_000_011 + 1000 * k, **tr).opponent_actions[0]
         out["second_search"].append(int(cfg.actions.index(first)))
         if k < own_steps:
-            values, se, lam = inference_values(e, o, cfg, ranges, own, iterations,
-                                               9_500_017 + k, **tr)
+            values, se, lam = searches.decide(OpponentGame(
+                e, o, cfg, ranges, tr["obstacles"], tr["t_root"], 9_500_017 + k), own)
             out["own_ranks"].append(_ranks(values, se))
             out["own_lambda"].append(round(float(lam), 6))
     return out

@@ -21,7 +21,7 @@ sources (``InferenceConfig.law``):
   :class:`~planner.inference.OpponentLaw` the composition root hands to the loop, the
   opponent's law over its search seeds (learned offline, ``docs/law.md``); ``L = 1``.
 * ``"search"``: values ``R [M, A]`` from searches of the opponent's own game
-  (:func:`planner.loop.closed_loop.inference_values`; one at the estimate, or one per
+  (:mod:`planner.inference.sources`; one at the estimate, or one per
   candidate), turned into a law of ranks:
 
 .. math::
@@ -43,7 +43,7 @@ sources (``InferenceConfig.law``):
   ``mean sigma_E^2`` its mean squared error (``lambda``: the share of the spread that is
   signal), ``K_h(d) = exp(-d^2 / (2 h^2))`` over the candidates that have values,
   ``A_i`` the actions available to candidate ``i``; ``(T, h, epsilon)`` per mode in
-  :data:`LAWS`, ``L = 1.5``. With one search per candidate, ``lambda`` is the
+  :data:`LAWS` (:class:`RankLaw`), ``L = 1.5``. With one search per candidate, ``lambda`` is the
   posterior-weighted mean of the candidates'.
 
 **Pruning.** With ``searches="candidates"`` a candidate whose weight falls below
@@ -70,56 +70,77 @@ LAW_SOURCES = ("learned", "search")
 # search's law errs alike at nearly the same state, the learned law is the law over the
 # opponent's seeds, and those are independent from step to step
 RUN_LENGTHS = {"search": 1.5, "learned": 1.0}
-# each mode's law (temperature T, pool width h, lapse epsilon); see *Pooling and lapses*;
-LAWS = {"estimate": (0.3, 0.0, 0.0), "candidates": (0.08, 0.13, 0.045)}
+PRUNE = 1e-4  # with one search per candidate: not searched below PRUNE x the largest weight
+
+
+@dataclass(frozen=True)
+class RankLaw:
+    """The search law's law of ranks (:func:`rank_law`): the temperature ``T`` (> 0), the
+    pool width ``h`` over the candidates (>= 0; 0: each its own) and the lapse
+    ``epsilon`` (the share of actions taken at random, in [0, 1))."""
+
+    temperature: float
+    pool_width: float = 0.0
+    lapse: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (self.temperature > 0 and self.pool_width >= 0 and 0 <= self.lapse < 1):
+            raise ValueError("the rank law needs temperature > 0, pool_width >= 0 and "
+                             "0 <= lapse < 1")
+
+
+# each search mode's law; see *Pooling and lapses* in docs/search_law.md
+LAWS = {"estimate": RankLaw(0.3), "candidates": RankLaw(0.08, 0.13, 0.045)}
 
 
 @dataclass(frozen=True)
 class InferenceConfig:
+    """The ego's belief about the opponent's gamma: the ``candidates`` (at least two in
+    [0, 1]) and their ``prior`` (None: uniform); an observation is the opponent's mean
+    acceleration over ``window`` simulation steps, matched with ``accel_sigma`` (m/s^2);
+    ``law`` (:data:`LAW_SOURCES`) names where each candidate's law of the opponent's
+    first action comes from, and for the search law ``searches`` (:data:`SEARCHES`) how
+    many searches make it and ``rank`` its law of ranks (None: the mode's,
+    :data:`LAWS`); with one search per candidate, ``prune`` (*Pruning*). The
+    observations per independent decision ``run_length`` follow from ``law``
+    (:data:`RUN_LENGTHS`)."""
+
     candidates: tuple[float, ...] = tuple(np.round(np.linspace(0.0, 1.0, 11), 2))
-    prior: tuple[float, ...] | None = None  # uniform
+    prior: tuple[float, ...] | None = None
     window: int = 1
-    temperature: float | None = None  # None: the mode's (LAWS)
     accel_sigma: float = 0.25
-    iterations: int | None = None  # None: the planners' own budget
-    prune: float = 1e-4
+    law: str = "search"
     searches: str = "estimate"
-    evidence_weight: bool = True  # lambda; False: every observation counts fully
-    run_length: float | None = None  # observations per decision (kappa = 1 / it); RUN_LENGTHS
-    pool_width: float | None = None  # h: each candidate's law pooled over its neighbours
-    lapse: float | None = None  # epsilon: the share of actions taken at random
-    law: str = "search"  # LAW_SOURCES; "learned" needs a law handed to the loop
+    rank: RankLaw | None = None
+    prune: float = PRUNE
 
     def __post_init__(self) -> None:
         if self.law not in LAW_SOURCES:
             raise ValueError(f"law must be one of {', '.join(LAW_SOURCES)}")
-        if self.run_length is None:
-            object.__setattr__(self, "run_length", RUN_LENGTHS[self.law])
         if self.searches not in SEARCHES:
             raise ValueError(f"searches must be one of {', '.join(SEARCHES)}")
-        for name, value in zip(("temperature", "pool_width", "lapse"), LAWS[self.searches]):
-            if getattr(self, name) is None:
-                object.__setattr__(self, name, value)
+        if self.rank is None:
+            object.__setattr__(self, "rank", LAWS[self.searches])
+        if not isinstance(self.rank, RankLaw):
+            raise TypeError("rank must be a RankLaw")
         c = np.asarray(self.candidates, dtype=float)
         if len(c) < 2 or np.any((c < 0) | (c > 1)):
             raise ValueError("gamma candidates: at least two values in [0, 1]")
         if self.prior is not None and (len(self.prior) != len(c) or min(self.prior) < 0
                                        or sum(self.prior) <= 0):
             raise ValueError("the prior needs one non-negative weight per candidate")
-        if not (self.window >= 1 and self.temperature > 0 and self.accel_sigma > 0):
-            raise ValueError("window >= 1, temperature > 0 and accel_sigma > 0 are required")
-        if not ((self.iterations is None or self.iterations >= 1) and 0 <= self.prune < 1):
-            raise ValueError("iterations >= 1 (or None) and 0 <= prune < 1 are required")
-        if not self.run_length >= 1:
-            raise ValueError("run_length (observations per independent decision) must be >= 1")
-        if not (self.pool_width >= 0 and 0 <= self.lapse < 1):
-            raise ValueError("pool_width >= 0 and 0 <= lapse < 1 are required")
+        if not (self.window >= 1 and self.accel_sigma > 0 and 0 <= self.prune < 1):
+            raise ValueError("window >= 1, accel_sigma > 0 and 0 <= prune < 1 are required")
+
+    @property
+    def run_length(self) -> float:
+        """Observations per independent decision (``kappa = min(1, window / L)``)."""
+        return RUN_LENGTHS[self.law]
 
     def weight(self, lam: float) -> float:
-        """An observation's weight ``kappa lambda`` (``kappa = min(1, window /
-        run_length)``; ``lambda`` counted only with ``evidence_weight``)."""
-        kappa = min(1.0, self.window / self.run_length)
-        return kappa * (lam if self.evidence_weight else 1.0)
+        """An observation's weight ``kappa lambda``, ``kappa = min(1, window /
+        run_length)``."""
+        return min(1.0, self.window / self.run_length) * lam
 
 
 def expected_ranks(values: np.ndarray, se: np.ndarray) -> np.ndarray:
@@ -247,8 +268,9 @@ class GammaEstimator:
         s = np.zeros_like(r) if se is None else np.asarray(se, dtype=float)
         if s.shape != r.shape:
             raise ValueError("one standard error per action value is needed")
-        return rank_law(expected_ranks(r, s)[None], self.gammas, self.cfg.temperature,
-                        self.cfg.pool_width, self.cfg.lapse)[0]
+        law = self.cfg.rank
+        return rank_law(expected_ranks(r, s)[None], self.gammas, law.temperature,
+                        law.pool_width, law.lapse)[0]
 
     def likelihood(self, values: np.ndarray, actions, a_obs: float,
                    se: np.ndarray | None = None) -> np.ndarray:

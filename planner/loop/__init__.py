@@ -1,16 +1,16 @@
-"""The closed loops: both agents planned every step with the ego's inference
-(:mod:`.closed_loop`), its recorder and outcome (:mod:`.sim_record`), the replayed
-traffic (:mod:`.loop_traffic`) and the loop of M agents (:mod:`.group_loop`).
+"""The closed loops: one skeleton and heuristic vocabulary (:mod:`.skeleton`), the pair
+with the ego's inference (:mod:`.closed_loop`), the loop of M agents (:mod:`.group_loop`),
+their one recorder, outcome and result (:mod:`.sim_record`) and the replayed traffic
+(:mod:`.loop_traffic`).
 """
 
 from .. import _lazy_api
 
 __getattr__, __all__ = _lazy_api(__name__, {
-    "SimConfig": "closed_loop", "LoopHeuristic": "closed_loop",
-    "GameState": "closed_loop", "simulate": "closed_loop",
+    "SimConfig": "closed_loop", "GameState": "closed_loop", "simulate": "closed_loop",
+    "LoopHeuristic": "skeleton", "run_steps": "skeleton", "plan_view": "skeleton",
     "SimResult": "sim_record", "Outcome": "sim_record", "Recorder": "sim_record",
     "loop_joint": "sim_record",
     "LoopTraffic": "loop_traffic",
-    "GroupHeuristic": "group_loop", "GroupSimResult": "group_loop",
     "simulate_group": "group_loop",
 })

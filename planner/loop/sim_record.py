@@ -1,10 +1,12 @@
 """What a closed loop records and how its outcome is judged.
 
 * :class:`Recorder` collects one row per simulation step (states, poses, the ego's
-  estimate and evidence weight, its inferred and predicted opponent trajectories, the
-  step timings) and turns them into a :class:`SimResult`.
-* :class:`Outcome` detects, step by step, a collision of the true boxes, who reached its
-  interaction point first, and when the loop is over (the duration, or a path's end).
+  estimates and evidence weights, its inferred and predicted trajectory of opponent 1,
+  the step timings) and turns them into a :class:`SimResult` (the pair's and the
+  group's, M agents).
+* :class:`Outcome` detects, step by step, a collision of any two true boxes, the order
+  through the interaction points, and when the loop is over (the duration, or a path's
+  end).
 """
 
 from __future__ import annotations
@@ -24,8 +26,7 @@ class TrafficRecord:
     """The replayed traffic a loop saw (keywords only, none by default):
     ``traffic_ids [V]``, ``traffic_size [V, 2]`` (length, width), ``traffic_xy [n, V, 2]``
     / ``traffic_heading [n, V]`` (NaN where absent) and ``traffic_near`` (per decision
-    step, the ids within reach of the ego's plan); the pair's and the group's results
-    both carry it (:func:`traffic_fields` fills it)."""
+    step, the ids within reach of the ego's plan); :func:`traffic_fields` fills it."""
 
     traffic_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     traffic_size: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
@@ -51,57 +52,79 @@ class LoopStates(TrafficRecord):
 
 @dataclass(frozen=True)
 class SimResult(LoopStates):
-    """Per step ``t [n]``; ``s, v, a [n, 2]`` (ego, opponent); ``xy [n, 2, 2]``;
-    ``heading [n, 2]``; ``gamma_estimate [n]`` (the ego's estimate of the opponent);
-    ``inferred_xy [n, N, 2]`` (the opponent's positions at the planning steps in the
-    ego's joint plan) and ``predicted_xy [n, N, 2]`` (the most probable mode of the ego's
-    heuristic about the opponent), NaN where there is none (the last step); ``evidence
-    [n]`` (the weight ``kappa lambda`` the observation *after* step k got, NaN at the
-    last step); ``timing``: per decision step (``[n - 1]`` each) the wall milliseconds
-    of the ego's step (its heuristic, plan and inference), the opponent's step (its
-    heuristic and plan) and the ego's inference alone. The replayed traffic
-    (:mod:`planner.loop.loop_traffic`) as in :class:`TrafficRecord`, and ``traffic_outcome``
+    """One closed loop of M planned vehicles (the pair: M = 2, ego first), per step ``t
+    [n]``: the states of :class:`LoopStates`; ``estimates [n, M - 1]`` (the ego's
+    estimate of each opponent's gamma); ``gammas [M]`` (the truth); ``inferred_xy [n, N,
+    2]`` (opponent 1's positions at the planning steps in the ego's joint plan) and
+    ``predicted_xy [n, N, 2]`` (the most probable mode of the ego's heuristic about it),
+    NaN where there is none (the last step); ``collision`` (of any two planned cars'
+    true boxes), ``min_distance_m`` (over pairs), ``order`` (agents in the order they
+    reached their interaction points, ``s_ip [M]`` m; those that did not are left out),
+    ``evidence [n, M - 1]`` (the weight ``kappa lambda`` each observation *after* step
+    k got, NaN at the last step); ``timing``: per decision step (``[n - 1]`` each) the
+    wall milliseconds of the loop's :data:`TIMINGS` (the pair) or ``step_ms`` (a
+    group: all plans and inference). The replayed traffic (:mod:`planner.loop.
+    loop_traffic`) as in :class:`TrafficRecord`, and ``traffic_outcome``
     (``traffic_collisions``, ``traffic_collisions_at_fault``, ``traffic_hit``,
     ``traffic_contacts``)."""
 
-    gamma_estimate: np.ndarray
+    estimates: np.ndarray
+    gammas: tuple
     inferred_xy: np.ndarray
     predicted_xy: np.ndarray
-    gamma_ego: float
-    gamma_opponent: float
     collision: bool
     min_distance_m: float
-    first_through: str
-    s_ip: tuple[float, float]
-    evidence: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    order: tuple
+    s_ip: tuple
+    evidence: np.ndarray = field(default_factory=lambda: np.zeros((0, 1)))
     timing: dict = field(default_factory=dict)
     traffic_outcome: dict = field(default_factory=dict)
 
-    def converged_at_s(self, tol: float = BELIEF_TOL) -> float | None:
-        """First time from which the estimate stays within ``tol`` of the truth."""
-        return converged_at(self.t, self.gamma_estimate, self.gamma_opponent, tol)
+    @property
+    def gamma_estimate(self) -> np.ndarray:
+        """``[n]``: the ego's estimate of opponent 1 (the pair's opponent)."""
+        return self.estimates[:, 0]
+
+    @property
+    def gamma_ego(self) -> float:
+        return self.gammas[0]
+
+    @property
+    def gamma_opponent(self) -> float:
+        return self.gammas[1]
+
+    @property
+    def first_through(self) -> str:
+        """``ego``, ``opponent`` (any other agent) or ``none``: who reached its
+        interaction point first."""
+        return "none" if not self.order else ("ego" if self.order[0] == 0 else "opponent")
+
+    def converged_at_s(self, tol: float = BELIEF_TOL, j: int = 1) -> float | None:
+        """First time from which the estimate of opponent ``j`` (agent index, 1 the
+        pair's opponent) stays within ``tol`` of the truth."""
+        return converged_at(self.t, self.estimates[:, j - 1], self.gammas[j], tol)
 
     def record_until(self, k: int) -> dict:
         """The states of steps ``0..k`` in the :class:`Recorder`'s ``rec`` layout (the
-        fields a :class:`planner.loop.closed_loop.Predictor` reads), as the loop held them
-        at step ``k``."""
+        fields a :class:`planner.loop.skeleton.LoopHeuristic`'s predictor reads), as the
+        loop held them at step ``k``."""
         return {"t": list(self.t[:k + 1]), "s": self.s[:k + 1], "v": self.v[:k + 1],
                 "xy": self.xy[:k + 1], "heading": self.heading[:k + 1]}
 
     def timing_summary(self) -> dict:
-        """``{name: {"median", "p99"}}`` in ms for :data:`TIMINGS` (empty loops: None)."""
+        """``{name: {"median", "p99"}}`` in ms for each timing (empty loops: None)."""
         out = {}
-        for name in TIMINGS:
-            ms = np.asarray(self.timing.get(name, []), dtype=float)
+        for name, ms in self.timing.items():
+            ms = np.asarray(ms, dtype=float)
             out[name] = ({"median": round(float(np.median(ms)), 3),
                           "p99": round(float(np.percentile(ms, 99)), 3)} if len(ms) else None)
         return out
 
     def joint_errors(self, stride: int) -> dict:
         """The ego's planner as a joint predictor in the loop: distances ``[K, N]``
-        between the opponent's actual positions ``stride * j`` steps later (j = 1..N)
-        and the ``inferred`` / ``predicted`` ones, over the K steps whose whole horizon
-        was simulated and that had a prediction."""
+        between opponent 1's actual positions ``stride * j`` steps later (j = 1..N) and
+        the ``inferred`` / ``predicted`` ones, over the K steps whose whole horizon was
+        simulated and that had a prediction."""
         n, horizon = self.inferred_xy.shape[:2]
         ks = [k for k in range(n) if k + stride * horizon < len(self.t)
               and np.isfinite(self.inferred_xy[k]).all()
@@ -134,69 +157,82 @@ def loop_joint(res: SimResult, cfg: PlannerConfig, sim) -> dict:
 
 
 class Outcome:
-    """Collision, first through the interaction point, and the end of the loop."""
+    """Collisions of any two planned cars, the order through the interaction points,
+    and the end of the loop (its duration, or any path's end)."""
 
-    def __init__(self, sizes, s_ip: tuple[float, float], path_lengths, steps: int) -> None:
+    def __init__(self, sizes, s_ip, path_lengths, steps: int) -> None:
         self.half = [(length / 2, width / 2) for length, width in sizes]
-        self.s_ip, self.lengths, self.steps = s_ip, path_lengths, steps
-        self.collision, self.first = False, "none"
+        self.s_ip, self.lengths, self.steps = tuple(s_ip), path_lengths, steps
+        self.collision, self.reached = False, {}
+
+    @property
+    def order(self) -> tuple:
+        """The agents that reached their interaction points, by step (ties: index)."""
+        return tuple(sorted(self.reached, key=lambda i: (self.reached[i], i)))
 
     def observe(self, k: int, st: np.ndarray, poses) -> bool:
-        """Updates the outcome with step ``k``'s state ``[4]`` and poses ``[(x, y, h)] x
-        2``; returns whether the loop ends here."""
-        if boxes_overlap(*poses[0], *self.half[0], *poses[1], *self.half[1]):
-            self.collision = True
-        if self.first == "none" and (st[0] >= self.s_ip[0] or st[2] >= self.s_ip[1]):
-            self.first = "ego" if st[0] >= self.s_ip[0] else "opponent"
-        return (k == self.steps or st[0] >= self.lengths[0] - 1
-                or st[2] >= self.lengths[1] - 1)
+        """Updates the outcome with step ``k``'s state ``[M, 2]`` and poses ``[(x, y,
+        h)] x M``; returns whether the loop ends here."""
+        m = len(st)
+        for i in range(m):
+            if i not in self.reached and st[i, 0] >= self.s_ip[i]:
+                self.reached[i] = k
+            for j in range(i):
+                self.collision |= boxes_overlap(*poses[j], *self.half[j], *poses[i],
+                                                *self.half[i])
+        return k == self.steps or any(st[i, 0] >= self.lengths[i] - 1 for i in range(m))
 
 
 class Recorder:
     """The loop's rows; ``rec`` (lists ``t``, ``s``, ``v``, ``xy``, ``heading``) is what a
-    learned heuristic reads as the history so far."""
+    learned heuristic reads as the history so far; ``timings``: the names of the step
+    timings the loop reports."""
 
-    def __init__(self, horizon: int) -> None:
-        self.rec = {k: [] for k in ("t", "s", "v", "a", "xy", "heading", "gamma", "inferred",
-                                    "predicted", "evidence")}
-        self.timing = {k: [] for k in TIMINGS}
+    def __init__(self, horizon: int, timings=TIMINGS) -> None:
+        self.rec = {k: [] for k in ("t", "s", "v", "a", "xy", "heading", "estimates",
+                                    "inferred", "predicted", "evidence")}
+        self.timing = {k: [] for k in timings}
         self.none = np.full((horizon, 2), np.nan)
         self.near = []
 
-    def state(self, t: float, st: np.ndarray, poses, estimate: float) -> None:
+    def state(self, t: float, st: np.ndarray, poses, estimates) -> None:
+        """Step ``t``'s state ``[M, 2]``, poses ``[(x, y, h)] x M`` and the ego's
+        estimates ``[M - 1]``."""
         r = self.rec
         r["t"].append(t)
-        r["s"].append(st[[0, 2]].copy())
-        r["v"].append(st[[1, 3]].copy())
+        r["s"].append(st[:, 0].copy())
+        r["v"].append(st[:, 1].copy())
         r["xy"].append([p[:2] for p in poses])
         r["heading"].append([p[2] for p in poses])
-        r["gamma"].append(estimate)
+        r["estimates"].append(list(estimates))
 
     def decision(self, actions, inferred, predicted, ms: dict, near=()) -> None:
         self.near.append(tuple(near))
         self.rec["a"].append(actions)
         self.rec["inferred"].append(inferred)
         self.rec["predicted"].append(self.none if predicted is None else predicted)
-        for k in TIMINGS:
+        for k in self.timing:
             self.timing[k].append(ms[k])
 
-    def evidence(self, weight: float) -> None:
-        self.rec["evidence"].append(weight)
+    def evidence(self, weights) -> None:
+        self.rec["evidence"].append(list(weights))
 
     def result(self, gammas, outcome: Outcome, world=None) -> SimResult:
         r = self.rec
-        n = len(r["t"])
+        n, m = len(r["t"]), len(gammas)
         xy = np.asarray(r["xy"], dtype=float)
-        dist = np.hypot(*(xy[:, 0] - xy[:, 1]).T)
+        dist = min(float(np.hypot(*(xy[:, i] - xy[:, j]).T).min())
+                   for i in range(m) for j in range(i))
         pad = [self.none] * (n - len(r["inferred"]))
-        acts = r["a"] + [[0.0, 0.0]] * (n - len(r["a"]))
-        ev = r["evidence"] + [np.nan] * (n - len(r["evidence"]))
+        acts = r["a"] + [[0.0] * m] * (n - len(r["a"]))
+        ev = r["evidence"] + [[np.nan] * (m - 1)] * (n - len(r["evidence"]))
         return SimResult(np.asarray(r["t"]), np.asarray(r["s"]), np.asarray(r["v"]),
                          np.asarray(acts, dtype=float), xy, np.asarray(r["heading"]),
-                         np.asarray(r["gamma"]), np.asarray(r["inferred"] + pad),
-                         np.asarray(r["predicted"] + pad), gammas[0], gammas[1],
-                         outcome.collision, float(dist.min()), outcome.first,
-                         outcome.s_ip, np.asarray(ev, dtype=float),
+                         np.asarray(r["estimates"], dtype=float).reshape(n, m - 1),
+                         tuple(gammas), np.asarray(r["inferred"] + pad),
+                         np.asarray(r["predicted"] + pad), outcome.collision, dist,
+                         outcome.order, outcome.s_ip,
+                         np.asarray(ev, dtype=float).reshape(n, m - 1),
                          {k: np.asarray(v) for k, v in self.timing.items()},
                          traffic_near=tuple(self.near), **traffic_fields(world, n))
 

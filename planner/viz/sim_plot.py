@@ -113,7 +113,7 @@ def plot_closed_loop(res, sizes, road_map=None, axes=None, every: int = 5):
 
 
 def plot_group_loop(res, sizes, names, road_map=None, axes=None, every: int = 5):
-    """A group's loop (:class:`planner.loop.GroupSimResult`): the time-lapse, the
+    """A group's loop (:class:`planner.loop.SimResult` of M agents): the time-lapse, the
     speeds and the ego's estimate of each follower against its truth."""
     fig, axes = _axes(axes)
     _timelapse(axes[0], res, sizes, road_map, every, names)
@@ -166,8 +166,7 @@ def animate(res, sizes, path: str | Path, road_map=None, fps: int = 10) -> Path:
         for poly, face, edge in _traffic_at(res, k):
             others.append(ax.add_patch(Polygon(poly, closed=True, facecolor=face,
                                                edgecolor=edge, zorder=18)))
-        est = res.gamma_estimate[k:k + 1] if hasattr(res, "gamma_estimate") else \
-            res.estimates[k]
+        est = res.estimates[k]
         label.set_text(f"t = {res.t[k]:.1f} s   v = "
                        + " / ".join(f"{v:.1f}" for v in res.v[k]) + " m/s   gamma estimate "
                        + " / ".join(f"{e:.2f}" for e in est))

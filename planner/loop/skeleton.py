@@ -1,0 +1,114 @@
+"""The closed loop's skeleton, one for the pair (:mod:`.closed_loop`) and the group of M
+agents (:mod:`.group_loop`), and the heuristic vocabulary both use.
+
+**The step.** At every simulation step ``k`` (``dt`` = one recorded frame): the loop's
+body records the state ``st [M, 2]`` (arc length m, speed m/s per agent; it says
+whether the loop ends there), every agent plans and the ego makes one decision about
+each opponent (:meth:`LoopBody.decide`), all agents advance by ``dt`` with their first
+planned acceleration (:func:`planner.game.advance`: the speed held in ``[0, v_max]``),
+and once ``window`` steps have passed, the opponent ``j``'s speed change over them
+updates the ego's belief about ``j`` from the decision made then
+(:meth:`LoopBody.observe`, Algorithm 3).
+
+**Heuristics** (:class:`LoopHeuristic`, one vocabulary with the CLI: ``learned |
+noisy-gt | none``): ``learned`` calls ``predict(who, record) -> Prediction`` (the
+composition root's ensemble on the simulated histories); ``noisy-gt`` is the closed-loop
+analogue of the paper's noisy ground truth: the other agent's latest plan re-simulated
+from its state (:func:`plan_view`), N(0, 0.4^2) m per point, K = 6 (before any plan
+exists, constant speed); ``none`` plans without one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Protocol
+
+import numpy as np
+
+from data.prediction import Prediction
+
+from ..game.config import HEURISTICS, PlannerConfig
+from ..game.dynamics import advance, pose
+
+
+@dataclass(frozen=True)
+class LoopHeuristic:
+    """Which heuristic the planners use (``kind`` in ``learned | noisy-gt | none``);
+    ``predict(who, record) -> Prediction`` is required for ``learned`` and only there
+    (``record``: the loop's lists ``t``, ``s``, ``v``, ``xy``, ``heading`` so far)."""
+
+    kind: str = "none"
+    predict: Callable | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in HEURISTICS:
+            raise ValueError(f"unknown heuristic {self.kind!r} (choose from "
+                             f"{', '.join(HEURISTICS)})")
+        if (self.kind == "learned") != (self.predict is not None):
+            raise ValueError("a predictor is needed for the learned heuristic, and only there")
+
+
+def plan_points(g, cfg: PlannerConfig, who: int, st: np.ndarray, actions) -> np.ndarray:
+    """``[N, 2]``: agent ``who``'s latest plan ``actions [N]`` re-simulated from its state
+    ``st[who]`` on its path in the game ``g`` (constant speed where there is no plan)."""
+    s, v = st[who]
+    path, ds = g.path_of(who)
+    pts = []
+    for a in (actions if actions is not None else np.zeros(cfg.horizon)):
+        s, v = advance(s, v, a, cfg.dt, g.vmax[who])
+        pts.append(pose(path, ds, s)[:2])
+    return np.asarray(pts)
+
+
+def plan_view(g, cfg: PlannerConfig, who: int, st: np.ndarray, actions, t_now: float,
+              noise_m: float, rng: np.random.Generator | None = None) -> Prediction:
+    """The noisy-GT view of agent ``who``'s plan (:func:`plan_points`): with ``rng`` a
+    fresh draw (K = 6, N(0, noise_m^2) m per point); without, the view's expectation,
+    one mode on the plan with the noise's covariance (what another agent can know of
+    the draw someone else sees: it differs from that draw by the noise's variance once,
+    a fresh draw of its own by twice)."""
+    pts = plan_points(g, cfg, who, st, actions)
+    if rng is not None:
+        return Prediction.from_ground_truth(pts, cfg.dt, t_now, who, rng, 6, noise_m)
+    covs = np.broadcast_to(np.eye(2) * noise_m ** 2, (1, len(pts), 2, 2)).copy()
+    return Prediction(pts[None], np.ones(1), covs, cfg.dt, t_now, who)
+
+
+class LoopBody(Protocol):
+    def record(self, k: int, st: np.ndarray) -> bool:
+        """Records step ``k``'s state ``[M, 2]``; whether the loop ends here."""
+
+    def decide(self, k: int, st: np.ndarray) -> tuple[list, list]:
+        """Every agent's acceleration ``[M]`` (m/s^2) and the ego's decision about each
+        opponent ``[M - 1]`` at step ``k``."""
+
+    def observe(self, k: int, j: int, decision, v_then: float, v_now: float,
+                action: float) -> float:
+        """The ego's update about opponent ``j`` from its ``decision`` ``window`` steps
+        ago, its speed then and now and the acceleration it applied at step ``k``; the
+        weight the observation got."""
+
+    def evidence(self, weights: list) -> None:
+        """The weights ``[M - 1]`` the step's observations got (0 before ``window``)."""
+
+
+def run_steps(body: LoopBody, st: np.ndarray, vmax, *, steps: int, dt: float,
+              window: int) -> None:
+    """Runs the loop from ``st [M, 2]`` (updated in place) for at most ``steps`` steps of
+    ``dt`` s (``vmax [M]`` m/s; see the module docstring)."""
+    decisions, speeds = [], []
+    m = len(st)
+    for k in range(steps + 1):
+        speeds.append(st[:, 1].copy())
+        if body.record(k, st):
+            return
+        actions, decided = body.decide(k, st)
+        decisions.append(decided)
+        for i in range(m):
+            st[i] = advance(st[i, 0], st[i, 1], actions[i], dt, vmax[i])
+        if len(decisions) < window:
+            body.evidence([0.0] * (m - 1))
+            continue
+        body.evidence([body.observe(k, j, decisions[-window][j - 1],
+                                    float(speeds[-window][j]), float(st[j, 1]), actions[j])
+                       for j in range(1, m)])
