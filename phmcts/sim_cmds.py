@@ -67,6 +67,9 @@ def add_evaluate_joint(sub, positive_int, non_negative_int) -> None:
     p.add_argument("--iterations", type=budget, default=30000)
     p.add_argument("--checkpoint", metavar="PATH")
     p.add_argument("--seed", type=non_negative_int, default=0)
+    p.add_argument("--plot", metavar="PNG", help="the joint modes of one pair (--plot-pair)")
+    p.add_argument("--plot-pair", type=non_negative_int, default=0, metavar="I",
+                   help="which of the evaluated pairs --plot draws (default 0)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=cmd_evaluate_joint)
 
@@ -196,33 +199,13 @@ def joint_errors(fd, scene, heuristic: str, seed: int, pair_index: int, iteratio
 
 
 def cmd_evaluate_joint(args) -> int:
-    from data.dataset import Dataset, parse_file_list
-    from data.scene import build_scene
-
-    from . import sources
-    from .experiments.common import pair_from_json, select_pairs
-    ds = Dataset.open(args.data_root)
-    ds.check_scenario(args.scenario)
-    if args.files:
-        pairs = []
-        for f in parse_file_list(args.files):
-            ds.track_file(args.scenario, f)
-            fd = sources.load_file(args.data_root, args.scenario, f)
-            pairs += [p.to_json() | {"scenario": args.scenario, "case_id": p.case_id}
-                      for p in sources.mined(fd)]
-        pairs = pairs[:args.pairs]
-        if not pairs:
-            raise DataError(f"no pairs in files {args.files} of {args.scenario}")
-    else:
-        pairs = select_pairs(args.data_root, args.scenario, "val", args.pairs)
+    if args.plot:
+        check_file(args.plot, what="figure")
+    pairs = _joint_pairs(args)
+    if args.plot and not args.plot_pair < len(pairs):
+        raise DataError(f"--plot-pair {args.plot_pair}: only {len(pairs)} pairs evaluated")
     t0 = time.perf_counter()
-    rows = []
-    for i, pj in enumerate(pairs):
-        pair = pair_from_json(pj)
-        fd = sources.load_file(args.data_root, args.scenario, pair.file)
-        scene = build_scene(fd.tracks, pair, fd.road_map)
-        rows.append(joint_errors(fd, scene, args.heuristic, args.seed, i, args.iterations,
-                                 args.checkpoint))
+    rows, joint = _evaluate_pairs(args, pairs)
     arr = {k: np.array([r[k] for r in rows]) for k in ("inferred", "prediction")}
     doc = {"pairs": len(rows), "heuristic": args.heuristic, "seed": args.seed,
            "inferred": {"ADE": round(float(arr["inferred"][:, 0].mean()), 4),
@@ -231,6 +214,7 @@ def cmd_evaluate_joint(args) -> int:
                           "FDE": round(float(arr["prediction"][:, 1].mean()), 4)},
            "inferred_better_ade_share": round(float(np.mean(arr["inferred"][:, 0]
                                                             < arr["prediction"][:, 0])), 4),
+           "joint": _joint_doc(joint),
            "wall_time_s": round(time.perf_counter() - t0, 2)}
     if args.json:
         print(json.dumps(doc))
@@ -239,4 +223,122 @@ def cmd_evaluate_joint(args) -> int:
           f"{doc['inferred']['ADE']:.3f} FDE {doc['inferred']['FDE']:.3f}; prediction ADE "
           f"{doc['prediction']['ADE']:.3f} FDE {doc['prediction']['FDE']:.3f}; inferred better "
           f"on {100 * doc['inferred_better_ade_share']:.0f}% of pairs")
+    _print_joint(doc["joint"])
     return 0
+
+
+def _joint_pairs(args) -> list[dict]:
+    """The pairs ``evaluate-joint`` scores: every mined pair of ``--files`` (up to
+    ``--pairs``), else ``--pairs`` validation pairs round-robin over the files."""
+    from data.dataset import Dataset, parse_file_list
+
+    from . import sources
+    from .experiments.common import select_pairs
+    ds = Dataset.open(args.data_root)
+    ds.check_scenario(args.scenario)
+    if not args.files:
+        return select_pairs(args.data_root, args.scenario, "val", args.pairs)
+    pairs = []
+    for f in parse_file_list(args.files):
+        ds.track_file(args.scenario, f)
+        fd = sources.load_file(args.data_root, args.scenario, f)
+        pairs += [p.to_json() | {"scenario": args.scenario, "case_id": p.case_id}
+                  for p in sources.mined(fd)]
+    if not pairs:
+        raise DataError(f"no pairs in files {args.files} of {args.scenario}")
+    return pairs[:args.pairs]
+
+
+def _evaluate_pairs(args, pairs: list[dict]) -> tuple[list, list]:
+    """Per pair, the single inferred trajectory's errors and the joint metrics (and the
+    ``--plot`` of pair ``--plot-pair``)."""
+    import sys
+
+    from tqdm import tqdm
+
+    from data.scene import build_scene
+
+    from . import sources
+    from .experiments.common import pair_from_json
+    rows, joint = [], []
+    for i, pj in enumerate(tqdm(pairs, desc="pairs", unit="pair", disable=None,
+                                file=sys.stderr)):
+        pair = pair_from_json(pj)
+        fd = sources.load_file(args.data_root, args.scenario, pair.file)
+        scene = build_scene(fd.tracks, pair, fd.road_map)
+        rows.append(joint_errors(fd, scene, args.heuristic, args.seed, i, args.iterations,
+                                 args.checkpoint))
+        joint.append(_joint_row(fd, scene, args.checkpoint))
+        if args.plot and i == args.plot_pair:
+            _plot_joint(args.plot, fd, scene, args.checkpoint)
+    return rows, joint
+
+
+def _plot_joint(path: str, fd, scene, checkpoint) -> None:
+    """The pair's six most probable joint modes of the product of marginals beside the
+    game's joint modes, over the recorded futures."""
+    from data.plotting import save
+    from planner.viz.joint_plot import plot_joint_modes
+
+    from . import joint_eval as je
+    w = je.pair_window(fd, scene, checkpoint)
+    if w is None:
+        raise DataError("--plot-pair: a driver's recording ends before the predictor's "
+                        "horizon")
+    gammas = je.courtesies(fd, scene, checkpoint)
+    fig = plot_joint_modes(
+        [("product of marginals: its six most probable joint modes",
+          je.joint_of(w, "marginal").top(6)),
+         (f"the game's joint modes (gamma {gammas[0]:.2f} / {gammas[1]:.2f})",
+          je.joint_of(w, "game", gammas))], w.gt, w.now.start, fd.road_map)
+    save(fig.axes[0], path)
+
+
+def _joint_row(fd, scene, checkpoint) -> dict | None:
+    """One pair's joint metrics, marginal and game (None: a recording ends early), and
+    the wall milliseconds of the game's joint prediction (both drivers' predictions at
+    the three frames, the courtesy posterior, the game's law and its six modes)."""
+    from . import joint_eval as je
+    t0 = time.perf_counter()
+    w = je.pair_window(fd, scene, checkpoint)
+    if w is None:
+        return None
+    gammas = je.courtesies(fd, scene, checkpoint)
+    game = je.joint_of(w, "game", gammas)
+    ms = (time.perf_counter() - t0) * 1000
+    return {m: je.scores(w, game if m == "game" else je.joint_of(w, m, gammas))
+            for m in je.METHODS} | {"gammas": [round(g, 4) for g in gammas], "ms": ms}
+
+
+def _joint_doc(rows: list) -> dict:
+    """``{"windows", "gammas" (per window, the drivers' inferred courtesies),
+    "game_ms_per_pair" ({"median", "p90"}: the game's joint prediction), "marginal"
+    | "game" | "game_gamma05" | "cover_only": {metric: {"mean", "ci95", "n"}},
+    "game_minus_marginal" | "game_minus_game_gamma05" | "game_minus_cover_only": {metric:
+    {...}}}``: means over the pairs with 95% intervals, and the paired differences."""
+    from .experiments.common import mean_ci
+    from .joint_eval import METHODS
+    rows = [r for r in rows if r is not None]
+    keys = list(rows[0]["marginal"]) if rows else []
+    ms = np.array([r["ms"] for r in rows])
+    doc = {"windows": len(rows), "gammas": [r["gammas"] for r in rows],
+           "game_ms_per_pair": {"median": round(float(np.median(ms)), 1),
+                                "p90": round(float(np.percentile(ms, 90)), 1)}
+           if len(ms) else None}
+    for m in METHODS:
+        doc[m] = {k: mean_ci([r[m][k] for r in rows]) for k in keys}
+    for name, a, b in (("game_minus_marginal", "game", "marginal"),
+                       ("game_minus_game_gamma05", "game", "game_gamma05"),
+                       ("game_minus_cover_only", "game", "cover_only")):
+        doc[name] = {k: mean_ci([r[a][k] - r[b][k] for r in rows]) for k in keys}
+    return doc
+
+
+def _print_joint(j: dict) -> None:
+    if not j["windows"]:
+        return
+    print(f"joint prediction, {j['windows']} windows (mean, 95% interval; the game's "
+          f"{j['game_ms_per_pair']['median']:.0f} ms a pair, median):")
+    for k, d in j["game_minus_marginal"].items():
+        print(f"  {k}: marginal {j['marginal'][k]['mean']:.3f}, game "
+              f"{j['game'][k]['mean']:.3f} (difference {d['mean']:+.3f} +- {d['ci95']:.3f})")

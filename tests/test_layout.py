@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-ROOMS = ("game", "search", "values", "inference", "loop", "viz")
+ROOMS = ("game", "search", "values", "inference", "loop", "joint", "viz")
 
 
 def test_the_planner_is_rooms_with_few_files_at_the_top():

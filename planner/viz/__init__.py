@@ -1,4 +1,4 @@
-"""Plots of plans, searches and closed loops (headless; each takes an optional
+"""Plots of plans, searches, closed loops and joint modes (headless; each takes an optional
 ``ax`` and never shows).
 """
 
@@ -7,4 +7,5 @@ from .. import _lazy_api
 __getattr__, __all__ = _lazy_api(__name__, {
     "plot_plan_map": "plot", "plot_group_plan": "plot", "plot_search": "plot",
     "plot_closed_loop": "sim_plot", "plot_group_loop": "sim_plot", "animate": "sim_plot",
+    "plot_joint_modes": "joint_plot",
 })

@@ -1,0 +1,122 @@
+"""The planner as a joint predictor of real drivers (``phmcts evaluate-joint``'s joint
+metrics, issue 28): both drivers' learned marginals at the pair's start frame, the
+product of marginals (its six most probable joint modes) against the game's joint modes
+(:func:`planner.joint.game_joint`), scored on the recorded futures of both by
+:mod:`data.joint_metrics`.
+
+Nothing after the start frame decides an input: the roles (who leads the game) are the
+start-frame rule's (:mod:`data.rules`), the predictions read the recorded past only, and
+the recorded futures are only scored against.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from data.joint_metrics import JOINT_K, JointPrediction, joint_scores
+from data.prediction import Prediction
+
+from . import adapters
+
+
+class PairWindow(NamedTuple):
+    """Both drivers of a scene at its start frame, leader first: ``preds`` (their
+    learned marginals), ``gt [2, T, 2]`` (the recorded futures, scored only),
+    ``final_heading``/``final_speed [2]`` (the truth's, for the miss thresholds) and
+    the pair then (:class:`planner.joint.Present`)."""
+
+    preds: tuple[Prediction, Prediction]
+    gt: np.ndarray
+    final_heading: np.ndarray
+    final_speed: np.ndarray
+    now: object
+
+
+def pair_window(fd, scene, checkpoint=None) -> PairWindow | None:
+    """The scene's :class:`PairWindow` (None when a driver's recording ends before the
+    predictor's horizon)."""
+    from models.features import samples_at
+    from planner.joint.modes import Present
+    pred = adapters.predictor_for(str(checkpoint or adapters.DEFAULT_CHECKPOINT),
+                                  fd.road_map)
+    p = scene.pair
+    ids = [p.ego_id, p.opponent_id]
+    samples = samples_at(fd.tracks, ids, p.frame, pred.bank, pred.cfg.features, p.case_id)
+    preds = tuple(pred.predict(samples, ids, [p.frame * scene.dt] * 2))
+    steps = preds[0].steps
+    agents = (scene.ego, scene.opponent)
+    if any(len(a.future) < steps for a in agents):
+        return None
+    ends = [a.track.index(p.frame) + steps for a in agents]
+    return PairWindow(
+        preds, np.stack([a.future[:steps] for a in agents]),
+        np.array([a.track.psi[e] for a, e in zip(agents, ends)]),
+        np.array([np.hypot(*a.track.vxy[e]) for a, e in zip(agents, ends)]),
+        Present(np.stack([a.history[-1] for a in agents]),
+                np.array([a.track.psi[a.track.index(p.frame)] for a in agents]),
+                np.array([a.v0 for a in agents]), tuple((a.length, a.width) for a in agents)))
+
+
+METHODS = ("marginal", "game", "game_gamma05", "cover_only")
+PAST_LAGS = (5, 10)  # the past times the courtesies are read from: frames before t_0
+
+
+def past_windows(fd, scene, checkpoint=None) -> list:
+    """:class:`planner.joint.courtesy.PastWindow` of the pair ``PAST_LAGS`` frames before
+    its start frame (where both were recorded then): their marginals from the record up
+    to that frame, and their recorded positions from it to the start frame."""
+    from models.features import samples_at
+    from planner.joint.courtesy import PastWindow
+    from planner.joint.modes import Present
+    pred = adapters.predictor_for(str(checkpoint or adapters.DEFAULT_CHECKPOINT),
+                                  fd.road_map)
+    p = scene.pair
+    ids, agents = [p.ego_id, p.opponent_id], (scene.ego.track, scene.opponent.track)
+    out = []
+    for lag in PAST_LAGS:
+        f = p.frame - lag
+        if any(t.first_frame > f for t in agents):
+            continue
+        samples = samples_at(fd.tracks, ids, f, pred.bank, pred.cfg.features, p.case_id)
+        idx = [t.index(f) for t in agents]
+        now = Present(np.stack([t.xy[i] for t, i in zip(agents, idx)]),
+                      np.array([t.psi[i] for t, i in zip(agents, idx)]),
+                      np.array([np.hypot(*t.vxy[i]) for t, i in zip(agents, idx)]),
+                      tuple((t.length, t.width) for t in agents))
+        out.append(PastWindow(tuple(pred.predict(samples, ids, [f * scene.dt] * 2)), now,
+                              np.stack([t.xy[i + 1:i + 1 + lag]
+                                        for t, i in zip(agents, idx)])))
+    return out
+
+
+def courtesies(fd, scene, checkpoint=None) -> tuple[float, float]:
+    """Both drivers' courtesy estimates ``(gamma_L, gamma_F)`` from the pair's past
+    (:func:`planner.joint.courtesy.courtesy_posterior`)."""
+    from planner.game.config import PlannerConfig
+    from planner.joint.courtesy import courtesy_posterior
+    return courtesy_posterior(past_windows(fd, scene, checkpoint), PlannerConfig())[1]
+
+
+def joint_of(w: PairWindow, method: str, gammas=(0.5, 0.5), k: int = JOINT_K
+             ) -> JointPrediction:
+    """A joint prediction of the window: ``marginal`` (the product of marginals; scored
+    by its ``k`` most probable modes), ``game`` (:func:`planner.joint.joint_modes` at the
+    courtesies ``gammas``), the ablations ``game_gamma05`` (the game at 0.5 for both)
+    and ``cover_only`` (the product of marginals, the ``k`` modes that cover it: the
+    game's selection without the game)."""
+    from planner.game.config import PlannerConfig
+    from planner.joint.modes import cover, joint_modes
+    if method == "game_gamma05":
+        method, gammas = "game", (0.5, 0.5)
+    if method == "game":
+        return joint_modes(*w.preds, w.now, PlannerConfig(), gammas=gammas, k=k)
+    product = JointPrediction.from_marginals(list(w.preds))
+    return cover(product, k) if method == "cover_only" else product
+
+
+def scores(w: PairWindow, jp: JointPrediction, k: int = JOINT_K) -> dict:
+    """:func:`data.joint_metrics.joint_scores` of one window."""
+    return joint_scores(jp, w.gt, w.final_heading, w.final_speed, w.now.start,
+                        w.now.heading0, w.now.sizes, k)
