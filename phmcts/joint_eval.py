@@ -34,19 +34,25 @@ class PairWindow(NamedTuple):
     now: object
 
 
-def pair_window(fd, scene, checkpoint=None) -> PairWindow | None:
+NOISY_GT_STEPS = 30  # the noisy ground truth's horizon: the predictor's 3 s
+
+
+def pair_window(fd, scene, checkpoint=None, rng: np.random.Generator | None = None
+                ) -> PairWindow | None:
     """The scene's :class:`PairWindow` (None when a driver's recording ends before the
-    predictor's horizon)."""
-    from models.features import samples_at
+    predictor's horizon); with ``rng``, the marginals are the noisy ground truth instead
+    (the paper's heuristic ablation: six copies of each recorded future, N(0, 0.4^2) m
+    per point, :meth:`data.prediction.Prediction.from_ground_truth`)."""
     from planner.joint.modes import Present
-    pred = adapters.predictor_for(str(checkpoint or adapters.DEFAULT_CHECKPOINT),
-                                  fd.road_map)
     p = scene.pair
-    ids = [p.ego_id, p.opponent_id]
-    samples = samples_at(fd.tracks, ids, p.frame, pred.bank, pred.cfg.features, p.case_id)
-    preds = tuple(pred.predict(samples, ids, [p.frame * scene.dt] * 2))
-    steps = preds[0].steps
     agents = (scene.ego, scene.opponent)
+    if any(len(a.future) < NOISY_GT_STEPS for a in agents):
+        return None
+    preds = _learned(fd, scene, p.frame, checkpoint) if rng is None else tuple(
+        Prediction.from_ground_truth(a.future[:NOISY_GT_STEPS], scene.dt,
+                                     p.frame * scene.dt, i, rng)
+        for i, a in zip((p.ego_id, p.opponent_id), agents))
+    steps = preds[0].steps
     if any(len(a.future) < steps for a in agents):
         return None
     ends = [a.track.index(p.frame) + steps for a in agents]
@@ -63,29 +69,36 @@ METHODS = ("marginal", "game", "game_gamma05", "cover_only")
 PAST_LAGS = (5, 10)  # the past times the courtesies are read from: frames before t_0
 
 
+def _learned(fd, scene, frame: int, checkpoint=None) -> tuple[Prediction, Prediction]:
+    """Both drivers' learned marginals at ``frame`` from what was recorded by then."""
+    from models.features import samples_at
+    pred = adapters.predictor_for(str(checkpoint or adapters.DEFAULT_CHECKPOINT),
+                                  fd.road_map)
+    p = scene.pair
+    ids = [p.ego_id, p.opponent_id]
+    samples = samples_at(fd.tracks, ids, frame, pred.bank, pred.cfg.features, p.case_id)
+    return tuple(pred.predict(samples, ids, [frame * scene.dt] * 2))
+
+
 def past_windows(fd, scene, checkpoint=None) -> list:
     """:class:`planner.joint.courtesy.PastWindow` of the pair ``PAST_LAGS`` frames before
     its start frame (where both were recorded then): their marginals from the record up
     to that frame, and their recorded positions from it to the start frame."""
-    from models.features import samples_at
     from planner.joint.courtesy import PastWindow
     from planner.joint.modes import Present
-    pred = adapters.predictor_for(str(checkpoint or adapters.DEFAULT_CHECKPOINT),
-                                  fd.road_map)
     p = scene.pair
-    ids, agents = [p.ego_id, p.opponent_id], (scene.ego.track, scene.opponent.track)
+    agents = (scene.ego.track, scene.opponent.track)
     out = []
     for lag in PAST_LAGS:
         f = p.frame - lag
         if any(t.first_frame > f for t in agents):
             continue
-        samples = samples_at(fd.tracks, ids, f, pred.bank, pred.cfg.features, p.case_id)
         idx = [t.index(f) for t in agents]
         now = Present(np.stack([t.xy[i] for t, i in zip(agents, idx)]),
                       np.array([t.psi[i] for t, i in zip(agents, idx)]),
                       np.array([np.hypot(*t.vxy[i]) for t, i in zip(agents, idx)]),
                       tuple((t.length, t.width) for t in agents))
-        out.append(PastWindow(tuple(pred.predict(samples, ids, [f * scene.dt] * 2)), now,
+        out.append(PastWindow(_learned(fd, scene, f, checkpoint), now,
                               np.stack([t.xy[i + 1:i + 1 + lag]
                                         for t, i in zip(agents, idx)])))
     return out

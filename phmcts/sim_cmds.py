@@ -268,7 +268,9 @@ def _evaluate_pairs(args, pairs: list[dict]) -> tuple[list, list]:
         scene = build_scene(fd.tracks, pair, fd.road_map)
         rows.append(joint_errors(fd, scene, args.heuristic, args.seed, i, args.iterations,
                                  args.checkpoint))
-        joint.append(_joint_row(fd, scene, args.checkpoint))
+        noisy = (np.random.default_rng([args.seed, i, 28]) if args.heuristic == "noisy-gt"
+                 else None)
+        joint.append(_joint_row(fd, scene, args.checkpoint, noisy))
         if args.plot and i == args.plot_pair:
             _plot_joint(args.plot, fd, scene, args.checkpoint)
     return rows, joint
@@ -294,16 +296,19 @@ def _plot_joint(path: str, fd, scene, checkpoint) -> None:
     save(fig.axes[0], path)
 
 
-def _joint_row(fd, scene, checkpoint) -> dict | None:
+def _joint_row(fd, scene, checkpoint, noisy_rng=None) -> dict | None:
     """One pair's joint metrics, marginal and game (None: a recording ends early), and
     the wall milliseconds of the game's joint prediction (both drivers' predictions at
-    the three frames, the courtesy posterior, the game's law and its six modes)."""
+    the three frames, the courtesy posterior, the game's law and its six modes). With
+    ``noisy_rng`` (``--heuristic noisy-gt``) the marginals are the noisy ground truth
+    and both courtesies 0.5 (a past window's noisy truth would reach past the start
+    frame)."""
     from . import joint_eval as je
     t0 = time.perf_counter()
-    w = je.pair_window(fd, scene, checkpoint)
+    w = je.pair_window(fd, scene, checkpoint, noisy_rng)
     if w is None:
         return None
-    gammas = je.courtesies(fd, scene, checkpoint)
+    gammas = (0.5, 0.5) if noisy_rng is not None else je.courtesies(fd, scene, checkpoint)
     game = je.joint_of(w, "game", gammas)
     ms = (time.perf_counter() - t0) * 1000
     return {m: je.scores(w, game if m == "game" else je.joint_of(w, m, gammas))
