@@ -31,7 +31,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import metrics as M
-from .errors import DataError
 from .prediction import PROB_TOLERANCE, Prediction
 
 JOINT_K = 6
@@ -81,7 +80,7 @@ class JointPrediction:
         first = preds[0]
         if any(p.steps != first.steps or abs(p.dt - first.dt) > 1e-9
                or abs(p.t0 - first.t0) > 1e-6 for p in preds):
-            raise DataError("joint modes need marginals on one time grid")
+            raise ValueError("joint modes need marginals on one time grid")
         grid = np.stack(np.meshgrid(*[np.arange(p.k) for p in preds], indexing="ij"),
                         -1).reshape(-1, len(preds))
         modes = np.stack([p.modes[grid[:, a]] for a, p in enumerate(preds)], 1)
