@@ -34,7 +34,22 @@ class PairWindow(NamedTuple):
     now: object
 
 
+METHODS = ("marginal", "game", "game_gamma05", "cover_only")
 NOISY_GT_STEPS = 30  # the noisy ground truth's horizon: the predictor's 3 s
+PAST_LAGS = (5, 10)  # the past times the courtesies are read from: frames before t_0
+
+
+def _present(scene, lag: int = 0):
+    """The pair ``lag`` frames before its start frame, leader first
+    (:class:`planner.joint.Present`): the recorded positions and headings, and the
+    speeds along the reference paths (the game's agents' ``v0``)."""
+    from planner.joint.modes import Present
+    agents = (scene.ego, scene.opponent)
+    idx = [a.start - lag for a in agents]
+    return Present(np.stack([a.track.xy[i] for a, i in zip(agents, idx)]),
+                   np.array([a.track.psi[i] for a, i in zip(agents, idx)]),
+                   np.array([a.v[i] for a, i in zip(agents, idx)]),
+                   tuple((a.length, a.width) for a in agents))
 
 
 def pair_window(fd, scene, checkpoint=None, rng: np.random.Generator | None = None
@@ -43,7 +58,6 @@ def pair_window(fd, scene, checkpoint=None, rng: np.random.Generator | None = No
     predictor's horizon); with ``rng``, the marginals are the noisy ground truth instead
     (the paper's heuristic ablation: six copies of each recorded future, N(0, 0.4^2) m
     per point, :meth:`data.prediction.Prediction.from_ground_truth`)."""
-    from planner.joint.modes import Present
     p = scene.pair
     agents = (scene.ego, scene.opponent)
     if any(len(a.future) < NOISY_GT_STEPS for a in agents):
@@ -55,18 +69,12 @@ def pair_window(fd, scene, checkpoint=None, rng: np.random.Generator | None = No
     steps = preds[0].steps
     if any(len(a.future) < steps for a in agents):
         return None
-    ends = [a.track.index(p.frame) + steps for a in agents]
+    ends = [a.start + steps for a in agents]
     return PairWindow(
         preds, np.stack([a.future[:steps] for a in agents]),
         np.array([a.track.psi[e] for a, e in zip(agents, ends)]),
         np.array([np.hypot(*a.track.vxy[e]) for a, e in zip(agents, ends)]),
-        Present(np.stack([a.history[-1] for a in agents]),
-                np.array([a.track.psi[a.track.index(p.frame)] for a in agents]),
-                np.array([a.v0 for a in agents]), tuple((a.length, a.width) for a in agents)))
-
-
-METHODS = ("marginal", "game", "game_gamma05", "cover_only")
-PAST_LAGS = (5, 10)  # the past times the courtesies are read from: frames before t_0
+        _present(scene))
 
 
 def _learned(fd, scene, frame: int, checkpoint=None) -> tuple[Prediction, Prediction]:
@@ -85,22 +93,14 @@ def past_windows(fd, scene, checkpoint=None) -> list:
     its start frame (where both were recorded then): their marginals from the record up
     to that frame, and their recorded positions from it to the start frame."""
     from planner.joint.courtesy import PastWindow
-    from planner.joint.modes import Present
-    p = scene.pair
-    agents = (scene.ego.track, scene.opponent.track)
+    agents = (scene.ego, scene.opponent)
     out = []
     for lag in PAST_LAGS:
-        f = p.frame - lag
-        if any(t.first_frame > f for t in agents):
+        if any(a.start < lag for a in agents):
             continue
-        idx = [t.index(f) for t in agents]
-        now = Present(np.stack([t.xy[i] for t, i in zip(agents, idx)]),
-                      np.array([t.psi[i] for t, i in zip(agents, idx)]),
-                      np.array([np.hypot(*t.vxy[i]) for t, i in zip(agents, idx)]),
-                      tuple((t.length, t.width) for t in agents))
-        out.append(PastWindow(_learned(fd, scene, f, checkpoint), now,
-                              np.stack([t.xy[i + 1:i + 1 + lag]
-                                        for t, i in zip(agents, idx)])))
+        seen = np.stack([a.track.xy[a.start - lag + 1:a.start + 1] for a in agents])
+        out.append(PastWindow(_learned(fd, scene, scene.pair.frame - lag, checkpoint),
+                              _present(scene, lag), seen))
     return out
 
 

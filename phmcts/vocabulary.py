@@ -89,15 +89,14 @@ def add_inference_args(p) -> None:
     add_searches_arg(p)
 
 
-def add_searches_arg(p, modes: tuple[str, ...] | None = None) -> None:
-    """``--searches estimate|candidates`` (or only ``modes``)."""
+def add_searches_arg(p) -> None:
+    """``--searches estimate|candidates``."""
     from planner.inference.inference import SEARCHES, InferenceConfig
     what = {"estimate": "one search at the estimate (default)",
             "candidates": "one per candidate (the belief sooner, at about 3 x the step)"}
-    modes = modes or SEARCHES
-    p.add_argument("--searches", choices=modes, default=InferenceConfig.searches,
+    p.add_argument("--searches", choices=SEARCHES, default=InferenceConfig.searches,
                    help="inference, with --law search: " + "; ".join(f"{m}: {what[m]}"
-                                                                      for m in modes))
+                                                                      for m in SEARCHES))
 
 
 def add_law_args(p) -> None:

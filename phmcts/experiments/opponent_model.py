@@ -88,8 +88,7 @@ def add_args(p, positive_int) -> None:
     p.add_argument("--presets", default=PRESETS_DEFAULT, help="comma list of presets")
     p.add_argument("--duration", type=float, default=8.0, metavar="S", help="loop length")
     p.add_argument("--iterations", type=budget, default=30000, help="per plan")
-    # one per candidate: recorded unpruned, every law's replay exact
-    add_searches_arg(p, ("estimate", "candidates"))
+    add_searches_arg(p)  # one per candidate: recorded unpruned, every law's replay exact
     add_law_args(p)  # the law the loop runs with
     add_contest_args(p)
 

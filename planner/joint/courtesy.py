@@ -28,7 +28,7 @@ from data.metrics import LOG_2PI, mahalanobis2
 from data.prediction import Prediction
 
 from ..game.config import PlannerConfig
-from .modes import RATIONALITY, Present, game_joint
+from .modes import RATIONALITY, Present, game_law, mode_scores
 
 GAMMAS = (0.0, 0.25, 0.5, 0.75, 1.0)
 
@@ -43,15 +43,12 @@ class PastWindow(NamedTuple):
     seen: np.ndarray
 
 
-def _log_likelihood(w: PastWindow, gammas, cfg: PlannerConfig, rationality: float) -> float:
-    """``log sum_ij p_gamma(i, j) N(seen | modes (i, j))`` over the seen steps."""
-    jp = game_joint(*w.preds, w.now, cfg, gammas=gammas, rationality=rationality)
-    n = w.seen.shape[1]
-    m2, det = mahalanobis2(w.seen[None] - jp.modes[:, :, :n], jp.covs[:, :, :n])
-    log_mode = np.log(np.maximum(jp.probs, 1e-300)) + (
-        -0.5 * (m2 + np.log(det)) - LOG_2PI).sum((1, 2))
-    top = log_mode.max()
-    return float(top + np.log(np.exp(log_mode - top).sum()))
+def _seen_log_density(jp, seen: np.ndarray) -> np.ndarray:
+    """``[J]``: each joint mode's log density of the recorded ``seen [2, n, 2]`` over its
+    first ``n`` steps."""
+    n = seen.shape[1]
+    m2, det = mahalanobis2(seen[None] - jp.modes[:, :, :n], jp.covs[:, :, :n])
+    return (-0.5 * (m2 + np.log(det)) - LOG_2PI).sum((1, 2))
 
 
 def courtesy_posterior(windows: list[PastWindow], cfg: PlannerConfig,
@@ -60,10 +57,16 @@ def courtesy_posterior(windows: list[PastWindow], cfg: PlannerConfig,
     window, the uniform prior (estimates at the grid's mean)."""
     g = np.asarray(gammas, dtype=float)
     log_p = np.zeros((len(g), len(g)))
-    for w in windows:
+    for w in windows:  # the mode pairs' scores and densities once, the law per candidate
+        scores = mode_scores(*w.preds, w.now, cfg)
+        log_n = _seen_log_density(scores.prior, w.seen)
         for a, gl in enumerate(g):
             for b, gf in enumerate(g):
-                log_p[a, b] += _log_likelihood(w, (gl, gf), cfg, rationality)
+                law = game_law(scores, (gl, gf), rationality)
+                law = law / law.sum()  # as a JointPrediction holds it
+                log_mode = np.log(np.maximum(law, 1e-300)) + log_n
+                top = log_mode.max()
+                log_p[a, b] += float(top + np.log(np.exp(log_mode - top).sum()))
     post = np.exp(log_p - log_p.max())
     post /= post.sum()
     return post, (float(post.sum(1) @ g), float(post.sum(0) @ g))

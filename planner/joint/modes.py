@@ -69,29 +69,60 @@ def mode_egoism(pred: Prediction, start: np.ndarray, v0: float,
     return eg.sum(1) / cfg.reward_scale
 
 
+class ModeScores(NamedTuple):
+    """What the game's law reads of a pair's mode pairs, whatever the courtesies: the
+    product of marginals ``prior`` (``K_L K_F`` joint modes, the leader's index slowest),
+    the marginals' probabilities ``p_l [K_L]``, ``p_f [K_F]``, ``safe [K_L, K_F]`` (no
+    overlap of the grown boxes) and each driver's mode egoism ``eg_l [K_L]``, ``eg_f
+    [K_F]``."""
+
+    prior: JointPrediction
+    p_l: np.ndarray
+    p_f: np.ndarray
+    safe: np.ndarray
+    eg_l: np.ndarray
+    eg_f: np.ndarray
+
+
+def mode_scores(leader: Prediction, follower: Prediction, now: Present,
+                cfg: PlannerConfig) -> ModeScores:
+    """The :class:`ModeScores` of the pair ``now``."""
+    start, heading0, v0, sizes = now
+    prior = JointPrediction.from_marginals([leader, follower])
+    grown = [(length + 2 * cfg.collision_margin_m, width + 2 * cfg.collision_margin_m)
+             for length, width in sizes]
+    safe = ~mode_overlaps(prior, start, heading0, grown).reshape(leader.k, follower.k)
+    return ModeScores(prior, leader.probs, follower.probs, safe,
+                      mode_egoism(leader, start[0], float(v0[0]), cfg),
+                      mode_egoism(follower, start[1], float(v0[1]), cfg))
+
+
+def game_law(scores: ModeScores, gammas=(0.5, 0.5),
+             rationality: float = RATIONALITY) -> np.ndarray:
+    """``p(i, j) [K_L K_F]``: the quantal response of the module docstring at courtesies
+    ``gammas`` (leader, follower)."""
+    if rationality < 0:
+        raise ValueError("the rationality lambda must be >= 0")
+    safe, eg_l, eg_f, p_l, p_f = (scores.safe, scores.eg_l, scores.eg_f, scores.p_l,
+                                  scores.p_f)
+    g_l, g_f = gammas
+    r_l = safe * (g_l * eg_l[:, None] + (1 - g_l) * eg_f[None, :])
+    r_f = safe * (g_f * eg_f[None, :] + (1 - g_f) * eg_l[:, None])
+    answer = p_f[None, :] * np.exp(rationality * (r_f - r_f.max(1, keepdims=True)))
+    answer /= answer.sum(1, keepdims=True)  # p(j | i)  [K_L, K_F]
+    value = (answer * r_l).sum(1)
+    lead = p_l * np.exp(rationality * (value - value.max()))
+    return ((lead / lead.sum())[:, None] * answer).reshape(-1)
+
+
 def game_joint(leader: Prediction, follower: Prediction, now: Present, cfg: PlannerConfig,
                *, gammas=(0.5, 0.5), rationality: float = RATIONALITY) -> JointPrediction:
     """The game's law over the ``K_L x K_F`` mode pairs (see the module docstring) of the
     pair ``now`` with courtesies ``gammas`` (leader, follower)."""
-    start, heading0, v0, sizes = now
-    if rationality < 0:
-        raise ValueError("the rationality lambda must be >= 0")
-    prior = JointPrediction.from_marginals([leader, follower])
-    kl, kf = leader.k, follower.k
-    grown = [(length + 2 * cfg.collision_margin_m, width + 2 * cfg.collision_margin_m)
-             for length, width in sizes]
-    safe = ~mode_overlaps(prior, start, heading0, grown).reshape(kl, kf)
-    eg_l = mode_egoism(leader, start[0], float(v0[0]), cfg)
-    eg_f = mode_egoism(follower, start[1], float(v0[1]), cfg)
-    g_l, g_f = gammas
-    r_l = safe * (g_l * eg_l[:, None] + (1 - g_l) * eg_f[None, :])
-    r_f = safe * (g_f * eg_f[None, :] + (1 - g_f) * eg_l[:, None])
-    answer = follower.probs[None, :] * np.exp(rationality * (r_f - r_f.max(1, keepdims=True)))
-    answer /= answer.sum(1, keepdims=True)  # p(j | i)  [K_L, K_F]
-    value = (answer * r_l).sum(1)
-    lead = leader.probs * np.exp(rationality * (value - value.max()))
-    probs = (lead / lead.sum())[:, None] * answer
-    return JointPrediction(prior.modes, probs.reshape(-1), prior.covs, prior.dt, prior.t0)
+    scores = mode_scores(leader, follower, now, cfg)
+    prior = scores.prior
+    return JointPrediction(prior.modes, game_law(scores, gammas, rationality), prior.covs,
+                           prior.dt, prior.t0)
 
 
 def cover(jp: JointPrediction, k: int) -> JointPrediction:

@@ -39,17 +39,16 @@ from data.constants import FRAME_DT
 from data.prediction import Prediction
 
 from ..game.config import PRESETS, PlannerConfig
-from ..game.dynamics import pose
-from ..game.game import Agent, game_arrays
+from ..game.game import Agent
 from ..game.ranges import ranges_from_prediction
-from ..inference.inference import GammaEstimator, InferenceConfig
+from ..inference.inference import InferenceConfig
 from ..inference.law import OpponentLaw, law_features
 from ..inference.probing import probe, probe_block
 from ..inference.sources import OpponentGame, law_source
 from ..search.plan import plan
-from .loop_traffic import LoopTraffic, TrafficSeen, TrafficWorld
-from .sim_record import Outcome, Recorder, SimResult, loop_joint
-from .skeleton import LoopHeuristic, plan_view, run_steps
+from .loop_traffic import LoopTraffic
+from .sim_record import TIMINGS, Recorder, SimResult, loop_joint
+from .skeleton import LoopHeuristic, LoopParts, plan_view, poses, run_steps
 
 __all__ = ["PRESETS", "SimConfig", "LoopHeuristic", "Observer", "StateHook", "GameState",
            "LoopTraffic", "SimResult", "loop_joint", "simulate"]
@@ -110,9 +109,9 @@ class StateHook(Protocol):
 
 
 @dataclass
-class _Loop:
+class _Loop(LoopParts):
     """The pair's loop body (:class:`planner.loop.skeleton.LoopBody`): the state it
-    carries between steps and its step."""
+    carries between steps (:class:`planner.loop.skeleton.LoopParts`) and its step."""
 
     ego: Agent
     opponent: Agent
@@ -128,20 +127,9 @@ class _Loop:
     observer: Observer | None = None
 
     def __post_init__(self) -> None:
-        self.g0 = game_arrays([self.ego, self.opponent], self.cfg)
-        self.rng = np.random.default_rng(self.seed)
-        self.est = GammaEstimator(self.sim.inference)
-        self.plans = {0: None, 1: None}
-        self.seen = TrafficSeen(self.traffic)
-        sizes = [(a.length, a.width) for a in (self.ego, self.opponent)]
-        self.world = TrafficWorld(self.traffic, sizes, self.sim.sim_dt)
-        self.outcome = Outcome(sizes, self.s_ip, (self.ego.path.length,
-                                                  self.opponent.path.length), self.steps)
-        self.rec = Recorder(self.cfg.horizon)
-
-    @property
-    def steps(self) -> int:
-        return int(round(self.sim.duration_s / self.sim.sim_dt))
+        self.start((self.ego, self.opponent), self.s_ip, self.cfg, self.sim, self.seed,
+                   self.traffic, TIMINGS)
+        self.est = self.ests[0]
 
     def agents(self, st: np.ndarray, gamma_o: float) -> tuple[Agent, Agent]:
         e, o = self.ego, self.opponent
@@ -159,33 +147,10 @@ class _Loop:
     def step_seed(self, k: int, who: int) -> int:
         return self.seed * 1_000_003 + 2 * k + who
 
-    def record(self, k: int, st: np.ndarray) -> bool:
-        poses = _poses(self.g0, st)
-        self.rec.state(k * self.sim.sim_dt, st, poses, [self.est.estimate])
-        self.world.observe(k, poses, st[:, 1])
-        return self.outcome.observe(k, st, poses)
-
     def decide(self, k: int, st: np.ndarray) -> tuple[list, list]:
         acts, decision, inferred, predicted, ms, near = _decide(self, k, st)
         self.rec.decision(list(acts), inferred, predicted, ms, near)
         return list(acts), [decision]
-
-    def observe(self, k: int, j: int, decision, v_then: float, v_now: float,
-                action: float) -> float:
-        span = self.sim.inference.window * self.sim.sim_dt
-        weight = self.est.observe(decision, v_then, v_now, span, self.opponent.vmax,
-                                  self.cfg.actions)
-        if self.observer is not None:
-            self.observer(k, decision, v_then, v_now, self.cfg.actions.index(action))
-        return weight
-
-    def evidence(self, weights: list) -> None:
-        self.rec.evidence(weights)
-
-
-def _poses(g, st: np.ndarray) -> list:
-    """``[(x, y, heading)] x 2``: both vehicles' poses at the state ``st [2, 2]``."""
-    return [pose(*g.path_of(0), st[0, 0]), pose(*g.path_of(1), st[1, 0])]
 
 
 def _ranges(pred, agent: Agent, cfg: PlannerConfig, about: int):
@@ -264,7 +229,7 @@ def _warm_up(loop: _Loop, st: np.ndarray) -> None:
     plan([e, o], loop.cfg, "ph-mcts", None, "none", 50, 0)
     if loop.heuristic.kind == "learned":
         probe_rec = Recorder(loop.cfg.horizon)
-        probe_rec.state(0.0, st, _poses(loop.g0, st), [loop.est.estimate])
+        probe_rec.state(0.0, st, poses(loop.g0, st), [loop.est.estimate])
         loop.heuristic.predict(1, probe_rec.rec)
 
 
@@ -285,6 +250,6 @@ def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Planne
                  law=law, on_state=on_state, observer=observer)
     st = loop.g0.state0.copy()  # [2, 2]: (s, v) of the ego and the opponent
     _warm_up(loop, st)
-    run_steps(loop, st, (ego.vmax, opponent.vmax), steps=loop.steps, dt=sim.sim_dt,
+    run_steps(loop, st, loop.vmax, steps=loop.steps, dt=sim.sim_dt,
               window=sim.inference.window)
     return loop.rec.result((ego.gamma, opponent.gamma), loop.outcome, loop.world)

@@ -31,33 +31,23 @@ from dataclasses import replace
 import numpy as np
 
 from ..game.config import PlannerConfig
-from ..game.dynamics import pose
-from ..game.game import Agent, game_arrays
+from ..game.game import Agent
 from ..game.ranges import ranges_from_prediction
-from ..inference.inference import GammaEstimator
 from ..search.extraction import action_stats, node_after
 from ..search.plan import plan
-from .loop_traffic import LoopTraffic, TrafficSeen, TrafficWorld
-from .sim_record import Outcome, Recorder, SimResult
-from .skeleton import LoopHeuristic, plan_view, run_steps
+from .loop_traffic import LoopTraffic
+from .sim_record import SimResult
+from .skeleton import LoopHeuristic, LoopParts, plan_view, run_steps
 
 
-class _GroupLoop:
-    """The group's loop body (:class:`planner.loop.skeleton.LoopBody`)."""
+class _GroupLoop(LoopParts):
+    """The group's loop body (:class:`planner.loop.skeleton.LoopBody`; its state:
+    :class:`planner.loop.skeleton.LoopParts`)."""
 
     def __init__(self, agents, s_ip, cfg, sim, heuristic, seed, traffic) -> None:
         self.agents, self.cfg, self.sim, self.h = list(agents), cfg, sim, heuristic
         self.m, self.seed = len(agents), seed
-        self.g0 = game_arrays(self.agents, cfg)
-        self.rng = np.random.default_rng(seed)
-        self.est = [GammaEstimator(sim.inference) for _ in range(self.m - 1)]
-        self.plans = [None] * self.m
-        self.seen = TrafficSeen(traffic)
-        sizes = [(a.length, a.width) for a in agents]
-        self.world = TrafficWorld(traffic, sizes, sim.sim_dt)
-        self.steps = int(round(sim.duration_s / sim.sim_dt))
-        self.outcome = Outcome(sizes, s_ip, [a.path.length for a in agents], self.steps)
-        self.rec = Recorder(cfg.horizon, ("step_ms",))
+        self.start(self.agents, s_ip, cfg, sim, seed, traffic, ("step_ms",))
 
     def view(self, st, gammas):
         return [replace(a, s0=float(st[i, 0]), v0=float(st[i, 1]), gamma=float(g))
@@ -78,12 +68,6 @@ class _GroupLoop:
                 ranges_from_prediction(preds[j], agents[j], self.cfg, j)
                 for j in range(self.m)]
 
-    def record(self, k: int, st: np.ndarray) -> bool:
-        poses = [pose(self.g0.path[i], self.g0.ds[i], st[i, 0]) for i in range(self.m)]
-        self.rec.state(k * self.sim.sim_dt, st, poses, [e.estimate for e in self.est])
-        self.world.observe(k, poses, st[:, 1])
-        return self.outcome.observe(k, st, poses)
-
     def decide(self, k: int, st: np.ndarray) -> tuple[list, list]:
         t0 = time.perf_counter()
         preds = [self.prediction(j, st, k * self.sim.sim_dt) for j in range(self.m)]
@@ -92,15 +76,6 @@ class _GroupLoop:
         self.rec.decision(acts, inferred, predicted,
                           {"step_ms": (time.perf_counter() - t0) * 1000}, near)
         return acts, decisions
-
-    def observe(self, k: int, j: int, decision, v_then: float, v_now: float,
-                action: float) -> float:
-        span = self.sim.inference.window * self.sim.sim_dt
-        return self.est[j - 1].observe(decision, v_then, v_now, span, self.agents[j].vmax,
-                                       self.cfg.actions)
-
-    def evidence(self, weights: list) -> None:
-        self.rec.evidence(weights)
 
 
 def _plans(loop: _GroupLoop, k: int, st: np.ndarray, preds: list):
@@ -111,7 +86,7 @@ def _plans(loop: _GroupLoop, k: int, st: np.ndarray, preds: list):
     cfg, sim = loop.cfg, loop.sim
     tr = {"obstacles": loop.seen.at(k), "t_root": k * sim.sim_dt}
     truth = [a.gamma for a in loop.agents]
-    ego_view = [truth[0]] + [e.estimate for e in loop.est]
+    ego_view = [truth[0]] + [e.estimate for e in loop.ests]
     acts = []
     for i in range(loop.m):
         agents = loop.view(st, ego_view if i == 0 else truth)
@@ -134,7 +109,7 @@ def _inference(loop: _GroupLoop, k: int, st: np.ndarray, preds: list) -> list:
     cfg, sim = loop.cfg, loop.sim
     t_now = k * sim.sim_dt
     tr = {"obstacles": loop.seen.at(k), "t_root": t_now}
-    ego_view = [loop.agents[0].gamma] + [e.estimate for e in loop.est]
+    ego_view = [loop.agents[0].gamma] + [e.estimate for e in loop.ests]
     expected = [loop.prediction(j, st, t_now, expected=True) for j in range(loop.m)] \
         if loop.h.kind == "noisy-gt" else preds
     decisions = []
@@ -147,7 +122,7 @@ def _inference(loop: _GroupLoop, k: int, st: np.ndarray, preds: list) -> list:
         # without split halves, as the group loop's inference was measured (tested)
         stats = action_stats(res.tree, node_after(res.tree, first), cfg.n_actions, j,
                              split=False)
-        decisions.append(loop.est[j - 1].decision(stats))
+        decisions.append(loop.ests[j - 1].decision(stats))
     return decisions
 
 
@@ -160,6 +135,6 @@ def simulate_group(agents: list[Agent], s_ip, cfg: PlannerConfig, sim,
     loop = _GroupLoop(agents, s_ip, cfg, sim, heuristic or LoopHeuristic(), seed,
                       traffic or LoopTraffic())
     st = loop.g0.state0.copy()
-    run_steps(loop, st, [a.vmax for a in agents], steps=loop.steps, dt=sim.sim_dt,
+    run_steps(loop, st, loop.vmax, steps=loop.steps, dt=sim.sim_dt,
               window=sim.inference.window)
     return loop.rec.result(tuple(a.gamma for a in agents), loop.outcome, loop.world)

@@ -29,6 +29,10 @@ from data.prediction import Prediction
 
 from ..game.config import HEURISTICS, PlannerConfig
 from ..game.dynamics import advance, pose
+from ..game.game import game_arrays
+from ..inference.inference import GammaEstimator
+from .loop_traffic import TrafficSeen, TrafficWorld
+from .sim_record import Outcome, Recorder
 
 
 @dataclass(frozen=True)
@@ -72,6 +76,55 @@ def plan_view(g, cfg: PlannerConfig, who: int, st: np.ndarray, actions, t_now: f
         return Prediction.from_ground_truth(pts, cfg.dt, t_now, who, rng, 6, noise_m)
     covs = np.broadcast_to(np.eye(2) * noise_m ** 2, (1, len(pts), 2, 2)).copy()
     return Prediction(pts[None], np.ones(1), covs, cfg.dt, t_now, who)
+
+
+def poses(g, st: np.ndarray) -> list:
+    """``[(x, y, heading)] x M``: every planned vehicle's pose at the state ``st [M,
+    2]`` on its path in the game ``g``."""
+    return [pose(*g.path_of(i), st[i, 0]) for i in range(len(st))]
+
+
+class LoopParts:
+    """What both loop bodies hold and do alike (:meth:`start` fills it): the game at the
+    start ``g0``, the noisy-GT generator ``rng``, the ego's posterior about each opponent
+    ``ests [M - 1]``, the latest plans, the replayed traffic as the planners see it
+    (``seen``) and as it happens (``world``), the ``outcome``, the recorder ``rec`` and
+    the number of ``steps``; their :meth:`record`, :meth:`observe` (and its
+    ``observer``, if any) and :meth:`evidence`."""
+
+    observer = None
+
+    def start(self, agents, s_ip, cfg: PlannerConfig, sim, seed: int, traffic,
+              timings) -> None:
+        sizes = [(a.length, a.width) for a in agents]
+        self.vmax = [a.vmax for a in agents]
+        self.g0 = game_arrays(list(agents), cfg)
+        self.rng = np.random.default_rng(seed)
+        self.ests = [GammaEstimator(sim.inference) for _ in range(len(agents) - 1)]
+        self.plans = [None] * len(agents)
+        self.seen = TrafficSeen(traffic)
+        self.world = TrafficWorld(traffic, sizes, sim.sim_dt)
+        self.steps = int(round(sim.duration_s / sim.sim_dt))
+        self.outcome = Outcome(sizes, s_ip, [a.path.length for a in agents], self.steps)
+        self.rec = Recorder(cfg.horizon, timings)
+
+    def record(self, k: int, st: np.ndarray) -> bool:
+        now = poses(self.g0, st)
+        self.rec.state(k * self.sim.sim_dt, st, now, [e.estimate for e in self.ests])
+        self.world.observe(k, now, st[:, 1])
+        return self.outcome.observe(k, st, now)
+
+    def observe(self, k: int, j: int, decision, v_then: float, v_now: float,
+                action: float) -> float:
+        span = self.sim.inference.window * self.sim.sim_dt
+        weight = self.ests[j - 1].observe(decision, v_then, v_now, span,
+                                          self.vmax[j], self.cfg.actions)
+        if self.observer is not None:
+            self.observer(k, decision, v_then, v_now, self.cfg.actions.index(action))
+        return weight
+
+    def evidence(self, weights: list) -> None:
+        self.rec.evidence(weights)
 
 
 class LoopBody(Protocol):
