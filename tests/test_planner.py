@@ -125,7 +125,10 @@ def test_tree_invariants():
         q = t.q(slice(0, n))
         mean = q / v[:, None]
         assert np.all((mean >= 0) & (mean <= 1 + 1e-12))
-        assert np.all(a.qs[:n] <= q + 1e-9)
+        # the searched reward (w_conf <= 1) of the agent whose action led to a node is
+        # at most its reward there
+        mover = (a.depth[1:n] - 1) % 2
+        assert np.all(a.qs[1:n] <= q[np.arange(1, n), mover] + 1e-9)
         assert np.all((a.wconf[:n] >= 0) & (a.wconf[:n] <= 1 + 1e-9))
         # the squares' sums bound the sums (Cauchy-Schwarz) and egoism lies in [0, 1]
         assert np.all(a.eg[:n] ** 2 <= a.eg2[:n, :2] * v[:, None] + 1e-9)

@@ -141,17 +141,18 @@ def _expand(T, W, node, g, guide, p):
 
 
 @njit(cache=True, _nrt=False)
-def select_child(T, node, c_uct, who):
-    """UCT among ``node``'s live children on mover ``who``'s searching reward."""
+def select_child(T, node, c_uct):
+    """UCT among ``node``'s live children on its mover's searching reward (a child's
+    ``dead`` flag is read only when it would win)."""
     best, pick = -1e300, -1
     explore = c_uct * math.sqrt(2.0 * math.log(max(T.visits[node], 1)))
     for j in range(T.child.shape[1]):
         c = T.child[node, j]
-        if c < 0 or T.dead[c]:
+        if c < 0:
             continue
         inv = 1.0 / T.visits[c]
-        u = T.qs[c, who] * inv + explore * math.sqrt(inv)
-        if u > best:
+        u = T.qs[c] * inv + explore * math.sqrt(inv)
+        if u > best and not T.dead[c]:
             best, pick = u, c
     return pick
 
@@ -165,7 +166,7 @@ def _leaf_values(W, safe, gamma, p):
     for i in range(m_all):
         W.e[i] = W.e[i] / p.reward_scale if safe else 0.0
     for i in range(m_all):
-        W.q[i] = agent_reward(gamma, W.e, i)
+        W.q[i] = agent_reward(gamma, W.e, i, m_all)
     for i in range(m_all):  # moment_index's order: the squares, then i < j
         W.pr[i] = W.e[i] * W.e[i]
     k = m_all
@@ -184,12 +185,14 @@ def _backprop(T, W, leaf, safe, g, p):
     q, e, pr = W.q, W.e, W.pr
     q0 = q[0]
     T.own[leaf] += 1
-    n = leaf
+    n, d = leaf, T.depth[leaf]
     while n >= 0:
         T.visits[n] += 1
-        w = T.wconf[n]  # 1 except at the nodes a guided agent's actions reach
+        parent = T.parent[n]
+        d -= 1  # the parent's depth; its mover is d % M
+        if parent >= 0:  # w_conf: 1 except at the nodes a guided agent's actions reach
+            T.qs[n] += T.wconf[n] * q[d % m_all]
         for i in range(m_all):
-            T.qs[n, i] += w * q[i]
             T.eg[n, i] += e[i]
         for k in range(n_pr):
             T.eg2[n, k] += pr[k]
@@ -202,14 +205,13 @@ def _backprop(T, W, leaf, safe, g, p):
             for i in range(m_all):
                 for t in range(p.horizon):
                     T.best_seq[n, i, t] = W.seq[i, t]
-        n = T.parent[n]
+        n = parent
 
 
 @njit(cache=True, _nrt=False)
 def _descend(T, W, g, guide, p, terminal):
     """Selection and expansion from the root: the leaf where this iteration's roll-out
     starts (a dead node if the descent ran into one)."""
-    m_all = len(p.agents)
     node = 0
     while True:
         if T.depth[node] == terminal:
@@ -221,7 +223,7 @@ def _descend(T, W, g, guide, p, terminal):
         if T.nlive[node] == 0:
             _kill(T, node, p)
             return node
-        node = select_child(T, node, p.c_uct, T.depth[node] % m_all)
+        node = select_child(T, node, p.c_uct)
 
 
 @njit(cache=True, _nrt=False)

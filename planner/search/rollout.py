@@ -43,11 +43,11 @@ def step_egoism(j, v1, p):
 
 
 @njit(cache=True, inline="always", _nrt=False)
-def agent_reward(gamma, eg, i):
+def agent_reward(gamma, eg, i, m):
     """Agent i's reward ``gamma_i eg_i + (1 - gamma_i) mean_{k != i} eg_k`` from the
     egoism ``eg [M]`` (the others summed one by one: at M = 2 exactly the other's, as
-    :func:`planner.game.rewards`)."""
-    m = eg.shape[0]
+    :func:`planner.game.rewards`); ``m``: M, ``len(SearchParams.agents)`` in the kernels
+    so that the loop unrolls and the mean's division folds away at M = 2."""
     others = 0.0
     for k in range(m):
         if k != i:

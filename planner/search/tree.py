@@ -43,20 +43,21 @@ class TreeArrays(NamedTuple):
     ``parent [C]`` (-1 at the root), ``depth [C]``, ``act [C]`` (index of the action that
     led here), ``child [C, A]`` (node index, :data:`UNTRIED` or :data:`UNSAFE`),
     ``ntried [C]``, ``nlive [C]`` (live children), ``dead [C]``, ``visits [C]``, ``own
-    [C]`` (iterations that ended here), ``qs [C, M]`` (summed *searched* reward ``w_conf
-    q_i`` of every agent, which UCT reads), ``eg [C, M]`` (summed normalised egoism
-    ``R_egoism / (N sum theta)``, 0 for an unsafe roll-out: each agent's reward is a gamma
-    mix of them, :func:`planner.game.rewards`), ``eg2 [C, P]`` (summed products ``eg_i
-    eg_j`` in :func:`moment_index`'s order, for standard errors), ``state [C, M, 2]`` (s,
-    v), ``last [C, M]`` (the agents' latest action indices, -1: none), ``acc [C, M]`` (raw
-    egoism summed along the path from the root), ``mode [C, M]`` (the range mode each
-    guided agent follows, -1: none), ``wconf [C]``, ``best_q [C]`` / ``best_seq [C, M, N]``
-    (the best safe roll-out through the node, by agent 0's reward), ``count [2]`` (nodes
-    used, iterations run), ``first [C, M + 1]`` (the egoism sums and the visits of the
-    search's first half: split-half means expose how far a node's mean still drifts as
-    the tree below it improves, which its per-roll-out variance does not), ``half [1]``
-    (the iteration at which that half ends; 0: no split), ``rng [1]`` (the tree's
-    generator state, :mod:`planner.search.rng`)."""
+    [C]`` (iterations that ended here), ``qs [C]`` (the summed *searched* reward
+    ``w_conf q_i`` of the agent i whose action led to the node, which UCT reads), ``eg
+    [C, M]`` (summed normalised egoism ``R_egoism / (N sum theta)``, 0 for an unsafe
+    roll-out: each agent's reward is a gamma mix of them, :func:`planner.game.rewards`),
+    ``eg2 [C, P]`` (summed products ``eg_i eg_j`` in :func:`moment_index`'s order, for
+    standard errors), ``state [C, M, 2]`` (s, v), ``last [C, M]`` (the agents' latest
+    action indices, -1: none), ``acc [C, M]`` (raw egoism summed along the path from the
+    root), ``mode [C, M]`` (the range mode each guided agent follows, -1: none), ``wconf
+    [C]``, ``best_q [C]`` / ``best_seq [C, M, N]`` (the best safe roll-out through the
+    node, by agent 0's reward), ``count [2]`` (nodes used, iterations run), ``first [C,
+    M + 1]`` (the egoism sums and the visits of the search's first half: split-half
+    means expose how far a node's mean still drifts as the tree below it improves, which
+    its per-roll-out variance does not), ``half [1]`` (the iteration at which that half
+    ends; 0: no split), ``rng [1]`` (the tree's generator state,
+    :mod:`planner.search.rng`)."""
 
     parent: np.ndarray
     depth: np.ndarray
@@ -84,7 +85,7 @@ class TreeArrays(NamedTuple):
 
     @property
     def m(self) -> int:
-        return self.qs.shape[1]
+        return self.eg.shape[1]
 
 
 def make_tree(capacity: int, m: int, n_actions: int, horizon: int,
@@ -98,7 +99,7 @@ def make_tree(capacity: int, m: int, n_actions: int, horizon: int,
         act=np.full(capacity, -1, i4), child=np.full((capacity, n_actions), UNTRIED, i4),
         ntried=np.zeros(capacity, i4), nlive=np.zeros(capacity, i4),
         dead=np.zeros(capacity, np.bool_), visits=np.zeros(capacity, i4),
-        own=np.zeros(capacity, i4), qs=np.zeros((capacity, m), f8),
+        own=np.zeros(capacity, i4), qs=np.zeros(capacity, f8),
         eg=np.zeros((capacity, m), f8), eg2=np.zeros((capacity, len(pairs)), f8),
         state=np.zeros((capacity, m, 2), f8), last=np.full((capacity, m), -1, i4),
         acc=np.zeros((capacity, m), f8), mode=np.full((capacity, m), -1, i4),

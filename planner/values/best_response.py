@@ -67,8 +67,8 @@ def answer(g, seqs, who, p, states, eg, best, work):
         if not allowed(p, who, seqs[who]):
             continue
         safe = play(g, seqs, p, states, eg, work)
-        v = agent_reward(g.gamma, eg, who) if safe else 0.0
-        v0 = agent_reward(g.gamma, eg, 0) if safe else 0.0
+        v = agent_reward(g.gamma, eg, who, len(p.agents)) if safe else 0.0
+        v0 = agent_reward(g.gamma, eg, 0, len(p.agents)) if safe else 0.0
         if not found or v > top or (v == top and v0 > top0):
             top, top0, found = v, v0, True
             for t in range(n):
