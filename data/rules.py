@@ -20,6 +20,15 @@ took the priority the rule gives them). The rules, first that applies:
 3. ``free`` (first come, first served, where the map says nothing): the earlier
    free-drive arrival at the interaction point from the start state.
 
+**Owed stops** (the planner's stop rule, :func:`owed_stop_s`): a vehicle whose path
+crosses an all-way-stop line before its interaction point owes a stop there: its centre
+may not pass the point where its front reaches the line until it has *stopped*, at
+most :data:`STOP_SPEED_MPS` with its front at most :data:`STOP_ZONE_M` before the line.
+What it did before the start frame is known: a vehicle that already stopped, or whose
+front is past the line, owes nothing; nor does one that can no longer stop before it at
+:data:`STOP_DECEL_MPS2` (the planner's strongest braking: a stop it could not plan is
+one the driver had missed before the start frame, not one the planner fails).
+
 **Free-drive arrival**: each vehicle accelerates at ``FREE_ACCEL_MPS2`` from its speed
 at the start frame, capped at the speed limit, as it would with the road to itself
 (:func:`free_drive_time_s`; the contested start's model, :mod:`data.contest`). Unlike a
@@ -35,6 +44,9 @@ import numpy as np
 RULES = ("map", "stop", "free")
 FREE_ACCEL_MPS2 = 1.0
 STOP_REACH_M = 1.0
+STOP_SPEED_MPS = 0.5  # at most this fast counts as stopped (tracked speeds jitter ~0.2)
+STOP_ZONE_M = 3.0  # a stop counts with the front at most this far before the line
+STOP_DECEL_MPS2 = 3.0  # the planner's strongest braking (PlannerConfig.actions, tested)
 DEFAULT_SPEED_LIMIT = 25 * 0.44704  # m/s, used when the map has no speed limit
 
 
@@ -114,3 +126,20 @@ def stop_arrival_s(s: np.ndarray, frames: np.ndarray, s_stop: float, start: int,
     if len(past):
         return float(frames[past[0]] - start) * dt
     return free_drive_time_s(reach - float(s[i0]), speed_mps, FREE_ACCEL_MPS2, vmax_mps)
+
+
+def owed_stop_s(s_line: float, s: np.ndarray, v: np.ndarray, start: int,
+                length_m: float) -> float | None:
+    """The arc length the vehicle's centre may not pass before it stops (its front on the
+    line at arc length ``s_line``), or None: its front past the line at the start frame,
+    a stop it can no longer make at :data:`STOP_DECEL_MPS2`, or one already made in its
+    recorded past (``s [n]``, ``v [n]`` along its path, index ``start`` the start frame;
+    nothing after it is read)."""
+    stop = s_line - 0.5 * length_m
+    v0 = max(float(v[start]), 0.0)
+    if s[start] + v0 * v0 / (2 * STOP_DECEL_MPS2) > stop:
+        return None
+    past_s, past_v = s[:start + 1], v[:start + 1]
+    if np.any((past_v <= STOP_SPEED_MPS) & (past_s >= stop - STOP_ZONE_M)):
+        return None
+    return float(stop)

@@ -20,16 +20,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import DataError
-from .mapmatch import centerline_path
+from .mapmatch import centerline_path, match_points
 from .maps import RoadMap
 from .mining import InteractionPair
 from .refpath import ReferencePath, longitudinal_states, path_from_positions
-from .rules import speed_limit_mps
+from .rules import owed_stop_s, speed_limit_mps, stop_line_s
 from .tracks import FRAME_DT, Track, TrackTable
 from .traffic import traffic_tracks
 
 PATH_SOURCES = ("recorded", "map", "auto")
 TRAFFIC_FRAMES = 105  # 10.5 s: an 8 s loop and a 2.5 s horizon
+STOP_LOOKBACK_M = 20.0  # the mining's right-of-way look-back (MiningConfig.yield_lookback_m)
 
 
 @dataclass(frozen=True)
@@ -39,7 +40,8 @@ class AgentScene:
     ``history [H, 2]`` are the positions of the start frame's history (oldest first, the
     start frame last), ``future [F, 2]`` the recorded positions after it, ``s [n]``/``v [n]``
     the longitudinal states of the whole recording along ``path``, ``start`` the index of
-    the start frame in them.
+    the start frame in them, ``stop_s`` the stop it owes at the start frame (an all-way
+    stop's line before ``s_ip``, :func:`data.rules.owed_stop_s`; None: none).
     """
 
     track: Track
@@ -51,6 +53,7 @@ class AgentScene:
     s_ip: float
     history: np.ndarray
     future: np.ndarray
+    stop_s: float | None = None
 
     @property
     def s0(self) -> float:
@@ -114,7 +117,20 @@ def _agent(track: Track, frame: int, ip: np.ndarray, ahead_m: float,
                                                               i + 1 + future_frames)
     return AgentScene(track, path, used, s, v, i, s_ip,
                       track.xy[max(0, i - history_frames):i + 1].copy(),
-                      track.xy[i + 1:stop].copy())
+                      track.xy[i + 1:stop].copy(), _owed_stop(path, s, v, i, s_ip, track,
+                                                             road_map))
+
+
+def _owed_stop(path, s, v, start: int, s_ip: float, track: Track,
+               road_map: RoadMap | None) -> float | None:
+    """The stop the vehicle owes at the start frame (:func:`data.rules.owed_stop_s`) at
+    the last all-way-stop line of its path in the ``STOP_LOOKBACK_M`` before ``s_ip``."""
+    if road_map is None or not road_map.stops:
+        return None
+    grid = np.arange(max(0.0, s_ip - STOP_LOOKBACK_M), s_ip + 1e-9, 1.0)
+    lanes = match_points(road_map, path.xy(grid), path.heading(grid))
+    line = stop_line_s(path, s_ip, lanes, road_map, STOP_LOOKBACK_M)
+    return None if line is None else owed_stop_s(line, s, v, start, track.length)
 
 
 def build_scene(table: TrackTable, pair: InteractionPair, road_map: RoadMap | None = None,

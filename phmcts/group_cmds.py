@@ -152,6 +152,7 @@ def _group_loop_doc(res, ids: list[int]) -> dict:
     """``simulate --agents 3 --json``'s fields of the loop itself (ids: the vehicles)."""
     return {"agents": ids, "gammas": list(res.gammas), "collision": res.collision,
             "min_distance_m": round(res.min_distance_m, 3),
+            "stop_violations": res.stop_violations,
             "order": [ids[i] for i in res.order], "steps": int(len(res.t) - 1),
             "gamma_estimates": {str(ids[j]): [[round(float(t), 2), round(float(e), 4)]
                                               for t, e in zip(res.t, res.estimates[:, j - 1])]

@@ -21,7 +21,7 @@ from planner.game.game import Agent
 from planner.game.ranges import ranges_from_prediction
 
 from . import adapters
-from .planning import K_NOISY, NOISE_M
+from .planning import K_NOISY, NOISE_M, owed_stop
 from .sources import FileData, mined, nth
 
 
@@ -44,7 +44,8 @@ def group_agents(gs: GroupScene, gammas, m: int) -> list[Agent]:
     if len(gammas) != m:
         raise DataError(f"{m} agents need {m} gammas, got {len(gammas)}")
     return [Agent(a.path, float(np.clip(a.s0, 0, a.path.length)), a.v0, a.length, a.width,
-                  float(g), gs.speed_limit_mps) for a, g in zip(gs.agents[:m], gammas)]
+                  float(g), gs.speed_limit_mps, owed_stop(a))
+            for a, g in zip(gs.agents[:m], gammas)]
 
 
 def member_prediction(heuristic: str, fd: FileData, gs: GroupScene, i: int,

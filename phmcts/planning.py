@@ -17,6 +17,7 @@ world.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import NamedTuple
 
@@ -37,10 +38,15 @@ NOISE_M = 0.4
 K_NOISY = 6
 
 
+def owed_stop(a) -> float:
+    """The planner's ``stop_s`` of an :class:`data.scene.AgentScene` (``inf``: none)."""
+    return math.inf if a.stop_s is None else a.stop_s
+
+
 def agents(scene: Scene, gamma_ego: float, gamma_opponent: float) -> tuple[Agent, Agent]:
     def make(a, gamma):
         return Agent(a.path, float(np.clip(a.s0, 0, a.path.length)), a.v0, a.length, a.width,
-                     gamma, scene.speed_limit_mps)
+                     gamma, scene.speed_limit_mps, owed_stop(a))
     return make(scene.ego, gamma_ego), make(scene.opponent, gamma_opponent)
 
 

@@ -144,6 +144,7 @@ def cmd_simulate(args) -> int:
                   fd.road_map)
     doc = {"gamma_ego": ge, "gamma_opponent": go, "collision": res.collision,
            "min_distance_m": round(res.min_distance_m, 3), "first_through": res.first_through,
+           "stop_violations": res.stop_violations,
            "gamma_estimate": [[round(float(t), 2), round(float(g), 4)]
                               for t, g in zip(res.t, res.gamma_estimate)],
            "converged_at_s": res.converged_at_s(), "steps": int(len(res.t) - 1),
@@ -173,7 +174,8 @@ def _print_loop(doc: dict, heuristic: str) -> None:
     print(f"gamma ego {doc['gamma_ego']}, opponent {doc['gamma_opponent']} ({heuristic} "
           f"heuristic), {doc['steps']} steps in {doc['wall_time_s']:.1f} s: "
           f"{'COLLISION' if doc['collision'] else 'no collision'}, min distance "
-          f"{doc['min_distance_m']:.2f} m, first through: {doc['first_through']}; gamma "
+          f"{doc['min_distance_m']:.2f} m, first through: {doc['first_through']}, "
+          f"{doc['stop_violations']} stop lines passed without stopping; gamma "
           f"estimate {doc['gamma_estimate'][-1][1]:.2f} (converged at "
           f"{doc['converged_at_s']} s)")
     print_traffic(doc)

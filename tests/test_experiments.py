@@ -148,16 +148,18 @@ def test_closed_loop_quick_report_matches_results(synthetic_dataset, tmp_path):
         assert r["first_through"] in ("ego", "opponent", "none")
         assert abs(r["free_gap_s"]) <= 1.0 + 1e-6 and len(r["gamma_error"]) == 7
         assert r["recorded_first"] == "ego"  # the synthetic entering car yields
+        assert r["stop_violations"] == 0
         assert "wall_time_s" not in r
     report = (out / "report.md").read_text()
     for name, p in doc["summary"]["by_preset"].items():
         cells = _row(report, name)
         assert int(cells[1]) == p["runs"] == 2
         assert _mean(cells[2]) == round(p["collision_rate"]["mean"], 2)
-        assert _mean(cells[3]) == round(p["as_expected"]["mean"], 2)
-        assert cells[4] == " / ".join(str(p["first"][w]) for w in ("ego", "opponent", "none"))
-        assert _mean(cells[6]) == round(p["as_recorded"]["mean"], 2)
-        assert _mean(cells[7]) == round(p["min_distance_m"]["mean"], 2)
+        assert int(cells[3]) == p["stop_violations"] == 0  # the roundabout has no stops
+        assert _mean(cells[4]) == round(p["as_expected"]["mean"], 2)
+        assert cells[5] == " / ".join(str(p["first"][w]) for w in ("ego", "opponent", "none"))
+        assert _mean(cells[7]) == round(p["as_recorded"]["mean"], 2)
+        assert _mean(cells[8]) == round(p["min_distance_m"]["mean"], 2)
         errs = _row(report.split("## Gamma-estimate")[1], name)[1:]
         assert [_mean(c) for c in errs] == [round(c["mean"], 2) for c in p["gamma_error"]]
     pairs = report.split("## Pair by pair")[1].split("## Gamma-estimate")[0]

@@ -115,6 +115,7 @@ def run_job(job: dict) -> dict:
     return {k: job[k] for k in ("pair_index", "seed", "preset")} | {
         "gamma_ego": ge, "gamma_opponent": go, "collision": bool(res.collision),
         "min_distance_m": round(float(res.min_distance_m), 4),
+        "stop_violations": int(res.stop_violations),
         "first_through": res.first_through, "expected_first": EXPECTED[job["preset"]],
         "free_first": "opponent" if gap < 0 else "ego", "free_gap_s": round(float(gap), 4),
         "recorded_first": scene.pair.recorded_first,
@@ -181,6 +182,7 @@ def aggregate(records: list[dict], settings: dict) -> dict:
             "runs": len(rows), "gammas": [rows[0]["gamma_ego"], rows[0]["gamma_opponent"]],
             "expected_first": EXPECTED[name],
             "collision_rate": _share(rows, lambda r: r["collision"]),
+            "stop_violations": sum(r.get("stop_violations", 0) for r in rows),
             "as_expected": _share(rows, lambda r: r["first_through"] == r["expected_first"]),
             "as_free_order": _share(rows, lambda r: r["first_through"] == r["free_first"]),
             "as_recorded": _share(rows, lambda r: r["first_through"] == r["recorded_first"]),
@@ -319,16 +321,18 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
              f"{_ci(step['ego_step_ms_p99'], '.0f')}), of which inference "
              f"{_ci(step['inference_ms_median'], '.0f')}; the opponent's step median "
              f"{_ci(step['opponent_step_ms_median'], '.0f')}.", "",
-             "| preset (gamma ego, opponent) | runs | collisions | first as expected | "
+             "| preset (gamma ego, opponent) | runs | collisions | stop lines passed "
+             "unstopped | first as expected | "
              "ego / opponent / none first | first as the free-drive order | "
              "first as recorded | "
              f"min distance [m] | converged by {BELIEF_BY_S} s | converged at all | "
-             "convergence time [s] |", "| --- |" + " --- |" * 10]
+             "convergence time [s] |", "| --- |" + " --- |" * 11]
     for name, p in s["by_preset"].items():
         f = p["first"]
         lines.append(
             f"| {name} ({p['gammas'][0]}, {p['gammas'][1]}) | {p['runs']} | "
-            f"{_ci(p['collision_rate'])} | {_ci(p['as_expected'])} ({p['expected_first']}) | "
+            f"{_ci(p['collision_rate'])} | {p.get('stop_violations', 0)} | "
+            f"{_ci(p['as_expected'])} ({p['expected_first']}) | "
             f"{f['ego']} / {f['opponent']} / {f['none']} | {_ci(p['as_free_order'])} | "
             f"{_ci(p['as_recorded'])} | "
             f"{_ci(p['min_distance_m'])} | {_ci(p['converged_by_1_5_s'])} | "

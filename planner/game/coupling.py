@@ -32,25 +32,30 @@ from ..values.best_response import allowed, decode
 from .config import PlannerConfig
 from .dynamics import advance
 from .game import GameArrays
+from .safety import limit_after
 from ..search.rollout import play, step_egoism
 from ..search.search import search_params
 
 
 @njit(cache=True, _nrt=False)
-def _solo(s0, v0, vmax, length, agent, p, seq, out):
-    """``out [A^N]``: each sequence's raw egoism alone on its path (-1: off the path or
-    an action the layers do not allow)."""
+def _solo(g, agent, p, seq, out):
+    """``out [A^N]``: each sequence's raw egoism of ``agent`` alone on its path (-1: past
+    its limit, the path end or a stop line it has not stopped at, or an action the
+    layers do not allow)."""
     a = p.actions.shape[0]
+    vmax = g.vmax[agent]
     for code in range(out.shape[0]):
         decode(code, a, seq)
         out[code] = -1.0
         if not allowed(p, agent, seq):
             continue
-        s, v, total = s0, v0, 0.0
+        s, v, total = g.state0[agent, 0], g.state0[agent, 1], 0.0
+        lim = min(g.length[agent], g.stop[agent])
         for t in range(seq.shape[0]):
             s, v = advance(s, v, p.actions[seq[t]], p.dt, vmax)
-            if s > length:
+            if s > lim:
                 break
+            lim = limit_after(g, agent, lim, s, v)
             total += step_egoism(seq[t], v, p)
         else:
             out[code] = total
@@ -105,12 +110,11 @@ def coupling(g: GameArrays, cfg: PlannerConfig) -> Coupling:
     eg = []
     for agent in range(2):
         out = np.empty(n)
-        _solo(float(g.state0[agent, 0]), float(g.state0[agent, 1]), float(g.vmax[agent]),
-              float(g.length[agent]), agent, p, seq, out)
+        _solo(g, agent, p, seq, out)
         eg.append(out)
     order = [np.argsort(-e, kind="stable").astype(np.int64) for e in eg]
     joint = _joint(g, p, eg[0], eg[1], order[0], order[1], np.zeros((2, cfg.horizon), np.int64),
-                   np.zeros((cfg.horizon + 1, 2, 2)), np.zeros(2), np.zeros((4, 2)))
+                   np.zeros((cfg.horizon + 1, 2, 2)), np.zeros(2), np.zeros((5, 2)))
     solo = [float(e.max()) if e.max() >= 0 else None for e in eg]
     if joint < 0:
         return Coupling(*solo, None, None)

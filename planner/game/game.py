@@ -5,7 +5,9 @@ Agent 0 moves first in every step, agent M - 1 last. In the paper's game M = 2: 
 is the ego (the leader), agent 1 the opponent; with more, the order is the caller's (the
 group miner's: the map's right of way, then arrival). Each agent has a path, a
 longitudinal state ``(s0, v0)`` with ``v0`` clipped into ``[0, vmax]``, a box size and
-its courtesy ``gamma``.
+its courtesy ``gamma``; an agent that owes a stop at a stop line has its ``stop_s``
+(the arc length of its centre when its front reaches the line; the stop rule is
+:mod:`planner.game.safety`'s).
 
 **Reward of M agents.** Agent i's reward is ``gamma_i R_egoism(i) + (1 - gamma_i)
 mean_{j != i} R_egoism(j)``: its courtesy is the mean egoism of the others, so that it
@@ -19,6 +21,7 @@ Confidence ranges about any agent: :mod:`planner.game.ranges`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple, Sequence
 
@@ -44,6 +47,7 @@ class Agent:
     width: float
     gamma: float
     vmax: float
+    stop_s: float = math.inf
 
     def __post_init__(self) -> None:
         if not 0 <= self.gamma <= 1:
@@ -52,6 +56,9 @@ class Agent:
             raise ValueError("agent length, width and vmax must be positive")
         if not 0 <= self.s0 <= self.path.length:
             raise ValueError(f"s0 = {self.s0:.2f} is off the path (length {self.path.length:.2f})")
+        if not self.stop_s >= self.s0:
+            raise ValueError(f"stop_s = {self.stop_s:.2f} is behind s0 = {self.s0:.2f}: a "
+                             "stop already passed is owed no more")
         object.__setattr__(self, "v0", float(np.clip(self.v0, 0.0, self.vmax)))
 
 
@@ -61,7 +68,8 @@ class GameArrays(NamedTuple):
     :func:`planner.game.uniform_path`, padded with their last sample to the longest),
     ``ds``, ``length`` (arc lengths), ``vmax``, ``gamma``, ``hl``, ``hw`` (half length and
     width of each box grown by the collision margin), ``radius`` (their bounding-circle
-    radii): ``[M]`` each; ``state0 [M, 2]`` (s, v); ``clear [M, M, n]``: lower bounds on
+    radii), ``stop`` (each agent's owed stop point, ``inf``: none): ``[M]`` each;
+    ``state0 [M, 2]`` (s, v); ``clear [M, M, n]``: lower bounds on
     the distance of agent i's samples to agent j's path inside the game's reachable
     windows (:func:`planner.game.safety.clearance`, ``-inf`` outside); ``traffic``: the
     non-reactive vehicles every agent's safety check includes
@@ -75,6 +83,7 @@ class GameArrays(NamedTuple):
     hl: np.ndarray
     hw: np.ndarray
     radius: np.ndarray
+    stop: np.ndarray
     state0: np.ndarray
     clear: np.ndarray
     traffic: TrafficArrays
@@ -82,6 +91,11 @@ class GameArrays(NamedTuple):
     @property
     def m(self) -> int:
         return len(self.ds)
+
+    def limits(self) -> np.ndarray:
+        """``[M]``: the arc length each agent may not pass at the root (its owed stop
+        point, else its path end; :func:`planner.game.safety.limit_after`)."""
+        return np.minimum(self.length, self.stop)
 
     def path_of(self, i: int) -> tuple[np.ndarray, float]:
         """``(path [5, n], ds)`` of agent i."""
@@ -113,6 +127,7 @@ def game_arrays(agents: Sequence[Agent], cfg: PlannerConfig, obstacles=None,
     return GameArrays(np.ascontiguousarray(path), ds, np.array([L for _, _, L in paths]),
                       np.array([a.vmax for a in agents], float),
                       np.array([a.gamma for a in agents], float), hl, hw, radius,
+                      np.array([a.stop_s for a in agents], float),
                       np.array([[a.s0, a.v0] for a in agents], float),
                       _clearances(agents, paths, ds, cfg, n), tr)
 

@@ -18,13 +18,20 @@ vehicles staying on their paths.
      lengths both cover in it.
   3. Sub-steps, stopping early once the distance left exceeds ``r_sum`` plus what both
      still cover in the step.
-* :func:`agent_clear` checks one agent's own constraints: its path end, and the game's
-  non-reactive traffic at the same sub-steps (:func:`traffic_clear`,
+* :func:`agent_clear` checks one agent's own constraints: its *limit* (the path end, or
+  the stop point of a stop line it has not stopped at yet, :func:`limit_after`), and the
+  game's non-reactive traffic at the same sub-steps (:func:`traffic_clear`,
   :mod:`planner.game.traffic`).
 * :func:`step_clear` is what one agent's action decides once the agents before it in
   the step have chosen theirs: its own constraints and its pairs with each of them.
 * :func:`move_clear` is :func:`step_clear` as the kernels call it: agent 0 with no
-  traffic in reach of the step has only its path end to test, which it tests in line.
+  traffic in reach of the step has only its limit to test, which it tests in line.
+
+**Stop lines** (an all-way stop's; the rule is :func:`data.rules.owed_stop_s`'s): an
+agent that owes a stop may not move its centre past ``g.stop[i]`` (where its front
+reaches the line) until it has stopped: a step that ends at a speed of at most
+``STOP_SPEED_MPS`` with the centre at or past ``g.stop[i] - STOP_ZONE_M``. Before that
+its limit is the stop point, after it the path end.
 """
 
 from __future__ import annotations
@@ -33,6 +40,8 @@ import math
 
 import numpy as np
 from numba import njit
+
+from data.rules import STOP_SPEED_MPS, STOP_ZONE_M
 
 from .dynamics import advance, pose_cs
 
@@ -139,21 +148,31 @@ def pair_clear(g, i, j, s, v, a, s1, dt, substeps):
 
 
 @njit(cache=True, inline="always", _nrt=False)
-def agent_clear(g, t, i, s, v, a, s1, dt, substeps):
-    """Agent i still on its path at the end of step ``t`` and clear of the game's
-    traffic over it (arguments as :func:`pair_clear`)."""
-    if s1[i] > g.length[i]:
+def limit_after(g, i, lim, s1, v1):
+    """Agent i's limit after a step that ends at ``(s1, v1)`` from the limit ``lim``: its
+    path end once it has stopped for its stop line (see the module docstring)."""
+    if v1 <= STOP_SPEED_MPS and s1 >= g.stop[i] - STOP_ZONE_M:
+        return g.length[i]
+    return lim
+
+
+@njit(cache=True, inline="always", _nrt=False)
+def agent_clear(g, t, i, s, v, a, s1, lim, dt, substeps):
+    """Agent i within its limit ``lim[i]`` at the end of step ``t`` and clear of the
+    game's traffic over it (arguments as :func:`pair_clear`)."""
+    if s1[i] > lim[i]:
         return False
     return traffic_clear(g.traffic, i, t, g.path[i], g.ds[i], g.vmax[i], g.hl[i], g.hw[i],
                          g.radius[i], s[i], v[i], a[i], dt, substeps)
 
 
 @njit(cache=True, _nrt=False)
-def step_clear(g, t, k, s, v, a, s1, dt, substeps):
+def step_clear(g, t, k, s, v, a, s1, lim, dt, substeps):
     """What agent k's step-t action decides once agents ``0..k`` have chosen theirs: its
     own constraints (:func:`agent_clear`) and its pairs with each of ``0..k-1``
-    (:func:`pair_clear`). Checking every k of a joint step checks the whole step."""
-    if not agent_clear(g, t, k, s, v, a, s1, dt, substeps):
+    (:func:`pair_clear`); ``lim [M]``: the agents' limits. Checking every k of a joint
+    step checks the whole step."""
+    if not agent_clear(g, t, k, s, v, a, s1, lim, dt, substeps):
         return False
     for i in range(k):
         if not pair_clear(g, i, k, s, v, a, s1, dt, substeps):
@@ -162,13 +181,13 @@ def step_clear(g, t, k, s, v, a, s1, dt, substeps):
 
 
 @njit(cache=True, inline="always", _nrt=False)
-def move_clear(g, t, k, s, v, a, s1, dt, substeps):
-    """:func:`step_clear`, called only where it has something beyond agent k's path end
-    to check (an earlier mover, or traffic in reach of step t): a compiled call that takes
+def move_clear(g, t, k, s, v, a, s1, lim, dt, substeps):
+    """:func:`step_clear`, called only where it has something beyond agent k's limit to
+    check (an earlier mover, or traffic in reach of step t): a compiled call that takes
     the game costs more than the test it would skip."""
     if k == 0 and g.traffic.count[0, t] == 0:
-        return s1[0] <= g.length[0]
-    return step_clear(g, t, k, s, v, a, s1, dt, substeps)
+        return s1[0] <= lim[0]
+    return step_clear(g, t, k, s, v, a, s1, lim, dt, substeps)
 
 
 @njit(cache=True, inline="always", _nrt=False)

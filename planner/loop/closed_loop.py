@@ -132,9 +132,10 @@ class _Loop(LoopParts):
         self.est = self.ests[0]
 
     def agents(self, st: np.ndarray, gamma_o: float) -> tuple[Agent, Agent]:
-        e, o = self.ego, self.opponent
-        return (replace(e, s0=float(st[0, 0]), v0=float(st[0, 1])),
-                replace(o, s0=float(st[1, 0]), v0=float(st[1, 1]), gamma=float(gamma_o)))
+        e, o, owed = self.ego, self.opponent, self.outcome.owed
+        return (replace(e, s0=float(st[0, 0]), v0=float(st[0, 1]), stop_s=owed[0]),
+                replace(o, s0=float(st[1, 0]), v0=float(st[1, 1]), gamma=float(gamma_o),
+                        stop_s=owed[1]))
 
     def prediction(self, about: int, st, t_now: float) -> Prediction | None:
         """The heuristic's prediction of agent ``about`` (0 ego, 1 opponent), or None."""

@@ -50,8 +50,9 @@ class _GroupLoop(LoopParts):
         self.start(self.agents, s_ip, cfg, sim, seed, traffic, ("step_ms",))
 
     def view(self, st, gammas):
-        return [replace(a, s0=float(st[i, 0]), v0=float(st[i, 1]), gamma=float(g))
-                for i, (a, g) in enumerate(zip(self.agents, gammas))]
+        owed = self.outcome.owed
+        return [replace(a, s0=float(st[i, 0]), v0=float(st[i, 1]), gamma=float(g),
+                        stop_s=owed[i]) for i, (a, g) in enumerate(zip(self.agents, gammas))]
 
     def prediction(self, j: int, st, t_now: float, expected: bool = False):
         """The heuristic's prediction of agent ``j`` (with ``expected``, the expectation

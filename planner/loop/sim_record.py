@@ -5,18 +5,19 @@
   the step timings) and turns them into a :class:`SimResult` (the pair's and the
   group's, M agents).
 * :class:`Outcome` detects, step by step, a collision of any two true boxes, the order
-  through the interaction points, and when the loop is over (the duration, or a path's
-  end).
+  through the interaction points, a stop line passed without stopping, and when the
+  loop is over (the duration, or a path's end).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..game.config import BELIEF_TOL, PlannerConfig
-from ..game.safety import boxes_overlap
+from ..game.safety import STOP_SPEED_MPS, STOP_ZONE_M, boxes_overlap
 
 TIMINGS = ("ego_step_ms", "opponent_step_ms", "inference_ms")
 
@@ -60,7 +61,8 @@ class SimResult(LoopStates):
     NaN where there is none (the last step); ``collision`` (of any two planned cars'
     true boxes), ``min_distance_m`` (over pairs), ``order`` (agents in the order they
     reached their interaction points, ``s_ip [M]`` m; those that did not are left out),
-    ``evidence [n, M - 1]`` (the weight ``kappa lambda`` each observation *after* step
+    ``stop_violations`` (stop lines a planned car passed without stopping), ``evidence
+    [n, M - 1]`` (the weight ``kappa lambda`` each observation *after* step
     k got, NaN at the last step); ``timing``: per decision step (``[n - 1]`` each) the
     wall milliseconds of the loop's :data:`TIMINGS` (the pair) or ``step_ms`` (a
     group: all plans and inference). The replayed traffic (:mod:`planner.loop.
@@ -76,6 +78,7 @@ class SimResult(LoopStates):
     min_distance_m: float
     order: tuple
     s_ip: tuple
+    stop_violations: int = 0
     evidence: np.ndarray = field(default_factory=lambda: np.zeros((0, 1)))
     timing: dict = field(default_factory=dict)
     traffic_outcome: dict = field(default_factory=dict)
@@ -156,14 +159,28 @@ def loop_joint(res: SimResult, cfg: PlannerConfig, sim) -> dict:
             if len(v) else None for k, v in d.items()}
 
 
+def stop_owed(stop_s: float, s: float, v: float) -> tuple[float, bool]:
+    """One step of a car's owed stop (:mod:`planner.game.safety`'s rule) at its state
+    ``(s, v)``: ``(the stop point still owed, inf once stopped or passed; whether the car
+    just passed it without stopping)``."""
+    if s > stop_s:
+        return math.inf, True
+    if v <= STOP_SPEED_MPS and s >= stop_s - STOP_ZONE_M:
+        return math.inf, False
+    return stop_s, False
+
+
 class Outcome:
     """Collisions of any two planned cars, the order through the interaction points,
-    and the end of the loop (its duration, or any path's end)."""
+    the stops each car owes and the stop lines passed without stopping
+    (``stop_violations``), and the end of the loop (its duration, or any path's end)."""
 
-    def __init__(self, sizes, s_ip, path_lengths, steps: int) -> None:
+    def __init__(self, sizes, s_ip, path_lengths, steps: int, stops=None) -> None:
         self.half = [(length / 2, width / 2) for length, width in sizes]
         self.s_ip, self.lengths, self.steps = tuple(s_ip), path_lengths, steps
         self.collision, self.reached = False, {}
+        self.owed = [math.inf] * len(sizes) if stops is None else [float(x) for x in stops]
+        self.stop_violations = 0
 
     @property
     def order(self) -> tuple:
@@ -175,6 +192,8 @@ class Outcome:
         h)] x M``; returns whether the loop ends here."""
         m = len(st)
         for i in range(m):
+            self.owed[i], passed = stop_owed(self.owed[i], float(st[i, 0]), float(st[i, 1]))
+            self.stop_violations += passed
             if i not in self.reached and st[i, 0] >= self.s_ip[i]:
                 self.reached[i] = k
             for j in range(i):
@@ -231,7 +250,7 @@ class Recorder:
                          np.asarray(r["estimates"], dtype=float).reshape(n, m - 1),
                          tuple(gammas), np.asarray(r["inferred"] + pad),
                          np.asarray(r["predicted"] + pad), outcome.collision, dist,
-                         outcome.order, outcome.s_ip,
+                         outcome.order, outcome.s_ip, outcome.stop_violations,
                          np.asarray(ev, dtype=float).reshape(n, m - 1),
                          {k: np.asarray(v) for k, v in self.timing.items()},
                          traffic_near=tuple(self.near), **traffic_fields(world, n))

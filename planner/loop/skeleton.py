@@ -105,7 +105,8 @@ class LoopParts:
         self.seen = TrafficSeen(traffic)
         self.world = TrafficWorld(traffic, sizes, sim.sim_dt)
         self.steps = int(round(sim.duration_s / sim.sim_dt))
-        self.outcome = Outcome(sizes, s_ip, [a.path.length for a in agents], self.steps)
+        self.outcome = Outcome(sizes, s_ip, [a.path.length for a in agents], self.steps,
+                               [a.stop_s for a in agents])
         self.rec = Recorder(cfg.horizon, timings)
 
     def record(self, k: int, st: np.ndarray) -> bool:

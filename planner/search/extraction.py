@@ -60,7 +60,7 @@ def replay(g: GameArrays, cfg: PlannerConfig, seq) -> tuple[bool, np.ndarray, np
     normalised)."""
     states, eg = np.zeros((cfg.horizon + 1, g.m, 2)), np.zeros(g.m)
     safe = play(g, np.ascontiguousarray(seq, np.int64), search_params(cfg, agents=g.m),
-                states, eg, np.zeros((4, g.m)))
+                states, eg, np.zeros((5, g.m)))
     return bool(safe), states, rewards(eg, g.gamma)
 
 

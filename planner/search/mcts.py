@@ -10,7 +10,8 @@ terminal. One iteration:
 * **Expansion**: a random untried action of the mover; an unsafe child is never created
   (:data:`~planner.search.tree.UNSAFE`) and the next untried action is tried (Algorithm
   2). What the mover's action decides is checked: its path end, its traffic
-  (:mod:`planner.game.traffic`) and its boxes against every agent that has already moved
+  (:mod:`planner.game.traffic`), its stop line if it owes a stop
+  (:func:`planner.game.safety.limit_after`) and its boxes against every agent that has already moved
   in the step (:func:`planner.game.safety.step_clear`), so a pair is checked as soon as
   both have chosen. A node all of whose actions are unsafe is *dead*; dead nodes are
   skipped by selection, and a parent whose children are all dead dies too. A dead root
@@ -33,7 +34,7 @@ import math
 from numba import njit
 
 from ..game.dynamics import advance
-from ..game.safety import move_clear
+from ..game.safety import limit_after, move_clear
 from .rng import below
 from .rollout import agent_reward, progress, range_pick, rollout
 from .tree import UNSAFE, UNTRIED
@@ -88,14 +89,15 @@ def _safe_move(T, W, node, m, t, j, g, p):
         W.s[i], W.v[i] = T.state[node, i, 0], T.state[node, i, 1]
         W.a[i] = p.actions[T.last[node, i] if i < m else j]
         W.s1[i], W.v1[i] = advance(W.s[i], W.v[i], W.a[i], p.dt, g.vmax[i])
-    return move_clear(g, t, m, W.s, W.v, W.a, W.s1, p.dt, p.substeps)
+        W.lim[i] = T.limit[node, i]
+    return move_clear(g, t, m, W.s, W.v, W.a, W.s1, W.lim, p.dt, p.substeps)
 
 
 @njit(cache=True, _nrt=False)
-def _attach(T, W, node, j, d, m, p):
+def _attach(T, W, node, j, d, m, g, p):
     """Allocates ``node``'s child by mover ``m``'s action ``j`` (``node`` at depth ``d``,
     the scratch rows as :func:`_safe_move` left them); the last mover's child holds the
-    next step's state and egoism."""
+    next step's state, limits and egoism."""
     m_all = len(p.agents)
     c = T.count[0]
     T.count[0] += 1
@@ -106,11 +108,13 @@ def _attach(T, W, node, j, d, m, p):
     for i in range(m_all):
         T.last[c, i], T.mode[c, i] = T.last[node, i], T.mode[node, i]
         T.state[c, i, 0], T.state[c, i, 1] = T.state[node, i, 0], T.state[node, i, 1]
+        T.limit[c, i] = T.limit[node, i]
         T.acc[c, i] = T.acc[node, i]
     T.last[c, m] = j
     if m == m_all - 1:  # the step is complete: everyone moves
         for i in range(m_all):
             T.state[c, i, 0], T.state[c, i, 1] = W.s1[i], W.v1[i]
+            T.limit[c, i] = limit_after(g, i, T.limit[c, i], W.s1[i], W.v1[i])
             # (acc + comfort) + progress: the summation order of every reported result
             T.acc[c, i] = T.acc[c, i] + p.comfort[T.last[c, i]] + progress(W.v1[i], p)
     return c
@@ -130,7 +134,7 @@ def _expand(T, W, node, g, guide, p):
         if not _safe_move(T, W, node, m, t, j, g, p):
             T.child[node, j] = UNSAFE
             continue
-        c = _attach(T, W, node, j, d, m, p)
+        c = _attach(T, W, node, j, d, m, g, p)
         if guide.guided[m]:
             w, mode = range_pick(t + 1, m, W.s1[m], W.v1[m], g, guide, p, T.rng)
             T.wconf[c] = w

@@ -13,7 +13,8 @@ lies in [0, 1].
 keep it inside the confidence range of its node's mode (the mode drawn, with weights
 p_i, among the ranges containing the node; for a node in none, a mode drawn by p_i),
 else the action nearest (Mahalanobis) to that mode. Every step checks each agent's own
-constraints and every pair (:func:`planner.game.safety.step_clear`); an unsafe roll-out
+constraints (its stop line among them) and every pair
+(:func:`planner.game.safety.step_clear`); an unsafe roll-out
 scores 0 for all (Algorithm 1).
 """
 
@@ -24,7 +25,7 @@ import math
 from numba import njit
 
 from ..game.dynamics import advance, pose
-from ..game.safety import move_clear
+from ..game.safety import limit_after, move_clear
 from .rng import below, uniform
 from .tree import RANGE_XY
 
@@ -153,6 +154,7 @@ def _start(T, W, leaf, guide, m_all):
     """Loads the leaf's state into the roll-out's scratch rows."""
     for i in range(m_all):
         W.s[i], W.v[i] = T.state[leaf, i, 0], T.state[leaf, i, 1]
+        W.lim[i] = T.limit[leaf, i]
         W.lst[i], W.e[i], W.md[i] = T.last[leaf, i], T.acc[leaf, i], T.mode[leaf, i]
         if guide.guided[i] and W.md[i] < 0:
             W.md[i] = draw_mode(guide, i, T.rng)
@@ -179,10 +181,11 @@ def rollout(T, W, leaf, g, guide, p):
             W.a[i] = p.actions[j]
             W.s1[i], W.v1[i] = advance(W.s[i], W.v[i], W.a[i], p.dt, g.vmax[i])
         for i in range(m_all):
-            if not move_clear(g, t, i, W.s, W.v, W.a, W.s1, p.dt, p.substeps):
+            if not move_clear(g, t, i, W.s, W.v, W.a, W.s1, W.lim, p.dt, p.substeps):
                 return False
         for i in range(m_all):
             W.s[i], W.v[i] = W.s1[i], W.v1[i]
+            W.lim[i] = limit_after(g, i, W.lim[i], W.s[i], W.v[i])
             W.e[i] += step_egoism(W.j[i], W.v[i], p)
             W.seq[i, t] = W.j[i]
             W.lst[i] = W.j[i]
@@ -192,22 +195,24 @@ def rollout(T, W, leaf, g, guide, p):
 @njit(cache=True, _nrt=False)
 def play(g, seqs, p, states, eg, work):
     """Plays action-index sequences ``seqs [M, N]`` from ``g.state0`` into ``states [N +
-    1, M, 2]`` and the raw egoism sums ``eg [M]`` (``work [4, M]``: scratch); returns
+    1, M, 2]`` and the raw egoism sums ``eg [M]`` (``work [5, M]``: scratch); returns
     whether it was safe (the whole sequence is played even after an unsafe step)."""
     m_all = len(p.agents)
     safe = True
+    s, v, a, s1, lim = work[0], work[1], work[2], work[3], work[4]
     for i in range(m_all):
         states[0, i, 0], states[0, i, 1] = g.state0[i, 0], g.state0[i, 1]
         eg[i] = 0.0
-    s, v, a, s1 = work[0], work[1], work[2], work[3]
+        lim[i] = min(g.length[i], g.stop[i])
     for t in range(seqs.shape[1]):
         for i in range(m_all):
             s[i], v[i], a[i] = states[t, i, 0], states[t, i, 1], p.actions[seqs[i, t]]
             s1[i], states[t + 1, i, 1] = advance(s[i], v[i], a[i], p.dt, g.vmax[i])
             states[t + 1, i, 0] = s1[i]
         for i in range(m_all):
-            if safe and not move_clear(g, t, i, s, v, a, s1, p.dt, p.substeps):
+            if safe and not move_clear(g, t, i, s, v, a, s1, lim, p.dt, p.substeps):
                 safe = False
         for i in range(m_all):
             eg[i] += step_egoism(seqs[i, t], states[t + 1, i, 1], p)
+            lim[i] = limit_after(g, i, lim[i], s1[i], states[t + 1, i, 1])
     return safe

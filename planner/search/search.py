@@ -160,6 +160,7 @@ def search(g: GameArrays, ranges: Heuristic, cfg: PlannerConfig, iterations: int
     T = make_tree(cap, g.m, cfg.n_actions, cfg.horizon, seed)
     W = make_work(g.m, cfg.horizon)
     T.state[0] = g.state0
+    T.limit[0] = g.limits()
     T.last[0] = -1 if last_actions is None else last_actions
     T.count[0] = 1
     T.half[0] = (iterations or 0) // 2

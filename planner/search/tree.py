@@ -40,24 +40,25 @@ class TreeArrays(NamedTuple):
     """Node arrays (``C`` capacity, ``M`` agents, ``A`` actions, ``N`` horizon, ``P = M (M
     + 1) / 2``).
 
-    ``parent [C]`` (-1 at the root), ``depth [C]``, ``act [C]`` (index of the action that
-    led here), ``child [C, A]`` (node index, :data:`UNTRIED` or :data:`UNSAFE`),
+    ``parent [C]`` (-1 at the root), ``depth [C]``, ``act [C]`` (index of the action
+    that led here), ``child [C, A]`` (node index, :data:`UNTRIED` or :data:`UNSAFE`),
     ``ntried [C]``, ``nlive [C]`` (live children), ``dead [C]``, ``visits [C]``, ``own
     [C]`` (iterations that ended here), ``qs [C]`` (the summed *searched* reward
     ``w_conf q_i`` of the agent i whose action led to the node, which UCT reads), ``eg
     [C, M]`` (summed normalised egoism ``R_egoism / (N sum theta)``, 0 for an unsafe
     roll-out: each agent's reward is a gamma mix of them, :func:`planner.game.rewards`),
     ``eg2 [C, P]`` (summed products ``eg_i eg_j`` in :func:`moment_index`'s order, for
-    standard errors), ``state [C, M, 2]`` (s, v), ``last [C, M]`` (the agents' latest
-    action indices, -1: none), ``acc [C, M]`` (raw egoism summed along the path from the
-    root), ``mode [C, M]`` (the range mode each guided agent follows, -1: none), ``wconf
-    [C]``, ``best_q [C]`` / ``best_seq [C, M, N]`` (the best safe roll-out through the
-    node, by agent 0's reward), ``count [2]`` (nodes used, iterations run), ``first [C,
-    M + 1]`` (the egoism sums and the visits of the search's first half: split-half
-    means expose how far a node's mean still drifts as the tree below it improves, which
-    its per-roll-out variance does not), ``half [1]`` (the iteration at which that half
-    ends; 0: no split), ``rng [1]`` (the tree's generator state,
-    :mod:`planner.search.rng`)."""
+    standard errors), ``state [C, M, 2]`` (s, v), ``limit [C, M]`` (the arc length each
+    agent may not pass from there: its owed stop point, else its path end), ``last [C,
+    M]`` (the agents' latest action indices, -1: none), ``acc [C, M]`` (raw egoism
+    summed along the path from the root), ``mode [C, M]`` (the range mode each guided
+    agent follows, -1: none), ``wconf [C]``, ``best_q [C]`` / ``best_seq [C, M, N]``
+    (the best safe roll-out through the node, by agent 0's reward), ``count [2]`` (nodes
+    used, iterations run), ``first [C, M + 1]`` (the egoism sums and the visits of the
+    search's first half: split-half means expose how far a node's mean still drifts as
+    the tree below it improves, which its per-roll-out variance does not), ``half [1]``
+    (the iteration at which that half ends; 0: no split), ``rng [1]`` (the tree's
+    generator state, :mod:`planner.search.rng`)."""
 
     parent: np.ndarray
     depth: np.ndarray
@@ -72,6 +73,7 @@ class TreeArrays(NamedTuple):
     eg: np.ndarray
     eg2: np.ndarray
     state: np.ndarray
+    limit: np.ndarray
     last: np.ndarray
     acc: np.ndarray
     mode: np.ndarray
@@ -101,7 +103,8 @@ def make_tree(capacity: int, m: int, n_actions: int, horizon: int,
         dead=np.zeros(capacity, np.bool_), visits=np.zeros(capacity, i4),
         own=np.zeros(capacity, i4), qs=np.zeros(capacity, f8),
         eg=np.zeros((capacity, m), f8), eg2=np.zeros((capacity, len(pairs)), f8),
-        state=np.zeros((capacity, m, 2), f8), last=np.full((capacity, m), -1, i4),
+        state=np.zeros((capacity, m, 2), f8),
+        limit=np.zeros((capacity, m), f8), last=np.full((capacity, m), -1, i4),
         acc=np.zeros((capacity, m), f8), mode=np.full((capacity, m), -1, i4),
         wconf=np.ones(capacity, f8), best_q=np.full(capacity, -1.0, f8),
         best_seq=np.zeros((capacity, m, horizon), np.int8),
@@ -113,7 +116,7 @@ class Work(NamedTuple):
     """One iteration's scratch, apart from the tree so that the kernels' calls that do
     not need it do not carry it: ``seq [M, N]`` (the iteration's joint actions), ``[M]``
     rows ``s``, ``v`` (a step's start), ``s1``, ``v1`` (its end), ``a``
-    (accelerations), ``lst`` (latest actions), ``md`` (modes), ``j`` (action indices),
+    (accelerations), ``lim`` (limits), ``lst`` (latest actions), ``md`` (modes), ``j`` (action indices),
     ``e`` (egoism), ``q`` (rewards); ``pr [P]`` (the products of ``e`` in
     :func:`moment_index`'s order)."""
 
@@ -123,6 +126,7 @@ class Work(NamedTuple):
     s1: np.ndarray
     v1: np.ndarray
     a: np.ndarray
+    lim: np.ndarray
     lst: np.ndarray
     md: np.ndarray
     j: np.ndarray
@@ -134,7 +138,7 @@ class Work(NamedTuple):
 def make_work(m: int, horizon: int) -> Work:
     """The scratch of an ``m``-agent search."""
     f8, i8 = np.float64, np.int64
-    return Work(np.zeros((m, horizon), np.int8), *(np.zeros(m, f8) for _ in range(5)),
+    return Work(np.zeros((m, horizon), np.int8), *(np.zeros(m, f8) for _ in range(6)),
                 *(np.zeros(m, i8) for _ in range(3)), np.zeros(m, f8), np.zeros(m, f8),
                 np.zeros(len(moment_index(m)), f8))
 

@@ -101,7 +101,7 @@ def best_response(g: GameArrays, cfg: PlannerConfig, ego_idx) -> BestResponse:
     seqs = np.stack([e, np.zeros(cfg.horizon, np.int64)])
     best = np.zeros(cfg.horizon, np.int64)
     ve, vo = answer(g, seqs, 1, search_params(cfg), np.zeros((cfg.horizon + 1, 2, 2)),
-                    np.zeros(2), best, np.zeros((4, 2)))
+                    np.zeros(2), best, np.zeros((5, 2)))
     acts = np.asarray(cfg.actions)
     return BestResponse(float(ve), float(vo), tuple(float(x) for x in acts[best]))
 

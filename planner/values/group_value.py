@@ -47,7 +47,7 @@ def follower_value(g: GameArrays, cfg: PlannerConfig, plan_seq: np.ndarray) -> F
     seqs = np.ascontiguousarray(plan_seq, np.int64).copy()
     states, eg, best = np.zeros((cfg.horizon + 1, g.m, 2)), np.zeros(g.m), \
         np.zeros(cfg.horizon, np.int64)
-    work = np.zeros((4, g.m))
+    work = np.zeros((5, g.m))
     value, converged = 0.0, False
     for r in range(FOLLOWER_ROUNDS):
         changed = False
