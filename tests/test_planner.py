@@ -64,8 +64,7 @@ def _step_safe(g, cfg, se, ve, ae, so, vo, ao):
     """One joint step of a pair safe: each agent's check once both have chosen."""
     s, v, a = np.array([se, so]), np.array([ve, vo]), np.array([ae, ao], float)
     s1 = np.array([advance(s[i], v[i], a[i], cfg.dt, g.vmax[i])[0] for i in range(2)])
-    return all(step_clear(g, 0, k, s, v, a, s1, g.limits(), cfg.dt, cfg.substeps)
-               for k in range(2))
+    return all(step_clear(g, 0, k, s, v, a, s1, cfg.dt, cfg.substeps) for k in range(2))
 
 
 def _backward_induction(ego, opp, cfg):

@@ -18,14 +18,15 @@ vehicles staying on their paths.
      lengths both cover in it.
   3. Sub-steps, stopping early once the distance left exceeds ``r_sum`` plus what both
      still cover in the step.
-* :func:`agent_clear` checks one agent's own constraints: its *limit* (the path end, or
-  the stop point of a stop line it has not stopped at yet, :func:`limit_after`), and the
-  game's non-reactive traffic at the same sub-steps (:func:`traffic_clear`,
+* :func:`agent_clear` checks one agent's own constraints: its path end, and the game's
+  non-reactive traffic at the same sub-steps (:func:`traffic_clear`,
   :mod:`planner.game.traffic`).
 * :func:`step_clear` is what one agent's action decides once the agents before it in
   the step have chosen theirs: its own constraints and its pairs with each of them.
-* :func:`move_clear` is :func:`step_clear` as the kernels call it: agent 0 with no
-  traffic in reach of the step has only its limit to test, which it tests in line.
+* :func:`move_clear` is :func:`step_clear` as the kernels call it, with the agent's
+  *limit* (its path end, or the point of a stop line it has not stopped at yet,
+  :func:`limit_after`) tested first, in line; agent 0 with no traffic in reach of the
+  step has nothing else to test.
 
 **Stop lines** (an all-way stop's; the rule is :func:`data.rules.owed_stop_s`'s): an
 agent that owes a stop may not move its centre past ``g.stop[i]`` (where its front
@@ -157,22 +158,22 @@ def limit_after(g, i, lim, s1, v1):
 
 
 @njit(cache=True, inline="always", _nrt=False)
-def agent_clear(g, t, i, s, v, a, s1, lim, dt, substeps):
-    """Agent i within its limit ``lim[i]`` at the end of step ``t`` and clear of the
-    game's traffic over it (arguments as :func:`pair_clear`)."""
-    if s1[i] > lim[i]:
+def agent_clear(g, t, i, s, v, a, s1, dt, substeps):
+    """Agent i still on its path at the end of step ``t`` and clear of the game's
+    traffic over it (arguments as :func:`pair_clear`; its stop line is the caller's,
+    :func:`move_clear`)."""
+    if s1[i] > g.length[i]:
         return False
     return traffic_clear(g.traffic, i, t, g.path[i], g.ds[i], g.vmax[i], g.hl[i], g.hw[i],
                          g.radius[i], s[i], v[i], a[i], dt, substeps)
 
 
 @njit(cache=True, _nrt=False)
-def step_clear(g, t, k, s, v, a, s1, lim, dt, substeps):
+def step_clear(g, t, k, s, v, a, s1, dt, substeps):
     """What agent k's step-t action decides once agents ``0..k`` have chosen theirs: its
     own constraints (:func:`agent_clear`) and its pairs with each of ``0..k-1``
-    (:func:`pair_clear`); ``lim [M]``: the agents' limits. Checking every k of a joint
-    step checks the whole step."""
-    if not agent_clear(g, t, k, s, v, a, s1, lim, dt, substeps):
+    (:func:`pair_clear`). Checking every k of a joint step checks the whole step."""
+    if not agent_clear(g, t, k, s, v, a, s1, dt, substeps):
         return False
     for i in range(k):
         if not pair_clear(g, i, k, s, v, a, s1, dt, substeps):
@@ -182,12 +183,15 @@ def step_clear(g, t, k, s, v, a, s1, lim, dt, substeps):
 
 @njit(cache=True, inline="always", _nrt=False)
 def move_clear(g, t, k, s, v, a, s1, lim, dt, substeps):
-    """:func:`step_clear`, called only where it has something beyond agent k's limit to
-    check (an earlier mover, or traffic in reach of step t): a compiled call that takes
-    the game costs more than the test it would skip."""
+    """:func:`step_clear` and agent k's limit ``lim`` (its owed stop point, else its path
+    end), the compiled call made only where it has something beyond the limit to check
+    (an earlier mover, or traffic in reach of step t): a call that takes the game costs
+    more than the test it would skip."""
+    if s1[k] > lim:
+        return False
     if k == 0 and g.traffic.count[0, t] == 0:
-        return s1[0] <= lim[0]
-    return step_clear(g, t, k, s, v, a, s1, lim, dt, substeps)
+        return True
+    return step_clear(g, t, k, s, v, a, s1, dt, substeps)
 
 
 @njit(cache=True, inline="always", _nrt=False)

@@ -181,7 +181,7 @@ def rollout(T, W, leaf, g, guide, p):
             W.a[i] = p.actions[j]
             W.s1[i], W.v1[i] = advance(W.s[i], W.v[i], W.a[i], p.dt, g.vmax[i])
         for i in range(m_all):
-            if not move_clear(g, t, i, W.s, W.v, W.a, W.s1, W.lim, p.dt, p.substeps):
+            if not move_clear(g, t, i, W.s, W.v, W.a, W.s1, W.lim[i], p.dt, p.substeps):
                 return False
         for i in range(m_all):
             W.s[i], W.v[i] = W.s1[i], W.v1[i]
@@ -210,7 +210,7 @@ def play(g, seqs, p, states, eg, work):
             s1[i], states[t + 1, i, 1] = advance(s[i], v[i], a[i], p.dt, g.vmax[i])
             states[t + 1, i, 0] = s1[i]
         for i in range(m_all):
-            if safe and not move_clear(g, t, i, s, v, a, s1, lim, p.dt, p.substeps):
+            if safe and not move_clear(g, t, i, s, v, a, s1, lim[i], p.dt, p.substeps):
                 safe = False
         for i in range(m_all):
             eg[i] += step_egoism(seqs[i, t], states[t + 1, i, 1], p)
