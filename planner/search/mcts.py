@@ -9,11 +9,11 @@ terminal. One iteration:
   C)``; rewards are in [0, 1].
 * **Expansion**: a random untried action of the mover; an unsafe child is never created
   (:data:`~planner.search.tree.UNSAFE`) and the next untried action is tried (Algorithm
-  2). What the mover's action decides is checked: its path end, its traffic
-  (:mod:`planner.game.traffic`), its stop line if it owes a stop
-  (:func:`planner.game.safety.limit_after`) and its boxes against every agent that has already moved
-  in the step (:func:`planner.game.safety.step_clear`), so a pair is checked as soon as
-  both have chosen. A node all of whose actions are unsafe is *dead*; dead nodes are
+  2). What the mover's action decides is checked: its limit (its path end, or a stop
+  line it owes a stop at, :func:`planner.game.safety.limit_after`), its traffic
+  (:mod:`planner.game.traffic`) and its boxes against every agent that has already
+  moved in the step (:func:`planner.game.safety.step_clear`), so a pair is checked as
+  soon as both have chosen. A node all of whose actions are unsafe is *dead*; dead nodes are
   skipped by selection, and a parent whose children are all dead dies too. A dead root
   means no safe plan exists.
 * **Roll-out** to the horizon (:func:`planner.search.rollout.rollout`).
