@@ -15,7 +15,7 @@ from planner.game.config import PlannerConfig
 from planner.game.game import Agent, game_arrays
 from planner.game.safety import limit_after
 from planner.loop.closed_loop import SimConfig, simulate
-from planner.loop.sim_record import Outcome, stop_owed
+from planner.loop.sim_record import Outcome, owed_at, stop_owed
 from planner.search.extraction import replay
 from planner.search.plan import plan
 
@@ -97,6 +97,8 @@ def test_the_outcome_counts_a_line_passed_without_stopping():
     for k, (s, v) in enumerate([(26.0, 3.0), (29.0, 3.0), (31.0, 3.0), (40.0, 3.0)]):
         out.observe(k, np.array([[s, v], [0.0, 5.0]]), [(s, 0.0, 0.0), (0.0, -50.0, 1.57)])
     assert out.stop_violations == 1 and out.owed == [math.inf, math.inf]
+    assert owed_at(30.0, np.array([26.0, 29.0]), np.array([3.0, 3.0])) == 30.0
+    assert owed_at(30.0, np.array([26.0, 28.0, 29.0]), np.array([3.0, 0.2, 1.0])) == math.inf
 
 
 def test_the_closed_loop_holds_a_car_before_its_line():

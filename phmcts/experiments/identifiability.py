@@ -153,9 +153,10 @@ def opponent_view(res, heuristic, agents, cfg, k: int):
     ``res`` and the confidence ranges on the ego that the opponent's own planner had
     there (the learned prediction, recomputed from the loop's record)."""
     from planner.game.ranges import ranges_from_prediction
-    ego, opp = agents
-    e = replace(ego, s0=float(res.s[k, 0]), v0=float(res.v[k, 0]))
-    o = replace(opp, s0=float(res.s[k, 1]), v0=float(res.v[k, 1]))
+    from planner.loop.sim_record import owed_at
+    e, o = (replace(a, s0=float(res.s[k, i]), v0=float(res.v[k, i]),
+                    stop_s=owed_at(a.stop_s, res.s[:k + 1, i], res.v[:k + 1, i]))
+            for i, a in enumerate(agents))
     return e, o, ranges_from_prediction(heuristic.predict(0, res.record_until(k)), e, cfg,
                                         agent=0)
 

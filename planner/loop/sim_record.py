@@ -16,8 +16,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from data.rules import STOP_SPEED_MPS, STOP_ZONE_M
+
 from ..game.config import BELIEF_TOL, PlannerConfig
-from ..game.safety import STOP_SPEED_MPS, STOP_ZONE_M, boxes_overlap
+from ..game.safety import boxes_overlap
 
 TIMINGS = ("ego_step_ms", "opponent_step_ms", "inference_ms")
 
@@ -168,6 +170,14 @@ def stop_owed(stop_s: float, s: float, v: float) -> tuple[float, bool]:
     if v <= STOP_SPEED_MPS and s >= stop_s - STOP_ZONE_M:
         return math.inf, False
     return stop_s, False
+
+
+def owed_at(stop_s: float, s: np.ndarray, v: np.ndarray) -> float:
+    """The stop point a car that owed ``stop_s`` at a loop's start still owes after the
+    states ``s [k + 1]``, ``v [k + 1]`` (inf: none), as :class:`Outcome` carries it."""
+    for sk, vk in zip(s, v):
+        stop_s, _ = stop_owed(stop_s, float(sk), float(vk))
+    return stop_s
 
 
 class Outcome:
