@@ -55,6 +55,14 @@ def match_points(road_map: RoadMap, xy: np.ndarray, heading: np.ndarray,
     return out
 
 
+def lanes_before(path: ReferencePath, s_ip: float, road_map: RoadMap,
+                 lookback_m: float) -> np.ndarray:
+    """The lanelet ids matched every metre of ``path`` in the ``lookback_m`` before arc
+    length ``s_ip``."""
+    s = np.arange(max(0.0, s_ip - lookback_m), s_ip + 1e-9, 1.0)
+    return match_points(road_map, path.xy(s), path.heading(s))
+
+
 def lane_sequence(ids: np.ndarray) -> list[int]:
     """Distinct consecutive lanelet ids, unmatched points (-1) skipped."""
     seq: list[int] = []

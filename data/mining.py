@@ -39,7 +39,7 @@ from scipy.spatial import cKDTree
 
 from . import rules
 from .errors import DataError
-from .mapmatch import match_points
+from .mapmatch import lanes_before
 from .maps import RoadMap
 from .refpath import ReferencePath, longitudinal_states, path_from_positions
 from .tracks import FRAME_DT, Track, TrackTable
@@ -175,20 +175,14 @@ def _start_frame(a: Track, b: Track, first_arrival: int, cfg: MiningConfig) -> i
     return start
 
 
-def _lanes_before(agent: _Agent, s_ip: float, road_map: RoadMap,
-                  cfg: MiningConfig) -> np.ndarray:
-    """The lanelet ids matched every metre of the ``yield_lookback_m`` before ``s_ip``."""
-    s = np.arange(max(0.0, s_ip - cfg.yield_lookback_m), s_ip + 1e-9, 1.0)
-    return match_points(road_map, agent.path.xy(s), agent.path.heading(s))
-
-
 def _leader_first(a: _Agent, b: _Agent, sa: float, sb: float, start: int,
                   road_map: RoadMap | None, cfg: MiningConfig) -> tuple[bool, str]:
     """Whether ``a`` leads, and by which rule of :mod:`data.rules` (what is known at
     the ``start`` frame only)."""
     vmax = rules.speed_limit_mps(road_map)
     if road_map is not None and (road_map.yielding_ids or road_map.stops):
-        lanes = [_lanes_before(x, s, road_map, cfg) for x, s in ((a, sa), (b, sb))]
+        lanes = [lanes_before(x.path, s, road_map, cfg.yield_lookback_m)
+                 for x, s in ((a, sa), (b, sb))]
         ea, eb = (bool(set(ln.tolist()) & road_map.yielding_ids) for ln in lanes)
         if ea != eb:
             return eb, "map"

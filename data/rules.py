@@ -128,6 +128,14 @@ def stop_arrival_s(s: np.ndarray, frames: np.ndarray, s_stop: float, start: int,
     return free_drive_time_s(reach - float(s[i0]), speed_mps, FREE_ACCEL_MPS2, vmax_mps)
 
 
+def stopped_at(stop_s, s, v):
+    """Whether a vehicle at ``(s, v)`` (scalars or arrays) has stopped for the stop point
+    ``stop_s``: at most :data:`STOP_SPEED_MPS`, its front at most :data:`STOP_ZONE_M`
+    before the line (the compiled game's :func:`planner.game.safety.limit_after` is
+    this test with the same constants compiled in)."""
+    return (v <= STOP_SPEED_MPS) & (s >= stop_s - STOP_ZONE_M)
+
+
 def owed_stop_s(s_line: float, s: np.ndarray, v: np.ndarray, start: int,
                 length_m: float) -> float | None:
     """The arc length the vehicle's centre may not pass before it stops (its front on the
@@ -140,6 +148,6 @@ def owed_stop_s(s_line: float, s: np.ndarray, v: np.ndarray, start: int,
     if s[start] + v0 * v0 / (2 * STOP_DECEL_MPS2) > stop:
         return None
     past_s, past_v = s[:start + 1], v[:start + 1]
-    if np.any((past_v <= STOP_SPEED_MPS) & (past_s >= stop - STOP_ZONE_M)):
+    if np.any(stopped_at(stop, past_s, past_v)):
         return None
     return float(stop)

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import DataError
-from .mapmatch import centerline_path, match_points
+from .mapmatch import centerline_path, lanes_before
 from .maps import RoadMap
-from .mining import InteractionPair
+from .mining import InteractionPair, MiningConfig
 from .refpath import ReferencePath, longitudinal_states, path_from_positions
 from .rules import owed_stop_s, speed_limit_mps, stop_line_s
 from .tracks import FRAME_DT, Track, TrackTable
@@ -30,7 +30,7 @@ from .traffic import traffic_tracks
 
 PATH_SOURCES = ("recorded", "map", "auto")
 TRAFFIC_FRAMES = 105  # 10.5 s: an 8 s loop and a 2.5 s horizon
-STOP_LOOKBACK_M = 20.0  # the mining's right-of-way look-back (MiningConfig.yield_lookback_m)
+STOP_LOOKBACK_M = MiningConfig().yield_lookback_m  # where the rules look for the line
 
 
 @dataclass(frozen=True)
@@ -127,8 +127,7 @@ def _owed_stop(path, s, v, start: int, s_ip: float, track: Track,
     the last all-way-stop line of its path in the ``STOP_LOOKBACK_M`` before ``s_ip``."""
     if road_map is None or not road_map.stops:
         return None
-    grid = np.arange(max(0.0, s_ip - STOP_LOOKBACK_M), s_ip + 1e-9, 1.0)
-    lanes = match_points(road_map, path.xy(grid), path.heading(grid))
+    lanes = lanes_before(path, s_ip, road_map, STOP_LOOKBACK_M)
     line = stop_line_s(path, s_ip, lanes, road_map, STOP_LOOKBACK_M)
     return None if line is None else owed_stop_s(line, s, v, start, track.length)
 

@@ -21,8 +21,9 @@ loads only what is used, so ``import planner.game.config`` stays light).
 numba caches compiled functions on disk, but it only checks the source file of the
 function being cached, not the modules it calls; after an edit to ``dynamics.py`` a
 stale compiled ``tree.run`` could be loaded. So the cache lives in a folder named after a
-hash of this package's sources (under ``$PHMCTS_CACHE``, default ``~/.cache/phmcts``):
-any change to any planner module gives a fresh cache.
+hash of this package's sources and of the ``data`` package's, whose constants the
+kernels compile in (the stop rule's, :mod:`data.rules`), under ``$PHMCTS_CACHE``,
+default ``~/.cache/phmcts``: any change to either gives a fresh cache.
 """
 
 from __future__ import annotations
@@ -36,8 +37,8 @@ from pathlib import Path
 def _cache_dir() -> Path:
     here = Path(__file__).resolve().parent
     digest = hashlib.sha1()
-    for f in sorted(here.rglob("*.py")):
-        digest.update(str(f.relative_to(here)).encode() + f.read_bytes())
+    for f in sorted([*here.rglob("*.py"), *(here.parent / "data").rglob("*.py")]):
+        digest.update(str(f.relative_to(here.parent)).encode() + f.read_bytes())
     root = Path(os.environ.get("PHMCTS_CACHE", Path.home() / ".cache" / "phmcts"))
     return root / f"numba-{digest.hexdigest()[:12]}"
 

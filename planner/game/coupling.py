@@ -32,7 +32,7 @@ from ..values.best_response import allowed, decode
 from .config import PlannerConfig
 from .dynamics import advance
 from .game import GameArrays
-from .safety import limit_after
+from .safety import limit_after, start_limit
 from ..search.rollout import play, step_egoism
 from ..search.search import search_params
 
@@ -50,7 +50,7 @@ def _solo(g, agent, p, seq, out):
         if not allowed(p, agent, seq):
             continue
         s, v, total = g.state0[agent, 0], g.state0[agent, 1], 0.0
-        lim = min(g.length[agent], g.stop[agent])
+        lim = start_limit(g, agent)
         for t in range(seq.shape[0]):
             s, v = advance(s, v, p.actions[seq[t]], p.dt, vmax)
             if s > lim:

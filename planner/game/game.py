@@ -92,11 +92,6 @@ class GameArrays(NamedTuple):
     def m(self) -> int:
         return len(self.ds)
 
-    def limits(self) -> np.ndarray:
-        """``[M]``: the arc length each agent may not pass at the root (its owed stop
-        point, else its path end; :func:`planner.game.safety.limit_after`)."""
-        return np.minimum(self.length, self.stop)
-
     def path_of(self, i: int) -> tuple[np.ndarray, float]:
         """``(path [5, n], ds)`` of agent i."""
         return self.path[i], float(self.ds[i])

@@ -31,8 +31,9 @@ vehicles staying on their paths.
 **Stop lines** (an all-way stop's; the rule is :func:`data.rules.owed_stop_s`'s): an
 agent that owes a stop may not move its centre past ``g.stop[i]`` (where its front
 reaches the line) until it has stopped: a step that ends at a speed of at most
-``STOP_SPEED_MPS`` with the centre at or past ``g.stop[i] - STOP_ZONE_M``. Before that
-its limit is the stop point, after it the path end.
+``STOP_SPEED_MPS`` with the centre at or past ``g.stop[i] - STOP_ZONE_M``
+(:func:`data.rules.stopped_at`'s constants, compiled in). Before that
+its limit is the stop point (:func:`start_limit`), after it the path end.
 """
 
 from __future__ import annotations
@@ -146,6 +147,12 @@ def pair_clear(g, i, j, s, v, a, s1, dt, substeps):
         if dx * dx + dy * dy > left * left:
             return True
     return True
+
+
+@njit(cache=True, inline="always", _nrt=False)
+def start_limit(g, i):
+    """Agent i's limit at the game's start: its owed stop point, else its path end."""
+    return min(g.length[i], g.stop[i])
 
 
 @njit(cache=True, inline="always", _nrt=False)

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from data.rules import STOP_SPEED_MPS, STOP_ZONE_M
+from data.rules import stopped_at
 
 from ..game.config import BELIEF_TOL, PlannerConfig
 from ..game.safety import boxes_overlap
@@ -167,7 +167,7 @@ def stop_owed(stop_s: float, s: float, v: float) -> tuple[float, bool]:
     just passed it without stopping)``."""
     if s > stop_s:
         return math.inf, True
-    if v <= STOP_SPEED_MPS and s >= stop_s - STOP_ZONE_M:
+    if stopped_at(stop_s, s, v):
         return math.inf, False
     return stop_s, False
 

@@ -13,8 +13,8 @@ terminal. One iteration:
   line it owes a stop at, :func:`planner.game.safety.limit_after`), its traffic
   (:mod:`planner.game.traffic`) and its boxes against every agent that has already
   moved in the step (:func:`planner.game.safety.step_clear`), so a pair is checked as
-  soon as both have chosen. A node all of whose actions are unsafe is *dead*; dead nodes are
-  skipped by selection, and a parent whose children are all dead dies too. A dead root
+  soon as both have chosen. A node all of whose actions are unsafe is *dead*; dead
+  nodes are skipped by selection, and a parent whose children are all dead dies too. A dead root
   means no safe plan exists.
 * **Roll-out** to the horizon (:func:`planner.search.rollout.rollout`).
 * **Back-propagation** of every agent's egoism (and their products) and of ``q_s = w_conf

@@ -25,7 +25,7 @@ import math
 from numba import njit
 
 from ..game.dynamics import advance, pose
-from ..game.safety import limit_after, move_clear
+from ..game.safety import limit_after, move_clear, start_limit
 from .rng import below, uniform
 from .tree import RANGE_XY
 
@@ -203,7 +203,7 @@ def play(g, seqs, p, states, eg, work):
     for i in range(m_all):
         states[0, i, 0], states[0, i, 1] = g.state0[i, 0], g.state0[i, 1]
         eg[i] = 0.0
-        lim[i] = min(g.length[i], g.stop[i])
+        lim[i] = start_limit(g, i)
     for t in range(seqs.shape[1]):
         for i in range(m_all):
             s[i], v[i], a[i] = states[t, i, 0], states[t, i, 1], p.actions[seqs[i, t]]

@@ -18,6 +18,7 @@ import numpy as np
 
 from ..game.config import MAX_ITERATIONS, PlannerConfig
 from ..game.game import GameArrays, rewards
+from ..game.safety import start_limit
 from ..game.ranges import Ranges
 from .mcts import run
 from .tree import RANGE_SPACE_CODES, GuideArrays, SearchParams, TreeArrays, make_tree, make_work
@@ -160,7 +161,7 @@ def search(g: GameArrays, ranges: Heuristic, cfg: PlannerConfig, iterations: int
     T = make_tree(cap, g.m, cfg.n_actions, cfg.horizon, seed)
     W = make_work(g.m, cfg.horizon)
     T.state[0] = g.state0
-    T.limit[0] = g.limits()
+    T.limit[0] = [start_limit(g, i) for i in range(g.m)]
     T.last[0] = -1 if last_actions is None else last_actions
     T.count[0] = 1
     T.half[0] = (iterations or 0) // 2
