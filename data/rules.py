@@ -70,6 +70,26 @@ def free_drive_time_s(distance_m: float, speed_mps: float, accel_mps2: float,
     return t_top + (distance_m - d_top) / vmax_mps
 
 
+def stop_and_go_time_s(stop_m: float, distance_m: float, speed_mps: float,
+                       accel_mps2: float, vmax_mps: float) -> float:
+    """Free-drive arrival at ``distance_m`` of a vehicle that owes a stop ``stop_m``
+    ahead: the quickest way to come to rest there changing speed at most ``accel_mps2``
+    either way (speed up, perhaps cruise at ``vmax_mps``, brake; a vehicle already too
+    fast for that brakes at once, uniformly), then :func:`free_drive_time_s` from rest
+    over the rest of the way."""
+    v = min(max(speed_mps, 0.0), vmax_mps)
+    rest = free_drive_time_s(distance_m - max(stop_m, 0.0), 0.0, accel_mps2, vmax_mps)
+    if stop_m <= 0:
+        return rest
+    if v * v / (2 * accel_mps2) >= stop_m:
+        return 2 * stop_m / v + rest
+    peak = math.sqrt(accel_mps2 * stop_m + 0.5 * v * v)
+    if peak <= vmax_mps:
+        return (2 * peak - v) / accel_mps2 + rest
+    run = stop_m - (2 * vmax_mps ** 2 - v * v) / (2 * accel_mps2)
+    return (2 * vmax_mps - v) / accel_mps2 + run / vmax_mps + rest
+
+
 def stop_line_s(path, s_ip: float, lanes: np.ndarray, road_map, lookback_m: float,
                 near_m: float = 1.0) -> float | None:
     """The arc length on ``path`` (a :class:`data.refpath.ReferencePath`) of the last

@@ -24,6 +24,21 @@ def test_stop_arrival_past_is_recorded_future_is_free_drive():
     assert t == pytest.approx(rules.free_drive_time_s(12.0, 10.0, rules.FREE_ACCEL_MPS2, 15.0))
 
 
+def test_stop_and_go_by_hand():
+    go = rules.free_drive_time_s
+    # at rest on the point: the rest of the way from rest
+    assert rules.stop_and_go_time_s(0.0, 10.0, 5.0, 1.0, 10.0) == pytest.approx(go(10, 0, 1, 10))
+    # from rest 10 m short: up to sqrt(10) m/s and down again, 2 sqrt(10) s
+    assert rules.stop_and_go_time_s(10.0, 30.0, 0.0, 1.0, 10.0) == \
+        pytest.approx(2 * 10 ** 0.5 + go(20, 0, 1, 10))
+    # too fast to stop at 1 m/s^2: brakes at once, uniformly
+    assert rules.stop_and_go_time_s(5.0, 10.0, 6.0, 1.0, 10.0) == \
+        pytest.approx(2 * 5 / 6 + go(5, 0, 1, 10))
+    # far: up to the limit (5 s, 37.5 m), cruise 112.5 m, brake (10 s, 50 m)
+    assert rules.stop_and_go_time_s(200.0, 210.0, 5.0, 1.0, 10.0) == \
+        pytest.approx(5 + 11.25 + 10 + go(10, 0, 1, 10))
+
+
 def _straight_map():
     lane = Lane(7, np.array([[0.0, 2], [30, 2]]), np.array([[0.0, -2], [30, -2]]),
                 np.array([[0.0, 0], [30, 0]]), "line_thin", "line_thin")
@@ -82,3 +97,25 @@ def test_scenes_on_the_junctions_name_a_start_frame_rule(interaction_root, capsy
         assert stop is not None and stop["pairs"] > 0  # both junctions are all-way stops
         for p in doc["pairs"]:
             assert p["recorded_first"] in ("ego", "opponent")
+
+
+def test_contested_starts_heed_the_owed_stops(ma):
+    """A contested start at the all-way stop is contested with each owed stop made: the
+    gap that forgets the stops is another, and the owed stop is read at the start frame."""
+    from data.contest import ContestConfig, contested_start, free_drive_gap_s
+    from data.scene import build_scene, speed_limit_mps
+    cfg, vmax = MiningConfig(), speed_limit_mps(ma.road_map)
+    agents = prepare_agents(ma.tracks, cfg)
+    found = owing = differ = 0
+    for p in mine_pairs(ma.tracks, 0, ma.road_map, cfg, agents):
+        q = contested_start(p, ma.tracks, vmax, prepared=agents, road_map=ma.road_map)
+        if q is None:
+            continue
+        found += 1
+        gap = free_drive_gap_s(q, ma.tracks, vmax, road_map=ma.road_map)
+        assert abs(gap) <= ContestConfig.max_gap_s + 1e-9
+        scene = build_scene(ma.tracks, q, ma.road_map)
+        if scene.ego.stop_s is not None or scene.opponent.stop_s is not None:
+            owing += 1
+            differ += abs(free_drive_gap_s(q, ma.tracks, vmax) - gap) > 0.5
+    assert found >= 10 and owing >= 1 and differ >= 1
