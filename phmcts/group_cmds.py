@@ -21,16 +21,16 @@ def _group_source(args):
 
 
 def cmd_plan_group(args) -> int:
-    from planner.game.config import GROUP_METHODS, PlannerConfig
+    from planner.game.config import GROUP_METHODS
     from planner.game.game import game_arrays
     from planner.search.plan import action_indices, plan
     from planner.values.group_value import follower_value
 
-    from . import group_planning
+    from . import group_planning, planning
     _check_plan_group(args, GROUP_METHODS)
     fd, gs = _group_source(args)
     m = args.agents
-    cfg = PlannerConfig(range_space=args.range_space)
+    cfg = planning.planner_config(gs.agents[:m], range_space=args.range_space)
     gammas = [args.gamma_ego] + [args.gamma_opponent] * (m - 1)
     agents = group_planning.group_agents(gs, gammas, m)
     heuristic = args.heuristic if args.method == "ph-mcts" else "none"
@@ -107,10 +107,9 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
     import time
 
     from planner.loop.closed_loop import SimConfig
-    from planner.game.config import PlannerConfig
     from planner.loop.group_loop import simulate_group
 
-    from . import group_planning, online
+    from . import group_planning, online, planning
     from .loop_report import loop_summary, print_traffic
     from .vocabulary import inference_config
     if args.agents != 3:
@@ -124,9 +123,9 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
     args.law = "search"  # the learned law's features describe a pair's game, not a group's
     sim = SimConfig(duration_s=args.duration, iterations=args.iterations,
                     inference=inference_config(args))
+    cfg = planning.planner_config(gs.agents)
     t0 = time.perf_counter()
-    res = simulate_group(agents, [a.s_ip for a in gs.agents], PlannerConfig(), sim, h,
-                         args.seed, traffic)
+    res = simulate_group(agents, [a.s_ip for a in gs.agents], cfg, sim, h, args.seed, traffic)
     wall = time.perf_counter() - t0
     ids = [a.track.track_id for a in gs.agents]
     _group_figures(args, res, [(a.length, a.width) for a in agents], ids, fd.road_map)

@@ -81,8 +81,6 @@ def _check_gamma(*values) -> None:
 
 
 def cmd_plan(args) -> int:
-    from planner.game.config import PlannerConfig
-
     from . import planning
     _check_gamma(args.gamma_ego, args.gamma_opponent)
     if args.agents != 2 or args.group is not None:
@@ -93,7 +91,7 @@ def cmd_plan(args) -> int:
         if args.method not in ("ph-mcts", "mcts"):
             raise DataError("--plot shows a joint tree: use --method ph-mcts or mcts")
     fd, scene = _scene(args)
-    cfg = PlannerConfig(range_space=args.range_space)
+    cfg = planning.planner_config((scene.ego, scene.opponent), range_space=args.range_space)
     heuristic = "none" if args.method != "ph-mcts" else args.heuristic
     obstacles = planning.traffic_obstacles(args.traffic, fd, scene, checkpoint=args.checkpoint)
 

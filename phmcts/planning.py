@@ -18,6 +18,7 @@ world.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import NamedTuple
 
@@ -41,6 +42,18 @@ K_NOISY = 6
 def owed_stop(a) -> float:
     """The planner's ``stop_s`` of an :class:`data.scene.AgentScene` (``inf``: none)."""
     return math.inf if a.stop_s is None else a.stop_s
+
+
+def planner_config(members, **kw) -> PlannerConfig:
+    """The planner's configuration for a game of ``members`` (the scene's
+    :class:`data.scene.AgentScene` s; ``kw``: :class:`PlannerConfig`'s fields): the
+    paper's reward, and where some member owes a stop at the start frame the value at
+    the horizon (``tail_steps = N``, :class:`planner.game.config.RewardConfig`): a car
+    held at its line must be able to want to start again (design, *Stop lines*)."""
+    cfg = PlannerConfig(**kw)
+    if any(m.stop_s is not None for m in members):
+        cfg = replace(cfg, reward=replace(cfg.reward, tail_steps=float(cfg.horizon)))
+    return cfg
 
 
 def agents(scene: Scene, gamma_ego: float, gamma_opponent: float) -> tuple[Agent, Agent]:
@@ -224,7 +237,7 @@ def plan_errors(fd: FileData, scene: Scene, heuristic: str, iterations: int, see
     """PH-MCTS on a mined scene with the default planner (the noisy-GT draw from
     ``Generator([seed, pair_index])``; amid ``obstacles``), then :func:`opponent_errors`. Returns
     ``(result, errors)``."""
-    cfg = PlannerConfig()
+    cfg = planner_config((scene.ego, scene.opponent))
     res, pred, _ = plan_scene(fd, scene, cfg, "ph-mcts", heuristic, iterations, seed,
                               np.random.default_rng([seed, pair_index]), gammas=gammas,
                               checkpoint=checkpoint, noise_m=noise_m, obstacles=obstacles)

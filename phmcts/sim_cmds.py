@@ -102,7 +102,7 @@ def _sim_scene(args):
         return fd, scene
     from data.contest import ContestConfig, contested_start
     from data.scene import build_scene
-    pair = contested_start(scene.pair, fd.tracks, scene.speed_limit_mps)
+    pair = contested_start(scene.pair, fd.tracks, scene.speed_limit_mps, road_map=fd.road_map)
     if pair is None:
         raise DataError(f"pair {args.pair} of file {args.file:03d} has no contested start "
                         f"(free-drive gap <= {ContestConfig.max_gap_s} s)")
@@ -111,7 +111,6 @@ def _sim_scene(args):
 
 def cmd_simulate(args) -> int:
     from planner.loop.closed_loop import SimConfig, loop_joint, simulate
-    from planner.game.config import PlannerConfig
 
     from . import adapters, online, planning
     from .loop_report import loop_summary
@@ -134,7 +133,7 @@ def cmd_simulate(args) -> int:
     traffic = planning.loop_traffic(args.traffic, fd, scene, args.duration, FRAME_DT,
                                     args.checkpoint, calibration=cal)
     t0 = time.perf_counter()
-    cfg = PlannerConfig()
+    cfg = planning.planner_config((scene.ego, scene.opponent))
     sim = SimConfig(duration_s=args.duration, iterations=args.iterations,
                     inference=inference_config(args))
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, heuristic,
@@ -144,7 +143,7 @@ def cmd_simulate(args) -> int:
                   fd.road_map)
     doc = {"gamma_ego": ge, "gamma_opponent": go, "collision": res.collision,
            "min_distance_m": round(res.min_distance_m, 3), "first_through": res.first_through,
-           "stop_violations": res.stop_violations,
+           "stop_violations": res.stop_violations, "tail_steps": cfg.reward.tail_steps,
            "gamma_estimate": [[round(float(t), 2), round(float(g), 4)]
                               for t, g in zip(res.t, res.gamma_estimate)],
            "converged_at_s": res.converged_at_s(), "steps": int(len(res.t) - 1),

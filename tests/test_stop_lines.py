@@ -101,19 +101,36 @@ def test_the_outcome_counts_a_line_passed_without_stopping():
     assert owed_at(30.0, np.array([26.0, 28.0, 29.0]), np.array([3.0, 0.2, 1.0])) == math.inf
 
 
-def test_the_closed_loop_holds_a_car_before_its_line():
-    """The loop never runs the car through its point unstopped. (It does not start
-    again once at rest: under the paper's reward, 2.5 s of +1 m/s^2 from rest are worth
-    less than waiting, comfort lost 0.48 against progress won 0.26; docs/status.md.)"""
+def test_the_closed_loop_stops_a_car_at_its_line_before_passing_it():
+    """The loop never runs the car through its point unstopped: it comes to rest within
+    the zone (it may plan no state it could not stop from before the line) and then
+    drives on; without a line it drives through without stopping."""
     cfg = PlannerConfig()
     ego, opp = _pair(stop_e=30.0)
-    res = simulate(ego, opp, (60.0, 60.0), cfg, SimConfig(duration_s=4.0, iterations=2000))
+    sim = SimConfig(duration_s=6.0, iterations=2000)
+    res = simulate(ego, opp, (60.0, 60.0), cfg, sim)
     assert res.stop_violations == 0 and not res.collision
     s, v = res.s[:, 0], res.v[:, 0]
-    assert np.all(s <= 30.0 + 1e-9) and v[-1] == 0.0
-    free = simulate(replace(ego, stop_s=math.inf), opp, (60.0, 60.0), cfg,
-                    SimConfig(duration_s=4.0, iterations=2000))
-    assert free.s[-1, 0] > 30.0 and free.stop_violations == 0  # without a line: through
+    upto = np.flatnonzero(s > 30.0)[0]
+    stops = np.flatnonzero(rules.stopped_at(30.0, s[:upto], v[:upto]))
+    assert len(stops)
+    before = slice(0, stops[0] + 1)  # until the stop: always able to make it
+    assert np.all(s[before] + v[before] ** 2 / (2 * rules.STOP_DECEL_MPS2) <= 30.0 + 1e-9)
+    free = simulate(replace(ego, stop_s=math.inf), opp, (60.0, 60.0), cfg, sim)
+    assert free.s[-1, 0] > 30.0 and free.stop_violations == 0 and free.v[:, 0].min() > 1.0
+
+
+def test_a_value_at_the_horizon_starts_a_car_at_rest():
+    """Under the paper's reward a car at rest stays at rest (waiting scores N, 2.5 s of
+    +1 m/s^2 4.787); with the tail (the last step's progress held N more steps) it
+    drives off."""
+    from planner.game.config import RewardConfig
+    tail = PlannerConfig(reward=RewardConfig(tail_steps=5.0))
+    assert tail.reward_scale == 5 * 2 + 5
+    ego, opp = _pair(v_e=0.0)
+    sim = SimConfig(duration_s=3.0, iterations=10000)
+    assert simulate(ego, opp, (60.0, 60.0), PlannerConfig(), sim).s[-1, 0] < 20.5
+    assert simulate(ego, opp, (60.0, 60.0), tail, sim).s[-1, 0] > 24.0
 
 
 @pytest.mark.skipif(not os.environ.get("INTERACTION_ROOT"), reason="INTERACTION_ROOT not set")
@@ -136,3 +153,4 @@ def test_junction_scenes_owe_stops_and_the_loop_keeps_them():
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg,
                    SimConfig(duration_s=4.0, iterations=2000))
     assert res.stop_violations == 0 and not res.collision
+

@@ -98,24 +98,23 @@ def build(args) -> tuple[dict, list[dict]]:
 
 def run_job(job: dict) -> dict:
     from planner.loop.closed_loop import SimConfig, loop_joint
-    from planner.game.config import PlannerConfig
     from planner.inference.inference import InferenceConfig
     ge, go = PRESETS[job["preset"]]
     sim = SimConfig(duration_s=job["duration_s"], iterations=job["iterations"],
                     inference=InferenceConfig(**job["inference"]))
     run = run_loop(job, sim, job["heuristic"],
                    law=loop_law(sim.inference, job.get("law_checkpoint")))
-    res, fd, scene, wall = run.res, run.fd, run.scene, run.wall_s
-    cfg = PlannerConfig()
+    res, fd, scene, wall, cfg = run.res, run.fd, run.scene, run.wall_s, run.cfg
     grid = np.arange(0.0, job["duration_s"] + 1e-9, GRID_S)
     err = np.abs(np.interp(grid, res.t, res.gamma_estimate) - go)
     err[grid > res.t[-1] + 1e-9] = np.nan  # the loop ended early (a path's end)
-    gap = free_drive_gap_s(scene.pair, fd.tracks, scene.speed_limit_mps)
+    gap = free_drive_gap_s(scene.pair, fd.tracks, scene.speed_limit_mps, road_map=fd.road_map)
     joint = loop_joint(res, cfg, sim)
     return {k: job[k] for k in ("pair_index", "seed", "preset")} | {
         "gamma_ego": ge, "gamma_opponent": go, "collision": bool(res.collision),
         "min_distance_m": round(float(res.min_distance_m), 4),
         "stop_violations": int(res.stop_violations),
+        "tail_steps": cfg.reward.tail_steps,
         "first_through": res.first_through, "expected_first": EXPECTED[job["preset"]],
         "free_first": "opponent" if gap < 0 else "ego", "free_gap_s": round(float(gap), 4),
         "recorded_first": scene.pair.recorded_first,

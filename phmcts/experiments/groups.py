@@ -110,15 +110,15 @@ def group_scene(job: dict):
 def run_job(job: dict) -> dict:
     import torch
 
-    from planner.game.config import PlannerConfig
     from planner.game.game import game_arrays
     from planner.search.plan import action_indices, plan
     from planner.values.group_value import follower_value
 
-    from .. import group_planning as gp
+    from .. import group_planning as gp, planning
     torch.set_num_threads(1)
     fd, gs = group_scene(job)
-    m, cfg = job["agents"], PlannerConfig()
+    m = job["agents"]
+    cfg = planning.planner_config(gs.agents[:m])
     method, _, heuristic = job["method"].partition("/")
     heuristic = heuristic or "none"
     agents = gp.group_agents(gs, [0.5] * m, m)

@@ -46,7 +46,7 @@ from data.constants import FRAME_DT
 from data.errors import DataError
 from data.outputs import write_text
 from data.plotting import new_axes, save
-from planner.game.config import BELIEF_BY_S, BELIEF_TOL, PlannerConfig
+from planner.game.config import BELIEF_BY_S, BELIEF_TOL
 
 from ..vocabulary import PRESETS, budget
 from .loops import add_contest_args, contested_pairs, parse_presets, run_loop
@@ -168,10 +168,10 @@ def run_job(job: dict) -> dict:
     from planner.search.plan import plan
     t0 = time.perf_counter()
     go = PRESETS[job["preset"]][1]
-    cfg = PlannerConfig()
     from planner.loop.loop_traffic import TrafficSeen
     sim = SimConfig(duration_s=job["until_s"], iterations=job["iterations"])
-    res, _, _, agents, h, _, traffic, _ = run_loop(job, sim, "learned")
+    run = run_loop(job, sim, "learned")
+    res, agents, h, traffic, cfg = run.res, run.agents, run.heuristic, run.traffic, run.cfg
     seen = TrafficSeen(traffic)
     gammas = sorted(set(job["gammas"]) | {go})
     steps = len(res.t) - 1

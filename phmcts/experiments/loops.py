@@ -42,7 +42,8 @@ def contested_pairs(args) -> list[dict]:
     return select_pairs(
         args.data_root, args.scenario, args.split, args.pairs,
         pick=lambda p, fd, prepared: contested_start(
-            p, fd.tracks, speed_limit_mps(fd.road_map), contest, prepared=prepared),
+            p, fd.tracks, speed_limit_mps(fd.road_map), contest, prepared=prepared,
+            road_map=fd.road_map),
         what=f"contested pairs (free-drive gap <= {args.max_gap} s)")
 
 
@@ -72,6 +73,7 @@ class LoopRun(NamedTuple):
     wall_s: float
     traffic: object = None  # the loop's planner.loop.LoopTraffic
     calibration: object = None  # its phmcts.online.LoopCalibration (None: offline)
+    cfg: object = None  # the loop's planner.game.config.PlannerConfig
 
 
 def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,
@@ -86,7 +88,6 @@ def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,
     import torch
 
     from planner.loop.closed_loop import simulate
-    from planner.game.config import PlannerConfig
 
     from .. import adapters, online, planning
     torch.set_num_threads(1)
@@ -101,8 +102,10 @@ def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,
         cal)
     traffic = planning.loop_traffic(job.get("traffic", "none"), fd, scene, sim.duration_s,
                                     sim.sim_dt, job["checkpoint"], calibration=cal)
+    cfg = planning.planner_config((scene.ego, scene.opponent))
     t0 = time.perf_counter()
-    res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), PlannerConfig(), sim, h,
+    res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, h,
                    job.get("loop_seed", job["seed"] * 10007 + job["pair_index"]), traffic,
                    observer=observer, law=law, on_state=on_state)
-    return LoopRun(res, fd, scene, (ego, opp), h, time.perf_counter() - t0, traffic, cal)
+    return LoopRun(res, fd, scene, (ego, opp), h, time.perf_counter() - t0, traffic, cal,
+                   cfg)

@@ -111,13 +111,11 @@ def run_job(job: dict) -> dict:
     import time
 
     from planner.loop.closed_loop import SimConfig
-    from planner.game.config import PlannerConfig
     from planner.inference.inference import GammaEstimator, shown_accelerations
     from planner.loop.loop_traffic import TrafficSeen
     t0 = time.perf_counter()
-    cfg, sim = PlannerConfig(), SimConfig(duration_s=job["duration_s"],
-                                          iterations=job["iterations"],
-                                          inference=_inference(job["inference"]))
+    sim = SimConfig(duration_s=job["duration_s"], iterations=job["iterations"],
+                    inference=_inference(job["inference"]))
     est = GammaEstimator(sim.inference)
     rows = {"ranks": [], "lambda": [], "actions": []}
     speeds = []
@@ -129,7 +127,8 @@ def run_job(job: dict) -> dict:
         rows["actions"].append(int(action))
         speeds.append((v_then, v_now))
 
-    res, _, _, agents, h, _, traffic, _ = run_loop(job, sim, "learned", observer)
+    run = run_loop(job, sim, "learned", observer)
+    res, agents, h, traffic, cfg = run.res, run.agents, run.heuristic, run.traffic, run.cfg
     span = sim.inference.window * sim.sim_dt
     rows["match"] = [np.round(est.match(shown_accelerations(v0, span, agents[1].vmax,
                                                             cfg.actions),

@@ -33,7 +33,7 @@ import numpy as np
 from data.errors import DataError
 from data.outputs import write_text
 from data.plotting import save
-from planner.game.config import HEURISTICS, METHODS, RANGE_SPACES, PlannerConfig
+from planner.game.config import HEURISTICS, METHODS, RANGE_SPACES
 
 from .. import planning
 from .loops import add_contest_args, contested_pairs
@@ -71,7 +71,8 @@ def parse_method(spec: str) -> tuple[str, str, str]:
 def _coupling(pair: str, data_root: str) -> dict:
     """The pair's :func:`phmcts.planning.scene_coupling` (once per pair and process)."""
     _, scene = scene_for({"pair": json.loads(pair), "data_root": data_root})
-    return planning.scene_coupling(scene, PlannerConfig()).to_json()
+    cfg = planning.planner_config((scene.ego, scene.opponent))
+    return planning.scene_coupling(scene, cfg).to_json()
 
 
 def run_job(job: dict) -> dict:
@@ -79,7 +80,8 @@ def run_job(job: dict) -> dict:
     torch.set_num_threads(1)
     fd, scene = scene_for(job)
     method, heuristic, space = parse_method(job["method"])
-    cfg, gammas = PlannerConfig(range_space=space), tuple(job.get("gammas", (0.5, 0.5)))
+    cfg = planning.planner_config((scene.ego, scene.opponent), range_space=space)
+    gammas = tuple(job.get("gammas", (0.5, 0.5)))
     obstacles = planning.traffic_obstacles(job.get("traffic", "none"), fd, scene,
                                            checkpoint=job.get("checkpoint"))
     res, _, _ = planning.plan_scene(

@@ -7,10 +7,15 @@ Reward (paper Sec. VI): for each agent ``R_egoism = theta . sum_t [exp(-alpha a_
 * ``alpha = 0.1`` — comfort: a = -3 / -1 / 0 / 2 m/s^2 scores 0.41 / 0.90 / 1 / 0.67;
 * ``beta = 0.02`` — progress: v = 3 / 6 / 9 / 11 m/s scores 0.16 / 0.51 / 0.80 / 0.91, so
   speed matters over the whole roundabout range and saturates near the 25 mph limit;
-* ``theta = (1, 1)`` — comfort and progress weigh the same.
+* ``theta = (1, 1)`` — comfort and progress weigh the same;
+* ``tail_steps = 0`` — the paper's reward: nothing beyond the horizon. With ``K > 0`` the
+  last step's progress counts ``1 + K`` times (the end speed held for ``K`` more steps,
+  a value at the horizon): under the paper's reward a car at rest never starts again
+  within the horizon (waiting scores ``N``, five steps of +1 m/s^2 ``4.787``), so a car
+  held at a stop line would wait there; at ``K = N`` the same start scores ``5.375``.
 
-Each feature is at most 1 per step, so ``R`` lies in ``[0, N * sum(theta)]``; the search
-sees ``R / (N * sum(theta))`` in ``[0, 1]`` so that the UCT constant ``c`` means the same
+Each feature is at most 1 per step, so ``R`` lies in ``[0, N * sum(theta) + K theta_p]``;
+the search sees ``R`` over that bound (:attr:`PlannerConfig.reward_scale`) in ``[0, 1]`` so that the UCT constant ``c`` means the same
 in every scene. ``c = 1/sqrt(2)`` (the classic UCT constant for rewards in [0, 1]), ``rho = 4.605``
 (the chi-square(2) 90% quantile: each confidence range is the prediction's 90% ellipse),
 ``j_comf = 2 m/s^2`` per 0.5 s step (roll-outs change acceleration by at most two action
@@ -51,12 +56,22 @@ class RewardConfig:
     alpha: float = 0.1
     beta: float = 0.02
     theta: tuple[float, float] = (1.0, 1.0)
+    tail_steps: float = 0.0
 
     def __post_init__(self) -> None:
         if not (self.alpha > 0 and self.beta > 0):
             raise ValueError("reward alpha and beta must be positive")
         if len(self.theta) != 2 or min(self.theta) < 0 or sum(self.theta) <= 0:
             raise ValueError("reward theta must be two non-negative weights, not both 0")
+        if not 0 <= self.tail_steps <= 100:
+            raise ValueError("reward tail_steps must be in [0, 100]")
+
+    def progress_weights(self, horizon: int) -> np.ndarray:
+        """``[N]``: the progress feature's weight at each step, ``theta_p`` and, at the
+        last, ``theta_p (1 + tail_steps)``."""
+        w = np.full(horizon, float(self.theta[1]))
+        w[-1] = self.theta[1] * (1.0 + self.tail_steps)
+        return w
 
 
 @dataclass(frozen=True)
@@ -98,4 +113,5 @@ class PlannerConfig:
 
     @property
     def reward_scale(self) -> float:
-        return self.horizon * float(sum(self.reward.theta))
+        r = self.reward
+        return self.horizon * float(sum(r.theta)) + r.tail_steps * float(r.theta[1])

@@ -32,7 +32,7 @@ from ..values.best_response import allowed, decode
 from .config import PlannerConfig
 from .dynamics import advance
 from .game import GameArrays
-from .safety import limit_after, start_limit
+from .safety import limit_after, start_limit, within_limit
 from ..search.rollout import play, step_egoism
 from ..search.search import search_params
 
@@ -53,10 +53,10 @@ def _solo(g, agent, p, seq, out):
         lim = start_limit(g, agent)
         for t in range(seq.shape[0]):
             s, v = advance(s, v, p.actions[seq[t]], p.dt, vmax)
-            if s > lim:
+            if not within_limit(g, agent, s, v, lim):
                 break
             lim = limit_after(g, agent, lim, s, v)
-            total += step_egoism(seq[t], v, p)
+            total += step_egoism(seq[t], v, t, p)
         else:
             out[code] = total
 

@@ -33,7 +33,10 @@ agent that owes a stop may not move its centre past ``g.stop[i]`` (where its fro
 reaches the line) until it has stopped: a step that ends at a speed of at most
 ``STOP_SPEED_MPS`` with the centre at or past ``g.stop[i] - STOP_ZONE_M``
 (:func:`data.rules.stopped_at`'s constants, compiled in). Before that
-its limit is the stop point (:func:`start_limit`), after it the path end.
+its limit is the stop point (:func:`start_limit`), after it the path end; while the
+limit is a stop point, every step must also end where the agent can still stop before
+it at ``STOP_DECEL_MPS2`` (:func:`within_limit`; the owed stop's own test at the start
+frame), so that no plan ends the horizon too fast for its line.
 """
 
 from __future__ import annotations
@@ -43,7 +46,9 @@ import math
 import numpy as np
 from numba import njit
 
-from data.rules import STOP_SPEED_MPS, STOP_ZONE_M
+from data.rules import STOP_DECEL_MPS2, STOP_SPEED_MPS, STOP_ZONE_M
+
+HALF_INV_DECEL = 0.5 / STOP_DECEL_MPS2
 
 from .dynamics import advance, pose_cs
 
@@ -165,6 +170,17 @@ def limit_after(g, i, lim, s1, v1):
 
 
 @njit(cache=True, inline="always", _nrt=False)
+def within_limit(g, i, s1, v1, lim):
+    """Agent i at ``(s1, v1)`` within its limit ``lim``: not past it, and, where the
+    limit is an owed stop point, still able to stop before it at ``STOP_DECEL_MPS2``
+    (``s1 + v1^2 / (2 b) <= lim``; a state that can no longer stop is a line run
+    through, only later than the horizon shows)."""
+    if lim < g.length[i]:
+        return s1 + v1 * v1 * HALF_INV_DECEL <= lim
+    return s1 <= lim
+
+
+@njit(cache=True, inline="always", _nrt=False)
 def agent_clear(g, t, i, s, v, a, s1, dt, substeps):
     """Agent i still on its path at the end of step ``t`` and clear of the game's
     traffic over it (arguments as :func:`pair_clear`; its stop line is the caller's,
@@ -189,12 +205,12 @@ def step_clear(g, t, k, s, v, a, s1, dt, substeps):
 
 
 @njit(cache=True, inline="always", _nrt=False)
-def move_clear(g, t, k, s, v, a, s1, lim, dt, substeps):
+def move_clear(g, t, k, s, v, a, s1, v1, lim, dt, substeps):
     """:func:`step_clear` and agent k's limit ``lim`` (its owed stop point, else its path
-    end), the compiled call made only where it has something beyond the limit to check
-    (an earlier mover, or traffic in reach of step t): a call that takes the game costs
-    more than the test it would skip."""
-    if s1[k] > lim:
+    end; ``v1``: its speed at the step's end, :func:`within_limit`), the compiled call made
+    only where it has something beyond the limit to check (an earlier mover, or traffic in
+    reach of step t): a call that takes the game costs more than the test it would skip."""
+    if not within_limit(g, k, s1[k], v1, lim):
         return False
     if k == 0 and g.traffic.count[0, t] == 0:
         return True

@@ -228,7 +228,7 @@ def _probes(e: Agent, o: Agent, ranges: Ranges | None, cfg: PlannerConfig) -> np
     _, v = held(o.s0, o.v0, acts, cfg.dt * np.arange(1, cfg.horizon + 1), o.vmax)
     rw = cfg.reward
     score = (rw.theta[0] * np.exp(-rw.alpha * acts ** 2) * cfg.horizon
-             + rw.theta[1] * (1 - np.exp(-rw.beta * v ** 2)).sum(1))
+             + ((1 - np.exp(-rw.beta * v ** 2)) * rw.progress_weights(cfg.horizon)).sum(1))
     return np.concatenate([gaps.ravel(), score / cfg.reward_scale])
 
 

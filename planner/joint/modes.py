@@ -65,7 +65,8 @@ def mode_egoism(pred: Prediction, start: np.ndarray, v0: float,
     v = np.linalg.norm(pts - prev, axis=-1) / cfg.dt  # [K, N]
     a = np.diff(np.concatenate([np.full((pred.k, 1), v0), v], 1), axis=1) / cfg.dt
     r = cfg.reward
-    eg = r.theta[0] * np.exp(-r.alpha * a ** 2) + r.theta[1] * (1 - np.exp(-r.beta * v ** 2))
+    eg = (r.theta[0] * np.exp(-r.alpha * a ** 2)
+          + r.progress_weights(cfg.horizon) * (1 - np.exp(-r.beta * v ** 2)))
     return eg.sum(1) / cfg.reward_scale
 
 

@@ -89,7 +89,8 @@ def _safe_move(T, W, node, m, t, j, g, p):
         W.s[i], W.v[i] = T.state[node, i, 0], T.state[node, i, 1]
         W.a[i] = p.actions[T.last[node, i] if i < m else j]
         W.s1[i], W.v1[i] = advance(W.s[i], W.v[i], W.a[i], p.dt, g.vmax[i])
-    return move_clear(g, t, m, W.s, W.v, W.a, W.s1, T.limit[node, m], p.dt, p.substeps)
+    return move_clear(g, t, m, W.s, W.v, W.a, W.s1, W.v1[m], T.limit[node, m], p.dt,
+                      p.substeps)
 
 
 @njit(cache=True, _nrt=False)
@@ -111,11 +112,12 @@ def _attach(T, W, node, j, d, m, g, p):
         T.acc[c, i] = T.acc[node, i]
     T.last[c, m] = j
     if m == m_all - 1:  # the step is complete: everyone moves
+        t = d // m_all
         for i in range(m_all):
             T.state[c, i, 0], T.state[c, i, 1] = W.s1[i], W.v1[i]
             T.limit[c, i] = limit_after(g, i, T.limit[c, i], W.s1[i], W.v1[i])
             # (acc + comfort) + progress: the summation order of every reported result
-            T.acc[c, i] = T.acc[c, i] + p.comfort[T.last[c, i]] + progress(W.v1[i], p)
+            T.acc[c, i] = T.acc[c, i] + p.comfort[T.last[c, i]] + progress(W.v1[i], t, p)
     return c
 
 

@@ -2,8 +2,9 @@
 simulation, Sec. III-B, Sec. VI).
 
 **Reward.** Per step each agent's egoism features are comfort ``theta_c exp(-alpha a^2)``
-(a table per action, :attr:`SearchParams.comfort`) and progress ``theta_p (1 -
-exp(-beta v_{t+1}^2))``; agent i's reward is ``gamma_i R_egoism(i) + (1 - gamma_i)
+(a table per action, :attr:`SearchParams.comfort`) and progress ``w_t (1 -
+exp(-beta v_{t+1}^2))`` (``w_t = theta_p``, the last step's ``theta_p (1 + K)`` with
+the tail of :class:`planner.game.config.RewardConfig`); agent i's reward is ``gamma_i R_egoism(i) + (1 - gamma_i)
 mean_{j != i} R_egoism(j)`` (:func:`planner.game.rewards`; at M = 2 the paper's ``gamma
 R_egoism(self) + (1 - gamma) R_egoism(other)``), divided by ``N sum theta`` so that it
 lies in [0, 1].
@@ -12,7 +13,10 @@ lies in [0, 1].
 (the precomputed candidate lists). A guided agent's actions are drawn among those that
 keep it inside the confidence range of its node's mode (the mode drawn, with weights
 p_i, among the ranges containing the node; for a node in none, a mode drawn by p_i),
-else the action nearest (Mahalanobis) to that mode. Every step checks each agent's own
+else the action nearest (Mahalanobis) to that mode. A drawn action that would carry an
+agent past the stop point it owes is replaced by the fastest that does not
+(:func:`stop_action`: roll-outs heed stop lines, as a driver does, rather than count
+every line crossed as a crash). Every step checks each agent's own
 constraints (its stop line among them) and every pair
 (:func:`planner.game.safety.step_clear`); an unsafe roll-out
 scores 0 for all (Algorithm 1).
@@ -25,22 +29,23 @@ import math
 from numba import njit
 
 from ..game.dynamics import advance, pose
-from ..game.safety import limit_after, move_clear, start_limit
+from ..game.safety import limit_after, move_clear, start_limit, within_limit
 from .rng import below, uniform
 from .tree import RANGE_XY
 
 
 @njit(cache=True, _nrt=False)
-def progress(v1, p):
-    """The progress feature of a speed ``v1`` reached at the end of a step."""
-    return p.theta_progress * (1.0 - math.exp(-p.beta * v1 * v1))
+def progress(v1, t, p):
+    """The progress feature of a speed ``v1`` reached at the end of step ``t`` (0-based;
+    the last step's weight holds the value beyond the horizon)."""
+    return p.progress_w[t] * (1.0 - math.exp(-p.beta * v1 * v1))
 
 
 @njit(cache=True, _nrt=False)
-def step_egoism(j, v1, p):
-    """One agent's raw egoism of one step: the comfort of action index ``j`` plus the
+def step_egoism(j, v1, t, p):
+    """One agent's raw egoism of step ``t``: the comfort of action index ``j`` plus the
     progress of the speed ``v1`` it reaches."""
-    return p.comfort[j] + progress(v1, p)
+    return p.comfort[j] + progress(v1, t, p)
 
 
 @njit(cache=True, inline="always", _nrt=False)
@@ -150,6 +155,26 @@ def random_action(p, i, t, last, rng):
 
 
 @njit(cache=True, _nrt=False)
+def stop_action(t, i, s, v, last, lim, g, p):
+    """The roll-out's action for agent i when the one drawn would leave its owed stop
+    point ``lim`` behind or out of braking reach: the fastest candidate after ``last``
+    that does not (a driver who heeds the line, coming to rest at it), else the hardest
+    brake among them."""
+    row = last + 1
+    best_j, best_a, low_j, low_a = -1, -1e300, -1, 1e300
+    for k in range(p.ncand[i, t, row]):
+        j = p.cand[i, t, row, k]
+        a = p.actions[j]
+        if a < low_a:
+            low_j, low_a = j, a
+        if a > best_a:
+            s1, v1 = advance(s, v, a, p.dt, g.vmax[i])
+            if within_limit(g, i, s1, v1, lim):
+                best_j, best_a = j, a
+    return best_j if best_j >= 0 else low_j
+
+
+@njit(cache=True, _nrt=False)
 def _start(T, W, leaf, guide, m_all):
     """Loads the leaf's state into the roll-out's scratch rows."""
     for i in range(m_all):
@@ -177,16 +202,21 @@ def rollout(T, W, leaf, g, guide, p):
                 j = guided_action(t, i, W.s[i], W.v[i], W.lst[i], W.md[i], g, guide, p, T.rng)
             else:
                 j = random_action(p, i, t, W.lst[i], T.rng)
+            W.s1[i], W.v1[i] = advance(W.s[i], W.v[i], p.actions[j], p.dt, g.vmax[i])
+            if W.lim[i] < g.length[i] and not (t == t0 and i < m0) and \
+                    not within_limit(g, i, W.s1[i], W.v1[i], W.lim[i]):
+                j = stop_action(t, i, W.s[i], W.v[i], W.lst[i], W.lim[i], g, p)
+                W.s1[i], W.v1[i] = advance(W.s[i], W.v[i], p.actions[j], p.dt, g.vmax[i])
             W.j[i] = j
             W.a[i] = p.actions[j]
-            W.s1[i], W.v1[i] = advance(W.s[i], W.v[i], W.a[i], p.dt, g.vmax[i])
         for i in range(m_all):
-            if not move_clear(g, t, i, W.s, W.v, W.a, W.s1, W.lim[i], p.dt, p.substeps):
+            if not move_clear(g, t, i, W.s, W.v, W.a, W.s1, W.v1[i], W.lim[i], p.dt,
+                              p.substeps):
                 return False
         for i in range(m_all):
             W.s[i], W.v[i] = W.s1[i], W.v1[i]
             W.lim[i] = limit_after(g, i, W.lim[i], W.s[i], W.v[i])
-            W.e[i] += step_egoism(W.j[i], W.v[i], p)
+            W.e[i] += step_egoism(W.j[i], W.v[i], t, p)
             W.seq[i, t] = W.j[i]
             W.lst[i] = W.j[i]
     return True
@@ -210,9 +240,10 @@ def play(g, seqs, p, states, eg, work):
             s1[i], states[t + 1, i, 1] = advance(s[i], v[i], a[i], p.dt, g.vmax[i])
             states[t + 1, i, 0] = s1[i]
         for i in range(m_all):
-            if safe and not move_clear(g, t, i, s, v, a, s1, lim[i], p.dt, p.substeps):
+            if safe and not move_clear(g, t, i, s, v, a, s1, states[t + 1, i, 1], lim[i],
+                                      p.dt, p.substeps):
                 safe = False
         for i in range(m_all):
-            eg[i] += step_egoism(seqs[i, t], states[t + 1, i, 1], p)
+            eg[i] += step_egoism(seqs[i, t], states[t + 1, i, 1], t, p)
             lim[i] = limit_after(g, i, lim[i], s1[i], states[t + 1, i, 1])
     return safe

@@ -78,9 +78,10 @@ def _params(cfg: PlannerConfig, allowed: np.ndarray) -> SearchParams:
                       np.int32)
     cand, ncand = candidates(cfg, allowed)
     return SearchParams(float(cfg.dt), float(cfg.c), float(cfg.rho), float(r.alpha),
-                        float(r.beta), float(r.theta[1]), float(cfg.reward_scale),
+                        float(r.beta), float(cfg.reward_scale),
                         int(cfg.substeps), int(cfg.horizon), acts,
-                        r.theta[0] * np.exp(-r.alpha * acts ** 2), allowed, counts, cand, ncand,
+                        r.theta[0] * np.exp(-r.alpha * acts ** 2),
+                        r.progress_weights(cfg.horizon), allowed, counts, cand, ncand,
                         tuple(range(m)))
 
 

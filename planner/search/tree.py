@@ -145,9 +145,10 @@ def make_work(m: int, horizon: int) -> Work:
 
 class SearchParams(NamedTuple):
     """Scalars: ``dt``, ``c_uct``, ``rho`` (range threshold), reward ``alpha``, ``beta``,
-    ``theta_progress``, ``reward_scale`` (``N sum theta``), ``substeps``, ``horizon``.
+    ``reward_scale`` (``N sum theta + K theta_p``), ``substeps``, ``horizon``.
     Tables: ``actions [A]`` (m/s^2), ``comfort [A]`` (``theta_comfort exp(-alpha a^2)``,
-    the comfort feature of each action), ``allowed [M, N, A]`` (the actions each agent may
+    the comfort feature of each action), ``progress_w [N]`` (the progress feature's
+    weight per step: :meth:`planner.game.config.RewardConfig.progress_weights`), ``allowed [M, N, A]`` (the actions each agent may
     take at each step), ``allowed_count [M N + 1]`` (per depth), roll-out candidates
     ``cand [M, N, A + 1, A]`` / ``ncand [M, N, A + 1]`` (per agent, step and previous
     action index + 1: the allowed actions within ``j_comf`` of it); ``agents``: ``(0, ..., M - 1)``, a tuple
@@ -160,12 +161,12 @@ class SearchParams(NamedTuple):
     rho: float
     alpha: float
     beta: float
-    theta_progress: float
     reward_scale: float
     substeps: int
     horizon: int
     actions: np.ndarray
     comfort: np.ndarray
+    progress_w: np.ndarray
     allowed: np.ndarray
     allowed_count: np.ndarray
     cand: np.ndarray
