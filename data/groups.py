@@ -12,9 +12,10 @@ A **group** is three vehicles of one file (and case) and the mined pairs
   first arrival is then at least the miner's horizon ahead.
 
 **Who counts.** Only vehicles whose paths conflict with another member's (a crossing or
-a merge found by the pair miner). A queued follower behind a conflicting vehicle, in
-its lane, is no conflict under the miner's rule (it needs separate approach paths) and
-is not a member: it stays traffic (:mod:`data.traffic`) that the planners check.
+a merge found by the pair miner, :data:`data.mining.ORDER_OPEN`). A queued follower
+behind a conflicting vehicle, in its lane (a ``follow`` or ``diverge`` pair of
+:mod:`data.lanes`), is not a member: the lane, not a style, orders the two, and it
+stays traffic (:mod:`data.traffic`) that the planners check.
 
 **Right-of-way order** (``agent_ids``, the tree's layer order): each link's leader
 (its right of way: the map's rule, else arrival, see :mod:`data.mining`) before its
@@ -29,7 +30,7 @@ from dataclasses import dataclass
 from itertools import combinations
 
 from .constants import FRAME_DT
-from .mining import InteractionPair, MiningConfig
+from .mining import ORDER_OPEN, InteractionPair, MiningConfig
 from .tracks import TrackTable
 
 MAX_GAP_S = 2.0
@@ -80,7 +81,7 @@ def mine_groups(pairs: list[InteractionPair], table: TrackTable,
     """The groups of three among one file's mined ``pairs`` (see the module docstring)."""
     cfg = config or MiningConfig()
     by_set: dict = {}
-    for p in pairs:
+    for p in (p for p in pairs if p.kind in ORDER_OPEN):
         by_set.setdefault((p.case_id, frozenset((p.ego_id, p.opponent_id))), p)
     members: dict = {}
     for case, ids in by_set:

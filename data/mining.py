@@ -11,7 +11,9 @@ together long enough:
    close stretch of vehicle A's path that is nearest to B's path (searched over the
    stretch's first ``ip_search_m``) and its projection on B's path. The conflict is a
    ``merge`` when the paths stay within ``conflict_distance_m`` for the ``merge_length_m``
-   after the interaction point, else a ``cross``.
+   after the interaction point, else a ``cross``. Two paths that share a lane from the
+   start instead (no separate approach on one of them) conflict where the lane's
+   sharing ends (:mod:`data.lanes`).
 2. **Timing.** Each vehicle's arrival is the first frame at which its arc length along its
    path reaches the interaction point. The pair interacts when the arrivals are at most
    ``max_arrival_gap_s`` apart.
@@ -24,6 +26,8 @@ together long enough:
    stop's line before it), else the all-way stop's order of arrival at the stop lines
    (``"stop"``), else the earlier free-drive arrival at the interaction point
    (``"free"``). Never the order in which the two then passed.
+   A pair that shares a lane (:mod:`data.lanes`: ``diverge``, ``follow``) is led by
+   the one ahead in it (``"lane"``).
 5. **Roles.** The ego is the leader by default (the paper's convention; ``ego="follower"``
    swaps them).
 
@@ -39,10 +43,15 @@ from scipy.spatial import cKDTree
 
 from . import rules
 from .errors import DataError
+from .lanes import SHARED_KINDS, shared_lane
 from .mapmatch import lanes_before
 from .maps import RoadMap
 from .refpath import ReferencePath, longitudinal_states, path_from_positions
 from .tracks import FRAME_DT, Track, TrackTable
+
+
+KINDS = ("cross", "merge") + SHARED_KINDS
+ORDER_OPEN = ("cross", "merge")  # the conflicts whose order the drivers decide
 
 
 @dataclass(frozen=True)
@@ -59,13 +68,17 @@ class MiningConfig:
     min_path_length_m: float = 10.0
     yield_lookback_m: float = 20.0
     ego: str = "leader"
+    kinds: tuple[str, ...] = KINDS
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
-            if name != "ego" and not (np.isfinite(value) and value > 0):
+            if name not in ("ego", "kinds") and not (np.isfinite(value) and value > 0):
                 raise DataError(f"MiningConfig.{name} must be positive, got {value}")
         if self.ego not in ("leader", "follower"):
             raise DataError(f"MiningConfig.ego must be 'leader' or 'follower', got {self.ego!r}")
+        if not self.kinds or not set(self.kinds) <= set(KINDS):
+            raise DataError(f"MiningConfig.kinds must be some of {', '.join(KINDS)}, "
+                            f"got {self.kinds!r}")
 
     @property
     def history_frames(self) -> int:
@@ -176,9 +189,13 @@ def _start_frame(a: Track, b: Track, first_arrival: int, cfg: MiningConfig) -> i
 
 
 def _leader_first(a: _Agent, b: _Agent, sa: float, sb: float, start: int,
-                  road_map: RoadMap | None, cfg: MiningConfig) -> tuple[bool, str]:
+                  road_map: RoadMap | None, cfg: MiningConfig,
+                  kind: str = "cross") -> tuple[bool, str]:
     """Whether ``a`` leads, and by which rule of :mod:`data.rules` (what is known at
     the ``start`` frame only)."""
+    if kind in SHARED_KINDS:
+        return ((_to_go(a, sa, start), a.track.track_id)
+                <= (_to_go(b, sb, start), b.track.track_id)), "lane"
     vmax = rules.speed_limit_mps(road_map)
     if road_map is not None and (road_map.yielding_ids or road_map.stops):
         lanes = [lanes_before(x.path, s, road_map, cfg.yield_lookback_m)
@@ -223,9 +240,17 @@ def _bbox_ok(a: _Agent, b: _Agent, margin: float) -> bool:
     return bool(np.all(lo_a - margin <= hi_b) and np.all(lo_b - margin <= hi_a))
 
 
+def _any_conflict(a: _Agent, b: _Agent, cfg: MiningConfig):
+    """:func:`_conflict`, else :func:`data.lanes.shared_lane`, if of ``cfg.kinds``."""
+    hit = _conflict(a, b, cfg)
+    if hit is None and set(SHARED_KINDS) & set(cfg.kinds):
+        hit = shared_lane(a, b, cfg)
+    return hit if hit is not None and hit[3] in cfg.kinds else None
+
+
 def _pair(a: _Agent, b: _Agent, file: int, road_map: RoadMap | None,
           cfg: MiningConfig) -> InteractionPair | None:
-    hit = _conflict(a, b, cfg)
+    hit = _any_conflict(a, b, cfg)
     if hit is None:
         return None
     ip, sa, sb, kind = hit
@@ -235,7 +260,7 @@ def _pair(a: _Agent, b: _Agent, file: int, road_map: RoadMap | None,
     start = _start_frame(a.track, b.track, min(fa, fb), cfg)
     if start is None:
         return None
-    a_leads, rule = _leader_first(a, b, sa, sb, start, road_map, cfg)
+    a_leads, rule = _leader_first(a, b, sa, sb, start, road_map, cfg, kind)
     a_is_ego = a_leads == (cfg.ego == "leader")
     ego, opp = (a, b) if a_is_ego else (b, a)
     s_ego, s_opp, f_ego, f_opp = (sa, sb, fa, fb) if a_is_ego else (sb, sa, fb, fa)
@@ -317,14 +342,14 @@ def pair_for(table: TrackTable, ego_id: int, opponent_id: int, frame: int, file:
             raise DataError(f"vehicle {tid} barely moves: no reference path")
         agents.append(agent)
     ego, opp = agents
-    hit = _conflict(ego, opp, cfg)
+    hit = _any_conflict(ego, opp, cfg)
     if hit is None:
         raise DataError(f"the paths of vehicles {ego_id} and {opponent_id} do not conflict")
     ip, se, so, kind = hit
     fe, fo = _arrival(ego, se), _arrival(opp, so)
     if fe is None or fo is None or min(fe, fo) <= frame:
         raise DataError(f"at frame {frame} a vehicle has already passed the interaction point")
-    ego_leads, rule = _leader_first(ego, opp, se, so, frame, road_map, cfg)
+    ego_leads, rule = _leader_first(ego, opp, se, so, frame, road_map, cfg, kind)
     return _assemble(ego, opp, se, so, fe, fo, start=frame, ip=ip, ego_leads=ego_leads,
                      kind=kind, rule=rule, file=file)
 

@@ -41,7 +41,7 @@ import math
 
 import numpy as np
 
-RULES = ("map", "stop", "free")
+RULES = ("map", "stop", "free", "lane")
 FREE_ACCEL_MPS2 = 1.0
 STOP_REACH_M = 1.0
 STOP_SPEED_MPS = 0.5  # at most this fast counts as stopped (tracked speeds jitter ~0.2)

@@ -51,6 +51,9 @@ def _scenes_args(sub) -> None:
                    help="which vehicle of a pair is the ego (default: the leader)")
     p.add_argument("--agents", type=int, default=2, metavar="M",
                    help="2: the mined pairs; 3: the mined groups of three")
+    p.add_argument("--kinds", metavar="LIST", default="cross,merge,diverge,follow",
+                   help="the conflicts to list (default all: cross,merge,diverge,follow; "
+                        "the --pair of show, plan and simulate counts all)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(run=_cmd_scenes)
 
@@ -142,7 +145,7 @@ def _cmd_scenes(args) -> int:
         ds.track_file(args.scenario, f)  # fail before any work on a missing file
     if args.agents not in (2, 3):
         raise UsageError(f"--agents must be 2 (pairs) or 3 (groups), got {args.agents}")
-    cfg = MiningConfig(ego=args.ego_role)
+    cfg = MiningConfig(ego=args.ego_role, kinds=_kinds(args.kinds))
     if args.agents == 3:
         return _print_groups(args, ds, files)
     pairs = []
@@ -150,20 +153,32 @@ def _cmd_scenes(args) -> int:
         pairs += sources.mined(sources.load_file(args.data_root, args.scenario, f), cfg)
     from data.rules import agreement
     rules = agreement(pairs)
+    kinds = {k: sum(p.kind == k for p in pairs) for k in cfg.kinds}
     if args.json:
-        print(json.dumps({"scenario": args.scenario, "rules": rules, "pairs": [
+        print(json.dumps({"scenario": args.scenario, "rules": rules, "kinds": kinds, "pairs": [
             p.to_json() | {"recorded_first": p.recorded_first} for p in pairs]}))
         return 0
     print(f"{len(pairs)} pairs in {args.scenario} ({len(files)} files); the leader by rule "
           "(the recording agreeing): " + ", ".join(
-              f"{k} {v['pairs']} ({v['recorded_agrees']:.0%})" for k, v in rules.items()))
-    print(f"{'file':>4} {'ego':>5} {'opp':>5} {'frame':>6} {'leader':>8} {'kind':>5} "
+              f"{k} {v['pairs']} ({v['recorded_agrees']:.0%})" for k, v in rules.items())
+          + "; by kind: " + ", ".join(f"{k} {n}" for k, n in kinds.items()))
+    print(f"{'file':>4} {'ego':>5} {'opp':>5} {'frame':>6} {'leader':>8} {'kind':>7} "
           f"{'rule':>7} {'ego_m':>6} {'opp_m':>6} {'ego_s':>5} {'opp_s':>5}")
     for p in pairs:
         print(f"{p.file:>4} {p.ego_id:>5} {p.opponent_id:>5} {p.frame:>6} {p.leader:>8} "
-              f"{p.kind:>5} {p.rule:>7} {p.ego_distance_m:6.1f} {p.opponent_distance_m:6.1f} "
+              f"{p.kind:>7} {p.rule:>7} {p.ego_distance_m:6.1f} {p.opponent_distance_m:6.1f} "
               f"{p.ego_time_s:5.1f} {p.opponent_time_s:5.1f}")
     return 0
+
+
+def _kinds(text: str) -> tuple[str, ...]:
+    from data.mining import KINDS
+    kinds = tuple(k.strip() for k in text.split(","))
+    bad = [k for k in kinds if k not in KINDS]
+    if bad or not text.strip():
+        raise UsageError(f"--kinds: {', '.join(bad) or 'nothing'} is not among "
+                         f"{', '.join(KINDS)}")
+    return kinds
 
 
 def _print_groups(args, ds, files) -> int:

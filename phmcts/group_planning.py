@@ -22,17 +22,17 @@ from planner.game.ranges import ranges_from_prediction
 
 from . import adapters
 from .planning import K_NOISY, NOISE_M, owed_stop
-from .sources import FileData, mined, nth
+from .sources import ORDER_OPEN_MINING, FileData, mined, nth
 
 
 def groups_of(fd: FileData, pairs=None) -> list:
     """The file's mined groups of three (:func:`data.groups.mine_groups`; ``pairs``: the
     file's mined pairs, if already mined)."""
-    return mine_groups(mined(fd) if pairs is None else pairs, fd.tracks)
+    return mine_groups(mined(fd, ORDER_OPEN_MINING) if pairs is None else pairs, fd.tracks)
 
 
 def group_scene_of(fd: FileData, index: int) -> GroupScene:
-    pairs = mined(fd)
+    pairs = mined(fd, ORDER_OPEN_MINING)
     group = nth(groups_of(fd, pairs), index, fd, ("groups of three", "groups", "--group"))
     return build_group_scene(fd.tracks, group, pairs, fd.road_map)
 

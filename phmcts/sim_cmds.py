@@ -229,7 +229,7 @@ def cmd_evaluate_joint(args) -> int:
 
 
 def _joint_pairs(args) -> list[dict]:
-    """The pairs ``evaluate-joint`` scores: every mined pair of ``--files`` (up to
+    """The pairs ``evaluate-joint`` scores: every crossing or merging pair of ``--files`` (up to
     ``--pairs``), else ``--pairs`` validation pairs round-robin over the files."""
     from data.dataset import Dataset, parse_file_list
 
@@ -244,7 +244,7 @@ def _joint_pairs(args) -> list[dict]:
         ds.track_file(args.scenario, f)
         fd = sources.load_file(args.data_root, args.scenario, f)
         pairs += [p.to_json() | {"scenario": args.scenario, "case_id": p.case_id}
-                  for p in sources.mined(fd)]
+                  for p in sources.mined(fd, sources.ORDER_OPEN_MINING)]
     if not pairs:
         raise DataError(f"no pairs in files {args.files} of {args.scenario}")
     return pairs[:args.pairs]

@@ -10,7 +10,7 @@ import numpy as np
 from data.dataset import Dataset
 from data.errors import DataError
 from data.maps import RoadMap, check_covers, load_map
-from data.mining import InteractionPair, MiningConfig, mine_pairs
+from data.mining import ORDER_OPEN, InteractionPair, MiningConfig, mine_pairs
 from data.scene import Scene, build_scene
 from data.synthetic import SyntheticConfig, generate
 from data.tracks import TrackTable, load_tracks
@@ -56,6 +56,11 @@ def synthetic_file(seed: int, contested: bool = False) -> FileData:
     cfg = SyntheticConfig(gap_s=(CONTESTED_GAP_S, CONTESTED_GAP_S)) if contested else None
     scene = generate(np.random.default_rng(seed), cfg)
     return FileData("synthetic", 0, scene.tracks(), scene.road_map)
+
+
+ORDER_OPEN_MINING = MiningConfig(kinds=ORDER_OPEN)
+"""The miner of the experiments, groups and joint evaluation: the conflicts whose order
+the drivers decide (a crossing, a merge); in one lane nobody's style changes it."""
 
 
 def mined(fd: FileData, config: MiningConfig | None = None,

@@ -75,8 +75,11 @@ def ft000(interaction_root):
 def test_groups_of_ft_file_000(ft000):
     pairs = sources.mined(ft000)
     groups = mine_groups(pairs, ft000.tracks)
-    # 75 pairs, no triangle, 14 chains within 2 s of which 13 are observed over the window
-    assert len(pairs) == 75 and len(groups) == 13
+    # 75 crossing or merging pairs (and 35 in shared lanes, no links), no triangle, 14
+    # chains within 2 s of which 13 are observed over the window
+    assert sum(p.kind in ("cross", "merge") for p in pairs) == 75 and len(pairs) == 110
+    assert len(groups) == 13
+    assert groups == mine_groups(sources.mined(ft000, sources.ORDER_OPEN_MINING), ft000.tracks)
     assert all(g.shape == "chain" for g in groups)
     for g in groups:
         ids = list(g.agent_ids)

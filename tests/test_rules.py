@@ -78,7 +78,7 @@ def test_the_leader_never_reads_the_recorded_future(ma):
             s[i + 1:] = s[i] + speed * 0.1 * np.arange(1, len(s) - i)
             return dataclasses.replace(a, s=s)
         leads, rule = _leader_first(rewrite(ego, 0.0), rewrite(opp, 30.0), s_e, s_o,
-                                    p.frame, ma.road_map, cfg)
+                                    p.frame, ma.road_map, cfg, p.kind)
         assert (leads, rule) == (True, p.rule), p
         checked += 1
     assert checked == min(40, len(pairs))

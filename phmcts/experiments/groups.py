@@ -95,7 +95,7 @@ def build(args) -> tuple[dict, list[dict]]:
 
 @lru_cache(maxsize=16)
 def _pairs(data_root: str, scenario: str, file: int):
-    return sources.mined(file_data(data_root, scenario, file))
+    return sources.mined(file_data(data_root, scenario, file), sources.ORDER_OPEN_MINING)
 
 
 def group_scene(job: dict):
