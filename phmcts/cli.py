@@ -145,7 +145,7 @@ def _cmd_scenes(args) -> int:
         ds.track_file(args.scenario, f)  # fail before any work on a missing file
     if args.agents not in (2, 3):
         raise UsageError(f"--agents must be 2 (pairs) or 3 (groups), got {args.agents}")
-    cfg = MiningConfig(ego=args.ego_role, kinds=_kinds(args.kinds))
+    cfg = MiningConfig(ego=args.ego_role, kinds=sources.mining_of(args.kinds).kinds)
     if args.agents == 3:
         return _print_groups(args, ds, files)
     pairs = []
@@ -169,16 +169,6 @@ def _cmd_scenes(args) -> int:
               f"{p.kind:>7} {p.rule:>7} {p.ego_distance_m:6.1f} {p.opponent_distance_m:6.1f} "
               f"{p.ego_time_s:5.1f} {p.opponent_time_s:5.1f}")
     return 0
-
-
-def _kinds(text: str) -> tuple[str, ...]:
-    from data.mining import KINDS
-    kinds = tuple(k.strip() for k in text.split(","))
-    bad = [k for k in kinds if k not in KINDS]
-    if bad or not text.strip():
-        raise UsageError(f"--kinds: {', '.join(bad) or 'nothing'} is not among "
-                         f"{', '.join(KINDS)}")
-    return kinds
 
 
 def _print_groups(args, ds, files) -> int:

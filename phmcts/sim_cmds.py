@@ -63,6 +63,9 @@ def add_evaluate_joint(sub, positive_int, non_negative_int) -> None:
     p.add_argument("--scenario", required=True, metavar="NAME")
     p.add_argument("--files", metavar="LIST", help="default: the validation files")
     p.add_argument("--pairs", type=positive_int, default=20)
+    p.add_argument("--kinds", metavar="LIST", default="cross,merge",
+                   help="the conflicts to score (default the order-open cross,merge; "
+                        "diverge,follow: the shared lanes)")
     p.add_argument("--heuristic", choices=GUIDING, default="noisy-gt")
     p.add_argument("--iterations", type=budget, default=30000)
     p.add_argument("--checkpoint", metavar="PATH")
@@ -229,7 +232,7 @@ def cmd_evaluate_joint(args) -> int:
 
 
 def _joint_pairs(args) -> list[dict]:
-    """The pairs ``evaluate-joint`` scores: every crossing or merging pair of ``--files`` (up to
+    """The pairs ``evaluate-joint`` scores: every pair of ``--kinds`` of ``--files`` (up to
     ``--pairs``), else ``--pairs`` validation pairs round-robin over the files."""
     from data.dataset import Dataset, parse_file_list
 
@@ -237,14 +240,15 @@ def _joint_pairs(args) -> list[dict]:
     from .experiments.common import select_pairs
     ds = Dataset.open(args.data_root)
     ds.check_scenario(args.scenario)
+    mining = sources.mining_of(args.kinds)
     if not args.files:
-        return select_pairs(args.data_root, args.scenario, "val", args.pairs)
+        return select_pairs(args.data_root, args.scenario, "val", args.pairs, mining=mining)
     pairs = []
     for f in parse_file_list(args.files):
         ds.track_file(args.scenario, f)
         fd = sources.load_file(args.data_root, args.scenario, f)
         pairs += [p.to_json() | {"scenario": args.scenario, "case_id": p.case_id}
-                  for p in sources.mined(fd, sources.ORDER_OPEN_MINING)]
+                  for p in sources.mined(fd, mining)]
     if not pairs:
         raise DataError(f"no pairs in files {args.files} of {args.scenario}")
     return pairs[:args.pairs]

@@ -90,3 +90,11 @@ def test_real_junction_lanes(interaction_root):
     assert all(p.recorded_first == p.leader for p in lane)
     open_ = mine_pairs(table, 0, road_map, MiningConfig(kinds=ORDER_OPEN))
     assert open_ == [p for p in pairs if p.kind in ORDER_OPEN]
+
+
+def test_kinds_lists_are_checked():
+    from phmcts.sources import mining_of
+    assert mining_of("diverge, follow").kinds == ("diverge", "follow")
+    for bad in ("", "cross,overtake", ","):
+        with pytest.raises(DataError, match="--kinds"):
+            mining_of(bad)
