@@ -6,8 +6,8 @@ simulation, Sec. III-B, Sec. VI).
 exp(-beta v_{t+1}^2))`` (``w_t = theta_p``, the last step's ``theta_p (1 + K)`` with
 the tail of :class:`planner.game.config.RewardConfig`); agent i's reward is ``gamma_i R_egoism(i) + (1 - gamma_i)
 mean_{j != i} R_egoism(j)`` (:func:`planner.game.rewards`; at M = 2 the paper's ``gamma
-R_egoism(self) + (1 - gamma) R_egoism(other)``), divided by ``N sum theta`` so that it
-lies in [0, 1].
+R_egoism(self) + (1 - gamma) R_egoism(other)``), divided by ``N sum theta + K theta_p``
+(:attr:`planner.game.config.PlannerConfig.reward_scale`) so that it lies in [0, 1].
 
 **Roll-out** to the horizon with random actions changing by at most ``j_comf`` per step
 (the precomputed candidate lists). A guided agent's actions are drawn among those that

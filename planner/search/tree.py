@@ -45,7 +45,7 @@ class TreeArrays(NamedTuple):
     ``ntried [C]``, ``nlive [C]`` (live children), ``dead [C]``, ``visits [C]``, ``own
     [C]`` (iterations that ended here), ``qs [C]`` (the summed *searched* reward
     ``w_conf q_i`` of the agent i whose action led to the node, which UCT reads), ``eg
-    [C, M]`` (summed normalised egoism ``R_egoism / (N sum theta)``, 0 for an unsafe
+    [C, M]`` (summed normalised egoism ``R_egoism / reward_scale``, 0 for an unsafe
     roll-out: each agent's reward is a gamma mix of them, :func:`planner.game.rewards`),
     ``eg2 [C, P]`` (summed products ``eg_i eg_j`` in :func:`moment_index`'s order, for
     standard errors), ``state [C, M, 2]`` (s, v), ``limit [C, M]`` (the arc length each
