@@ -13,7 +13,7 @@ import numpy as np
 
 from data.constants import FRAME_DT
 
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "ensemble_ft.pt"
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "ensemble_ft_ma.pt"
 
 DEFAULT_LAW = DEFAULT_CHECKPOINT.parent / "law_ft.pt"
 
