@@ -229,14 +229,17 @@ def test_contested_synthetic_scene():
 
 @pytest.mark.parametrize("setting, first", [("courteous-ego", "opponent"),
                                             ("courteous-opponent", "ego"),
-                                            ("both-egoistic", "ego")])
+                                            ("both-egoistic", None)])
 def test_simulate_synthetic_gives_the_papers_order(setting, first, capsys):
-    """On the contested synthetic merge, the styles decide who goes first (measured: the
-    same order at 30,000 iterations, 8 s, seeds 0-4; README)."""
+    """On the contested synthetic merge, a courteous driver lets the other go first
+    (measured at 30,000 iterations, 8 s, seeds 0-4: docs/results, *Closed loop*); with
+    both egoistic the order is a knife edge (the joint ensemble: the opponent first in 4
+    of 5 seeds, the FT-only one the ego in 5), so only the safety is asserted."""
     code, out, _ = _run(["simulate", "--synthetic", "--setting", setting, "--iterations",
                          "10000", "--duration", "5", "--json"], capsys)
     doc = json.loads(out)
-    assert code == 0 and doc["collision"] is False and doc["first_through"] == first
+    assert code == 0 and doc["collision"] is False
+    assert first is None or doc["first_through"] == first
 
 
 @pytest.mark.parametrize("args, expected", [

@@ -3,7 +3,8 @@ pair as the pair's own engine did, on fixed seeds.
 
 ``tests/golden/m2.json`` was written by ``phmcts plan`` / ``phmcts simulate`` on the
 embedded synthetic scene at b71ac2c, the last commit with the pair's own kernel (its
-``made_by`` fields name the commands). IBR's ``nodes`` and ``max_depth`` are left out:
+``made_by`` fields name the commands), with the predictor of the time,
+``checkpoints/ensemble_ft.pt``, which the learned plans here still use. IBR's ``nodes`` and ``max_depth`` are left out:
 the pair's IBR counted only the opponent's searches there, the one engine counts every
 search."""
 
@@ -12,7 +13,10 @@ from pathlib import Path
 
 import pytest
 
+from phmcts.adapters import DEFAULT_CHECKPOINT
 from phmcts.cli import main
+
+FT_ONLY = str(DEFAULT_CHECKPOINT.parent / "ensemble_ft.pt")
 
 GOLDEN = json.loads((Path(__file__).parent / "golden" / "m2.json").read_text())
 
@@ -28,7 +32,7 @@ def test_pair_plans_are_todays(name, capsys):
     seed = name.rsplit("_", 1)[1]
     argv = ["plan", "--method", method, "--iterations", "3000", "--seed", seed, "--json"]
     if rest:
-        argv += ["--heuristic", rest[0]]
+        argv += ["--heuristic", rest[0], "--checkpoint", FT_ONLY]
     if rest[1:]:
         argv += ["--range-space", rest[1]]
     got = _run(capsys, argv)
@@ -38,7 +42,7 @@ def test_pair_plans_are_todays(name, capsys):
 
 def test_the_pair_closed_loop_is_todays(capsys):
     got = _run(capsys, ["simulate", "--synthetic", "--setting", "courteous-opponent",
-                        "--duration", "3", "--json"])
+                        "--duration", "3", "--checkpoint", FT_ONLY, "--json"])
     for key, want in GOLDEN["simulate"].items():
         if key != "made_by":
             assert got[key] == want, key
