@@ -36,40 +36,36 @@ def test_the_roundabout_only_ensemble_of_issue_17_still_ships():
     assert meta["scenarios"] == ["DR_USA_Roundabout_FT"]
 
 
-def test_shipped_model_on_a_validation_file(interaction_root, tmp_path):
+def _scored(root, tmp_path, scenario: str, file: int):
+    """The shipped ensemble on one track file: ``(metrics, constant velocity, best
+    member's NLL)``."""
     pred = EnsemblePredictor.load(DEFAULT_CHECKPOINT)
-    ws = build_windows(interaction_root, {"DR_USA_Roundabout_FT": [3]}, pred.cfg.features,
-                       EVAL_STRIDE, tmp_path, progress=False)
+    ws = build_windows(root, {scenario: [file]}, pred.cfg.features, EVAL_STRIDE, tmp_path,
+                       progress=False)
     raw = pred.members_raw(ws.samples, torch.from_numpy(ws.chunks))
     m = score(*pred.combine(raw, ws.samples), ws.samples)
-    cv = constant_velocity(ws.samples)
+    return m, constant_velocity(ws.samples), min(member_nll(raw, ws.samples))
+
+
+def test_shipped_model_on_a_validation_file(interaction_root, tmp_path):
+    m, cv, best = _scored(interaction_root, tmp_path, "DR_USA_Roundabout_FT", 3)
     assert m["minFDE6"] < 0.4 * cv["FDE"]
     assert m["minADE6"] < m["ADE1"] and m["MR6"] < 0.4
     assert 0.85 <= m["coverage"]["0.9"] <= 0.95
-    assert m["NLL"] < min(member_nll(raw, ws.samples))
-    assert np.isfinite(m["NLL"])
+    assert m["NLL"] < best and np.isfinite(m["NLL"])
 
 
 def test_shipped_model_on_an_unseen_roundabout(interaction_root, tmp_path):
     """One EP file (a layout never trained on): errors well below constant velocity and
     the ensemble's NLL below its best member's (issue 17, item 2)."""
-    pred = EnsemblePredictor.load(DEFAULT_CHECKPOINT)
-    ws = build_windows(interaction_root, {"DR_USA_Roundabout_EP": [0]}, pred.cfg.features,
-                       EVAL_STRIDE, tmp_path, progress=False)
-    raw = pred.members_raw(ws.samples, torch.from_numpy(ws.chunks))
-    m = score(*pred.combine(raw, ws.samples), ws.samples)
-    assert m["minFDE6"] <= 0.3 * constant_velocity(ws.samples)["FDE"]
-    assert m["NLL"] < min(member_nll(raw, ws.samples))
+    m, cv, best = _scored(interaction_root, tmp_path, "DR_USA_Roundabout_EP", 0)
+    assert m["minFDE6"] <= 0.3 * cv["FDE"] and m["NLL"] < best
 
 
 def test_shipped_model_on_a_junction_validation_file(interaction_root, tmp_path):
     """MA file 004 (a validation file of the all-way-stop junction): issue 31's bound on
     the error, and ellipses that hold about 90%."""
-    pred = EnsemblePredictor.load(DEFAULT_CHECKPOINT)
-    ws = build_windows(interaction_root, {"DR_USA_Intersection_MA": [4]}, pred.cfg.features,
-                       EVAL_STRIDE, tmp_path, progress=False)
-    raw = pred.members_raw(ws.samples, torch.from_numpy(ws.chunks))
-    m = score(*pred.combine(raw, ws.samples), ws.samples)
-    assert m["minFDE6"] <= 0.25 * constant_velocity(ws.samples)["FDE"]
+    m, cv, best = _scored(interaction_root, tmp_path, "DR_USA_Intersection_MA", 4)
+    assert m["minFDE6"] <= 0.25 * cv["FDE"]
     assert 0.85 <= m["coverage"]["0.9"] <= 0.95
-    assert m["NLL"] < min(member_nll(raw, ws.samples))
+    assert m["NLL"] < best
