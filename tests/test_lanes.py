@@ -98,3 +98,14 @@ def test_kinds_lists_are_checked():
     for bad in ("", "cross,overtake", ","):
         with pytest.raises(DataError, match="--kinds"):
             mining_of(bad)
+
+
+def test_bad_kinds_at_the_cli_are_one_line_and_exit_2(interaction_root, capsys):
+    from phmcts.cli import main
+    for argv in (["scenes", "--data-root", str(interaction_root), "--scenario",
+                  "DR_USA_Intersection_MA", "--files", "0", "--kinds", "cross,u-turn"],
+                 ["evaluate-joint", "--data-root", str(interaction_root), "--scenario",
+                  "DR_USA_Intersection_MA", "--kinds", ""]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "--kinds" in err[0]
