@@ -38,9 +38,8 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from .errors import DataError
-from .mapmatch import lanes_before
 from .mining import InteractionPair, MiningConfig, _prepare
-from .rules import free_drive_time_s, owed_stop_s, stop_and_go_time_s, stop_line_s
+from .rules import free_drive_time_s, owed_stop_s, stop_and_go_time_s, stop_line_before
 from .tracks import FRAME_DT, TrackTable
 
 
@@ -80,10 +79,7 @@ def _free_drive(pair: InteractionPair, table: TrackTable, vmax_mps: float,
 def _lines(agents, s_ip, road_map, mcfg: MiningConfig) -> list:
     """Each agent's all-way-stop line before its interaction point (arc length on its
     mining path; None: none, or no map)."""
-    if road_map is None or not road_map.stops:
-        return [None] * len(agents)
-    look = mcfg.yield_lookback_m
-    return [stop_line_s(a.path, s, lanes_before(a.path, s, road_map, look), road_map, look)
+    return [stop_line_before(a.path, s, road_map, mcfg.yield_lookback_m)
             for a, s in zip(agents, s_ip)]
 
 

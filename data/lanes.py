@@ -62,9 +62,7 @@ def shared_lane(a, b, cfg):
         if run is None:
             return None
         runs.append(run)
-    (a0, a1), (b0, b1) = runs
-    if min(a.path.s[a0], b.path.s[b0]) >= cfg.min_approach_m:
-        return None
+    (a0, a1), (b0, b1) = runs  # one of a0, b0 lies in its path's first min_approach_m
     if min(a.path.s[a1] - a.path.s[a0], b.path.s[b1] - b.path.s[b0]) < cfg.merge_length_m:
         return None
     mid_a = 0.5 * (a.path.s[a0] + a.path.s[a1])

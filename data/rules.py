@@ -41,6 +41,8 @@ import math
 
 import numpy as np
 
+from .mapmatch import lanes_before
+
 RULES = ("map", "stop", "free", "lane")
 FREE_ACCEL_MPS2 = 1.0
 STOP_REACH_M = 1.0
@@ -88,6 +90,16 @@ def stop_and_go_time_s(stop_m: float, distance_m: float, speed_mps: float,
         return (2 * peak - v) / accel_mps2 + rest
     run = stop_m - (2 * vmax_mps ** 2 - v * v) / (2 * accel_mps2)
     return (2 * vmax_mps - v) / accel_mps2 + run / vmax_mps + rest
+
+
+def stop_line_before(path, s_ip: float, road_map, lookback_m: float) -> float | None:
+    """:func:`stop_line_s` with the lanes matched along ``path`` in the ``lookback_m``
+    before ``s_ip`` (:func:`data.mapmatch.lanes_before`); None where the map (or no
+    map) has no all-way stop."""
+    if road_map is None or not road_map.stops:
+        return None
+    return stop_line_s(path, s_ip, lanes_before(path, s_ip, road_map, lookback_m), road_map,
+                       lookback_m)
 
 
 def stop_line_s(path, s_ip: float, lanes: np.ndarray, road_map, lookback_m: float,

@@ -20,11 +20,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import DataError
-from .mapmatch import centerline_path, lanes_before
+from .mapmatch import centerline_path
 from .maps import RoadMap
 from .mining import InteractionPair, MiningConfig
 from .refpath import ReferencePath, longitudinal_states, path_from_positions
-from .rules import owed_stop_s, speed_limit_mps, stop_line_s
+from .rules import owed_stop_s, speed_limit_mps, stop_line_before
 from .tracks import FRAME_DT, Track, TrackTable
 from .traffic import traffic_tracks
 
@@ -125,10 +125,7 @@ def _owed_stop(path, s, v, start: int, s_ip: float, track: Track,
                road_map: RoadMap | None) -> float | None:
     """The stop the vehicle owes at the start frame (:func:`data.rules.owed_stop_s`) at
     the last all-way-stop line of its path in the ``STOP_LOOKBACK_M`` before ``s_ip``."""
-    if road_map is None or not road_map.stops:
-        return None
-    lanes = lanes_before(path, s_ip, road_map, STOP_LOOKBACK_M)
-    line = stop_line_s(path, s_ip, lanes, road_map, STOP_LOOKBACK_M)
+    line = stop_line_before(path, s_ip, road_map, STOP_LOOKBACK_M)
     return None if line is None else owed_stop_s(line, s, v, start, track.length)
 
 

@@ -133,7 +133,6 @@ def _cmd_scenes(args) -> int:
     from tqdm import tqdm
 
     from data.dataset import Dataset, parse_file_list
-    from data.mining import MiningConfig
 
     from . import sources
     if not args.scenario:
@@ -145,7 +144,7 @@ def _cmd_scenes(args) -> int:
         ds.track_file(args.scenario, f)  # fail before any work on a missing file
     if args.agents not in (2, 3):
         raise UsageError(f"--agents must be 2 (pairs) or 3 (groups), got {args.agents}")
-    cfg = MiningConfig(ego=args.ego_role, kinds=sources.mining_of(args.kinds).kinds)
+    cfg = sources.mining_of(args.kinds, ego=args.ego_role)
     if args.agents == 3:
         return _print_groups(args, ds, files)
     pairs = []

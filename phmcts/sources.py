@@ -63,15 +63,16 @@ ORDER_OPEN_MINING = MiningConfig(kinds=ORDER_OPEN)
 the drivers decide (a crossing, a merge); in one lane nobody's style changes it."""
 
 
-def mining_of(kinds: str) -> MiningConfig:
-    """The miner of a ``--kinds`` comma list (one line naming the bad kind otherwise)."""
+def mining_of(kinds: str, **kw) -> MiningConfig:
+    """The miner of a ``--kinds`` comma list (one line naming the bad kind otherwise;
+    ``kw``: the other :class:`MiningConfig` fields)."""
     from data.mining import KINDS
     names = tuple(k.strip() for k in kinds.split(","))
     bad = [k for k in names if k not in KINDS]
     if bad or not kinds.strip():
         raise DataError(f"--kinds: {', '.join(bad) or 'nothing'} is not among "
                         f"{', '.join(KINDS)}")
-    return MiningConfig(kinds=names)
+    return MiningConfig(kinds=names, **kw)
 
 
 def mined(fd: FileData, config: MiningConfig | None = None,
