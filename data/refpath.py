@@ -18,6 +18,9 @@ import numpy as np
 
 from .errors import DataError
 
+# a car's body turns over about its length: curvature is measured over a 4 m chord
+CURVATURE_WINDOW_M = 2.0
+
 
 @dataclass(frozen=True)
 class ReferencePath:
@@ -59,6 +62,21 @@ class ReferencePath:
         i = np.clip(np.searchsorted(self._s, s, side="right") - 1, 0, len(self._s) - 2)
         d = self.points[i + 1] - self.points[i]
         return np.arctan2(d[..., 1], d[..., 0])
+
+    def curvature(self, s, window_m: float = CURVATURE_WINDOW_M) -> np.ndarray:
+        """Curvature (1/m, > 0 turning left) at arc lengths ``s [...]``: that of the circle
+        through the path's points at ``s - w``, ``s`` and ``s + w`` (clamped to the path,
+        ``w = window_m``; the Menger curvature ``2 (b - a) x (c - a) / (|b - a| |c - b|
+        |c - a|)``): a car body's turn, not a vertex's kink; 0 on a straight."""
+        s = np.clip(np.asarray(s, dtype=np.float64), 0.0, self.length)
+        a = self.xy(np.clip(s - window_m, 0.0, self.length))
+        b = self.xy(s)
+        c = self.xy(np.clip(s + window_m, 0.0, self.length))
+        ab, bc, ac = b - a, c - b, c - a
+        cross = ab[..., 0] * ac[..., 1] - ab[..., 1] * ac[..., 0]
+        den = np.linalg.norm(ab, axis=-1) * np.linalg.norm(bc, axis=-1) * \
+            np.linalg.norm(ac, axis=-1)
+        return np.where(den > 1e-12, 2.0 * cross / np.where(den > 1e-12, den, 1.0), 0.0)
 
     def pose(self, s) -> np.ndarray:
         """``[..., 3]`` of (x, y, heading) at ``s``."""

@@ -30,7 +30,8 @@ def cmd_plan_group(args) -> int:
     _check_plan_group(args, GROUP_METHODS)
     fd, gs = _group_source(args)
     m = args.agents
-    cfg = planning.planner_config(gs.agents[:m], range_space=args.range_space)
+    cfg = planning.planner_config(gs.agents[:m], range_space=args.range_space,
+                                  lateral_accel_mps2=args.lateral_accel)
     gammas = [args.gamma_ego] + [args.gamma_opponent] * (m - 1)
     agents = group_planning.group_agents(gs, gammas, m)
     heuristic = args.heuristic if args.method == "ph-mcts" else "none"
@@ -123,14 +124,14 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
     args.law = "search"  # the learned law's features describe a pair's game, not a group's
     sim = SimConfig(duration_s=args.duration, iterations=args.iterations,
                     inference=inference_config(args))
-    cfg = planning.planner_config(gs.agents)
+    cfg = planning.planner_config(gs.agents, lateral_accel_mps2=args.lateral_accel)
     t0 = time.perf_counter()
     res = simulate_group(agents, [a.s_ip for a in gs.agents], cfg, sim, h, args.seed, traffic)
     wall = time.perf_counter() - t0
     ids = [a.track.track_id for a in gs.agents]
     _group_figures(args, res, [(a.length, a.width) for a in agents], ids, fd.road_map)
-    doc = _group_loop_doc(res, ids) | loop_summary(args, wall, res.timing_summary(), traffic,
-                                                   res.traffic_outcome) | {
+    doc = _group_loop_doc(res, ids, [a.path for a in agents]) | loop_summary(
+        args, wall, res.timing_summary(), traffic, res.traffic_outcome) | {
         "calibration": online.summary(cal)}
     if args.json:
         print(json.dumps(doc))
@@ -147,11 +148,13 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
     return 0
 
 
-def _group_loop_doc(res, ids: list[int]) -> dict:
-    """``simulate --agents 3 --json``'s fields of the loop itself (ids: the vehicles)."""
+def _group_loop_doc(res, ids: list[int], paths) -> dict:
+    """``simulate --agents 3 --json``'s fields of the loop itself (ids: the vehicles,
+    paths: theirs)."""
     return {"agents": ids, "gammas": list(res.gammas), "collision": res.collision,
             "min_distance_m": round(res.min_distance_m, 3),
             "stop_violations": res.stop_violations,
+            "max_lateral_accel_mps2": round(float(res.lateral_accel(paths).max()), 3),
             "order": [ids[i] for i in res.order], "steps": int(len(res.t) - 1),
             "gamma_estimates": {str(ids[j]): [[round(float(t), 2), round(float(e), 4)]
                                               for t, e in zip(res.t, res.estimates[:, j - 1])]

@@ -11,7 +11,8 @@ from data.constants import FRAME_DT
 from data.errors import DataError
 from data.outputs import check_file
 
-from .vocabulary import HEURISTICS, METHODS, RANGE_SPACES, add_traffic_arg, at_most, budget
+from .vocabulary import (HEURISTICS, METHODS, RANGE_SPACES, add_lateral_accel_arg,
+                         add_traffic_arg, at_most, budget)
 
 
 def add_plan(sub, positive_int, non_negative_int) -> None:
@@ -33,6 +34,7 @@ def add_plan(sub, positive_int, non_negative_int) -> None:
     p.add_argument("--checkpoint", metavar="PATH",
                    help="predictor for --heuristic learned and --traffic predicted")
     add_traffic_arg(p)
+    add_lateral_accel_arg(p)
     p.add_argument("--agents", type=int, default=2, metavar="M",
                    help="2: the pair's game; 3: the game of a mined group of three "
                         "(with --group; methods ph-mcts, mcts, ibr)")
@@ -91,7 +93,8 @@ def cmd_plan(args) -> int:
         if args.method not in ("ph-mcts", "mcts"):
             raise DataError("--plot shows a joint tree: use --method ph-mcts or mcts")
     fd, scene = _scene(args)
-    cfg = planning.planner_config((scene.ego, scene.opponent), range_space=args.range_space)
+    cfg = planning.planner_config((scene.ego, scene.opponent), range_space=args.range_space,
+                                  lateral_accel_mps2=args.lateral_accel)
     heuristic = "none" if args.method != "ph-mcts" else args.heuristic
     obstacles = planning.traffic_obstacles(args.traffic, fd, scene, checkpoint=args.checkpoint)
 

@@ -18,6 +18,7 @@ from .vocabulary import (
     PRESETS,
     add_inference_args,
     add_calibration_arg,
+    add_lateral_accel_arg,
     add_traffic_arg,
     budget,
     inference_config,
@@ -48,6 +49,7 @@ def add_simulate(sub, positive_int, non_negative_int) -> None:
     p.add_argument("--animate", metavar="GIF|MP4")
     add_traffic_arg(p)
     add_calibration_arg(p)
+    add_lateral_accel_arg(p)
     p.add_argument("--agents", type=int, default=2, metavar="M",
                    help="3: the loop of a mined group of three (with --group)")
     p.add_argument("--group", type=non_negative_int, default=None, metavar="I",
@@ -136,7 +138,8 @@ def cmd_simulate(args) -> int:
     traffic = planning.loop_traffic(args.traffic, fd, scene, args.duration, FRAME_DT,
                                     args.checkpoint, calibration=cal)
     t0 = time.perf_counter()
-    cfg = planning.planner_config((scene.ego, scene.opponent))
+    cfg = planning.planner_config((scene.ego, scene.opponent),
+                                  lateral_accel_mps2=args.lateral_accel)
     sim = SimConfig(duration_s=args.duration, iterations=args.iterations,
                     inference=inference_config(args))
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, heuristic,
@@ -147,6 +150,8 @@ def cmd_simulate(args) -> int:
     doc = {"gamma_ego": ge, "gamma_opponent": go, "collision": res.collision,
            "min_distance_m": round(res.min_distance_m, 3), "first_through": res.first_through,
            "stop_violations": res.stop_violations, "tail_steps": cfg.reward.tail_steps,
+           "max_lateral_accel_mps2": round(float(res.lateral_accel(
+               (scene.ego.path, scene.opponent.path)).max()), 3),
            "gamma_estimate": [[round(float(t), 2), round(float(g), 4)]
                               for t, g in zip(res.t, res.gamma_estimate)],
            "converged_at_s": res.converged_at_s(), "steps": int(len(res.t) - 1),

@@ -15,10 +15,11 @@ from data.errors import DataError
 from data.traffic import TRAFFIC_SOURCES
 from models.calibration import CALIBRATIONS
 from training.stream import EVAL_CALIBRATIONS
-from planner.game.config import (GUIDING, HEURISTICS, MAX_ITERATIONS, METHODS, PRESETS,
-                                 RANGE_SPACES)
+from planner.game.config import (GUIDING, HEURISTICS, LATERAL_ACCEL_MPS2, MAX_ITERATIONS,
+                                 METHODS, PRESETS, RANGE_SPACES)
 
-__all__ = ["SPLITS", "TRAFFIC_SOURCES", "add_traffic_arg", "add_calibration_arg", "GUIDING", "HEURISTICS", "MAX_ITERATIONS", "METHODS", "PRESETS",
+__all__ = ["SPLITS", "TRAFFIC_SOURCES", "add_traffic_arg", "add_calibration_arg",
+           "add_lateral_accel_arg", "GUIDING", "HEURISTICS", "MAX_ITERATIONS", "METHODS", "PRESETS",
            "RANGE_SPACES", "INFERENCE_SWITCHES", "LANE_ENCODERS", "CALIBRATIONS", "EVAL_CALIBRATIONS", "LOOP_CALIBRATIONS", "non_negative_int", "positive_int", "at_most", "budget",
            "add_inference_args", "add_searches_arg", "add_law_args", "from_flags", "inference_config",
            "loop_law"]
@@ -66,6 +67,25 @@ def add_traffic_arg(p) -> None:
                    help="the other recorded vehicles the safety check includes: the "
                         "predictor's modes from their histories (default), their recorded "
                         "futures (an oracle) or none (the two-car world)")
+
+
+def lateral_accel(text: str) -> float:
+    """An argparse type: a lateral acceleration in m/s^2, > 0 (``inf``: no curve speeds)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected m/s^2 or inf, got {text!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"expected a lateral acceleration > 0, got {text}")
+    return v
+
+
+def add_lateral_accel_arg(p) -> None:
+    """``--lateral-accel A`` (``plan`` and ``simulate``): the turns' speed limit of the
+    game (:mod:`planner.game.curves`)."""
+    p.add_argument("--lateral-accel", type=lateral_accel, default=LATERAL_ACCEL_MPS2,
+                   metavar="A", help="the most lateral acceleration a planned car takes a "
+                   f"turn with, m/s^2 (default {LATERAL_ACCEL_MPS2:g}; inf: no curve limit)")
 
 
 def add_calibration_arg(p) -> None:

@@ -114,6 +114,8 @@ def run_job(job: dict) -> dict:
         "gamma_ego": ge, "gamma_opponent": go, "collision": bool(res.collision),
         "min_distance_m": round(float(res.min_distance_m), 4),
         "stop_violations": int(res.stop_violations),
+        "max_lateral_accel_mps2": round(float(res.lateral_accel(
+            (scene.ego.path, scene.opponent.path)).max()), 3),
         "tail_steps": cfg.reward.tail_steps,
         "first_through": res.first_through, "expected_first": EXPECTED[job["preset"]],
         "free_first": "opponent" if gap < 0 else "ego", "free_gap_s": round(float(gap), 4),
@@ -135,6 +137,11 @@ def _step_times(res) -> dict:
             "ego_step_ms_p99": t["ego_step_ms"]["p99"],
             "opponent_step_ms_median": t["opponent_step_ms"]["median"],
             "inference_ms_median": t["inference_ms"]["median"]}
+
+
+def _most(x) -> str:
+    """A report cell of a maximum over loops (``n/a`` for records made before it)."""
+    return "n/a" if x is None else f"{x:.2f}"
 
 
 def _share(rows, test) -> dict:
@@ -182,6 +189,8 @@ def aggregate(records: list[dict], settings: dict) -> dict:
             "expected_first": EXPECTED[name],
             "collision_rate": _share(rows, lambda r: r["collision"]),
             "stop_violations": sum(r.get("stop_violations", 0) for r in rows),
+            "max_lateral_accel_mps2": max((r["max_lateral_accel_mps2"] for r in rows
+                                           if "max_lateral_accel_mps2" in r), default=None),
             "as_expected": _share(rows, lambda r: r["first_through"] == r["expected_first"]),
             "as_free_order": _share(rows, lambda r: r["first_through"] == r["free_first"]),
             "as_recorded": _share(rows, lambda r: r["first_through"] == r["recorded_first"]),
@@ -321,16 +330,17 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
              f"{_ci(step['inference_ms_median'], '.0f')}; the opponent's step median "
              f"{_ci(step['opponent_step_ms_median'], '.0f')}.", "",
              "| preset (gamma ego, opponent) | runs | collisions | stop lines passed "
-             "unstopped | first as expected | "
+             "unstopped | most lateral accel [m/s^2] | first as expected | "
              "ego / opponent / none first | first as the free-drive order | "
              "first as recorded | "
              f"min distance [m] | converged by {BELIEF_BY_S} s | converged at all | "
-             "convergence time [s] |", "| --- |" + " --- |" * 11]
+             "convergence time [s] |", "| --- |" + " --- |" * 12]
     for name, p in s["by_preset"].items():
         f = p["first"]
         lines.append(
             f"| {name} ({p['gammas'][0]}, {p['gammas'][1]}) | {p['runs']} | "
             f"{_ci(p['collision_rate'])} | {p.get('stop_violations', 0)} | "
+            f"{_most(p.get('max_lateral_accel_mps2'))} | "
             f"{_ci(p['as_expected'])} ({p['expected_first']}) | "
             f"{f['ego']} / {f['opponent']} / {f['none']} | {_ci(p['as_free_order'])} | "
             f"{_ci(p['as_recorded'])} | "

@@ -20,7 +20,8 @@ in every scene. ``c = 1/sqrt(2)`` (the classic UCT constant for rewards in [0, 1
 (the chi-square(2) 90% quantile: each confidence range is the prediction's 90% ellipse),
 ``j_comf = 2 m/s^2`` per 0.5 s step (roll-outs change acceleration by at most two action
 levels), collision checked every ``substep_s = 0.1`` s with boxes grown by
-``collision_margin_m = 0.2`` m per side.
+``collision_margin_m = 0.2`` m per side; turns taken at ``lateral_accel_mps2 = 3`` m/s^2
+at most (:mod:`planner.game.curves`; ``inf`` lifts the limit).
 """
 
 from __future__ import annotations
@@ -49,6 +50,10 @@ BELIEF_BY_S = 1.5
 # A tree's arrays take about 220 bytes a node and a search adds up to one node an
 # iteration, so 10,000,000 iterations need about 2.2 GB per tree; visit counts are int32.
 MAX_ITERATIONS = 10_000_000
+# the turns' speed limit (planner.game.curves): at most 3 m/s^2 of lateral acceleration,
+# above what 99% of the recorded driving on every scenario's training files pulls
+# (docs/results/lateral_accel.py)
+LATERAL_ACCEL_MPS2 = 4.0
 
 
 @dataclass(frozen=True)
@@ -86,6 +91,7 @@ class PlannerConfig:
     collision_margin_m: float = 0.2
     range_space: str = "sv"
     min_visit_share: float = 0.05
+    lateral_accel_mps2: float = LATERAL_ACCEL_MPS2
     reward: RewardConfig = field(default_factory=RewardConfig)
 
     def __post_init__(self) -> None:
@@ -102,6 +108,8 @@ class PlannerConfig:
             raise ValueError(f"range_space must be one of {', '.join(RANGE_SPACES)}")
         if not 0 <= self.min_visit_share < 1:
             raise ValueError("min_visit_share must be in [0, 1)")
+        if not self.lateral_accel_mps2 > 0:  # inf: no curve speeds
+            raise ValueError("lateral_accel_mps2 must be > 0 (inf: no curve speed limit)")
 
     @property
     def n_actions(self) -> int:

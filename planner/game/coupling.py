@@ -52,9 +52,11 @@ def _solo(g, agent, p, seq, out):
         s, v, total = g.state0[agent, 0], g.state0[agent, 1], 0.0
         lim = start_limit(g, agent)
         for t in range(seq.shape[0]):
-            s, v = advance(s, v, p.actions[seq[t]], p.dt, vmax)
-            if not within_limit(g, agent, s, v, lim):
+            a_t = p.actions[seq[t]]
+            s1, v1 = advance(s, v, a_t, p.dt, vmax)
+            if not within_limit(g, agent, s, v, a_t, s1, v1, lim, p.dt, p.substeps):
                 break
+            s, v = s1, v1
             lim = limit_after(g, agent, lim, s, v)
             total += step_egoism(seq[t], v, t, p)
         else:

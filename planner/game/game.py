@@ -28,8 +28,10 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 from data.refpath import ReferencePath
+from data.rules import STOP_DECEL_MPS2
 
 from .config import PlannerConfig
+from .curves import speed_envelope
 from .dynamics import uniform_path
 from .safety import clearance
 from .traffic import TrafficArrays, traffic_arrays
@@ -73,7 +75,10 @@ class GameArrays(NamedTuple):
     the distance of agent i's samples to agent j's path inside the game's reachable
     windows (:func:`planner.game.safety.clearance`, ``-inf`` outside); ``traffic``: the
     non-reactive vehicles every agent's safety check includes
-    (:mod:`planner.game.traffic`; none by default)."""
+    (:mod:`planner.game.traffic`; none by default); ``envelope [M, n]``: each agent's
+    speed envelope at its samples (:mod:`planner.game.curves`), ``vfloor [M]`` its
+    least value and ``ahead [M, n]`` its least value within one step's reach of each
+    sample (a step no faster than these needs no sub-step look-ups)."""
 
     path: np.ndarray
     ds: np.ndarray
@@ -87,6 +92,9 @@ class GameArrays(NamedTuple):
     state0: np.ndarray
     clear: np.ndarray
     traffic: TrafficArrays
+    envelope: np.ndarray
+    vfloor: np.ndarray
+    ahead: np.ndarray
 
     @property
     def m(self) -> int:
@@ -119,12 +127,39 @@ def game_arrays(agents: Sequence[Agent], cfg: PlannerConfig, obstacles=None,
     ds = np.array([d for _, d, _ in paths])
     tr = traffic_arrays(obstacles, [(p, d) for p, d, _ in paths], [a.s0 for a in agents],
                         [a.vmax for a in agents], list(radius), cfg, t_root)
+    env = _envelopes(agents, ds, [p.shape[1] for p, _, _ in paths], n, cfg)
     return GameArrays(np.ascontiguousarray(path), ds, np.array([L for _, _, L in paths]),
                       np.array([a.vmax for a in agents], float),
                       np.array([a.gamma for a in agents], float), hl, hw, radius,
                       np.array([a.stop_s for a in agents], float),
                       np.array([[a.s0, a.v0] for a in agents], float),
-                      _clearances(agents, paths, ds, cfg, n), tr)
+                      _clearances(agents, paths, ds, cfg, n), tr, env, env.min(axis=1),
+                      _ahead(env, ds, [a.vmax for a in agents], cfg))
+
+
+def _ahead(env: np.ndarray, ds, vmax, cfg: PlannerConfig) -> np.ndarray:
+    """``[M, n]``: the least envelope over the samples one step can reach from each
+    (``vmax dt + max(a) dt^2 / 2`` m ahead, and the sample itself)."""
+    out = env.copy()
+    top = max(max(cfg.actions), 0.0)
+    for i in range(len(env)):
+        reach = int(np.ceil((vmax[i] * cfg.dt + 0.5 * top * cfg.dt ** 2) / ds[i])) + 1
+        for o in range(1, min(reach, env.shape[1] - 1) + 1):
+            np.minimum(out[i, :-o], env[i, o:], out=out[i, :-o])
+    return out
+
+
+def _envelopes(agents, ds, counts, n: int, cfg: PlannerConfig) -> np.ndarray:
+    """``[M, n]``: each agent's speed envelope on its ``counts[i]`` uniform samples
+    (padded with its last value; :mod:`planner.game.curves`)."""
+    env = np.zeros((len(agents), n))
+    for i, a in enumerate(agents):
+        grid = np.arange(counts[i]) * ds[i]
+        e = speed_envelope(a.path.curvature(grid), ds[i], a.vmax, cfg.lateral_accel_mps2,
+                           STOP_DECEL_MPS2, a.s0, a.v0)
+        env[i, :len(e)] = e
+        env[i, len(e):] = e[-1]
+    return env
 
 
 def _clearances(agents, paths, ds, cfg: PlannerConfig, n: int) -> np.ndarray:

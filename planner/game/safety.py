@@ -25,8 +25,9 @@ vehicles staying on their paths.
   the step have chosen theirs: its own constraints and its pairs with each of them.
 * :func:`move_clear` is :func:`step_clear` as the kernels call it, with the agent's
   *limit* (its path end, or the point of a stop line it has not stopped at yet,
-  :func:`limit_after`) tested first, in line; agent 0 with no traffic in reach of the
-  step has nothing else to test.
+  :func:`limit_after`) and its speed envelope (the turns' speed limit,
+  :mod:`planner.game.curves`) tested first, in line; agent 0 with no traffic in reach of
+  the step has nothing else to test.
 
 **Stop lines** (an all-way stop's; the rule is :func:`data.rules.owed_stop_s`'s): an
 agent that owes a stop may not move its centre past ``g.stop[i]`` (where its front
@@ -170,11 +171,37 @@ def limit_after(g, i, lim, s1, v1):
 
 
 @njit(cache=True, inline="always", _nrt=False)
-def within_limit(g, i, s1, v1, lim):
-    """Agent i at ``(s1, v1)`` within its limit ``lim``: not past it, and, where the
-    limit is an owed stop point, still able to stop before it at ``STOP_DECEL_MPS2``
+def under_envelope(g, i, s0, v0, a, s1, v1, dt, substeps):
+    """Agent i's step from ``(s0, v0)`` at acceleration ``a`` to ``(s1, v1)`` no faster
+    than its speed envelope (:mod:`planner.game.curves`) at the step's end and its
+    sub-steps, the envelope read at the sample at or behind each point. Quick where the
+    step's top speed is at most the envelope's least value anywhere (``vfloor``) or
+    within a step's reach of ``s0`` (``ahead``)."""
+    top = v1 if v1 > v0 else v0
+    if top <= g.vfloor[i]:
+        return True
+    last = g.envelope.shape[1] - 1
+    inv = 1.0 / g.ds[i]
+    if top <= g.ahead[i, min(int(s0 * inv), last)]:
+        return True
+    if v1 > g.envelope[i, min(int(s1 * inv), last)]:
+        return False
+    for k in range(1, substeps):
+        sk, vk = advance(s0, v0, a, dt * k / substeps, g.vmax[i])
+        if vk > g.envelope[i, min(int(sk * inv), last)]:
+            return False
+    return True
+
+
+@njit(cache=True, inline="always", _nrt=False)
+def within_limit(g, i, s0, v0, a, s1, v1, lim, dt, substeps):
+    """Agent i's step from ``(s0, v0)`` at ``a`` to ``(s1, v1)`` within its limit
+    ``lim`` and its speed envelope (:func:`under_envelope`): not past the limit, and,
+    where it is an owed stop point, still able to stop before it at ``STOP_DECEL_MPS2``
     (``s1 + v1^2 / (2 b) <= lim``; a state that can no longer stop is a line run
     through, only later than the horizon shows)."""
+    if not under_envelope(g, i, s0, v0, a, s1, v1, dt, substeps):
+        return False
     if lim < g.length[i]:
         return s1 + v1 * v1 * HALF_INV_DECEL <= lim
     return s1 <= lim
@@ -210,7 +237,7 @@ def move_clear(g, t, k, s, v, a, s1, v1, lim, dt, substeps):
     end; ``v1``: its speed at the step's end, :func:`within_limit`), the compiled call made
     only where it has something beyond the limit to check (an earlier mover, or traffic in
     reach of step t): a call that takes the game costs more than the test it would skip."""
-    if not within_limit(g, k, s1[k], v1, lim):
+    if not within_limit(g, k, s[k], v[k], a[k], s1[k], v1, lim, dt, substeps):
         return False
     if k == 0 and g.traffic.count[0, t] == 0:
         return True

@@ -116,6 +116,14 @@ class SimResult(LoopStates):
         return {"t": list(self.t[:k + 1]), "s": self.s[:k + 1], "v": self.v[:k + 1],
                 "xy": self.xy[:k + 1], "heading": self.heading[:k + 1]}
 
+    def lateral_accel(self, paths) -> np.ndarray:
+        """``[n, M]`` m/s^2: each planned car's lateral acceleration ``v^2 |kappa(s)|`` at
+        every step, ``kappa`` the curvature of its path (``paths [M]``,
+        :class:`data.refpath.ReferencePath`; the game's estimator, :mod:`planner.game.
+        curves`)."""
+        return np.stack([self.v[:, i] ** 2 * np.abs(p.curvature(self.s[:, i]))
+                         for i, p in enumerate(paths)], 1)
+
     def timing_summary(self) -> dict:
         """``{name: {"median", "p99"}}`` in ms for each timing (empty loops: None)."""
         out = {}

@@ -14,10 +14,11 @@ R_egoism(self) + (1 - gamma) R_egoism(other)``), divided by ``N sum theta + K th
 keep it inside the confidence range of its node's mode (the mode drawn, with weights
 p_i, among the ranges containing the node; for a node in none, a mode drawn by p_i),
 else the action nearest (Mahalanobis) to that mode. A drawn action that would carry an
-agent past the stop point it owes is replaced by the fastest that does not
-(:func:`stop_action`: roll-outs heed stop lines, as a driver does, rather than count
-every line crossed as a crash). Every step checks each agent's own
-constraints (its stop line among them) and every pair
+agent past the stop point it owes, or above its speed envelope (a turn's speed,
+:mod:`planner.game.curves`), is replaced by the fastest that does not
+(:func:`limit_action`: roll-outs heed stop lines and turns, as a driver does, rather
+than count every line crossed as a crash). Every step checks each agent's own
+constraints (its stop line and envelope among them) and every pair
 (:func:`planner.game.safety.step_clear`); an unsafe roll-out
 scores 0 for all (Algorithm 1).
 """
@@ -155,11 +156,11 @@ def random_action(p, i, t, last, rng):
 
 
 @njit(cache=True, _nrt=False)
-def stop_action(t, i, s, v, last, lim, g, p):
-    """The roll-out's action for agent i when the one drawn would leave its owed stop
-    point ``lim`` behind or out of braking reach: the fastest candidate after ``last``
-    that does not (a driver who heeds the line, coming to rest at it), else the hardest
-    brake among them."""
+def limit_action(t, i, s, v, last, lim, g, p):
+    """The roll-out's action for agent i when the one drawn would leave its limit ``lim``
+    (an owed stop point) behind or out of braking reach, or its speed envelope: the
+    fastest candidate after ``last`` that does not (a driver who heeds the line and the
+    turns, coming to rest at the line), else the hardest brake among them."""
     row = last + 1
     best_j, best_a, low_j, low_a = -1, -1e300, -1, 1e300
     for k in range(p.ncand[i, t, row]):
@@ -169,7 +170,7 @@ def stop_action(t, i, s, v, last, lim, g, p):
             low_j, low_a = j, a
         if a > best_a:
             s1, v1 = advance(s, v, a, p.dt, g.vmax[i])
-            if within_limit(g, i, s1, v1, lim):
+            if within_limit(g, i, s, v, a, s1, v1, lim, p.dt, p.substeps):
                 best_j, best_a = j, a
     return best_j if best_j >= 0 else low_j
 
@@ -203,9 +204,11 @@ def rollout(T, W, leaf, g, guide, p):
             else:
                 j = random_action(p, i, t, W.lst[i], T.rng)
             W.s1[i], W.v1[i] = advance(W.s[i], W.v[i], p.actions[j], p.dt, g.vmax[i])
-            if W.lim[i] < g.length[i] and not (t == t0 and i < m0) and \
-                    not within_limit(g, i, W.s1[i], W.v1[i], W.lim[i]):
-                j = stop_action(t, i, W.s[i], W.v[i], W.lst[i], W.lim[i], g, p)
+            if not (t == t0 and i < m0) and \
+                    not within_limit(g, i, W.s[i], W.v[i], p.actions[j], W.s1[i], W.v1[i],
+                                     W.lim[i], p.dt, p.substeps) and \
+                    (W.lim[i] < g.length[i] or W.s1[i] <= g.length[i]):
+                j = limit_action(t, i, W.s[i], W.v[i], W.lst[i], W.lim[i], g, p)
                 W.s1[i], W.v1[i] = advance(W.s[i], W.v[i], p.actions[j], p.dt, g.vmax[i])
             W.j[i] = j
             W.a[i] = p.actions[j]
