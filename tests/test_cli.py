@@ -209,10 +209,11 @@ def test_simulate_json_plot_and_animation_headless(tmp_path, capsys):
 
 
 def test_simulate_synthetic_infers_an_egoistic_opponent(capsys):
-    """Search-based inference at the full budget: the both-egoistic opponent's gamma
-    (0.8) is within 0.1 by 1.5 s and stays there through the interaction (measured,
-    seeds 0-4, 8 s: from 1.1-1.4 s to the end in all five; README)."""
-    code, out, _ = _run(["simulate", "--synthetic", "--setting", "both-egoistic", "--duration",
+    """Search-based inference at the full budget: the courteous ego's egoistic opponent
+    (gamma 0.9) is within 0.1 by 1.5 s and stays there (measured, seeds 0-4, 8 s, with
+    the turns' speed limit: from 0.7 s in seeds 0-3, 6.9 s in seed 4; the both-egoistic
+    opponent's 0.8 only from 2.2-6.0 s in 4 of 5: docs/results, *Turns*)."""
+    code, out, _ = _run(["simulate", "--synthetic", "--setting", "courteous-ego", "--duration",
                          "2.0", "--json"], capsys)
     doc = json.loads(out)
     assert code == 0 and doc["converged_at_s"] is not None and doc["converged_at_s"] <= 1.5
@@ -229,17 +230,20 @@ def test_contested_synthetic_scene():
 
 @pytest.mark.parametrize("setting, first", [("courteous-ego", "opponent"),
                                             ("courteous-opponent", "ego"),
-                                            ("both-egoistic", None)])
+                                            ("both-egoistic", "ego")])
 def test_simulate_synthetic_gives_the_papers_order(setting, first, capsys):
-    """On the contested synthetic merge, a courteous driver lets the other go first
-    (measured at 30,000 iterations, 8 s, seeds 0-4: docs/results, *Closed loop*); with
-    both egoistic the order is a knife edge (the joint ensemble: the opponent first in 4
-    of 5 seeds, the FT-only one the ego in 5), so only the safety is asserted."""
+    """On the contested synthetic merge, a courteous driver lets the other go first, and
+    of two egoists the more egoistic ego goes first (measured at 30,000 iterations, 8 s,
+    seeds 0-4, all 15 runs: docs/results, *Turns*; without the turns' speed limit the
+    both-egoistic order was a knife edge, the opponent first in 4 of 5), and every car
+    takes its turns within the game's 4 m/s^2 (1% over allowed: the game reads its
+    curvature at 0.25 m samples, this at the cars' positions)."""
     code, out, _ = _run(["simulate", "--synthetic", "--setting", setting, "--iterations",
                          "10000", "--duration", "5", "--json"], capsys)
     doc = json.loads(out)
     assert code == 0 and doc["collision"] is False
-    assert first is None or doc["first_through"] == first
+    assert doc["first_through"] == first
+    assert doc["max_lateral_accel_mps2"] <= 4.0 * 1.01
 
 
 @pytest.mark.parametrize("args, expected", [

@@ -101,8 +101,8 @@ def test_plans_and_best_responses_take_the_turn_within_the_limit(a_lat, s0, v0):
     worst = _lateral(ego, res.actions[0], path, cfg)
     if math.isinf(a_lat):  # the paper's game keeps its speed into the turn
         assert worst > 6.0
-    else:  # at every point, not only the steps' ends (the sample behind: 0.25 m)
-        assert worst <= a_lat * 1.03
+    else:  # at every point, not only the steps' ends
+        assert worst <= a_lat * 1.01
         assert s0 < 40.0 or sum(res.actions[0]) > 0  # it does speed out of the turn
     if s0 > 40.0:
         return
@@ -115,7 +115,7 @@ def test_plans_and_best_responses_take_the_turn_within_the_limit(a_lat, s0, v0):
     ok, states, _ = replay(follower, cfg, [keep, answer])
     assert ok and br.opponent_value > 0
     worst = _lateral(ego, br.opponent_actions, path, cfg)
-    assert (worst > 6.0) if math.isinf(a_lat) else (worst <= a_lat * 1.03)
+    assert (worst > 6.0) if math.isinf(a_lat) else (worst <= a_lat * 1.01)
 
 
 def test_a_start_above_the_envelope_may_brake_at_the_stop_deceleration():

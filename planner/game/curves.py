@@ -13,9 +13,10 @@ lines assume) to every curve speed ahead:
 computed on the game's uniform samples by one backward pass. A car that starts above its
 envelope (a recorded state) is allowed the braking curve from its start, ``sqrt(v0^2 - 2
 b (s - s0))``, so that braking at ``b`` is always safe and the game always has a move.
-The game tests ``v <= E(s)`` at the end of every step, as it tests the stop line's
-braking reach (:func:`planner.game.safety.within_limit`).
-"""
+The game tests ``v <= E(s)`` at the end of every step and at its sub-steps, as it tests
+the stop line's braking reach (:func:`planner.game.safety.within_limit`), reading the
+lesser of the two samples about ``s`` (never above ``E`` between them; the braking curve
+is laid one sample on, so that it is never below itself there either)."""
 
 from __future__ import annotations
 
@@ -47,6 +48,6 @@ def speed_envelope(kappa: np.ndarray, ds: float, vmax: float, a_lat: float, dece
     step = 2.0 * decel * ds
     for k in range(len(e2) - 2, -1, -1):  # backward: the braking to what lies ahead
         e2[k] = min(vc2[k], e2[k + 1] + step)
-    s = np.arange(len(e2)) * ds
-    relief = np.where(s >= s0, v0 * v0 - 2.0 * decel * (s - s0), 0.0)
+    s = np.arange(len(e2)) * ds - ds  # one sample on: the game reads the lesser of two
+    relief = np.where(s >= s0 - ds, v0 * v0 - 2.0 * decel * np.maximum(s - s0, 0.0), 0.0)
     return np.sqrt(np.maximum(e2, relief))

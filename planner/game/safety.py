@@ -171,12 +171,23 @@ def limit_after(g, i, lim, s1, v1):
 
 
 @njit(cache=True, inline="always", _nrt=False)
+def envelope_at(g, i, s, inv, last):
+    """Agent i's speed envelope at arc length ``s``: the lesser of the two samples about
+    it (``inv``: 1 / its sample spacing, ``last``: the last sample), never above the
+    envelope between them (:mod:`planner.game.curves` shifts the start's braking curve
+    one sample on for this)."""
+    k = min(int(s * inv), last)
+    e0, e1 = g.envelope[i, k], g.envelope[i, min(k + 1, last)]
+    return e0 if e0 < e1 else e1
+
+
+@njit(cache=True, inline="always", _nrt=False)
 def under_envelope(g, i, s0, v0, a, s1, v1, dt, substeps):
     """Agent i's step from ``(s0, v0)`` at acceleration ``a`` to ``(s1, v1)`` no faster
-    than its speed envelope (:mod:`planner.game.curves`) at the step's end and its
-    sub-steps, the envelope read at the sample at or behind each point. Quick where the
-    step's top speed is at most the envelope's least value anywhere (``vfloor``) or
-    within a step's reach of ``s0`` (``ahead``)."""
+    than its speed envelope (:mod:`planner.game.curves`, :func:`envelope_at`) at the
+    step's end and its sub-steps. Quick where the step's top speed is at most the
+    envelope's least value anywhere (``vfloor``) or within a step's reach of ``s0``
+    (``ahead``)."""
     top = v1 if v1 > v0 else v0
     if top <= g.vfloor[i]:
         return True
@@ -184,11 +195,11 @@ def under_envelope(g, i, s0, v0, a, s1, v1, dt, substeps):
     inv = 1.0 / g.ds[i]
     if top <= g.ahead[i, min(int(s0 * inv), last)]:
         return True
-    if v1 > g.envelope[i, min(int(s1 * inv), last)]:
+    if v1 > envelope_at(g, i, s1, inv, last):
         return False
     for k in range(1, substeps):
         sk, vk = advance(s0, v0, a, dt * k / substeps, g.vmax[i])
-        if vk > g.envelope[i, min(int(sk * inv), last)]:
+        if vk > envelope_at(g, i, sk, inv, last):
             return False
     return True
 
