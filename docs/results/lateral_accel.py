@@ -67,7 +67,7 @@ def main() -> None:
     for name, r in rows.items():
         print(f"| {name} | {r['files']} | {r['samples']:,} | " +
               " | ".join(f"{r[f'p{p:g}']:.2f}" for p in PERCENTILES) +
-              f" | {100 * r['within_bound']:.1f}% |")
+              f" | {100 * r['within_bound']:.2f}% |")
 
 
 if __name__ == "__main__":
