@@ -64,6 +64,9 @@ def test_the_envelope_brakes_to_each_curve_speed_and_frees_a_fast_start():
     k = np.arange(400) * ds
     brake = np.sqrt(np.maximum(14.0 ** 2 - 2 * b * (k - 40.0), 0.0))
     assert np.all(fast[160:] >= brake[160:] - 1e-9) and fast[170] > e[170]
+    inside = speed_envelope(kappa, ds, vmax, a_lat, b, s0=55.1, v0=8.0)  # between samples
+    k0 = int(55.1 / ds)
+    assert min(inside[k0], inside[k0 + 1]) >= 8.0 > e[k0]  # the start itself is allowed
     with pytest.raises(ValueError):
         speed_envelope(kappa, ds, vmax, 0.0, b)
     with pytest.raises(ValueError):
@@ -118,15 +121,18 @@ def test_plans_and_best_responses_take_the_turn_within_the_limit(a_lat, s0, v0):
     assert (worst > 6.0) if math.isinf(a_lat) else (worst <= a_lat * 1.01)
 
 
-def test_a_start_above_the_envelope_may_brake_at_the_stop_deceleration():
+@pytest.mark.parametrize("s0", [45.0, 45.1, 45.2499])  # on a sample, and between two
+def test_a_start_above_the_envelope_may_brake_at_the_stop_deceleration(s0):
     cfg = PlannerConfig()
-    ego = Agent(_turn(), 45.0, 9.0, 4.6, 1.8, 1.0, 15.0)  # in the turn at 9 m/s
+    ego = Agent(_turn(), s0, 9.0, 4.6, 1.8, 1.0, 15.0)  # in the turn at 9 m/s
     g = game_arrays([ego, _far_opponent()], cfg)
     brake = cfg.actions.index(-STOP_DECEL_MPS2)
     seq = [[brake] * cfg.horizon, [cfg.actions.index(0.0)] * cfg.horizon]
     assert replay(g, cfg, seq)[0]
     gentle = [[cfg.actions.index(-1.0)] * cfg.horizon, seq[1]]
     assert not replay(g, cfg, gentle)[0]
+    res = plan([ego, _far_opponent()], cfg, "ph-mcts", None, "none", 2000, 0)
+    assert res.actions[0][0] == -STOP_DECEL_MPS2  # the one safe first move
 
 
 def test_bad_lateral_accel_is_one_line_exit_2(capsys):

@@ -48,6 +48,8 @@ def speed_envelope(kappa: np.ndarray, ds: float, vmax: float, a_lat: float, dece
     step = 2.0 * decel * ds
     for k in range(len(e2) - 2, -1, -1):  # backward: the braking to what lies ahead
         e2[k] = min(vc2[k], e2[k + 1] + step)
-    s = np.arange(len(e2)) * ds - ds  # one sample on: the game reads the lesser of two
-    relief = np.where(s >= s0 - ds, v0 * v0 - 2.0 * decel * np.maximum(s - s0, 0.0), 0.0)
+    s = np.arange(len(e2)) * ds  # the braking curve laid one sample on, from the sample
+    # at or behind s0 (the game reads the lesser of the two samples about a point)
+    brake = v0 * v0 - 2.0 * decel * np.maximum(s - ds - s0, 0.0)
+    relief = np.where(s + ds > s0, brake, 0.0)
     return np.sqrt(np.maximum(e2, relief))
