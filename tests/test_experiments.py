@@ -156,10 +156,13 @@ def test_closed_loop_quick_report_matches_results(synthetic_dataset, tmp_path):
         assert int(cells[1]) == p["runs"] == 2
         assert _mean(cells[2]) == round(p["collision_rate"]["mean"], 2)
         assert int(cells[3]) == p["stop_violations"] == 0  # the roundabout has no stops
-        assert _mean(cells[4]) == round(p["as_expected"]["mean"], 2)
-        assert cells[5] == " / ".join(str(p["first"][w]) for w in ("ego", "opponent", "none"))
-        assert _mean(cells[7]) == round(p["as_recorded"]["mean"], 2)
-        assert _mean(cells[8]) == round(p["min_distance_m"]["mean"], 2)
+        most = max(r["max_lateral_accel_mps2"] for r in doc["records"] if r["preset"] == name)
+        assert float(cells[4]) == round(p["max_lateral_accel_mps2"], 2) == round(most, 2)
+        assert 0 < most <= 4.0 * 1.01  # the game's turns' limit, in the loop
+        assert _mean(cells[5]) == round(p["as_expected"]["mean"], 2)
+        assert cells[6] == " / ".join(str(p["first"][w]) for w in ("ego", "opponent", "none"))
+        assert _mean(cells[8]) == round(p["as_recorded"]["mean"], 2)
+        assert _mean(cells[9]) == round(p["min_distance_m"]["mean"], 2)
         errs = _row(report.split("## Gamma-estimate")[1], name)[1:]
         assert [_mean(c) for c in errs] == [round(c["mean"], 2) for c in p["gamma_error"]]
     pairs = report.split("## Pair by pair")[1].split("## Gamma-estimate")[0]

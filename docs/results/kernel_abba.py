@@ -1,8 +1,13 @@
 """The one kernel's M = 2 search against the pair kernel of b71ac2c, in one process.
 
-Usage (from the repository root, after ``git worktree add /tmp/prev b71ac2c``)::
+Usage (from the repository root, after ``git worktree add /tmp/prev b71ac2c``, or a
+later commit's worktree: e8366e1, the one game before the turns' speed limit)::
 
     .venv/bin/python docs/results/kernel_abba.py /tmp/prev [ROUNDS] [--fresh-old]
+        [--lateral-accel=A]
+
+(``--lateral-accel=inf``: the new kernel's game without the turns' limit, the old
+kernels' game.)
 
 Copies ``/tmp/prev/planner`` to ``/tmp/prev-as-oldplanner/oldplanner`` (so both import
 side by side; ``--fresh-old``: to a new temporary folder, so the old kernel compiles in
@@ -17,6 +22,7 @@ first run after an edit compiles them, which moves where their code lies in memo
 
 import shutil
 import sys
+from dataclasses import replace
 import tempfile
 import time
 from pathlib import Path
@@ -35,17 +41,26 @@ def _old_package(checkout: Path, fresh: bool) -> Path:
     return root
 
 
-def main(checkout: str, rounds: int = 60, fresh: bool = False, n: int = 30_000) -> None:
+def main(checkout: str, rounds: int = 60, fresh: bool = False, n: int = 30_000,
+         lateral_accel: float | None = None) -> None:
     sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
     sys.path.insert(0, str(_old_package(Path(checkout).resolve(), fresh)))
-    from oldplanner.game.game import Ranges as OldRanges, game_arrays as old_game
+    import oldplanner.game.game as old_game_mod
     from oldplanner.search.search import search as old_search
     from phmcts.plan_cmds import bench_problem
     from planner.game.game import game_arrays
     from planner.search.search import search
 
     ego, opp, cfg, ranges, obs, t0 = bench_problem(0)
-    g, go = game_arrays([ego, opp], cfg, obs, t0), old_game(ego, opp, cfg, obs, t0)
+    if lateral_accel is not None:  # the new kernel's game with another turns' limit
+        cfg = replace(cfg, lateral_accel_mps2=lateral_accel)
+    g = game_arrays([ego, opp], cfg, obs, t0)
+    if hasattr(old_game_mod, "Ranges"):  # the pair kernel (b71ac2c)
+        OldRanges = old_game_mod.Ranges
+        go = old_game_mod.game_arrays(ego, opp, cfg, obs, t0)
+    else:  # a commit of the one game of M agents (its ranges in their own module)
+        from oldplanner.game.ranges import Ranges as OldRanges
+        go = old_game_mod.game_arrays([ego, opp], cfg, obs, t0)
     ro = OldRanges(ranges.mean, ranges.inv, ranges.probs, ranges.space, ranges.agent)
     runs = {"new": lambda s: search(g, ranges, cfg, n, s),
             "old": lambda s: old_search(go, ro, cfg, n, s)}
@@ -66,5 +81,8 @@ def main(checkout: str, rounds: int = 60, fresh: bool = False, n: int = 30_000) 
 
 
 if __name__ == "__main__":
-    args = [a for a in sys.argv[1:] if a != "--fresh-old"]
-    main(args[0], *(int(a) for a in args[1:2]), fresh="--fresh-old" in sys.argv)
+    flags = [a for a in sys.argv[1:] if a.startswith("--")]
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    lat = [float(f.split("=", 1)[1]) for f in flags if f.startswith("--lateral-accel=")]
+    main(args[0], *(int(a) for a in args[1:2]), fresh="--fresh-old" in flags,
+         lateral_accel=lat[0] if lat else None)
