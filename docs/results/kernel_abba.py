@@ -4,10 +4,11 @@ Usage (from the repository root, after ``git worktree add /tmp/prev b71ac2c``, o
 later commit's worktree: e8366e1, the one game before the turns' speed limit)::
 
     .venv/bin/python docs/results/kernel_abba.py /tmp/prev [ROUNDS] [--fresh-old]
-        [--lateral-accel=A]
+        [--lateral-accel=A] [--align-loops=N]
 
 (``--lateral-accel=inf``: the new kernel's game without the turns' limit, the old
-kernels' game.)
+kernels' game; ``--align-loops=N``: LLVM aligns both kernels' loops to N bytes, to be
+measured with ``--fresh-old`` and a fresh ``PHMCTS_CACHE``, so that both compile.)
 
 Copies ``/tmp/prev/planner`` to ``/tmp/prev-as-oldplanner/oldplanner`` (so both import
 side by side; ``--fresh-old``: to a new temporary folder, so the old kernel compiles in
@@ -83,6 +84,10 @@ def main(checkout: str, rounds: int = 60, fresh: bool = False, n: int = 30_000,
 if __name__ == "__main__":
     flags = [a for a in sys.argv[1:] if a.startswith("--")]
     args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    for f in flags:  # LLVM's loop alignment for both kernels (before anything compiles)
+        if f.startswith("--align-loops="):
+            import llvmlite.binding as ll
+            ll.set_option("", "-align-loops=" + f.split("=", 1)[1])
     lat = [float(f.split("=", 1)[1]) for f in flags if f.startswith("--lateral-accel=")]
     main(args[0], *(int(a) for a in args[1:2]), fresh="--fresh-old" in flags,
          lateral_accel=lat[0] if lat else None)
