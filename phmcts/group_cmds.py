@@ -154,7 +154,7 @@ def _group_loop_doc(res, ids: list[int], paths) -> dict:
     return {"agents": ids, "gammas": list(res.gammas), "collision": res.collision,
             "min_distance_m": round(res.min_distance_m, 3),
             "stop_violations": res.stop_violations,
-            "max_lateral_accel_mps2": round(float(res.lateral_accel(paths).max()), 3),
+            "max_lateral_accel_mps2": round(res.max_lateral_accel(paths), 3),
             "order": [ids[i] for i in res.order], "steps": int(len(res.t) - 1),
             "gamma_estimates": {str(ids[j]): [[round(float(t), 2), round(float(e), 4)]
                                               for t, e in zip(res.t, res.estimates[:, j - 1])]

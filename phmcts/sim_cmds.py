@@ -150,8 +150,8 @@ def cmd_simulate(args) -> int:
     doc = {"gamma_ego": ge, "gamma_opponent": go, "collision": res.collision,
            "min_distance_m": round(res.min_distance_m, 3), "first_through": res.first_through,
            "stop_violations": res.stop_violations, "tail_steps": cfg.reward.tail_steps,
-           "max_lateral_accel_mps2": round(float(res.lateral_accel(
-               (scene.ego.path, scene.opponent.path)).max()), 3),
+           "max_lateral_accel_mps2": round(res.max_lateral_accel(
+               (scene.ego.path, scene.opponent.path)), 3),
            "gamma_estimate": [[round(float(t), 2), round(float(g), 4)]
                               for t, g in zip(res.t, res.gamma_estimate)],
            "converged_at_s": res.converged_at_s(), "steps": int(len(res.t) - 1),

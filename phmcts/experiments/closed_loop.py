@@ -114,8 +114,8 @@ def run_job(job: dict) -> dict:
         "gamma_ego": ge, "gamma_opponent": go, "collision": bool(res.collision),
         "min_distance_m": round(float(res.min_distance_m), 4),
         "stop_violations": int(res.stop_violations),
-        "max_lateral_accel_mps2": round(float(res.lateral_accel(
-            (scene.ego.path, scene.opponent.path)).max()), 3),
+        "max_lateral_accel_mps2": round(res.max_lateral_accel(
+            (scene.ego.path, scene.opponent.path)), 3),
         "tail_steps": cfg.reward.tail_steps,
         "first_through": res.first_through, "expected_first": EXPECTED[job["preset"]],
         "free_first": "opponent" if gap < 0 else "ego", "free_gap_s": round(float(gap), 4),

@@ -20,7 +20,7 @@ in every scene. ``c = 1/sqrt(2)`` (the classic UCT constant for rewards in [0, 1
 (the chi-square(2) 90% quantile: each confidence range is the prediction's 90% ellipse),
 ``j_comf = 2 m/s^2`` per 0.5 s step (roll-outs change acceleration by at most two action
 levels), collision checked every ``substep_s = 0.1`` s with boxes grown by
-``collision_margin_m = 0.2`` m per side; turns taken at ``lateral_accel_mps2 = 3`` m/s^2
+``collision_margin_m = 0.2`` m per side; turns taken at ``lateral_accel_mps2 = 4`` m/s^2
 at most (:mod:`planner.game.curves`; ``inf`` lifts the limit).
 """
 
@@ -50,8 +50,8 @@ BELIEF_BY_S = 1.5
 # A tree's arrays take about 220 bytes a node and a search adds up to one node an
 # iteration, so 10,000,000 iterations need about 2.2 GB per tree; visit counts are int32.
 MAX_ITERATIONS = 10_000_000
-# the turns' speed limit (planner.game.curves): at most 3 m/s^2 of lateral acceleration,
-# above what 99% of the recorded driving on every scenario's training files pulls
+# the turns' speed limit (planner.game.curves): at most 4 m/s^2 of lateral acceleration,
+# the recorded drivers' 99.9th percentile on FT's and MA's training files
 # (docs/results/lateral_accel.py)
 LATERAL_ACCEL_MPS2 = 4.0
 

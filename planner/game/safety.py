@@ -245,11 +245,18 @@ def step_clear(g, t, k, s, v, a, s1, dt, substeps):
 @njit(cache=True, inline="always", _nrt=False)
 def move_clear(g, t, k, s, v, a, s1, v1, lim, dt, substeps):
     """:func:`step_clear` and agent k's limit ``lim`` (its owed stop point, else its path
-    end; ``v1``: its speed at the step's end, :func:`within_limit`), the compiled call made
-    only where it has something beyond the limit to check (an earlier mover, or traffic in
-    reach of step t): a call that takes the game costs more than the test it would skip."""
+    end; ``v1``: its speed at the step's end, :func:`within_limit`) tested first."""
     if not within_limit(g, k, s[k], v[k], a[k], s1[k], v1, lim, dt, substeps):
         return False
+    return others_clear(g, t, k, s, v, a, s1, dt, substeps)
+
+
+@njit(cache=True, inline="always", _nrt=False)
+def others_clear(g, t, k, s, v, a, s1, dt, substeps):
+    """:func:`step_clear`, the compiled call made only where agent k has something to
+    check (an earlier mover, or traffic in reach of step t): a call that takes the game
+    costs more than the test it would skip (a caller that has tested the limit already,
+    the roll-out, calls this instead of :func:`move_clear`)."""
     if k == 0 and g.traffic.count[0, t] == 0:
         return True
     return step_clear(g, t, k, s, v, a, s1, dt, substeps)

@@ -116,13 +116,13 @@ class SimResult(LoopStates):
         return {"t": list(self.t[:k + 1]), "s": self.s[:k + 1], "v": self.v[:k + 1],
                 "xy": self.xy[:k + 1], "heading": self.heading[:k + 1]}
 
-    def lateral_accel(self, paths) -> np.ndarray:
-        """``[n, M]`` m/s^2: each planned car's lateral acceleration ``v^2 |kappa(s)|`` at
-        every step, ``kappa`` the curvature of its path (``paths [M]``,
+    def max_lateral_accel(self, paths) -> float:
+        """m/s^2: the most lateral acceleration ``v^2 |kappa(s)|`` any planned car pulled
+        at any step, ``kappa`` the curvature of its path (``paths [M]``,
         :class:`data.refpath.ReferencePath`; the game's estimator, :mod:`planner.game.
         curves`)."""
-        return np.stack([self.v[:, i] ** 2 * np.abs(p.curvature(self.s[:, i]))
-                         for i, p in enumerate(paths)], 1)
+        return max(float(np.max(self.v[:, i] ** 2 * np.abs(p.curvature(self.s[:, i]))))
+                   for i, p in enumerate(paths))
 
     def timing_summary(self) -> dict:
         """``{name: {"median", "p99"}}`` in ms for each timing (empty loops: None)."""

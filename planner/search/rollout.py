@@ -30,7 +30,7 @@ import math
 from numba import njit
 
 from ..game.dynamics import advance, pose
-from ..game.safety import limit_after, move_clear, start_limit, within_limit
+from ..game.safety import limit_after, move_clear, others_clear, start_limit, within_limit
 from .rng import below, uniform
 from .tree import RANGE_XY
 
@@ -160,7 +160,8 @@ def limit_action(t, i, s, v, last, lim, g, p):
     """The roll-out's action for agent i when the one drawn would leave its limit ``lim``
     (an owed stop point) behind or out of braking reach, or its speed envelope: the
     fastest candidate after ``last`` that does not (a driver who heeds the line and the
-    turns, coming to rest at the line), else the hardest brake among them."""
+    turns, coming to rest at the line), else the hardest brake among them; and whether
+    it keeps to the limit (``False`` for that brake: it is tested again)."""
     row = last + 1
     best_j, best_a, low_j, low_a = -1, -1e300, -1, 1e300
     for k in range(p.ncand[i, t, row]):
@@ -172,7 +173,7 @@ def limit_action(t, i, s, v, last, lim, g, p):
             s1, v1 = advance(s, v, a, p.dt, g.vmax[i])
             if within_limit(g, i, s, v, a, s1, v1, lim, p.dt, p.substeps):
                 best_j, best_a = j, a
-    return best_j if best_j >= 0 else low_j
+    return (best_j, True) if best_j >= 0 else (low_j, False)
 
 
 @njit(cache=True, _nrt=False)
@@ -196,6 +197,7 @@ def rollout(T, W, leaf, g, guide, p):
     t0, m0 = d // m_all, d % m_all
     _start(T, W, leaf, guide, m_all)
     for t in range(t0, p.horizon):
+        within = True  # every agent's step within its limit (each tested once)
         for i in range(m_all):
             if t == t0 and i < m0:
                 j = W.lst[i]  # chosen in the tree
@@ -204,17 +206,24 @@ def rollout(T, W, leaf, g, guide, p):
             else:
                 j = random_action(p, i, t, W.lst[i], T.rng)
             W.s1[i], W.v1[i] = advance(W.s[i], W.v[i], p.actions[j], p.dt, g.vmax[i])
-            if not (t == t0 and i < m0) and \
-                    not within_limit(g, i, W.s[i], W.v[i], p.actions[j], W.s1[i], W.v1[i],
-                                     W.lim[i], p.dt, p.substeps) and \
+            ok = within_limit(g, i, W.s[i], W.v[i], p.actions[j], W.s1[i], W.v1[i],
+                              W.lim[i], p.dt, p.substeps)
+            # a drawn action past the stop point or above the envelope is replaced; one
+            # past the path's end is left to fail, as it always has
+            if not ok and not (t == t0 and i < m0) and \
                     (W.lim[i] < g.length[i] or W.s1[i] <= g.length[i]):
-                j = limit_action(t, i, W.s[i], W.v[i], W.lst[i], W.lim[i], g, p)
+                j, ok = limit_action(t, i, W.s[i], W.v[i], W.lst[i], W.lim[i], g, p)
                 W.s1[i], W.v1[i] = advance(W.s[i], W.v[i], p.actions[j], p.dt, g.vmax[i])
+                if not ok:
+                    ok = within_limit(g, i, W.s[i], W.v[i], p.actions[j], W.s1[i],
+                                      W.v1[i], W.lim[i], p.dt, p.substeps)
+            within = within and ok
             W.j[i] = j
             W.a[i] = p.actions[j]
+        if not within:
+            return False
         for i in range(m_all):
-            if not move_clear(g, t, i, W.s, W.v, W.a, W.s1, W.v1[i], W.lim[i], p.dt,
-                              p.substeps):
+            if not others_clear(g, t, i, W.s, W.v, W.a, W.s1, p.dt, p.substeps):
                 return False
         for i in range(m_all):
             W.s[i], W.v[i] = W.s1[i], W.v1[i]
