@@ -137,6 +137,26 @@ def test_tree_invariants():
         assert np.all(a.depth[1:n] == a.depth[parents] + 1)
 
 
+def test_uct_reads_from_its_table_what_it_would_compute():
+    """The table holds UCT's terms exactly, and selection with it picks what selection
+    without it (every term computed in line, past the table's rows) picks, at every
+    node of a tree whose root holds more visits than the table has rows."""
+    import math
+
+    from planner.search.mcts import select_child
+    from planner.search.tree import UCT_ROWS, uct_table
+    tab = uct_table()
+    for n in (1, 2, 3, 7, 1000, UCT_ROWS - 1):
+        assert tab[n, 0] == math.sqrt(2.0 * math.log(n))
+        assert (tab[n, 1], tab[n, 2]) == (1.0 / n, math.sqrt(1.0 / n))
+    cfg, _, t = _tree(iterations=UCT_ROWS + 5000)
+    a = t.arrays
+    assert a.visits[0] > UCT_ROWS
+    in_line = np.zeros((1, 3))  # no rows: every term computed
+    for node in range(0, t.nodes, 97):
+        assert select_child(a, node, cfg.c, tab) == select_child(a, node, cfg.c, in_line)
+
+
 def test_same_seed_same_result_and_seeds_matter():
     _, _, t1 = _tree(seed=4)
     _, _, t2 = _tree(seed=4)

@@ -229,7 +229,7 @@ def agent_clear(g, t, i, s, v, a, s1, dt, substeps):
                          g.radius[i], s[i], v[i], a[i], dt, substeps)
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, inline="always", _nrt=False)
 def step_clear(g, t, k, s, v, a, s1, dt, substeps):
     """What agent k's step-t action decides once agents ``0..k`` have chosen theirs: its
     own constraints (:func:`agent_clear`) and its pairs with each of ``0..k-1``
@@ -253,10 +253,9 @@ def move_clear(g, t, k, s, v, a, s1, v1, lim, dt, substeps):
 
 @njit(cache=True, inline="always", _nrt=False)
 def others_clear(g, t, k, s, v, a, s1, dt, substeps):
-    """:func:`step_clear`, the compiled call made only where agent k has something to
-    check (an earlier mover, or traffic in reach of step t): a call that takes the game
-    costs more than the test it would skip (a caller that has tested the limit already,
-    the roll-out, calls this instead of :func:`move_clear`)."""
+    """:func:`step_clear` where agent k has something to check (an earlier mover, or
+    traffic in step t); agent 0 alone in its step has nothing (a caller that has tested
+    the limit already, the roll-out, calls this instead of :func:`move_clear`)."""
     if k == 0 and g.traffic.count[0, t] == 0:
         return True
     return step_clear(g, t, k, s, v, a, s1, dt, substeps)

@@ -25,6 +25,13 @@ terminal. One iteration:
 
 :func:`run` runs ``n_iter`` more iterations on a tree that may already hold earlier ones
 (so a wall-time budget can call it in chunks).
+
+**Compilation.** The functions an iteration calls once (descent, expansion, roll-out,
+back-propagation) are inlined into :func:`run` at numba's level (``inline="always"``):
+a compiled call passes every array of the named tuples it takes (the tree, the scratch,
+the game, the guide) as separate words on the stack, which cost more than the work of
+several of them. UCT reads its terms per visit count from a table
+(:func:`planner.search.tree.uct_table`), the values it would compute in line.
 """
 
 from __future__ import annotations
@@ -40,7 +47,7 @@ from .rollout import agent_reward, progress, range_pick, rollout
 from .tree import UNSAFE, UNTRIED
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, inline="always", _nrt=False)
 def _path_actions(T, W, node, p):
     """Writes the actions from the root to ``node`` into ``W.seq [M, N]``."""
     n = node
@@ -81,7 +88,7 @@ def _untried_action(T, node, row, n_actions):
     return -1
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, inline="always", _nrt=False)
 def _safe_move(T, W, node, m, t, j, g, p):
     """Whether mover ``m``'s action ``j`` at ``node`` (step ``t``) is safe given the
     step-t actions of the agents before it (scratch rows filled for ``0..m``)."""
@@ -93,7 +100,7 @@ def _safe_move(T, W, node, m, t, j, g, p):
                       p.substeps)
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, inline="always", _nrt=False)
 def _attach(T, W, node, j, d, m, g, p):
     """Allocates ``node``'s child by mover ``m``'s action ``j`` (``node`` at depth ``d``,
     the scratch rows as :func:`_safe_move` left them); the last mover's child holds the
@@ -121,7 +128,7 @@ def _attach(T, W, node, j, d, m, g, p):
     return c
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, inline="always", _nrt=False)
 def _expand(T, W, node, g, guide, p):
     """Tries untried actions of ``node``'s mover until one is safe; returns the child or
     -1."""
@@ -146,17 +153,24 @@ def _expand(T, W, node, g, guide, p):
 
 
 @njit(cache=True, _nrt=False)
-def select_child(T, node, c_uct):
+def select_child(T, node, c_uct, uct):
     """UCT among ``node``'s live children on its mover's searching reward (a child's
-    ``dead`` flag is read only when it would win)."""
+    ``dead`` flag is read only when it would win; ``uct``:
+    :func:`planner.search.tree.uct_table`, the same values as computed in line)."""
     best, pick = -1e300, -1
-    explore = c_uct * math.sqrt(2.0 * math.log(max(T.visits[node], 1)))
+    rows = uct.shape[0]
+    n = max(T.visits[node], 1)
+    explore = c_uct * (uct[n, 0] if n < rows else math.sqrt(2.0 * math.log(n)))
     for j in range(T.child.shape[1]):
         c = T.child[node, j]
         if c < 0:
             continue
-        inv = 1.0 / T.visits[c]
-        u = T.qs[c] * inv + explore * math.sqrt(inv)
+        n = T.visits[c]
+        if n < rows:
+            u = T.qs[c] * uct[n, 1] + explore * uct[n, 2]
+        else:
+            inv = 1.0 / n
+            u = T.qs[c] * inv + explore * math.sqrt(inv)
         if u > best and not T.dead[c]:
             best, pick = u, c
     return pick
@@ -181,7 +195,7 @@ def _leaf_values(W, safe, gamma, p):
             k += 1
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, inline="always", _nrt=False)
 def _backprop(T, W, leaf, safe, g, p):
     _leaf_values(W, safe, g.gamma, p)
     m_all = len(p.agents)
@@ -213,7 +227,7 @@ def _backprop(T, W, leaf, safe, g, p):
         n = parent
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, inline="always", _nrt=False)
 def _descend(T, W, g, guide, p, terminal):
     """Selection and expansion from the root: the leaf where this iteration's roll-out
     starts (a dead node if the descent ran into one)."""
@@ -228,7 +242,7 @@ def _descend(T, W, g, guide, p, terminal):
         if T.nlive[node] == 0:
             _kill(T, node, p)
             return node
-        node = select_child(T, node, p.c_uct)
+        node = select_child(T, node, p.c_uct, p.uct)
 
 
 @njit(cache=True, _nrt=False)

@@ -187,7 +187,7 @@ def _start(T, W, leaf, guide, m_all):
             W.md[i] = draw_mode(guide, i, T.rng)
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, inline="always", _nrt=False)
 def rollout(T, W, leaf, g, guide, p):
     """Plays the leaf's remaining joint steps into ``W.seq``; returns whether they were
     safe (the raw egoism so far left in ``W.e``). At an inner layer of a step the agents

@@ -15,9 +15,12 @@ step-t actions (``last``), the state is still ``x_t``; depth ``M N`` is terminal
 
 from __future__ import annotations
 
+import math
+from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from .rng import new_state
 
@@ -143,6 +146,29 @@ def make_work(m: int, horizon: int) -> Work:
                 np.zeros(len(moment_index(m)), f8))
 
 
+UCT_ROWS = 1 << 16  # visit counts the UCT table holds (beyond: computed in line)
+
+
+@njit(cache=True, _nrt=False)
+def _fill_uct(tab):
+    for n in range(1, tab.shape[0]):
+        tab[n, 0] = math.sqrt(2.0 * math.log(n))
+        inv = 1.0 / n
+        tab[n, 1], tab[n, 2] = inv, math.sqrt(inv)
+
+
+@lru_cache(maxsize=1)
+def uct_table() -> np.ndarray:
+    """``[U, 3]`` the terms of UCT per visit count ``n`` (:data:`UCT_ROWS` rows): ``sqrt(2
+    ln n)``, ``1 / n`` and ``sqrt(1 / n)``, computed exactly as in line (row 0: ``sqrt(2 ln
+    1) = 0``, the others unused), so that selection reads two loads a child instead of a
+    division and a square root. One read-only table per process."""
+    tab = np.zeros((UCT_ROWS, 3))
+    _fill_uct(tab)
+    tab.flags.writeable = False
+    return tab
+
+
 class SearchParams(NamedTuple):
     """Scalars: ``dt``, ``c_uct``, ``rho`` (range threshold), reward ``alpha``, ``beta``,
     ``reward_scale`` (``N sum theta + K theta_p``), ``substeps``, ``horizon``.
@@ -151,7 +177,8 @@ class SearchParams(NamedTuple):
     weight per step: :meth:`planner.game.config.RewardConfig.progress_weights`), ``allowed [M, N, A]`` (the actions each agent may
     take at each step), ``allowed_count [M N + 1]`` (per depth), roll-out candidates
     ``cand [M, N, A + 1, A]`` / ``ncand [M, N, A + 1]`` (per agent, step and previous
-    action index + 1: the allowed actions within ``j_comf`` of it); ``agents``: ``(0, ..., M - 1)``, a tuple
+    action index + 1: the allowed actions within ``j_comf`` of it), ``uct [U, 3]``
+    (:func:`uct_table`); ``agents``: ``(0, ..., M - 1)``, a tuple
     so that numba compiles the kernels once per M with ``M = len(agents)`` a constant (the
     loops over the agents unrolled, ``d // M`` and ``d % M`` without a division: measured
     1.5 x on the tree's bookkeeping at M = 2 against M read from an array's shape)."""
@@ -171,6 +198,7 @@ class SearchParams(NamedTuple):
     allowed_count: np.ndarray
     cand: np.ndarray
     ncand: np.ndarray
+    uct: np.ndarray
     agents: tuple
 
 
