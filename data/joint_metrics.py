@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import metrics as M
-from .prediction import PROB_TOLERANCE, Prediction
+from .prediction import PROB_TOLERANCE, Prediction, mixture_arrays, store_mixture
 
 JOINT_K = 6
 
@@ -47,9 +47,7 @@ class JointPrediction:
     t0: float
 
     def __post_init__(self) -> None:
-        modes = np.asarray(self.modes, dtype=np.float64)
-        probs = np.asarray(self.probs, dtype=np.float64)
-        covs = np.asarray(self.covs, dtype=np.float64)
+        modes, probs, covs = mixture_arrays(self)
         if modes.ndim != 4 or modes.shape[-1] != 2 or min(modes.shape[:3]) < 1:
             raise ValueError(f"joint modes must be [J, A, T, 2], got {modes.shape}")
         if probs.shape != modes.shape[:1] or covs.shape != (*modes.shape, 2):
@@ -58,9 +56,7 @@ class JointPrediction:
                 and np.all(probs >= 0) and abs(probs.sum() - 1) <= PROB_TOLERANCE):
             raise ValueError("a joint prediction needs finite modes and covariances and "
                              "probabilities >= 0 that sum to 1")
-        object.__setattr__(self, "modes", modes)
-        object.__setattr__(self, "probs", probs / probs.sum())
-        object.__setattr__(self, "covs", covs)
+        store_mixture(self, modes, probs, covs)
 
     @property
     def j(self) -> int:

@@ -18,6 +18,19 @@ from .errors import DataError
 PROB_TOLERANCE = 1e-4
 
 
+def mixture_arrays(obj) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A Gaussian mixture's ``modes``, ``probs`` and ``covs`` (attributes of ``obj``) as
+    float64 arrays, for its validation."""
+    return tuple(np.asarray(getattr(obj, n), dtype=np.float64) for n in ("modes", "probs", "covs"))
+
+
+def store_mixture(obj, modes: np.ndarray, probs: np.ndarray, covs: np.ndarray) -> None:
+    """Sets a frozen mixture's validated arrays, its probabilities renormalised."""
+    object.__setattr__(obj, "modes", modes)
+    object.__setattr__(obj, "probs", probs / probs.sum())
+    object.__setattr__(obj, "covs", covs)
+
+
 @dataclass(frozen=True)
 class Prediction:
     modes: np.ndarray
@@ -28,9 +41,7 @@ class Prediction:
     agent_id: int
 
     def __post_init__(self) -> None:
-        modes = np.asarray(self.modes, dtype=np.float64)
-        probs = np.asarray(self.probs, dtype=np.float64)
-        covs = np.asarray(self.covs, dtype=np.float64)
+        modes, probs, covs = mixture_arrays(self)
         if modes.ndim != 3 or modes.shape[2] != 2 or modes.shape[0] < 1 or modes.shape[1] < 1:
             raise DataError(f"Prediction.modes must be [K, T, 2], got {modes.shape}")
         k, t = modes.shape[:2]
@@ -50,9 +61,7 @@ class Prediction:
             raise DataError("Prediction.covs must be positive definite")
         if not (np.isfinite(self.dt) and self.dt > 0):
             raise DataError(f"Prediction.dt must be positive, got {self.dt}")
-        object.__setattr__(self, "modes", modes)
-        object.__setattr__(self, "probs", probs / probs.sum())
-        object.__setattr__(self, "covs", covs)
+        store_mixture(self, modes, probs, covs)
 
     @property
     def k(self) -> int:
