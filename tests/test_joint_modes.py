@@ -66,7 +66,7 @@ def test_boxes_overlap_like_the_planners_test():
         h1, h2 = rng.uniform(-np.pi, np.pi, 2)
         got = boxes_overlap(np.array([x1, y1]), h1, (4.0, 1.8), np.array([x2, y2]), h2,
                             (5.0, 2.0))
-        assert bool(got) == planner_overlap(x1, y1, h1, 2.0, 0.9, x2, y2, h2, 2.5, 1.0)
+        assert bool(got) == planner_overlap((x1, y1, h1, 2.0, 0.9), (x2, y2, h2, 2.5, 1.0))
 
 
 def _crossing():

@@ -131,11 +131,11 @@ def test_no_function_is_longer_than_50_lines():
 
 
 def test_parameters_past_8_are_keyword_only():
-    """Compiled kernels excepted: numba takes per-vehicle scalars positionally (see the
-    design's conventions)."""
+    """Compiled kernels too: numba takes no keyword-only parameter, so a kernel that
+    would take more than 8 takes tuples (see the design's conventions)."""
     many = []
-    for p, n, compiled in _functions():
+    for p, n, _ in _functions():
         pos = [a for a in n.args.posonlyargs + n.args.args if a.arg not in ("self", "cls")]
-        if len(pos) > 8 and not compiled:
+        if len(pos) > 8:
             many.append(f"{p}:{n.lineno} {n.name} ({len(pos)} positional)")
     assert not many, many

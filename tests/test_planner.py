@@ -38,12 +38,13 @@ def test_advance_is_exact_at_the_speed_bounds():
 
 
 def test_boxes_overlap():
-    assert boxes_overlap(0, 0, 0, 2.3, 0.9, 4.0, 0, 0, 2.3, 0.9)      # nose to tail, 0.6 m
-    assert not boxes_overlap(0, 0, 0, 2.3, 0.9, 4.8, 0, 0, 2.3, 0.9)
-    assert not boxes_overlap(0, 0, 0, 2.3, 0.9, 0, 1.9, 0, 2.3, 0.9)  # side by side
+    box = (0.0, 0.0, 0.0, 2.3, 0.9)
+    assert boxes_overlap(box, (4.0, 0.0, 0.0, 2.3, 0.9))      # nose to tail, 0.6 m
+    assert not boxes_overlap(box, (4.8, 0.0, 0.0, 2.3, 0.9))
+    assert not boxes_overlap(box, (0.0, 1.9, 0.0, 2.3, 0.9))  # side by side
     # Rotated: a box across the other's nose.
-    assert boxes_overlap(0, 0, 0, 2.3, 0.9, 3.0, 0, np.pi / 2, 2.3, 0.9)
-    assert not boxes_overlap(0, 0, 0, 2.3, 0.9, 3.3, 0, np.pi / 2, 2.3, 0.9)
+    assert boxes_overlap(box, (3.0, 0.0, np.pi / 2, 2.3, 0.9))
+    assert not boxes_overlap(box, (3.3, 0.0, np.pi / 2, 2.3, 0.9))
 
 
 def test_a_crossing_between_steps_is_caught_only_by_substeps():
@@ -64,7 +65,7 @@ def _step_safe(g, cfg, se, ve, ae, so, vo, ao):
     """One joint step of a pair safe: each agent's check once both have chosen."""
     s, v, a = np.array([se, so]), np.array([ve, vo]), np.array([ae, ao], float)
     s1 = np.array([advance(s[i], v[i], a[i], cfg.dt, g.vmax[i])[0] for i in range(2)])
-    return all(step_clear(g, 0, k, s, v, a, s1, cfg.dt, cfg.substeps) for k in range(2))
+    return all(step_clear(g, 0, k, (s, v, a, s1), cfg.dt, cfg.substeps) for k in range(2))
 
 
 def _backward_induction(ego, opp, cfg):
@@ -298,7 +299,7 @@ def _reference_step_safe(g, cfg, se, ve, ae, so, vo, ao):
         tau = cfg.dt * k / cfg.substeps
         pe = pose(g.path[0], g.ds[0], advance(se, ve, ae, tau, g.vmax[0])[0])
         po = pose(g.path[1], g.ds[1], advance(so, vo, ao, tau, g.vmax[1])[0])
-        if boxes_overlap(*pe, g.hl[0], g.hw[0], *po, g.hl[1], g.hw[1]):
+        if boxes_overlap((*pe, g.hl[0], g.hw[0]), (*po, g.hl[1], g.hw[1])):
             return False
     return True
 

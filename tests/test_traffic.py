@@ -20,8 +20,8 @@ from phmcts import planning, sources
 
 def traffic_safe(g, agent, t, s, v, a, dt, substeps):
     """Planned agent ``agent`` of the game ``g`` clear of its traffic over step ``t``."""
-    return traffic_clear(g.traffic, agent, t, g.path[agent], g.ds[agent], g.vmax[agent],
-                         g.hl[agent], g.hw[agent], g.radius[agent], s, v, a, dt, substeps)
+    return traffic_clear(g.traffic, agent, t, (g.path[agent], g.ds[agent], g.vmax[agent],
+                         g.hl[agent], g.hw[agent], g.radius[agent]), (s, v, a), dt, substeps)
 
 def _traffic_scene(n=10, seed=0):
     gen = generate(np.random.default_rng(seed), SyntheticConfig(traffic=n))
@@ -150,8 +150,8 @@ def test_a_plan_amid_traffic_never_overlaps_it():
                 s, v = advance(s, v, acc, cfg.substep_s, ego.vmax)
                 x, y = ego.path.xy(np.array([s]))[0]
                 h = float(ego.path.heading(np.array([s]))[0])
-                out += boxes_overlap(x, y, h, ego.length / 2, ego.width / 2, *ob.xy[0],
-                                     ob.heading[0], ob.length / 2, ob.width / 2)
+                out += boxes_overlap((x, y, h, ego.length / 2, ego.width / 2),
+                                     (*ob.xy[0], ob.heading[0], ob.length / 2, ob.width / 2))
         return out
     assert hits(free) > 0  # without the check the plan drives into it
     assert res.safe and hits(res) == 0

@@ -54,7 +54,7 @@ def _solo(g, agent, p, seq, out):
         for t in range(seq.shape[0]):
             a_t = p.actions[seq[t]]
             s1, v1 = advance(s, v, a_t, p.dt, vmax)
-            if not within_limit(g, agent, s, v, a_t, s1, v1, lim, p.dt, p.substeps):
+            if not within_limit(g, agent, (s, v, a_t, s1, v1), lim, p.dt, p.substeps):
                 break
             s, v = s1, v1
             lim = limit_after(g, agent, lim, s, v)
@@ -64,9 +64,14 @@ def _solo(g, agent, p, seq, out):
 
 
 @njit(cache=True, _nrt=False)
-def _joint(g, p, eg_e, eg_o, order_e, order_o, seqs, states, eg, work):
-    """The largest ``eg_e + eg_o`` over jointly safe pairs (-1 if none; ``seqs [2, N]``,
-    ``states``, ``eg``, ``work``: scratch)."""
+def _joint(g, p, solo, order, scratch):
+    """The largest ``eg_e + eg_o`` over jointly safe pairs (-1 if none): ``solo = (eg_e,
+    eg_o)`` each agent's solo egoism per sequence, ``order = (order_e, order_o)`` the
+    sequences best first, ``scratch = (seqs [2, N], states, eg, work)``
+    (:func:`planner.search.rollout.play`'s)."""
+    eg_e, eg_o = solo
+    order_e, order_o = order
+    seqs, states, eg, work = scratch
     a = p.actions.shape[0]
     best = -1.0
     for ie in range(order_e.shape[0]):
@@ -115,8 +120,9 @@ def coupling(g: GameArrays, cfg: PlannerConfig) -> Coupling:
         _solo(g, agent, p, seq, out)
         eg.append(out)
     order = [np.argsort(-e, kind="stable").astype(np.int64) for e in eg]
-    joint = _joint(g, p, eg[0], eg[1], order[0], order[1], np.zeros((2, cfg.horizon), np.int64),
-                   np.zeros((cfg.horizon + 1, 2, 2)), np.zeros(2), np.zeros((5, 2)))
+    joint = _joint(g, p, (eg[0], eg[1]), (order[0], order[1]),
+                   (np.zeros((2, cfg.horizon), np.int64), np.zeros((cfg.horizon + 1, 2, 2)),
+                    np.zeros(2), np.zeros((5, 2))))
     solo = [float(e.max()) if e.max() >= 0 else None for e in eg]
     if joint < 0:
         return Coupling(*solo, None, None)

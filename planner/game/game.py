@@ -170,8 +170,8 @@ def _clearances(agents, paths, ds, cfg: PlannerConfig, n: int) -> np.ndarray:
     for i in range(m):
         for j in range(m):
             if i != j:
-                c = clearance(paths[i][0], ds[i], agents[i].s0, reach[i], paths[j][0], ds[j],
-                              agents[j].s0, reach[j], CLEARANCE_STRIDE)
+                c = clearance((paths[i][0], ds[i], agents[i].s0, reach[i]),
+                              (paths[j][0], ds[j], agents[j].s0, reach[j]), CLEARANCE_STRIDE)
                 clear[i, j, :len(c)] = c
     return clear
 

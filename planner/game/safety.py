@@ -55,17 +55,21 @@ from .dynamics import advance, pose_cs
 
 
 @njit(cache=True, _nrt=False)
-def boxes_overlap(x1, y1, h1, hl1, hw1, x2, y2, h2, hl2, hw2):
-    """Whether two oriented boxes (centre, heading, half length, half width) overlap."""
+def boxes_overlap(b1, b2):
+    """Whether two oriented boxes ``(x, y, heading, half length, half width)`` overlap."""
+    x1, y1, h1, hl1, hw1 = b1
+    x2, y2, h2, hl2, hw2 = b2
     r = math.sqrt(hl1 * hl1 + hw1 * hw1) + math.sqrt(hl2 * hl2 + hw2 * hw2)
-    return boxes_overlap_cs(x1, y1, math.cos(h1), math.sin(h1), hl1, hw1,
-                            x2, y2, math.cos(h2), math.sin(h2), hl2, hw2, r)
+    return boxes_overlap_cs((x1, y1, math.cos(h1), math.sin(h1), hl1, hw1),
+                            (x2, y2, math.cos(h2), math.sin(h2), hl2, hw2), r)
 
 
 @njit(cache=True, _nrt=False)
-def boxes_overlap_cs(x1, y1, c1, s1, hl1, hw1, x2, y2, c2, s2, hl2, hw2, r):
-    """:func:`boxes_overlap` with headings as cosine and sine and ``r`` the sum of the two
-    bounding-circle radii (precomputed once per game)."""
+def boxes_overlap_cs(b1, b2, r):
+    """:func:`boxes_overlap` of boxes ``(x, y, cos heading, sin heading, half length, half
+    width)``, ``r`` the sum of their bounding-circle radii (precomputed once per game)."""
+    x1, y1, c1, s1, hl1, hw1 = b1
+    x2, y2, c2, s2, hl2, hw2 = b2
     dx, dy = x2 - x1, y2 - y1
     if dx * dx + dy * dy > r * r:
         return False
@@ -87,12 +91,15 @@ def boxes_overlap_cs(x1, y1, c1, s1, hl1, hw1, x2, y2, c2, s2, hl2, hw2, r):
 
 
 @njit(cache=True)
-def clearance(pa, ds_a, lo_a, hi_a, pb, ds_b, lo_b, hi_b, stride):
+def clearance(a, b, stride):
     """``[n_a]`` lower bounds on the distance from path a's samples ``lo_a..hi_a`` (arc
     lengths) to any point of path b between ``lo_b`` and ``hi_b``; ``-inf`` outside a's
-    window. Path b is scanned at every ``stride``-th sample: a point of b lies within
+    window (``a = (pa [2, n_a], ds_a, lo_a, hi_a)``: the path's samples, their spacing
+    and the window; ``b`` likewise). Path b is scanned at every ``stride``-th sample: a point of b lies within
     ``ds_b`` of a sample, and a sample within ``stride ds_b / 2`` of a scanned one, so
     that much is subtracted (a bound, never an overestimate)."""
+    pa, ds_a, lo_a, hi_a = a
+    pb, ds_b, lo_b, hi_b = b
     na, nb = pa.shape[1], pb.shape[1]
     out = np.full(na, -np.inf)
     ia0, ia1 = max(0, int(lo_a / ds_a)), min(na - 1, int(hi_a / ds_a) + 1)
@@ -119,11 +126,13 @@ def _clear_of(clear, ds, s0, s1, r):
 
 
 @njit(cache=True, inline="always", _nrt=False)
-def pair_clear(g, i, j, s, v, a, s1, dt, substeps):
+def pair_clear(g, i, j, step, dt, substeps):
     """Agents i and j of the game ``g`` (:class:`planner.game.GameArrays`) stay clear of
-    each other over one step of ``dt`` at ``substeps`` sub-steps, from arc lengths ``s``
-    and speeds ``v`` at accelerations ``a`` to the step's end arc lengths ``s1`` (``[M]``
-    each; both still on their paths, which :func:`agent_clear` checks)."""
+    each other over one step of ``dt`` at ``substeps`` sub-steps; ``step = (s, v, a,
+    s1)``: the agents' arc lengths and speeds at the step's start, accelerations and
+    arc lengths at its end (``[M]`` each; both still on their paths, which
+    :func:`agent_clear` checks)."""
+    s, v, a, s1 = step
     r = g.radius[i] + g.radius[j]
     ds_a, ds_b = g.ds[i], g.ds[j]
     sA, sB, sa1, sb1 = s[i], s[j], s1[i], s1[j]
@@ -137,7 +146,7 @@ def pair_clear(g, i, j, s, v, a, s1, dt, substeps):
     dx, dy = xa - xb, ya - yb
     if dx * dx + dy * dy > reach * reach:
         return True
-    if boxes_overlap_cs(xa, ya, ca, sna, hl_a, hw_a, xb, yb, cb, snb, hl_b, hw_b, r):
+    if boxes_overlap_cs((xa, ya, ca, sna, hl_a, hw_a), (xb, yb, cb, snb, hl_b, hw_b), r):
         return False
     va, vb, aa, ab, vmax_a, vmax_b = v[i], v[j], a[i], a[j], g.vmax[i], g.vmax[j]
     for k in range(1, substeps + 1):
@@ -146,7 +155,7 @@ def pair_clear(g, i, j, s, v, a, s1, dt, substeps):
         sb, _ = advance(sB, vb, ab, tau, vmax_b)
         xa, ya, ca, sna = pose_cs(pa, ds_a, sa)
         xb, yb, cb, snb = pose_cs(pb, ds_b, sb)
-        if boxes_overlap_cs(xa, ya, ca, sna, hl_a, hw_a, xb, yb, cb, snb, hl_b, hw_b, r):
+        if boxes_overlap_cs((xa, ya, ca, sna, hl_a, hw_a), (xb, yb, cb, snb, hl_b, hw_b), r):
             return False
         left = r + (sa1 - sa) + (sb1 - sb)
         dx, dy = xa - xb, ya - yb
@@ -182,12 +191,13 @@ def envelope_at(g, i, s, inv, last):
 
 
 @njit(cache=True, inline="always", _nrt=False)
-def under_envelope(g, i, s0, v0, a, s1, v1, dt, substeps):
-    """Agent i's step from ``(s0, v0)`` at acceleration ``a`` to ``(s1, v1)`` no faster
-    than its speed envelope (:mod:`planner.game.curves`, :func:`envelope_at`) at the
+def under_envelope(g, i, move, dt, substeps):
+    """Agent i's step ``move = (s0, v0, a, s1, v1)``, from ``(s0, v0)`` at acceleration
+    ``a`` to ``(s1, v1)``, no faster than its speed envelope (:mod:`planner.game.curves`, :func:`envelope_at`) at the
     step's end and its sub-steps. Quick where the step's top speed is at most the
     envelope's least value anywhere (``vfloor``) or within a step's reach of ``s0``
     (``ahead``)."""
+    s0, v0, a, s1, v1 = move
     top = v1 if v1 > v0 else v0
     if top <= g.vfloor[i]:
         return True
@@ -205,73 +215,78 @@ def under_envelope(g, i, s0, v0, a, s1, v1, dt, substeps):
 
 
 @njit(cache=True, inline="always", _nrt=False)
-def within_limit(g, i, s0, v0, a, s1, v1, lim, dt, substeps):
-    """Agent i's step from ``(s0, v0)`` at ``a`` to ``(s1, v1)`` within its limit
-    ``lim`` and its speed envelope (:func:`under_envelope`): not past the limit, and,
+def within_limit(g, i, move, lim, dt, substeps):
+    """Agent i's step ``move = (s0, v0, a, s1, v1)`` within its limit ``lim`` and its
+    speed envelope (:func:`under_envelope`): not past the limit, and,
     where it is an owed stop point, still able to stop before it at ``STOP_DECEL_MPS2``
     (``s1 + v1^2 / (2 b) <= lim``; a state that can no longer stop is a line run
     through, only later than the horizon shows)."""
-    if not under_envelope(g, i, s0, v0, a, s1, v1, dt, substeps):
+    if not under_envelope(g, i, move, dt, substeps):
         return False
+    s1, v1 = move[3], move[4]
     if lim < g.length[i]:
         return s1 + v1 * v1 * HALF_INV_DECEL <= lim
     return s1 <= lim
 
 
 @njit(cache=True, inline="always", _nrt=False)
-def agent_clear(g, t, i, s, v, a, s1, dt, substeps):
+def agent_clear(g, t, i, step, dt, substeps):
     """Agent i still on its path at the end of step ``t`` and clear of the game's
     traffic over it (arguments as :func:`pair_clear`; its stop line is the caller's,
     :func:`move_clear`)."""
+    s, v, a, s1 = step
     if s1[i] > g.length[i]:
         return False
-    return traffic_clear(g.traffic, i, t, g.path[i], g.ds[i], g.vmax[i], g.hl[i], g.hw[i],
-                         g.radius[i], s[i], v[i], a[i], dt, substeps)
+    return traffic_clear(g.traffic, i, t, (g.path[i], g.ds[i], g.vmax[i], g.hl[i], g.hw[i],
+                                           g.radius[i]), (s[i], v[i], a[i]), dt, substeps)
 
 
 @njit(cache=True, inline="always", _nrt=False)
-def step_clear(g, t, k, s, v, a, s1, dt, substeps):
+def step_clear(g, t, k, step, dt, substeps):
     """What agent k's step-t action decides once agents ``0..k`` have chosen theirs: its
     own constraints (:func:`agent_clear`) and its pairs with each of ``0..k-1``
     (:func:`pair_clear`). Checking every k of a joint step checks the whole step."""
-    if not agent_clear(g, t, k, s, v, a, s1, dt, substeps):
+    if not agent_clear(g, t, k, step, dt, substeps):
         return False
     for i in range(k):
-        if not pair_clear(g, i, k, s, v, a, s1, dt, substeps):
+        if not pair_clear(g, i, k, step, dt, substeps):
             return False
     return True
 
 
 @njit(cache=True, inline="always", _nrt=False)
-def move_clear(g, t, k, s, v, a, s1, v1, lim, dt, substeps):
+def move_clear(g, t, k, step, v1, lim, dt, substeps):
     """:func:`step_clear` and agent k's limit ``lim`` (its owed stop point, else its path
     end; ``v1``: its speed at the step's end, :func:`within_limit`) tested first."""
-    if not within_limit(g, k, s[k], v[k], a[k], s1[k], v1, lim, dt, substeps):
+    s, v, a, s1 = step
+    if not within_limit(g, k, (s[k], v[k], a[k], s1[k], v1), lim, dt, substeps):
         return False
-    return others_clear(g, t, k, s, v, a, s1, dt, substeps)
+    return others_clear(g, t, k, step, dt, substeps)
 
 
 @njit(cache=True, inline="always", _nrt=False)
-def others_clear(g, t, k, s, v, a, s1, dt, substeps):
+def others_clear(g, t, k, step, dt, substeps):
     """:func:`step_clear` where agent k has something to check (an earlier mover, or
     traffic in step t); agent 0 alone in its step has nothing (a caller that has tested
     the limit already, the roll-out, calls this instead of :func:`move_clear`)."""
     if k == 0 and g.traffic.count[0, t] == 0:
         return True
-    return step_clear(g, t, k, s, v, a, s1, dt, substeps)
+    return step_clear(g, t, k, step, dt, substeps)
 
 
 @njit(cache=True, inline="always", _nrt=False)
-def traffic_clear(tr, agent, t, path, ds, vmax, hl, hw, ra, s, v, a, dt, substeps):
-
-    """Whether a planned vehicle (index ``agent`` of the traffic arrays ``tr``, its path,
-    speed limit, grown half sizes and bounding radius ``ra``) moving from ``(s, v)`` at
-    acceleration ``a`` in step ``t`` stays clear of the traffic at the step's sub-steps
+def traffic_clear(tr, agent, t, body, move, dt, substeps):
+    """Whether a planned vehicle (index ``agent`` of the traffic arrays ``tr``; ``body =
+    (path, ds, vmax, hl, hw, ra)``: its path and sample spacing, speed limit, grown half
+    sizes and bounding radius) moving as ``move = (s, v, a)``, from ``(s, v)`` at
+    acceleration ``a``, in step ``t`` stays clear of the traffic at the step's sub-steps
     (:mod:`planner.game.traffic`: culled by arc-length intervals; an overlap from behind does
     not count)."""
     n = tr.count[agent, t]
     if n == 0:
         return True
+    path, ds, vmax, hl, hw, ra = body
+    s, v, a = move
     s1, _ = advance(s, v, a, dt, vmax)
     base = t * substeps
     for m in range(n):
@@ -283,7 +298,7 @@ def traffic_clear(tr, agent, t, path, ds, vmax, hl, hw, ra, s, v, a, dt, substep
             sk, _ = advance(s, v, a, dt * k / substeps, vmax)
             x, y, c, sn = pose_cs(path, ds, sk)
             q = tr.pose[i, base + k]
-            if boxes_overlap_cs(x, y, c, sn, hl, hw, q[0], q[1], q[2], q[3], hl_t, hw_t, r):
+            if boxes_overlap_cs((x, y, c, sn, hl, hw), (q[0], q[1], q[2], q[3], hl_t, hw_t), r):
                 if (q[0] - x) * c + (q[1] - y) * sn >= -hl:  # not run into from behind
                     return False
     return True

@@ -103,8 +103,8 @@ class TrafficWorld:
                 if key in self.hits:
                     continue
                 hl, hw = self.half[a]
-                if boxes_overlap(x, y, h, hl, hw, xy[i, 0], xy[i, 1], heading[i],
-                                 ob.length / 2, ob.width / 2):
+                if boxes_overlap((x, y, h, hl, hw), (xy[i, 0], xy[i, 1], heading[i],
+                                                     ob.length / 2, ob.width / 2)):
                     ahead = (xy[i, 0] - x) * np.cos(h) + (xy[i, 1] - y) * np.sin(h)
                     kind = "behind" if ahead < -hl else \
                         "stopped" if speeds[a] < STOPPED_MPS else "at_fault"

@@ -215,8 +215,8 @@ class Outcome:
             if i not in self.reached and st[i, 0] >= self.s_ip[i]:
                 self.reached[i] = k
             for j in range(i):
-                self.collision |= boxes_overlap(*poses[j], *self.half[j], *poses[i],
-                                                *self.half[i])
+                self.collision |= boxes_overlap((*poses[j], *self.half[j]),
+                                                (*poses[i], *self.half[i]))
         return k == self.steps or any(st[i, 0] >= self.lengths[i] - 1 for i in range(m))
 
 

@@ -96,7 +96,7 @@ def _safe_move(T, W, node, m, t, j, g, p):
         W.s[i], W.v[i] = T.state[node, i, 0], T.state[node, i, 1]
         W.a[i] = p.actions[T.last[node, i] if i < m else j]
         W.s1[i], W.v1[i] = advance(W.s[i], W.v[i], W.a[i], p.dt, g.vmax[i])
-    return move_clear(g, t, m, W.s, W.v, W.a, W.s1, W.v1[m], T.limit[node, m], p.dt,
+    return move_clear(g, t, m, (W.s, W.v, W.a, W.s1), W.v1[m], T.limit[node, m], p.dt,
                       p.substeps)
 
 

@@ -128,11 +128,13 @@ def pick_inside(n, inside, best_j, n_actions, rng):
 
 
 @njit(cache=True, _nrt=False)
-def guided_action(t, i, s, v, last, mode, g, guide, p, rng):
-    """Agent i's roll-out action keeping it in range ``mode`` at step ``t + 1`` (0-based
-    t) after action index ``last``: a random one among the candidates that do, else the
-    candidate nearest to the mode."""
-    row = last + 1
+def guided_action(t, i, W, g, guide, p, rng):
+    """Agent i's roll-out action from its state ``(W.s[i], W.v[i])`` keeping it in its
+    range ``mode = W.md[i]`` at step ``t + 1`` (0-based t) after its action index
+    ``W.lst[i]``: a random one among the candidates that do, else the candidate nearest
+    to the mode."""
+    s, v, mode = W.s[i], W.v[i], W.md[i]
+    row = W.lst[i] + 1
     n, best, best_j, inside = 0, 1e300, -1, 0
     for k in range(p.ncand[i, t, row]):
         j = p.cand[i, t, row, k]
@@ -171,7 +173,7 @@ def limit_action(t, i, s, v, last, lim, g, p):
             low_j, low_a = j, a
         if a > best_a:
             s1, v1 = advance(s, v, a, p.dt, g.vmax[i])
-            if within_limit(g, i, s, v, a, s1, v1, lim, p.dt, p.substeps):
+            if within_limit(g, i, (s, v, a, s1, v1), lim, p.dt, p.substeps):
                 best_j, best_a = j, a
     return (best_j, True) if best_j >= 0 else (low_j, False)
 
@@ -202,11 +204,11 @@ def rollout(T, W, leaf, g, guide, p):
             if t == t0 and i < m0:
                 j = W.lst[i]  # chosen in the tree
             elif guide.guided[i]:
-                j = guided_action(t, i, W.s[i], W.v[i], W.lst[i], W.md[i], g, guide, p, T.rng)
+                j = guided_action(t, i, W, g, guide, p, T.rng)
             else:
                 j = random_action(p, i, t, W.lst[i], T.rng)
             W.s1[i], W.v1[i] = advance(W.s[i], W.v[i], p.actions[j], p.dt, g.vmax[i])
-            ok = within_limit(g, i, W.s[i], W.v[i], p.actions[j], W.s1[i], W.v1[i],
+            ok = within_limit(g, i, (W.s[i], W.v[i], p.actions[j], W.s1[i], W.v1[i]),
                               W.lim[i], p.dt, p.substeps)
             # a drawn action past the stop point or above the envelope is replaced; one
             # past the path's end is left to fail, as it always has
@@ -215,15 +217,15 @@ def rollout(T, W, leaf, g, guide, p):
                 j, ok = limit_action(t, i, W.s[i], W.v[i], W.lst[i], W.lim[i], g, p)
                 W.s1[i], W.v1[i] = advance(W.s[i], W.v[i], p.actions[j], p.dt, g.vmax[i])
                 if not ok:
-                    ok = within_limit(g, i, W.s[i], W.v[i], p.actions[j], W.s1[i],
-                                      W.v1[i], W.lim[i], p.dt, p.substeps)
+                    ok = within_limit(g, i, (W.s[i], W.v[i], p.actions[j], W.s1[i],
+                                             W.v1[i]), W.lim[i], p.dt, p.substeps)
             within = within and ok
             W.j[i] = j
             W.a[i] = p.actions[j]
         if not within:
             return False
         for i in range(m_all):
-            if not others_clear(g, t, i, W.s, W.v, W.a, W.s1, p.dt, p.substeps):
+            if not others_clear(g, t, i, (W.s, W.v, W.a, W.s1), p.dt, p.substeps):
                 return False
         for i in range(m_all):
             W.s[i], W.v[i] = W.s1[i], W.v1[i]
@@ -252,7 +254,7 @@ def play(g, seqs, p, states, eg, work):
             s1[i], states[t + 1, i, 1] = advance(s[i], v[i], a[i], p.dt, g.vmax[i])
             states[t + 1, i, 0] = s1[i]
         for i in range(m_all):
-            if safe and not move_clear(g, t, i, s, v, a, s1, states[t + 1, i, 1], lim[i],
+            if safe and not move_clear(g, t, i, (s, v, a, s1), states[t + 1, i, 1], lim[i],
                                       p.dt, p.substeps):
                 safe = False
         for i in range(m_all):
