@@ -37,7 +37,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-from .errors import DataError
+from .errors import DataError, require_positive
 from .mining import InteractionPair, MiningConfig, _prepare
 from .rules import free_drive_time_s, owed_stop_s, stop_and_go_time_s, stop_line_before
 from .tracks import FRAME_DT, TrackTable
@@ -54,9 +54,7 @@ class ContestConfig:
     min_time_s: float = 2.0
 
     def __post_init__(self) -> None:
-        for name in ("max_gap_s", "accel_mps2", "min_time_s"):
-            if not getattr(self, name) > 0:
-                raise DataError(f"ContestConfig.{name} must be positive")
+        require_positive(self, ("max_gap_s", "accel_mps2", "min_time_s"))
         if not (self.max_back_s >= 0 and self.min_speed_mps >= 0):
             raise DataError("ContestConfig.max_back_s and min_speed_mps must be >= 0")
 

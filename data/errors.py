@@ -7,6 +7,9 @@ wrong and where. The CLI turns these into exit code 2 without a traceback.
 
 from __future__ import annotations
 
+import math
+import numbers
+
 
 class DataError(ValueError):
     """Bad input: a missing file, a malformed CSV, an unknown scenario, a bad value."""
@@ -30,3 +33,14 @@ class TrackFormatError(DataError):
 
 class MapError(DataError):
     """A Lanelet2 map that cannot be loaded or has no usable lanelets."""
+
+
+def require_positive(cfg, names, error: type[ValueError] = DataError) -> None:
+    """Raises ``error`` naming the first of the config's fields ``names`` that is not a
+    finite number above 0 (``DataError`` where the config is built from outside input,
+    ``ValueError`` for an internal one)."""
+    for name in names:
+        value = getattr(cfg, name)
+        if not (isinstance(value, numbers.Real) and not isinstance(value, bool)
+                and math.isfinite(value) and value > 0):
+            raise error(f"{type(cfg).__name__}.{name} must be positive, got {value!r}")

@@ -36,13 +36,13 @@ Pairs come out sorted by (file, case, start frame, ego id, opponent id).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from . import rules
-from .errors import DataError
+from .errors import DataError, require_positive
 from .lanes import SHARED_KINDS, shared_lane
 from .mapmatch import lanes_before
 from .maps import RoadMap
@@ -71,9 +71,7 @@ class MiningConfig:
     kinds: tuple[str, ...] = KINDS
 
     def __post_init__(self) -> None:
-        for name, value in asdict(self).items():
-            if name not in ("ego", "kinds") and not (np.isfinite(value) and value > 0):
-                raise DataError(f"MiningConfig.{name} must be positive, got {value}")
+        require_positive(self, [f.name for f in fields(self) if f.name not in ("ego", "kinds")])
         if self.ego not in ("leader", "follower"):
             raise DataError(f"MiningConfig.ego must be 'leader' or 'follower', got {self.ego!r}")
         if not self.kinds or not set(self.kinds) <= set(KINDS):

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .errors import require_positive
 from .maps import Lane, RightOfWay, RoadMap, write_osm
 from .outputs import write_atomic
 from .refpath import ReferencePath
@@ -57,9 +58,8 @@ class SyntheticConfig:
     traffic: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("ring_radius_m", "lane_width_m", "arm_length_m", "junction_deg"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"SyntheticConfig.{name} must be positive")
+        require_positive(self, ("ring_radius_m", "lane_width_m", "arm_length_m",
+                                "junction_deg"), ValueError)
         for name in ("circulating_speed_mps", "entering_speed_mps", "gap_s"):
             lo, hi = getattr(self, name)
             if not 0 < lo <= hi:

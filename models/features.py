@@ -17,12 +17,13 @@ pieces of ``lane_points`` points (consecutive pieces share an end point).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from data.constants import FRAME_DT
+from data.errors import require_positive
 from data.maps import RoadMap
 from data.refpath import ReferencePath
 from data.tracks import TrackTable
@@ -40,9 +41,7 @@ class FeatureConfig:
     lane_lookahead_m: float = 20.0
 
     def __post_init__(self) -> None:
-        for k, v in asdict(self).items():
-            if not v > 0:
-                raise ValueError(f"FeatureConfig.{k} must be positive, got {v}")
+        require_positive(self, [f.name for f in fields(self)], ValueError)
         if self.lane_points < 2:
             raise ValueError("FeatureConfig.lane_points must be >= 2")
 

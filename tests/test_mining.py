@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+from data.contest import ContestConfig
 from data.dataset import Dataset
 from data.errors import DataError
 from data.maps import load_map
@@ -9,6 +10,7 @@ from data.plotting import plot_scene, save
 from data.scene import build_scene
 from data.synthetic import SyntheticConfig, generate
 from data.tracks import load_tracks
+from models.features import FeatureConfig
 
 
 def _dist_to_polyline(p, pts):
@@ -154,3 +156,16 @@ def test_contested_start_meets_its_rule_and_agrees_with_mining(synthetic_scene):
     assert contested_start(p, table, vmax, ContestConfig(min_time_s=100.0)) is None
     with pytest.raises(DataError):
         ContestConfig(max_gap_s=0.0)
+
+
+@pytest.mark.parametrize("build, error, field", [
+    (lambda: MiningConfig(history_s=float("nan")), DataError, "MiningConfig.history_s"),
+    (lambda: MiningConfig(min_approach_m=0.0), DataError, "MiningConfig.min_approach_m"),
+    (lambda: ContestConfig(accel_mps2=-1.0), DataError, "ContestConfig.accel_mps2"),
+    (lambda: SyntheticConfig(ring_radius_m=float("inf")), ValueError,
+     "SyntheticConfig.ring_radius_m"),
+    (lambda: FeatureConfig(lanes=True), ValueError, "FeatureConfig.lanes"),
+])
+def test_configs_name_the_field_that_is_not_positive(build, error, field):
+    with pytest.raises(error, match=f"{field} must be positive"):
+        build()
