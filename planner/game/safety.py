@@ -95,9 +95,9 @@ def clearance(a, b, stride):
     """``[n_a]`` lower bounds on the distance from path a's samples ``lo_a..hi_a`` (arc
     lengths) to any point of path b between ``lo_b`` and ``hi_b``; ``-inf`` outside a's
     window (``a = (pa [2, n_a], ds_a, lo_a, hi_a)``: the path's samples, their spacing
-    and the window; ``b`` likewise). Path b is scanned at every ``stride``-th sample: a point of b lies within
-    ``ds_b`` of a sample, and a sample within ``stride ds_b / 2`` of a scanned one, so
-    that much is subtracted (a bound, never an overestimate)."""
+    and the window; ``b`` likewise). Path b is scanned at every ``stride``-th sample: a
+    point of b lies within ``ds_b`` of a sample, and a sample within ``stride ds_b / 2``
+    of a scanned one, so that much is subtracted (a bound, never an overestimate)."""
     pa, ds_a, lo_a, hi_a = a
     pb, ds_b, lo_b, hi_b = b
     na, nb = pa.shape[1], pb.shape[1]
@@ -193,10 +193,10 @@ def envelope_at(g, i, s, inv, last):
 @njit(cache=True, inline="always", _nrt=False)
 def under_envelope(g, i, move, dt, substeps):
     """Agent i's step ``move = (s0, v0, a, s1, v1)``, from ``(s0, v0)`` at acceleration
-    ``a`` to ``(s1, v1)``, no faster than its speed envelope (:mod:`planner.game.curves`, :func:`envelope_at`) at the
-    step's end and its sub-steps. Quick where the step's top speed is at most the
-    envelope's least value anywhere (``vfloor``) or within a step's reach of ``s0``
-    (``ahead``)."""
+    ``a`` to ``(s1, v1)``, no faster than its speed envelope
+    (:mod:`planner.game.curves`, :func:`envelope_at`) at the step's end and its
+    sub-steps. Quick where the step's top speed is at most the envelope's least value
+    anywhere (``vfloor``) or within a step's reach of ``s0`` (``ahead``)."""
     s0, v0, a, s1, v1 = move
     top = v1 if v1 > v0 else v0
     if top <= g.vfloor[i]:

@@ -21,7 +21,8 @@ from ..game.game import GameArrays, rewards
 from ..game.safety import start_limit
 from ..game.ranges import Ranges
 from .mcts import run
-from .tree import RANGE_SPACE_CODES, GuideArrays, SearchParams, TreeArrays, make_tree, make_work, uct_table
+from .tree import (RANGE_SPACE_CODES, GuideArrays, SearchParams, TreeArrays, make_tree, make_work,
+                   uct_table)
 
 Heuristic = Ranges | Sequence[Ranges | None] | None  # one agent's ranges, or one per agent
 
@@ -81,8 +82,8 @@ def _params(cfg: PlannerConfig, allowed: np.ndarray) -> SearchParams:
                         float(r.beta), float(cfg.reward_scale),
                         int(cfg.substeps), int(cfg.horizon), acts,
                         r.theta[0] * np.exp(-r.alpha * acts ** 2),
-                        r.progress_weights(cfg.horizon), allowed, counts, cand, ncand, uct_table(),
-                        tuple(range(m)))
+                        r.progress_weights(cfg.horizon), allowed, counts, cand, ncand,
+                        uct_table(), tuple(range(m)))
 
 
 def guide_arrays(ranges: Heuristic, m: int, cfg: PlannerConfig) -> GuideArrays:

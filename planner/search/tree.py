@@ -160,9 +160,10 @@ def _fill_uct(tab):
 @lru_cache(maxsize=1)
 def uct_table() -> np.ndarray:
     """``[U, 3]`` the terms of UCT per visit count ``n`` (:data:`UCT_ROWS` rows): ``sqrt(2
-    ln n)``, ``1 / n`` and ``sqrt(1 / n)``, computed exactly as in line (row 0: ``sqrt(2 ln
-    1) = 0``, the others unused), so that selection reads two loads a child instead of a
-    division and a square root. One read-only table per process."""
+    ln n)``, ``1 / n`` and ``sqrt(1 / n)``, computed exactly as in line (row 0 is zeros and
+    never read: the exploration term reads ``max(n, 1)``, and a child has been visited
+    once at least), so that selection reads two loads a child instead of a division and
+    a square root. One read-only table per process."""
     tab = np.zeros((UCT_ROWS, 3))
     _fill_uct(tab)
     tab.flags.writeable = False
