@@ -88,14 +88,14 @@ def _learned(fd, scene, frame: int, checkpoint=None) -> tuple[Prediction, Predic
     return tuple(pred.predict(samples, ids, [frame * scene.dt] * 2))
 
 
-def past_windows(fd, scene, checkpoint=None) -> list:
-    """:class:`planner.joint.courtesy.PastWindow` of the pair ``PAST_LAGS`` frames before
+def past_windows(fd, scene, checkpoint=None, lags=PAST_LAGS) -> list:
+    """:class:`planner.joint.courtesy.PastWindow` of the pair ``lags`` frames before
     its start frame (where both were recorded then): their marginals from the record up
     to that frame, and their recorded positions from it to the start frame."""
     from planner.joint.courtesy import PastWindow
     agents = (scene.ego, scene.opponent)
     out = []
-    for lag in PAST_LAGS:
+    for lag in lags:
         if any(a.start < lag for a in agents):
             continue
         seen = np.stack([a.track.xy[a.start - lag + 1:a.start + 1] for a in agents])

@@ -20,8 +20,7 @@ from phmcts import planning, sources
 
 def traffic_safe(g, agent, t, s, v, a, dt, substeps):
     """Planned agent ``agent`` of the game ``g`` clear of its traffic over step ``t``."""
-    return traffic_clear(g.traffic, agent, t, (g.path[agent], g.ds[agent], g.vmax[agent],
-                         g.hl[agent], g.hw[agent], g.radius[agent]), (s, v, a), dt, substeps)
+    return traffic_clear(g, agent, t, (s, v, a), dt, substeps)
 
 def _traffic_scene(n=10, seed=0):
     gen = generate(np.random.default_rng(seed), SyntheticConfig(traffic=n))

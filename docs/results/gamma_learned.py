@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
 GRID = (0.0, 0.25, 0.5, 0.75, 1.0)
 CENTRE = 12  # 0.5 / 0.5 in the 5 x 5 grid
 LAMBDAS = (1.0, 10.0, 100.0, 1000.0)
@@ -37,18 +39,14 @@ MARGINS = (0.0, 0.01, 0.02, 0.05)
 
 def _table(root, scenario, split, n):
     """``(X [P, F], Y [P, G])``: features and each gamma pair's minJointFDE6."""
-    from data.scene import build_scene
+    from gamma_value import grid_fde, scenes
     from phmcts import joint_eval as je
-    from phmcts import sources
-    from phmcts.experiments.common import pair_from_json, select_pairs
     from planner.game.config import PlannerConfig
     from planner.joint.modes import mode_scores
     cfg, grid = PlannerConfig(), list(itertools.product(GRID, GRID))
     X, Y = [], []
-    for pj in select_pairs(root, scenario, split, n, mining=sources.mining_of("cross,merge")):
-        pair = pair_from_json(pj)
-        fd = sources.load_file(root, scenario, pair.file)
-        w = je.pair_window(fd, build_scene(fd.tracks, pair, fd.road_map))
+    for pair, fd, scene in scenes(root, scenario, split, n):
+        w = je.pair_window(fd, scene)
         if w is None:
             continue
         sc = mode_scores(*w.preds, w.now, cfg)
@@ -58,7 +56,7 @@ def _table(root, scenario, split, n):
         X.append([v[0], v[1], d[0], d[1], tta[0] - tta[1], abs(tta[0] - tta[1]),
                   sc.safe.mean(), np.ptp(sc.eg_l), np.ptp(sc.eg_f), sc.eg_l @ sc.p_l,
                   sc.eg_f @ sc.p_f, float(pair.kind == "merge")])
-        Y.append([je.scores(w, je.joint_of(w, "game", g))["minJointFDE6"] for g in grid])
+        Y.append([grid_fde(w, g) for g in grid])
     return np.array(X), np.array(Y)
 
 
@@ -76,7 +74,6 @@ def _pick(pred, margin):
 
 
 def main(root: str, scenario: str, n_train: int, n_val: int) -> None:
-    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
     from phmcts.experiments.common import mean_ci
     t0 = time.perf_counter()
     X, Y = _table(root, scenario, "train", n_train)

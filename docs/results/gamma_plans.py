@@ -30,17 +30,19 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
 GRID = (0.0, 0.5, 1.0)
 LAG = 10  # frames: 1 s
 ITERATIONS = 30_000
 
 
 def main(root: str, scenario: str, split: str, n: int) -> None:
-    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
     from data.errors import DataError
     from data.scene import build_scene
-    from phmcts import planning, sources
-    from phmcts.experiments.common import mean_ci, pair_from_json, select_pairs
+    from gamma_value import scenes
+    from phmcts import planning
+    from phmcts.experiments.common import mean_ci
 
     def planned(fd, scene, gammas):
         cfg = planning.planner_config((scene.ego, scene.opponent))
@@ -51,10 +53,7 @@ def main(root: str, scenario: str, split: str, n: int) -> None:
     grid = list(itertools.product(GRID, GRID))
     rows = []
     t0 = time.perf_counter()
-    for pj in select_pairs(root, scenario, split, n, mining=sources.mining_of("cross,merge")):
-        pair = pair_from_json(pj)
-        fd = sources.load_file(root, scenario, pair.file)
-        scene = build_scene(fd.tracks, pair, fd.road_map)
+    for pair, fd, scene in scenes(root, scenario, split, n):
         try:
             past = build_scene(fd.tracks, dataclasses.replace(pair, frame=pair.frame - LAG),
                                fd.road_map)

@@ -20,7 +20,8 @@ futures:
   1 s before the start frame (the shipped design) or at 1, 2 and 3 s, its mean (the
   shipped estimate) or its mode, each minus gamma 0.5 for both (paired).
 
-Prints one JSON document; means with 95% intervals over the pairs.
+Prints one JSON document; means with 95% intervals over the pairs. :func:`scenes` and
+:func:`grid_fde` serve ``gamma_plans.py`` and ``gamma_learned.py`` beside it too.
 """
 
 import itertools
@@ -33,39 +34,49 @@ import numpy as np
 
 GRID = (0.0, 0.25, 0.5, 0.75, 1.0)
 LAGS = {"past_0.5_1s": (5, 10), "past_1_2_3s": (10, 20, 30)}  # frames before t_0
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+
+def scenes(root: str, scenario: str, split: str, n: int):
+    """``(pair, file data, scene)`` of the first ``n`` crossing and merging pairs of
+    ``split``, round-robin over its files (the experiments' pick)."""
+    from data.scene import build_scene
+    from phmcts import sources
+    from phmcts.experiments.common import pair_from_json, select_pairs
+    for pj in select_pairs(root, scenario, split, n, mining=sources.mining_of("cross,merge")):
+        pair = pair_from_json(pj)
+        fd = sources.load_file(root, scenario, pair.file)
+        yield pair, fd, build_scene(fd.tracks, pair, fd.road_map)
+
+
+def grid_fde(w, gammas) -> float:
+    """minJointFDE6 of the game's joint modes of the window ``w`` at ``gammas``."""
+    from phmcts import joint_eval as je
+    return je.scores(w, je.joint_of(w, "game", tuple(map(float, gammas))))["minJointFDE6"]
 
 
 def main(root: str, scenario: str, split: str, n: int) -> None:
-    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-    from data.scene import build_scene
     from phmcts import joint_eval as je
-    from phmcts import sources
-    from phmcts.experiments.common import mean_ci, pair_from_json, select_pairs
+    from phmcts.experiments.common import mean_ci
     from planner.game.config import PlannerConfig
     from planner.joint.courtesy import courtesy_posterior
-
-    def fde(w, gammas):
-        return je.scores(w, je.joint_of(w, "game", tuple(map(float, gammas))))["minJointFDE6"]
 
     grid = list(itertools.product(GRID, GRID))
     fixed, inferred = [], {f"{v}_{e}": [] for v in LAGS for e in ("mean", "mode")}
     t0 = time.perf_counter()
-    for pj in select_pairs(root, scenario, split, n, mining=sources.mining_of("cross,merge")):
-        pair = pair_from_json(pj)
-        fd = sources.load_file(root, scenario, pair.file)
-        scene = build_scene(fd.tracks, pair, fd.road_map)
+    for _, fd, scene in scenes(root, scenario, split, n):
         w = je.pair_window(fd, scene)
         if w is None:
             continue
-        row = [fde(w, g) for g in grid]
+        row = [grid_fde(w, g) for g in grid]
         fixed.append(row)
         base = row[grid.index((0.5, 0.5))]
         for v, lags in LAGS.items():
-            je.PAST_LAGS = lags
-            post, mean = courtesy_posterior(je.past_windows(fd, scene), PlannerConfig())
+            post, mean = courtesy_posterior(je.past_windows(fd, scene, lags=lags),
+                                            PlannerConfig())
             a, b = np.unravel_index(np.argmax(post), post.shape)
-            inferred[f"{v}_mean"].append((fde(w, mean) - base, *mean))
-            inferred[f"{v}_mode"].append((fde(w, (GRID[a], GRID[b])) - base, GRID[a], GRID[b]))
+            inferred[f"{v}_mean"].append((grid_fde(w, mean) - base, *mean))
+            inferred[f"{v}_mode"].append((grid_fde(w, (GRID[a], GRID[b])) - base, GRID[a], GRID[b]))
     f = np.array(fixed)
     base = f[:, grid.index((0.5, 0.5))]
     doc = {"scenario": scenario, "split": split, "windows": len(f),

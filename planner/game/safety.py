@@ -237,8 +237,7 @@ def agent_clear(g, t, i, step, dt, substeps):
     s, v, a, s1 = step
     if s1[i] > g.length[i]:
         return False
-    return traffic_clear(g.traffic, i, t, (g.path[i], g.ds[i], g.vmax[i], g.hl[i], g.hw[i],
-                                           g.radius[i]), (s[i], v[i], a[i]), dt, substeps)
+    return traffic_clear(g, i, t, (s[i], v[i], a[i]), dt, substeps)
 
 
 @njit(cache=True, inline="always", _nrt=False)
@@ -275,17 +274,18 @@ def others_clear(g, t, k, step, dt, substeps):
 
 
 @njit(cache=True, inline="always", _nrt=False)
-def traffic_clear(tr, agent, t, body, move, dt, substeps):
-    """Whether a planned vehicle (index ``agent`` of the traffic arrays ``tr``; ``body =
-    (path, ds, vmax, hl, hw, ra)``: its path and sample spacing, speed limit, grown half
-    sizes and bounding radius) moving as ``move = (s, v, a)``, from ``(s, v)`` at
+def traffic_clear(g, agent, t, move, dt, substeps):
+    """Whether the game's planned agent ``agent`` (its path, speed limit, grown half sizes
+    and bounding radius in ``g``) moving as ``move = (s, v, a)``, from ``(s, v)`` at
     acceleration ``a``, in step ``t`` stays clear of the traffic at the step's sub-steps
     (:mod:`planner.game.traffic`: culled by arc-length intervals; an overlap from behind does
     not count)."""
+    tr = g.traffic
     n = tr.count[agent, t]
     if n == 0:
         return True
-    path, ds, vmax, hl, hw, ra = body
+    path, ds, vmax, hl, hw = g.path[agent], g.ds[agent], g.vmax[agent], g.hl[agent], g.hw[agent]
+    ra = g.radius[agent]
     s, v, a = move
     s1, _ = advance(s, v, a, dt, vmax)
     base = t * substeps

@@ -163,7 +163,8 @@ def limit_action(t, i, s, v, last, lim, g, p):
     (an owed stop point) behind or out of braking reach, or its speed envelope: the
     fastest candidate after ``last`` that does not (a driver who heeds the line and the
     turns, coming to rest at the line), else the hardest brake among them; and whether
-    it keeps to the limit (``False`` for that brake: it is tested again)."""
+    it keeps to the limit (``False`` for that brake: every candidate was tested and
+    none does)."""
     row = last + 1
     best_j, best_a, low_j, low_a = -1, -1e300, -1, 1e300
     for k in range(p.ncand[i, t, row]):
@@ -201,24 +202,21 @@ def rollout(T, W, leaf, g, guide, p):
     for t in range(t0, p.horizon):
         within = True  # every agent's step within its limit (each tested once)
         for i in range(m_all):
-            if t == t0 and i < m0:
-                j = W.lst[i]  # chosen in the tree
+            in_tree = t == t0 and i < m0  # chosen in the tree, its limit tested there
+            if in_tree:
+                j = W.lst[i]
             elif guide.guided[i]:
                 j = guided_action(t, i, W, g, guide, p, T.rng)
             else:
                 j = random_action(p, i, t, W.lst[i], T.rng)
             W.s1[i], W.v1[i] = advance(W.s[i], W.v[i], p.actions[j], p.dt, g.vmax[i])
-            ok = within_limit(g, i, (W.s[i], W.v[i], p.actions[j], W.s1[i], W.v1[i]),
-                              W.lim[i], p.dt, p.substeps)
+            ok = in_tree or within_limit(g, i, (W.s[i], W.v[i], p.actions[j], W.s1[i],
+                                                W.v1[i]), W.lim[i], p.dt, p.substeps)
             # a drawn action past the stop point or above the envelope is replaced; one
             # past the path's end is left to fail, as it always has
-            if not ok and not (t == t0 and i < m0) and \
-                    (W.lim[i] < g.length[i] or W.s1[i] <= g.length[i]):
+            if not ok and (W.lim[i] < g.length[i] or W.s1[i] <= g.length[i]):
                 j, ok = limit_action(t, i, W.s[i], W.v[i], W.lst[i], W.lim[i], g, p)
                 W.s1[i], W.v1[i] = advance(W.s[i], W.v[i], p.actions[j], p.dt, g.vmax[i])
-                if not ok:
-                    ok = within_limit(g, i, (W.s[i], W.v[i], p.actions[j], W.s1[i],
-                                             W.v1[i]), W.lim[i], p.dt, p.substeps)
             within = within and ok
             W.j[i] = j
             W.a[i] = p.actions[j]
