@@ -172,8 +172,22 @@ def _conflict(a: _Agent, b: _Agent, cfg: MiningConfig):
     return ip, s_a, s_b, kind
 
 
+ARRIVAL_TOL_M = 1e-6
+"""How near the interaction point a recorded arc length counts as arrived there.
+
+An interaction point that projects onto the very end of a path (the vehicle leaves the
+recording at the conflict) equals that path's last recorded arc length up to rounding;
+whether ``s >= s_ip`` held then turned on the last bit of the arc lengths, which numpy's
+SIMD kernels (``hypot``, the smoothing's ``exp``) round differently with and without
+AVX-512 (MA file 0, vehicles 120/122: mined on a baseline CPU, not on an AVX-512 one). A micrometre
+is far above that rounding (about 1e-13 m) and far below any distance that means
+something on a road."""
+
+
 def _arrival(agent: _Agent, s_ip: float) -> int | None:
-    reached = np.flatnonzero(agent.s >= s_ip)
+    """The first recorded frame at which ``agent`` is at ``s_ip`` or past it (within
+    :data:`ARRIVAL_TOL_M`), or None."""
+    reached = np.flatnonzero(agent.s >= s_ip - ARRIVAL_TOL_M)
     return int(agent.track.frames[reached[0]]) if len(reached) else None
 
 

@@ -17,7 +17,7 @@ def interaction_root() -> Path:
     root = os.environ.get("INTERACTION_ROOT")
     if not root:
         pytest.skip("INTERACTION_ROOT is not set (real-data test)")
-    path = Path(root)
+    path = Path(root).resolve()  # absolute: tests link files from temporary folders
     if not (path / "recorded_trackfiles").is_dir():
         pytest.fail(f"INTERACTION_ROOT={root} has no recorded_trackfiles/")
     return path

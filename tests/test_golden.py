@@ -12,6 +12,7 @@ they are planned with it lifted (``--lateral-accel inf``); tests/test_curves.py 
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from phmcts.adapters import DEFAULT_CHECKPOINT
@@ -43,9 +44,27 @@ def test_pair_plans_are_todays(name, capsys):
         assert got[key] == want, key
 
 
+# The closed loop is not bit-reproducible across CPUs (issue 45), the plans are: thirty
+# searches and inferences in a row turn a last-bit difference into another near-tied
+# action somewhere. Measured, the golden loop on one AMD EPYC (AVX-512) under six CPU
+# settings (host; numba kernels at NUMBA_CPU_NAME=generic; numpy at its baseline,
+# NPY_DISABLE_CPU_FEATURES="X86_V3 X86_V4 AVX512_ICL"; torch at ATEN_CPU_CAPABILITY=default;
+# both and all three): the gamma trace at most 0.029 from the golden one at any step,
+# the minimum distance 5.588 or 5.604 m (golden 5.588), who passed first and the
+# collision the same. The tolerances are twice that spread: a change of the game, the
+# inference or the predictor moves the trace by more (measured: the learned law instead
+# of the search law 0.25, the FT + MA ensemble instead of the FT one 0.32).
+GAMMA_TOL, DISTANCE_TOL_M = 0.06, 0.04
+
+
 def test_the_pair_closed_loop_is_todays(capsys):
     got = _run(capsys, ["simulate", "--synthetic", "--setting", "courteous-opponent",
                         "--duration", "3", "--checkpoint", FT_ONLY, "--json", *NO_CURVES])
-    for key, want in GOLDEN["simulate"].items():
-        if key != "made_by":
-            assert got[key] == want, key
+    want = GOLDEN["simulate"]
+    assert got["first_through"] == want["first_through"]
+    assert got["collision"] == want["collision"]
+    assert got["min_distance_m"] == pytest.approx(want["min_distance_m"], abs=DISTANCE_TOL_M)
+    times, gammas = np.array(got["gamma_estimate"]).T
+    want_times, want_gammas = np.array(want["gamma_estimate"]).T
+    np.testing.assert_array_equal(times, want_times)
+    np.testing.assert_allclose(gammas, want_gammas, rtol=0, atol=GAMMA_TOL)
