@@ -37,6 +37,19 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message}")
 
 
+class _Version(argparse.Action):
+    """``--version``: the whole environment record (:mod:`phmcts.environment`)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from .environment import version_text
+        print(version_text())
+        raise _Shown
+
+
+class _Shown(Exception):
+    """Raised once ``--version`` has printed: :func:`main` returns 0."""
+
+
 def _add_source(p: argparse.ArgumentParser, needs_root: bool) -> None:
     p.add_argument("--data-root", required=needs_root, metavar="DIR",
                    help="INTERACTION folder in the release layout")
@@ -98,6 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
                      "planning on INTERACTION roundabouts.")
     parser.add_argument("--debug", action="store_true",
                         help="print tracebacks and library warnings")
+    parser.add_argument("--version", action=_Version, nargs=0,
+                        help="print the version, the packages' versions and the CPU, and exit")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for add in (_info_args, _scenes_args, _show_args, _synth_args, _demo_args):
         add(sub)
@@ -299,6 +314,8 @@ def main(argv: list[str] | None = None) -> int:
             msg = str(e) if isinstance(e, DataError) else f"{e.strerror}: {e.filename}"
             print(f"phmcts: error: {msg}", file=sys.stderr)
             return 2
+        except _Shown:
+            return 0
         except BrokenPipeError:  # e.g. `phmcts scenes ... | head`
             sys.stdout = open(os.devnull, "w")
             return 0

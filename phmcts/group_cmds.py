@@ -112,7 +112,7 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
 
     from . import group_planning, online, planning
     from .loop_report import loop_summary, print_traffic
-    from .vocabulary import inference_config
+    from .vocabulary import belief_of, inference_config
     if args.agents != 3:
         raise DataError(f"--group needs --agents 3 (its whole group), got {args.agents}")
     if args.contested or args.synthetic:
@@ -121,18 +121,22 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
     fd, gs = _group_source(args)
     agents = group_planning.group_agents(gs, [ge, go, go], 3)
     h, traffic, cal = _group_predictions(args, fd, gs)
+    belief = belief_of(args)
     args.law = "search"  # the learned law's features describe a pair's game, not a group's
     sim = SimConfig(duration_s=args.duration, iterations=args.iterations,
-                    inference=inference_config(args))
+                    inference=inference_config(args), **belief)
     cfg = planning.planner_config(gs.agents, lateral_accel_mps2=args.lateral_accel)
     t0 = time.perf_counter()
     res = simulate_group(agents, [a.s_ip for a in gs.agents], cfg, sim, h, args.seed, traffic)
     wall = time.perf_counter() - t0
     ids = [a.track.track_id for a in gs.agents]
     _group_figures(args, res, [(a.length, a.width) for a in agents], ids, fd.road_map)
+    from planner.loop.outcomes import agent_outcomes
     doc = _group_loop_doc(res, ids, [a.path for a in agents]) | loop_summary(
         args, wall, res.timing_summary(), traffic, res.traffic_outcome) | {
-        "calibration": online.summary(cal)}
+        "calibration": online.summary(cal), "belief": belief["belief"],
+        "held_gamma": belief["held_gamma"], "outcomes": {
+            str(i): o for i, o in zip(ids, agent_outcomes(res, agents, cfg, sim.sim_dt))}}
     if args.json:
         print(json.dumps(doc))
         return 0

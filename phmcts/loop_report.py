@@ -19,3 +19,20 @@ def print_traffic(doc: dict) -> None:
           f"{doc['traffic_collisions']} collisions with them "
           f"({doc['traffic_collisions_at_fault']} at fault: neither from behind nor "
           "standing)")
+
+
+def _s(x) -> str:
+    return "never" if x is None else f"{x:.1f} s"
+
+
+def print_outcome(doc: dict) -> None:
+    """The pair's outcome (:func:`planner.loop.outcomes.pair_outcome`) in two lines."""
+    held = f" {doc['held_gamma']}" if doc.get("held_gamma") is not None else ""
+    print(f"belief {doc['belief']}{held}; welfare {doc['welfare']:.2f}, least time to "
+          f"collision {_s(doc['min_ttc_s'])}")
+    for who in ("ego", "opponent"):
+        print(f"  {who}: realised reward {doc[f'{who}_realised_reward']:.2f} (egoism "
+              f"{doc[f'{who}_egoism']:.2f}), cleared the conflict at "
+              f"{_s(doc[f'{who}_time_to_clear_s'])}, {doc[f'{who}_progress_m']:.1f} m, "
+              f"|a| <= {doc[f'{who}_max_abs_accel']:.1f} m/s^2, |jerk| <= "
+              f"{doc[f'{who}_max_abs_jerk']:.0f} m/s^3")

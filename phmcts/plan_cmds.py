@@ -197,7 +197,8 @@ def cmd_bench(args) -> int:
                           "iterations_per_s": round(float(args.iterations / np.median(tt)), 1),
                           "ratio": round(float(np.median(t) / np.median(tt)), 3)}
     if args.json:
-        print(json.dumps(doc))
+        from .environment import environment
+        print(json.dumps(doc | {"environment": environment()}))
         return 0
     print(f"{doc['iterations_per_s']:.0f} iterations/s; a {args.iterations}-iteration plan "
           f"takes {doc['plan_ms_median']:.1f} ms (median), {doc['plan_ms_p99']:.1f} ms "

@@ -20,6 +20,7 @@ from .vocabulary import (
     add_calibration_arg,
     add_lateral_accel_arg,
     add_traffic_arg,
+    belief_of,
     budget,
     inference_config,
     loop_law,
@@ -116,6 +117,7 @@ def _sim_scene(args):
 
 def cmd_simulate(args) -> int:
     from planner.loop.closed_loop import SimConfig, loop_joint, simulate
+    from planner.loop.outcomes import pair_outcome
 
     from . import adapters, online, planning
     from .loop_report import loop_summary
@@ -140,8 +142,9 @@ def cmd_simulate(args) -> int:
     t0 = time.perf_counter()
     cfg = planning.planner_config((scene.ego, scene.opponent),
                                   lateral_accel_mps2=args.lateral_accel)
+    belief = belief_of(args)
     sim = SimConfig(duration_s=args.duration, iterations=args.iterations,
-                    inference=inference_config(args))
+                    inference=inference_config(args), **belief)
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, heuristic,
                    args.seed, traffic, law=loop_law(sim.inference, args.law_checkpoint))
     wall = time.perf_counter() - t0
@@ -157,7 +160,8 @@ def cmd_simulate(args) -> int:
            "converged_at_s": res.converged_at_s(), "steps": int(len(res.t) - 1),
            "joint": loop_joint(res, cfg, sim),
            **loop_summary(args, wall, res.timing_summary(), traffic, res.traffic_outcome,
-                          contacts=True), "calibration": online.summary(cal)}
+                          contacts=True), "calibration": online.summary(cal), **belief,
+           **pair_outcome(res, (ego, opp), cfg, sim.sim_dt)}
     if args.json:
         print(json.dumps(doc))
     else:
@@ -177,7 +181,7 @@ def _loop_figures(args, res, sizes, road_map) -> None:
 
 
 def _print_loop(doc: dict, heuristic: str) -> None:
-    from .loop_report import print_traffic
+    from .loop_report import print_outcome, print_traffic
     print(f"gamma ego {doc['gamma_ego']}, opponent {doc['gamma_opponent']} ({heuristic} "
           f"heuristic), {doc['steps']} steps in {doc['wall_time_s']:.1f} s: "
           f"{'COLLISION' if doc['collision'] else 'no collision'}, min distance "
@@ -186,6 +190,7 @@ def _print_loop(doc: dict, heuristic: str) -> None:
           f"estimate {doc['gamma_estimate'][-1][1]:.2f} (converged at "
           f"{doc['converged_at_s']} s)")
     print_traffic(doc)
+    print_outcome(doc)
     tm = doc["timing"]
     if tm["ego_step_ms"] is not None:
         print("step time (median / p99): " + ", ".join(

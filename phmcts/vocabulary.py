@@ -9,6 +9,7 @@ Importing this is light: :mod:`planner.game.config` loads numpy but not numba.
 from __future__ import annotations
 
 import argparse
+import math
 
 from data.dataset import SPLITS
 from data.errors import DataError
@@ -21,7 +22,7 @@ from planner.game.config import (GUIDING, HEURISTICS, LATERAL_ACCEL_MPS2, MAX_IT
 __all__ = ["SPLITS", "TRAFFIC_SOURCES", "add_traffic_arg", "add_calibration_arg",
            "add_lateral_accel_arg", "GUIDING", "HEURISTICS", "MAX_ITERATIONS", "METHODS", "PRESETS",
            "RANGE_SPACES", "INFERENCE_SWITCHES", "LANE_ENCODERS", "CALIBRATIONS", "EVAL_CALIBRATIONS", "LOOP_CALIBRATIONS", "non_negative_int", "positive_int", "at_most", "budget",
-           "add_inference_args", "add_searches_arg", "add_law_args", "from_flags", "inference_config",
+           "add_inference_args", "add_law_source_args", "add_searches_arg", "belief_of", "add_law_args", "from_flags", "inference_config",
            "loop_law"]
 
 INFERENCE_SWITCHES = ("law", "searches")
@@ -98,7 +99,22 @@ def add_calibration_arg(p) -> None:
 
 
 def add_inference_args(p) -> None:
-    """The inference's law source (``experiment closed-loop`` and ``simulate``)."""
+    """The inference's law source and the ego's belief (``experiment closed-loop`` and
+    ``simulate``)."""
+    add_law_source_args(p)
+    from planner.inference.belief import BELIEFS
+    p.add_argument("--belief", choices=BELIEFS, default="infer",
+                   help="what the ego believes of the opponent's gamma: inferred online "
+                        "(default), the truth (oracle) or one value held (fixed: the "
+                        "prior's mean, 0.5, or --held-gamma); --law, --law-checkpoint and "
+                        "--searches apply to infer only")
+    p.add_argument("--held-gamma", type=float, metavar="G",
+                   help="with --belief fixed: the gamma held (default the prior's mean)")
+
+
+def add_law_source_args(p) -> None:
+    """``--law``, ``--law-checkpoint`` and ``--searches``: where the inference's law of
+    the opponent's first action comes from."""
     from planner.inference.inference import LAW_SOURCES
     p.add_argument("--law", choices=LAW_SOURCES, default="search",
                    help="inference: each candidate's law of the opponent's first action "
@@ -154,6 +170,22 @@ def inference_config(args):
     if args.law == "learned" and args.searches != "estimate":
         raise DataError("--searches is a switch of --law search")
     return from_flags(InferenceConfig, law=args.law, searches=args.searches)
+
+
+def belief_of(args) -> dict:
+    """``{"belief", "held_gamma"}`` for :class:`planner.loop.SimConfig` from ``--belief``
+    and ``--held-gamma``; the inference's switches with a belief that infers nothing are
+    bad input (exit 2), as is ``--held-gamma`` outside ``--belief fixed``."""
+    mode, held = args.belief, args.held_gamma
+    if mode != "infer" and (args.law != "search" or args.searches != "estimate"
+                            or args.law_checkpoint):
+        raise DataError(f"--law, --law-checkpoint and --searches are switches of --belief "
+                        f"infer, not of --belief {mode}")
+    if held is not None and mode != "fixed":
+        raise DataError("--held-gamma is the value of --belief fixed")
+    if held is not None and not (math.isfinite(held) and 0 <= held <= 1):
+        raise DataError(f"--held-gamma must be in [0, 1], got {held}")
+    return {"belief": mode, "held_gamma": held}
 
 
 def loop_law(inference, checkpoint=None):

@@ -161,8 +161,24 @@ def test_bench_json(capsys):
     code, out, _ = _run(["bench", "--iterations", "2000", "--repeats", "3", "--json"], capsys)
     doc = json.loads(out)
     assert code == 0 and set(doc) == {"iterations", "repeats", "iterations_per_s",
-                                      "plan_ms_median", "plan_ms_p99"}
+                                      "plan_ms_median", "plan_ms_p99", "environment"}
     assert doc["iterations_per_s"] > 0 and doc["plan_ms_p99"] >= doc["plan_ms_median"]
+    env = doc["environment"]  # issue 45: what the figure was measured on
+    assert env["packages"]["numba"] and env["packages"]["numpy"] and env["cpu"]
+    assert isinstance(env["numpy_simd"], list) and env["numba_cpu"]
+
+
+def test_version_prints_the_environment(capsys, monkeypatch):
+    """``phmcts --version``: the version, the packages the results depend on, the CPU and
+    the CPU settings that change the machine code (issue 45)."""
+    monkeypatch.setenv("NUMBA_CPU_NAME", "generic")
+    code, out, err = _run(["--version"], capsys)
+    assert code == 0 and not err
+    lines = out.splitlines()
+    assert lines[0].startswith("phmcts ")
+    assert "numba_cpu: generic" in out and "NUMBA_CPU_NAME=generic" in out
+    for name in ("numpy", "numba", "llvmlite", "torch", "lanelet2", "pandas"):
+        assert f" {name} " in lines[-1]
 
 
 @pytest.mark.parametrize("args, expected", [

@@ -52,8 +52,9 @@ def test_a_killed_run_resumes_to_the_same_results(synthetic_dataset, tmp_path, c
     assert main(_args(synthetic_dataset, killed, "--resume", "--workers", "2")) == 0
     assert f"resume: {kept} of 16 jobs already done" in capsys.readouterr().err
     assert (killed / "results.json").read_bytes() == (whole / "results.json").read_bytes()
-    timings = json.loads((killed / "run.json").read_text())["timings"]
-    assert sorted(t["job_index"] for t in timings) == list(range(16))
+    run = json.loads((killed / "run.json").read_text())
+    assert sorted(t["job_index"] for t in run["timings"]) == list(range(16))
+    assert run["environment"]["packages"]["numpy"]  # the machine's record (issue 45)
     # resuming a finished run reruns nothing and changes nothing
     assert main(_args(synthetic_dataset, killed, "--resume")) == 0
     assert (killed / "results.json").read_bytes() == (whole / "results.json").read_bytes()

@@ -1,4 +1,4 @@
-"""``phmcts experiment search|closed-loop|joint|heuristics|identifiability|opponent-model|groups|merge``.
+"""``phmcts experiment search|closed-loop|joint|heuristics|identifiability|opponent-model|groups|inference-value|merge``.
 
 Every experiment is a module with the same five parts: ``add_args`` (its own options),
 ``build(args) -> (settings, jobs)`` (the whole, deterministic job list; seeds are part
@@ -9,7 +9,8 @@ are wall times. This module runs them alike. Each run writes into ``--out DIR``:
 * ``results.json`` — settings, one record per job (tagged with its ``job_index`` in the
   whole list) and the summary. It holds no wall time, so the same seeds and shards give
   the same file whether run whole or sharded and merged;
-* ``run.json`` — the command, the shard and the wall times, which no two runs share;
+* ``run.json`` — the command, the shard, the wall times and the machine's environment
+  (:mod:`phmcts.environment`), which no two runs share;
 * ``report.md`` and PNG figures;
 
 ``--traffic`` (every experiment; ``job["traffic"]``, default ``predicted``) is what the
@@ -33,14 +34,16 @@ from data.errors import DataError
 from data.dataset import SPLITS
 from data.outputs import check_folder
 
-from . import closed_loop, groups, heuristics, identifiability, joint, opponent_model, search
+from . import (closed_loop, groups, heuristics, identifiability, inference_value, joint,
+               opponent_model, search)
 from ..vocabulary import add_calibration_arg, add_traffic_arg, at_most
 from .common import parse_shard, run_jobs, shard
 from .store import Journal, load_results, load_run, merged_records, resumed, write_json
 
 EXPERIMENTS = {"search": search, "closed-loop": closed_loop, "joint": joint,
                "heuristics": heuristics, "identifiability": identifiability,
-               "opponent-model": opponent_model, "groups": groups}
+               "opponent-model": opponent_model, "groups": groups,
+               "inference-value": inference_value}
 
 
 def add_experiment(sub, positive_int, non_negative_int) -> None:
@@ -91,10 +94,18 @@ def _split_timing(records: list[dict], keys) -> tuple[list[dict], list[dict]]:
     return det, timing
 
 
-def _publish(mod, out: Path, doc: dict, timings: list, command: str, spec) -> None:
+def _publish(mod, out: Path, doc: dict, timings: list, command: str, spec,
+             shards: list | None = None) -> None:
+    """Write results.json, run.json (``environment``: this machine's record, and for a
+    merge ``shard_environments``: each shard's) and the report."""
+    from ..environment import environment
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "results.json", doc)
-    write_json(out / "run.json", {"command": command, "shard": list(spec), "timings": timings})
+    run = {"command": command, "shard": list(spec), "timings": timings,
+           "environment": environment()}
+    if shards is not None:
+        run["shard_environments"] = [r.get("environment") for r in shards]
+    write_json(out / "run.json", run)
     mod.report(doc | {"command": command}, timings, out)
 
 
@@ -186,5 +197,5 @@ def cmd_merge(args) -> int:
     doc = {"experiment": name, "settings": settings, "records": records,
            "summary": summary}
     command = " && ".join([str(r.get("command", "?")) for r in runs] + [args.command_line])
-    _publish(mod, out, doc, timings, command, (1, 1))
+    _publish(mod, out, doc, timings, command, (1, 1), shards=runs)
     return 0

@@ -49,6 +49,7 @@ from ..vocabulary import (
     INFERENCE_SWITCHES,
     PRESETS,
     add_inference_args,
+    belief_of,
     budget,
     inference_config,
     loop_law,
@@ -85,13 +86,15 @@ def build(args) -> tuple[dict, list[dict]]:
     pairs = contested_pairs(args)
     inf = inference_config(args)
     inference = {k: getattr(inf, k) for k in INFERENCE_SWITCHES}
+    belief = belief_of(args)
     settings = pair_settings(args, args.pairs, pairs) | {
         "presets": presets, "heuristic": args.heuristic, "iterations": its,
-        "duration_s": duration, "max_gap_s": gap, "inference": inference}
+        "duration_s": duration, "max_gap_s": gap, "inference": inference} | (
+        belief if belief["belief"] != "infer" else {})  # earlier runs' settings: infer
     jobs = [{"pair": p, "pair_index": i, "seed": s, "preset": name, "data_root":
              args.data_root, "checkpoint": args.checkpoint, "heuristic": args.heuristic,
              "iterations": its, "duration_s": duration, "inference": inference,
-             "law_checkpoint": args.law_checkpoint}
+             "law_checkpoint": args.law_checkpoint} | belief
             for i, p in enumerate(pairs) for s in range(args.seeds) for name in presets]
     return settings, jobs
 
@@ -100,8 +103,10 @@ def run_job(job: dict) -> dict:
     from planner.loop.closed_loop import SimConfig, loop_joint
     from planner.inference.inference import InferenceConfig
     ge, go = PRESETS[job["preset"]]
+    from planner.loop.outcomes import pair_outcome
     sim = SimConfig(duration_s=job["duration_s"], iterations=job["iterations"],
-                    inference=InferenceConfig(**job["inference"]))
+                    inference=InferenceConfig(**job["inference"]),
+                    belief=job.get("belief", "infer"), held_gamma=job.get("held_gamma"))
     run = run_loop(job, sim, job["heuristic"],
                    law=loop_law(sim.inference, job.get("law_checkpoint")))
     res, fd, scene, wall, cfg = run.res, run.fd, run.scene, run.wall_s, run.cfg
@@ -126,6 +131,7 @@ def run_job(job: dict) -> dict:
         **_step_times(res), "traffic": len(res.traffic_ids),
         "calibration": online.summary(run.calibration),
         **{k: res.traffic_outcome[k] for k in TRAFFIC_KEYS},
+        **pair_outcome(res, run.agents, cfg, sim.sim_dt),
         "joint": {f"{k}_{m.lower()}": None if v is None else v[m]
                   for k, v in joint.items() for m in ("ADE", "FDE")}}
 

@@ -13,5 +13,6 @@ __getattr__, __all__ = _lazy_api(__name__, {
     "LawSource": "sources", "OpponentGame": "sources", "law_source": "sources",
     "OpponentLaw": "law", "LawDecision": "law", "law_features": "law",
     "law_decision": "law", "first_move": "law",
+    "BELIEFS": "belief", "FixedBelief": "belief", "belief": "belief", "prior_mean": "belief",
     "probe": "probing", "probe_block": "probing", "gamma_inputs": "probing",
 })

@@ -41,6 +41,7 @@ from data.prediction import Prediction
 from ..game.config import PRESETS, PlannerConfig
 from ..game.game import Agent
 from ..game.ranges import ranges_from_prediction
+from ..inference.belief import BELIEFS
 from ..inference.inference import InferenceConfig
 from ..inference.law import OpponentLaw, law_features
 from ..inference.probing import probe, probe_block
@@ -61,10 +62,20 @@ class SimConfig:
     iterations: int = 30000
     noise_m: float = 0.4
     inference: InferenceConfig = field(default_factory=InferenceConfig)
+    belief: str = "infer"
+    held_gamma: float | None = None
 
     def __post_init__(self) -> None:
+        """``belief`` (:data:`planner.inference.BELIEFS`): what the ego believes of each
+        opponent's gamma; ``held_gamma``: the ``fixed`` belief's value (None: the
+        prior's mean), only with ``fixed``."""
         if not (self.duration_s > 0 and 0 < self.sim_dt <= 0.5 and self.iterations >= 1):
             raise ValueError("duration_s > 0, 0 < sim_dt <= 0.5 and iterations >= 1 required")
+        if self.belief not in BELIEFS:
+            raise ValueError(f"belief must be one of {', '.join(BELIEFS)}")
+        if self.held_gamma is not None and not (self.belief == "fixed"
+                                                and 0 <= self.held_gamma <= 1):
+            raise ValueError("held_gamma is the fixed belief's value, in [0, 1]")
 
 
 class Predictor(Protocol):
@@ -186,17 +197,20 @@ def _decide(loop: _Loop, k: int, st: np.ndarray):
     ms["opponent_step_ms"] = (time.perf_counter() - t0) * 1000
     # the ego's inference: the opponent's game, guided by a prediction of the ego
     t0 = time.perf_counter()
-    if loop.heuristic.kind == "noisy-gt":  # the expectation of the opponent's view
+    if sim.belief != "infer":  # the truth, or one gamma held: nothing to infer
+        decision, ms["inference_ms"] = None, 0.0
+    elif loop.heuristic.kind == "noisy-gt":  # the expectation of the opponent's view
         ranges_e = _ranges(plan_view(loop.g0, cfg, 0, st, loop.plans[0], t_now,
                                      sim.noise_m), e, cfg, 0)
     elif loop.heuristic.kind == "learned":  # the ego would compute the same prediction
         ego_ms += pred_e_ms  # (deterministic, so it is computed once and timed for both)
-    x = _law_input(loop, k, e, o, ranges_e, tr)
-    game = OpponentGame(e, o, cfg, ranges_e, tr["obstacles"], t_now,
-                        loop.seed * 1_000_003 + 500_000 + k, x)
-    decision = loop.source.decide(game, est)
-    ms["inference_ms"] = (time.perf_counter() - t0) * 1000
-    if loop.on_state is not None:
+    if sim.belief == "infer":
+        x = _law_input(loop, k, e, o, ranges_e, tr)
+        game = OpponentGame(e, o, cfg, ranges_e, tr["obstacles"], t_now,
+                            loop.seed * 1_000_003 + 500_000 + k, x)
+        decision = loop.source.decide(game, est)
+        ms["inference_ms"] = (time.perf_counter() - t0) * 1000
+    if loop.on_state is not None and sim.belief == "infer":
         loop.on_state(GameState(k, e, o, ranges_e, tr["obstacles"], t_now, x,
                                 cfg.actions.index(opp_plan.opponent_actions[0]),
                                 est.weights.copy()))

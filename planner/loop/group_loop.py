@@ -73,7 +73,8 @@ class _GroupLoop(LoopParts):
         t0 = time.perf_counter()
         preds = [self.prediction(j, st, k * self.sim.sim_dt) for j in range(self.m)]
         acts, inferred, predicted, near = _plans(self, k, st, preds)
-        decisions = _inference(self, k, st, preds)
+        decisions = (_inference(self, k, st, preds) if self.sim.belief == "infer"
+                     else [None] * (self.m - 1))  # the truth or a held gamma: no search
         self.rec.decision(acts, inferred, predicted,
                           {"step_ms": (time.perf_counter() - t0) * 1000}, near)
         return acts, decisions

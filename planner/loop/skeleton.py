@@ -30,7 +30,7 @@ from data.prediction import Prediction
 from ..game.config import HEURISTICS, PlannerConfig
 from ..game.dynamics import advance, pose
 from ..game.game import game_arrays
-from ..inference.inference import GammaEstimator
+from ..inference.belief import belief
 from .loop_traffic import TrafficSeen, TrafficWorld
 from .sim_record import Outcome, Recorder
 
@@ -100,7 +100,8 @@ class LoopParts:
         self.vmax = [a.vmax for a in agents]
         self.g0 = game_arrays(list(agents), cfg)
         self.rng = np.random.default_rng(seed)
-        self.ests = [GammaEstimator(sim.inference) for _ in range(len(agents) - 1)]
+        self.ests = [belief(sim.belief, sim.inference, a.gamma, sim.held_gamma)
+                     for a in agents[1:]]
         self.plans = [None] * len(agents)
         self.seen = TrafficSeen(traffic)
         self.world = TrafficWorld(traffic, sizes, sim.sim_dt)

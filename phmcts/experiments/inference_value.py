@@ -1,0 +1,285 @@
+"""``phmcts experiment inference-value``: does reading the other driver pay? (issue 44)
+
+Every contested pair (:func:`.loops.contested_pairs`) is run in closed loop, for each
+gamma pair (the three presets, and ``--draws`` pairs drawn per pair from the prior: each
+gamma uniform on the inference's candidate grid, drawn from ``Generator([44, pair index,
+draw])``, so the draws read no outcome) and each *belief* of the ego
+(:data:`planner.inference.BELIEFS`): ``infer`` (Algorithm 3, the default loop),
+``oracle`` (the opponent's true gamma from the start) and ``fixed`` (the prior's mean,
+0.5, throughout). The loop's seed is the same in every mode, so the comparisons are
+paired: Sunberg, Ho & Kochenderfer's (2017) test of an inferring planner against an
+omniscient one and one that does not infer, by the ego's outcome.
+
+Each record holds the loop's outcome (:func:`planner.loop.outcomes.pair_outcome`: the
+realised rewards at the true gammas, egoisms, welfare, time to clear, progress,
+comfort, time to collision, collisions and fault). The summary, over all gamma pairs
+and per group (each preset, ``drawn``):
+
+* ``modes.<mode>.<metric>``: ``{mean, ci95, median, n}`` over loops;
+* ``regret.<infer|fixed>.<metric>``: ``oracle - mode`` per paired loop, mean and 95%
+  interval;
+* ``value_of_inference.<ego_realised_reward|welfare>``: the gap ``V_oracle - V_fixed``
+  (``gap``, ``gap_ci95``) and the share of it inference closes, ``(V_infer - V_fixed) /
+  (V_oracle - V_fixed)`` (``share``; ``ci95``: the 2.5 and 97.5 percentiles of a paired
+  bootstrap over pairs, 2,000 resamples from ``Generator(0)``); ``significant``: whether
+  the gap's interval excludes 0 (the share means little where it does not);
+* ``paper_order`` (presets): the share of loops in the paper's expected order per mode,
+  and ``same_first``: the share where who passed first is the oracle's.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from data.contest import free_drive_gap_s
+from data.outputs import write_text
+from data.plotting import new_axes, save
+
+from ..vocabulary import GUIDING, PRESETS, add_law_source_args, budget, inference_config, loop_law
+from .closed_loop import EXPECTED, _step_times
+from .common import ci_text, mean_ci, pair_settings
+from .loops import add_contest_args, contested_pairs, loop_budget, run_loop
+
+HELP = "the ego's outcome when it infers the opponent's gamma, knows it, or holds 0.5"
+QUICK_HELP = "2 pairs, 1 seed, 1 draw, 3 s loops of 2,000 iterations per plan"
+DEFAULT_PAIRS = 30
+MODES = ("infer", "oracle", "fixed")
+TIMING_KEYS = ("wall_time_s", "ego_step_ms_median", "ego_step_ms_p99",
+               "opponent_step_ms_median", "inference_ms_median")
+METRICS = ("ego_realised_reward", "opponent_realised_reward", "ego_egoism",
+           "opponent_egoism", "welfare", "ego_time_to_clear_s", "opponent_time_to_clear_s",
+           "ego_progress_m", "ego_max_abs_accel", "ego_rms_accel", "ego_max_abs_jerk",
+           "ego_rms_jerk", "min_ttc_s", "collisions", "at_fault", "opponent_collisions",
+           "opponent_at_fault", "min_distance_m")
+VALUE_METRICS = ("ego_realised_reward", "welfare")
+BOOTSTRAP = 2000
+
+
+def add_args(p, positive_int) -> None:
+    p.add_argument("--presets", default=",".join(PRESETS), help="comma list of presets")
+    p.add_argument("--draws", type=int, default=4, metavar="N",
+                   help="gamma pairs drawn from the prior per pair (default 4; 0: presets only)")
+    p.add_argument("--modes", default=",".join(MODES), help="comma list of beliefs")
+    p.add_argument("--heuristic", choices=GUIDING, default="learned")
+    p.add_argument("--iterations", type=budget, default=30000, help="per plan")
+    p.add_argument("--duration", type=float, default=8.0, metavar="S")
+    add_contest_args(p)
+    add_law_source_args(p)
+
+
+def _modes(text: str) -> list[str]:
+    from data.errors import DataError
+    modes = [t.strip() for t in text.split(",") if t.strip()]
+    if not modes or any(m not in MODES for m in modes) or len(set(modes)) != len(modes):
+        raise DataError(f"bad --modes {text!r}: distinct names of {', '.join(MODES)}")
+    return modes
+
+
+def _gamma_pairs(presets: list[str], draws: int, pair_index: int, grid) -> list[dict]:
+    """The gamma pairs of one pair: each preset, then ``draws`` from the prior."""
+    out = [{"preset": name} for name in presets]
+    for d in range(draws):
+        g = np.random.default_rng([44, pair_index, d]).choice(np.asarray(grid), 2)
+        out.append({"group": "drawn", "draw": d, "gamma_ego": float(g[0]),
+                    "gamma_opponent": float(g[1])})
+    return out
+
+
+def build(args) -> tuple[dict, list[dict]]:
+    from data.errors import DataError
+    presets, duration, its = loop_budget(args, 2, 3.0)
+    if not 0 <= args.draws <= 100:
+        raise DataError(f"--draws takes 0 to 100 gamma pairs, got {args.draws}")
+    draws = min(args.draws, 1) if args.quick else args.draws
+    modes = _modes(args.modes)
+    pairs = contested_pairs(args)
+    inf = inference_config(args)
+    inference = {"law": inf.law, "searches": inf.searches}
+    settings = pair_settings(args, args.pairs, pairs) | {
+        "presets": presets, "draws": draws, "modes": modes, "heuristic": args.heuristic,
+        "iterations": its, "duration_s": duration, "max_gap_s": args.max_gap,
+        "inference": inference}
+    jobs = [{"pair": p, "pair_index": i, "seed": s, "mode": mode, "data_root": args.data_root,
+             "checkpoint": args.checkpoint, "heuristic": args.heuristic, "iterations": its,
+             "duration_s": duration, "inference": inference,
+             "law_checkpoint": args.law_checkpoint} | g
+            for i, p in enumerate(pairs) for s in range(args.seeds)
+            for g in _gamma_pairs(presets, draws, i, inf.candidates) for mode in modes]
+    return settings, jobs
+
+
+def run_job(job: dict) -> dict:
+    from planner.inference.inference import InferenceConfig
+    from planner.loop.closed_loop import SimConfig
+    from planner.loop.outcomes import pair_outcome
+    sim = SimConfig(duration_s=job["duration_s"], iterations=job["iterations"],
+                    inference=InferenceConfig(**job["inference"]), belief=job["mode"])
+    law = loop_law(sim.inference, job.get("law_checkpoint")) if job["mode"] == "infer" else None
+    run = run_loop(job, sim, job["heuristic"], law=law)
+    res, scene = run.res, run.scene
+    ge, go = run.agents[0].gamma, run.agents[1].gamma
+    group = job.get("preset", job.get("group"))
+    gap = free_drive_gap_s(scene.pair, run.fd.tracks, scene.speed_limit_mps,
+                           road_map=run.fd.road_map)
+    return {k: job[k] for k in ("pair_index", "seed", "mode")} | {
+        "group": group, "draw": job.get("draw"), "gamma_ego": ge, "gamma_opponent": go,
+        "free_gap_s": round(float(gap), 4), "kind": scene.pair.kind, "rule": scene.pair.rule,
+        "first_through": res.first_through, "expected_first": EXPECTED.get(group),
+        "collision": bool(res.collision), "min_distance_m": round(float(res.min_distance_m), 4),
+        "stop_violations": int(res.stop_violations),
+        "final_estimate": round(float(res.gamma_estimate[-1]), 4),
+        "converged_at_s": res.converged_at_s(), "steps": int(len(res.t) - 1),
+        "wall_time_s": run.wall_s, **_step_times(res),
+        **pair_outcome(res, run.agents, run.cfg, sim.sim_dt)}
+
+
+def _key(r: dict) -> tuple:
+    return r["pair_index"], r["seed"], r["group"], r["draw"]
+
+
+def _stats(values) -> dict:
+    v = np.asarray([np.nan if x is None else x for x in values], dtype=float)
+    out = mean_ci(v)
+    out["median"] = float(np.median(v[np.isfinite(v)])) if out["n"] else None
+    return out
+
+
+def _paired(by_mode: dict, a: str, b: str, metric: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(pair indices [L], a - b [L])`` over the loops both modes ran (finite only)."""
+    keys = sorted(set(by_mode.get(a, {})) & set(by_mode.get(b, {})))
+    d = np.array([np.nan if by_mode[a][k][metric] is None or by_mode[b][k][metric] is None
+                  else by_mode[a][k][metric] - by_mode[b][k][metric] for k in keys], float)
+    pairs = np.array([k[0] for k in keys], int)
+    ok = np.isfinite(d)
+    return pairs[ok], d[ok]
+
+
+def _share(by_mode: dict, metric: str) -> dict:
+    """The fixed-to-oracle gap of ``metric`` and the share of it inference closes, with
+    a paired bootstrap over pairs (see the module docstring)."""
+    pi, gap = _paired(by_mode, "oracle", "fixed", metric)
+    pj, gain = _paired(by_mode, "infer", "fixed", metric)
+    g = mean_ci(gap)
+    out = {"gap": g["mean"], "gap_ci95": g["ci95"], "n": g["n"],
+           "significant": bool(g["n"] > 1 and abs(g["mean"]) > g["ci95"])}
+    if not (g["n"] and len(gain)) or set(pi.tolist()) != set(pj.tolist()):
+        return out | {"share": None, "ci95": None}
+    pairs = np.unique(pi)
+    rng = np.random.default_rng(0)
+    ratios = []
+    for _ in range(BOOTSTRAP):
+        pick = rng.choice(pairs, len(pairs))
+        num = np.concatenate([gain[pj == p] for p in pick]).mean()
+        den = np.concatenate([gap[pi == p] for p in pick]).mean()
+        if den != 0:
+            ratios.append(num / den)
+    share = float(gain.mean() / gap.mean()) if gap.mean() != 0 else None
+    lo, hi = (np.percentile(ratios, [2.5, 97.5]) if ratios else (np.nan, np.nan))
+    return out | {"share": share, "ci95": [float(lo), float(hi)]}
+
+
+def summarise(rows: list[dict], modes: list[str]) -> dict:
+    by_mode = {m: {_key(r): r for r in rows if r["mode"] == m} for m in modes}
+    out = {"loops": len(rows),
+           "modes": {m: {k: _stats([r[k] for r in by_mode[m].values()]) for k in METRICS}
+                     for m in modes}}
+    if "oracle" in modes:
+        out["regret"] = {m: {k: mean_ci(_paired(by_mode, "oracle", m, k)[1]) for k in METRICS}
+                         for m in modes if m != "oracle"}
+        out["same_first"] = {m: mean_ci([float(r["first_through"] == by_mode["oracle"][k]
+                                               ["first_through"]) for k, r in by_mode[m].items()
+                                         if k in by_mode["oracle"]]) for m in modes}
+    if {"oracle", "fixed", "infer"} <= set(modes):
+        out["value_of_inference"] = {k: _share(by_mode, k) for k in VALUE_METRICS}
+    exp = [r for r in rows if r["expected_first"] is not None]
+    if exp:
+        out["paper_order"] = {m: mean_ci([float(r["first_through"] == r["expected_first"])
+                                          for r in exp if r["mode"] == m]) for m in modes}
+    return out
+
+
+def aggregate(records: list[dict], settings: dict) -> dict:
+    groups = [g for g in settings["presets"] + ["drawn"]
+              if any(r["group"] == g for r in records)]
+    return summarise(records, settings["modes"]) | {"by_group": {
+        g: summarise([r for r in records if r["group"] == g], settings["modes"])
+        for g in groups}}
+
+
+def plot_gaps(summary: dict, ax=None):
+    """The fixed-to-oracle gap (and the infer-to-oracle regret) of the ego's realised
+    reward and the welfare, per group, with 95% intervals."""
+    ax = new_axes(ax, (7, 4))
+    groups = ["all"] + list(summary["by_group"])
+    x = np.arange(len(groups))
+    for j, (metric, color) in enumerate((("ego_realised_reward", "tab:blue"),
+                                         ("welfare", "tab:green"))):
+        for k, (mode, hatch) in enumerate((("fixed", ""), ("infer", "//"))):
+            cells = [(summary if g == "all" else summary["by_group"][g]).get(
+                "regret", {}).get(mode, {}).get(metric, {"mean": None}) for g in groups]
+            mu = [c["mean"] if c.get("mean") is not None else np.nan for c in cells]
+            ci = [c.get("ci95") or 0.0 for c in cells]
+            ax.bar(x + (2 * j + k - 1.5) * 0.2, mu, 0.2, yerr=ci, color=color, hatch=hatch,
+                   alpha=0.8, label=f"{metric}: oracle - {mode}")
+    ax.axhline(0, color="black", lw=0.8)
+    ax.set_xticks(x, groups, fontsize=8)
+    ax.set_ylabel("oracle - mode (reward units)")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3, axis="y")
+    return ax
+
+
+def _value_cell(v: dict) -> str:
+    gap = f"{v['gap']:+.3f} ± {v['gap_ci95']:.3f}" if v["n"] else "–"
+    if v.get("share") is None:
+        return f"{gap} | –"
+    lo, hi = v["ci95"]
+    sig = "" if v["significant"] else " (gap not significant)"
+    return f"{gap} | {v['share']:.2f} [{lo:.2f}, {hi:.2f}]{sig}"
+
+
+def report(doc: dict, timings: list[dict], out: Path) -> str:
+    s, st = doc["summary"], doc["settings"]
+    save(plot_gaps(s), out / "gaps.png")
+    lines = ["# Value of inference", "", f"Command: `{doc['command']}`", "",
+             f"{st['n_pairs']} contested pairs of {st['scenario']} ({st['split']} files) x "
+             f"{st['seeds']} seeds x ({', '.join(st['presets'])} and {st['draws']} drawn "
+             f"gamma pairs) x beliefs {', '.join(st['modes'])}; {st['heuristic']} heuristic, "
+             f"{st['iterations']} iterations per plan, {st['duration_s']} s loops.", "",
+             "| group | loops | belief | ego realised reward | welfare | ego time to clear "
+             "[s] | ego max abs jerk | min TTC [s] | collisions (ego) | paper's order |",
+             "| --- |" + " --- |" * 9]
+    for name, g in [("all", s)] + list(s["by_group"].items()):
+        for m, c in g["modes"].items():
+            order = ci_text(g["paper_order"][m]) if "paper_order" in g else "–"
+            lines.append(f"| {name} | {c['welfare']['n']} | {m} | "
+                         f"{ci_text(c['ego_realised_reward'], '.3f')} | "
+                         f"{ci_text(c['welfare'], '.3f')} | {ci_text(c['ego_time_to_clear_s'])} | "
+                         f"{ci_text(c['ego_max_abs_jerk'], '.1f')} | {ci_text(c['min_ttc_s'])} | "
+                         f"{ci_text(c['collisions'], '.3f')} | {order} |")
+    lines += ["", "The fixed-to-oracle gap (oracle - fixed, paired, mean ± 95%) and the share "
+              "of it inference closes, (infer - fixed) / (oracle - fixed), with its paired "
+              "bootstrap interval over pairs:", "",
+              "| group | ego reward gap | share closed | welfare gap | share closed | "
+              "who passed first as the oracle's (infer / fixed) |",
+              "| --- | --- | --- | --- | --- | --- |"]
+    for name, g in [("all", s)] + list(s["by_group"].items()):
+        if "value_of_inference" not in g:
+            continue
+        v = g["value_of_inference"]
+        same = g["same_first"]
+        lines.append(f"| {name} | {_value_cell(v['ego_realised_reward'])} | "
+                     f"{_value_cell(v['welfare'])} | {ci_text(same['infer'])} / "
+                     f"{ci_text(same['fixed'])} |")
+    mode_of = {r["job_index"]: r["mode"] for r in doc["records"]}
+    lines += ["", "The ego's step (median per loop, then mean ± 95% over loops, ms): " + ", ".join(
+        f"{m} {ci_text(mean_ci([t['ego_step_ms_median'] for t in timings if mode_of.get(t['job_index']) == m]), '.0f')}"
+        f" (inference {ci_text(mean_ci([t['inference_ms_median'] for t in timings if mode_of.get(t['job_index']) == m]), '.0f')})"
+        for m in st["modes"]) + ".", "", "![oracle minus each belief](gaps.png)", ""]
+    text = "\n".join(lines) + "\n"
+    write_text(out / "report.md", text)
+    print(text, file=sys.stderr)
+    return text

@@ -1,0 +1,161 @@
+"""What each driver achieved in a loop (issue 44): the outcome module by hand, the belief
+modes of the loop, and `experiment inference-value` end to end."""
+
+import json
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from data.refpath import path_from_positions
+from phmcts.cli import main
+from planner.game.config import PlannerConfig
+from planner.game.game import Agent
+from planner.loop.outcomes import agent_outcomes, min_ttc_s, overlap, pair_outcome
+
+
+def _straight(y: float = 0.0):
+    return path_from_positions(np.stack([np.linspace(0, 100, 201), np.full(201, y)], 1))
+
+
+def _res(s, v, a, xy, heading, s_ip=(50.0, 50.0), dt=0.1):
+    n = len(s)
+    return SimpleNamespace(
+        t=np.arange(n) * dt, s=np.asarray(s, float), v=np.asarray(v, float),
+        a=np.asarray(a, float), xy=np.asarray(xy, float), heading=np.asarray(heading, float),
+        s_ip=s_ip, traffic_xy=np.zeros((n, 0, 2)), traffic_heading=np.zeros((n, 0)),
+        traffic_ids=np.zeros(0, int), traffic_size=np.zeros((0, 2)), traffic_outcome={})
+
+
+def test_realised_reward_is_the_games_features_over_what_was_driven():
+    """Two cars cruising at 10 m/s with a = 0 for 1 s: each 0.1 s step earns the game's
+    comfort 1 and progress 1 - exp(-0.02 * 100), weighted by 0.1 / 0.5; the rewards mix
+    the egoisms by the true gammas."""
+    n = 11
+    s = np.stack([np.arange(n) * 1.0, np.arange(n) * 1.0], 1)
+    v = np.full((n, 2), 10.0)
+    xy = np.stack([np.stack([s[:, 0], np.zeros(n)], 1), np.stack([s[:, 1], np.full(n, 50.0)], 1)], 1)
+    res = _res(s, v, np.zeros((n, 2)), xy, np.zeros((n, 2)))
+    agents = (Agent(_straight(), 0, 10, 4.5, 1.8, 1.0, 15), Agent(_straight(50), 0, 10, 4.5, 1.8,
+                                                                0.0, 15))
+    per_step = 0.2 * (1.0 + 1.0 - math.exp(-2.0))
+    out = pair_outcome(res, agents, PlannerConfig(), 0.1)
+    assert out["ego_egoism"] == pytest.approx(10 * per_step, abs=1e-4)
+    assert out["welfare"] == pytest.approx(20 * per_step, abs=1e-3)
+    assert out["ego_realised_reward"] == pytest.approx(10 * per_step, abs=1e-4)  # gamma 1
+    assert out["opponent_realised_reward"] == pytest.approx(10 * per_step, abs=1e-4)  # 0: ego's
+    assert out["ego_progress_m"] == 10.0 and out["ego_time_to_clear_s"] is None
+    assert out["ego_max_abs_jerk"] == 0 and out["collisions"] == 0 and out["min_ttc_s"] is None
+
+
+def test_comfort_clearing_and_jerk_by_hand():
+    n = 6
+    a = np.array([[0, 0], [1, 0], [1, 0], [-2, 0], [0, 0], [0, 0]], float)  # last: padding
+    s = np.stack([np.array([46.0, 47, 48, 49, 53, 60]), np.zeros(n)], 1)
+    xy = np.stack([np.stack([s[:, 0], np.zeros(n)], 1), np.stack([np.zeros(n), np.full(n, 40.)],
+                                                                  1)], 1)
+    res = _res(s, np.ones((n, 2)), a, xy, np.zeros((n, 2)))
+    agents = (Agent(_straight(), 46, 1, 4.0, 1.8, 0.5, 15), Agent(_straight(40), 0, 1, 4.5, 1.8,
+                                                                0.5, 15))
+    ego = agent_outcomes(res, agents, PlannerConfig(), 0.1)[0]
+    assert ego["time_to_clear_s"] == 0.4  # s - 2 >= 50 first at s = 53 (step 4, 0.4 s)
+    assert ego["max_abs_accel"] == 2.0
+    assert ego["rms_accel"] == pytest.approx(math.sqrt(6 / 5), abs=1e-4)
+    assert ego["max_abs_jerk"] == pytest.approx(30.0)  # 1 -> -2 in 0.1 s
+    assert ego["rms_jerk"] == pytest.approx(math.sqrt((100 + 0 + 900 + 400) / 4), abs=1e-3)
+
+
+def test_time_to_collision_head_on_and_apart():
+    half = (2.25, 0.9)
+    xy1, xy2 = np.array([[0.0, 0.0]]), np.array([[24.5, 0.0]])
+    # closing at 20 m/s with 20 m between the fronts: 1.0 s
+    assert min_ttc_s(xy1, [0.0], [10.0], half, xy2, [math.pi], [10.0], half) == 1.0
+    assert min_ttc_s(xy1, [0.0], [10.0], half, xy2, [0.0], [10.0], half) is None  # same way
+    assert min_ttc_s(xy1, [0.0], [0.0], half, np.array([[3.0, 0.0]]), [0.0], [0.0], half) == 0.0
+    assert overlap([0, 0], 0.0, half, [0, 1.7], 0.0, half) and \
+        not overlap([0, 0], 0.0, half, [0, 1.9], 0.0, half)
+    assert not overlap([0, 0], 0.0, half, [np.nan, 0], 0.0, half)
+
+
+def test_a_crash_from_behind_is_the_follower_s_fault():
+    n = 3
+    s = np.array([[10.0, 5.0], [10.0, 7.0], [10.0, 9.0]])  # the opponent drives into the ego
+    v = np.array([[0.0, 20.0], [0.0, 20.0], [0.0, 20.0]])
+    xy = np.stack([np.stack([s[:, 0], np.zeros(n)], 1), np.stack([s[:, 1], np.zeros(n)], 1)], 1)
+    res = _res(s, v, np.zeros((n, 2)), xy, np.zeros((n, 2)))
+    agents = (Agent(_straight(), 10, 0, 4.5, 1.8, 0.5, 15), Agent(_straight(), 5, 10, 4.5, 1.8,
+                                                                0.5, 15))
+    out = pair_outcome(res, agents, PlannerConfig(), 0.1)
+    assert out["collisions"] == out["opponent_collisions"] == 1
+    assert out["at_fault"] == 0 and out["opponent_at_fault"] == 1
+    assert out["min_ttc_s"] == 0.0
+
+
+def _sim(capsys, *extra) -> dict:
+    assert main(["simulate", "--synthetic", "--setting", "courteous-opponent", "--duration",
+                 "2", "--iterations", "2000", "--heuristic", "noisy-gt", "--json", *extra]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_the_belief_modes_of_simulate(capsys):
+    """oracle holds the truth, fixed the prior's mean (or --held-gamma), with no inference
+    search; infer moves; every mode reports the loop's outcome."""
+    infer, oracle, fixed = (_sim(capsys, "--belief", m) for m in ("infer", "oracle", "fixed"))
+    held = _sim(capsys, "--belief", "fixed", "--held-gamma", "0.3")
+    assert {g for _, g in oracle["gamma_estimate"]} == {0.2}  # courteous-opponent's truth
+    assert {g for _, g in fixed["gamma_estimate"]} == {0.5}
+    assert {g for _, g in held["gamma_estimate"]} == {0.3}
+    assert len({g for _, g in infer["gamma_estimate"]}) > 1
+    assert oracle["timing"]["inference_ms"]["p99"] == 0 < infer["timing"]["inference_ms"]["p99"]
+    for doc, mode in ((infer, "infer"), (oracle, "oracle"), (fixed, "fixed")):
+        assert doc["belief"] == mode and doc["collisions"] == 0
+        assert doc["welfare"] == pytest.approx(doc["ego_egoism"] + doc["opponent_egoism"],
+                                               abs=2e-4)
+        assert 0 < doc["ego_realised_reward"] < 2 * 20 * 0.2  # 20 steps, features <= 2 each
+
+
+@pytest.mark.parametrize("extra, says", [
+    (["--belief", "oracle", "--law", "learned"], "switches of --belief infer"),
+    (["--belief", "fixed", "--searches", "candidates"], "switches of --belief infer"),
+    (["--belief", "oracle", "--held-gamma", "0.3"], "--held-gamma is the value of --belief fixed"),
+    (["--belief", "fixed", "--held-gamma", "1.5"], "--held-gamma must be in [0, 1]"),
+    (["--belief", "psychic"], "invalid choice"),
+])
+def test_belief_flags_that_mean_nothing_exit_2(extra, says, capsys):
+    code = main(["simulate", "--synthetic", "--setting", "courteous-opponent", *extra])
+    err = capsys.readouterr().err
+    assert code == 2 and says in err and len(err.strip().splitlines()) == 1
+
+
+def test_inference_value_quick(synthetic_dataset, tmp_path):
+    out = tmp_path / "iv"
+    assert main(["experiment", "inference-value", "--data-root", str(synthetic_dataset),
+                 "--scenario", "SYN_Roundabout", "--split", "all", "--quick", "--max-gap", "1.0",
+                 "--presets", "courteous-opponent", "--heuristic", "noisy-gt",
+                 "--out", str(out)]) == 0
+    doc = json.loads((out / "results.json").read_text())
+    st, s = doc["settings"], doc["summary"]
+    assert st["draws"] == 1 and st["modes"] == ["infer", "oracle", "fixed"]
+    assert len(doc["records"]) == st["n_pairs"] * 2 * 3  # (1 preset + 1 draw) x 3 modes
+    by = {(r["pair_index"], r["group"], r["mode"]): r for r in doc["records"]}
+    for (i, g, m), r in by.items():
+        if m == "oracle":
+            assert r["final_estimate"] == r["gamma_opponent"]
+        if m == "fixed":
+            assert r["final_estimate"] == 0.5
+        assert r["gamma_opponent"] == by[(i, g, "infer")]["gamma_opponent"]  # paired
+    for m in st["modes"]:
+        cell = s["modes"][m]["ego_realised_reward"]
+        mine = [r["ego_realised_reward"] for r in doc["records"] if r["mode"] == m]
+        assert cell["n"] == len(mine) and cell["mean"] == pytest.approx(np.mean(mine))
+    reg = s["regret"]["fixed"]["welfare"]
+    d = [by[(i, g, "oracle")]["welfare"] - by[(i, g, "fixed")]["welfare"]
+         for (i, g, m) in by if m == "fixed"]
+    assert reg["mean"] == pytest.approx(np.mean(d))
+    v = s["value_of_inference"]["welfare"]
+    assert v["gap"] == pytest.approx(np.mean(d)) and set(v) >= {"share", "ci95", "gap_ci95"}
+    assert set(s["by_group"]) == {"courteous-opponent", "drawn"}
+    assert "paper_order" in s["by_group"]["courteous-opponent"]
+    assert (out / "gaps.png").stat().st_size > 5_000
+    assert "# Value of inference" in (out / "report.md").read_text()
