@@ -176,6 +176,8 @@ def _cmd_scenes(args) -> int:
           "(the recording agreeing): " + ", ".join(
               f"{k} {v['pairs']} ({v['recorded_agrees']:.0%})" for k, v in rules.items())
           + "; by kind: " + ", ".join(f"{k} {n}" for k, n in kinds.items()))
+    print("ego_m / opp_m: metres from the start frame to the interaction point; ego_s / "
+          "opp_s: seconds the recorded drivers then took to reach it")
     print(f"{'file':>4} {'ego':>5} {'opp':>5} {'frame':>6} {'leader':>8} {'kind':>7} "
           f"{'rule':>7} {'ego_m':>6} {'opp_m':>6} {'ego_s':>5} {'opp_s':>5}")
     for p in pairs:

@@ -111,7 +111,7 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
     from planner.loop.group_loop import simulate_group
 
     from . import group_planning, online, planning
-    from .loop_report import loop_summary, print_traffic
+    from .loop_report import loop_summary, print_traffic, seconds
     from .vocabulary import belief_of, inference_config
     if args.agents != 3:
         raise DataError(f"--group needs --agents 3 (its whole group), got {args.agents}")
@@ -146,8 +146,8 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
           f"{res.min_distance_m:.2f} m, order through the interaction points: "
           f"{' > '.join(map(str, doc['order'])) or 'none'}")
     for vid, est in doc["final_estimates"].items():
-        print(f"  the ego's estimate of #{vid}: {est:.2f} (converged at "
-              f"{doc['converged_at_s'][vid]} s)")
+        print(f"  the ego's estimate of #{vid}: {est:.2f} (within 0.1 of the truth from "
+              f"{seconds(doc['converged_at_s'][vid])})")
     print_traffic(doc)
     return 0
 

@@ -29,7 +29,9 @@ def add_source_args(p) -> None:
     """``--data-root`` (default ``$INTERACTION_ROOT``) and ``--scenario`` (FT)."""
     p.add_argument("--data-root", default=os.environ.get("INTERACTION_ROOT"), metavar="DIR",
                    help="default: $INTERACTION_ROOT")
-    p.add_argument("--scenario", default=DEFAULT_SCENARIO, metavar="NAME")
+    p.add_argument("--scenario", default=DEFAULT_SCENARIO, metavar="NAME",
+                   help=f"the scenario whose training files the loops start from "
+                        f"(default {DEFAULT_SCENARIO})")
 
 
 def add_train_law(sub, positive_int, non_negative_int) -> None:
@@ -82,6 +84,9 @@ def _settings(args) -> dict:
         raise DataError("--duration must be in (0, 60] s")
     if args.address and args.backend != "ray":
         raise DataError("--address needs --backend ray")
+    if args.address:
+        from .experiments.ray_backend import check_address
+        check_address(args.address)
     if args.twin_every % args.label_every:
         raise DataError("--twin-every must be a multiple of --label-every")
     if args.quick:
@@ -166,12 +171,15 @@ def cmd_train_law(args) -> int:
     t0 = time.perf_counter()
     settings = _settings(args)
     out = check_file(args.out, (".pt",), "law checkpoint")
-    work = _prepare_work(args)
-    earlier = _earlier_wall(work)
     args.split, per_round = "train", args.pairs
     args.pairs = per_round * (args.rounds + 1)
-    pairs = contested_pairs(args)
+    pairs = contested_pairs(args)  # (a bad scenario or too few pairs: before OUT.parts)
     args.pairs = per_round
+    if args.checkpoint:  # the predictor loads, before any part is written
+        from models.checkpoint import load_members
+        load_members(args.checkpoint)
+    work = _prepare_work(args)
+    earlier = _earlier_wall(work)
     base = {"data_root": args.data_root, "checkpoint": args.checkpoint,
             "iterations": args.iterations, "duration_s": args.duration,
             "probe_iterations": args.probe_iterations, "extra": args.extra,

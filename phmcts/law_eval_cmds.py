@@ -61,12 +61,27 @@ def _eval_jobs(args, pairs: list[dict]) -> tuple[list[dict], list[dict]]:
             for i, p in enumerate(pairs) for name in presets]
     grid = InferenceConfig().candidates
     rng = np.random.default_rng(args.seed)
-    at = sorted({float(t) for t in args.sbc_at.split(",") if t.strip()})
+    at = _sbc_times(args.sbc_at)
     sbc = [base | {"pair": pairs[n % len(pairs)], "pair_index": n % len(pairs),
                    "seed": args.seed + 1 + n, "gamma_ego": float(rng.choice(grid)),
                    "gamma_opponent": float(rng.choice(grid)), "at_s": at}
            for n in range(args.sbc)]
     return laws, sbc
+
+
+SBC_MAX_S = 8.0  # the SBC loops' times, within the 8 s loops every other law run measures
+
+
+def _sbc_times(text: str) -> list[float]:
+    """``--sbc-at``: the loop times (s) at which the posterior's truth rank is read, each
+    in (0, 8]."""
+    try:
+        at = sorted({float(t) for t in text.split(",") if t.strip()})
+    except ValueError:
+        at = []
+    if not at or not all(0 < t <= SBC_MAX_S for t in at):
+        raise DataError(f"bad --sbc-at {text!r}: a comma list of times in (0, {SBC_MAX_S:g}] s")
+    return at
 
 
 def _law_summary(records: list[dict]) -> dict:
@@ -110,6 +125,7 @@ def cmd_evaluate_law(args) -> int:
         raise DataError("--data-root is required (or set INTERACTION_ROOT)")
     if not 0 < args.until <= 8:
         raise DataError("--until must be in (0, 8] s")
+    _sbc_times(args.sbc_at)  # (before any work)
     out = None
     if args.out:
         from data.outputs import check_folder

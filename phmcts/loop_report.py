@@ -21,7 +21,8 @@ def print_traffic(doc: dict) -> None:
           "standing)")
 
 
-def _s(x) -> str:
+def seconds(x) -> str:
+    """A printed time: ``2.4 s`` (one decimal, the loop's 0.1 s step), or ``never``."""
     return "never" if x is None else f"{x:.1f} s"
 
 
@@ -29,10 +30,10 @@ def print_outcome(doc: dict) -> None:
     """The pair's outcome (:func:`planner.loop.outcomes.pair_outcome`) in two lines."""
     held = f" {doc['held_gamma']}" if doc.get("held_gamma") is not None else ""
     print(f"belief {doc['belief']}{held}; welfare {doc['welfare']:.2f}, least time to "
-          f"collision {_s(doc['min_ttc_s'])}")
+          f"collision {seconds(doc['min_ttc_s'])}")
     for who in ("ego", "opponent"):
         print(f"  {who}: realised reward {doc[f'{who}_realised_reward']:.2f} (egoism "
               f"{doc[f'{who}_egoism']:.2f}), cleared the conflict at "
-              f"{_s(doc[f'{who}_time_to_clear_s'])}, {doc[f'{who}_progress_m']:.1f} m, "
+              f"{seconds(doc[f'{who}_time_to_clear_s'])}, {doc[f'{who}_progress_m']:.1f} m, "
               f"|a| <= {doc[f'{who}_max_abs_accel']:.1f} m/s^2, |jerk| <= "
               f"{doc[f'{who}_max_abs_jerk']:.0f} m/s^3")

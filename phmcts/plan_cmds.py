@@ -129,12 +129,16 @@ def _print_plan(res, value, coupled, scene, traffic: str) -> None:
     print(f"ego actions {list(res.ego_actions)}  opponent actions {list(res.opponent_actions)}")
     print(f"traffic ({traffic}): {res.traffic} vehicles checked, {res.traffic_near} "
           "within reach of the plan")
-    print(f"ego R {res.ego_reward:.3f}  opponent R {res.opponent_reward:.3f}  "
+    same = (" (equal: at gamma 0.5 each, both rewards are the mean of the two egoisms)"
+            if res.ego_reward == res.opponent_reward else "")
+    print(f"ego R {res.ego_reward:.3f}  opponent R {res.opponent_reward:.3f}{same}  "
           f"{'safe' if res.safe else 'UNSAFE (braking fallback)'}  max depth {res.max_depth}  "
           f"nodes {res.nodes}")
     print(f"against the opponent's best response {list(value.opponent_actions)}: ego R "
-          f"{value.ego_value:.3f} (the plan's value in the game), opponent R "
-          f"{value.opponent_value:.3f}")
+          f"{value.ego_value:.3f} (the plan's value in the game: the ego's actions "
+          f"against the opponent's exact best response to them; R above replays the joint "
+          f"plan the tree extracted, the tree's own opponent actions, so either can be "
+          f"higher), opponent R {value.opponent_value:.3f}")
     gain = coupled.interaction_gain
     print("interaction gain (solo optima minus the joint optimum, raw egoism): "
           + ("none (no safe joint plan)" if gain is None else f"{gain:.3f}"))

@@ -181,14 +181,14 @@ def _loop_figures(args, res, sizes, road_map) -> None:
 
 
 def _print_loop(doc: dict, heuristic: str) -> None:
-    from .loop_report import print_outcome, print_traffic
+    from .loop_report import print_outcome, print_traffic, seconds
     print(f"gamma ego {doc['gamma_ego']}, opponent {doc['gamma_opponent']} ({heuristic} "
           f"heuristic), {doc['steps']} steps in {doc['wall_time_s']:.1f} s: "
           f"{'COLLISION' if doc['collision'] else 'no collision'}, min distance "
           f"{doc['min_distance_m']:.2f} m, first through: {doc['first_through']}, "
           f"{doc['stop_violations']} stop lines passed without stopping; gamma "
-          f"estimate {doc['gamma_estimate'][-1][1]:.2f} (converged at "
-          f"{doc['converged_at_s']} s)")
+          f"estimate {doc['gamma_estimate'][-1][1]:.2f} (within 0.1 of the truth from "
+          f"{seconds(doc['converged_at_s'])})")
     print_traffic(doc)
     print_outcome(doc)
     tm = doc["timing"]

@@ -169,6 +169,8 @@ def inference_config(args):
     from planner.inference.inference import InferenceConfig
     if args.law == "learned" and args.searches != "estimate":
         raise DataError("--searches is a switch of --law search")
+    if getattr(args, "law_checkpoint", None) and args.law != "learned":
+        raise DataError("--law-checkpoint is the learned law's: give --law learned too")
     return from_flags(InferenceConfig, law=args.law, searches=args.searches)
 
 

@@ -367,3 +367,46 @@ def test_claims_average_each_pairs_seeds_before_the_interval():
     assert value["verdict"] == "reproduced"  # 0.203 ± 0.011
     depth = out["deeper search"]  # pair means 0, 1, 2: 1 ± 1.96
     assert depth["mean"] == pytest.approx(1.0) and depth["verdict"] == "not shown"
+
+
+def test_the_edges_found_since_exit_2(synthetic_dataset, tmp_path, capsys):
+    """(issue 45) Each once broke its promise: a duplicated method ran every job twice,
+    a NaN gamma and unreadable or too-late SBC times ended in a Python error (or ran 100 s
+    loops), and a shard with no job of the run died in matplotlib with files left."""
+    base = ["--data-root", str(synthetic_dataset), "--scenario", "SYN_Roundabout"]
+    cases = [
+        (["experiment", "search", *base, "--split", "all", "--methods", "mcts,mcts",
+          "--out", str(tmp_path / "a")], "names 'mcts' twice"),
+        (["experiment", "identifiability", *base, "--split", "all", "--gammas", "0,nan",
+          "--out", str(tmp_path / "b")], "bad --gammas"),
+        (["evaluate-law", *base, "--sbc-at", "a,b"], "bad --sbc-at"),
+        (["evaluate-law", *base, "--sbc-at", "100"], "bad --sbc-at"),
+        (["experiment", "search", *base, "--split", "all", "--pairs", "1", "--seeds", "1",
+          "--methods", "mcts", "--iterations", "100", "--shard", "2/3",
+          "--out", str(tmp_path / "c")], "holds no job: this run has 1 job"),
+    ]
+    for argv, says in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and says in err[0], err
+    assert not any((tmp_path / x).exists() for x in "abc")
+
+
+def test_the_pool_never_outnumbers_the_jobs_or_cores(monkeypatch):
+    """(issue 45) ``--workers 100000`` started every worker up front; now one job runs in
+    this process and two jobs in at most two."""
+    import os
+
+    from phmcts.experiments import common
+    pids = common.run_jobs(lambda job: {"pid": os.getpid()}, [{}], 100_000, "t")
+    assert pids == [{"pid": os.getpid()}]
+    made = []
+
+    class Pool:
+        def __init__(self, n):
+            made.append(n)
+            raise RuntimeError("stop")
+    monkeypatch.setattr(common, "ProcessPoolExecutor", Pool)
+    with pytest.raises(RuntimeError):
+        common.run_jobs(dict, [{}, {}], 100_000, "t")
+    assert made == [min(2, os.cpu_count() or 1)]

@@ -264,3 +264,20 @@ def test_probes_see_the_conflict_and_the_reward():
     assert f["gap_3_mean"] < 0.1 and f["gap_3_mean"] == f["gap_3_min"]  # one mode
     # comfort and progress: holding 0 m/s^2 at 8 m/s beats braking at -3 m/s^2
     assert f["egoism_3"] > f["egoism_0"] and 0 < f["egoism_0"] < 1
+
+
+def test_train_law_fails_before_it_writes_its_parts(synthetic_dataset, tmp_path, capsys):
+    """(issue 45) an unknown scenario, a checkpoint that is no checkpoint and a Ray
+    address that is no address: one line, exit 2, no ``OUT.parts/`` left."""
+    from phmcts.cli import main
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"\x80not a pickle")
+    out = tmp_path / "law.pt"
+    root = ["--data-root", str(synthetic_dataset)]
+    for extra in (["--scenario", "NOPE"],
+                  ["--scenario", "SYN_Roundabout", "--checkpoint", str(bad), "--quick"],
+                  ["--scenario", "SYN_Roundabout", "--backend", "ray", "--address", "garbage"]):
+        assert main(["train-law", *root, *extra, "--out", str(out)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("phmcts: error:")
+        assert not (tmp_path / "law.pt.parts").exists()

@@ -293,3 +293,11 @@ def test_resume_refuses_another_config_or_a_member_that_does_not_fit(
     torch.save(doc, out)
     assert _train(synthetic_dataset, out, tmp_path / "c", "--members", "2", "--resume") == 2
     assert "does not" in capsys.readouterr().err
+
+
+def test_train_into_a_folder_not_yet_made(synthetic_dataset, tmp_path):
+    """(issue 45) `--out "new dir/ü/t.pt"`: the folders are made (the log once failed
+    there, after the windows were built)."""
+    out = tmp_path / "new dir" / "ü" / "t.pt"
+    assert _train(synthetic_dataset, out, tmp_path / "cache", "--members", "1") == 0
+    assert out.is_file() and out.with_suffix(".csv").is_file()

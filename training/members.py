@@ -94,6 +94,7 @@ def write_log_row(path: Path | None, row: dict, tb=None) -> None:
     """Appends one row to the CSV log (one short write, safe from several processes)."""
     if path is not None:
         new = not path.exists()
+        path.parent.mkdir(parents=True, exist_ok=True)  # `--out "new dir/t.pt"` (issue 45)
         with open(path, "a", newline="") as f:
             w = csv.DictWriter(f, fieldnames=LOG_FIELDS)
             if new:

@@ -107,6 +107,8 @@ def _publish(mod, out: Path, doc: dict, timings: list, command: str, spec,
         run["shard_environments"] = [r.get("environment") for r in shards]
     write_json(out / "run.json", run)
     mod.report(doc | {"command": command}, timings, out)
+    print(f"wrote {out / 'results.json'}, {out / 'run.json'} and {out / 'report.md'}",
+          file=sys.stderr)
 
 
 def cmd_run(args) -> int:
@@ -128,6 +130,9 @@ def cmd_run(args) -> int:
         job["job_index"], job["traffic"] = k, args.traffic
         job["calibration"] = args.calibration
     mine = shard(jobs, spec)
+    if not mine:
+        raise DataError(f"--shard {spec[0]}/{spec[1]} holds no job: this run has "
+                        f"{len(jobs)} job{'s' * (len(jobs) != 1)}")
     done, in_journal = resumed(out, mine, settings) if args.resume else ({}, True)
     if done:
         _check_aggregates(mod, list(done.values()), settings, out)

@@ -33,7 +33,6 @@ order, without a collision, and converged by 1.5 s where the estimate should set
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -364,5 +363,4 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
               ""] + _error_lines(s) + [""] + _joint_lines(s)
     text = "\n".join(lines) + "\n"
     write_text(out / "report.md", text)
-    print(text, file=sys.stderr)
     return text

@@ -143,7 +143,9 @@ def collect(finished, jobs: list[dict], desc: str, on_done=None) -> list[dict]:
 
 def run_jobs(fn, jobs: list[dict], workers: int, desc: str, on_done=None) -> list[dict]:
     """``fn(job) -> dict`` over the jobs in ``workers`` local processes (see
-    :func:`collect`)."""
+    :func:`collect`), never more processes than jobs or cores (a pool starts every
+    worker up front: ``--workers 100000`` once made 2,000 processes)."""
+    workers = min(workers, len(jobs), os.cpu_count() or 1)
     if workers <= 1:
         return collect(((k, fn(j)) for k, j in enumerate(jobs)), jobs, desc, on_done)
     os.environ.setdefault("OMP_NUM_THREADS", "1")

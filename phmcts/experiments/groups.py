@@ -18,7 +18,6 @@ falls less.
 
 from __future__ import annotations
 
-import sys
 from functools import lru_cache
 from pathlib import Path
 
@@ -228,5 +227,4 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
     lines += ["", "![depth share](depth.png)"]
     text = "\n".join(lines) + "\n"
     write_text(out / "report.md", text)
-    print(text, file=sys.stderr)
     return text

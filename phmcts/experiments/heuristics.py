@@ -12,7 +12,6 @@ noise level, so the levels differ only in scale (common random numbers).
 from __future__ import annotations
 
 import re
-import sys
 from pathlib import Path
 
 from data.errors import DataError
@@ -108,5 +107,4 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
               "![joint errors](joint_errors.png)"]
     text = "\n".join(lines) + "\n"
     write_text(out / "report.md", text)
-    print(text, file=sys.stderr)
     return text

@@ -36,7 +36,6 @@ prediction the loop recomputes; noisy GT would need the opponent's noise draws).
 
 from __future__ import annotations
 
-import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -77,7 +76,7 @@ def parse_gammas(text: str) -> list[float]:
         g = sorted({round(float(t), 4) for t in text.split(",") if t.strip()})
     except ValueError:
         g = []
-    if not g or min(g) < 0 or max(g) > 1:
+    if not g or not all(0 <= x <= 1 for x in g):  # (NaN fails the test too)
         raise DataError(f"bad --gammas {text!r}: a comma list of values in [0, 1]")
     return g
 
@@ -284,5 +283,4 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
     lines += ["", "![information](information.png)"]
     text = "\n".join(lines) + "\n"
     write_text(out / "report.md", text)
-    print(text, file=sys.stderr)
     return text

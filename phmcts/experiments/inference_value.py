@@ -29,7 +29,6 @@ and per group (each preset, ``drawn``):
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -281,5 +280,4 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
         for m in st["modes"]) + ".", "", "![oracle minus each belief](gaps.png)", ""]
     text = "\n".join(lines) + "\n"
     write_text(out / "report.md", text)
-    print(text, file=sys.stderr)
     return text

@@ -13,7 +13,6 @@ the noisy ground truth it started from.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -145,5 +144,4 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
              *error_rows(s["by_heuristic"]), "", "![errors by step](joint_errors.png)"]
     text = "\n".join(lines) + "\n"
     write_text(out / "report.md", text)
-    print(text, file=sys.stderr)
     return text

@@ -50,7 +50,6 @@ Learned heuristic only, like ``identifiability``.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -387,5 +386,4 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
                       f"game with another seed chose what it chose in {a['second_search']:.1%}."]
     text = "\n".join(lines) + "\n"
     write_text(out / "report.md", text)
-    print(text, file=sys.stderr)
     return text

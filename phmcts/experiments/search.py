@@ -24,7 +24,6 @@ rest). Layers a plan did not reach count as 0 visits.
 from __future__ import annotations
 
 import json
-import sys
 from functools import lru_cache
 from pathlib import Path
 
@@ -117,6 +116,8 @@ def parse_methods(text: str) -> list[str]:
         method, heuristic, space = parse_method(spec)
         if method not in METHODS or heuristic not in HEURISTICS or space not in RANGE_SPACES:
             raise DataError(f"bad method {spec!r}: expected method[/heuristic[/sv|xy]]")
+        if spec in out:
+            raise DataError(f"--methods names {spec!r} twice (every job would run twice)")
         out.append(spec)
     if not out:
         raise DataError("--methods is empty")
@@ -304,5 +305,4 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
              "![rewards](rewards.png)"]
     text = "\n".join(lines) + "\n"
     write_text(out / "report.md", text)
-    print(text, file=sys.stderr)
     return text

@@ -20,7 +20,7 @@ state ``k`` to state ``k + 1`` (``n - 1`` of them for ``n`` recorded states).
   sim_dt`` (m/s^3), over the executed steps.
 * **Time to collision** (:func:`min_ttc_s`): at every recorded step, both boxes moved on
   at their current speed along their current heading (constant velocity, nuPlan's
-  projection) for up to :data:`TTC_HORIZON_S` in 0.1 s steps; the first time they
+  projection, its 3 s in 0.1 s steps) for up to :data:`TTC_HORIZON_S`; the first time they
   overlap. The minimum over the loop, with the other planned agents and with the
   replayed traffic apart; None where no projection met within the horizon; 0 in
   contact.

@@ -158,7 +158,7 @@ def converged_at(t: np.ndarray, estimate: np.ndarray, truth: float,
     if not ok[-1]:
         return None
     bad = np.flatnonzero(~ok)
-    return float(t[0 if len(bad) == 0 else bad[-1] + 1])
+    return round(float(t[0 if len(bad) == 0 else bad[-1] + 1]), 3)  # 2.4, not 2.4000000000000004
 
 
 def loop_joint(res: SimResult, cfg: PlannerConfig, sim) -> dict:
