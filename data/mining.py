@@ -36,7 +36,7 @@ Pairs come out sorted by (file, case, start frame, ego id, opponent id).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -110,6 +110,15 @@ class InteractionPair:
         """Who of the two reached the interaction point first in the recording (hindsight:
         a check of the rule, never an input)."""
         return "ego" if self.ego_time_s <= self.opponent_time_s else "opponent"
+
+    def swapped(self) -> "InteractionPair":
+        """The same scene with the roles swapped: the opponent is the ego (``scenes
+        --ego-role`` picks one of the two; this gives the other)."""
+        return replace(self, ego_id=self.opponent_id, opponent_id=self.ego_id,
+                       leader="opponent" if self.leader == "ego" else "ego",
+                       ego_distance_m=self.opponent_distance_m,
+                       opponent_distance_m=self.ego_distance_m,
+                       ego_time_s=self.opponent_time_s, opponent_time_s=self.ego_time_s)
 
     def to_json(self) -> dict:
         d = asdict(self)

@@ -32,8 +32,14 @@ def print_outcome(doc: dict) -> None:
     print(f"belief {doc['belief']}{held}; welfare {doc['welfare']:.2f}, least time to "
           f"collision {seconds(doc['min_ttc_s'])}")
     for who in ("ego", "opponent"):
-        print(f"  {who}: realised reward {doc[f'{who}_realised_reward']:.2f} (egoism "
+        r = doc[f"{who}_realised_reward"]
+        print(f"  {who}: realised reward {'n/a' if r is None else f'{r:.2f}'} (egoism "
               f"{doc[f'{who}_egoism']:.2f}), cleared the conflict at "
               f"{seconds(doc[f'{who}_time_to_clear_s'])}, {doc[f'{who}_progress_m']:.1f} m, "
               f"|a| <= {doc[f'{who}_max_abs_accel']:.1f} m/s^2, |jerk| <= "
               f"{doc[f'{who}_max_abs_jerk']:.0f} m/s^3")
+    if doc.get("replaced"):
+        h = doc["replaced"]
+        print(f"  the human the ego replaced: egoism {h['egoism']:.2f}, cleared the conflict "
+              f"at {seconds(h['time_to_clear_s'])}, {h['progress_m']:.1f} m, |a| <= "
+              f"{h['max_abs_accel']:.1f} m/s^2, |jerk| <= {h['max_abs_jerk']:.1f} m/s^3")

@@ -242,3 +242,52 @@ def plan_errors(fd: FileData, scene: Scene, heuristic: str, iterations: int, see
                               np.random.default_rng([seed, pair_index]), gammas=gammas,
                               checkpoint=checkpoint, noise_m=noise_m, obstacles=obstacles)
     return res, opponent_errors(res, pred, scene, cfg)
+
+
+def replay_of(scene: Scene):
+    """The recorded opponent of ``scene`` from its start frame on, as the loop replays it
+    (:class:`planner.loop.closed_loop.Replay`, ``--opponent-driver log``)."""
+    from planner.loop.closed_loop import Replay
+    o = scene.opponent
+    if len(o.s) - o.start < 2:
+        raise DataError("the opponent's recording ends at the start frame: nothing to replay")
+    return Replay(o.s[o.start:], o.v[o.start:])
+
+
+def recorded_outcome(scene: Scene, steps: int, agents, cfg: PlannerConfig,
+                     sim_dt: float) -> dict:
+    """:func:`planner.loop.outcomes.pair_outcome` of the two recorded humans over the
+    first ``steps`` steps from the start frame (fewer where a recording ends): what the
+    drivers the loop's cars stand for did (``agents``: the loop's, for sizes, paths and
+    gammas)."""
+    from types import SimpleNamespace
+
+    from planner.loop.outcomes import pair_outcome
+    e, o = scene.ego, scene.opponent
+    n = min(steps + 1, len(e.s) - e.start, len(o.s) - o.start)
+    cut = [slice(a.start, a.start + n) for a in (e, o)]
+    v = np.stack([e.v[cut[0]], o.v[cut[1]]], 1)
+    res = SimpleNamespace(
+        t=np.arange(n) * sim_dt, s=np.stack([e.s[cut[0]], o.s[cut[1]]], 1), v=v,
+        a=np.concatenate([np.diff(v, axis=0) / sim_dt, np.zeros((1, 2))]),
+        xy=np.stack([e.track.xy[cut[0]], o.track.xy[cut[1]]], 1),
+        heading=np.stack([e.track.psi[cut[0]], o.track.psi[cut[1]]], 1),
+        s_ip=(e.s_ip, o.s_ip), traffic_xy=np.zeros((n, 0, 2)),
+        traffic_heading=np.zeros((n, 0)), traffic_ids=np.zeros(0, int),
+        traffic_size=np.zeros((0, 2)), traffic_outcome={})
+    return pair_outcome(res, agents, cfg, sim_dt)
+
+
+REPLACED_SKIP = ("ego_realised_reward", "ego_max_lateral_accel_mps2")
+"""Not reported of a recorded human: a reward at a gamma it has not, and a lateral
+acceleration read off the curvature of a path fitted to its noisy positions (up to 17
+m/s^2 on FT, where the planned cars keep to 4 by the game's envelope)."""
+
+
+def replaced_outcome(scene: Scene, steps: int, agents, cfg: PlannerConfig,
+                     sim_dt: float) -> dict:
+    """The recorded ego's figures of :func:`recorded_outcome` (``ego_`` dropped, less
+    :data:`REPLACED_SKIP`): what the human the loop's ego replaced did."""
+    return {k.removeprefix("ego_"): v for k, v in recorded_outcome(
+        scene, steps, agents, cfg, sim_dt).items()
+        if k.startswith("ego_") and k not in REPLACED_SKIP}

@@ -18,6 +18,7 @@ from .vocabulary import (
     PRESETS,
     add_inference_args,
     add_calibration_arg,
+    add_driver_arg,
     add_lateral_accel_arg,
     add_traffic_arg,
     belief_of,
@@ -56,6 +57,7 @@ def add_simulate(sub, positive_int, non_negative_int) -> None:
     p.add_argument("--group", type=non_negative_int, default=None, metavar="I",
                    help="index into the file's mined groups (see `phmcts scenes --agents 3`)")
     add_inference_args(p)
+    add_driver_arg(p)
     p.set_defaults(run=cmd_simulate)
 
 
@@ -81,6 +83,14 @@ def add_evaluate_joint(sub, positive_int, non_negative_int) -> None:
 
 
 def _gammas(args) -> tuple[float, float]:
+    if getattr(args, "opponent_driver", "ph-mcts") == "log":  # the human has no gamma
+        if args.setting or args.gamma_opponent is not None:
+            raise DataError("--opponent-driver log: the recorded human has no gamma; give "
+                            "--gamma-ego G alone")
+        if args.gamma_ego is None or not (np.isfinite(args.gamma_ego)
+                                          and 0 <= args.gamma_ego <= 1):
+            raise DataError("--opponent-driver log needs --gamma-ego G in [0, 1]")
+        return args.gamma_ego, 0.5  # (a placeholder the loop never plans with)
     if args.setting and (args.gamma_ego is not None or args.gamma_opponent is not None):
         raise DataError("give --setting or --gamma-ego/--gamma-opponent, not both")
     if args.setting:
@@ -143,10 +153,17 @@ def cmd_simulate(args) -> int:
     cfg = planning.planner_config((scene.ego, scene.opponent),
                                   lateral_accel_mps2=args.lateral_accel)
     belief = belief_of(args)
+    log = args.opponent_driver == "log"
+    if log and (belief["belief"] == "oracle" or args.heuristic == "noisy-gt"):
+        raise DataError("--opponent-driver log takes --belief infer or fixed (a human's "
+                        "gamma has no truth) and --heuristic learned or none (no plan to "
+                        "view noisily)")
     sim = SimConfig(duration_s=args.duration, iterations=args.iterations,
-                    inference=inference_config(args), **belief)
+                    inference=inference_config(args), opponent_driver=args.opponent_driver,
+                    **belief)
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, heuristic,
-                   args.seed, traffic, law=loop_law(sim.inference, args.law_checkpoint))
+                   args.seed, traffic, law=loop_law(sim.inference, args.law_checkpoint),
+                   replay=planning.replay_of(scene) if log else None)
     wall = time.perf_counter() - t0
     _loop_figures(args, res, ((ego.length, ego.width), (opp.length, opp.width)),
                   fd.road_map)
@@ -161,7 +178,12 @@ def cmd_simulate(args) -> int:
            "joint": loop_joint(res, cfg, sim),
            **loop_summary(args, wall, res.timing_summary(), traffic, res.traffic_outcome,
                           contacts=True), "calibration": online.summary(cal), **belief,
-           **pair_outcome(res, (ego, opp), cfg, sim.sim_dt)}
+           **pair_outcome(res, (ego, opp), cfg, sim.sim_dt),
+           "opponent_driver": args.opponent_driver}
+    if log:  # the human's reward at a gamma it has not; what the replaced human did
+        doc["gamma_opponent"] = doc["opponent_realised_reward"] = None
+        doc["replaced"] = planning.replaced_outcome(scene, doc["steps"], (ego, opp), cfg,
+                                                    sim.sim_dt)
     if args.json:
         print(json.dumps(doc))
     else:

@@ -16,13 +16,13 @@ from data.errors import DataError
 from data.traffic import TRAFFIC_SOURCES
 from models.calibration import CALIBRATIONS
 from training.stream import EVAL_CALIBRATIONS
-from planner.game.config import (GUIDING, HEURISTICS, LATERAL_ACCEL_MPS2, MAX_ITERATIONS,
+from planner.game.config import (DRIVERS, GUIDING, HEURISTICS, LATERAL_ACCEL_MPS2, MAX_ITERATIONS,
                                  METHODS, PRESETS, RANGE_SPACES)
 
 __all__ = ["SPLITS", "TRAFFIC_SOURCES", "add_traffic_arg", "add_calibration_arg",
            "add_lateral_accel_arg", "GUIDING", "HEURISTICS", "MAX_ITERATIONS", "METHODS", "PRESETS",
            "RANGE_SPACES", "INFERENCE_SWITCHES", "LANE_ENCODERS", "CALIBRATIONS", "EVAL_CALIBRATIONS", "LOOP_CALIBRATIONS", "non_negative_int", "positive_int", "at_most", "budget",
-           "add_inference_args", "add_law_source_args", "add_searches_arg", "belief_of", "add_law_args", "from_flags", "inference_config",
+           "add_inference_args", "add_driver_arg", "add_law_source_args", "add_searches_arg", "belief_of", "add_law_args", "from_flags", "inference_config",
            "loop_law"]
 
 INFERENCE_SWITCHES = ("law", "searches")
@@ -110,6 +110,13 @@ def add_inference_args(p) -> None:
                         "--searches apply to infer only")
     p.add_argument("--held-gamma", type=float, metavar="G",
                    help="with --belief fixed: the gamma held (default the prior's mean)")
+
+
+def add_driver_arg(p) -> None:
+    """``--opponent-driver ph-mcts|log`` (``simulate``, ``experiment inference-value``)."""
+    p.add_argument("--opponent-driver", choices=DRIVERS, default="ph-mcts",
+                   help="who drives the other car: PH-MCTS at its gamma (default), or the "
+                        "recorded human replayed (the ego takes the other driver's place)")
 
 
 def add_law_source_args(p) -> None:

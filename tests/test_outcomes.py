@@ -159,3 +159,79 @@ def test_inference_value_quick(synthetic_dataset, tmp_path):
     assert "paper_order" in s["by_group"]["courteous-opponent"]
     assert (out / "gaps.png").stat().st_size > 5_000
     assert "# Value of inference" in (out / "report.md").read_text()
+
+
+def test_against_the_recorded_human(capsys):
+    """`--opponent-driver log`: the opponent follows its recording step for step (the
+    loop's states are the recorded ones), the ego still infers from its actions, and the
+    human the ego replaced is reported from the recording."""
+    from phmcts import planning, sources
+    from planner.loop.closed_loop import SimConfig, simulate
+    assert main(["simulate", "--synthetic", "--opponent-driver", "log", "--gamma-ego", "0.5",
+                 "--duration", "2", "--iterations", "2000", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["opponent_driver"] == "log" and doc["gamma_opponent"] is None
+    assert doc["opponent_realised_reward"] is None and doc["replaced"]["egoism"] > 0
+    assert len({g for _, g in doc["gamma_estimate"]}) > 1  # it infers the human's gamma
+    fd = sources.synthetic_file(0, contested=True)
+    scene = sources.scene_of(fd, 0)
+    ego, opp = planning.agents(scene, 0.5, 0.5)
+    cfg = planning.planner_config((scene.ego, scene.opponent))
+    replay = planning.replay_of(scene)
+    res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg,
+                   SimConfig(duration_s=2, iterations=1000, opponent_driver="log",
+                             belief="fixed"), None, 0, replay=replay)
+    n = len(res.t)
+    np.testing.assert_allclose(res.s[:, 1], replay.s[:n])
+    np.testing.assert_allclose(res.v[:, 1], replay.v[:n])
+    with pytest.raises(ValueError, match="no oracle"):
+        SimConfig(opponent_driver="log", belief="oracle")
+    with pytest.raises(ValueError, match="needs one"):
+        simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg,
+                 SimConfig(duration_s=1, opponent_driver="log"), None, 0)
+
+
+@pytest.mark.parametrize("extra, says", [
+    (["--opponent-driver", "log", "--setting", "courteous-ego"], "has no gamma"),
+    (["--opponent-driver", "log", "--gamma-ego", "0.5", "--belief", "oracle"],
+     "takes --belief infer or fixed"),
+    (["--opponent-driver", "log", "--gamma-ego", "0.5", "--heuristic", "noisy-gt"],
+     "--heuristic learned or none"),
+])
+def test_log_driver_flags_that_mean_nothing_exit_2(extra, says, capsys):
+    assert main(["simulate", "--synthetic", *extra]) == 2
+    err = capsys.readouterr().err
+    assert says in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_pair_swapped_is_the_other_role():
+    from phmcts import sources
+    pair = sources.scene_of(sources.synthetic_file(0), 0).pair
+    sw = pair.swapped()
+    assert (sw.ego_id, sw.opponent_id) == (pair.opponent_id, pair.ego_id)
+    assert sw.leader != pair.leader and sw.swapped() == pair
+    assert sw.ego_distance_m == pair.opponent_distance_m
+
+
+def test_inference_value_against_recorded_humans(synthetic_dataset, tmp_path, capsys):
+    out = tmp_path / "ivlog"
+    base = ["experiment", "inference-value", "--data-root", str(synthetic_dataset),
+            "--scenario", "SYN_Roundabout", "--split", "all", "--quick", "--max-gap", "1.0",
+            "--opponent-driver", "log", "--held-gammas", "0,1"]
+    assert main([*base, "--out", str(out)]) == 0
+    doc = json.loads((out / "results.json").read_text())
+    st, s = doc["settings"], doc["summary"]
+    assert st["modes"] == ["infer", "fixed", "fixed@0", "fixed@1"]
+    assert st["roles"] == ["leader", "follower"]
+    assert len(doc["records"]) == st["n_pairs"] * 2 * 4
+    assert {r["group"] for r in doc["records"]} == {"log-leader", "log-follower"}
+    for r in doc["records"]:
+        assert r["gamma_opponent"] is None and r["replaced"]["egoism"] > 0
+        if r["mode"].startswith("fixed@"):
+            assert r["final_estimate"] == float(r["mode"].split("@")[1])
+    assert s["best_fixed"]["mode"] in st["modes"][1:]
+    assert set(s["replaced"]) >= {"time_to_clear_s", "max_abs_jerk"}
+    assert "value_of_inference" not in s and "Against the recorded humans" in (
+        out / "report.md").read_text()
+    assert main([*base, "--modes", "infer,oracle", "--out", str(tmp_path / "x")]) == 2
+    assert "no oracle" in capsys.readouterr().err

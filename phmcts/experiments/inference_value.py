@@ -29,15 +29,19 @@ and per group (each preset, ``drawn``):
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 
 from data.contest import free_drive_gap_s
+from data.errors import DataError
 from data.outputs import write_text
 from data.plotting import new_axes, save
 
-from ..vocabulary import GUIDING, PRESETS, add_law_source_args, budget, inference_config, loop_law
+from ..vocabulary import (GUIDING, PRESETS, add_driver_arg, add_law_source_args, budget,
+                          inference_config, loop_law)
+from ..planning import replaced_outcome
 from .closed_loop import EXPECTED, _step_times
 from .common import ci_text, mean_ci, pair_settings
 from .loops import add_contest_args, contested_pairs, loop_budget, run_loop
@@ -46,6 +50,7 @@ HELP = "the ego's outcome when it infers the opponent's gamma, knows it, or hold
 QUICK_HELP = "2 pairs, 1 seed, 1 draw, 3 s loops of 2,000 iterations per plan"
 DEFAULT_PAIRS = 30
 MODES = ("infer", "oracle", "fixed")
+ROLES = ("leader", "follower")
 TIMING_KEYS = ("wall_time_s", "ego_step_ms_median", "ego_step_ms_p99",
                "opponent_step_ms_median", "inference_ms_median")
 METRICS = ("ego_realised_reward", "opponent_realised_reward", "ego_egoism",
@@ -67,14 +72,49 @@ def add_args(p, positive_int) -> None:
     p.add_argument("--duration", type=float, default=8.0, metavar="S")
     add_contest_args(p)
     add_law_source_args(p)
+    add_driver_arg(p)
+    p.add_argument("--roles", metavar="LIST",
+                   help="which driver of each pair the ego is: leader, follower or both "
+                        "(default: leader; with --opponent-driver log: leader,follower)")
+    p.add_argument("--ego-gammas", default="0.5", metavar="LIST",
+                   help="with --opponent-driver log: the ego's gammas (default 0.5)")
+    p.add_argument("--held-gammas", metavar="LIST",
+                   help="more fixed beliefs, one loop each (default with --opponent-driver "
+                        "log: 0,0.25,0.75,1, so the best fixed gamma in hindsight is a bound)")
 
 
-def _modes(text: str) -> list[str]:
-    from data.errors import DataError
+def _modes(text: str, log: bool) -> list[str]:
     modes = [t.strip() for t in text.split(",") if t.strip()]
     if not modes or any(m not in MODES for m in modes) or len(set(modes)) != len(modes):
         raise DataError(f"bad --modes {text!r}: distinct names of {', '.join(MODES)}")
+    if log and "oracle" in modes:
+        raise DataError("--opponent-driver log: no oracle, a recorded human's gamma has no "
+                        "truth (give --modes infer,fixed)")
     return modes
+
+
+def _gamma_list(text: str | None, what: str) -> list[float]:
+    try:
+        g = [float(t) for t in (text or "").split(",") if t.strip()]
+    except ValueError:
+        g = [math.nan]
+    if not all(0 <= x <= 1 for x in g) or len(set(g)) != len(g):
+        raise DataError(f"bad {what} {text!r}: distinct gammas in [0, 1]")
+    return g
+
+
+def _roles(args, log: bool) -> list[str]:
+    text = args.roles or ("leader,follower" if log else "leader")
+    roles = [t.strip() for t in text.split(",") if t.strip()]
+    if not roles or any(r not in ROLES for r in roles) or len(set(roles)) != len(roles):
+        raise DataError(f"bad --roles {text!r}: leader, follower or both")
+    return roles
+
+
+def _belief(mode: str) -> tuple[str, float | None]:
+    """``("fixed", 0.25)`` of ``fixed@0.25``; ``(mode, None)`` otherwise."""
+    name, _, held = mode.partition("@")
+    return name, float(held) if held else None
 
 
 def _gamma_pairs(presets: list[str], draws: int, pair_index: int, grid) -> list[dict]:
@@ -88,55 +128,84 @@ def _gamma_pairs(presets: list[str], draws: int, pair_index: int, grid) -> list[
 
 
 def build(args) -> tuple[dict, list[dict]]:
-    from data.errors import DataError
+    log = args.opponent_driver == "log"
     presets, duration, its = loop_budget(args, 2, 3.0)
     if not 0 <= args.draws <= 100:
         raise DataError(f"--draws takes 0 to 100 gamma pairs, got {args.draws}")
     draws = min(args.draws, 1) if args.quick else args.draws
-    modes = _modes(args.modes)
+    modes = _modes(args.modes if not (log and args.modes == ",".join(MODES))
+                   else "infer,fixed", log)
+    held = _gamma_list(args.held_gammas if args.held_gammas is not None
+                       else ("0,0.25,0.75,1" if log else ""), "--held-gammas")
+    modes += [f"fixed@{g:g}" for g in held]
+    roles = _roles(args, log)
+    if log and args.heuristic == "noisy-gt":
+        raise DataError("--opponent-driver log needs --heuristic learned (a recorded human "
+                        "has no plan to view noisily)")
     pairs = contested_pairs(args)
     inf = inference_config(args)
     inference = {"law": inf.law, "searches": inf.searches}
     settings = pair_settings(args, args.pairs, pairs) | {
-        "presets": presets, "draws": draws, "modes": modes, "heuristic": args.heuristic,
-        "iterations": its, "duration_s": duration, "max_gap_s": args.max_gap,
-        "inference": inference}
-    jobs = [{"pair": p, "pair_index": i, "seed": s, "mode": mode, "data_root": args.data_root,
+        "presets": [] if log else presets, "draws": 0 if log else draws, "modes": modes,
+        "roles": roles, "opponent_driver": args.opponent_driver,
+        "heuristic": args.heuristic, "iterations": its, "duration_s": duration,
+        "max_gap_s": args.max_gap, "inference": inference}
+    if log:
+        settings["ego_gammas"] = _gamma_list(args.ego_gammas, "--ego-gammas")
+    jobs = [{"pair": p, "pair_index": i, "seed": s, "mode": mode, "role": role,
+             "opponent_driver": args.opponent_driver, "data_root": args.data_root,
              "checkpoint": args.checkpoint, "heuristic": args.heuristic, "iterations": its,
              "duration_s": duration, "inference": inference,
              "law_checkpoint": args.law_checkpoint} | g
-            for i, p in enumerate(pairs) for s in range(args.seeds)
-            for g in _gamma_pairs(presets, draws, i, inf.candidates) for mode in modes]
+            for i, p in enumerate(pairs) for s in range(args.seeds) for role in roles
+            for g in (_log_gammas(settings["ego_gammas"], role) if log else
+                      _gamma_pairs(presets, draws, i, inf.candidates))
+            for mode in modes]
     return settings, jobs
+
+
+def _log_gammas(gammas: list[float], role: str) -> list[dict]:
+    """Against a recorded human: the ego's gammas; the human's a placeholder (0.5) the
+    loop never plans with."""
+    return [{"group": f"log-{role}", "gamma_ego": g, "gamma_opponent": 0.5} for g in gammas]
 
 
 def run_job(job: dict) -> dict:
     from planner.inference.inference import InferenceConfig
     from planner.loop.closed_loop import SimConfig
     from planner.loop.outcomes import pair_outcome
+    belief, held = _belief(job["mode"])
+    driver = job.get("opponent_driver", "ph-mcts")
     sim = SimConfig(duration_s=job["duration_s"], iterations=job["iterations"],
-                    inference=InferenceConfig(**job["inference"]), belief=job["mode"])
-    law = loop_law(sim.inference, job.get("law_checkpoint")) if job["mode"] == "infer" else None
+                    inference=InferenceConfig(**job["inference"]), belief=belief,
+                    held_gamma=held, opponent_driver=driver)
+    law = loop_law(sim.inference, job.get("law_checkpoint")) if belief == "infer" else None
     run = run_loop(job, sim, job["heuristic"], law=law)
     res, scene = run.res, run.scene
     ge, go = run.agents[0].gamma, run.agents[1].gamma
     group = job.get("preset", job.get("group"))
+    outcome = pair_outcome(res, run.agents, run.cfg, sim.sim_dt)
+    extra = {}
+    if driver == "log":  # no gamma, no reward of the human; what the replaced one did
+        go = outcome["opponent_realised_reward"] = None
+        extra["replaced"] = replaced_outcome(scene, len(res.t) - 1, run.agents, run.cfg,
+                                             sim.sim_dt)
     gap = free_drive_gap_s(scene.pair, run.fd.tracks, scene.speed_limit_mps,
                            road_map=run.fd.road_map)
     return {k: job[k] for k in ("pair_index", "seed", "mode")} | {
-        "group": group, "draw": job.get("draw"), "gamma_ego": ge, "gamma_opponent": go,
+        "role": job.get("role", "leader"), "opponent_driver": driver, "group": group, "draw": job.get("draw"), "gamma_ego": ge, "gamma_opponent": go,
         "free_gap_s": round(float(gap), 4), "kind": scene.pair.kind, "rule": scene.pair.rule,
         "first_through": res.first_through, "expected_first": EXPECTED.get(group),
         "collision": bool(res.collision), "min_distance_m": round(float(res.min_distance_m), 4),
         "stop_violations": int(res.stop_violations),
         "final_estimate": round(float(res.gamma_estimate[-1]), 4),
         "converged_at_s": res.converged_at_s(), "steps": int(len(res.t) - 1),
-        "wall_time_s": run.wall_s, **_step_times(res),
-        **pair_outcome(res, run.agents, run.cfg, sim.sim_dt)}
+        "wall_time_s": run.wall_s, **_step_times(res), **outcome, **extra}
 
 
 def _key(r: dict) -> tuple:
-    return r["pair_index"], r["seed"], r["group"], r["draw"]
+    return r["pair_index"], r["seed"], r.get("role", "leader"), r["group"], r["draw"], \
+        r["gamma_ego"]
 
 
 def _stats(values) -> dict:
@@ -193,6 +262,16 @@ def summarise(rows: list[dict], modes: list[str]) -> dict:
                                          if k in by_mode["oracle"]]) for m in modes}
     if {"oracle", "fixed", "infer"} <= set(modes):
         out["value_of_inference"] = {k: _share(by_mode, k) for k in VALUE_METRICS}
+    fixed = [m for m in modes if m.startswith("fixed")]
+    if "oracle" not in modes and len(fixed) > 1:  # (a recorded human): hindsight's bound
+        best = max(fixed, key=lambda m: out["modes"][m]["ego_realised_reward"]["mean"] or -1e9)
+        out["best_fixed"] = {"mode": best, **{
+            f"infer_minus_{name}": {k: mean_ci(_paired(by_mode, "infer", m, k)[1])
+                                    for k in METRICS}
+            for name, m in (("fixed", "fixed"), ("best_fixed", best)) if "infer" in modes}}
+    replaced = [r["replaced"] for r in by_mode[modes[0]].values() if "replaced" in r]
+    if replaced:
+        out["replaced"] = {k: _stats([h[k] for h in replaced]) for k in replaced[0]}
     exp = [r for r in rows if r["expected_first"] is not None]
     if exp:
         out["paper_order"] = {m: mean_ci([float(r["first_through"] == r["expected_first"])
@@ -201,7 +280,7 @@ def summarise(rows: list[dict], modes: list[str]) -> dict:
 
 
 def aggregate(records: list[dict], settings: dict) -> dict:
-    groups = [g for g in settings["presets"] + ["drawn"]
+    groups = [g for g in settings["presets"] + ["drawn"] + [f"log-{r}" for r in ROLES]
               if any(r["group"] == g for r in records)]
     return summarise(records, settings["modes"]) | {"by_group": {
         g: summarise([r for r in records if r["group"] == g], settings["modes"])
@@ -240,6 +319,32 @@ def _value_cell(v: dict) -> str:
     return f"{gap} | {v['share']:.2f} [{lo:.2f}, {hi:.2f}]{sig}"
 
 
+LOG_METRICS = ("ego_realised_reward", "ego_time_to_clear_s", "ego_max_abs_accel",
+               "ego_max_abs_jerk", "collisions", "at_fault")
+
+
+def _log_lines(s: dict) -> list[str]:
+    """Against recorded humans: infer against fixed and the best fixed belief in
+    hindsight (paired), and the human the ego replaced (empty without such groups)."""
+    groups = [(n, g) for n, g in [("all", s)] + list(s["by_group"].items()) if "best_fixed" in g]
+    if not groups:
+        return []
+    lines = ["Against the recorded humans: infer minus fixed (0.5) and minus the best fixed "
+             "gamma in hindsight (paired, mean ± 95%), and the human the ego replaced "
+             "(from the recording, over the loop's steps):", "",
+             "| group | best fixed | " + " | ".join(f"infer - fixed: {k}" for k in LOG_METRICS)
+             + " | infer - best: ego reward | replaced: time to clear [s] | replaced: max "
+             "abs accel | replaced: max abs jerk |", "|" + " --- |" * (len(LOG_METRICS) + 6)]
+    for name, g in groups:
+        b, h = g["best_fixed"], g.get("replaced", {})
+        lines.append(f"| {name} | {b['mode']} | " + " | ".join(
+            ci_text(b["infer_minus_fixed"][k], ".3f") for k in LOG_METRICS)
+            + f" | {ci_text(b['infer_minus_best_fixed']['ego_realised_reward'], '.3f')} | "
+            + " | ".join(ci_text(h[k], ".2f") if k in h else "–" for k in
+                         ("time_to_clear_s", "max_abs_accel", "max_abs_jerk")) + " |")
+    return lines + [""]
+
+
 def report(doc: dict, timings: list[dict], out: Path) -> str:
     s, st = doc["summary"], doc["settings"]
     save(plot_gaps(s), out / "gaps.png")
@@ -266,13 +371,14 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
               "who passed first as the oracle's (infer / fixed) |",
               "| --- | --- | --- | --- | --- | --- |"]
     for name, g in [("all", s)] + list(s["by_group"].items()):
-        if "value_of_inference" not in g:
+        if "value_of_inference" not in g or "same_first" not in g:
             continue
         v = g["value_of_inference"]
         same = g["same_first"]
         lines.append(f"| {name} | {_value_cell(v['ego_realised_reward'])} | "
                      f"{_value_cell(v['welfare'])} | {ci_text(same['infer'])} / "
                      f"{ci_text(same['fixed'])} |")
+    lines += _log_lines(s)
     mode_of = {r["job_index"]: r["mode"] for r in doc["records"]}
     lines += ["", "The ego's step (median per loop, then mean ± 95% over loops, ms): " + ", ".join(
         f"{m} {ci_text(mean_ci([t['ego_step_ms_median'] for t in timings if mode_of.get(t['job_index']) == m]), '.0f')}"

@@ -78,8 +78,8 @@ class LoopRun(NamedTuple):
 
 def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,
              on_state=None) -> LoopRun:
-    """The closed loop of a job (``pair``, ``preset`` or ``gamma_ego`` and
-    ``gamma_opponent``, ``seed``, ``pair_index``, ``data_root``, ``checkpoint``,
+    """The closed loop of a job (``pair``, ``role``: default leader, ``follower`` swaps the
+    pair's roles; ``preset`` or ``gamma_ego`` and ``gamma_opponent``, ``seed``, ``pair_index``, ``data_root``, ``checkpoint``,
     ``traffic``: default none, ``calibration``: default banded) as this experiment runs it, with the loop's seed ``seed *
     10007 + pair index`` (or ``loop_seed``); one torch thread; ``observer``, ``law``, ``on_state``: see
     :func:`planner.loop.simulate`."""
@@ -92,6 +92,9 @@ def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,
     from .. import adapters, online, planning
     torch.set_num_threads(1)
     fd, scene = scene_for(job)
+    if job.get("role", "leader") == "follower":  # the ego takes the follower's place
+        from data.scene import build_scene
+        scene = build_scene(fd.tracks, scene.pair.swapped(), fd.road_map)
     gammas = (PRESETS[job["preset"]] if "preset" in job
               else (job["gamma_ego"], job["gamma_opponent"]))
     ego, opp = planning.agents(scene, *gammas)
@@ -104,8 +107,9 @@ def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,
                                     sim.sim_dt, job["checkpoint"], calibration=cal)
     cfg = planning.planner_config((scene.ego, scene.opponent))
     t0 = time.perf_counter()
+    replay = planning.replay_of(scene) if sim.opponent_driver == "log" else None
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, h,
                    job.get("loop_seed", job["seed"] * 10007 + job["pair_index"]), traffic,
-                   observer=observer, law=law, on_state=on_state)
+                   observer=observer, law=law, on_state=on_state, replay=replay)
     return LoopRun(res, fd, scene, (ego, opp), h, time.perf_counter() - t0, traffic, cal,
                    cfg)

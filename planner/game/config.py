@@ -38,6 +38,9 @@ GROUP_METHODS = ("ph-mcts", "mcts", "ibr")
 HEURISTICS = ("learned", "noisy-gt", "none")
 GUIDING = ("learned", "noisy-gt")  # the heuristics that guide (not "none")
 RANGE_SPACES = ("sv", "xy")
+DRIVERS = ("ph-mcts", "log")
+"""Who drives the other car in a closed loop: the reactive game planner at its gamma, or
+the recorded human replayed (nuPlan's non-reactive mode); the environment's drivers."""
 PRESETS = {  # the paper's closed-loop settings: (gamma ego, gamma opponent)
     "courteous-ego": (0.2, 0.9),       # a courteous ego against an egoistic opponent
     "courteous-opponent": (0.9, 0.2),  # the reverse

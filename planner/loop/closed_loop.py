@@ -38,7 +38,7 @@ import numpy as np
 from data.constants import FRAME_DT
 from data.prediction import Prediction
 
-from ..game.config import PRESETS, PlannerConfig
+from ..game.config import DRIVERS, PRESETS, PlannerConfig
 from ..game.game import Agent
 from ..game.ranges import ranges_from_prediction
 from ..inference.belief import BELIEFS
@@ -51,7 +51,7 @@ from .loop_traffic import LoopTraffic
 from .sim_record import TIMINGS, Recorder, SimResult, loop_joint
 from .skeleton import LoopHeuristic, LoopParts, plan_view, poses, run_steps
 
-__all__ = ["PRESETS", "SimConfig", "LoopHeuristic", "Observer", "StateHook", "GameState",
+__all__ = ["PRESETS", "DRIVERS", "SimConfig", "Replay", "LoopHeuristic", "Observer", "StateHook", "GameState",
            "LoopTraffic", "SimResult", "loop_joint", "simulate"]
 
 
@@ -64,11 +64,14 @@ class SimConfig:
     inference: InferenceConfig = field(default_factory=InferenceConfig)
     belief: str = "infer"
     held_gamma: float | None = None
+    opponent_driver: str = "ph-mcts"
 
     def __post_init__(self) -> None:
         """``belief`` (:data:`planner.inference.BELIEFS`): what the ego believes of each
         opponent's gamma; ``held_gamma``: the ``fixed`` belief's value (None: the
-        prior's mean), only with ``fixed``."""
+        prior's mean), only with ``fixed``; ``opponent_driver`` (:data:`DRIVERS`): who
+        drives the opponent, PH-MCTS at its gamma or the recorded human (``log``, see
+        :class:`Replay`)."""
         if not (self.duration_s > 0 and 0 < self.sim_dt <= 0.5 and self.iterations >= 1):
             raise ValueError("duration_s > 0, 0 < sim_dt <= 0.5 and iterations >= 1 required")
         if self.belief not in BELIEFS:
@@ -76,6 +79,38 @@ class SimConfig:
         if self.held_gamma is not None and not (self.belief == "fixed"
                                                 and 0 <= self.held_gamma <= 1):
             raise ValueError("held_gamma is the fixed belief's value, in [0, 1]")
+        if self.opponent_driver not in DRIVERS:
+            raise ValueError(f"opponent_driver must be one of {', '.join(DRIVERS)}")
+        if self.opponent_driver == "log" and self.belief == "oracle":
+            raise ValueError("no oracle for a recorded human: its gamma has no truth")
+
+
+@dataclass(frozen=True)
+class Replay:
+    """The recorded opponent (``opponent_driver="log"``, nuPlan's non-reactive agent):
+    its arc length ``s [n]`` (m) and speed ``v [n]`` (m/s) along its path at every
+    ``sim_dt`` from the start (``n >= 2``). The loop sets the opponent to these states
+    step by step and ends with them; its action at step k is the recorded mean
+    acceleration ``(v[k + 1] - v[k]) / sim_dt``, which the ego observes as it observes a
+    planned opponent's."""
+
+    s: np.ndarray
+    v: np.ndarray
+
+    def __post_init__(self) -> None:
+        s, v = np.asarray(self.s, float), np.asarray(self.v, float)
+        if s.ndim != 1 or s.shape != v.shape or len(s) < 2 or not np.all(np.isfinite(s)) \
+                or not np.all(np.isfinite(v)):
+            raise ValueError("a replay needs finite s [n] and v [n], n >= 2")
+        object.__setattr__(self, "s", s)
+        object.__setattr__(self, "v", np.maximum(v, 0.0))
+
+    @property
+    def steps(self) -> int:
+        return len(self.s) - 1
+
+    def action(self, k: int, dt: float) -> float:
+        return float((self.v[k + 1] - self.v[k]) / dt)
 
 
 class Predictor(Protocol):
@@ -136,11 +171,19 @@ class _Loop(LoopParts):
     law: OpponentLaw | None = None
     on_state: StateHook | None = None
     observer: Observer | None = None
+    replay: Replay | None = None
 
     def __post_init__(self) -> None:
         self.start((self.ego, self.opponent), self.s_ip, self.cfg, self.sim, self.seed,
                    self.traffic, TIMINGS)
         self.est = self.ests[0]
+        if self.replay is not None:  # the loop ends with the recording
+            self.steps = self.outcome.steps = min(self.steps, self.replay.steps)
+
+    def after(self, k: int, st: np.ndarray) -> None:
+        """The recorded opponent's state after step ``k`` (a planned one's stays)."""
+        if self.replay is not None:
+            st[1] = self.replay.s[k + 1], self.replay.v[k + 1]
 
     def agents(self, st: np.ndarray, gamma_o: float) -> tuple[Agent, Agent]:
         e, o, owed = self.ego, self.opponent, self.outcome.owed
@@ -192,8 +235,12 @@ def _decide(loop: _Loop, k: int, st: np.ndarray):
     pred_e = loop.prediction(0, st, t_now)
     pred_e_ms = (time.perf_counter() - t1) * 1000
     ranges_e = _ranges(pred_e, e, cfg, 0)
-    opp_plan = plan([e, o], cfg, "ph-mcts", ranges_e, "heuristic", sim.iterations,
-                    loop.step_seed(k, 1), **tr)
+    if loop.replay is None:
+        opp_plan = plan([e, o], cfg, "ph-mcts", ranges_e, "heuristic", sim.iterations,
+                        loop.step_seed(k, 1), **tr)
+        loop.plans[1], opp_first = np.asarray(opp_plan.opponent_actions), None
+    else:  # the recorded human: no plan, its recorded acceleration
+        opp_first = loop.replay.action(k, sim.sim_dt)
     ms["opponent_step_ms"] = (time.perf_counter() - t0) * 1000
     # the ego's inference: the opponent's game, guided by a prediction of the ego
     t0 = time.perf_counter()
@@ -215,9 +262,9 @@ def _decide(loop: _Loop, k: int, st: np.ndarray):
                                 cfg.actions.index(opp_plan.opponent_actions[0]),
                                 est.weights.copy()))
     ms["ego_step_ms"] = ego_ms + ms["inference_ms"]
-    loop.plans[1] = np.asarray(opp_plan.opponent_actions)
     predicted = None if pred_o is None else pred_o.resample(cfg.dt, cfg.horizon).most_likely()
-    return ((loop.plans[0][0], loop.plans[1][0]), decision, ego_plan.opponent_xy[1:],
+    first = loop.plans[1][0] if opp_first is None else opp_first
+    return ((loop.plans[0][0], first), decision, ego_plan.opponent_xy[1:],
             predicted, ms, ego_plan.near_ids)
 
 
@@ -251,18 +298,26 @@ def _warm_up(loop: _Loop, st: np.ndarray) -> None:
 def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: PlannerConfig,
              sim: SimConfig, heuristic: LoopHeuristic | None = None, seed: int = 0,
              traffic: LoopTraffic | None = None, *, observer: Observer | None = None,
-             law: OpponentLaw | None = None, on_state: StateHook | None = None
-             ) -> SimResult:
+             law: OpponentLaw | None = None, on_state: StateHook | None = None,
+             replay: Replay | None = None) -> SimResult:
     """Runs the closed loop from the agents' states; ``ego.gamma``/``opponent.gamma`` are
     the true gammas; ``traffic``: the replayed vehicles and the planners' view of them
     (:mod:`planner.loop.loop_traffic`; none by default); ``observer``: sees every inference
     update (for studies of the inference, e.g. ``experiment opponent-model``); ``law``:
     the learned law of the opponent's first action, required with
     ``sim.inference.law == "learned"`` and only there (:mod:`planner.inference.law`);
-    ``on_state``: sees the opponent's game at every step (:class:`GameState`)."""
-    loop = _Loop(ego, opponent, cfg, sim, heuristic or LoopHeuristic(), seed, tuple(s_ip),
+    ``on_state``: sees the opponent's game at every step (:class:`GameState`);
+    ``replay``: the recorded opponent, required with ``sim.opponent_driver == "log"``
+    and only there (with the learned heuristic or none: a noisy view of a plan needs a
+    plan; no state hook)."""
+    heuristic = heuristic or LoopHeuristic()
+    if (replay is not None) != (sim.opponent_driver == "log"):
+        raise ValueError("a replay is the log driver's, and the log driver needs one")
+    if replay is not None and (heuristic.kind == "noisy-gt" or on_state is not None):
+        raise ValueError("a recorded opponent has no plan to view noisily or to label")
+    loop = _Loop(ego, opponent, cfg, sim, heuristic, seed, tuple(s_ip),
                  law_source(sim.inference, sim.iterations, law), traffic or LoopTraffic(),
-                 law=law, on_state=on_state, observer=observer)
+                 law=law, on_state=on_state, observer=observer, replay=replay)
     st = loop.g0.state0.copy()  # [2, 2]: (s, v) of the ego and the opponent
     _warm_up(loop, st)
     run_steps(loop, st, loop.vmax, steps=loop.steps, dt=sim.sim_dt,

@@ -128,6 +128,10 @@ class LoopParts:
     def evidence(self, weights: list) -> None:
         self.rec.evidence(weights)
 
+    def after(self, k: int, st: np.ndarray) -> None:
+        """After step ``k``'s move: a body whose agents follow a recording sets them
+        here (the pair's replayed opponent); planned agents keep their states."""
+
 
 class LoopBody(Protocol):
     def record(self, k: int, st: np.ndarray) -> bool:
@@ -146,6 +150,10 @@ class LoopBody(Protocol):
     def evidence(self, weights: list) -> None:
         """The weights ``[M - 1]`` the step's observations got (0 before ``window``)."""
 
+    def after(self, k: int, st: np.ndarray) -> None:
+        """Sets, in place, the states ``st [M, 2]`` of agents that follow a recording,
+        after step ``k``'s move."""
+
 
 def run_steps(body: LoopBody, st: np.ndarray, vmax, *, steps: int, dt: float,
               window: int) -> None:
@@ -161,6 +169,7 @@ def run_steps(body: LoopBody, st: np.ndarray, vmax, *, steps: int, dt: float,
         decisions.append(decided)
         for i in range(m):
             st[i] = advance(st[i, 0], st[i, 1], actions[i], dt, vmax[i])
+        body.after(k, st)
         if len(decisions) < window:
             body.evidence([0.0] * (m - 1))
             continue
