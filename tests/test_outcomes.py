@@ -235,3 +235,34 @@ def test_inference_value_against_recorded_humans(synthetic_dataset, tmp_path, ca
         out / "report.md").read_text()
     assert main([*base, "--modes", "infer,oracle", "--out", str(tmp_path / "x")]) == 2
     assert "no oracle" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("extra, says", [
+    (["--gamma-pairs", "0/1,0/1"], "bad --gamma-pairs"),
+    (["--gamma-pairs", "0/nan"], "bad --gamma-pairs"),
+    (["--gamma-pairs", "2/0"], "bad --gamma-pairs"),
+    (["--modes", "infer,infer"], "bad --modes"),
+    (["--held-gammas", "0,x"], "bad --held-gammas"),
+    (["--roles", "both"], "bad --roles"),
+    (["--opponent-driver", "log", "--heuristic", "noisy-gt"], "needs --heuristic learned"),
+])
+def test_inference_value_bad_input(extra, says, synthetic_dataset, tmp_path, capsys):
+    assert main(["experiment", "inference-value", "--data-root", str(synthetic_dataset),
+                 "--scenario", "SYN_Roundabout", "--split", "all", "--quick", "--max-gap",
+                 "1.0", *extra, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0] and not (tmp_path / "o").exists()
+
+
+def test_gamma_pairs_join_the_presets(synthetic_dataset, tmp_path):
+    out = tmp_path / "grid"
+    assert main(["experiment", "inference-value", "--data-root", str(synthetic_dataset),
+                 "--scenario", "SYN_Roundabout", "--split", "all", "--quick", "--max-gap",
+                 "1.0", "--presets", "both-egoistic", "--draws", "0", "--modes",
+                 "oracle,fixed", "--gamma-pairs", "0/1,1/0", "--heuristic", "noisy-gt",
+                 "--out", str(out)]) == 0
+    doc = json.loads((out / "results.json").read_text())
+    grid = {(r["gamma_ego"], r["gamma_opponent"]) for r in doc["records"] if r["group"] == "grid"}
+    assert grid == {(0.0, 1.0), (1.0, 0.0)} and doc["settings"]["gamma_pairs"] == [[0, 1], [1, 0]]
+    assert set(doc["summary"]["by_group"]) == {"both-egoistic", "grid"}
+    assert "value_of_inference" not in doc["summary"]  # no infer, no share

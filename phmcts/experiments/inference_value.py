@@ -66,6 +66,9 @@ def add_args(p, positive_int) -> None:
     p.add_argument("--presets", default=",".join(PRESETS), help="comma list of presets")
     p.add_argument("--draws", type=int, default=4, metavar="N",
                    help="gamma pairs drawn from the prior per pair (default 4; 0: presets only)")
+    p.add_argument("--gamma-pairs", default="", metavar="LIST",
+                   help="more gamma pairs for every pair, GE/GO,... (e.g. the corners "
+                        "0/0,0/1,1/0,1/1; group 'grid')")
     p.add_argument("--modes", default=",".join(MODES), help="comma list of beliefs")
     p.add_argument("--heuristic", choices=GUIDING, default="learned")
     p.add_argument("--iterations", type=budget, default=30000, help="per plan")
@@ -117,9 +120,28 @@ def _belief(mode: str) -> tuple[str, float | None]:
     return name, float(held) if held else None
 
 
-def _gamma_pairs(presets: list[str], draws: int, pair_index: int, grid) -> list[dict]:
-    """The gamma pairs of one pair: each preset, then ``draws`` from the prior."""
+def _grid(text: str) -> list[tuple[float, float]]:
+    """``--gamma-pairs``: ``GE/GO`` items, each gamma in [0, 1], none twice."""
+    out = []
+    for item in (t.strip() for t in text.split(",") if t.strip()):
+        try:
+            ge, go = (float(x) for x in item.split("/"))
+        except ValueError:
+            ge = go = math.nan
+        if not (0 <= ge <= 1 and 0 <= go <= 1) or (ge, go) in out:
+            raise DataError(f"bad --gamma-pairs item {item!r}: GE/GO, gammas in [0, 1], "
+                            "each pair once")
+        out.append((ge, go))
+    return out
+
+
+def _gamma_pairs(presets: list[str], draws: int, pair_index: int, grid,
+                 extra=()) -> list[dict]:
+    """The gamma pairs of one pair: each preset, the ``extra`` ones (group ``grid``),
+    then ``draws`` from the prior."""
     out = [{"preset": name} for name in presets]
+    out += [{"group": "grid", "draw": k, "gamma_ego": ge, "gamma_opponent": go}
+            for k, (ge, go) in enumerate(extra)]
     for d in range(draws):
         g = np.random.default_rng([44, pair_index, d]).choice(np.asarray(grid), 2)
         out.append({"group": "drawn", "draw": d, "gamma_ego": float(g[0]),
@@ -139,6 +161,7 @@ def build(args) -> tuple[dict, list[dict]]:
                        else ("0,0.25,0.75,1" if log else ""), "--held-gammas")
     modes += [f"fixed@{g:g}" for g in held]
     roles = _roles(args, log)
+    extra = _grid(args.gamma_pairs)
     if log and args.heuristic == "noisy-gt":
         raise DataError("--opponent-driver log needs --heuristic learned (a recorded human "
                         "has no plan to view noisily)")
@@ -147,6 +170,7 @@ def build(args) -> tuple[dict, list[dict]]:
     inference = {"law": inf.law, "searches": inf.searches}
     settings = pair_settings(args, args.pairs, pairs) | {
         "presets": [] if log else presets, "draws": 0 if log else draws, "modes": modes,
+        "gamma_pairs": [] if log else [list(g) for g in extra],
         "roles": roles, "opponent_driver": args.opponent_driver,
         "heuristic": args.heuristic, "iterations": its, "duration_s": duration,
         "max_gap_s": args.max_gap, "inference": inference}
@@ -159,7 +183,7 @@ def build(args) -> tuple[dict, list[dict]]:
              "law_checkpoint": args.law_checkpoint} | g
             for i, p in enumerate(pairs) for s in range(args.seeds) for role in roles
             for g in (_log_gammas(settings["ego_gammas"], role) if log else
-                      _gamma_pairs(presets, draws, i, inf.candidates))
+                      _gamma_pairs(presets, draws, i, inf.candidates, extra))
             for mode in modes]
     return settings, jobs
 
@@ -280,7 +304,7 @@ def summarise(rows: list[dict], modes: list[str]) -> dict:
 
 
 def aggregate(records: list[dict], settings: dict) -> dict:
-    groups = [g for g in settings["presets"] + ["drawn"] + [f"log-{r}" for r in ROLES]
+    groups = [g for g in settings["presets"] + ["grid", "drawn"] + [f"log-{r}" for r in ROLES]
               if any(r["group"] == g for r in records)]
     return summarise(records, settings["modes"]) | {"by_group": {
         g: summarise([r for r in records if r["group"] == g], settings["modes"])
@@ -354,8 +378,9 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
              f"gamma pairs) x beliefs {', '.join(st['modes'])}; {st['heuristic']} heuristic, "
              f"{st['iterations']} iterations per plan, {st['duration_s']} s loops.", "",
              "| group | loops | belief | ego realised reward | welfare | ego time to clear "
-             "[s] | ego max abs jerk | min TTC [s] | collisions (ego) | paper's order |",
-             "| --- |" + " --- |" * 9]
+             "[s] | ego max abs jerk | min TTC [s] | ego collisions (with the opponent or "
+             "the traffic) | of them at fault | paper's order |",
+             "| --- |" + " --- |" * 10]
     for name, g in [("all", s)] + list(s["by_group"].items()):
         for m, c in g["modes"].items():
             order = ci_text(g["paper_order"][m]) if "paper_order" in g else "–"
@@ -363,7 +388,8 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
                          f"{ci_text(c['ego_realised_reward'], '.3f')} | "
                          f"{ci_text(c['welfare'], '.3f')} | {ci_text(c['ego_time_to_clear_s'])} | "
                          f"{ci_text(c['ego_max_abs_jerk'], '.1f')} | {ci_text(c['min_ttc_s'])} | "
-                         f"{ci_text(c['collisions'], '.3f')} | {order} |")
+                         f"{ci_text(c['collisions'], '.3f')} | {ci_text(c['at_fault'], '.3f')} | "
+                         f"{order} |")
     lines += ["", "The fixed-to-oracle gap (oracle - fixed, paired, mean ± 95%) and the share "
               "of it inference closes, (infer - fixed) / (oracle - fixed), with its paired "
               "bootstrap interval over pairs:", "",
