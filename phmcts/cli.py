@@ -222,18 +222,34 @@ def _cmd_info(args) -> int:
         tables = [load_tracks(p) for p in tqdm(files.values(), desc=name, unit="file",
                                                disable=None, file=sys.stderr)]
         frames = sum(t.n_rows for t in tables)
+        map_error = _map_error(ds.map_path(name))
         rows.append({"scenario": name, "files": len(files), "vehicles": sum(map(len, tables)),
                      "rows": frames, "val_files": format_file_list(ds.validation_files(name)),
-                     "map": ds.map_path(name) is not None,
-                     "load_s": round(time.perf_counter() - t0, 3)})
+                     "map": ds.map_path(name) is not None and map_error is None,
+                     "map_error": map_error, "load_s": round(time.perf_counter() - t0, 3)})
     if args.json:
         print(json.dumps({"data_root": str(args.data_root), "scenarios": rows}))
         return 0
     for r in rows:
+        where = "yes" if r["map"] else (f"unreadable ({r['map_error']})" if r["map_error"]
+                                        else "no")
         print(f"{r['scenario']}: {r['files']} files, {r['vehicles']} vehicles, {r['rows']} rows,"
-              f" map {'yes' if r['map'] else 'no'}, validation files {r['val_files']}; "
+              f" map {where}, validation files {r['val_files']}; "
               f"loaded and validated in {r['load_s']:.2f} s")
     return 0
+
+
+def _map_error(path) -> str | None:
+    """Why the map at ``path`` does not load (None: it loads, or there is none): ``info``
+    reads it as the other commands would, so a truncated map is not reported as there."""
+    if path is None:
+        return None
+    from data.maps import load_map
+    try:
+        load_map(path)
+    except DataError as e:
+        return str(e)[:200]
+    return None
 
 
 def _cmd_show(args) -> int:

@@ -131,7 +131,8 @@ def run_demo(out: Path, seed: int = 0) -> dict:
         f"closed loop on the contested scene ({SETTING}: gamma ego {sim.gamma_ego}, opponent "
         f"{sim.gamma_opponent}): {'COLLISION' if sim.collision else 'no collision'}, min distance "
         f"{sim.min_distance_m:.1f} m, first through: {sim.first_through}, gamma estimate "
-        f"{sim.gamma_estimate[-1]:.2f} (within {BELIEF_TOL:g} from {seconds(sim.converged_at_s())})",
+        f"{sim.gamma_estimate[-1]:.2f} (within {BELIEF_TOL:g} from "
+        f"{seconds(sim.converged_at_s())})",
         f"figures: {', '.join(figures)}  ({wall:.1f} s)"]
     return {"seed": seed, "pair": pair.to_json(), "figures": figures,
             "plans": {k: r.to_json() | v.to_json() for k, (r, v) in results.items()},

@@ -324,3 +324,17 @@ def test_library_warnings_add_no_stderr_lines(monkeypatch, capsys):
     monkeypatch.setattr(cli, "_cmd_synth", noisy)
     code, out, err = _run(["synth", "--out", "x"], capsys)
     assert code == 0 and out.strip() == "done" and err == ""
+
+
+def test_info_reads_the_map(synthetic_root, tmp_path, capsys):
+    """(issue 45) `info` said "map yes" for a truncated map; it loads the map now."""
+    import shutil
+    root = tmp_path / "r"
+    shutil.copytree(synthetic_root, root)
+    osm = root / "maps" / "SYN_Roundabout.osm"
+    osm.write_bytes(osm.read_bytes()[:3000])
+    code, out, _ = _run(["info", "--data-root", str(root), "--json"], capsys)
+    row = json.loads(out)["scenarios"][0]
+    assert code == 0 and row["map"] is False and "not well-formed XML" in row["map_error"]
+    code, out, _ = _run(["info", "--data-root", str(synthetic_root)], capsys)
+    assert "map yes" in out

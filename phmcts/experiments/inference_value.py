@@ -217,7 +217,8 @@ def run_job(job: dict) -> dict:
     gap = free_drive_gap_s(scene.pair, run.fd.tracks, scene.speed_limit_mps,
                            road_map=run.fd.road_map)
     return {k: job[k] for k in ("pair_index", "seed", "mode")} | {
-        "role": job.get("role", "leader"), "opponent_driver": driver, "group": group, "draw": job.get("draw"), "gamma_ego": ge, "gamma_opponent": go,
+        "role": job.get("role", "leader"), "opponent_driver": driver, "group": group,
+        "draw": job.get("draw"), "gamma_ego": ge, "gamma_opponent": go,
         "free_gap_s": round(float(gap), 4), "kind": scene.pair.kind, "rule": scene.pair.rule,
         "first_through": res.first_through, "expected_first": EXPECTED.get(group),
         "collision": bool(res.collision), "min_distance_m": round(float(res.min_distance_m), 4),
@@ -343,6 +344,14 @@ def _value_cell(v: dict) -> str:
     return f"{gap} | {v['share']:.2f} [{lo:.2f}, {hi:.2f}]{sig}"
 
 
+def _step_text(records: list[dict], timings: list[dict], mode: str) -> str:
+    """``infer 43 ± 1 (inference 17 ± 0)``: the ego's step of ``mode``'s loops."""
+    mine = {r["job_index"] for r in records if r["mode"] == mode}
+    cell = {k: ci_text(mean_ci([t[k] for t in timings if t["job_index"] in mine]), ".0f")
+            for k in ("ego_step_ms_median", "inference_ms_median")}
+    return f"{mode} {cell['ego_step_ms_median']} (inference {cell['inference_ms_median']})"
+
+
 LOG_METRICS = ("ego_realised_reward", "ego_time_to_clear_s", "ego_max_abs_accel",
                "ego_max_abs_jerk", "collisions", "at_fault")
 
@@ -405,11 +414,9 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
                      f"{_value_cell(v['welfare'])} | {ci_text(same['infer'])} / "
                      f"{ci_text(same['fixed'])} |")
     lines += _log_lines(s)
-    mode_of = {r["job_index"]: r["mode"] for r in doc["records"]}
-    lines += ["", "The ego's step (median per loop, then mean ± 95% over loops, ms): " + ", ".join(
-        f"{m} {ci_text(mean_ci([t['ego_step_ms_median'] for t in timings if mode_of.get(t['job_index']) == m]), '.0f')}"
-        f" (inference {ci_text(mean_ci([t['inference_ms_median'] for t in timings if mode_of.get(t['job_index']) == m]), '.0f')})"
-        for m in st["modes"]) + ".", "", "![oracle minus each belief](gaps.png)", ""]
+    lines += ["", "The ego's step (median per loop, then mean ± 95% over loops, ms): "
+              + ", ".join(_step_text(doc["records"], timings, m) for m in st["modes"]) + ".",
+              "", "![oracle minus each belief](gaps.png)", ""]
     text = "\n".join(lines) + "\n"
     write_text(out / "report.md", text)
     return text

@@ -79,10 +79,12 @@ class LoopRun(NamedTuple):
 def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,
              on_state=None) -> LoopRun:
     """The closed loop of a job (``pair``, ``role``: default leader, ``follower`` swaps the
-    pair's roles; ``preset`` or ``gamma_ego`` and ``gamma_opponent``, ``seed``, ``pair_index``, ``data_root``, ``checkpoint``,
-    ``traffic``: default none, ``calibration``: default banded) as this experiment runs it, with the loop's seed ``seed *
-    10007 + pair index`` (or ``loop_seed``); one torch thread; ``observer``, ``law``, ``on_state``: see
-    :func:`planner.loop.simulate`."""
+    pair's roles; ``preset`` or ``gamma_ego`` and ``gamma_opponent``, ``seed``,
+    ``pair_index``, ``data_root``, ``checkpoint``, ``traffic``: default none,
+    ``calibration``: default banded) as this experiment runs it, with the loop's seed
+    ``seed * 10007 + pair index`` (or ``loop_seed``); one torch thread; ``observer``,
+    ``law``, ``on_state``: see :func:`planner.loop.simulate`; with ``sim.opponent_driver
+    == "log"`` the opponent is its recording (:func:`phmcts.planning.replay_of`)."""
     import time
 
     import torch

@@ -51,8 +51,8 @@ from .loop_traffic import LoopTraffic
 from .sim_record import TIMINGS, Recorder, SimResult, loop_joint
 from .skeleton import LoopHeuristic, LoopParts, plan_view, poses, run_steps
 
-__all__ = ["PRESETS", "DRIVERS", "SimConfig", "Replay", "LoopHeuristic", "Observer", "StateHook", "GameState",
-           "LoopTraffic", "SimResult", "loop_joint", "simulate"]
+__all__ = ["PRESETS", "DRIVERS", "SimConfig", "Replay", "LoopHeuristic", "Observer",
+           "StateHook", "GameState", "LoopTraffic", "SimResult", "loop_joint", "simulate"]
 
 
 @dataclass(frozen=True)
