@@ -178,6 +178,28 @@ def _check_header(path: Path, header: list[str]) -> tuple[bool, list[str]]:
 
 
 MAX_TRACK_BYTES = 1 << 30  # 1 GiB (the largest track file of the release here is 3 MB)
+MAX_LINE_BYTES = 1 << 16  # a row is about 100 bytes; a 1e9-byte line once exhausted memory
+
+
+def _check_line_lengths(path: Path, chunk: int = 1 << 22) -> None:
+    """Fails on the first line longer than :data:`MAX_LINE_BYTES` before the parser reads
+    it whole (one streaming pass, a few ms per MB)."""
+    if not path.is_file():
+        return
+    run, line = 0, 1  # bytes since the last newline; the current line number
+    with open(path, "rb") as f:
+        while block := f.read(chunk):
+            nl = np.flatnonzero(np.frombuffer(block, np.uint8) == 10)
+            ends = np.concatenate([[-1], nl, [len(block)]])
+            lengths = np.diff(ends) - 1
+            lengths[0] += run
+            long = np.flatnonzero(lengths[:-1] > MAX_LINE_BYTES) if len(nl) else []
+            if len(long) or lengths[-1] > MAX_LINE_BYTES:
+                k = int(long[0]) if len(long) else len(nl)
+                raise TrackFormatError(path, f"a line longer than {MAX_LINE_BYTES:,} bytes "
+                                             "(not a track file)", line=line + k)
+            run = int(lengths[-1]) if len(nl) else run + len(block)
+            line += len(nl)
 
 
 def _read_header(path: Path) -> list[str]:
@@ -187,6 +209,7 @@ def _read_header(path: Path) -> list[str]:
         if path.stat().st_size > MAX_TRACK_BYTES:
             raise TrackFormatError(path, f"{path.stat().st_size:,} bytes: a track file is at "
                                          f"most {MAX_TRACK_BYTES:,}")
+        _check_line_lengths(path)
     try:
         with open(path, encoding=ENCODING) as f:
             first = f.readline()

@@ -219,7 +219,7 @@ def add_bench_predictor(sub, positive_int) -> None:
     p = sub.add_parser("bench-predictor", help="predictor latency: one agent, and a batch")
     p.add_argument("--checkpoint", metavar="PATH")
     p.add_argument("--repeats", type=positive_int, default=50)
-    p.add_argument("--batch", type=at_most(65_536, "windows in one batch"), default=256)
+    p.add_argument("--batch", type=at_most(4_096, "windows in one batch: 1.2 GB"), default=256)
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=cmd_bench_predictor)
 

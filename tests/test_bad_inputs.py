@@ -266,7 +266,8 @@ def test_writes_that_fail_are_one_line(root, capsys, tmp_path):
 @pytest.mark.parametrize("args, says", [
     (["experiment", "search", "--scenario", SCEN, "--seeds", "1000000000", "--out", "o"],
      "--seeds: at most 1,000"),
-    (["bench-predictor", "--batch", "1000000000"], "--batch: at most 65,536"),
+    (["bench-predictor", "--batch", "1000000000"], "--batch: at most 4,096"),
+    (["bench-predictor", "--batch", "65536"], "--batch: at most 4,096"),
 ])
 def test_counts_are_bounded_before_they_are_allocated(capsys, args, says):
     """(issue 30) --seeds 1e9 and --batch 1e9 grew past 3 GB (MemoryError, exit 1)."""

@@ -167,3 +167,19 @@ def test_real_file_loads(interaction_root):
     for t in table.tracks()[:20]:
         assert np.all(np.diff(t.frames) == 1)
         assert t.length > 0 and t.width > 0
+
+
+@pytest.mark.parametrize("chunk", [7, 1 << 22])
+def test_a_line_too_long_is_refused_before_it_is_read(synthetic_root, tmp_path, chunk):
+    """(issue 45) a valid header and a 1e9-byte line exhausted memory in the parser; the
+    line is found in a streaming pass, its number named (chunks smaller than a line
+    too)."""
+    from data.errors import TrackFormatError
+    from data.tracks import MAX_LINE_BYTES, _check_line_lengths
+    src = next((synthetic_root / "recorded_trackfiles").rglob("*.csv"))
+    lines = src.read_bytes().split(b"\n")
+    bad = tmp_path / "bad.csv"
+    bad.write_bytes(b"\n".join(lines[:2] + [b"\0" * (MAX_LINE_BYTES + 1)] + lines[2:]))
+    with pytest.raises(TrackFormatError, match="line 3: a line longer than"):
+        _check_line_lengths(bad, chunk)
+    _check_line_lengths(src, chunk)  # a real file passes
