@@ -161,13 +161,13 @@ def _earlier_wall(work: Path) -> float:
     """The wall seconds earlier runs spent on this work folder (to each round's end)."""
     try:
         return float(json.loads((work / PROGRESS).read_text())["wall_s"])
-    except (FileNotFoundError, KeyError, ValueError, TypeError):
-        return 0.0
+    except (FileNotFoundError, KeyError, ValueError, TypeError, RecursionError):
+        return 0.0  # (no progress, or an unreadable one: counted from this run on)
 
 
 def cmd_train_law(args) -> int:
     from .experiments.loops import contested_pairs
-    from .law_data import jobs_for, load_parts, part_path
+    from .law_data import jobs_for, load_parts, part_ok
     t0 = time.perf_counter()
     settings = _settings(args)
     out = check_file(args.out, (".pt",), "law checkpoint")
@@ -188,7 +188,7 @@ def cmd_train_law(args) -> int:
     for r in range(args.rounds + 1):
         chosen = pairs[r * per_round:(r + 1) * per_round]
         jobs = jobs_for(chosen, r, args.random_pairs, args.seed, base | {"law": law})
-        todo = [j for j in jobs if not part_path(work, j).exists()]
+        todo = [j for j in jobs if not part_ok(work, j)]
         if len(todo) < len(jobs):
             print(f"resume: round {r}: {len(jobs) - len(todo)} of {len(jobs)} loops done",
                   file=sys.stderr)

@@ -29,6 +29,7 @@ run resumes where it stopped.
 from __future__ import annotations
 
 import time
+import zipfile
 from dataclasses import replace
 from pathlib import Path
 
@@ -145,6 +146,24 @@ def run_label_job(job: dict) -> dict:
                  lambda tmp: np.savez_compressed(tmp, **rows))
     return {"rows": int(len(rows["action"])), "steps": int(len(res.t) - 1),
             "wall_s": time.perf_counter() - t0}
+
+
+def part_ok(work: Path, job: dict) -> bool:
+    """Whether ``job``'s part is there and whole (every row field, of one length); a
+    damaged one (a kill mid-write on another file system, a truncated copy) is removed,
+    so that ``--resume`` runs its loop again instead of failing on it."""
+    path = part_path(work, job)
+    if not path.exists():
+        return False
+    try:
+        with np.load(path) as z:
+            n = {len(z[k]) for k in ROW_FIELDS}
+        if len(n) == 1:
+            return True
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        pass
+    path.unlink(missing_ok=True)
+    return False
 
 
 def load_parts(work: Path, jobs: list[dict]) -> dict:

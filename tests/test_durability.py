@@ -165,3 +165,21 @@ def test_a_bad_checkpoint_is_found_before_the_output_folder(synthetic_dataset, t
     out = tmp_path / "never"
     assert main(_args(synthetic_dataset, out, "--checkpoint", str(bad))) == 2
     assert "corrupt" in capsys.readouterr().err and not out.exists()
+
+
+def test_json_nested_past_the_stack_is_bad_input(synthetic_dataset, tmp_path, capsys):
+    """(issue 45) 200,000 nested brackets in a journal line (`--resume`) or a results.json
+    given to `merge` ended in a RecursionError, exit 1."""
+    deep = b"[" * 200_000 + b"]" * 200_000
+    run = tmp_path / "deep"
+    run.mkdir()
+    (run / "results.json").write_bytes(deep)
+    code = main(["experiment", "merge", str(run), "--out", str(tmp_path / "m")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "is not valid JSON (RecursionError)" in err[0]
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "journal.jsonl").write_bytes(deep + b"\n" + b'{"job": 1, "record": {}}\n' * 2)
+    code = main(_args(synthetic_dataset, out, "--resume"))
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "line 1: not a journal entry" in err[0]

@@ -281,3 +281,19 @@ def test_train_law_fails_before_it_writes_its_parts(synthetic_dataset, tmp_path,
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("phmcts: error:")
         assert not (tmp_path / "law.pt.parts").exists()
+
+
+def test_a_damaged_part_is_labelled_again(tmp_path):
+    """(issue 45) a corrupt part under `train-law --resume` failed with a Python error;
+    now it is removed and its loop run again, a whole one kept."""
+    from phmcts.law_data import ROW_FIELDS, part_ok, part_path
+    job = {"round": 0, "job_index": 3}
+    path = part_path(tmp_path, job)
+    path.parent.mkdir(parents=True)
+    assert not part_ok(tmp_path, job)
+    path.write_bytes(b"PK\x03\x04 cut short")
+    assert not part_ok(tmp_path, job) and not path.exists()
+    np.savez(path, **{k: np.zeros(4) for k in ROW_FIELDS})
+    assert part_ok(tmp_path, job)
+    np.savez(path, **{k: np.zeros(4) for k in ROW_FIELDS[1:]})  # other arrays
+    assert not part_ok(tmp_path, job)

@@ -69,7 +69,7 @@ def resumed(out: Path, jobs: list[dict], settings: dict) -> tuple[dict[int, dict
             try:
                 entry = json.loads(raw)
                 key, record = entry["job"], entry["record"]
-            except (ValueError, KeyError, TypeError):
+            except (ValueError, KeyError, TypeError, RecursionError):  # (200,000 brackets)
                 if k >= len(lines) - 2:  # the last line, cut by the kill
                     continue
                 raise DataError(f"{path}, line {k + 1}: not a journal entry") from None
@@ -130,7 +130,7 @@ def _on_axis(value, allowed, key: str) -> bool:
 def _load_json(f: Path):
     try:
         return json.loads(f.read_bytes())
-    except (ValueError, UnicodeDecodeError) as e:
+    except (ValueError, UnicodeDecodeError, RecursionError) as e:  # (nested past the stack)
         raise DataError(f"{f} is not valid JSON ({type(e).__name__})") from None
     except OSError as e:
         raise DataError(f"cannot read {f} ({e.strerror})") from None
