@@ -143,6 +143,10 @@ def cmd_train(args) -> int:
         from training.train import check_resume
         check_resume(out, net_cfg, cfg)  # (before the windows are built)
     train_files, dev_files = split_train_dev(ds, scenarios, cfg.dev_fraction)
+    empty = [name for name in scenarios if not train_files.get(name)]
+    if empty:  # (before any window is built)
+        raise DataError(f"{', '.join(empty)}: no training files (every file is listed for "
+                        "validation, or the folder holds none)")
     if args.max_files:
         train_files = {s: f[:args.max_files] for s, f in train_files.items()}
         dev_files = {s: f[:1] for s, f in dev_files.items()}

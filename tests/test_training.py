@@ -301,3 +301,17 @@ def test_train_into_a_folder_not_yet_made(synthetic_dataset, tmp_path):
     out = tmp_path / "new dir" / "ü" / "t.pt"
     assert _train(synthetic_dataset, out, tmp_path / "cache", "--members", "1") == 0
     assert out.is_file() and out.with_suffix(".csv").is_file()
+
+
+def test_train_on_validation_files_only_is_bad_input(synthetic_root, tmp_path, capsys):
+    """(issue 45) a scenario whose every file is listed for validation: exit 1 after the
+    set-up; now one line, exit 2, before any window is built."""
+    import shutil
+    root = tmp_path / "r"
+    shutil.copytree(synthetic_root, root)
+    (root / "recorded_trackfiles" / "validation-set-list_INTERACTION-dataset_v1.txt"
+     ).write_text("SYN_Roundabout\nvehicle_tracks_000\n")
+    assert _train(root, tmp_path / "t.pt", tmp_path / "cache") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no training files" in err[0]
+    assert not (tmp_path / "t.pt").exists()
