@@ -407,3 +407,25 @@ def test_a_validation_list_that_is_not_utf8(root, capsys):
     val.write_bytes(b"SYN_Roundabout\nvehicle_tracks_000\n\xff\xfe\n")
     _bad(["experiment", "search", "--data-root", root, "--scenario", SCEN, "--out",
           root / "o"], capsys, "line 3: not UTF-8 text")
+
+
+def test_train_and_evaluate_refuse_another_scenes_map(interaction_root, tmp_path, capsys):
+    """(issue 45) `train` and `evaluate` took EP's map for FT's tracks with exit 0 (the
+    other commands refused it)."""
+    scen, tracks = "DR_USA_Roundabout_FT", "vehicle_tracks_000.csv"
+    (tmp_path / "maps").mkdir()
+    shutil.copy(interaction_root / "maps" / "DR_USA_Roundabout_EP.osm",
+                tmp_path / "maps" / f"{scen}.osm")
+    (tmp_path / "recorded_trackfiles" / scen).mkdir(parents=True)
+    for k in range(2):  # one to train on, one to validate on
+        (tmp_path / "recorded_trackfiles" / scen / f"vehicle_tracks_00{k}.csv").symlink_to(
+            interaction_root / "recorded_trackfiles" / scen / tracks)
+    (tmp_path / "recorded_trackfiles" / "validation-set-list_INTERACTION-dataset_v1.txt"
+     ).write_text(f"{scen}\nvehicle_tracks_001\n")
+    _bad(["train", "--data-root", tmp_path, "--scenario", scen, "--out", tmp_path / "t.pt",
+          "--cache-dir", tmp_path / "c", "--members", "1", "--epochs", "1"], capsys,
+         "does not fit")
+    from phmcts.adapters import DEFAULT_CHECKPOINT
+    _bad(["evaluate", "--data-root", tmp_path, "--scenario", scen, "--checkpoint",
+          DEFAULT_CHECKPOINT, "--cache-dir", tmp_path / "c"], capsys, "does not fit")
+    assert not (tmp_path / "t.pt").exists()

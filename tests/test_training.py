@@ -315,3 +315,20 @@ def test_train_on_validation_files_only_is_bad_input(synthetic_root, tmp_path, c
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no training files" in err[0]
     assert not (tmp_path / "t.pt").exists()
+
+
+def test_a_damaged_feature_cache_entry_is_rebuilt(synthetic_dataset, tmp_path):
+    """(issue 45) a truncated cache entry, or one holding other arrays, failed `evaluate`;
+    both are rebuilt now, to the same windows."""
+    from models.features import FeatureConfig
+    from training.windows import build_windows
+    cfg, cache = FeatureConfig(), tmp_path / "cache"
+    first = build_windows(synthetic_dataset, {"SYN_Roundabout": [0]}, cfg, 5, cache, False)
+    entry = next(cache.glob("win_*.npz"))
+    for damage in (lambda p: p.write_bytes(p.read_bytes()[:200]),
+                   lambda p: np.savez(p, origin=np.zeros((3, 2), np.float32))):
+        damage(entry)
+        again = build_windows(synthetic_dataset, {"SYN_Roundabout": [0]}, cfg, 5, cache,
+                              False)
+        assert len(again) == len(first)
+        np.testing.assert_array_equal(again.samples["hist"], first.samples["hist"])

@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import zipfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -23,9 +24,9 @@ from tqdm import tqdm
 
 from data.dataset import Dataset
 from data.outputs import write_atomic
-from data.maps import load_map
+from data.maps import check_covers, load_map
 from data.tracks import load_tracks
-from models.features import FeatureConfig, LaneBank, concat, windows
+from models.features import FeatureConfig, LaneBank, concat, empty_samples, windows
 
 FEATURE_VERSION = 2
 
@@ -59,18 +60,39 @@ def _cache_key(path: Path, cfg: FeatureConfig, stride: int, map_path: Path | Non
     return hashlib.sha1(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:20]
 
 
+def _cached(target: Path, cfg: FeatureConfig) -> dict | None:
+    """A cache entry's windows, or None where it is damaged (truncated, or holding other
+    arrays or shapes than :func:`models.features.windows` makes): then it is rebuilt."""
+    like = empty_samples(0, cfg, with_future=True) | {"track_id": np.zeros(0, np.int64),
+                                                      "frame": np.zeros(0, np.int64)}
+    try:
+        with np.load(target) as z:
+            out = {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile):
+        return None
+    n = {len(v) for v in out.values()}
+    if set(out) != set(like) or len(n) != 1 or any(
+            out[k].shape[1:] != v.shape[1:] or out[k].dtype != v.dtype for k, v in like.items()):
+        return None
+    return out
+
+
 def _file_windows(path: Path, bank: LaneBank | None, map_path: Path | None,
-                  cfg: FeatureConfig, stride: int, cache_dir: Path | None) -> dict:
+                  cfg: FeatureConfig, stride: int, cache_dir: Path | None,
+                  road_map=None) -> dict:
+    """The windows of one track file, from the cache where a whole entry is there; a
+    file read anew is checked against ``road_map`` (the tracks must lie on it, as every
+    other command checks, :func:`data.maps.check_covers`)."""
     target = None
     if cache_dir is not None:
         target = cache_dir / f"win_{_cache_key(path, cfg, stride, map_path)}.npz"
-        if target.is_file():
-            try:
-                with np.load(target) as z:
-                    return {k: z[k] for k in z.files}
-            except (OSError, ValueError):
-                pass  # a damaged cache entry is rebuilt
-    out = windows(load_tracks(path), bank, cfg, stride)
+        if target.is_file() and (hit := _cached(target, cfg)) is not None:
+            return hit
+    table = load_tracks(path)
+    if road_map is not None:
+        check_covers(road_map, np.stack([table.columns["x"], table.columns["y"]], 1),
+                     str(path))
+    out = windows(table, bank, cfg, stride)
     if target is not None:
         write_atomic(target, lambda tmp: np.savez(tmp, **out))
     return out
@@ -89,13 +111,15 @@ def build_windows(data_root: str | Path, files: dict[str, list[int]], cfg: Featu
     for scenario, f in bar:
         if scenario not in bank_of:
             mp = ds.map_path(scenario)
-            bank = LaneBank.from_map(load_map(mp), cfg) if mp else None
-            bank_of[scenario] = (bank, offset, mp)
+            road_map = load_map(mp) if mp else None
+            bank = LaneBank.from_map(road_map, cfg) if mp else None
+            bank_of[scenario] = (bank, offset, mp, road_map)
             if bank is not None:
                 banks.append(bank.chunks)
                 offset += len(bank.chunks)
-        bank, off, mp = bank_of[scenario]
-        w = _file_windows(ds.track_file(scenario, f), bank, mp, cfg, stride, cache_dir)
+        bank, off, mp, road_map = bank_of[scenario]
+        w = _file_windows(ds.track_file(scenario, f), bank, mp, cfg, stride, cache_dir,
+                          road_map)
         w["lanes"] = np.where(w["lanes"] >= 0, w["lanes"] + off, -1).astype(np.int32)
         parts.append(w)
         src.append(np.full(len(w["origin"]), len(names), np.int32))
