@@ -147,6 +147,12 @@ def load_members(path: str | Path) -> tuple[NetConfig, list[TrajectoryNet], dict
     nets = []
     for i, state in enumerate(doc["members"]):
         net = TrajectoryNet(cfg)
+        want = net.state_dict()
+        cast = [k for k, v in state.items() if k in want and hasattr(v, "dtype")
+                and v.dtype != want[k].dtype]
+        if cast:  # (load_state_dict would cast an int64 weight silently)
+            raise CheckpointError(f"{path}: member {i}'s {cast[0]} is {state[cast[0]].dtype}, "
+                                  f"the network's is {want[cast[0]].dtype}")
         try:
             net.load_state_dict(state)
         except (RuntimeError, KeyError, TypeError) as e:

@@ -151,6 +151,8 @@ def _checkpoint(tmp_path, doc):
     (lambda d: d["config"].__setitem__("modes", 6.5), "invalid config"),
     (lambda d: [v.fill_(float("nan")) for m in d["members"] for v in m.values()
                 if v.is_floating_point()], "non-finite weights"),
+    (lambda d: [m.__setitem__(k, v.long()) for m in d["members"]  # (issue 45: was cast)
+                for k, v in list(m.items())[:1]], "the network's is torch.float32"),
 ])
 def test_checkpoints_against_their_schema(tmp_path, capsys, change, says):
     from models.checkpoint import read_checkpoint
