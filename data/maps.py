@@ -140,10 +140,17 @@ def _attr(obj, key: str, default: str = "") -> str:
 
 def _check_nodes(path: Path) -> None:
     """Every ``<node>`` of the ``.osm`` has a numeric, finite ``lat`` in [-90, 90] and
-    ``lon`` in [-180, 180] (lanelet2 reads a bad one as 0 and goes on)."""
+    ``lon`` in [-180, 180] (lanelet2 reads a bad one as 0 and goes on), and no two
+    elements of a kind share an id (lanelet2 keeps one of them, silently)."""
     import xml.etree.ElementTree as ET
+    seen = {"node": set(), "way": set(), "relation": set()}
     try:
         for _, el in ET.iterparse(path):
+            if el.tag in seen:
+                key = el.attrib.get("id")
+                if key in seen[el.tag]:
+                    raise MapError(f"{path}: two {el.tag}s have id {key}")
+                seen[el.tag].add(key)
             if el.tag == "node":
                 _check_node(path, el.attrib)
             el.clear()

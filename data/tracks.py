@@ -314,6 +314,20 @@ def _validate_values(path: Path, df: pd.DataFrame, names: list[str]) -> None:
                                    line=_line(path, df.index[bad[0]]), column=col)
 
 
+def _validate_clock(path, df: pd.DataFrame) -> None:
+    """``timestamp_ms`` runs with ``frame_id`` on the release's 10 Hz clock: ``timestamp_ms
+    - 100 frame_id`` is one number in a file (0 in the release; all-zero timestamps were
+    accepted)."""
+    off = df["timestamp_ms"].to_numpy(np.float64) - 1000 * FRAME_DT * \
+        df["frame_id"].to_numpy(np.float64)
+    bad = np.flatnonzero(np.abs(off - off[0]) > 0.5)
+    if len(bad):
+        raise TrackFormatError(path, f"timestamp_ms does not run with frame_id at 10 Hz "
+                               f"({df['timestamp_ms'].iloc[bad[0]]:.0f} ms at frame "
+                               f"{df['frame_id'].iloc[bad[0]]:.0f})",
+                               line=_line(path, df.index[bad[0]]), column="timestamp_ms")
+
+
 def _validate_frames(path: Path, case: np.ndarray, track: np.ndarray,
                      frame: np.ndarray, rows: np.ndarray) -> np.ndarray:
     """Checks frame order per track in file order; returns the sorting permutation."""
@@ -359,11 +373,16 @@ def table_from_frame(df: pd.DataFrame, source: str = "<memory>") -> TrackTable:
     header = list(df.columns)
     has_case, _ = _check_header(Path(source), header)
     kind = df["agent_type"].astype(str).str.strip()
+    empty = np.flatnonzero((kind.isin(("", "nan"))).to_numpy() | df["agent_type"].isna().to_numpy())
+    if len(empty):  # (was read as a vehicle)
+        raise TrackFormatError(source, "empty agent_type", line=_line(source, df.index[empty[0]]),
+                               column="agent_type")
     df = df[~kind.isin(NON_VEHICLE_TYPES).to_numpy()]
     if len(df) == 0:
         raise TrackFormatError(source, "no vehicle rows")
     names = [CASE_COLUMN, *COLUMNS] if has_case else list(COLUMNS)
     _validate_values(source, df, names)
+    _validate_clock(source, df)
     rows = df.index.to_numpy()
     case = df[CASE_COLUMN].to_numpy(np.float64) if has_case else np.zeros(len(df))
     order = _validate_frames(source, case, df["track_id"].to_numpy(np.float64),

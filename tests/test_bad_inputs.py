@@ -317,6 +317,15 @@ def test_a_map_node_without_a_coordinate(root, capsys, value):
     _bad(_scenes(root), capsys, "SYN_Roundabout.osm: node", f"lat='{value}'")
 
 
+def test_a_map_node_id_given_twice(root, capsys):
+    """(issue 45) a duplicated node id was accepted: lanelet2 keeps one of the two."""
+    text = _osm(root).read_text()
+    first = re.search(r'<node id="(-?\d+)"', text).group(1)
+    second = re.findall(r'<node id="(-?\d+)"', text)[1]
+    _osm(root).write_text(text.replace(f'<node id="{second}"', f'<node id="{first}"', 1))
+    _bad(_scenes(root), capsys, "SYN_Roundabout.osm: two nodes have id")
+
+
 def _full_disk(real):
     """A writer that puts a few bytes down, then fails as a full disk does."""
     import errno

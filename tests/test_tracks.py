@@ -183,3 +183,19 @@ def test_a_line_too_long_is_refused_before_it_is_read(synthetic_root, tmp_path, 
     with pytest.raises(TrackFormatError, match="line 3: a line longer than"):
         _check_line_lengths(bad, chunk)
     _check_line_lengths(src, chunk)  # a real file passes
+
+
+def test_an_empty_agent_type_and_a_stopped_clock_are_refused(tmp_path):
+    """(issue 45) both were accepted silently: an empty agent_type read as a vehicle, and
+    all-zero timestamps beside frames that advance."""
+    df = _frame()
+    df.loc[3, "agent_type"] = ""
+    with pytest.raises(TrackFormatError, match="line 5, column 'agent_type': empty"):
+        load_tracks(_write(tmp_path, df))
+    df = _frame()
+    df["timestamp_ms"] = 0
+    with pytest.raises(TrackFormatError, match="line 3, column 'timestamp_ms': timestamp_ms"):
+        load_tracks(_write(tmp_path, df))
+    df = _frame()
+    df["timestamp_ms"] += 500  # another origin of the same clock is fine
+    assert load_tracks(_write(tmp_path, df)).n_rows == 10
