@@ -314,8 +314,27 @@ def _no_empty_values(argv: list[str]) -> None:
             raise DataError(f"{flag} is empty: give a value")
 
 
+def matplotlib_home() -> None:
+    """Points matplotlib at a temporary config folder when its own cannot be written (a
+    read-only home), before it is imported: it would otherwise print two warning lines
+    on stderr, breaking the one-line error."""
+    if os.environ.get("MPLCONFIGDIR"):
+        return
+    base = os.environ.get("XDG_CONFIG_HOME") or os.path.join(os.path.expanduser("~"),
+                                                             ".config")
+    folder = os.path.join(base, "matplotlib")
+    try:
+        os.makedirs(folder, exist_ok=True)
+        writable = os.access(folder, os.W_OK)
+    except OSError:
+        writable = False
+    if not writable:
+        os.environ["MPLCONFIGDIR"] = tempfile.mkdtemp(prefix="phmcts-mpl-")
+
+
 def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
+    matplotlib_home()
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv  # accepted anywhere on the line
     argv = [a for a in argv if a != "--debug"]

@@ -338,3 +338,20 @@ def test_info_reads_the_map(synthetic_root, tmp_path, capsys):
     assert code == 0 and row["map"] is False and "not well-formed XML" in row["map_error"]
     code, out, _ = _run(["info", "--data-root", str(synthetic_root)], capsys)
     assert "map yes" in out
+
+
+def test_an_unwritable_matplotlib_home_gets_a_temporary_one(tmp_path, monkeypatch):
+    """(issue 45) a read-only home: matplotlib's two warning lines broke the one-line
+    error; the CLI points it at a temporary folder first."""
+    from phmcts.cli import matplotlib_home
+    blocker = tmp_path / "not-a-folder"
+    blocker.write_text("x")
+    monkeypatch.delenv("MPLCONFIGDIR", raising=False)
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(blocker))
+    matplotlib_home()
+    import os
+    assert os.environ["MPLCONFIGDIR"] and os.path.isdir(os.environ["MPLCONFIGDIR"])
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path))
+    monkeypatch.delenv("MPLCONFIGDIR")
+    matplotlib_home()
+    assert "MPLCONFIGDIR" not in os.environ

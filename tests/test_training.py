@@ -332,3 +332,15 @@ def test_a_damaged_feature_cache_entry_is_rebuilt(synthetic_dataset, tmp_path):
                               False)
         assert len(again) == len(first)
         np.testing.assert_array_equal(again.samples["hist"], first.samples["hist"])
+
+
+def test_an_unwritable_feature_cache_is_skipped(synthetic_dataset, tmp_path):
+    """(issue 45) a read-only home: the cache could not be skipped without --cache-dir;
+    a cache that cannot be written now only costs the features again."""
+    from models.features import FeatureConfig
+    from training.windows import build_windows
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    ws = build_windows(synthetic_dataset, {"SYN_Roundabout": [0]}, FeatureConfig(), 5,
+                       blocker / "cache", False)
+    assert len(ws) > 0

@@ -94,7 +94,10 @@ def _file_windows(path: Path, bank: LaneBank | None, map_path: Path | None,
                      str(path))
     out = windows(table, bank, cfg, stride)
     if target is not None:
-        write_atomic(target, lambda tmp: np.savez(tmp, **out))
+        try:
+            write_atomic(target, lambda tmp: np.savez(tmp, **out))
+        except OSError:  # (a read-only or full cache: the run goes on without it)
+            pass
     return out
 
 
