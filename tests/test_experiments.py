@@ -10,10 +10,10 @@ from phmcts.cli import main
 
 
 def _search(root, out, *extra):
+    budget = () if "--quick" in extra else ("--iterations", "100,400")  # (quick sets them)
     return main(["experiment", "search", "--data-root", str(root), "--scenario",
                  "SYN_Roundabout", "--pairs", "1", "--seeds", "2", "--methods",
-                 "ph-mcts/noisy-gt,mcts,ibr", "--iterations", "100,400", "--out", str(out),
-                 *extra])
+                 "ph-mcts/noisy-gt,mcts,ibr", *budget, "--out", str(out), *extra])
 
 
 def test_search_quick_report_matches_results(synthetic_dataset, tmp_path):
@@ -377,6 +377,8 @@ def test_the_edges_found_since_exit_2(synthetic_dataset, tmp_path, capsys):
     cases = [
         (["experiment", "search", *base, "--split", "all", "--methods", "mcts,mcts",
           "--out", str(tmp_path / "a")], "names 'mcts' twice"),
+        (["experiment", "search", *base, "--split", "all", "--quick", "--iterations", "100",
+          "--out", str(tmp_path / "a")], "give --iterations or --quick, not both"),
         (["experiment", "identifiability", *base, "--split", "all", "--gammas", "0,nan",
           "--out", str(tmp_path / "b")], "bad --gammas"),
         (["evaluate-law", *base, "--sbc-at", "a,b"], "bad --sbc-at"),

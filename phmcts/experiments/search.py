@@ -128,6 +128,9 @@ def build(args) -> tuple[dict, list[dict]]:
     methods, its = parse_methods(args.methods), parse_iterations(args.iterations)
     gammas = (check_gamma(args.gamma_ego), check_gamma(args.gamma_opponent))
     if args.quick:
+        if args.iterations != ",".join(map(str, DEFAULT_ITERATIONS)):
+            raise DataError("--quick sets the budgets (100, 1000, 3000): give --iterations "
+                            "or --quick, not both")
         args.pairs, args.seeds, its = min(args.pairs, 4), min(args.seeds, 2), \
             list(QUICK_ITERATIONS)
     if args.starts == "contested":
