@@ -41,7 +41,7 @@ def wilson(k: int, n: int) -> tuple[float, float]:
     p, z = k / n, 1.96
     c = (p + z * z / (2 * n)) / (1 + z * z / n)
     h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return c - h, c + h
+    return max(0.0, c - h), min(1.0, c + h)
 
 
 def gaps(records: list[dict], a: str = "oracle", b: str = "fixed") -> list[dict]:
