@@ -15,7 +15,7 @@ an exit lanelet leaving ``junction_deg`` before it at the same angle; every entr
 
 Traffic: the circulating vehicle enters at the 270 deg arm and leaves at 90 deg; the
 entering vehicle comes in at 0 deg, yields, and merges behind it ``gap_s`` seconds later,
-leaving at 180 deg. Speeds and the gap are drawn from the ``Generator`` passed in.
+leaving at 180 deg (``entering_style="go"``: it does not yield, see :data:`ENTERING_STYLES`). Speeds and the gap are drawn from the ``Generator`` passed in.
 ``traffic = n`` adds vehicles 3 .. n + 2 (none by default): copies of the pair shifted
 in time, ``(circulating, +4 s), (entering, +4 s), (circulating, -4 s), (entering, -4 s),
 (circulating, +8 s), ...`` (a copy recorded from frame 1 when its shift would start it
@@ -42,6 +42,11 @@ from .tracks import COLUMNS, FRAME_DT, TrackTable, table_from_frame
 CENTER = np.array([1000.0, 1000.0])
 NAME = "SYN_Roundabout"
 TRAFFIC_SHIFT_FRAMES = 40  # 4 s between the pair and its copies
+ENTERING_STYLES = ("yield", "go")
+"""How the entering car was driven: slowing to 0.4 of its speed to merge ``gap_s``
+behind the circulating one (the default, a driver who yields), or at its speed
+throughout, reaching the merge ``gap_s`` after the circulating car would (``go``: a
+driver who takes the gap whatever the other does; a built scene for issue 44)."""
 
 
 @dataclass(frozen=True)
@@ -56,6 +61,7 @@ class SyntheticConfig:
     gap_s: tuple[float, float] = (1.5, 2.5)
     position_noise_m: float = 0.0
     traffic: int = 0
+    entering_style: str = "yield"
 
     def __post_init__(self) -> None:
         require_positive(self, ("ring_radius_m", "lane_width_m", "arm_length_m",
@@ -68,6 +74,9 @@ class SyntheticConfig:
             raise ValueError("SyntheticConfig.position_noise_m must be >= 0")
         if not 0 <= self.traffic <= 50:
             raise ValueError("SyntheticConfig.traffic must be 0 to 50 vehicles")
+        if self.entering_style not in ENTERING_STYLES:
+            raise ValueError(f"SyntheticConfig.entering_style must be one of "
+                             f"{', '.join(ENTERING_STYLES)}")
 
 
 def _unit(a: float) -> np.ndarray:
@@ -218,10 +227,14 @@ def generate(rng: np.random.Generator, config: SyntheticConfig | None = None) ->
     gap = rng.uniform(*cfg.gap_s)
     s_c, vc = _profile(v_c, circ.length, None, None, v_c)
     t_c = float(np.interp(s_merge_c, s_c, np.arange(len(s_c)) * FRAME_DT))
-    lead_in = 4.0 + s_merge_e / v_e  # entering vehicle's nominal travel time to the merge
-    first_e = max(0, int(round((t_c + gap - lead_in) / FRAME_DT)))
-    t_e_local = t_c + gap - first_e * FRAME_DT
-    s_e, ve = _profile(v_e, ent.length, s_merge_e, t_e_local, 0.4 * v_e)
+    if cfg.entering_style == "go":  # keeps its speed through the merge, yielding to nobody
+        first_e = max(0, int(round((t_c + gap - s_merge_e / v_e) / FRAME_DT)))
+        s_e, ve = _profile(v_e, ent.length, None, None, v_e)
+    else:
+        lead_in = 4.0 + s_merge_e / v_e  # entering vehicle's nominal travel time to the merge
+        first_e = max(0, int(round((t_c + gap - lead_in) / FRAME_DT)))
+        t_e_local = t_c + gap - first_e * FRAME_DT
+        s_e, ve = _profile(v_e, ent.length, s_merge_e, t_e_local, 0.4 * v_e)
     noise = cfg.position_noise_m
     rows = pd.concat([
         _track_rows(1, 1, circ, s_c, vc, (4.6, 1.8), rng.normal(0, noise, (len(s_c), 2))),

@@ -9,6 +9,7 @@ a gap is given with its Wilson 95% interval, and per gamma pair the same test ov
 starts.
 
     python docs/results/inference_gap.py RUN_DIR [RUN_DIR ...] [--out DIR] [--json]
+    python docs/results/inference_gap.py BUILT_RUN --styles DATA/styles.json
 
 One seed per (start, gamma pair): a start's interval is over its gamma pairs, so a start
 whose gap has one sign for some pairs and the other for others shows none.
@@ -121,13 +122,60 @@ def summary(doc: dict) -> dict:
     return out
 
 
+TRUTH = {"yield": "fixed@0", "go": "fixed@1"}  # a driver who yields, one who takes the gap
+
+
+def built(doc: dict, styles: list[dict], metrics=("ego_realised_reward", "welfare"),
+          boot: int = 2000) -> dict:
+    """The built family (``docs/results/tie_family.py --styles yield,go`` run with
+    ``--opponent-driver log --held-gammas 0,1``): per style, the gap between holding the
+    style's gamma (0 for a driver who yields, 1 for one who takes the gap) and holding
+    0.5, and the share of it inference closes, with a bootstrap over starts."""
+    style_of = {m["file"]: m["style"] for m in styles}
+    files = [p["file"] for p in doc["settings"]["pairs"]]
+    by = {(r["pair_index"], r["mode"]): r for r in doc["records"]}
+    out = {}
+    rng = np.random.default_rng(0)
+    for style, truth in TRUTH.items():
+        starts = [i for i in range(len(files)) if style_of.get(files[i]) == style
+                  and all((i, m) in by for m in ("infer", "fixed", truth))]
+        cells = {}
+        for m in metrics:
+            gap = np.array([by[(i, truth)][m] - by[(i, "fixed")][m] for i in starts], float)
+            gain = np.array([by[(i, "infer")][m] - by[(i, "fixed")][m] for i in starts], float)
+            g = mean_ci(gap)
+            ratios = [gain[k].mean() / gap[k].mean() for k in
+                      (rng.integers(0, len(starts), len(starts)) for _ in range(boot))
+                      if gap[k].mean() != 0] if len(starts) > 1 else []
+            cells[m] = {"gap": g, "gain": mean_ci(gain),
+                        "share": float(gain.mean() / gap.mean()) if gap.mean() else None,
+                        "share_ci95": [float(x) for x in np.percentile(ratios, [2.5, 97.5])]
+                        if ratios else None,
+                        "significant": bool(g["n"] > 1 and abs(g["mean"]) > g["ci95"])}
+        cells["collisions"] = {m: int(sum(by[(i, m)]["collisions"] > 0 for i in starts))
+                               for m in ("infer", "fixed", truth)}
+        cells["at_fault"] = {m: int(sum(by[(i, m)]["at_fault"] > 0 for i in starts))
+                             for m in ("infer", "fixed", truth)}
+        cells["final_estimate"] = mean_ci([by[(i, "infer")]["final_estimate"] for i in starts])
+        out[style] = {"starts": len(starts), "truth": truth, **cells}
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="+")
     ap.add_argument("--out", help="where the figures go (default: each run's folder)")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--styles", help="a built family's styles.json (tie_family.py): the "
+                    "gap to holding each style's gamma instead of the oracle's")
     a = ap.parse_args(argv)
     docs = {}
+    if a.styles:
+        styles = json.loads(Path(a.styles).read_text())
+        for run in a.runs:
+            docs[run] = built(json.loads((Path(run) / "results.json").read_text()), styles)
+        print(json.dumps(docs, indent=1) if a.json else _built_text(docs))
+        return 0
     for run in a.runs:
         doc = json.loads((Path(run) / "results.json").read_text())
         s = summary(doc)
@@ -152,6 +200,27 @@ def main(argv=None) -> int:
     if a.json:
         json.dump(docs, sys.stdout)
     return 0
+
+
+def _built_text(docs: dict) -> str:
+    lines = []
+    for run, d in docs.items():
+        for style, c in d.items():
+            lines.append(f"{run}: {style} ({c['starts']} starts, truth held as {c['truth']}); "
+                         f"infer's final estimate {c['final_estimate']['mean']:.2f}")
+            for m in ("ego_realised_reward", "welfare"):
+                x = c[m]
+                share = "-" if x["share"] is None else (
+                    f"{x['share']:.2f}" + (f" [{x['share_ci95'][0]:.2f}, "
+                                          f"{x['share_ci95'][1]:.2f}]" if x["share_ci95"] else ""))
+                lines.append(f"  {m}: truth - fixed {x['gap']['mean']:+.3f} ± "
+                             f"{x['gap']['ci95']:.3f}{'' if x['significant'] else ' (n.s.)'}, "
+                             f"infer - fixed {x['gain']['mean']:+.3f} ± {x['gain']['ci95']:.3f}, "
+                             f"share {share}")
+            lines.append(f"  loops with a contact (infer / fixed / truth): "
+                         f"{' / '.join(str(v) for v in c['collisions'].values())}, at fault "
+                         f"{' / '.join(str(v) for v in c['at_fault'].values())}")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
