@@ -12,7 +12,9 @@ state ``k`` to state ``k + 1`` (``n - 1`` of them for ``n`` recorded states).
   weighted by its share of a planning step ``dt``; undiscounted, no horizon tail), and
   ``R_i = gamma_i E_i + (1 - gamma_i) mean_{j != i} E_j`` (:func:`planner.game.rewards`).
   ``welfare`` is the sum of the egoisms. Units: the game's reward units (a car cruising
-  at 10 m/s with a = 0 earns about 0.2 (1 + 0.86) = 0.37 a step, 30 over 8 s).
+  at 10 m/s with a = 0 earns about 0.2 (1 + 0.86) = 0.37 a step, 30 over 8 s). A sum
+  over the loop's steps: compare loops of one length (the experiments' beliefs share
+  the start and the duration; a loop ends early only at a path's or a recording's end).
 * **Time to clear** the conflict: the first recorded time at which the agent's rear has
   passed its interaction point (``s - length / 2 >= s_ip``), None if it never did.
 * **Progress**: metres along its path from the first state to the last.
