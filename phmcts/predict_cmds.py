@@ -126,11 +126,26 @@ def _train_outputs(args) -> Path:
     return out
 
 
+def _train_files(ds, scenarios: list[str], cfg, max_files: int | None) -> tuple[dict, dict]:
+    """``(train, dev)`` files per scenario (``--max-files`` of each; one dev file then);
+    a scenario without training files is bad input, before any window is built."""
+    from training.train import split_train_dev
+    train_files, dev_files = split_train_dev(ds, scenarios, cfg.dev_fraction)
+    empty = [name for name in scenarios if not train_files.get(name)]
+    if empty:
+        raise DataError(f"{', '.join(empty)}: no training files (every file is listed for "
+                        "validation, or the folder holds none)")
+    if max_files:
+        train_files = {s: f[:max_files] for s, f in train_files.items()}
+        dev_files = {s: f[:1] for s, f in dev_files.items()}
+    return train_files, dev_files
+
+
 def cmd_train(args) -> int:
     import torch
 
     from training.members import WindowSpec
-    from training.train import maybe_init_distributed, split_train_dev, train_ensemble
+    from training.train import maybe_init_distributed, train_ensemble
 
     distributed = maybe_init_distributed()
     if args.threads:
@@ -142,14 +157,7 @@ def cmd_train(args) -> int:
     if args.resume:
         from training.train import check_resume
         check_resume(out, net_cfg, cfg)  # (before the windows are built)
-    train_files, dev_files = split_train_dev(ds, scenarios, cfg.dev_fraction)
-    empty = [name for name in scenarios if not train_files.get(name)]
-    if empty:  # (before any window is built)
-        raise DataError(f"{', '.join(empty)}: no training files (every file is listed for "
-                        "validation, or the folder holds none)")
-    if args.max_files:
-        train_files = {s: f[:args.max_files] for s, f in train_files.items()}
-        dev_files = {s: f[:1] for s, f in dev_files.items()}
+    train_files, dev_files = _train_files(ds, scenarios, cfg, args.max_files)
     if args.device == "cuda" and not torch.cuda.is_available():
         raise DataError("--device cuda: no CUDA device is available here (train on cpu)")
     if args.jobs > 1 and distributed:

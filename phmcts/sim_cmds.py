@@ -126,11 +126,9 @@ def _sim_scene(args):
 
 
 def cmd_simulate(args) -> int:
-    from planner.loop.closed_loop import SimConfig, loop_joint, simulate
-    from planner.loop.outcomes import pair_outcome
+    from planner.loop.closed_loop import simulate
 
     from . import adapters, online, planning
-    from .loop_report import loop_summary
     ge, go = _gammas(args)
     if not 0 < args.duration <= 60:
         raise DataError("--duration must be in (0, 60] s")
@@ -152,22 +150,47 @@ def cmd_simulate(args) -> int:
     t0 = time.perf_counter()
     cfg = planning.planner_config((scene.ego, scene.opponent),
                                   lateral_accel_mps2=args.lateral_accel)
-    belief = belief_of(args)
-    log = args.opponent_driver == "log"
-    if log and (belief["belief"] == "oracle" or args.heuristic == "noisy-gt"):
-        raise DataError("--opponent-driver log takes --belief infer or fixed (a human's "
-                        "gamma has no truth) and --heuristic learned or none (no plan to "
-                        "view noisily)")
-    sim = SimConfig(duration_s=args.duration, iterations=args.iterations,
-                    inference=inference_config(args), opponent_driver=args.opponent_driver,
-                    **belief)
+    sim = _sim_config(args)
+    log = sim.opponent_driver == "log"
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, heuristic,
                    args.seed, traffic, law=loop_law(sim.inference, args.law_checkpoint),
                    replay=planning.replay_of(scene) if log else None)
     wall = time.perf_counter() - t0
     _loop_figures(args, res, ((ego.length, ego.width), (opp.length, opp.width)),
                   fd.road_map)
-    doc = {"gamma_ego": ge, "gamma_opponent": go, "collision": res.collision,
+    doc = _loop_doc(args, res, scene, (ego, opp), cfg, sim, wall=wall, traffic=traffic,
+                    cal=cal)
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        _print_loop(doc, args.heuristic)
+    return 0
+
+
+def _sim_config(args):
+    """The loop's :class:`planner.loop.SimConfig` from the flags (the log driver takes
+    no oracle and no noisy view: one line, exit 2)."""
+    from planner.loop.closed_loop import SimConfig
+    belief = belief_of(args)
+    if args.opponent_driver == "log" and (belief["belief"] == "oracle"
+                                          or args.heuristic == "noisy-gt"):
+        raise DataError("--opponent-driver log takes --belief infer or fixed (a human's "
+                        "gamma has no truth) and --heuristic learned or none (no plan to "
+                        "view noisily)")
+    return SimConfig(duration_s=args.duration, iterations=args.iterations,
+                     inference=inference_config(args), opponent_driver=args.opponent_driver,
+                     **belief)
+
+
+def _loop_doc(args, res, scene, agents, cfg, sim, *, wall: float, traffic, cal) -> dict:
+    """``simulate --json`` of a pair's loop (see docs/cli.md)."""
+    from planner.loop.closed_loop import loop_joint
+    from planner.loop.outcomes import pair_outcome
+
+    from . import online, planning
+    from .loop_report import loop_summary
+    doc = {"gamma_ego": agents[0].gamma, "gamma_opponent": agents[1].gamma,
+           "collision": res.collision,
            "min_distance_m": round(res.min_distance_m, 3), "first_through": res.first_through,
            "stop_violations": res.stop_violations, "tail_steps": cfg.reward.tail_steps,
            "max_lateral_accel_mps2": round(res.max_lateral_accel(
@@ -177,18 +200,14 @@ def cmd_simulate(args) -> int:
            "converged_at_s": res.converged_at_s(), "steps": int(len(res.t) - 1),
            "joint": loop_joint(res, cfg, sim),
            **loop_summary(args, wall, res.timing_summary(), traffic, res.traffic_outcome,
-                          contacts=True), "calibration": online.summary(cal), **belief,
-           **pair_outcome(res, (ego, opp), cfg, sim.sim_dt),
-           "opponent_driver": args.opponent_driver}
-    if log:  # the human's reward at a gamma it has not; what the replaced human did
+                          contacts=True), "calibration": online.summary(cal),
+           "belief": sim.belief, "held_gamma": sim.held_gamma,
+           **pair_outcome(res, agents, cfg, sim.sim_dt), "opponent_driver": sim.opponent_driver}
+    if sim.opponent_driver == "log":  # no reward at a gamma it has not; the replaced human
         doc["gamma_opponent"] = doc["opponent_realised_reward"] = None
-        doc["replaced"] = planning.replaced_outcome(scene, doc["steps"], (ego, opp), cfg,
+        doc["replaced"] = planning.replaced_outcome(scene, doc["steps"], agents, cfg,
                                                     sim.sim_dt)
-    if args.json:
-        print(json.dumps(doc))
-    else:
-        _print_loop(doc, args.heuristic)
-    return 0
+    return doc
 
 
 def _loop_figures(args, res, sizes, road_map) -> None:

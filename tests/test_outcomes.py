@@ -70,9 +70,9 @@ def test_time_to_collision_head_on_and_apart():
     half = (2.25, 0.9)
     xy1, xy2 = np.array([[0.0, 0.0]]), np.array([[24.5, 0.0]])
     # closing at 20 m/s with 20 m between the fronts: 1.0 s
-    assert min_ttc_s(xy1, [0.0], [10.0], half, xy2, [math.pi], [10.0], half) == 1.0
-    assert min_ttc_s(xy1, [0.0], [10.0], half, xy2, [0.0], [10.0], half) is None  # same way
-    assert min_ttc_s(xy1, [0.0], [0.0], half, np.array([[3.0, 0.0]]), [0.0], [0.0], half) == 0.0
+    assert min_ttc_s((xy1, [0.0], [10.0], half), (xy2, [math.pi], [10.0], half)) == 1.0
+    assert min_ttc_s((xy1, [0.0], [10.0], half), (xy2, [0.0], [10.0], half)) is None  # same way
+    assert min_ttc_s((xy1, [0.0], [0.0], half), ([[3.0, 0.0]], [0.0], [0.0], half)) == 0.0
     assert overlap([0, 0], 0.0, half, [0, 1.7], 0.0, half) and \
         not overlap([0, 0], 0.0, half, [0, 1.9], 0.0, half)
     assert not overlap([0, 0], 0.0, half, [np.nan, 0], 0.0, half)

@@ -228,19 +228,8 @@ def _decide(loop: _Loop, k: int, st: np.ndarray):
                     sim.iterations, loop.step_seed(k, 0), **tr)
     loop.plans[0] = np.asarray(ego_plan.ego_actions)
     ego_ms = (time.perf_counter() - t0) * 1000
-    # the opponent: its prediction of the ego, its plan with its true gamma
     t0 = time.perf_counter()
-    e, o = loop.agents(st, loop.opponent.gamma)
-    t1 = time.perf_counter()
-    pred_e = loop.prediction(0, st, t_now)
-    pred_e_ms = (time.perf_counter() - t1) * 1000
-    ranges_e = _ranges(pred_e, e, cfg, 0)
-    if loop.replay is None:
-        opp_plan = plan([e, o], cfg, "ph-mcts", ranges_e, "heuristic", sim.iterations,
-                        loop.step_seed(k, 1), **tr)
-        loop.plans[1], opp_first = np.asarray(opp_plan.opponent_actions), None
-    else:  # the recorded human: no plan, its recorded acceleration
-        opp_first = loop.replay.action(k, sim.sim_dt)
+    e, o, pred_e_ms, ranges_e, opp_first = _opponent_step(loop, k, st, tr)
     ms["opponent_step_ms"] = (time.perf_counter() - t0) * 1000
     # the ego's inference: the opponent's game, guided by a prediction of the ego
     t0 = time.perf_counter()
@@ -259,13 +248,31 @@ def _decide(loop: _Loop, k: int, st: np.ndarray):
         ms["inference_ms"] = (time.perf_counter() - t0) * 1000
     if loop.on_state is not None and sim.belief == "infer":
         loop.on_state(GameState(k, e, o, ranges_e, tr["obstacles"], t_now, x,
-                                cfg.actions.index(opp_plan.opponent_actions[0]),
-                                est.weights.copy()))
+                                cfg.actions.index(loop.plans[1][0]), est.weights.copy()))
     ms["ego_step_ms"] = ego_ms + ms["inference_ms"]
     predicted = None if pred_o is None else pred_o.resample(cfg.dt, cfg.horizon).most_likely()
     first = loop.plans[1][0] if opp_first is None else opp_first
     return ((loop.plans[0][0], first), decision, ego_plan.opponent_xy[1:],
             predicted, ms, ego_plan.near_ids)
+
+
+def _opponent_step(loop: _Loop, k: int, st: np.ndarray, tr: dict):
+    """The opponent's step: its prediction of the ego (``ranges_e``, which the ego's
+    inference reuses; ``pred_ms`` its time) and its plan with its true gamma
+    (``loop.plans[1]``), or, replayed, its recorded acceleration (``first``):
+    ``(ego, opponent, pred_ms, ranges_e, first or None)``."""
+    cfg, sim = loop.cfg, loop.sim
+    e, o = loop.agents(st, loop.opponent.gamma)
+    t1 = time.perf_counter()
+    pred_e = loop.prediction(0, st, tr["t_root"])
+    pred_ms = (time.perf_counter() - t1) * 1000
+    ranges_e = _ranges(pred_e, e, cfg, 0)
+    if loop.replay is not None:  # the recorded human: no plan, its recorded acceleration
+        return e, o, pred_ms, ranges_e, loop.replay.action(k, sim.sim_dt)
+    opp_plan = plan([e, o], cfg, "ph-mcts", ranges_e, "heuristic", sim.iterations,
+                    loop.step_seed(k, 1), **tr)
+    loop.plans[1] = np.asarray(opp_plan.opponent_actions)
+    return e, o, pred_ms, ranges_e, None
 
 
 def _law_input(loop: _Loop, k: int, e: Agent, o: Agent, ranges_e, tr: dict):

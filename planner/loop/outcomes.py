@@ -98,12 +98,13 @@ def overlap(xy1, h1, half1, xy2, h2, half2) -> np.ndarray:
     return hit
 
 
-def min_ttc_s(xy1, h1, v1, half1, xy2, h2, v2, half2,
-              horizon_s: float = TTC_HORIZON_S, step_s: float = TTC_STEP_S) -> float | None:
-    """The least time to collision over the recorded steps of two vehicles: poses ``xy
-    [n, 2]``, headings ``h [n]``, speeds ``v [n]`` (m/s) and half sizes ``(hl, hw)``;
+def min_ttc_s(a, b, horizon_s: float = TTC_HORIZON_S,
+              step_s: float = TTC_STEP_S) -> float | None:
+    """The least time to collision over the recorded steps of two vehicles ``a`` and
+    ``b``, each ``(xy [n, 2], heading [n], speed [n] m/s, (half length, half width))``;
     None if no constant-velocity projection overlaps within ``horizon_s``."""
     tau = np.arange(0.0, horizon_s + 1e-9, step_s)
+    (xy1, h1, v1, half1), (xy2, h2, v2, half2) = a, b
     xy1, xy2 = np.asarray(xy1, float), np.asarray(xy2, float)
     h1, h2, v1, v2 = (np.asarray(x, float) for x in (h1, h2, v1, v2))
     reach = (np.abs(v1) + np.abs(v2)) * horizon_s + 2 * (np.hypot(*half1) + np.hypot(*half2))
@@ -168,9 +169,9 @@ def agent_outcomes(res, agents, cfg: PlannerConfig, sim_dt: float) -> list[dict]
         cleared = np.flatnonzero(res.s[:, i] - ag.length / 2 >= res.s_ip[i])
         mine = [(j if i == i2 else i2, k) for i2, j, k in contacts if i in (i2, j)]
         tr = [c for c in res.traffic_outcome.get("traffic_contacts", []) if c[0] == i]
-        ttc_tr = [min_ttc_s(res.xy[:, i], res.heading[:, i], res.v[:, i], half[i],
-                            res.traffic_xy[:, q], res.traffic_heading[:, q], tr_v[:, q],
-                            tuple(res.traffic_size[q] / 2)) for q in range(len(res.traffic_ids))]
+        ttc_tr = [min_ttc_s(_mover(res, i, half), (
+            res.traffic_xy[:, q], res.traffic_heading[:, q], tr_v[:, q],
+            tuple(res.traffic_size[q] / 2))) for q in range(len(res.traffic_ids))]
         ttc_tr = [x for x in ttc_tr if x is not None]
         out.append({
             "realised_reward": round(float(rew[i]), 4), "egoism": round(float(eg[i]), 4),
@@ -188,12 +189,16 @@ def agent_outcomes(res, agents, cfg: PlannerConfig, sim_dt: float) -> list[dict]
                 res.v[:, i] ** 2 * np.abs(ag.path.curvature(res.s[:, i])))),
         })
     for i in range(m):  # the least TTC with any other planned agent
-        ttc = [min_ttc_s(res.xy[:, i], res.heading[:, i], res.v[:, i], half[i],
-                         res.xy[:, j], res.heading[:, j], res.v[:, j], half[j])
+        ttc = [min_ttc_s(_mover(res, i, half), _mover(res, j, half))
                for j in range(m) if j != i]
         ttc = [x for x in ttc if x is not None]
         out[i]["min_ttc_s"] = min(ttc) if ttc else None
     return out
+
+
+def _mover(res, i: int, half) -> tuple:
+    """Planned agent i as :func:`min_ttc_s` takes a vehicle."""
+    return res.xy[:, i], res.heading[:, i], res.v[:, i], half[i]
 
 
 def _round(x) -> float:
