@@ -49,12 +49,15 @@ def test_pair_plans_are_todays(name, capsys):
 # action somewhere. Measured, the golden loop on one AMD EPYC (AVX-512) under six CPU
 # settings (host; numba kernels at NUMBA_CPU_NAME=generic; numpy at its baseline,
 # NPY_DISABLE_CPU_FEATURES="X86_V3 X86_V4 AVX512_ICL"; torch at ATEN_CPU_CAPABILITY=default;
-# both and all three): the gamma trace at most 0.029 from the golden one at any step,
-# the minimum distance 5.588 or 5.604 m (golden 5.588), who passed first and the
-# collision the same. The tolerances are twice that spread: a change of the game, the
-# inference or the predictor moves the trace by more (measured: the learned law instead
-# of the search law 0.25, the FT + MA ensemble instead of the FT one 0.32).
-GAMMA_TOL, DISTANCE_TOL_M = 0.06, 0.04
+# both and all three), and with the oldest versions the dependency ranges allow (numpy
+# 1.26.4, scipy 1.11.4, pandas 2.1.4, numba 0.59.1, llvmlite 0.42.0, matplotlib 3.8.4,
+# lanelet2 1.2.1; host CPU and baseline): the gamma trace at most 0.029 from the golden
+# one at any step, the minimum distance 5.523-5.604 m (golden 5.588), who passed first
+# and the collision the same. The tolerances are twice that spread: a change of the game,
+# the inference or the predictor moves the trace by more (measured: the learned law
+# instead of the search law 0.25, the FT + MA ensemble instead of the FT one 0.32 and
+# the distance to 5.03 m).
+GAMMA_TOL, DISTANCE_TOL_M = 0.06, 0.13
 
 
 def test_the_pair_closed_loop_is_todays(capsys):
