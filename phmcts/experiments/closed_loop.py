@@ -44,17 +44,15 @@ from planner.game.config import BELIEF_BY_S, BELIEF_TOL
 
 from .. import online
 from ..vocabulary import (
-    GUIDING,
     INFERENCE_SWITCHES,
     PRESETS,
     add_inference_args,
     belief_of,
-    budget,
     inference_config,
     loop_law,
 )
 from .common import ci_text as _ci, mean_ci, pair_settings
-from .loops import add_contest_args, contested_pairs, loop_budget, run_loop
+from .loops import EXPECTED, add_loop_args, contested_pairs, loop_budget, run_loop, step_times
 
 HELP = "the three presets in closed loop: collisions, who passes first, gamma inference"
 QUICK_HELP = "2 pairs, 1 seed, 3 s loops of 2,000 iterations per plan"
@@ -62,8 +60,6 @@ DEFAULT_PAIRS = 10
 TIMING_KEYS = ("wall_time_s", "ego_step_ms_median", "ego_step_ms_p99", "opponent_step_ms_median",
                "inference_ms_median")
 # who passes first in the paper's three settings
-EXPECTED = {"courteous-ego": "opponent", "courteous-opponent": "ego", "both-egoistic": "ego"}
-assert set(EXPECTED) == set(PRESETS)
 GRID_S = 0.5
 CONVERGE = ("courteous-opponent", "both-egoistic")  # presets whose estimate should settle
 JOINT_KEYS = ("inferred_ade", "inferred_fde", "prediction_ade", "prediction_fde")
@@ -72,10 +68,7 @@ TRAFFIC_KEYS = ("traffic_collisions", "traffic_collisions_at_fault", "traffic_co
 
 def add_args(p, positive_int) -> None:
     p.add_argument("--presets", default=",".join(EXPECTED), help="comma list of presets")
-    p.add_argument("--heuristic", choices=GUIDING, default="learned")
-    p.add_argument("--iterations", type=budget, default=30000, help="per plan")
-    p.add_argument("--duration", type=float, default=8.0, metavar="S")
-    add_contest_args(p)
+    add_loop_args(p)
     add_inference_args(p)
 
 
@@ -127,21 +120,12 @@ def run_job(job: dict) -> dict:
         "converged_at_s": res.converged_at_s(BELIEF_TOL), "steps": int(len(res.t) - 1),
         "gamma_error": [None if not np.isfinite(e) else round(float(e), 4) for e in err],
         "final_estimate": round(float(res.gamma_estimate[-1]), 4), "wall_time_s": wall,
-        **_step_times(res), "traffic": len(res.traffic_ids),
+        **step_times(res), "traffic": len(res.traffic_ids),
         "calibration": online.summary(run.calibration),
         **{k: res.traffic_outcome[k] for k in TRAFFIC_KEYS},
         **pair_outcome(res, run.agents, cfg, sim.sim_dt),
         "joint": {f"{k}_{m.lower()}": None if v is None else v[m]
                   for k, v in joint.items() for m in ("ADE", "FDE")}}
-
-
-def _step_times(res) -> dict:
-    """The loop's step timings (medians, and the ego's p99) in ms, for run.json."""
-    t = res.timing_summary()
-    return {"ego_step_ms_median": t["ego_step_ms"]["median"],
-            "ego_step_ms_p99": t["ego_step_ms"]["p99"],
-            "opponent_step_ms_median": t["opponent_step_ms"]["median"],
-            "inference_ms_median": t["inference_ms"]["median"]}
 
 
 def _most(x) -> str:

@@ -39,12 +39,11 @@ from data.errors import DataError
 from data.outputs import write_text
 from data.plotting import new_axes, save
 
-from ..vocabulary import (GUIDING, PRESETS, add_driver_arg, add_law_source_args, budget,
-                          inference_config, loop_law)
+from ..vocabulary import (PRESETS, add_driver_arg, add_law_source_args, inference_config,
+                          loop_law)
 from ..planning import replaced_outcome
-from .closed_loop import EXPECTED, _step_times
 from .common import ci_text, mean_ci, pair_settings
-from .loops import add_contest_args, contested_pairs, loop_budget, run_loop
+from .loops import EXPECTED, add_loop_args, contested_pairs, loop_budget, run_loop, step_times
 
 HELP = "the ego's outcome when it infers the opponent's gamma, knows it, or holds 0.5"
 QUICK_HELP = "2 pairs, 1 seed, 1 draw, 3 s loops of 2,000 iterations per plan"
@@ -70,10 +69,7 @@ def add_args(p, positive_int) -> None:
                    help="more gamma pairs for every pair, GE/GO,... (e.g. the corners "
                         "0/0,0/1,1/0,1/1; group 'grid')")
     p.add_argument("--modes", default=",".join(MODES), help="comma list of beliefs")
-    p.add_argument("--heuristic", choices=GUIDING, default="learned")
-    p.add_argument("--iterations", type=budget, default=30000, help="per plan")
-    p.add_argument("--duration", type=float, default=8.0, metavar="S")
-    add_contest_args(p)
+    add_loop_args(p)
     add_law_source_args(p)
     add_driver_arg(p)
     p.add_argument("--roles", metavar="LIST",
@@ -225,7 +221,7 @@ def run_job(job: dict) -> dict:
         "stop_violations": int(res.stop_violations),
         "final_estimate": round(float(res.gamma_estimate[-1]), 4),
         "converged_at_s": res.converged_at_s(), "steps": int(len(res.t) - 1),
-        "wall_time_s": run.wall_s, **_step_times(res), **outcome, **extra}
+        "wall_time_s": run.wall_s, **step_times(res), **outcome, **extra}
 
 
 def _key(r: dict) -> tuple:

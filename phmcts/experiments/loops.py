@@ -19,6 +19,30 @@ from ..vocabulary import PRESETS
 from .common import scene_for, select_pairs
 
 
+EXPECTED = {"courteous-ego": "opponent", "courteous-opponent": "ego", "both-egoistic": "ego"}
+"""Who passes first in the paper's three settings."""
+assert set(EXPECTED) == set(PRESETS)
+
+
+def step_times(res) -> dict:
+    """The loop's step timings (medians, and the ego's p99) in ms, for run.json."""
+    t = res.timing_summary()
+    return {"ego_step_ms_median": t["ego_step_ms"]["median"],
+            "ego_step_ms_p99": t["ego_step_ms"]["p99"],
+            "opponent_step_ms_median": t["opponent_step_ms"]["median"],
+            "inference_ms_median": t["inference_ms"]["median"]}
+
+
+def add_loop_args(p) -> None:
+    """``--heuristic``, ``--iterations``, ``--duration`` and ``--max-gap``: the closed-loop
+    experiments' loops."""
+    from ..vocabulary import GUIDING, budget
+    p.add_argument("--heuristic", choices=GUIDING, default="learned")
+    p.add_argument("--iterations", type=budget, default=30000, help="per plan")
+    p.add_argument("--duration", type=float, default=8.0, metavar="S")
+    add_contest_args(p)
+
+
 def add_contest_args(p, what: str = "contested pairs only") -> None:
     """``--max-gap`` of :func:`contested_pairs` (every experiment that uses them)."""
     p.add_argument("--max-gap", type=float, default=ContestConfig.max_gap_s, metavar="S",
