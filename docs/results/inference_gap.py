@@ -10,6 +10,7 @@ starts.
 
     python docs/results/inference_gap.py RUN_DIR [RUN_DIR ...] [--out DIR] [--json]
     python docs/results/inference_gap.py BUILT_RUN --styles DATA/styles.json
+    python docs/results/inference_gap.py LOG_RUN [LOG_RUN ...] --clear
 
 One seed per (start, gamma pair): a start's interval is over its gamma pairs, so a start
 whose gap has one sign for some pairs and the other for others shows none.
@@ -161,6 +162,28 @@ def built(doc: dict, styles: list[dict], metrics=("ego_realised_reward", "welfar
     return out
 
 
+def clearing(doc: dict, mode: str = "infer") -> dict:
+    """Against recorded humans: per role, the median time to clear the conflict of the ego
+    and of the human it replaced, a loop that never cleared counted as clearing after it
+    (so that both medians are over the same loops), and the loops where the ego cleared
+    no later than the human."""
+    out = {}
+    for role in ("leader", "follower"):
+        rs = [r for r in doc["records"] if r["mode"] == mode and r.get("role") == role
+              and "replaced" in r]
+        if not rs:
+            continue
+        e = np.array([math.inf if r["ego_time_to_clear_s"] is None else
+                      r["ego_time_to_clear_s"] for r in rs])
+        h = np.array([math.inf if r["replaced"]["time_to_clear_s"] is None else
+                      r["replaced"]["time_to_clear_s"] for r in rs])
+        out[role] = {"loops": len(rs), "ego_median_s": float(np.median(e)),
+                     "human_median_s": float(np.median(h)),
+                     "ego_no_later": int((e <= h).sum()), "ego_never": int(np.isinf(e).sum()),
+                     "human_never": int(np.isinf(h).sum())}
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="+")
@@ -168,8 +191,19 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--styles", help="a built family's styles.json (tie_family.py): the "
                     "gap to holding each style's gamma instead of the oracle's")
+    ap.add_argument("--clear", action="store_true", help="against recorded humans: the "
+                    "time to clear of the ego and of the human it replaced, per role")
     a = ap.parse_args(argv)
     docs = {}
+    if a.clear:
+        for run in a.runs:
+            doc = json.loads((Path(run) / "results.json").read_text())
+            for role, c in clearing(doc).items():
+                print(f"{doc['settings']['scenario']} {role}: median time to clear, ego "
+                      f"{c['ego_median_s']} s, the human it replaced {c['human_median_s']} s "
+                      f"(inf: not in the loop); the ego no later in {c['ego_no_later']} of "
+                      f"{c['loops']} (never: ego {c['ego_never']}, human {c['human_never']})")
+        return 0
     if a.styles:
         styles = json.loads(Path(a.styles).read_text())
         for run in a.runs:
