@@ -266,3 +266,14 @@ def test_gamma_pairs_join_the_presets(synthetic_dataset, tmp_path):
     assert grid == {(0.0, 1.0), (1.0, 0.0)} and doc["settings"]["gamma_pairs"] == [[0, 1], [1, 0]]
     assert set(doc["summary"]["by_group"]) == {"both-egoistic", "grid"}
     assert "value_of_inference" not in doc["summary"]  # no infer, no share
+
+
+def test_a_replayed_humans_rolling_stop_is_not_the_egos_violation():
+    """Against recorded humans the loop counted the human's rolling stops at MA's all-way
+    stop as stop lines passed without stopping; only planned cars' count now."""
+    from planner.loop.sim_record import Outcome
+    out = Outcome([(4.5, 1.8), (4.5, 1.8)], (50.0, 50.0), (100.0, 100.0), 10, [20.0, 20.0])
+    out.judged[1] = False
+    out.observe(0, np.array([[10.0, 5.0], [10.0, 5.0]]), [(0, 0, 0), (0, 50, 0)])
+    out.observe(1, np.array([[25.0, 5.0], [25.0, 5.0]]), [(0, 0, 0), (0, 50, 0)])
+    assert out.stop_violations == 1  # the ego's, not the human's

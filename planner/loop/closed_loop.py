@@ -179,6 +179,7 @@ class _Loop(LoopParts):
         self.est = self.ests[0]
         if self.replay is not None:  # the loop ends with the recording
             self.steps = self.outcome.steps = min(self.steps, self.replay.steps)
+            self.outcome.judged[1] = False  # a recorded human's stops are the recording's
 
     def after(self, k: int, st: np.ndarray) -> None:
         """The recorded opponent's state after step ``k`` (a planned one's stays)."""

@@ -199,6 +199,7 @@ class Outcome:
         self.collision, self.reached = False, {}
         self.owed = [math.inf] * len(sizes) if stops is None else [float(x) for x in stops]
         self.stop_violations = 0
+        self.judged = [True] * len(sizes)  # whose stops count (a replayed human's do not)
 
     @property
     def order(self) -> tuple:
@@ -211,7 +212,7 @@ class Outcome:
         m = len(st)
         for i in range(m):
             self.owed[i], passed = stop_owed(self.owed[i], float(st[i, 0]), float(st[i, 1]))
-            self.stop_violations += passed
+            self.stop_violations += passed and self.judged[i]
             if i not in self.reached and st[i, 0] >= self.s_ip[i]:
                 self.reached[i] = k
             for j in range(i):
