@@ -200,7 +200,8 @@ def main(argv=None) -> int:
             doc = json.loads((Path(run) / "results.json").read_text())
             for role, c in clearing(doc).items():
                 print(f"{doc['settings']['scenario']} {role}: median time to clear, ego "
-                      f"{c['ego_median_s']} s, the human it replaced {c['human_median_s']} s "
+                      f"{c['ego_median_s']:.2f} s, the human it replaced "
+                      f"{c['human_median_s']:.2f} s "
                       f"(inf: not in the loop); the ego no later in {c['ego_no_later']} of "
                       f"{c['loops']} (never: ego {c['ego_never']}, human {c['human_never']})")
         return 0
