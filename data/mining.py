@@ -188,9 +188,9 @@ An interaction point that projects onto the very end of a path (the vehicle leav
 recording at the conflict) equals that path's last recorded arc length up to rounding;
 whether ``s >= s_ip`` held then turned on the last bit of the arc lengths, which numpy's
 SIMD kernels (``hypot``, the smoothing's ``exp``) round differently with and without
-AVX-512 (MA file 0, vehicles 120/122: mined on a baseline CPU, not on an AVX-512 one). A micrometre
-is far above that rounding (about 1e-13 m) and far below any distance that means
-something on a road."""
+AVX-512 (MA file 0, vehicles 120/122: mined on a baseline CPU, not on an AVX-512 one). A
+micrometre is far above that rounding (about 1e-13 m) and far below any distance that
+means something on a road."""
 
 
 def _arrival(agent: _Agent, s_ip: float) -> int | None:

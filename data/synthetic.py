@@ -15,7 +15,8 @@ an exit lanelet leaving ``junction_deg`` before it at the same angle; every entr
 
 Traffic: the circulating vehicle enters at the 270 deg arm and leaves at 90 deg; the
 entering vehicle comes in at 0 deg, yields, and merges behind it ``gap_s`` seconds later,
-leaving at 180 deg (``entering_style="go"``: it does not yield, see :data:`ENTERING_STYLES`). Speeds and the gap are drawn from the ``Generator`` passed in.
+leaving at 180 deg (``entering_style="go"``: it does not yield, see
+:data:`ENTERING_STYLES`). Speeds and the gap are drawn from the ``Generator`` passed in.
 ``traffic = n`` adds vehicles 3 .. n + 2 (none by default): copies of the pair shifted
 in time, ``(circulating, +4 s), (entering, +4 s), (circulating, -4 s), (entering, -4 s),
 (circulating, +8 s), ...`` (a copy recorded from frame 1 when its shift would start it

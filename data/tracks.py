@@ -373,10 +373,10 @@ def table_from_frame(df: pd.DataFrame, source: str = "<memory>") -> TrackTable:
     header = list(df.columns)
     has_case, _ = _check_header(Path(source), header)
     kind = df["agent_type"].astype(str).str.strip()
-    empty = np.flatnonzero((kind.isin(("", "nan"))).to_numpy() | df["agent_type"].isna().to_numpy())
+    empty = np.flatnonzero(kind.isin(("", "nan")).to_numpy() | df["agent_type"].isna().to_numpy())
     if len(empty):  # (was read as a vehicle)
-        raise TrackFormatError(source, "empty agent_type", line=_line(source, df.index[empty[0]]),
-                               column="agent_type")
+        raise TrackFormatError(source, "empty agent_type",
+                               line=_line(source, df.index[empty[0]]), column="agent_type")
     df = df[~kind.isin(NON_VEHICLE_TYPES).to_numpy()]
     if len(df) == 0:
         raise TrackFormatError(source, "no vehicle rows")

@@ -35,7 +35,8 @@ def test_realised_reward_is_the_games_features_over_what_was_driven():
     n = 11
     s = np.stack([np.arange(n) * 1.0, np.arange(n) * 1.0], 1)
     v = np.full((n, 2), 10.0)
-    xy = np.stack([np.stack([s[:, 0], np.zeros(n)], 1), np.stack([s[:, 1], np.full(n, 50.0)], 1)], 1)
+    xy = np.stack([np.stack([s[:, 0], np.zeros(n)], 1),
+                   np.stack([s[:, 1], np.full(n, 50.0)], 1)], 1)
     res = _res(s, v, np.zeros((n, 2)), xy, np.zeros((n, 2)))
     agents = (Agent(_straight(), 0, 10, 4.5, 1.8, 1.0, 15), Agent(_straight(50), 0, 10, 4.5, 1.8,
                                                                 0.0, 15))

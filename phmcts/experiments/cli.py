@@ -1,4 +1,5 @@
-"""``phmcts experiment search|closed-loop|joint|heuristics|identifiability|opponent-model|groups|inference-value|merge``.
+"""``phmcts experiment search|closed-loop|joint|heuristics|identifiability|opponent-model|
+groups|inference-value|merge``.
 
 Every experiment is a module with the same five parts: ``add_args`` (its own options),
 ``build(args) -> (settings, jobs)`` (the whole, deterministic job list; seeds are part
