@@ -109,6 +109,7 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
 
     from planner.loop.closed_loop import SimConfig
     from planner.loop.group_loop import simulate_group
+    from planner.loop.outcomes import agent_outcomes
 
     from . import group_planning, online, planning
     from .loop_report import loop_summary, print_traffic, seconds
@@ -131,7 +132,6 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
     wall = time.perf_counter() - t0
     ids = [a.track.track_id for a in gs.agents]
     _group_figures(args, res, [(a.length, a.width) for a in agents], ids, fd.road_map)
-    from planner.loop.outcomes import agent_outcomes
     doc = _group_loop_doc(res, ids, [a.path for a in agents]) | loop_summary(
         args, wall, res.timing_summary(), traffic, res.traffic_outcome) | {
         "calibration": online.summary(cal), "belief": belief["belief"],

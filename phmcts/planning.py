@@ -260,22 +260,19 @@ def recorded_outcome(scene: Scene, steps: int, agents, cfg: PlannerConfig,
     first ``steps`` steps from the start frame (fewer where a recording ends): what the
     drivers the loop's cars stand for did (``agents``: the loop's, for sizes, paths and
     gammas)."""
-    from types import SimpleNamespace
-
     from planner.loop.outcomes import pair_outcome
+    from planner.loop.sim_record import LoopStates
     e, o = scene.ego, scene.opponent
     n = min(steps + 1, len(e.s) - e.start, len(o.s) - o.start)
     cut = [slice(a.start, a.start + n) for a in (e, o)]
-    v = np.stack([e.v[cut[0]], o.v[cut[1]]], 1)
-    res = SimpleNamespace(
-        t=np.arange(n) * sim_dt, s=np.stack([e.s[cut[0]], o.s[cut[1]]], 1), v=v,
-        a=np.concatenate([np.diff(v, axis=0) / sim_dt, np.zeros((1, 2))]),
-        xy=np.stack([e.track.xy[cut[0]], o.track.xy[cut[1]]], 1),
-        heading=np.stack([e.track.psi[cut[0]], o.track.psi[cut[1]]], 1),
-        s_ip=(e.s_ip, o.s_ip), traffic_xy=np.zeros((n, 0, 2)),
-        traffic_heading=np.zeros((n, 0)), traffic_ids=np.zeros(0, int),
-        traffic_size=np.zeros((0, 2)), traffic_outcome={})
-    return pair_outcome(res, agents, cfg, sim_dt)
+
+    def both(ego_rows, opp_rows):
+        return np.stack([ego_rows[cut[0]], opp_rows[cut[1]]], 1)
+    v = both(e.v, o.v)
+    states = LoopStates(np.arange(n) * sim_dt, both(e.s, o.s), v,
+                        np.concatenate([np.diff(v, axis=0) / sim_dt, np.zeros((1, 2))]),
+                        both(e.track.xy, o.track.xy), both(e.track.psi, o.track.psi))
+    return pair_outcome(states, agents, cfg, sim_dt, s_ip=(e.s_ip, o.s_ip))
 
 
 REPLACED_SKIP = ("ego_realised_reward", "ego_max_lateral_accel_mps2")

@@ -83,7 +83,7 @@ def add_evaluate_joint(sub, positive_int, non_negative_int) -> None:
 
 
 def _gammas(args) -> tuple[float, float]:
-    if getattr(args, "opponent_driver", "ph-mcts") == "log":  # the human has no gamma
+    if args.opponent_driver == "log":  # the recorded human has no gamma
         if args.setting or args.gamma_opponent is not None:
             raise DataError("--opponent-driver log: the recorded human has no gamma; give "
                             "--gamma-ego G alone")

@@ -16,14 +16,14 @@ from data.errors import DataError
 from data.traffic import TRAFFIC_SOURCES
 from models.calibration import CALIBRATIONS
 from training.stream import EVAL_CALIBRATIONS
-from planner.game.config import (DRIVERS, GUIDING, HEURISTICS, LATERAL_ACCEL_MPS2, MAX_ITERATIONS,
-                                 METHODS, PRESETS, RANGE_SPACES)
+from planner.game.config import (DRIVERS, GUIDING, HEURISTICS, LATERAL_ACCEL_MPS2,
+                                 MAX_ITERATIONS, METHODS, PRESETS, RANGE_SPACES)
 
 __all__ = ["SPLITS", "TRAFFIC_SOURCES", "add_traffic_arg", "add_calibration_arg",
            "add_lateral_accel_arg", "GUIDING", "HEURISTICS", "MAX_ITERATIONS", "METHODS", "PRESETS",
            "RANGE_SPACES", "INFERENCE_SWITCHES", "LANE_ENCODERS", "CALIBRATIONS", "EVAL_CALIBRATIONS", "LOOP_CALIBRATIONS", "non_negative_int", "positive_int", "at_most", "budget",
-           "add_inference_args", "add_driver_arg", "add_law_source_args", "add_searches_arg", "belief_of", "add_law_args", "from_flags", "inference_config",
-           "loop_law"]
+           "add_inference_args", "add_driver_arg", "add_law_source_args", "add_searches_arg",
+           "belief_of", "add_law_args", "from_flags", "inference_config", "loop_law"]
 
 INFERENCE_SWITCHES = ("law", "searches")
 LOOP_CALIBRATIONS = ("banded", "online")  # the loop's predictions: as fitted, or tracked

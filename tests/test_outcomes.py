@@ -79,6 +79,20 @@ def test_time_to_collision_head_on_and_apart():
     assert not overlap([0, 0], 0.0, half, [np.nan, 0], 0.0, half)
 
 
+def test_the_array_box_test_answers_as_the_search_s():
+    """:func:`planner.loop.outcomes.overlap` is :func:`planner.game.safety.boxes_overlap`
+    over arrays: the same answer on 3,000 random pairs of boxes."""
+    from planner.game.safety import boxes_overlap
+    rng = np.random.default_rng(0)
+    n = 3000
+    xy1, xy2 = rng.uniform(-5, 5, (n, 2)), rng.uniform(-5, 5, (n, 2))
+    h1, h2 = rng.uniform(-np.pi, np.pi, n), rng.uniform(-np.pi, np.pi, n)
+    half1, half2 = (2.3, 0.9), (2.0, 0.8)
+    got = overlap(xy1, h1, half1, xy2, h2, half2)
+    want = [boxes_overlap((*xy1[k], h1[k], *half1), (*xy2[k], h2[k], *half2)) for k in range(n)]
+    assert 200 < got.sum() < n - 200 and got.tolist() == want
+
+
 def test_a_crash_from_behind_is_the_follower_s_fault():
     n = 3
     s = np.array([[10.0, 5.0], [10.0, 7.0], [10.0, 9.0]])  # the opponent drives into the ego

@@ -23,24 +23,17 @@ BELIEFS = ("infer", "oracle", "fixed")
 
 class FixedBelief:
     """A belief that never moves: ``estimate`` is ``gamma`` at every step; ``observe``
-    and ``decision`` take the loop's calls and change nothing (weight 0)."""
+    takes the loop's observations and changes nothing (weight 0). The loop runs no
+    inference search for it, so it needs none of the estimator's other parts."""
 
     def __init__(self, gamma: float) -> None:
         if not 0 <= gamma <= 1:
             raise ValueError(f"a held belief must be in [0, 1], got {gamma}")
-        self.gammas = np.array([float(gamma)])
         self.estimate = float(gamma)
-
-    @property
-    def weights(self) -> np.ndarray:
-        return np.ones(1)
 
     def observe(self, decision, v_then: float, v_now: float, span: float, vmax: float,
                 actions) -> float:
         return 0.0
-
-    def decision(self, stats):
-        return None
 
 
 def prior_mean(cfg: InferenceConfig) -> float:

@@ -232,29 +232,38 @@ def _decide(loop: _Loop, k: int, st: np.ndarray):
     t0 = time.perf_counter()
     e, o, pred_e_ms, ranges_e, opp_first = _opponent_step(loop, k, st, tr)
     ms["opponent_step_ms"] = (time.perf_counter() - t0) * 1000
-    # the ego's inference: the opponent's game, guided by a prediction of the ego
-    t0 = time.perf_counter()
-    if sim.belief != "infer":  # the truth, or one gamma held: nothing to infer
-        decision, ms["inference_ms"] = None, 0.0
-    elif loop.heuristic.kind == "noisy-gt":  # the expectation of the opponent's view
-        ranges_e = _ranges(plan_view(loop.g0, cfg, 0, st, loop.plans[0], t_now,
-                                     sim.noise_m), e, cfg, 0)
-    elif loop.heuristic.kind == "learned":  # the ego would compute the same prediction
-        ego_ms += pred_e_ms  # (deterministic, so it is computed once and timed for both)
+    # the ego's inference (none where it holds the truth or one gamma)
+    decision, ms["inference_ms"] = None, 0.0
     if sim.belief == "infer":
-        x = _law_input(loop, k, e, o, ranges_e, tr)
-        game = OpponentGame(e, o, cfg, ranges_e, tr["obstacles"], t_now,
-                            loop.seed * 1_000_003 + 500_000 + k, x)
-        decision = loop.source.decide(game, est)
+        if loop.heuristic.kind == "learned":  # the ego would compute the same prediction
+            ego_ms += pred_e_ms  # (deterministic: computed once and timed for both)
+        t0 = time.perf_counter()
+        decision, x, ranges_e = _infer(loop, k, st, (e, o), ranges_e, tr)
         ms["inference_ms"] = (time.perf_counter() - t0) * 1000
-    if loop.on_state is not None and sim.belief == "infer":
-        loop.on_state(GameState(k, e, o, ranges_e, tr["obstacles"], t_now, x,
-                                cfg.actions.index(loop.plans[1][0]), est.weights.copy()))
+        if loop.on_state is not None:
+            loop.on_state(GameState(k, e, o, ranges_e, tr["obstacles"], t_now, x,
+                                    cfg.actions.index(loop.plans[1][0]), est.weights.copy()))
     ms["ego_step_ms"] = ego_ms + ms["inference_ms"]
     predicted = None if pred_o is None else pred_o.resample(cfg.dt, cfg.horizon).most_likely()
     first = loop.plans[1][0] if opp_first is None else opp_first
     return ((loop.plans[0][0], first), decision, ego_plan.opponent_xy[1:],
             predicted, ms, ego_plan.near_ids)
+
+
+def _infer(loop: _Loop, k: int, st: np.ndarray, agents, ranges_e, tr: dict):
+    """The ego's decision about the opponent at step ``k`` from the opponent's game (the
+    ego and opponent ``agents``), guided by the opponent's ranges on the ego ``ranges_e``
+    (with noisy GT, the expectation of its view instead): ``(decision, the law's input
+    or None, the ranges used)``."""
+    cfg, sim = loop.cfg, loop.sim
+    e, o = agents
+    if loop.heuristic.kind == "noisy-gt":  # the expectation of the opponent's view
+        ranges_e = _ranges(plan_view(loop.g0, cfg, 0, st, loop.plans[0], tr["t_root"],
+                                     sim.noise_m), e, cfg, 0)
+    x = _law_input(loop, k, e, o, ranges_e, tr)
+    game = OpponentGame(e, o, cfg, ranges_e, tr["obstacles"], tr["t_root"],
+                        loop.seed * 1_000_003 + 500_000 + k, x)
+    return loop.source.decide(game, loop.est), x, ranges_e
 
 
 def _opponent_step(loop: _Loop, k: int, st: np.ndarray, tr: dict):

@@ -71,6 +71,17 @@ class TrafficSeen:
         return []
 
 
+def contact_kind(pose, half_length: float, speed: float, other_xy) -> str:
+    """Whose fault a contact of a car at ``pose`` ``(x, y, heading)`` with a vehicle
+    centred at ``other_xy`` is (the rule of the module docstring): ``behind`` (the other's
+    centre behind this car's rear: it ran into this one), ``stopped`` (this car stood,
+    below :data:`STOPPED_MPS`), else ``at_fault``."""
+    x, y, h = pose
+    ahead = (other_xy[0] - x) * np.cos(h) + (other_xy[1] - y) * np.sin(h)
+    return "behind" if ahead < -half_length else \
+        "stopped" if speed < STOPPED_MPS else "at_fault"
+
+
 class TrafficWorld:
     """The replayed vehicles' true poses and the collisions with them."""
 
@@ -105,10 +116,7 @@ class TrafficWorld:
                 hl, hw = self.half[a]
                 if boxes_overlap((x, y, h, hl, hw), (xy[i, 0], xy[i, 1], heading[i],
                                                      ob.length / 2, ob.width / 2)):
-                    ahead = (xy[i, 0] - x) * np.cos(h) + (xy[i, 1] - y) * np.sin(h)
-                    kind = "behind" if ahead < -hl else \
-                        "stopped" if speeds[a] < STOPPED_MPS else "at_fault"
-                    self.hits[key] = (k, kind)
+                    self.hits[key] = (k, contact_kind((x, y, h), hl, speeds[a], xy[i]))
 
     def summary(self) -> dict:
         """Counts, the vehicles hit and every contact as ``[agent, vehicle id, step,

@@ -36,13 +36,11 @@ state ``k`` to state ``k + 1`` (``n - 1`` of them for ``n`` recorded states).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..game.config import PlannerConfig
 from ..game.game import rewards
-from .loop_traffic import STOPPED_MPS
+from .loop_traffic import contact_kind
 
 TTC_HORIZON_S = 3.0
 TTC_STEP_S = 0.1
@@ -84,7 +82,10 @@ def _corners_axes(xy: np.ndarray, h: np.ndarray, half) -> tuple[np.ndarray, np.n
 
 def overlap(xy1, h1, half1, xy2, h2, half2) -> np.ndarray:
     """``[...]`` bool: whether two oriented boxes overlap (separating axes; touching
-    counts), elementwise over broadcast shapes; NaN poses never overlap."""
+    counts), elementwise over broadcast shapes; NaN poses never overlap. The test of
+    :func:`planner.game.safety.boxes_overlap` (one pair, compiled, for the search) over
+    arrays, for a loop's thousands of projected poses at once (tests/test_outcomes.py
+    holds the two to the same answers)."""
     c1, ax1 = _corners_axes(np.asarray(xy1, float), np.asarray(h1, float), half1)
     c2, ax2 = _corners_axes(np.asarray(xy2, float), np.asarray(h2, float), half2)
     c1, c2 = np.broadcast_arrays(c1, c2)
@@ -131,12 +132,10 @@ def _traffic_speeds(xy: np.ndarray, sim_dt: float) -> np.ndarray:
 
 
 def _fault(res, i: int, j: int, k: int, half) -> bool:
-    """Whether agent ``i`` is at fault for touching agent ``j`` at step ``k`` (the
-    traffic's rule: not from behind, not standing)."""
-    x, y = res.xy[k, i]
-    h = res.heading[k, i]
-    ahead = (res.xy[k, j, 0] - x) * math.cos(h) + (res.xy[k, j, 1] - y) * math.sin(h)
-    return not (ahead < -half[i][0] or res.v[k, i] < STOPPED_MPS)
+    """Whether agent ``i`` is at fault for touching agent ``j`` at step ``k``
+    (:func:`planner.loop.loop_traffic.contact_kind`, the traffic's rule)."""
+    pose = (*res.xy[k, i], res.heading[k, i])
+    return contact_kind(pose, half[i][0], res.v[k, i], res.xy[k, j]) == "at_fault"
 
 
 def _pair_contacts(res, half) -> list[tuple[int, int, int]]:
@@ -152,11 +151,16 @@ def _pair_contacts(res, half) -> list[tuple[int, int, int]]:
     return out
 
 
-def agent_outcomes(res, agents, cfg: PlannerConfig, sim_dt: float) -> list[dict]:
+def agent_outcomes(res, agents, cfg: PlannerConfig, sim_dt: float, *,
+                   s_ip=None) -> list[dict]:
     """Per planned agent (``agents [M]``: :class:`planner.game.Agent` s with the true
     gammas, sizes and paths, in the loop's order), the figures :data:`AGENT_METRICS`
-    (see the module docstring); ``res``: the loop's :class:`SimResult`."""
+    (see the module docstring); ``res``: the loop's :class:`SimResult`, or any
+    :class:`planner.loop.sim_record.LoopStates` (a recording) with ``s_ip [M]``, each
+    agent's arc length at its interaction point (a SimResult's own by default)."""
     m = len(agents)
+    s_ip = res.s_ip if s_ip is None else s_ip
+    contacts_tr = getattr(res, "traffic_outcome", {}).get("traffic_contacts", [])
     half = [(ag.length / 2, ag.width / 2) for ag in agents]
     eg = realised_egoism(res, cfg, sim_dt)
     rew = rewards(eg, np.array([ag.gamma for ag in agents], dtype=float))
@@ -166,9 +170,9 @@ def agent_outcomes(res, agents, cfg: PlannerConfig, sim_dt: float) -> list[dict]
     tr_v = _traffic_speeds(res.traffic_xy, sim_dt)
     out = []
     for i, ag in enumerate(agents):
-        cleared = np.flatnonzero(res.s[:, i] - ag.length / 2 >= res.s_ip[i])
+        cleared = np.flatnonzero(res.s[:, i] - ag.length / 2 >= s_ip[i])
         mine = [(j if i == i2 else i2, k) for i2, j, k in contacts if i in (i2, j)]
-        tr = [c for c in res.traffic_outcome.get("traffic_contacts", []) if c[0] == i]
+        tr = [c for c in contacts_tr if c[0] == i]
         ttc_tr = [min_ttc_s(_mover(res, i, half), (
             res.traffic_xy[:, q], res.traffic_heading[:, q], tr_v[:, q],
             tuple(res.traffic_size[q] / 2))) for q in range(len(res.traffic_ids))]
@@ -205,12 +209,12 @@ def _round(x) -> float:
     return round(float(x), 4)
 
 
-def pair_outcome(res, agents, cfg: PlannerConfig, sim_dt: float) -> dict:
+def pair_outcome(res, agents, cfg: PlannerConfig, sim_dt: float, *, s_ip=None) -> dict:
     """The pair's :func:`agent_outcomes` as flat names: ``ego_<metric>`` and
     ``opponent_<metric>``, ``welfare`` (the two egoisms' sum), ``min_ttc_s`` (between
     the two), and ``collisions`` / ``at_fault`` (the ego's; the opponent's as
     ``opponent_collisions`` / ``opponent_at_fault``)."""
-    ego, opp = agent_outcomes(res, agents, cfg, sim_dt)
+    ego, opp = agent_outcomes(res, agents, cfg, sim_dt, s_ip=s_ip)
     doc = {"welfare": round(ego["egoism"] + opp["egoism"], 4), "min_ttc_s": ego["min_ttc_s"],
            "collisions": ego["collisions"], "at_fault": ego["at_fault"],
            "opponent_collisions": opp["collisions"], "opponent_at_fault": opp["at_fault"]}
