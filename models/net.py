@@ -73,6 +73,29 @@ def _mlp(i: int, h: int, o: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(i, h), nn.ReLU(), nn.Linear(h, o), nn.ReLU())
 
 
+def attend_one(attn: nn.MultiheadAttention, query: torch.Tensor, tokens: torch.Tensor,
+               ok: torch.Tensor) -> torch.Tensor:
+    """``attn(query[:, None], tokens, tokens, key_padding_mask=~ok)[0][:, 0]`` for one query
+    a sample, without projecting every token: ``query [B, d]``, ``tokens [B, T, d]``, ``ok
+    [B, T]`` (True: attended; at least one a row) -> ``[B, d]``.
+
+    Per head ``h`` (rows ``W_h`` of the key and value projections, ``q_h`` the scaled
+    projected query): ``q_h . (W^k_h t_j + b^k_h) = (W^k_h^T q_h) . t_j + const``, and
+    the weights sum to one, so ``sum_j a_hj (W^v_h t_j + b^v_h) = W^v_h (sum_j a_hj t_j)
+    + b^v_h``: two products of ``B x H x T x d`` replace the ``B x T`` rows of both
+    projections (the same parameters; equal up to rounding; no dropout)."""
+    b, d = query.shape
+    heads = attn.num_heads
+    w_q, w_k, w_v = attn.in_proj_weight.view(3, heads, d // heads, d).unbind(0)
+    b_q, _, b_v = attn.in_proj_bias.view(3, heads, d // heads).unbind(0)
+    q = (torch.einsum("bd,hed->bhe", query, w_q) + b_q) * (d // heads) ** -0.5
+    scores = torch.einsum("bhd,btd->bht", torch.einsum("bhe,hed->bhd", q, w_k), tokens)
+    weights = torch.softmax(scores.masked_fill(~ok[:, None], float("-inf")), dim=-1)
+    mean = torch.einsum("bht,btd->bhd", weights, tokens)  # [B, H, d]
+    values = torch.einsum("bhd,hed->bhe", mean, w_v) + b_v  # [B, H, d / H]
+    return attn.out_proj(values.reshape(b, d))
+
+
 def _rotate(v: torch.Tensor, c: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
     x, y = v[..., 0], v[..., 1]
     return torch.stack([c * x + s * y, -s * x + c * y], dim=-1)
@@ -128,23 +151,33 @@ class TrajectoryNet(nn.Module):
         tgt = self.target(x["hist"].reshape(b, -1))
         nbr = self.neighbour(x["nbr"].reshape(b, x["nbr"].shape[1], -1))
         lanes = x["lane"]
-        if self.cfg.lane_encoder == "flat":
-            lanes = lanes.reshape(b, lanes.shape[1], 1, -1)
-        lane = self.lane(self.lane_point(lanes).max(dim=2).values)
+        if self.cfg.lane_encoder == "flat":  # (one vector a piece: no pooling to do)
+            lane = self.lane_point(lanes.reshape(b, lanes.shape[1], -1))
+        else:
+            lane = self.lane(self.lane_point(lanes).max(dim=2).values)
         tokens = torch.cat([tgt[:, None], nbr, lane], 1)
         lane_ok = x["lane_ok"] if self.cfg.use_map else torch.zeros_like(x["lane_ok"])
         ok = torch.cat([torch.ones(b, 1, dtype=torch.bool, device=tgt.device),
                         x["nbr_ok"], lane_ok], 1)
-        ctx, _ = self.attn(tgt[:, None], tokens, tokens, key_padding_mask=~ok)
-        h = self.fuse(torch.cat([tgt, ctx[:, 0]], -1))
-        out = self.decode(h[:, None] + self.queries[None])  # [B, K, F*5 + 1]
+        h = self.fuse(torch.cat([tgt, attend_one(self.attn, tgt, tokens, ok)], -1))
+        out = self._decode(h)  # [B, K, F*5 + 1]
         f = self.cfg.features.future
         traj = out[..., :-1].reshape(b, self.cfg.modes, f, 5)
         mu = (torch.cumsum(traj[..., :2], dim=2) if self.cfg.cumulative else traj[..., :2]) \
             / SCALE
-        sigma = nn.functional.softplus(traj[..., 2:4]) + MIN_SIGMA
-        rho = torch.tanh(traj[..., 4]) * MAX_RHO
+        # (contiguous first: the elementwise kernels are several times slower on the slices)
+        sigma = nn.functional.softplus(traj[..., 2:4].contiguous()) + MIN_SIGMA
+        rho = torch.tanh(traj[..., 4].contiguous()) * MAX_RHO
         return mu, sigma, rho, out[..., -1]
+
+    def _decode(self, h: torch.Tensor) -> torch.Tensor:
+        """``decode(h[:, None] + queries[None])``, ``h [B, d]`` -> ``[B, K, F*5 + 1]``,
+        with the first layer split by linearity, ``W (h + q_k) + b = (W h + b) + W q_k``:
+        it runs on B rows instead of B x K (the same parameters; equal up to rounding)."""
+        first = self.decode[0]
+        z = nn.functional.linear(h, first.weight, first.bias)[:, None] \
+            + nn.functional.linear(self.queries, first.weight)[None]
+        return self.decode[2](self.decode[1](z))
 
 
 def to_world(mu, sigma, rho, origin, heading):

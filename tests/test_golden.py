@@ -53,11 +53,15 @@ def test_pair_plans_are_todays(name, capsys):
 # 1.26.4, scipy 1.11.4, pandas 2.1.4, numba 0.59.1, llvmlite 0.42.0, matplotlib 3.8.4,
 # lanelet2 1.2.1; host CPU and baseline): the gamma trace at most 0.029 from the golden
 # one at any step, the minimum distance 5.523-5.604 m (golden 5.588), who passed first
-# and the collision the same. The tolerances are twice that spread: a change of the game,
-# the inference or the predictor moves the trace by more (measured: the learned law
-# instead of the search law 0.25, the FT + MA ensemble instead of the FT one 0.32 and
-# the distance to 5.03 m).
-GAMMA_TOL, DISTANCE_TOL_M = 0.06, 0.13
+# and the collision the same. Then the predictor's forward pass was rewritten into the
+# same function up to rounding (one query's attention without projecting every token;
+# models.net.attend_one): under the host and the baseline settings again the trace at
+# most 0.041 from the golden one, the distance 5.457 (host) and 5.658 m (torch at
+# ATEN_CPU_CAPABILITY=default), the discrete outcomes the same. The tolerances are twice
+# the largest deviation: a change of the game, the inference or the predictor moves the
+# loop by more (measured: the learned law instead of the search law 0.25 in the trace,
+# the FT + MA ensemble instead of the FT one 0.32 and the distance to 5.03 m).
+GAMMA_TOL, DISTANCE_TOL_M = 0.08, 0.26
 
 
 def test_the_pair_closed_loop_is_todays(capsys):
