@@ -4,6 +4,7 @@ predictor), with the learned predictor wired in as the planners' heuristic."""
 from __future__ import annotations
 
 import json
+import math
 import time
 
 import numpy as np
@@ -19,6 +20,7 @@ from .vocabulary import (
     add_inference_args,
     add_calibration_arg,
     add_driver_arg,
+    add_jerk_arg,
     add_lateral_accel_arg,
     add_traffic_arg,
     belief_of,
@@ -58,6 +60,7 @@ def add_simulate(sub, positive_int, non_negative_int) -> None:
                    help="index into the file's mined groups (see `phmcts scenes --agents 3`)")
     add_inference_args(p)
     add_driver_arg(p)
+    add_jerk_arg(p)
     p.set_defaults(run=cmd_simulate)
 
 
@@ -179,7 +182,7 @@ def _sim_config(args):
                         "view noisily)")
     return SimConfig(duration_s=args.duration, iterations=args.iterations,
                      inference=inference_config(args), opponent_driver=args.opponent_driver,
-                     **belief)
+                     jerk_limit=args.jerk_limit or math.inf, **belief)
 
 
 def _loop_doc(args, res, scene, agents, cfg, sim, *, wall: float, traffic, cal) -> dict:
@@ -202,6 +205,7 @@ def _loop_doc(args, res, scene, agents, cfg, sim, *, wall: float, traffic, cal) 
            **loop_summary(args, wall, res.timing_summary(), traffic, res.traffic_outcome,
                           contacts=True), "calibration": online.summary(cal),
            "belief": sim.belief, "held_gamma": sim.held_gamma,
+           "jerk_limit": None if math.isinf(sim.jerk_limit) else sim.jerk_limit,
            **pair_outcome(res, agents, cfg, sim.sim_dt), "opponent_driver": sim.opponent_driver}
     if sim.opponent_driver == "log":  # no reward at a gamma it has not; the replaced human
         doc["gamma_opponent"] = doc["opponent_realised_reward"] = None

@@ -22,7 +22,7 @@ from planner.game.config import (DRIVERS, GUIDING, HEURISTICS, LATERAL_ACCEL_MPS
 __all__ = ["SPLITS", "TRAFFIC_SOURCES", "add_traffic_arg", "add_calibration_arg",
            "add_lateral_accel_arg", "GUIDING", "HEURISTICS", "MAX_ITERATIONS", "METHODS", "PRESETS",
            "RANGE_SPACES", "INFERENCE_SWITCHES", "LANE_ENCODERS", "CALIBRATIONS", "EVAL_CALIBRATIONS", "LOOP_CALIBRATIONS", "non_negative_int", "positive_int", "at_most", "budget",
-           "add_inference_args", "add_driver_arg", "add_law_source_args", "add_searches_arg",
+           "add_inference_args", "add_driver_arg", "add_jerk_arg", "jerk_limit", "add_law_source_args", "add_searches_arg",
            "belief_of", "add_law_args", "from_flags", "inference_config", "loop_law"]
 
 INFERENCE_SWITCHES = ("law", "searches")
@@ -117,6 +117,28 @@ def add_driver_arg(p) -> None:
     p.add_argument("--opponent-driver", choices=DRIVERS, default="ph-mcts",
                    help="who drives the other car: PH-MCTS at its gamma (default), or the "
                         "recorded human replayed (the ego takes the other driver's place)")
+
+
+def jerk_limit(text: str) -> float | None:
+    """``--jerk-limit``: m/s^3 > 0, or ``none`` (None: no limit)."""
+    if text.strip().lower() in ("none", "inf"):
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"a jerk in m/s^3 > 0, or none, not {text!r}")
+    return value
+
+
+def add_jerk_arg(p) -> None:
+    """``--jerk-limit J|none`` (``simulate``, ``experiment inference-value``): the ego's
+    executor (:meth:`planner.loop.skeleton.LoopParts.executed`)."""
+    p.add_argument("--jerk-limit", type=jerk_limit, default=None, metavar="J",
+                   help="the ego's executed acceleration changes by at most J m/s^3 a "
+                        "second from what it achieved (default: none, the plan's first "
+                        "action as is)")
 
 
 def add_law_source_args(p) -> None:

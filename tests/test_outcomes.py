@@ -51,20 +51,54 @@ def test_realised_reward_is_the_games_features_over_what_was_driven():
 
 
 def test_comfort_clearing_and_jerk_by_hand():
-    n = 6
-    a = np.array([[0, 0], [1, 0], [1, 0], [-2, 0], [0, 0], [0, 0]], float)  # last: padding
-    s = np.stack([np.array([46.0, 47, 48, 49, 53, 60]), np.zeros(n)], 1)
+    """Comfort is read off the speeds, as the recorded humans' is: the ego's command of
+    -3 m/s^2 at rest in the last step moved nothing, and counts as 0."""
+    n = 7
+    a = np.array([[0, 0], [1, 0], [1, 0], [-2, 0], [0, 0], [-3, 0], [0, 0]], float)
+    v = np.stack([np.array([1.0, 1.0, 1.1, 1.2, 1.0, 0.0, 0.0]), np.ones(n)], 1)
+    a[4, 0] = -10.0  # (1.0 -> 0.0 in one step)
+    s = np.stack([np.array([46.0, 47, 48, 49, 53, 60, 60]), np.zeros(n)], 1)
     xy = np.stack([np.stack([s[:, 0], np.zeros(n)], 1), np.stack([np.zeros(n), np.full(n, 40.)],
                                                                   1)], 1)
-    res = _res(s, np.ones((n, 2)), a, xy, np.zeros((n, 2)))
+    res = _res(s, v, a, xy, np.zeros((n, 2)))
     agents = (Agent(_straight(), 46, 1, 4.0, 1.8, 0.5, 15), Agent(_straight(40), 0, 1, 4.5, 1.8,
                                                                 0.5, 15))
     ego = agent_outcomes(res, agents, PlannerConfig(), 0.1)[0]
     assert ego["time_to_clear_s"] == 0.4  # s - 2 >= 50 first at s = 53 (step 4, 0.4 s)
-    assert ego["max_abs_accel"] == 2.0
-    assert ego["rms_accel"] == pytest.approx(math.sqrt(6 / 5), abs=1e-4)
-    assert ego["max_abs_jerk"] == pytest.approx(30.0)  # 1 -> -2 in 0.1 s
-    assert ego["rms_jerk"] == pytest.approx(math.sqrt((100 + 0 + 900 + 400) / 4), abs=1e-3)
+    assert ego["max_abs_accel"] == 10.0  # achieved a: 0, 1, 1, -2, -10, 0 (not -3: at rest)
+    assert ego["rms_accel"] == pytest.approx(math.sqrt(106 / 6), abs=1e-4)
+    assert ego["max_abs_jerk"] == pytest.approx(100.0)  # -10 -> 0 in 0.1 s
+    assert ego["rms_jerk"] == pytest.approx(
+        math.sqrt((100 + 0 + 900 + 6400 + 10000) / 5), abs=1e-3)
+
+
+def test_the_executor_limits_the_egos_jerk(capsys):
+    """``--jerk-limit J``: the ego's applied acceleration moves by at most J * 0.1 a step
+    from the one it achieved, so its jerk stays within J; without it the first actions
+    switch in one step; the opponent is never limited."""
+    from planner.loop.skeleton import LoopParts
+    parts = LoopParts()
+    parts.sim = SimpleNamespace(jerk_limit=2.0, sim_dt=0.1)
+    parts.v_last, parts.vmax = None, [15.0, 15.0]
+    st = np.array([[0.0, 5.0], [0.0, 5.0]])
+    assert parts.executed(st, [-2.0, 2.0]) == [-2.0, 2.0]  # the first step: as planned
+    st[0, 1] = 4.8  # achieved -2 m/s^2
+    assert parts.executed(st, [2.0, -3.0]) == [pytest.approx(-1.8), -3.0]
+    st[0, 1] = 4.8  # achieved 0, so the next is within 0.2 of it
+    assert parts.executed(st, [-2.0, 0.0])[0] == pytest.approx(-0.2)
+    assert parts.executed(st, [-3.0, 0.0])[0] == pytest.approx(-0.2)  # the hardest too
+    st[0, 1] = 0.25  # slow: braking beyond sqrt(2 J v) = 1 could not ease off by rest
+    parts.v_last = 0.5
+    assert parts.executed(st, [-2.0, 0.0])[0] == pytest.approx(-1.0)
+    parts.v_last, st[0, 1] = 14.99, 14.99  # at the top: sqrt(2 J 0.01) = 0.2 left
+    assert parts.executed(st, [2.0, 0.0])[0] == pytest.approx(0.2)
+    free = _sim(capsys)
+    held = _sim(capsys, "--jerk-limit", "3")
+    assert held["jerk_limit"] == 3.0 and free["jerk_limit"] is None
+    assert held["ego_max_abs_jerk"] <= 3.0 + 1e-6 < free["ego_max_abs_jerk"]
+    assert held["collisions"] == 0
+    assert main(["simulate", "--synthetic", "--jerk-limit", "0"]) == 2
+    assert "--jerk-limit" in capsys.readouterr().err
 
 
 def test_time_to_collision_head_on_and_apart():

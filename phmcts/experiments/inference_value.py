@@ -36,8 +36,8 @@ import numpy as np
 from data.contest import free_drive_gap_s
 from data.errors import DataError
 
-from ..vocabulary import (PRESETS, add_driver_arg, add_law_source_args, inference_config,
-                          loop_law)
+from ..vocabulary import (PRESETS, add_driver_arg, add_jerk_arg, add_law_source_args,
+                          inference_config, loop_law)
 from ..planning import replaced_outcome
 from .common import pair_settings
 from .loops import EXPECTED, add_loop_args, contested_pairs, loop_budget, run_loop, step_times
@@ -66,6 +66,7 @@ def add_args(p, positive_int) -> None:
     add_loop_args(p)
     add_law_source_args(p)
     add_driver_arg(p)
+    add_jerk_arg(p)
     p.add_argument("--roles", metavar="LIST",
                    help="which driver of each pair the ego is: leader, follower or both "
                         "(default: leader; with --opponent-driver log: leader,follower)")
@@ -73,7 +74,8 @@ def add_args(p, positive_int) -> None:
                    help="with --opponent-driver log: the ego's gammas (default 0.5)")
     p.add_argument("--held-gammas", metavar="LIST",
                    help="more fixed beliefs, one loop each (default with --opponent-driver "
-                        "log: 0,0.25,0.75,1, so the best fixed gamma in hindsight is a bound)")
+                        "log: 0,0.25,0.75,1, so the best fixed gamma in hindsight is a bound; "
+                        "none: no more)")
 
 
 def _modes(text: str, log: bool) -> list[str]:
@@ -88,7 +90,8 @@ def _modes(text: str, log: bool) -> list[str]:
 
 def _gamma_list(text: str | None, what: str) -> list[float]:
     try:
-        g = [float(t) for t in (text or "").split(",") if t.strip()]
+        g = [] if (text or "").strip().lower() == "none" else \
+            [float(t) for t in (text or "").split(",") if t.strip()]
     except ValueError:
         g = [math.nan]
     if not all(0 <= x <= 1 for x in g) or len(set(g)) != len(g):
@@ -163,14 +166,15 @@ def build(args) -> tuple[dict, list[dict]]:
         "gamma_pairs": [] if log else [list(g) for g in extra],
         "roles": roles, "opponent_driver": args.opponent_driver,
         "heuristic": args.heuristic, "iterations": its, "duration_s": duration,
-        "max_gap_s": args.max_gap, "inference": inference}
+        "max_gap_s": args.max_gap, "inference": inference} | (
+            {"jerk_limit": args.jerk_limit} if args.jerk_limit else {})
     if log:
         settings["ego_gammas"] = _gamma_list(args.ego_gammas, "--ego-gammas")
     jobs = [{"pair": p, "pair_index": i, "seed": s, "mode": mode, "role": role,
              "opponent_driver": args.opponent_driver, "data_root": args.data_root,
              "checkpoint": args.checkpoint, "heuristic": args.heuristic, "iterations": its,
              "duration_s": duration, "inference": inference,
-             "law_checkpoint": args.law_checkpoint} | g
+             "law_checkpoint": args.law_checkpoint, "jerk_limit": args.jerk_limit} | g
             for i, p in enumerate(pairs) for s in range(args.seeds) for role in roles
             for g in (_log_gammas(settings["ego_gammas"], role) if log else
                       _gamma_pairs(presets, draws, i, inf.candidates, extra))
@@ -192,7 +196,8 @@ def run_job(job: dict) -> dict:
     driver = job.get("opponent_driver", "ph-mcts")
     sim = SimConfig(duration_s=job["duration_s"], iterations=job["iterations"],
                     inference=InferenceConfig(**job["inference"]), belief=belief,
-                    held_gamma=held, opponent_driver=driver)
+                    held_gamma=held, opponent_driver=driver,
+                    jerk_limit=job.get("jerk_limit") or math.inf)
     law = loop_law(sim.inference, job.get("law_checkpoint")) if belief == "infer" else None
     run = run_loop(job, sim, job["heuristic"], law=law)
     res, scene = run.res, run.scene

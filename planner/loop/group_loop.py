@@ -75,6 +75,7 @@ class _GroupLoop(LoopParts):
         acts, inferred, predicted, near = _plans(self, k, st, preds)
         decisions = (_inference(self, k, st, preds) if self.sim.belief == "infer"
                      else [None] * (self.m - 1))  # the truth or a held gamma: no search
+        acts = self.executed(st, acts)
         self.rec.decision(acts, inferred, predicted,
                           {"step_ms": (time.perf_counter() - t0) * 1000}, near)
         return acts, decisions

@@ -19,7 +19,10 @@ state ``k`` to state ``k + 1`` (``n - 1`` of them for ``n`` recorded states).
   passed its interaction point (``s - length / 2 >= s_ip``), None if it never did.
 * **Progress**: metres along its path from the first state to the last.
 * **Comfort**: the largest and RMS ``|a_k|`` (m/s^2) and jerk ``(a_k - a_{k-1}) /
-  sim_dt`` (m/s^3), over the executed steps.
+  sim_dt`` (m/s^3), over the executed steps, of the acceleration the car *achieved*,
+  ``a_k = (v_{k+1} - v_k) / sim_dt`` (:func:`achieved`: the applied one but where the
+  speed was held at 0 or at its top): what a passenger feels, and what the recorded
+  humans' figures are read from (their speeds).
 * **Time to collision** (:func:`min_ttc_s`): at every recorded step, both boxes moved on
   at their current speed along their current heading (constant velocity, nuPlan's
   projection, its 3 s in 0.1 s steps) for up to :data:`TTC_HORIZON_S`; the first time they
@@ -56,6 +59,12 @@ def executed(res) -> tuple[np.ndarray, np.ndarray]:
     reached, over the ``k = n - 1`` executed steps of ``res``."""
     k = len(res.t) - 1
     return np.asarray(res.a[:k], dtype=float), np.asarray(res.v[1:k + 1], dtype=float)
+
+
+def achieved(res, sim_dt: float) -> np.ndarray:
+    """``[k, M]``: the accelerations the cars achieved over the ``k = n - 1`` executed
+    steps of ``res``, ``(v_{k+1} - v_k) / sim_dt`` (m/s^2)."""
+    return np.diff(np.asarray(res.v, dtype=float), axis=0) / sim_dt
 
 
 def realised_egoism(res, cfg: PlannerConfig, sim_dt: float) -> np.ndarray:
@@ -164,7 +173,7 @@ def agent_outcomes(res, agents, cfg: PlannerConfig, sim_dt: float, *,
     half = [(ag.length / 2, ag.width / 2) for ag in agents]
     eg = realised_egoism(res, cfg, sim_dt)
     rew = rewards(eg, np.array([ag.gamma for ag in agents], dtype=float))
-    a, _ = executed(res)
+    a = achieved(res, sim_dt)
     jerk = np.diff(a, axis=0) / sim_dt
     contacts = _pair_contacts(res, half)
     tr_v = _traffic_speeds(res.traffic_xy, sim_dt)

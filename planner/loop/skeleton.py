@@ -5,8 +5,8 @@ agents (:mod:`.group_loop`), and the heuristic vocabulary both use.
 body records the state ``st [M, 2]`` (arc length m, speed m/s per agent; it says
 whether the loop ends there), every agent plans and the ego makes one decision about
 each opponent (:meth:`LoopBody.decide`), all agents advance by ``dt`` with their first
-planned acceleration (:func:`planner.game.advance`: the speed held in ``[0, v_max]``),
-and once ``window`` steps have passed, the opponent ``j``'s speed change over them
+planned acceleration, the ego's through its executor (:meth:`LoopParts.executed`;
+:func:`planner.game.advance`: the speed held in ``[0, v_max]``), and once ``window`` steps have passed, the opponent ``j``'s speed change over them
 updates the ego's belief about ``j`` from the decision made then
 (:meth:`LoopBody.observe`, Algorithm 3).
 
@@ -109,6 +109,34 @@ class LoopParts:
         self.outcome = Outcome(sizes, s_ip, [a.path.length for a in agents], self.steps,
                                [a.stop_s for a in agents])
         self.rec = Recorder(cfg.horizon, timings)
+        self.v_last = None  # the ego's speed at the step before (the executor's)
+
+    def executed(self, st: np.ndarray, actions: list) -> list:
+        """The accelerations ``[M]`` the agents execute at this step from their planned
+        first actions ``actions [M]`` at the state ``st [M, 2]``; the others' as planned,
+        the ego's through a jerk limit ``J = sim.jerk_limit`` (none at ``inf``):
+
+        * moved from the acceleration it last achieved, ``a_eff = (v_k - v_{k-1}) /
+          sim_dt`` (0 at rest or at its top speed), by at most ``J sim_dt``;
+        * and within ``[-sqrt(2 J v), sqrt(2 J (v_max - v))]``: the most it can brake
+          (accelerate) and still bring the acceleration to 0 at jerk ``J`` by the time it
+          comes to rest (reaches its top speed), so that stopping is no step in the
+          acceleration either (shedding ``a`` at ``J`` takes ``a / J`` s and ``a^2 /
+          (2 J)`` m/s of speed).
+
+        At the first step (no acceleration achieved yet) only the second holds. The plan
+        does not know of the limit (it plans from the state, at any of its actions)."""
+        limit, dt = self.sim.jerk_limit, self.sim.sim_dt
+        v_now, v_last, self.v_last = float(st[0, 1]), self.v_last, float(st[0, 1])
+        a = float(actions[0])
+        if not np.isfinite(limit):
+            return list(actions)
+        if v_last is not None:
+            a_eff = (v_now - v_last) / dt
+            a = min(max(a, a_eff - limit * dt), a_eff + limit * dt)
+        room = max(0.0, self.vmax[0] - v_now)
+        a = min(max(a, -np.sqrt(2 * limit * v_now)), np.sqrt(2 * limit * room))
+        return [a] + list(actions[1:])
 
     def record(self, k: int, st: np.ndarray) -> bool:
         now = poses(self.g0, st)
