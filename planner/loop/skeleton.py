@@ -124,13 +124,12 @@ class LoopParts:
           acceleration either (shedding ``a`` at ``J`` takes ``a / J`` s and ``a^2 /
           (2 J)`` m/s of speed).
 
-        At the first step (no acceleration achieved yet) only the second holds. The limit
-        is comfort's, not safety's: a first action that is the game's hardest braking
-        (``min(cfg.actions)``, its emergency stop) is executed as planned."""
+        At the first step (no acceleration achieved yet) only the second holds. The plan
+        does not know of the limit (it plans from the state, at any of its actions)."""
         limit, dt = self.sim.jerk_limit, self.sim.sim_dt
         v_now, v_last, self.v_last = float(st[0, 1]), self.v_last, float(st[0, 1])
         a = float(actions[0])
-        if not np.isfinite(limit) or a <= min(self.cfg.actions):
+        if not np.isfinite(limit):
             return list(actions)
         if v_last is not None:
             a_eff = (v_now - v_last) / dt
