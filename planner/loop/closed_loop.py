@@ -232,7 +232,7 @@ def _decide(loop: _Loop, k: int, st: np.ndarray):
     e, o = loop.agents(st, est.estimate)
     pred_o = loop.prediction(1, st, t_now)
     ego_plan = plan([e, o], cfg, "ph-mcts", _ranges(pred_o, o, cfg, 1), "heuristic",
-                    sim.iterations, loop.step_seed(k, 0), allowed=loop.reach(st), **tr)
+                    sim.iterations, loop.step_seed(k, 0), **tr)
     loop.plans[0] = np.asarray(ego_plan.ego_actions)
     ego_ms = (time.perf_counter() - t0) * 1000
     t0 = time.perf_counter()

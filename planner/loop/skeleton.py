@@ -111,18 +111,6 @@ class LoopParts:
         self.rec = Recorder(cfg.horizon, timings)
         self.v_last = None  # the ego's speed at the step before (the executor's)
 
-    def reach(self, st: np.ndarray) -> np.ndarray | None:
-        """``allowed [M, N, A]`` for the ego's plan: its first action within ``J dt`` of
-        the acceleration it last achieved (the nearest where none is)."""
-        limit, cfg = self.sim.jerk_limit, self.cfg
-        if not np.isfinite(limit) or self.v_last is None:
-            return None
-        a_eff = (float(st[0, 1]) - self.v_last) / self.sim.sim_dt
-        gap = np.abs(np.asarray(cfg.actions, dtype=float) - a_eff)
-        mask = np.ones((len(st), cfg.horizon, cfg.n_actions), np.bool_)
-        mask[0, 0] = (gap <= limit * cfg.dt + 1e-9) | (gap == gap.min())
-        return mask
-
     def executed(self, st: np.ndarray, actions: list) -> list:
         """The accelerations ``[M]`` the agents execute at this step from their planned
         first actions ``actions [M]`` at the state ``st [M, 2]``; the others' as planned,

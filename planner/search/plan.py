@@ -195,7 +195,7 @@ def _ibr(g: GameArrays, cfg: PlannerConfig, iterations: int, seed: int,
 def plan(agents: Sequence[Agent], cfg: PlannerConfig, method: str = "ph-mcts",
          ranges: Heuristic = None, heuristic: str = "none", iterations: int | None = 30000,
          seed: int = 0, *, time_budget_s: float | None = None, keep_tree: bool = False,
-         obstacles=None, t_root: float = 0.0, allowed: np.ndarray | None = None) -> Plan:
+         obstacles=None, t_root: float = 0.0) -> Plan:
     """Plans one joint step sequence of ``agents`` (right-of-way order; two: ego and
     opponent); ``ranges``: the heuristic (ph-mcts only); ``keep_tree``: the result holds
     the joint tree in ``tree`` (``None`` for IBR, whose trees are per agent);
@@ -213,7 +213,7 @@ def plan(agents: Sequence[Agent], cfg: PlannerConfig, method: str = "ph-mcts",
         res = _ibr(g, cfg, iterations, seed, converge=method == "ibr-converged")
         return replace(res, **seen)
     use = ranges if method == "ph-mcts" and _any_ranges(ranges) else None
-    tree = search(g, use, cfg, iterations, seed, allowed, time_budget_s=time_budget_s)
+    tree = search(g, use, cfg, iterations, seed, time_budget_s=time_budget_s)
     res = replace(_from_tree(g, cfg, method, heuristic if use is not None else "none", seed,
                              tree), **seen)
     return replace(res, tree=tree) if keep_tree else res
