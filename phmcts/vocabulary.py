@@ -136,9 +136,9 @@ def add_jerk_arg(p) -> None:
     """``--jerk-limit J|none`` (``simulate``, ``experiment inference-value``): the ego's
     executor (:meth:`planner.loop.skeleton.LoopParts.executed`)."""
     p.add_argument("--jerk-limit", type=jerk_limit, default=None, metavar="J",
-                   help="the ego's executed acceleration changes by at most J m/s^3 a "
-                        "second from what it achieved (default: none, the plan's first "
-                        "action as is)")
+                   help="the ego's executor: its acceleration at most J m/s^3 of jerk from "
+                        "the one it achieved, eased off before rest and its top speed "
+                        "(default: none, the plan's first action as is)")
 
 
 def add_law_source_args(p) -> None:
