@@ -42,3 +42,32 @@ def test_output_is_a_valid_mixture():
     assert m.shape == (3, 3, 4, 2) and c.shape == (3, 3, 4, 2, 2)
     np.testing.assert_allclose(p.sum(-1), 1.0)
     assert np.all(np.linalg.eigvalsh(c) > 0)
+
+
+def test_the_fast_forward_is_the_network_it_stands_for():
+    """``models.net``'s forward computes what the plain layers would, up to rounding: one
+    query's attention (``attend_one``) against ``nn.MultiheadAttention`` with padded
+    tokens, and the decoder's first layer split by linearity against ``decode(h + q)``,
+    with random biases so that no term can vanish."""
+    import torch
+    from torch import nn
+
+    from models.net import NetConfig, TrajectoryNet, attend_one
+    torch.manual_seed(0)
+    attn = nn.MultiheadAttention(96, 4, batch_first=True)
+    with torch.no_grad():
+        attn.in_proj_bias.normal_()
+        attn.out_proj.bias.normal_()
+    q, tokens = torch.randn(32, 96), torch.randn(32, 25, 96)
+    ok = torch.rand(32, 25) > 0.5
+    ok[:, 0] = True
+    want = attn(q[:, None], tokens, tokens, key_padding_mask=~ok)[0][:, 0]
+    got = attend_one(attn, q, tokens, ok)
+    assert torch.allclose(got, want, atol=1e-5) and want.abs().max() > 1
+    tokens2 = tokens.clone()
+    tokens2[~ok] = 1e3  # a padded token changes nothing
+    assert torch.allclose(attend_one(attn, q, tokens2, ok), got, atol=1e-5)
+    net = TrajectoryNet(NetConfig()).eval()
+    h = torch.randn(7, 96)
+    assert torch.allclose(net._decode(h), net.decode(h[:, None] + net.queries[None]),
+                          atol=1e-5)

@@ -6,9 +6,9 @@ body records the state ``st [M, 2]`` (arc length m, speed m/s per agent; it says
 whether the loop ends there), every agent plans and the ego makes one decision about
 each opponent (:meth:`LoopBody.decide`), all agents advance by ``dt`` with their first
 planned acceleration, the ego's through its executor (:meth:`LoopParts.executed`;
-:func:`planner.game.advance`: the speed held in ``[0, v_max]``), and once ``window`` steps have passed, the opponent ``j``'s speed change over them
-updates the ego's belief about ``j`` from the decision made then
-(:meth:`LoopBody.observe`, Algorithm 3).
+:func:`planner.game.advance`: the speed held in ``[0, v_max]``), and once ``window``
+steps have passed, the opponent ``j``'s speed change over them updates the ego's belief
+about ``j`` from the decision made then (:meth:`LoopBody.observe`, Algorithm 3).
 
 **Heuristics** (:class:`LoopHeuristic`, one vocabulary with the CLI: ``learned |
 noisy-gt | none``): ``learned`` calls ``predict(who, record) -> Prediction`` (the
