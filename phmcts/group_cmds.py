@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 
@@ -126,8 +125,7 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
     belief = belief_of(args)
     args.law = "search"  # the learned law's features describe a pair's game, not a group's
     sim = SimConfig(duration_s=args.duration, iterations=args.iterations,
-                    inference=inference_config(args), jerk_limit=args.jerk_limit or math.inf,
-                    **belief)
+                    inference=inference_config(args), jerk_limit=args.jerk_limit, **belief)
     cfg = planning.planner_config(gs.agents, lateral_accel_mps2=args.lateral_accel)
     t0 = time.perf_counter()
     res = simulate_group(agents, [a.s_ip for a in gs.agents], cfg, sim, h, args.seed, traffic)

@@ -4,7 +4,6 @@ predictor), with the learned predictor wired in as the planners' heuristic."""
 from __future__ import annotations
 
 import json
-import math
 import time
 
 import numpy as np
@@ -182,7 +181,7 @@ def _sim_config(args):
                         "view noisily)")
     return SimConfig(duration_s=args.duration, iterations=args.iterations,
                      inference=inference_config(args), opponent_driver=args.opponent_driver,
-                     jerk_limit=args.jerk_limit or math.inf, **belief)
+                     jerk_limit=args.jerk_limit, **belief)
 
 
 def _loop_doc(args, res, scene, agents, cfg, sim, *, wall: float, traffic, cal) -> dict:
@@ -205,7 +204,7 @@ def _loop_doc(args, res, scene, agents, cfg, sim, *, wall: float, traffic, cal) 
            **loop_summary(args, wall, res.timing_summary(), traffic, res.traffic_outcome,
                           contacts=True), "calibration": online.summary(cal),
            "belief": sim.belief, "held_gamma": sim.held_gamma,
-           "jerk_limit": None if math.isinf(sim.jerk_limit) else sim.jerk_limit,
+           "jerk_limit": sim.jerk_limit,
            **pair_outcome(res, agents, cfg, sim.sim_dt), "opponent_driver": sim.opponent_driver}
     if sim.opponent_driver == "log":  # no reward at a gamma it has not; the replaced human
         doc["gamma_opponent"] = doc["opponent_realised_reward"] = None

@@ -79,19 +79,23 @@ def test_the_executor_limits_the_egos_jerk(capsys):
     from planner.loop.skeleton import LoopParts
     parts = LoopParts()
     parts.sim = SimpleNamespace(jerk_limit=2.0, sim_dt=0.1)
-    parts.v_last, parts.vmax = None, [15.0, 15.0]
+    parts.rec, parts.vmax = SimpleNamespace(rec={"v": []}), [15.0, 15.0]
     st = np.array([[0.0, 5.0], [0.0, 5.0]])
-    assert parts.executed(st, [-2.0, 2.0]) == [-2.0, 2.0]  # the first step: as planned
-    st[0, 1] = 4.8  # achieved -2 m/s^2
-    assert parts.executed(st, [2.0, -3.0]) == [pytest.approx(-1.8), -3.0]
-    st[0, 1] = 4.8  # achieved 0, so the next is within 0.2 of it
+
+    def at(*speeds):  # the ego's recorded speeds up to this step, as the loop records them
+        for v in speeds:
+            st[0, 1] = v
+            parts.rec.rec["v"].append(st[:, 1].copy())
+        return st
+    assert parts.executed(at(5.0), [-2.0, 2.0]) == [-2.0, 2.0]  # the first step: as planned
+    assert parts.executed(at(4.8), [2.0, -3.0]) == [pytest.approx(-1.8), -3.0]  # achieved -2
+    st = at(4.8)  # achieved 0, so the next is within 0.2 of it
     assert parts.executed(st, [-2.0, 0.0])[0] == pytest.approx(-0.2)
     assert parts.executed(st, [-3.0, 0.0])[0] == pytest.approx(-0.2)  # the hardest too
-    st[0, 1] = 0.25  # slow: braking beyond sqrt(2 J v) = 1 could not ease off by rest
-    parts.v_last = 0.5
-    assert parts.executed(st, [-2.0, 0.0])[0] == pytest.approx(-1.0)
-    parts.v_last, st[0, 1] = 14.99, 14.99  # at the top: sqrt(2 J 0.01) = 0.2 left
-    assert parts.executed(st, [2.0, 0.0])[0] == pytest.approx(0.2)
+    # slow: braking beyond sqrt(2 J v) = 1 could not ease off by rest
+    assert parts.executed(at(0.5, 0.25), [-2.0, 0.0])[0] == pytest.approx(-1.0)
+    # at the top: sqrt(2 J 0.01) = 0.2 left
+    assert parts.executed(at(14.99, 14.99), [2.0, 0.0])[0] == pytest.approx(0.2)
     free = _sim(capsys)
     held = _sim(capsys, "--jerk-limit", "3")
     assert held["jerk_limit"] == 3.0 and free["jerk_limit"] is None

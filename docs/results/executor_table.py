@@ -6,8 +6,9 @@ per run of ``experiment inference-value --opponent-driver log`` (issue 44).
 Per run (its ``results.json``): the loops; the ego's at-fault contacts and its contacts
 with the human; the median over loops of the ego's largest |jerk| and |a| (of its
 achieved speeds) against the replaced human's (from the recording); and the median
-time to clear of the ``infer`` loops per role, ego against human, a loop that never
-cleared counting as after every one that did.
+time to clear of the ``infer`` loops per role, ego against human
+(``inference_gap.clearing``: a loop that never cleared counts as after every one that
+did).
 """
 
 from __future__ import annotations
@@ -18,13 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-
-def _clear(rows, key) -> float:
-    return float(np.median([r[key] if r[key] is not None else np.inf for r in rows]))
+from inference_gap import clearing  # (this folder's: the times to clear, per role)
 
 
 def line(run: Path) -> str:
-    recs = json.loads((run / "results.json").read_text())["records"]
+    doc = json.loads((run / "results.json").read_text())
+    recs = doc["records"]
     med = {k: float(np.median([r[k] for r in recs])) for k in ("ego_max_abs_jerk",
                                                                 "ego_max_abs_accel")}
     hum = {k: float(np.median([r["replaced"][k] for r in recs])) for k in ("max_abs_jerk",
@@ -33,11 +33,8 @@ def line(run: Path) -> str:
            f"contacts with the human {sum(r['opponent_collisions'] for r in recs)}, "
            f"jerk {med['ego_max_abs_jerk']:.1f} / {hum['max_abs_jerk']:.1f}, "
            f"accel {med['ego_max_abs_accel']:.2f} / {hum['max_abs_accel']:.2f}"]
-    for role in ("leader", "follower"):
-        rows = [r for r in recs if r["role"] == role and r["mode"] == "infer"]
-        ego = _clear(rows, "ego_time_to_clear_s")
-        human = _clear([r["replaced"] for r in rows], "time_to_clear_s")
-        out.append(f"clear {role} {ego:.2f} / {human:.2f}")
+    for role, c in clearing(doc).items():
+        out.append(f"clear {role} {c['ego_median_s']:.2f} / {c['human_median_s']:.2f}")
     return ", ".join(out)
 
 

@@ -26,15 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
+from phmcts.experiments.common import mean_ci  # (None counts as missing)
+
 METRICS = ("ego_realised_reward", "welfare")
-
-
-def mean_ci(x) -> dict:
-    x = np.asarray([v for v in x if v is not None], float)
-    if len(x) == 0:
-        return {"mean": None, "ci95": None, "n": 0}
-    half = 1.96 * x.std(ddof=1) / math.sqrt(len(x)) if len(x) > 1 else math.inf
-    return {"mean": float(x.mean()), "ci95": float(half), "n": int(len(x))}
 
 
 def wilson(k: int, n: int) -> tuple[float, float]:

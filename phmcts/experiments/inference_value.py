@@ -197,7 +197,7 @@ def run_job(job: dict) -> dict:
     sim = SimConfig(duration_s=job["duration_s"], iterations=job["iterations"],
                     inference=InferenceConfig(**job["inference"]), belief=belief,
                     held_gamma=held, opponent_driver=driver,
-                    jerk_limit=job.get("jerk_limit") or math.inf)
+                    jerk_limit=job.get("jerk_limit"))
     law = loop_law(sim.inference, job.get("law_checkpoint")) if belief == "infer" else None
     run = run_loop(job, sim, job["heuristic"], law=law)
     res, scene = run.res, run.scene

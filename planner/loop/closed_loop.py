@@ -66,19 +66,19 @@ class SimConfig:
     belief: str = "infer"
     held_gamma: float | None = None
     opponent_driver: str = "ph-mcts"
-    jerk_limit: float = math.inf
+    jerk_limit: float | None = None
 
     def __post_init__(self) -> None:
         """``belief`` (:data:`planner.inference.BELIEFS`): what the ego believes of each
         opponent's gamma; ``held_gamma``: the ``fixed`` belief's value (None: the
         prior's mean), only with ``fixed``; ``opponent_driver`` (:data:`DRIVERS`): who
         drives the opponent, PH-MCTS at its gamma or the recorded human (``log``, see
-        :class:`Replay`); ``jerk_limit`` (m/s^3, ``inf``: none): the ego's executor,
+        :class:`Replay`); ``jerk_limit`` (m/s^3, None: none): the ego's executor,
         :meth:`planner.loop.skeleton.LoopParts.executed`."""
         if not (self.duration_s > 0 and 0 < self.sim_dt <= 0.5 and self.iterations >= 1):
             raise ValueError("duration_s > 0, 0 < sim_dt <= 0.5 and iterations >= 1 required")
-        if not self.jerk_limit > 0:
-            raise ValueError("jerk_limit must be > 0 m/s^3 (inf: none)")
+        if self.jerk_limit is not None and not 0 < self.jerk_limit < math.inf:
+            raise ValueError("jerk_limit must be a finite m/s^3 > 0 (None: none)")
         if self.belief not in BELIEFS:
             raise ValueError(f"belief must be one of {', '.join(BELIEFS)}")
         if self.held_gamma is not None and not (self.belief == "fixed"
@@ -210,9 +210,9 @@ class _Loop(LoopParts):
 
     def decide(self, k: int, st: np.ndarray) -> tuple[list, list]:
         acts, decision, inferred, predicted, ms, near = _decide(self, k, st)
-        acts = self.executed(st, list(acts))
+        acts = self.executed(st, acts)
         self.rec.decision(acts, inferred, predicted, ms, near)
-        return list(acts), [decision]
+        return acts, [decision]
 
 
 def _ranges(pred, agent: Agent, cfg: PlannerConfig, about: int):

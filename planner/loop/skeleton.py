@@ -109,12 +109,11 @@ class LoopParts:
         self.outcome = Outcome(sizes, s_ip, [a.path.length for a in agents], self.steps,
                                [a.stop_s for a in agents])
         self.rec = Recorder(cfg.horizon, timings)
-        self.v_last = None  # the ego's speed at the step before (the executor's)
 
     def executed(self, st: np.ndarray, actions: list) -> list:
         """The accelerations ``[M]`` the agents execute at this step from their planned
         first actions ``actions [M]`` at the state ``st [M, 2]``; the others' as planned,
-        the ego's through a jerk limit ``J = sim.jerk_limit`` (none at ``inf``):
+        the ego's through a jerk limit ``J = sim.jerk_limit`` (None: none):
 
         * moved from the acceleration it last achieved, ``a_eff = (v_k - v_{k-1}) /
           sim_dt`` (0 at rest or at its top speed), by at most ``J sim_dt``;
@@ -127,12 +126,12 @@ class LoopParts:
         At the first step (no acceleration achieved yet) only the second holds. The plan
         does not know of the limit (it plans from the state, at any of its actions)."""
         limit, dt = self.sim.jerk_limit, self.sim.sim_dt
-        v_now, v_last, self.v_last = float(st[0, 1]), self.v_last, float(st[0, 1])
-        a = float(actions[0])
-        if not np.isfinite(limit):
+        if limit is None:
             return list(actions)
-        if v_last is not None:
-            a_eff = (v_now - v_last) / dt
+        speeds = self.rec.rec["v"]  # (this step's state is recorded before it decides)
+        a, v_now = float(actions[0]), float(st[0, 1])
+        if len(speeds) > 1:
+            a_eff = (v_now - float(speeds[-2][0])) / dt
             a = min(max(a, a_eff - limit * dt), a_eff + limit * dt)
         room = max(0.0, self.vmax[0] - v_now)
         a = min(max(a, -np.sqrt(2 * limit * v_now)), np.sqrt(2 * limit * room))
