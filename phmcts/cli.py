@@ -92,9 +92,18 @@ def _show_args(sub) -> None:
 
 
 def _synth_args(sub) -> None:
-    p = sub.add_parser("synth", help="write the synthetic roundabout in the release layout")
-    p.add_argument("--out", required=True, metavar="DIR")
-    p.add_argument("--seed", type=non_negative_int, default=0)
+    p = sub.add_parser("synth", help="write the synthetic roundabout (or layouts of the "
+                       "synthetic family) in the release layout")
+    p.add_argument("--out", metavar="DIR")
+    p.add_argument("--seed", type=non_negative_int, default=0,
+                   help="the default scene's generator seed (without --layout)")
+    p.add_argument("--layout", metavar="NAME[,NAME...]",
+                   help="layouts of the synthetic family ('synthetic': all it trains on; "
+                        "'all'), each a scenario of --files files")
+    p.add_argument("--files", type=positive_int, default=24, metavar="N",
+                   help="with --layout: files per layout (every fourth on the validation list)")
+    p.add_argument("--list", action="store_true", help="list the layouts and exit")
+    p.add_argument("--json", action="store_true")
     p.set_defaults(run=_cmd_synth)
 
 
@@ -267,11 +276,32 @@ def _cmd_show(args) -> int:
 def _cmd_synth(args) -> int:
     import numpy as np
 
+    from data.synth_layouts import HELD_OUT, LAYOUTS, describe, write_layouts
     from data.synthetic import generate
+    if args.list:
+        rows = [{"layout": n, "held_out": n in HELD_OUT, "geometry": describe(n)}
+                for n in LAYOUTS]
+        print(json.dumps(rows) if args.json else "\n".join(
+            f"{r['layout']:24s} {r['geometry']}{'  (held out)' if r['held_out'] else ''}"
+            for r in rows))
+        return 0
+    if not args.out:
+        raise UsageError("--out is required (unless --list)")
+    names = None
+    if args.layout:
+        from .synth_sources import parse_scenarios
+        names = list(LAYOUTS) if args.layout == "all" else parse_scenarios(args.layout)
+        from data.synth_layouts import check_layouts
+        check_layouts(names)
     check_folder(args.out)
     with made_folder(args.out):
-        csv = generate(np.random.default_rng(args.seed)).write(args.out)
-    print(f"wrote {csv} and {Path(args.out) / 'maps'}")
+        written = (write_layouts(args.out, names, args.files) if names else
+                   [generate(np.random.default_rng(args.seed)).write(args.out)])
+    doc = {"out": str(args.out), "files": [str(p) for p in written],
+           "scenarios": list(names or ["SYN_Roundabout"])}
+    print(json.dumps(doc) if args.json else
+          f"wrote {len(written)} track file(s) of {', '.join(doc['scenarios'])} and their "
+          f"map(s) under {args.out}")
     return 0
 
 

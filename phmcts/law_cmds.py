@@ -9,8 +9,10 @@ records the whole job's wall time, threads, states and searches.
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -25,13 +27,20 @@ PROGRESS = "progress.json"  # the wall time spent on a work folder, over resumed
 PROBE_ITERATIONS = 6000  # a fifth of the planner's budget: the probe's share of the step
 
 
-def add_source_args(p) -> None:
-    """``--data-root`` (default ``$INTERACTION_ROOT``) and ``--scenario`` (FT)."""
+def add_source_args(p, many: bool = False) -> None:
+    """``--data-root`` (default ``$INTERACTION_ROOT``) and ``--scenario`` (FT): the
+    dataset's, or a layout of the synthetic family (no ``--data-root`` needed);
+    ``many``: a comma list of them."""
     p.add_argument("--data-root", default=os.environ.get("INTERACTION_ROOT"), metavar="DIR",
                    help="default: $INTERACTION_ROOT")
-    p.add_argument("--scenario", default=DEFAULT_SCENARIO, metavar="NAME",
-                   help=f"the scenario whose training files the loops start from "
-                        f"(default {DEFAULT_SCENARIO})")
+    what = ("the scenarios whose training files the loops start from" if many else
+            "the scenario whose files the loops start from")
+    p.add_argument("--scenario", default=DEFAULT_SCENARIO,
+                   metavar="NAME[,NAME...]" if many else "NAME",
+                   help=f"{what} (default {DEFAULT_SCENARIO}): the dataset's, or "
+                        + ("layouts" if many else "a layout") + " of the synthetic family, "
+                        "which need no --data-root (`phmcts synth --list`"
+                        + ("; 'synthetic': every layout it trains on)" if many else ")"))
 
 
 def add_train_law(sub, positive_int, non_negative_int) -> None:
@@ -39,10 +48,10 @@ def add_train_law(sub, positive_int, non_negative_int) -> None:
     from .vocabulary import budget
     p = sub.add_parser("train-law", help="learn the opponent's law of its first action "
                        "from the planner's own searches (resumable)")
-    add_source_args(p)
+    add_source_args(p, many=True)
     p.add_argument("--pairs", type=positive_int, default=40,
-                   help="contested pairs of the training files per round (each round "
-                        "its own: round r takes the r-th N of the split's pairs)")
+                   help="contested pairs of each scenario's training files per round "
+                        "(each round its own: round r takes the r-th N of them)")
     p.add_argument("--rounds", type=non_negative_int, default=1,
                    help="relabelling rounds after the first (DAgger)")
     p.add_argument("--random-pairs", type=non_negative_int, default=1,
@@ -78,8 +87,9 @@ def add_train_law(sub, positive_int, non_negative_int) -> None:
 
 
 def _settings(args) -> dict:
-    if not args.data_root:
-        raise DataError("--data-root is required (or set INTERACTION_ROOT)")
+    from .synth_sources import check_sources, parse_scenarios
+    args.scenarios = parse_scenarios(args.scenario)
+    check_sources(args.data_root, args.scenarios)
     if not 0 < args.duration <= 60:
         raise DataError("--duration must be in (0, 60] s")
     if args.address and args.backend != "ray":
@@ -93,7 +103,7 @@ def _settings(args) -> dict:
         args.pairs, args.duration = 1, min(args.duration, 1.0)
         args.iterations, args.epochs, args.random_pairs = min(args.iterations, 1000), 3, 0
         args.probe_iterations = min(args.probe_iterations, 250)
-    return {"scenario": args.scenario, "split": "train", "pairs": args.pairs,
+    return {"scenario": ",".join(args.scenarios), "split": "train", "pairs": args.pairs,
             "rounds": args.rounds,
             "random_pairs": args.random_pairs, "extra": args.extra,
             "label_every": args.label_every, "twin_every": args.twin_every,
@@ -165,19 +175,39 @@ def _earlier_wall(work: Path) -> float:
         return 0.0  # (no progress, or an unreadable one: counted from this run on)
 
 
-def cmd_train_law(args) -> int:
+def _source_pairs(args, work: Path, per_round: int) -> list[list[dict]]:
+    """Per round, its pairs: the r-th ``per_round`` contested pairs of each scenario's
+    training files, each with the ``data_root`` it is read from (the synthetic layouts
+    written into ``work``/synthetic)."""
     from .experiments.loops import contested_pairs
+    from .synth_sources import roots_of
+    rounds, per_source = args.rounds + 1, []
+    for root, scenario in roots_of(args.data_root, args.scenarios, work / "synthetic"):
+        ns = argparse.Namespace(**vars(args) | {"data_root": root, "scenario": scenario,
+                                                "pairs": per_round * rounds})
+        per_source.append([p | {"data_root": root} for p in contested_pairs(ns)])
+    return [[p for ps in per_source for p in ps[r * per_round:(r + 1) * per_round]]
+            for r in range(rounds)]
+
+
+def cmd_train_law(args) -> int:
     from .law_data import jobs_for, load_parts, part_ok
     t0 = time.perf_counter()
     settings = _settings(args)
     out = check_file(args.out, (".pt",), "law checkpoint")
     args.split, per_round = "train", args.pairs
-    args.pairs = per_round * (args.rounds + 1)
-    pairs = contested_pairs(args)  # (a bad scenario or too few pairs: before OUT.parts)
-    args.pairs = per_round
     if args.checkpoint:  # the predictor loads, before any part is written
         from models.checkpoint import load_members
         load_members(args.checkpoint)
+    work = Path(args.work or f"{args.out}.parts")
+    fresh = not work.exists()
+    try:  # (a bad scenario or too few pairs: no OUT.parts left behind)
+        rounds = _source_pairs(args, work, per_round)
+    except DataError:
+        if fresh and work.exists():
+            shutil.rmtree(work)
+        raise
+    pairs = [p for r in rounds for p in r]
     work = _prepare_work(args)
     earlier = _earlier_wall(work)
     base = {"data_root": args.data_root, "checkpoint": args.checkpoint,
@@ -186,8 +216,7 @@ def cmd_train_law(args) -> int:
             "label_every": args.label_every, "twin_every": args.twin_every, "work": str(work)}
     all_jobs, law = [], None
     for r in range(args.rounds + 1):
-        chosen = pairs[r * per_round:(r + 1) * per_round]
-        jobs = jobs_for(chosen, r, args.random_pairs, args.seed, base | {"law": law})
+        jobs = jobs_for(rounds[r], r, args.random_pairs, args.seed, base | {"law": law})
         todo = [j for j in jobs if not part_ok(work, j)]
         if len(todo) < len(jobs):
             print(f"resume: round {r}: {len(jobs) - len(todo)} of {len(jobs)} loops done",
@@ -222,7 +251,10 @@ def _meta(args, settings: dict, rows: dict, pairs: list[dict], loops: int) -> di
     # every row is one search (the loop's own opponent or a label search), every twin one
     # more: counted from the parts, so a resumed run counts the earlier runs' too
     searches = int(len(rows["action"]) + (rows["twin"] >= 0).sum())
-    return {"settings": settings, "files": sorted({p["file"] for p in pairs}),
+    files = {}
+    for p in pairs:
+        files.setdefault(p["scenario"], set()).add(p["file"])
+    return {"settings": settings, "files": {k: sorted(v) for k, v in files.items()},
             "states": states, "rows": int(len(rows["action"])), "searches": searches,
             # one probe of --probe-iterations per state (the loop's, which the law reads)
             "probe_searches": states if args.probe_iterations else 0,

@@ -53,7 +53,8 @@ def jobs_for(pairs: list[dict], round_: int, random_pairs: int, seed: int, base:
         gp = [presets[(i + round_) % len(presets)]] + [
             tuple(np.round(rng.uniform(size=2), 3)) for _ in range(random_pairs)]
         for j, (ge, go) in enumerate(gp):
-            jobs.append(base | {"pair": p, "pair_index": i, "round": round_,
+            jobs.append(base | {"pair": p, "data_root": p.get("data_root", base.get(
+                                "data_root")), "pair_index": i, "round": round_,
                                 "gamma_ego": float(ge), "gamma_opponent": float(go),
                                 "traffic": ("none", "predicted")[(i + j) % 2],
                                 "seed": int(rng.integers(1 << 30))})

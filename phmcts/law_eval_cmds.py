@@ -96,6 +96,24 @@ def _law_summary(records: list[dict]) -> dict:
     return out
 
 
+def _difference(records: list[dict]) -> dict:
+    """The learned law minus the search law, paired over loops (each loop's nats per
+    observation at the truth and KL to the reference): ``{mean, ci95, n}`` each, the
+    interval normal over loops."""
+    from .experiments.common import mean_ci
+
+    def per_loop(name: str, key: str) -> np.ndarray:
+        if key == "nats":
+            return np.array([r["scores"][name]["nats_sum"] / max(r["steps"], 1)
+                             for r in records])
+        return np.array([r["scores"][name]["kl_sum"] / max(r["scores"][name]["kl_n"], 1)
+                         for r in records])
+    return {metric: {k: (round(v, 4) if isinstance(v, float) else v)
+                     for k, v in mean_ci(per_loop("learned", key) - per_loop("search", key)
+                                         ).items()}
+            for metric, key in (("nats_per_observation", "nats"), ("kl_to_reference", "kl"))}
+
+
 def _evidence(records: list[dict]) -> dict:
     """Per preset and compared gamma: the evidence for the truth by ``until`` (median over
     loops) under each law, and the learned law's share of the ideal observer's."""
@@ -116,13 +134,27 @@ def _evidence(records: list[dict]) -> dict:
 
 
 def cmd_evaluate_law(args) -> int:
+    """A synthetic layout's files are written to a temporary folder for the run."""
+    import tempfile
+
+    from data.synth_layouts import LAYOUTS
+    if args.scenario not in LAYOUTS:
+        return _evaluate(args)
+    with tempfile.TemporaryDirectory(prefix="phmcts-synthetic-") as tmp:
+        from .synth_sources import roots_of
+        args.data_root = roots_of(None, (args.scenario,), tmp)[0][0]
+        return _evaluate(args)
+
+
+def _evaluate(args) -> int:
     from . import adapters
     from .experiments.loops import contested_pairs
     from .experiments.common import run_jobs
     from .law_eval import run_law_job, run_sbc_job, sbc_summary
     from models.law_net import load_law
     if not args.data_root:
-        raise DataError("--data-root is required (or set INTERACTION_ROOT)")
+        raise DataError("--data-root is required (or set INTERACTION_ROOT) for a dataset's "
+                        "scenario; a synthetic layout needs none (`phmcts synth --list`)")
     if not 0 < args.until <= 8:
         raise DataError("--until must be in (0, 8] s")
     _sbc_times(args.sbc_at)  # (before any work)
@@ -142,6 +174,7 @@ def cmd_evaluate_law(args) -> int:
     cal = run_jobs(run_sbc_job, sbc, args.workers, "calibration loops") if sbc else []
     doc = {"scenario": args.scenario, "split": args.split, "pairs": len(pairs),
            "states": sum(r["steps"] for r in records), "laws": _law_summary(records),
+           "learned_minus_search": _difference(records),
            "evidence": _evidence(records),
            "calibration": sbc_summary(cal, sbc[0]["at_s"]) if cal else None,
            "checkpoint": {"path": args.law} | {k: meta.get(k) for k in (
@@ -151,19 +184,26 @@ def cmd_evaluate_law(args) -> int:
         _write_eval(out, doc, records, cal, getattr(args, "command_line", None))
     if args.json:
         print(json.dumps(doc))
-        return 0
-    print(f"{doc['states']} states of {len(records)} loops ({args.scenario}, {args.split}):")
+    else:
+        _print_eval(doc, len(records), args.until)
+    return 0
+
+
+def _print_eval(doc: dict, loops: int, until: float) -> None:
+    print(f"{doc['states']} states of {loops} loops ({doc['scenario']}, {doc['split']}):")
     for name, v in doc["laws"].items():
         print(f"  {name:9s} KL to reference {v['kl_to_reference']:.3f}, nats/obs at the truth "
               f"{v['nats_per_observation']:.3f}, agreement {v['agreement']:.1%}")
+    d = doc["learned_minus_search"]["nats_per_observation"]
+    print(f"  learned - search, nats/obs at the truth per loop: {d['mean']:+.3f} ± "
+          f"{d['ci95']:.3f} ({d['n']} loops)")
     for name, per in doc["evidence"].items():
-        print(f"  evidence by {args.until:g} s, {name}: " + "; ".join(
+        print(f"  evidence by {until:g} s, {name}: " + "; ".join(
             f"vs {g}: learned {v['learned']:.2f} / ideal {v['reference']:.2f}"
             for g, v in per.items()))
     for t, c in (doc["calibration"] or {}).items():
         print(f"  calibration at {t} s: ranks {c['histogram']} (chi2 p {c['chi2_p']}, "
               f"KS p {c['ks_p']})")
-    return 0
 
 
 def _write_eval(out: Path, doc: dict, records: list, cal: list, command) -> None:
@@ -191,6 +231,12 @@ def report_text(doc: dict) -> str:
     for name, v in doc["laws"].items():
         lines.append(f"| {name} | {v['kl_to_reference']:.3f} | "
                      f"{v['nats_per_observation']:.3f} | {v['agreement']:.1%} |")
+    d = doc["learned_minus_search"]
+    lines += ["", "Learned minus search, paired over loops (mean ± 95%): nats per observation "
+              f"at the truth {d['nats_per_observation']['mean']:+.3f} ± "
+              f"{d['nats_per_observation']['ci95']:.3f}, KL to the reference "
+              f"{d['kl_to_reference']['mean']:+.3f} ± {d['kl_to_reference']['ci95']:.3f} "
+              f"({d['nats_per_observation']['n']} loops)."]
     lines += ["", "Evidence for the truth by the end of the scored seconds (median over "
               "loops, nats; *share*: the learned law's sum over the ideal observer's):", "",
               "| preset | against | learned | search | ideal observer | share |",

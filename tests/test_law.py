@@ -200,16 +200,27 @@ def test_train_and_evaluate_law_quick(synthetic_dataset, tmp_path, capsys):
     root = ["--data-root", str(synthetic_dataset), "--scenario", "SYN_Roundabout",
             "--max-gap", "1.0"]
     out = tmp_path / "law.pt"
-    assert main(["train-law", *root, "--quick", "--workers", "1", "--extra", "1",
+    # a dataset's scenario and a layout of the synthetic family, written into OUT.parts
+    assert main(["train-law", *root[:-3], "SYN_Roundabout,SYN_Junction_X60", *root[-2:],
+                 "--quick", "--workers", "1", "--extra", "1",
                  "--label-every", "1", "--twin-every", "2", "--members", "1",
                  "--out", str(out), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert doc["states"] == 2 * 10 and doc["rows"] == 2 * 10 * 2  # 2 rounds, 1 s, 1 extra
+    # 2 scenarios x 2 rounds, 1 s loops, 1 extra search a step
+    assert doc["states"] == 2 * 2 * 10 and doc["rows"] == 2 * 2 * 10 * 2
     assert doc["searches"] == doc["rows"] + doc["noise_floor"]["twins"]
     assert doc["train_wall_s"] > 0 and doc["threads"]["torch_fit"] == 2
     from models.law_net import load_law
     meta = load_law(out)[4]
     assert meta["states"] == doc["states"] and meta["settings"]["split"] == "train"
+    assert meta["settings"]["scenario"] == "SYN_Roundabout,SYN_Junction_X60"
+    assert meta["files"] == {"SYN_Roundabout": [0, 1], "SYN_Junction_X60": [0, 1]}
+    assert (tmp_path / "law.pt.parts" / "synthetic" / "maps" / "SYN_Junction_X60.osm").exists()
+    # a synthetic layout needs no --data-root: its validation files written for the run
+    assert main(["evaluate-law", "--scenario", "SYN_Junction_X120", "--quick", "--sbc", "0",
+                 "--law", str(out), "--json"]) == 0
+    held = json.loads(capsys.readouterr().out)
+    assert held["scenario"] == "SYN_Junction_X120" and held["states"] == 2 * 3  # 2 presets, 0.3 s
     assert main(["evaluate-law", *root, "--split", "train", "--quick", "--law", str(out),
                  "--json", "--out", str(tmp_path / "eval")]) == 0
     ev = json.loads(capsys.readouterr().out)
@@ -218,6 +229,11 @@ def test_train_and_evaluate_law_quick(synthetic_dataset, tmp_path, capsys):
         assert v["kl_to_reference"] >= 0 and v["nats_per_observation"] > 0
         assert 0 <= v["agreement"] <= 1
     assert ev["laws"]["reference"]["kl_to_reference"] == pytest.approx(0.0, abs=1e-6)
+    diff = ev["learned_minus_search"]["nats_per_observation"]
+    assert diff["n"] == 2 and diff["ci95"] >= 0  # one pair x two presets, paired
+    gap = ev["laws"]["learned"]["nats_per_observation"] - ev["laws"]["search"][
+        "nats_per_observation"]
+    assert diff["mean"] == pytest.approx(gap, abs=2e-3)  # equal steps a loop: the same mean
     assert ev["checkpoint"]["states"] == doc["states"] and ev["calibration"]["1.5"]["n"] == 2
     assert (tmp_path / "eval" / "calibration.png").stat().st_size > 5_000
     report = (tmp_path / "eval" / "report.md").read_text()
