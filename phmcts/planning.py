@@ -254,6 +254,14 @@ def replay_of(scene: Scene):
     return Replay(o.s[o.start:], o.v[o.start:])
 
 
+def idm_of(scene: Scene):
+    """The IDM opponent of ``scene`` (``--opponent-driver idm``,
+    :class:`planner.loop.idm.IdmOpponent`): it has the right of way where the start
+    frame's rules give it the opponent, and follows the ego after a merge."""
+    from planner.loop.idm import IdmOpponent
+    return IdmOpponent(leads=scene.pair.leader == "opponent", merge=scene.pair.kind == "merge")
+
+
 def recorded_outcome(scene: Scene, steps: int, agents, cfg: PlannerConfig,
                      sim_dt: float) -> dict:
     """:func:`planner.loop.outcomes.pair_outcome` of the two recorded humans over the

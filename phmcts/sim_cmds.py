@@ -85,13 +85,14 @@ def add_evaluate_joint(sub, positive_int, non_negative_int) -> None:
 
 
 def _gammas(args) -> tuple[float, float]:
-    if args.opponent_driver == "log":  # the recorded human has no gamma
+    if args.opponent_driver != "ph-mcts":  # a recorded human or IDM has no gamma
+        d = args.opponent_driver
         if args.setting or args.gamma_opponent is not None:
-            raise DataError("--opponent-driver log: the recorded human has no gamma; give "
+            raise DataError(f"--opponent-driver {d}: that driver has no gamma; give "
                             "--gamma-ego G alone")
         if args.gamma_ego is None or not (np.isfinite(args.gamma_ego)
                                           and 0 <= args.gamma_ego <= 1):
-            raise DataError("--opponent-driver log needs --gamma-ego G in [0, 1]")
+            raise DataError(f"--opponent-driver {d} needs --gamma-ego G in [0, 1]")
         return args.gamma_ego, 0.5  # (a placeholder the loop never plans with)
     if args.setting and (args.gamma_ego is not None or args.gamma_opponent is not None):
         raise DataError("give --setting or --gamma-ego/--gamma-opponent, not both")
@@ -153,10 +154,11 @@ def cmd_simulate(args) -> int:
     cfg = planning.planner_config((scene.ego, scene.opponent),
                                   lateral_accel_mps2=args.lateral_accel)
     sim = _sim_config(args)
-    log = sim.opponent_driver == "log"
+    driver = sim.opponent_driver
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, heuristic,
                    args.seed, traffic, law=loop_law(sim.inference, args.law_checkpoint),
-                   replay=planning.replay_of(scene) if log else None)
+                   replay=planning.replay_of(scene) if driver == "log" else None,
+                   idm=planning.idm_of(scene) if driver == "idm" else None)
     wall = time.perf_counter() - t0
     _loop_figures(args, res, ((ego.length, ego.width), (opp.length, opp.width)),
                   fd.road_map)
@@ -174,11 +176,11 @@ def _sim_config(args):
     no oracle and no noisy view: one line, exit 2)."""
     from planner.loop.closed_loop import SimConfig
     belief = belief_of(args)
-    if args.opponent_driver == "log" and (belief["belief"] == "oracle"
-                                          or args.heuristic == "noisy-gt"):
-        raise DataError("--opponent-driver log takes --belief infer or fixed (a human's "
-                        "gamma has no truth) and --heuristic learned or none (no plan to "
-                        "view noisily)")
+    if args.opponent_driver != "ph-mcts" and (belief["belief"] == "oracle"
+                                              or args.heuristic == "noisy-gt"):
+        raise DataError(f"--opponent-driver {args.opponent_driver} takes --belief infer or "
+                        "fixed (its gamma has no truth) and --heuristic learned or none (no "
+                        "plan to view noisily)")
     return SimConfig(duration_s=args.duration, iterations=args.iterations,
                      inference=inference_config(args), opponent_driver=args.opponent_driver,
                      jerk_limit=args.jerk_limit, **belief)
@@ -206,8 +208,9 @@ def _loop_doc(args, res, scene, agents, cfg, sim, *, wall: float, traffic, cal) 
            "belief": sim.belief, "held_gamma": sim.held_gamma,
            "jerk_limit": sim.jerk_limit,
            **pair_outcome(res, agents, cfg, sim.sim_dt), "opponent_driver": sim.opponent_driver}
-    if sim.opponent_driver == "log":  # no reward at a gamma it has not; the replaced human
+    if sim.opponent_driver != "ph-mcts":  # no reward at a gamma it has not
         doc["gamma_opponent"] = doc["opponent_realised_reward"] = None
+    if sim.opponent_driver == "log":  # the replaced human
         doc["replaced"] = planning.replaced_outcome(scene, doc["steps"], agents, cfg,
                                                     sim.sim_dt)
     return doc

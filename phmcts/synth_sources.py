@@ -15,7 +15,7 @@ from data.dataset import Dataset
 from data.errors import DataError
 from data.synth_layouts import LAYOUTS, TRAINING, write_layouts
 
-FILES = 24  # per layout: 18 training files, 6 validation files (every fourth)
+FILES = 48  # per layout: 36 training files, 12 validation files (every fourth)
 ALL_TRAINING = "synthetic"
 
 

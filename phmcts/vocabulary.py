@@ -113,10 +113,12 @@ def add_inference_args(p) -> None:
 
 
 def add_driver_arg(p) -> None:
-    """``--opponent-driver ph-mcts|log`` (``simulate``, ``experiment inference-value``)."""
+    """``--opponent-driver ph-mcts|idm|log`` (``simulate``, ``experiment
+    inference-value``)."""
     p.add_argument("--opponent-driver", choices=DRIVERS, default="ph-mcts",
-                   help="who drives the other car: PH-MCTS at its gamma (default), or the "
-                        "recorded human replayed (the ego takes the other driver's place)")
+                   help="who drives the other car: PH-MCTS at its gamma (default), IDM "
+                        "(follows and yields by the rules, no style), or the recorded "
+                        "human replayed (the ego takes the other driver's place)")
 
 
 def jerk_limit(text: str) -> float | None:

@@ -431,8 +431,8 @@ def test_the_planner_runs_without_torch():
         "import sys\n"
         "class Block:\n"
         "    def find_spec(self, name, path=None, target=None):\n"
-        "        if name == 'torch' or name.startswith('torch.'):\n"
-        "            raise ImportError('torch is blocked in this test')\n"
+        "        if name.split('.')[0] in ('torch', 'gymnasium', 'pettingzoo'):\n"
+        "            raise ImportError(name + ' is blocked in this test')\n"
         "sys.meta_path.insert(0, Block())\n"
         "from tests.test_planner import _crossing\n"
         "from planner.game.config import PlannerConfig\n"
@@ -442,7 +442,7 @@ def test_the_planner_runs_without_torch():
         "r = plan([ego, opp], PlannerConfig(), 'mcts', iterations=500, seed=0)\n"
         "s = simulate(ego, opp, (40.0, 40.0), PlannerConfig(), SimConfig(duration_s=0.3,"
         " iterations=300), LoopHeuristic('none'), 0)\n"
-        "assert 'torch' not in sys.modules\n"
+        "assert 'torch' not in sys.modules and 'gymnasium' not in sys.modules\n"
         "print('ok', r.safe, len(s.t))\n")
     root = Path(__file__).resolve().parents[1]
     out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True,

@@ -42,14 +42,16 @@ def shard(jobs: list[dict], spec: tuple[int, int]) -> list[dict]:
 
 
 def select_pairs(data_root: str, scenario: str, split: str, n_pairs: int,
-                 pick=None, what: str = "pairs", mining=None) -> list[dict]:
+                 pick=None, what: str = "pairs", mining=None, strict: bool = True
+                 ) -> list[dict]:
     """``n_pairs`` mined pairs whose order is open (a crossing or a merge,
     :data:`phmcts.sources.ORDER_OPEN_MINING`) taken round-robin over the split's files (in
     file order, each file's pairs in mining order), as JSON dicts with the scenario added.
     ``pick(pair, file_data, prepared) -> pair | None`` first filters the pairs and may
     re-time them (``prepared``: the file's :func:`data.mining.prepare_agents`, made once
     for mining and picking; ``what`` names the pairs in the error raised when too few
-    are left; ``mining``: another miner, e.g. of other kinds)."""
+    are left, unless ``strict`` is off: then as many as there are, at least one;
+    ``mining``: another miner, e.g. of other kinds)."""
     ds = Dataset.open(data_root)
     files = ds.split_files(scenario, split)
     if not files:
@@ -62,9 +64,9 @@ def select_pairs(data_root: str, scenario: str, split: str, n_pairs: int,
         picked = mined if pick is None else [pick(p, fd, prepared) for p in mined]
         per_file.append([p for p in picked if p is not None])
     chosen = round_robin(per_file, n_pairs)
-    if len(chosen) < n_pairs:
+    if len(chosen) < (n_pairs if strict else 1):
         raise DataError(f"only {len(chosen)} {what} in the {split} split of {scenario} "
-                        f"({n_pairs} asked for)")
+                        f"({n_pairs if strict else 1} asked for)")
     return [p.to_json() | {"scenario": scenario, "case_id": p.case_id}
             for p in chosen[:n_pairs]]
 

@@ -143,7 +143,7 @@ def _gamma_pairs(presets: list[str], draws: int, pair_index: int, grid,
 
 
 def build(args) -> tuple[dict, list[dict]]:
-    log = args.opponent_driver == "log"
+    log = args.opponent_driver != "ph-mcts"  # a driver with no gamma: IDM or a human
     presets, duration, its = loop_budget(args, 2, 3.0)
     if not 0 <= args.draws <= 100:
         raise DataError(f"--draws takes 0 to 100 gamma pairs, got {args.draws}")
@@ -156,8 +156,8 @@ def build(args) -> tuple[dict, list[dict]]:
     roles = _roles(args, log)
     extra = _grid(args.gamma_pairs)
     if log and args.heuristic == "noisy-gt":
-        raise DataError("--opponent-driver log needs --heuristic learned (a recorded human "
-                        "has no plan to view noisily)")
+        raise DataError(f"--opponent-driver {args.opponent_driver} needs --heuristic "
+                        "learned (a driver who does not plan has no plan to view noisily)")
     pairs = contested_pairs(args)
     inf = inference_config(args)
     inference = {"law": inf.law, "searches": inf.searches}
@@ -176,16 +176,17 @@ def build(args) -> tuple[dict, list[dict]]:
              "duration_s": duration, "inference": inference,
              "law_checkpoint": args.law_checkpoint, "jerk_limit": args.jerk_limit} | g
             for i, p in enumerate(pairs) for s in range(args.seeds) for role in roles
-            for g in (_log_gammas(settings["ego_gammas"], role) if log else
+            for g in (_log_gammas(settings["ego_gammas"], role, args.opponent_driver) if log else
                       _gamma_pairs(presets, draws, i, inf.candidates, extra))
             for mode in modes]
     return settings, jobs
 
 
-def _log_gammas(gammas: list[float], role: str) -> list[dict]:
-    """Against a recorded human: the ego's gammas; the human's a placeholder (0.5) the
-    loop never plans with."""
-    return [{"group": f"log-{role}", "gamma_ego": g, "gamma_opponent": 0.5} for g in gammas]
+def _log_gammas(gammas: list[float], role: str, driver: str = "log") -> list[dict]:
+    """Against a driver with no gamma (a recorded human, IDM): the ego's gammas; the
+    other's a placeholder (0.5) the loop never plans with."""
+    return [{"group": f"{driver}-{role}", "gamma_ego": g, "gamma_opponent": 0.5}
+            for g in gammas]
 
 
 def run_job(job: dict) -> dict:
@@ -205,8 +206,9 @@ def run_job(job: dict) -> dict:
     group = job.get("preset", job.get("group"))
     outcome = pair_outcome(res, run.agents, run.cfg, sim.sim_dt)
     extra = {}
-    if driver == "log":  # no gamma, no reward of the human; what the replaced one did
+    if driver != "ph-mcts":  # no gamma, no reward at one
         go = outcome["opponent_realised_reward"] = None
+    if driver == "log":  # what the replaced human did
         extra["replaced"] = replaced_outcome(scene, len(res.t) - 1, run.agents, run.cfg,
                                              sim.sim_dt)
     gap = free_drive_gap_s(scene.pair, run.fd.tracks, scene.speed_limit_mps,

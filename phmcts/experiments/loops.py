@@ -57,9 +57,10 @@ def parse_presets(text: str) -> list[str]:
     return presets
 
 
-def contested_pairs(args) -> list[dict]:
+def contested_pairs(args, strict: bool = True) -> list[dict]:
     """``args.pairs`` pairs of ``args.split`` with a contested start (free-drive gap at
-    most ``args.max_gap``), each re-timed to that start."""
+    most ``args.max_gap``), each re-timed to that start (``strict`` off: up to that
+    many, at least one)."""
     if not args.max_gap > 0:
         raise DataError("--max-gap must be > 0")
     contest = ContestConfig(max_gap_s=args.max_gap)
@@ -68,7 +69,7 @@ def contested_pairs(args) -> list[dict]:
         pick=lambda p, fd, prepared: contested_start(
             p, fd.tracks, speed_limit_mps(fd.road_map), contest, prepared=prepared,
             road_map=fd.road_map),
-        what=f"contested pairs (free-drive gap <= {args.max_gap} s)")
+        what=f"contested pairs (free-drive gap <= {args.max_gap} s)", strict=strict)
 
 
 def loop_budget(args, quick_pairs: int, quick_s: float) -> tuple[list[str], float, int]:
@@ -100,20 +101,26 @@ class LoopRun(NamedTuple):
     cfg: object = None  # the loop's planner.game.config.PlannerConfig
 
 
-def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,
-             on_state=None) -> LoopRun:
-    """The closed loop of a job (``pair``, ``role``: default leader, ``follower`` swaps the
-    pair's roles; ``preset`` or ``gamma_ego`` and ``gamma_opponent``, ``seed``,
-    ``pair_index``, ``data_root``, ``checkpoint``, ``traffic``: default none,
-    ``calibration``: default banded) as this experiment runs it, with the loop's seed
-    ``seed * 10007 + pair index`` (or ``loop_seed``); one torch thread; ``observer``,
-    ``law``, ``on_state``: see :func:`planner.loop.simulate`; with ``sim.opponent_driver
-    == "log"`` the opponent is its recording (:func:`phmcts.planning.replay_of`)."""
-    import time
+class LoopSetup(NamedTuple):
+    """Everything a job's closed loop starts from (:func:`loop_setup`)."""
 
+    fd: object
+    scene: object
+    agents: tuple
+    heuristic: object
+    traffic: object
+    calibration: object
+    cfg: object
+    replay: object
+    idm: object
+    seed: int
+
+
+def loop_setup(job: dict, sim, heuristic: str) -> LoopSetup:
+    """A job's loop before it runs (see :func:`run_loop`; the Gymnasium environment
+    starts its episodes here too): its scene, agents at their true gammas, heuristic,
+    traffic, calibration, planner configuration, opponent driver and seed."""
     import torch
-
-    from planner.loop.closed_loop import simulate
 
     from .. import adapters, online, planning
     torch.set_num_threads(1)
@@ -132,10 +139,30 @@ def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,
     traffic = planning.loop_traffic(job.get("traffic", "none"), fd, scene, sim.duration_s,
                                     sim.sim_dt, job["checkpoint"], calibration=cal)
     cfg = planning.planner_config((scene.ego, scene.opponent))
-    t0 = time.perf_counter()
     replay = planning.replay_of(scene) if sim.opponent_driver == "log" else None
-    res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, h,
-                   job.get("loop_seed", job["seed"] * 10007 + job["pair_index"]), traffic,
-                   observer=observer, law=law, on_state=on_state, replay=replay)
-    return LoopRun(res, fd, scene, (ego, opp), h, time.perf_counter() - t0, traffic, cal,
-                   cfg)
+    idm = planning.idm_of(scene) if sim.opponent_driver == "idm" else None
+    seed = job.get("loop_seed", job["seed"] * 10007 + job["pair_index"])
+    return LoopSetup(fd, scene, (ego, opp), h, traffic, cal, cfg, replay, idm, seed)
+
+
+def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,
+             on_state=None) -> LoopRun:
+    """The closed loop of a job (``pair``, ``role``: default leader, ``follower`` swaps the
+    pair's roles; ``preset`` or ``gamma_ego`` and ``gamma_opponent``, ``seed``,
+    ``pair_index``, ``data_root``, ``checkpoint``, ``traffic``: default none,
+    ``calibration``: default banded) as this experiment runs it, with the loop's seed
+    ``seed * 10007 + pair index`` (or ``loop_seed``); one torch thread; ``observer``,
+    ``law``, ``on_state``: see :func:`planner.loop.simulate`; with ``sim.opponent_driver
+    == "log"`` the opponent is its recording (:func:`phmcts.planning.replay_of`), with
+    ``"idm"`` the IDM driver (:func:`phmcts.planning.idm_of`)."""
+    import time
+
+    from planner.loop.closed_loop import simulate
+    u = loop_setup(job, sim, heuristic)
+    ego, opp = u.agents
+    t0 = time.perf_counter()
+    res = simulate(ego, opp, (u.scene.ego.s_ip, u.scene.opponent.s_ip), u.cfg, sim,
+                   u.heuristic, u.seed, u.traffic, observer=observer, law=law,
+                   on_state=on_state, replay=u.replay, idm=u.idm)
+    return LoopRun(res, u.fd, u.scene, u.agents, u.heuristic, time.perf_counter() - t0,
+                   u.traffic, u.calibration, u.cfg)

@@ -38,9 +38,11 @@ GROUP_METHODS = ("ph-mcts", "mcts", "ibr")
 HEURISTICS = ("learned", "noisy-gt", "none")
 GUIDING = ("learned", "noisy-gt")  # the heuristics that guide (not "none")
 RANGE_SPACES = ("sv", "xy")
-DRIVERS = ("ph-mcts", "log")
-"""Who drives the other car in a closed loop: the reactive game planner at its gamma, or
-the recorded human replayed (nuPlan's non-reactive mode); the environment's drivers."""
+DRIVERS = ("ph-mcts", "idm", "log")
+"""Who drives the other car in a closed loop: the reactive game planner at its gamma, the
+Intelligent Driver Model that follows and yields by the rules but has no style
+(:mod:`planner.loop.idm`, nuPlan's reactive agents), or the recorded human replayed
+(nuPlan's non-reactive mode); the environment's drivers."""
 PRESETS = {  # the paper's closed-loop settings: (gamma ego, gamma opponent)
     "courteous-ego": (0.2, 0.9),       # a courteous ego against an egoistic opponent
     "courteous-opponent": (0.9, 0.2),  # the reverse

@@ -48,12 +48,14 @@ from ..inference.law import OpponentLaw, law_features
 from ..inference.probing import probe, probe_block
 from ..inference.sources import OpponentGame, law_source
 from ..search.plan import plan
+from .idm import IdmOpponent, opponent_action
 from .loop_traffic import LoopTraffic
 from .sim_record import TIMINGS, Recorder, SimResult, loop_joint
-from .skeleton import LoopHeuristic, LoopParts, plan_view, poses, run_steps
+from .skeleton import LoopHeuristic, LoopParts, Stepper, plan_view, poses, run_steps
 
-__all__ = ["PRESETS", "DRIVERS", "SimConfig", "Replay", "LoopHeuristic", "Observer",
-           "StateHook", "GameState", "LoopTraffic", "SimResult", "loop_joint", "simulate"]
+__all__ = ["PRESETS", "DRIVERS", "SimConfig", "Replay", "IdmOpponent", "LoopHeuristic",
+           "Observer", "StateHook", "GameState", "LoopTraffic", "SimResult", "loop_joint",
+           "simulate", "start_loop"]
 
 
 @dataclass(frozen=True)
@@ -86,8 +88,9 @@ class SimConfig:
             raise ValueError("held_gamma is the fixed belief's value, in [0, 1]")
         if self.opponent_driver not in DRIVERS:
             raise ValueError(f"opponent_driver must be one of {', '.join(DRIVERS)}")
-        if self.opponent_driver == "log" and self.belief == "oracle":
-            raise ValueError("no oracle for a recorded human: its gamma has no truth")
+        if self.opponent_driver != "ph-mcts" and self.belief == "oracle":
+            raise ValueError(f"no oracle for the {self.opponent_driver} driver: its gamma "
+                             "has no truth")
 
 
 @dataclass(frozen=True)
@@ -177,6 +180,9 @@ class _Loop(LoopParts):
     on_state: StateHook | None = None
     observer: Observer | None = None
     replay: Replay | None = None
+    idm: IdmOpponent | None = None
+    ego_policy: object = None  # (k, st) -> the ego's acceleration; None: PH-MCTS plans
+    opponent_policy: object = None  # the same for the opponent (both driven from outside)
 
     def __post_init__(self) -> None:
         self.start((self.ego, self.opponent), self.s_ip, self.cfg, self.sim, self.seed,
@@ -209,7 +215,8 @@ class _Loop(LoopParts):
         return self.seed * 1_000_003 + 2 * k + who
 
     def decide(self, k: int, st: np.ndarray) -> tuple[list, list]:
-        acts, decision, inferred, predicted, ms, near = _decide(self, k, st)
+        step = _decide if self.ego_policy is None else _decide_external
+        acts, decision, inferred, predicted, ms, near = step(self, k, st)
         acts = self.executed(st, acts)
         self.rec.decision(acts, inferred, predicted, ms, near)
         return acts, [decision]
@@ -256,6 +263,23 @@ def _decide(loop: _Loop, k: int, st: np.ndarray):
             predicted, ms, ego_plan.near_ids)
 
 
+def _decide_external(loop: _Loop, k: int, st: np.ndarray):
+    """:func:`_decide` where the ego's action comes from outside (``loop.ego_policy``:
+    a user's policy in the environment): no plan and no inference of the ego's; the
+    opponent's step as ever."""
+    t_now = k * loop.sim.sim_dt
+    ms = {"inference_ms": 0.0}
+    tr = {"obstacles": loop.seen.at(k), "t_root": t_now}
+    t0 = time.perf_counter()
+    a_ego = float(loop.ego_policy(k, st))
+    ms["ego_step_ms"] = (time.perf_counter() - t0) * 1000
+    t0 = time.perf_counter()
+    _, _, _, _, opp_first = _opponent_step(loop, k, st, tr)
+    ms["opponent_step_ms"] = (time.perf_counter() - t0) * 1000
+    first = loop.plans[1][0] if opp_first is None else opp_first
+    return (a_ego, first), None, np.full((loop.cfg.horizon, 2), np.nan), None, ms, ()
+
+
 def _infer(loop: _Loop, k: int, st: np.ndarray, agents, ranges_e, tr: dict):
     """The ego's decision about the opponent at step ``k`` from the opponent's game (the
     ego and opponent ``agents``), guided by the opponent's ranges on the ego ``ranges_e``
@@ -285,6 +309,10 @@ def _opponent_step(loop: _Loop, k: int, st: np.ndarray, tr: dict):
     ranges_e = _ranges(pred_e, e, cfg, 0)
     if loop.replay is not None:  # the recorded human: no plan, its recorded acceleration
         return e, o, pred_ms, ranges_e, loop.replay.action(k, sim.sim_dt)
+    if loop.idm is not None:  # IDM: no plan, its rule's acceleration
+        return e, o, pred_ms, ranges_e, opponent_action(loop, k, st)
+    if loop.opponent_policy is not None:  # driven from outside
+        return e, o, pred_ms, ranges_e, float(loop.opponent_policy(k, st))
     opp_plan = plan([e, o], cfg, "ph-mcts", ranges_e, "heuristic", sim.iterations,
                     loop.step_seed(k, 1), **tr)
     loop.plans[1] = np.asarray(opp_plan.opponent_actions)
@@ -322,7 +350,7 @@ def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Planne
              sim: SimConfig, heuristic: LoopHeuristic | None = None, seed: int = 0,
              traffic: LoopTraffic | None = None, *, observer: Observer | None = None,
              law: OpponentLaw | None = None, on_state: StateHook | None = None,
-             replay: Replay | None = None) -> SimResult:
+             replay: Replay | None = None, idm: IdmOpponent | None = None) -> SimResult:
     """Runs the closed loop from the agents' states; ``ego.gamma``/``opponent.gamma`` are
     the true gammas; ``traffic``: the replayed vehicles and the planners' view of them
     (:mod:`planner.loop.loop_traffic`; none by default); ``observer``: sees every inference
@@ -332,17 +360,51 @@ def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Planne
     ``on_state``: sees the opponent's game at every step (:class:`GameState`);
     ``replay``: the recorded opponent, required with ``sim.opponent_driver == "log"``
     and only there (with the learned heuristic or none: a noisy view of a plan needs a
-    plan; no state hook)."""
-    heuristic = heuristic or LoopHeuristic()
-    if (replay is not None) != (sim.opponent_driver == "log"):
-        raise ValueError("a replay is the log driver's, and the log driver needs one")
-    if replay is not None and (heuristic.kind == "noisy-gt" or on_state is not None):
-        raise ValueError("a recorded opponent has no plan to view noisily or to label")
-    loop = _Loop(ego, opponent, cfg, sim, heuristic, seed, tuple(s_ip),
-                 law_source(sim.inference, sim.iterations, law), traffic or LoopTraffic(),
-                 law=law, on_state=on_state, observer=observer, replay=replay)
-    st = loop.g0.state0.copy()  # [2, 2]: (s, v) of the ego and the opponent
-    _warm_up(loop, st)
+    plan; no state hook); ``idm``: the IDM opponent, required with
+    ``sim.opponent_driver == "idm"`` and only there (likewise)."""
+    loop, st = start_loop(ego, opponent, s_ip, cfg, sim, heuristic, seed, traffic,
+                          observer=observer, law=law, on_state=on_state, replay=replay,
+                          idm=idm)
     run_steps(loop, st, loop.vmax, steps=loop.steps, dt=sim.sim_dt,
               window=sim.inference.window)
-    return loop.rec.result((ego.gamma, opponent.gamma), loop.outcome, loop.world)
+    return result_of(loop)
+
+
+def start_loop(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: PlannerConfig,
+               sim: SimConfig, heuristic: LoopHeuristic | None = None, seed: int = 0,
+               traffic: LoopTraffic | None = None, *, observer: Observer | None = None,
+               law: OpponentLaw | None = None, on_state: StateHook | None = None,
+               replay: Replay | None = None, idm: IdmOpponent | None = None,
+               ego_policy=None, opponent_policy=None) -> tuple["_Loop", np.ndarray]:
+    """:func:`simulate`'s loop before its first step: ``(body, st [2, 2])`` to run with
+    :func:`planner.loop.skeleton.run_steps` or step by step with
+    :func:`stepper`; ``ego_policy(k, st) -> acceleration``: the ego driven from outside
+    (no plan, no inference of its own); ``opponent_policy`` likewise for the opponent
+    (PettingZoo's parallel environment drives both; the opponent driver stays
+    ``ph-mcts`` in name, no plan is made)."""
+    heuristic = heuristic or LoopHeuristic()
+    for name, what, given in (("log", "a replay", replay), ("idm", "an IdmOpponent", idm)):
+        if (given is not None) != (sim.opponent_driver == name):
+            raise ValueError(f"{what} is the {name} driver's, and the {name} driver "
+                             "needs one")
+    if (replay or idm) is not None and (heuristic.kind == "noisy-gt" or on_state is not None):
+        raise ValueError("an opponent who does not plan has no plan to view noisily or "
+                         "to label")
+    loop = _Loop(ego, opponent, cfg, sim, heuristic, seed, tuple(s_ip),
+                 law_source(sim.inference, sim.iterations, law), traffic or LoopTraffic(),
+                 law=law, on_state=on_state, observer=observer, replay=replay, idm=idm,
+                 ego_policy=ego_policy, opponent_policy=opponent_policy)
+    st = loop.g0.state0.copy()  # [2, 2]: (s, v) of the ego and the opponent
+    _warm_up(loop, st)
+    return loop, st
+
+
+def stepper(loop: "_Loop", st: np.ndarray) -> Stepper:
+    """The loop of :func:`start_loop` as a :class:`planner.loop.skeleton.Stepper`."""
+    return Stepper(loop, st, loop.vmax, steps=loop.steps, dt=loop.sim.sim_dt,
+                   window=loop.sim.inference.window)
+
+
+def result_of(loop: "_Loop") -> SimResult:
+    """The :class:`SimResult` of a loop so far (all of it once it has ended)."""
+    return loop.rec.result((loop.ego.gamma, loop.opponent.gamma), loop.outcome, loop.world)

@@ -67,12 +67,18 @@ def achieved(res, sim_dt: float) -> np.ndarray:
     return np.diff(np.asarray(res.v, dtype=float), axis=0) / sim_dt
 
 
+def step_egoism(a, v_next, cfg: PlannerConfig, sim_dt: float) -> np.ndarray:
+    """The egoism of executed steps (module docstring): ``(sim_dt / dt) [theta_c
+    exp(-alpha a^2) + theta_p (1 - exp(-beta v_next^2))]`` elementwise over ``a [...]``
+    (m/s^2 applied) and ``v_next [...]`` (m/s reached)."""
+    a, v1, r = np.asarray(a, float), np.asarray(v_next, float), cfg.reward
+    feat = r.theta[0] * np.exp(-r.alpha * a ** 2) + r.theta[1] * (1 - np.exp(-r.beta * v1 ** 2))
+    return feat * (sim_dt / cfg.dt)
+
+
 def realised_egoism(res, cfg: PlannerConfig, sim_dt: float) -> np.ndarray:
     """``[M]``: each agent's egoism over what it drove (see the module docstring)."""
-    a, v1 = executed(res)
-    r = cfg.reward
-    feat = r.theta[0] * np.exp(-r.alpha * a ** 2) + r.theta[1] * (1 - np.exp(-r.beta * v1 ** 2))
-    return feat.sum(axis=0) * (sim_dt / cfg.dt)
+    return step_egoism(*executed(res), cfg, sim_dt).sum(axis=0)
 
 
 def _corners_axes(xy: np.ndarray, h: np.ndarray, half) -> tuple[np.ndarray, np.ndarray]:

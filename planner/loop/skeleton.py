@@ -182,24 +182,56 @@ class LoopBody(Protocol):
         after step ``k``'s move."""
 
 
+class Stepper:
+    """:func:`run_steps` one step at a time, for a caller that acts between the steps
+    (the Gymnasium environment sets the controlled car's action, then steps): the same
+    code, so that a loop driven step by step is the loop :func:`run_steps` runs.
+    :meth:`begin` records step 0, each :meth:`step` decides, moves and observes step
+    ``k`` and records step ``k + 1``; each returns whether the loop has ended."""
+
+    def __init__(self, body: LoopBody, st: np.ndarray, vmax, *, steps: int, dt: float,
+                 window: int) -> None:
+        self.body, self.st, self.vmax = body, st, vmax
+        self.steps, self.dt, self.window = steps, dt, window
+        self.decisions, self.speeds, self.k, self.done = [], [], 0, False
+        self.actions: list = []
+
+    def begin(self) -> bool:
+        self.speeds.append(self.st[:, 1].copy())
+        self.done = bool(self.body.record(0, self.st))
+        return self.done
+
+    def step(self) -> bool:
+        if self.done:
+            raise RuntimeError("the loop has ended: no step after its end")
+        body, st, k, m = self.body, self.st, self.k, len(self.st)
+        actions, decided = body.decide(k, st)
+        self.decisions.append(decided)
+        for i in range(m):
+            st[i] = advance(st[i, 0], st[i, 1], actions[i], self.dt, self.vmax[i])
+        body.after(k, st)
+        self.actions = list(actions)
+        if len(self.decisions) < self.window:
+            body.evidence([0.0] * (m - 1))
+        else:
+            w = self.window
+            body.evidence([body.observe(k, j, self.decisions[-w][j - 1],
+                                        float(self.speeds[-w][j]), float(st[j, 1]),
+                                        actions[j]) for j in range(1, m)])
+        self.k = k + 1
+        if self.k > self.steps:
+            self.done = True
+            return True
+        self.speeds.append(st[:, 1].copy())
+        self.done = bool(body.record(self.k, st))
+        return self.done
+
+
 def run_steps(body: LoopBody, st: np.ndarray, vmax, *, steps: int, dt: float,
               window: int) -> None:
     """Runs the loop from ``st [M, 2]`` (updated in place) for at most ``steps`` steps of
     ``dt`` s (``vmax [M]`` m/s; see the module docstring)."""
-    decisions, speeds = [], []
-    m = len(st)
-    for k in range(steps + 1):
-        speeds.append(st[:, 1].copy())
-        if body.record(k, st):
-            return
-        actions, decided = body.decide(k, st)
-        decisions.append(decided)
-        for i in range(m):
-            st[i] = advance(st[i, 0], st[i, 1], actions[i], dt, vmax[i])
-        body.after(k, st)
-        if len(decisions) < window:
-            body.evidence([0.0] * (m - 1))
-            continue
-        body.evidence([body.observe(k, j, decisions[-window][j - 1],
-                                    float(speeds[-window][j]), float(st[j, 1]), actions[j])
-                       for j in range(1, m)])
+    stepper = Stepper(body, st, vmax, steps=steps, dt=dt, window=window)
+    if not stepper.begin():
+        while not stepper.step():
+            pass
