@@ -132,6 +132,8 @@ def build_parser() -> argparse.ArgumentParser:
     plan_cmds.add_plan(sub, positive_int, non_negative_int)
     plan_cmds.add_bench(sub, positive_int)
     plan_cmds.add_bench_predictor(sub, positive_int)
+    from . import env_cmds
+    env_cmds.add_bench_env(sub, positive_int)
     from . import sim_cmds
     sim_cmds.add_simulate(sub, positive_int, non_negative_int)
     sim_cmds.add_evaluate_joint(sub, positive_int, non_negative_int)

@@ -176,6 +176,18 @@ def _timed(runs, repeats: int) -> list[np.ndarray]:
     return [np.asarray(t) for t in times]
 
 
+def bench_iterations_per_s(iterations: int = 30000, repeats: int = 5) -> float:
+    """``phmcts bench``'s figure (its fixed problem, no traffic), measured here."""
+    from planner.search.plan import plan
+    ego, opp, cfg, ranges, _, _ = bench_problem(0)
+
+    def two(r):
+        return plan([ego, opp], cfg, "ph-mcts", ranges, "noisy-gt", iterations, r)
+    two(0)  # compile / load the cache
+    t = _timed([two], repeats)[0]
+    return round(float(iterations / np.median(t)), 1)
+
+
 def cmd_bench(args) -> int:
     from planner.search.plan import plan
     if not 0 <= args.traffic <= 50:

@@ -199,3 +199,16 @@ def test_pettingzoos_parallel_api_test_passes_and_both_are_agents():
     with pytest.raises(DataError, match="do not apply"):
         parallel_env(opponent="idm")
     env.close()
+
+
+def test_bench_env_reports_each_driver(capsys):
+    from phmcts.cli import main
+    assert main(["bench-env", "--opponents", "idm,log", "--episodes", "1", "--duration", "1",
+                 "--json"]) == 0
+    doc = __import__("json").loads(capsys.readouterr().out)
+    for name in ("idm", "log"):
+        d = doc["drivers"][name]
+        assert d["episodes"] == 1 and d["steps"] >= 1 and d["steps_per_s"] > 0
+        assert d["own_ms_per_step_median"] >= 0
+    assert doc["planner_iterations_per_s"] > 0 and "environment" in doc
+    assert main(["bench-env", "--opponents", "robot"]) == 2

@@ -153,22 +153,30 @@ def envelope_of(g, who: int):
     return least
 
 
-def traffic_leader(path, s: float, length: float, obstacles, t: float
+def traffic_leader(path, s: float, length: float, world, k: int
                    ) -> tuple[float, float] | None:
     """``(gap bumper to bumper, speed)`` of the nearest recorded vehicle ahead on
-    ``path`` (a :class:`data.refpath.ReferencePath`) at time ``t`` among ``obstacles``
-    (:class:`data.traffic.Obstacle`), within 60 m; None if there is none."""
-    best = None
-    for ob in obstacles or ():
-        xy, _, ok = ob.at(np.array([t, t + 0.1]))
-        if not ok[0]:
-            continue
-        s_ob, d = path.project(xy[:1], s_hint=np.array([s + 30.0]), window_m=60.0)
-        gap = float(s_ob[0]) - s - 0.5 * (length + ob.length)
-        if abs(float(d[0])) <= LANE_M and float(s_ob[0]) > s and (best is None or gap < best[0]):
-            speed = float(np.hypot(*(xy[1] - xy[0]))) / 0.1 if ok[1] else 0.0
-            best = (gap, speed)
-    return best
+    ``path`` (a :class:`data.refpath.ReferencePath`) at step ``k`` of ``world`` (a
+    :class:`planner.loop.loop_traffic.TrafficWorld`), within 60 m of the driver; None
+    if there is none. Speeds by the step's forward difference."""
+    if not world.obstacles:
+        return None
+    xy, _, ok = world.poses(k)
+    nxt, _, ok1 = world.poses(k + 1)
+    here = path.xy(np.array([s]))[0]
+    near = np.flatnonzero(ok & (np.hypot(*(xy - here).T) <= 60.0))
+    if len(near) == 0:
+        return None
+    s_ob, d = path.project(xy[near], s_hint=np.full(len(near), s + 30.0), window_m=60.0)
+    lengths = np.array([world.obstacles[i].length for i in near])
+    gap = s_ob - s - 0.5 * (length + lengths)
+    on = (np.abs(d) <= LANE_M) & (s_ob > s)
+    if not on.any():
+        return None
+    j = int(np.flatnonzero(on)[np.argmin(gap[on])])
+    i = near[j]
+    speed = float(np.hypot(*(nxt[i] - xy[i]))) / world.sim_dt if ok1[i] else 0.0
+    return float(gap[j]), speed
 
 
 @dataclass(frozen=True)
@@ -193,7 +201,6 @@ def opponent_action(loop, k: int, st: np.ndarray) -> float:
                     s_ip=loop.s_ip[1], leads=idm.leads,
                     other_past=float(st[0, 0]) - loop.s_ip[0], other_v=float(st[0, 1]),
                     other_length=e.length,
-                    traffic_leader=traffic_leader(o.path, s, o.length,
-                                                  loop.world.obstacles, k * loop.sim.sim_dt),
+                    traffic_leader=traffic_leader(o.path, s, o.length, loop.world, k),
                     envelope=envelope_of(loop.g0, 1), merge=idm.merge)
     return idm_action(view, idm.config)

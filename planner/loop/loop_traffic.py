@@ -93,12 +93,26 @@ class TrafficWorld:
         self.xy, self.heading = [], []
 
     def poses(self, k: int):
-        """``(xy [V, 2], heading [V], valid [V])`` of the world's vehicles at step ``k``."""
+        """``(xy [V, 2], heading [V], valid [V])`` of the world's vehicles at step ``k``
+        (every step's computed once, at the first call: one interpolation a vehicle)."""
+        if not hasattr(self, "_table"):
+            self._table = self._tabulate()
+        xy, h, ok = self._table
+        if k >= len(ok):  # past every recording: nobody there
+            v = len(self.obstacles)
+            return np.full((v, 2), np.nan), np.full(v, np.nan), np.zeros(v, bool)
+        return xy[k].copy(), h[k].copy(), ok[k].copy()
+
+    def _tabulate(self):
+        """``(xy [K, V, 2], heading [K, V], valid [K, V])`` at steps ``0 .. K - 1``, K
+        covering the longest recording."""
         v = len(self.obstacles)
-        xy, h, ok = np.full((v, 2), np.nan), np.full(v, np.nan), np.zeros(v, bool)
+        end = max((ob.t0 + ob.dt * (len(ob.xy) - 1) for ob in self.obstacles), default=0.0)
+        n = max(1, int(np.ceil(end / self.sim_dt)) + 2)
+        t = np.arange(n) * self.sim_dt
+        xy, h, ok = np.full((n, v, 2), np.nan), np.full((n, v), np.nan), np.zeros((n, v), bool)
         for i, ob in enumerate(self.obstacles):
-            p, hh, good = ob.at(np.array([k * self.sim_dt]))
-            xy[i], h[i], ok[i] = p[0], hh[0], good[0]
+            xy[:, i], h[:, i], ok[:, i] = ob.at(t)
         return xy, h, ok
 
     def observe(self, k: int, poses, speeds) -> None:

@@ -131,7 +131,12 @@ def min_ttc_s(a, b, horizon_s: float = TTC_HORIZON_S,
     d2 = np.stack([np.cos(h2[near]), np.sin(h2[near])], -1) * v2[near, None]
     p1 = xy1[near, None] + tau[None, :, None] * d1[:, None]
     p2 = xy2[near, None] + tau[None, :, None] * d2[:, None]
-    hit = overlap(p1, h1[near, None], half1, p2, h2[near, None], half2)  # [k, T]
+    # only poses whose bounding circles meet can overlap: the boxes' test on those alone
+    close = np.hypot(*np.moveaxis(p1 - p2, -1, 0)) <= np.hypot(*half1) + np.hypot(*half2)
+    hit = np.zeros(close.shape, bool)  # [k, T]
+    if close.any():
+        hh1, hh2 = (np.broadcast_to(h[near, None], close.shape) for h in (h1, h2))
+        hit[close] = overlap(p1[close], hh1[close], half1, p2[close], hh2[close], half2)
     first = np.where(hit.any(1), hit.argmax(1), len(tau))
     best = int(first.min())
     return None if best == len(tau) else round(float(tau[best]), 3)
