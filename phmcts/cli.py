@@ -20,7 +20,6 @@ import tempfile
 import time
 import traceback
 import warnings
-from pathlib import Path
 
 from data.errors import DataError
 from data.outputs import check_file, check_folder, made_folder
