@@ -212,3 +212,23 @@ def test_bench_env_reports_each_driver(capsys):
         assert d["own_ms_per_step_median"] >= 0
     assert doc["planner_iterations_per_s"] > 0 and "environment" in doc
     assert main(["bench-env", "--opponents", "robot"]) == 2
+
+
+def test_a_users_predictor_guides_the_ph_mcts_driver():
+    """The contract of phmcts.env.predictors: the positions so far (the recorded second
+    before the start, then the episode's), the time, who; constant velocity first."""
+    from phmcts.env.predictors import constant_velocity
+    calls = []
+
+    def mine(xy, t_now, who):
+        calls.append((len(xy), who))
+        return constant_velocity(xy, t_now, who)
+    env = InteractionEnv(opponent="ph-mcts", predictor=mine, prediction=True, **FAST)
+    obs, _ = env.reset(seed=0)
+    assert obs["prediction"][0, 0, 3] == pytest.approx(1.0)  # one mode, all the mass
+    env.step(np.array([0.0], np.float32))
+    assert calls and calls[0][0] >= 10 and {w for _, w in calls} <= {0, 1}
+    assert max(n for n, _ in calls) > calls[0][0]  # the episode's steps appended
+    env.close()
+    with pytest.raises(DataError, match="predictor"):
+        InteractionEnv(predictor=mine, heuristic="none")

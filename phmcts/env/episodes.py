@@ -123,8 +123,13 @@ def start(cat: Catalogue, index: int, sim, heuristic: str, job: dict, world: boo
     from planner.loop.loop_traffic import LoopTraffic
 
     from ..experiments.loops import loop_setup
+    job = dict(job)
+    predictor = job.pop("predictor", None)
     u = loop_setup(job | {"pair": cat.pairs[index], "pair_index": index,
                           "data_root": cat.root}, sim, heuristic)
+    if predictor is not None:  # a user's predictor guides instead of the ensemble
+        from .predictors import as_heuristic
+        u = u._replace(heuristic=as_heuristic(predictor, u.scene))
     traffic = u.traffic if world else LoopTraffic()
     ego, opp = u.agents
     body, st = start_loop(ego, opp, (u.scene.ego.s_ip, u.scene.opponent.s_ip), u.cfg, sim,

@@ -13,6 +13,9 @@ of PH-MCTS: a step is one ``sim_dt`` = 0.1 s of the world, in which the other dr
   "discrete"`` ``Discrete(6)`` over the game's own actions ``(-3, -2, -1, 0, 1, 2)``.
 * **Observation**: :mod:`phmcts.env.observation` (a ``Dict``; ``FlattenObservation``
   for a ``Box``).
+* **Predictor**: the PH-MCTS driver's heuristic (and the observation's modes) is the
+  shipped ensemble, noisy ground truth, none, or ``predictor=`` any marginal predictor
+  (:mod:`phmcts.env.predictors`: the contract, and constant velocity).
 * **Reward**: the game's reward of the controlled car at ``gamma_ego`` for the step,
   ``gamma E_self + (1 - gamma) E_other`` with ``E`` the executed step's egoism
   (:func:`planner.loop.outcomes.step_egoism`): the episode's sum is the loop's
@@ -62,7 +65,8 @@ class InteractionEnv(gym.Env):
                  duration_s: float = 8.0, action_type: str = "continuous",
                  prediction: bool = False, heuristic: str = "learned",
                  iterations: int = 30000, checkpoint: str | None = None, pairs: int = 30,
-                 max_gap: float = 0.3, render_mode: str | None = None) -> None:
+                 max_gap: float = 0.3, render_mode: str | None = None,
+                 predictor=None) -> None:
         from planner.game.config import DRIVERS, HEURISTICS, PlannerConfig
         for name, value, allowed in (("ego_role", ego_role, ROLES),
                                      ("opponent", opponent, DRIVERS),
@@ -75,6 +79,10 @@ class InteractionEnv(gym.Env):
         self._gammas = self._check_gammas(gamma_ego, gamma_opponent, opponent)
         if not (0 < duration_s <= 60 and iterations >= 1 and pairs >= 1):
             raise DataError("duration_s must be in (0, 60], iterations and pairs >= 1")
+        if predictor is not None and (heuristic != "learned" or checkpoint is not None
+                                      or not callable(predictor)):
+            raise DataError("predictor= takes a callable (phmcts.env.predictors) and "
+                            "replaces the shipped ensemble: heuristic 'learned', no checkpoint")
         if prediction and heuristic != "learned":
             raise DataError("prediction=True needs heuristic='learned' (the predictor's modes)")
         if opponent != "ph-mcts" and heuristic == "noisy-gt":
@@ -83,7 +91,8 @@ class InteractionEnv(gym.Env):
         self.options = dict(ego_role=ego_role, opponent=opponent, traffic=traffic,
                             traffic_view=traffic_view, duration_s=duration_s,
                             heuristic=heuristic, iterations=iterations,
-                            checkpoint=checkpoint, prediction=prediction)
+                            checkpoint=checkpoint, prediction=prediction,
+                            predictor=predictor)
         self.render_mode = render_mode
         self.cfg = PlannerConfig()
         self.catalogue = Catalogue(data_root, scenario, split, pairs, max_gap)
@@ -174,4 +183,7 @@ def episode_job(env, options: dict | None, players: int = 1):
            "traffic": o["traffic_view"] if o["traffic"] == "replay" else "none"}
     plans = driver == "ph-mcts" and players == 1
     heuristic = o["heuristic"] if plans or o["prediction"] else "none"
+    if o["predictor"] is not None and heuristic == "learned":
+        job["predictor"] = o["predictor"]  # (the loop is set up without the ensemble)
+        heuristic = "none"
     return sim, job, heuristic

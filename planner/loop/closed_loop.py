@@ -387,7 +387,8 @@ def start_loop(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Plan
         if (given is not None) != (sim.opponent_driver == name):
             raise ValueError(f"{what} is the {name} driver's, and the {name} driver "
                              "needs one")
-    if (replay or idm) is not None and (heuristic.kind == "noisy-gt" or on_state is not None):
+    if (replay is not None or idm is not None) and (heuristic.kind == "noisy-gt"
+                                                    or on_state is not None):
         raise ValueError("an opponent who does not plan has no plan to view noisily or "
                          "to label")
     loop = _Loop(ego, opponent, cfg, sim, heuristic, seed, tuple(s_ip),
