@@ -25,6 +25,15 @@ CENTER = np.array([1000.0, 1000.0])  # the layouts' centre (the dataset's coordi
 SIZES = ((4.6, 1.8), (4.8, 1.9))  # (length, width) m of the pair's vehicles 1 and 2
 
 
+def require_ranges(cfg, names) -> None:
+    """Each of ``cfg``'s fields ``names`` is a ``(low, high)`` with ``0 < low <= high``
+    (a ``ValueError`` naming it otherwise)."""
+    for name in names:
+        lo, hi = getattr(cfg, name)
+        if not 0 < lo <= hi:
+            raise ValueError(f"{type(cfg).__name__}.{name} must be 0 < low <= high")
+
+
 def unit(a: float) -> np.ndarray:
     return np.array([np.cos(a), np.sin(a)])
 

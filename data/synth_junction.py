@@ -28,7 +28,7 @@ from .errors import require_positive
 from .maps import RightOfWay, RoadMap
 from .refpath import ReferencePath
 from .synth_common import CENTER, SyntheticScene, bezier, chain, drive_rows, lane, \
-    pair_drive, unit
+    pair_drive, require_ranges, unit
 from .tracks import COLUMNS
 
 MOVEMENTS = ("straight", "right")
@@ -49,10 +49,7 @@ class JunctionConfig:
         require_positive(self, ("lane_width_m", "arm_length_m"), ValueError)
         if not 30 <= self.crossing_deg <= 150:
             raise ValueError("JunctionConfig.crossing_deg must be 30 to 150")
-        for name in ("major_speed_mps", "minor_speed_mps", "gap_s"):
-            lo, hi = getattr(self, name)
-            if not 0 < lo <= hi:
-                raise ValueError(f"JunctionConfig.{name} must be 0 < low <= high")
+        require_ranges(self, ("major_speed_mps", "minor_speed_mps", "gap_s"))
         if self.movement not in MOVEMENTS:
             raise ValueError(f"JunctionConfig.movement must be one of {', '.join(MOVEMENTS)}")
         if self.position_noise_m < 0:

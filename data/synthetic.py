@@ -42,7 +42,7 @@ from .errors import require_positive
 from .maps import RightOfWay, RoadMap
 from .refpath import ReferencePath
 from .synth_common import (CENTER, SyntheticScene, arc, bezier, chain, drive_rows, lane,
-                           pair_drive, track_rows, unit)
+                           pair_drive, require_ranges, track_rows, unit)
 from .tracks import COLUMNS
 
 __all__ = ["CENTER", "ENTERING_STYLES", "NAME", "SyntheticConfig", "SyntheticScene",
@@ -76,10 +76,7 @@ class SyntheticConfig:
     def __post_init__(self) -> None:
         require_positive(self, ("ring_radius_m", "lane_width_m", "arm_length_m",
                                 "junction_deg"), ValueError)
-        for name in ("circulating_speed_mps", "entering_speed_mps", "gap_s"):
-            lo, hi = getattr(self, name)
-            if not 0 < lo <= hi:
-                raise ValueError(f"SyntheticConfig.{name} must be 0 < low <= high")
+        require_ranges(self, ("circulating_speed_mps", "entering_speed_mps", "gap_s"))
         if self.position_noise_m < 0:
             raise ValueError("SyntheticConfig.position_noise_m must be >= 0")
         if not 0 <= self.traffic <= 50:

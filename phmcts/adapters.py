@@ -15,7 +15,7 @@ from data.constants import FRAME_DT
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "ensemble_ft_ma.pt"
 
-DEFAULT_LAW = DEFAULT_CHECKPOINT.parent / "law_ft.pt"
+DEFAULT_LAW = DEFAULT_CHECKPOINT.parent / "law_multi.pt"  # FT, MA and six synthetic layouts
 
 _PREDICTORS: dict = {}
 _LAWS: dict = {}

@@ -152,7 +152,7 @@ def add_law_source_args(p) -> None:
                         "from searches (default) or from the learned law (--law-checkpoint; "
                         "not yet the default: it holds the belief less often, docs/law.md)")
     p.add_argument("--law-checkpoint", metavar="PT",
-                   help="the learned law (default: checkpoints/law_ft.pt)")
+                   help="the learned law (default: checkpoints/law_multi.pt)")
     add_searches_arg(p)
 
 

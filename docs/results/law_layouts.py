@@ -1,7 +1,10 @@
 """The learned law against the search law on every layout (issue 44, item 5): one table
 from the ``evaluate-law --json`` outputs of a run per layout.
 
-    python docs/results/law_layouts.py DIR TAG   # reads DIR/TAG_<scenario>.json
+    python docs/results/law_layouts.py DIR TAG [TRAINED]   # reads DIR/TAG_<scenario>.json
+
+(``TRAINED``: a comma list of the layouts the law was trained on; by default the
+multi-layout law's eight.)
 
 Columns: nats per observation at the truth of the learned law, the search law and the
 reference (8 searches a gamma), the learned law minus the search law paired over loops
@@ -21,13 +24,14 @@ ORDER = ("DR_USA_Roundabout_FT", "DR_USA_Intersection_MA", "DR_USA_Roundabout_EP
          "DR_USA_Intersection_EP0", "SYN_Roundabout_R20_A4", "SYN_Junction_X120") + TRAINED[2:]
 
 
-def role(name: str) -> str:
-    if name in TRAINED:
+def role(name: str, trained=TRAINED) -> str:
+    if name in trained:
         return "trained (validation files)"
     return "held out (synthetic)" if name.startswith("SYN_") else "unseen (real)"
 
 
-def main(folder: str, tag: str) -> None:
+def main(folder: str, tag: str, trained: str | None = None) -> None:
+    trained = tuple(trained.split(",")) if trained else TRAINED
     rows = ["| layout | role | states | learned | search | reference | learned - search "
             "| KL learned / search |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name in ORDER:
@@ -37,7 +41,7 @@ def main(folder: str, tag: str) -> None:
         d = json.loads(f.read_text())
         laws, diff = d["laws"], d["learned_minus_search"]["nats_per_observation"]
         sig = " *" if abs(diff["mean"]) > diff["ci95"] else ""
-        rows.append(f"| {name} | {role(name)} | {d['states']} | "
+        rows.append(f"| {name} | {role(name, trained)} | {d['states']} | "
                     f"{laws['learned']['nats_per_observation']:.3f} | "
                     f"{laws['search']['nats_per_observation']:.3f} | "
                     f"{laws['reference']['nats_per_observation']:.3f} | "
@@ -49,4 +53,4 @@ def main(folder: str, tag: str) -> None:
 
 
 if __name__ == "__main__":
-    main(*sys.argv[1:3])
+    main(*sys.argv[1:4])
