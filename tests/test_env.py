@@ -232,3 +232,37 @@ def test_a_users_predictor_guides_the_ph_mcts_driver():
     env.close()
     with pytest.raises(DataError, match="predictor"):
         InteractionEnv(predictor=mine, heuristic="none")
+
+
+@pytest.mark.parametrize("name", ["constant-speed", "idm", "mcts", "ph-mcts"])
+def test_each_baseline_policy_drives_an_episode(name):
+    from phmcts.env.policies import policy
+    env = InteractionEnv(opponent="idm", prediction=name == "ph-mcts", iterations=500,
+                         duration_s=1.0)
+    env.reset(seed=0, options={"episode": 0})
+    act = policy(name)
+    while True:
+        *_, term, trunc, info = env.step(act(env))
+        if term or trunc:
+            break
+    assert info["outcome"]["ego_progress_m"] > 0  # everyone moves off
+    env.close()
+    with pytest.raises(ValueError, match="unknown policy"):
+        policy("teleport")
+
+
+def test_env_baselines_experiment_quick(synthetic_dataset, tmp_path):
+    from phmcts.cli import main
+    out = tmp_path / "eb"
+    assert main(["experiment", "env-baselines", "--data-root", str(synthetic_dataset),
+                 "--scenario", "SYN_Roundabout", "--max-gap", "1.0", "--quick",
+                 "--pairs", "1", "--policies", "constant-speed,idm", "--drivers", "idm,log",
+                 "--out", str(out)]) == 0
+    doc = __import__("json").loads((out / "results.json").read_text())
+    cells = doc["summary"]["by_driver"]
+    assert set(cells) == {"idm", "log"} and set(cells["idm"]) == {"constant-speed", "idm"}
+    assert cells["idm"]["idm"]["ego_realised_reward"]["n"] == 1
+    assert (out / "baselines.png").stat().st_size > 5_000
+    assert main(["experiment", "env-baselines", "--data-root", str(synthetic_dataset),
+                 "--scenario", "SYN_Roundabout", "--policies", "teleport",
+                 "--out", str(tmp_path / "bad")]) == 2

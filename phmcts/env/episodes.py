@@ -33,7 +33,7 @@ class Catalogue:
     removed by :meth:`close`)."""
 
     def __init__(self, data_root: str | None, scenario: str | None, split: str,
-                 pairs: int, max_gap: float) -> None:
+                 pairs, max_gap: float) -> None:
         from data.synth_layouts import LAYOUTS
         self._tmp = None
         if data_root is None and scenario is None:
@@ -80,9 +80,14 @@ class Catalogue:
                             "environment needs the scenario's map (its right of way, "
                             "stop lines and lanes)")
 
-    def _select(self, pairs: int, max_gap: float) -> list[dict]:
-        """Up to ``pairs`` contested pairs (at least one, else one line saying so)."""
+    def _select(self, pairs, max_gap: float) -> list[dict]:
+        """Up to ``pairs`` contested pairs (at least one, else one line saying so), or
+        ``pairs`` itself where it is a list of them (as the experiments pick them)."""
         from ..experiments.loops import contested_pairs
+        if isinstance(pairs, (list, tuple)):
+            if not pairs or not all(isinstance(p, dict) and "file" in p for p in pairs):
+                raise DataError("pairs= takes a count or a list of mined pairs (dicts)")
+            return list(pairs)
         ns = argparse.Namespace(data_root=self.root, scenario=self.scenario,
                                 split=self.split, pairs=pairs, max_gap=max_gap)
         return contested_pairs(ns, strict=False)

@@ -77,8 +77,10 @@ class InteractionEnv(gym.Env):
                                      ("render_mode", render_mode, (None, "rgb_array"))):
             _check(name, value, allowed)
         self._gammas = self._check_gammas(gamma_ego, gamma_opponent, opponent)
-        if not (0 < duration_s <= 60 and iterations >= 1 and pairs >= 1):
-            raise DataError("duration_s must be in (0, 60], iterations and pairs >= 1")
+        many = pairs if isinstance(pairs, int) else len(pairs or ()) or 0
+        if not (0 < duration_s <= 60 and iterations >= 1 and many >= 1):
+            raise DataError("duration_s must be in (0, 60], iterations >= 1 and pairs a "
+                            "count >= 1 or a list of mined pairs")
         if predictor is not None and (heuristic != "learned" or checkpoint is not None
                                       or not callable(predictor)):
             raise DataError("predictor= takes a callable (phmcts.env.predictors) and "

@@ -35,7 +35,8 @@ from data.errors import DataError
 from data.dataset import SPLITS
 from data.outputs import check_folder
 
-from . import (closed_loop, groups, heuristics, identifiability, inference_value, joint,
+from . import (closed_loop, env_baselines, groups, heuristics, identifiability,
+               inference_value, joint,
                opponent_model, search)
 from ..vocabulary import add_calibration_arg, add_traffic_arg, at_most
 from .common import parse_shard, run_jobs, shard
@@ -44,7 +45,7 @@ from .store import Journal, load_results, load_run, merged_records, resumed, wri
 EXPERIMENTS = {"search": search, "closed-loop": closed_loop, "joint": joint,
                "heuristics": heuristics, "identifiability": identifiability,
                "opponent-model": opponent_model, "groups": groups,
-               "inference-value": inference_value}
+               "inference-value": inference_value, "env-baselines": env_baselines}
 
 
 def add_experiment(sub, positive_int, non_negative_int) -> None:

@@ -1,0 +1,74 @@
+"""Policies for the controlled car, the baselines of ``experiment env-baselines`` (issue 46).
+
+Each is a callable ``policy(env) -> action`` on an :class:`phmcts.env.InteractionEnv`
+(unwrapped) after ``reset`` or ``step``; :data:`POLICIES` names them:
+
+* ``constant-speed``: 0 m/s^2, whatever happens (the field's simplest baseline);
+* ``idm``: the IDM driver of :mod:`planner.loop.idm` driving the controlled car, yielding
+  by the start frame's rules as the IDM opponent does;
+* ``mcts`` and ``ph-mcts``: the project's planners as the controlled car, each step one
+  search of the pair's game from the loop's state at the loop's budget (``iterations``)
+  holding the other's gamma at the prior's mean (no inference), PH-MCTS guided by the
+  episode's prediction of the other car (the environment's ``prediction=True``). They
+  read the loop's state, not only the observation: they are the planners this project
+  ships, not learned policies.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+POLICIES = ("constant-speed", "idm", "mcts", "ph-mcts")
+HELD_GAMMA = 0.5  # the prior's mean: the planners plan against it (no inference)
+
+
+def _accel(env, a: float) -> np.ndarray:
+    return np.array([a], dtype=np.float32)
+
+
+def constant_speed(env) -> np.ndarray:
+    return _accel(env, 0.0)
+
+
+def idm(env) -> np.ndarray:
+    """IDM for the controlled car (car 0), the other car's state its conflict's other."""
+    from planner.loop.idm import IdmConfig, PairView, envelope_of, idm_action, traffic_leader
+    ep = env._ep
+    loop, st, k = ep.loop, ep.stepper.st, ep.stepper.k
+    e, o = loop.ego, loop.opponent
+    s, v = float(st[0, 0]), float(st[0, 1])
+    scene = ep.setup.scene
+    view = PairView(s=s, v=v, length=e.length, stop_s=loop.outcome.owed[0],
+                    s_ip=loop.s_ip[0], leads=scene.pair.leader == "ego",
+                    other_past=float(st[1, 0]) - loop.s_ip[1], other_v=float(st[1, 1]),
+                    other_length=o.length,
+                    traffic_leader=traffic_leader(e.path, s, e.length, loop.world, k),
+                    envelope=envelope_of(loop.g0, 0), merge=scene.pair.kind == "merge")
+    return _accel(env, float(np.clip(idm_action(view, IdmConfig()), -3.0, 2.0)))
+
+
+def planner(method: str):
+    """The policy of one of the project's planners (module docstring)."""
+    def act(env) -> np.ndarray:
+        from planner.game.ranges import ranges_from_prediction
+        from planner.search.plan import plan
+        ep = env._ep
+        loop, st, k = ep.loop, ep.stepper.st, ep.stepper.k
+        t = k * loop.sim.sim_dt
+        e, o = loop.agents(st, HELD_GAMMA)
+        ranges, guide = None, "none"
+        if method == "ph-mcts":
+            pred = loop.prediction(1, st, t)
+            if pred is not None:
+                ranges, guide = ranges_from_prediction(pred, o, loop.cfg, agent=1), "heuristic"
+        p = plan([e, o], loop.cfg, method, ranges, guide, loop.sim.iterations,
+                 loop.step_seed(k, 0), obstacles=loop.seen.at(k), t_root=t)
+        return _accel(env, float(p.ego_actions[0]))
+    return act
+
+
+def policy(name: str):
+    """The policy named ``name`` (:data:`POLICIES`)."""
+    if name not in POLICIES:
+        raise ValueError(f"unknown policy {name!r} (choose from {', '.join(POLICIES)})")
+    return {"constant-speed": constant_speed, "idm": idm}.get(name) or planner(name)
