@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import shutil
 import tempfile
+import weakref
 
 from data.errors import DataError
 
@@ -41,8 +42,7 @@ class Catalogue:
             split = "all"
         elif scenario in LAYOUTS:
             from ..synth_sources import roots_of
-            self._tmp = tempfile.mkdtemp(prefix="phmcts-env-")
-            self.root = roots_of(None, (scenario,), self._tmp)[0][0]
+            self.root = roots_of(None, (scenario,), self._temporary())[0][0]
         elif data_root is None or scenario is None:
             raise DataError("the environment needs data_root and scenario together (or "
                             "neither: the synthetic roundabout; or a synthetic layout's "
@@ -62,10 +62,17 @@ class Catalogue:
         import numpy as np
 
         from ..sources import CONTESTED_GAP_S
-        self._tmp = tempfile.mkdtemp(prefix="phmcts-env-")
+        self._temporary()
         cfg = SyntheticConfig(gap_s=(CONTESTED_GAP_S, CONTESTED_GAP_S))
         for seed in range(SYNTHETIC_FILES):
             generate(np.random.default_rng(seed), cfg).write(self._tmp, seed)
+        return self._tmp
+
+    def _temporary(self) -> str:
+        """A temporary folder for written scenes, removed by :meth:`close` or, if the
+        environment is never closed, when the catalogue is collected."""
+        self._tmp = tempfile.mkdtemp(prefix="phmcts-env-")
+        self._finalizer = weakref.finalize(self, shutil.rmtree, self._tmp, True)
         return self._tmp
 
     def _check_map(self) -> None:
@@ -113,7 +120,7 @@ class Catalogue:
 
     def close(self) -> None:
         if self._tmp is not None:
-            shutil.rmtree(self._tmp, ignore_errors=True)
+            self._finalizer()  # (removes the folder, once)
             self._tmp = None
 
 
