@@ -32,18 +32,11 @@ def constant_speed(env) -> np.ndarray:
 
 def idm(env) -> np.ndarray:
     """IDM for the controlled car (car 0), the other car's state its conflict's other."""
-    from planner.loop.idm import IdmConfig, PairView, envelope_of, idm_action, traffic_leader
+    from planner.loop.idm import IdmConfig, idm_action, pair_view
     ep = env._ep
-    loop, st, k = ep.loop, ep.stepper.st, ep.stepper.k
-    e, o = loop.ego, loop.opponent
-    s, v = float(st[0, 0]), float(st[0, 1])
-    scene = ep.setup.scene
-    view = PairView(s=s, v=v, length=e.length, stop_s=loop.outcome.owed[0],
-                    s_ip=loop.s_ip[0], leads=scene.pair.leader == "ego",
-                    other_past=float(st[1, 0]) - loop.s_ip[1], other_v=float(st[1, 1]),
-                    other_length=o.length,
-                    traffic_leader=traffic_leader(e.path, s, e.length, loop.world, k),
-                    envelope=envelope_of(loop.g0, 0), merge=scene.pair.kind == "merge")
+    pair = ep.setup.scene.pair
+    view = pair_view(ep.loop, 0, ep.stepper.k, ep.stepper.st, pair.leader == "ego",
+                     pair.kind == "merge")
     return _accel(env, float(np.clip(idm_action(view, IdmConfig()), -3.0, 2.0)))
 
 

@@ -192,15 +192,21 @@ class IdmOpponent:
     config: IdmConfig = field(default_factory=IdmConfig)
 
 
+def pair_view(loop, who: int, k: int, st: np.ndarray, leads: bool, merge: bool) -> PairView:
+    """What car ``who`` (0 the ego, 1 the opponent) of the pair's loop ``loop`` knows at
+    step ``k`` from the state ``st [2, 2]``, as an IDM driver reads it."""
+    me, other = ((loop.ego, loop.opponent), (loop.opponent, loop.ego))[who]
+    s, v = float(st[who, 0]), float(st[who, 1])
+    return PairView(s=s, v=v, length=me.length, stop_s=loop.outcome.owed[who],
+                    s_ip=loop.s_ip[who], leads=leads,
+                    other_past=float(st[1 - who, 0]) - loop.s_ip[1 - who],
+                    other_v=float(st[1 - who, 1]), other_length=other.length,
+                    traffic_leader=traffic_leader(me.path, s, me.length, loop.world, k),
+                    envelope=envelope_of(loop.g0, who), merge=merge)
+
+
 def opponent_action(loop, k: int, st: np.ndarray) -> float:
     """The IDM opponent's acceleration at step ``k`` of the pair's loop ``loop`` (its
     ``idm``, an :class:`IdmOpponent`; agent 1 the opponent) from the state ``st [2, 2]``."""
-    o, e, idm = loop.opponent, loop.ego, loop.idm
-    s, v = float(st[1, 0]), float(st[1, 1])
-    view = PairView(s=s, v=v, length=o.length, stop_s=loop.outcome.owed[1],
-                    s_ip=loop.s_ip[1], leads=idm.leads,
-                    other_past=float(st[0, 0]) - loop.s_ip[0], other_v=float(st[0, 1]),
-                    other_length=e.length,
-                    traffic_leader=traffic_leader(o.path, s, o.length, loop.world, k),
-                    envelope=envelope_of(loop.g0, 1), merge=idm.merge)
-    return idm_action(view, idm.config)
+    idm = loop.idm
+    return idm_action(pair_view(loop, 1, k, st, idm.leads, idm.merge), idm.config)
