@@ -266,3 +266,12 @@ def test_env_baselines_experiment_quick(synthetic_dataset, tmp_path):
     assert main(["experiment", "env-baselines", "--data-root", str(synthetic_dataset),
                  "--scenario", "SYN_Roundabout", "--policies", "teleport",
                  "--out", str(tmp_path / "bad")]) == 2
+    # the predictors' rows: what guides the PH-MCTS driver, scored alike
+    out2 = tmp_path / "eb2"
+    assert main(["experiment", "env-baselines", "--data-root", str(synthetic_dataset),
+                 "--scenario", "SYN_Roundabout", "--max-gap", "1.0", "--quick",
+                 "--pairs", "1", "--policies", "constant-speed", "--drivers", "ph-mcts",
+                 "--predictors", "learned,noisy-gt,constant-velocity",
+                 "--out", str(out2)]) == 0
+    rows = __import__("json").loads((out2 / "results.json").read_text())["summary"]["by_driver"]
+    assert set(rows) == {"ph-mcts", "ph-mcts (noisy-gt)", "ph-mcts (constant-velocity)"}

@@ -33,6 +33,10 @@ HELP = "constant speed, IDM, MCTS and PH-MCTS driving the environment's car, per
 QUICK_HELP = "2 pairs, 1 s episodes, 1,000 iterations per plan"
 DEFAULT_PAIRS = 30
 TIMING_KEYS = ("wall_time_s",)
+PREDICTORS = ("learned", "noisy-gt", "constant-velocity")
+"""The shipped ensemble, the paper's noisy ground truth (of the other's plan), and the
+constant-velocity predictor of :mod:`phmcts.env.predictors`: INTERPRET's closed-loop
+question, which predictor makes the planner drive best."""
 METRICS = ("ego_realised_reward", "ego_time_to_clear_s", "ego_progress_m",
            "ego_max_abs_accel", "ego_max_abs_jerk", "min_ttc_s", "ego_min_ttc_traffic_s",
            "collisions", "at_fault")
@@ -42,6 +46,10 @@ def add_args(p, positive_int) -> None:
     from ..vocabulary import budget
     p.add_argument("--policies", default="constant-speed,idm,mcts,ph-mcts", metavar="LIST")
     p.add_argument("--drivers", default="ph-mcts,idm,log", metavar="LIST")
+    p.add_argument("--predictors", default="learned", metavar="LIST",
+                   help="what guides the PH-MCTS driver (and the PH-MCTS policy): "
+                        f"{', '.join(PREDICTORS)}; each a row of its own (the other "
+                        "drivers plan nothing: the shipped ensemble alone)")
     p.add_argument("--gamma-ego", type=float, default=0.5, metavar="G")
     p.add_argument("--gamma-opponent", type=float, default=0.5, metavar="G",
                    help="the PH-MCTS driver's")
@@ -65,6 +73,7 @@ def build(args) -> tuple[dict, list[dict]]:
     from ..env.policies import POLICIES
     policies = _names(args.policies, POLICIES, "policies")
     drivers = _names(args.drivers, DRIVERS, "drivers")
+    predictors = _names(args.predictors, PREDICTORS, "predictors")
     for g in (args.gamma_ego, args.gamma_opponent):
         if not (np.isfinite(g) and 0 <= g <= 1):
             raise DataError("--gamma-ego and --gamma-opponent must be in [0, 1]")
@@ -76,16 +85,17 @@ def build(args) -> tuple[dict, list[dict]]:
             min(its, 1000)
     pairs = contested_pairs(args)
     settings = pair_settings(args, args.pairs, pairs) | {
-        "policies": policies, "drivers": drivers, "gamma_ego": args.gamma_ego,
+        "policies": policies, "drivers": drivers, "predictors": predictors,
+        "gamma_ego": args.gamma_ego,
         "gamma_opponent": args.gamma_opponent, "iterations": its, "duration_s": duration,
         "traffic": args.traffic, "max_gap_s": args.max_gap}
     jobs = [{"pair": p, "pair_index": i, "seed": s, "policy": pol, "driver": d,
              "data_root": args.data_root, "scenario": args.scenario,
              "checkpoint": args.checkpoint, "iterations": its, "duration_s": duration,
              "gamma_ego": args.gamma_ego, "gamma_opponent": args.gamma_opponent,
-             "traffic": args.traffic}
+             "traffic": args.traffic, "predictor": h}
             for i, p in enumerate(pairs) for s in range(args.seeds) for d in drivers
-            for pol in policies]
+            for h in (predictors if d == "ph-mcts" else ["learned"]) for pol in policies]
     return settings, jobs
 
 
@@ -95,14 +105,12 @@ def run_job(job: dict) -> dict:
     from ..env import InteractionEnv
     from ..env.policies import policy
     torch.set_num_threads(1)
-    planned = job["policy"] == "ph-mcts"
     env = InteractionEnv(
         data_root=job["data_root"], scenario=job["scenario"], pairs=[job["pair"]],
         opponent=job["driver"], gamma_ego=job["gamma_ego"],
         gamma_opponent=job["gamma_opponent"], duration_s=job["duration_s"],
-        iterations=job["iterations"], checkpoint=job["checkpoint"], prediction=planned,
-        traffic="none" if job["traffic"] == "none" else "replay",
-        traffic_view=job["traffic"])
+        iterations=job["iterations"], traffic="none" if job["traffic"] == "none"
+        else "replay", traffic_view=job["traffic"], **_guide(job))
     act = policy(job["policy"])
     t0 = time.perf_counter()
     try:
@@ -117,15 +125,35 @@ def run_job(job: dict) -> dict:
         env.close()
     out = info["outcome"]
     return {k: job[k] for k in ("pair_index", "seed", "policy", "driver")} | {
+        "predictor": job.get("predictor", "learned"),
         "steps": steps, "terminated": bool(term), "cleared": bool(info["cleared"]),
         **{k: out[k] for k in METRICS}, "wall_time_s": round(time.perf_counter() - t0, 3)}
 
 
+def _guide(job: dict) -> dict:
+    """The environment's options for the job's predictor (``prediction`` where the
+    PH-MCTS policy reads the ensemble's view of the other car)."""
+    h, planned = job.get("predictor", "learned"), job["policy"] == "ph-mcts"
+    if h == "noisy-gt":
+        return {"heuristic": "noisy-gt"}
+    if h == "constant-velocity":
+        from ..env.predictors import constant_velocity
+        return {"predictor": constant_velocity, "prediction": planned}
+    return {"checkpoint": job["checkpoint"], "prediction": planned}
+
+
+def _row(r: dict) -> str:
+    """A record's driver row: the driver, and its predictor where not the ensemble."""
+    h = r.get("predictor", "learned")
+    return r["driver"] if h == "learned" else f"{r['driver']} ({h})"
+
+
 def aggregate(records: list[dict], settings: dict) -> dict:
     out = {}
-    for d in settings["drivers"]:
+    rows_of = list(dict.fromkeys(_row(r) for r in records))
+    for d in rows_of:
         for pol in settings["policies"]:
-            rows = [r for r in records if r["driver"] == d and r["policy"] == pol]
+            rows = [r for r in records if _row(r) == d and r["policy"] == pol]
             if not rows:
                 continue
             cell = {}
