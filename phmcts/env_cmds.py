@@ -68,13 +68,11 @@ def _driver(args, opponent: str) -> dict:
 
 
 def cmd_bench_env(args) -> int:
-    from .plan_cmds import bench_iterations_per_s
-    names = [t.strip() for t in args.opponents.split(",") if t.strip()]
     from planner.game.config import DRIVERS
-    bad = [n for n in names if n not in DRIVERS]
-    if bad or not names:
-        raise DataError(f"--opponents: {', '.join(bad) or 'none'} is not among "
-                        f"{', '.join(DRIVERS)}")
+
+    from .plan_cmds import bench_iterations_per_s
+    from .vocabulary import choices
+    names = choices(args.opponents, DRIVERS, "opponents")
     if not 0 < args.duration <= 60:
         raise DataError("--duration must be in (0, 60] s")
     doc = {"scenario": args.scenario or "SYN_Roundabout", "duration_s": args.duration,

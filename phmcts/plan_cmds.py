@@ -176,31 +176,32 @@ def _timed(runs, repeats: int) -> list[np.ndarray]:
     return [np.asarray(t) for t in times]
 
 
-def bench_iterations_per_s(iterations: int = 30000, repeats: int = 5) -> float:
-    """``phmcts bench``'s figure (its fixed problem, no traffic), measured here."""
+def _bench_plans(iterations: int, traffic: int):
+    """``(two(seed), amid(seed))``: the fixed problem's plan alone and amid ``traffic``
+    recorded vehicles, each compiled (or loaded from the cache) by a first call."""
     from planner.search.plan import plan
-    ego, opp, cfg, ranges, _, _ = bench_problem(0)
+    ego, opp, cfg, ranges, obstacles, t_root = bench_problem(traffic)
 
     def two(r):
         return plan([ego, opp], cfg, "ph-mcts", ranges, "noisy-gt", iterations, r)
-    two(0)  # compile / load the cache
-    t = _timed([two], repeats)[0]
+
+    def amid(r):
+        return plan([ego, opp], cfg, "ph-mcts", ranges, "noisy-gt", iterations, r,
+                    obstacles=obstacles, t_root=t_root)
+    two(0), amid(0)
+    return two, amid
+
+
+def bench_iterations_per_s(iterations: int = 30000, repeats: int = 5) -> float:
+    """``phmcts bench``'s figure (its fixed problem, no traffic), measured here."""
+    t = _timed([_bench_plans(iterations, 0)[0]], repeats)[0]
     return round(float(iterations / np.median(t)), 1)
 
 
 def cmd_bench(args) -> int:
-    from planner.search.plan import plan
     if not 0 <= args.traffic <= 50:
         raise DataError(f"--traffic takes 0 to 50 vehicles, got {args.traffic}")
-    ego, opp, cfg, ranges, obstacles, t_root = bench_problem(args.traffic)
-
-    def two(r):
-        return plan([ego, opp], cfg, "ph-mcts", ranges, "noisy-gt", args.iterations, r)
-
-    def amid(r):
-        return plan([ego, opp], cfg, "ph-mcts", ranges, "noisy-gt", args.iterations, r,
-                    obstacles=obstacles, t_root=t_root)
-    two(0), amid(0)  # compile / load the cache
+    two, amid = _bench_plans(args.iterations, args.traffic)
     t, tt = _timed([two, amid] if args.traffic else [two], args.repeats) + [None] * (
         not args.traffic)
     doc = {"iterations": args.iterations, "repeats": args.repeats,

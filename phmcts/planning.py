@@ -262,6 +262,14 @@ def idm_of(scene: Scene):
     return IdmOpponent(leads=scene.pair.leader == "opponent", merge=scene.pair.kind == "merge")
 
 
+def driver_args(scene: Scene, driver: str) -> dict:
+    """``{"replay", "idm"}`` of :func:`planner.loop.simulate` for the opponent ``driver``
+    (:data:`planner.game.config.DRIVERS`) of ``scene``: the recording, the IDM driver, or
+    neither (PH-MCTS plans)."""
+    return {"replay": replay_of(scene) if driver == "log" else None,
+            "idm": idm_of(scene) if driver == "idm" else None}
+
+
 def recorded_outcome(scene: Scene, steps: int, agents, cfg: PlannerConfig,
                      sim_dt: float) -> dict:
     """:func:`planner.loop.outcomes.pair_outcome` of the two recorded humans over the

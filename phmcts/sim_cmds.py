@@ -154,11 +154,9 @@ def cmd_simulate(args) -> int:
     cfg = planning.planner_config((scene.ego, scene.opponent),
                                   lateral_accel_mps2=args.lateral_accel)
     sim = _sim_config(args)
-    driver = sim.opponent_driver
     res = simulate(ego, opp, (scene.ego.s_ip, scene.opponent.s_ip), cfg, sim, heuristic,
                    args.seed, traffic, law=loop_law(sim.inference, args.law_checkpoint),
-                   replay=planning.replay_of(scene) if driver == "log" else None,
-                   idm=planning.idm_of(scene) if driver == "idm" else None)
+                   **planning.driver_args(scene, sim.opponent_driver))
     wall = time.perf_counter() - t0
     _loop_figures(args, res, ((ego.length, ego.width), (opp.length, opp.width)),
                   fd.road_map)

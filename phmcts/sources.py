@@ -47,14 +47,20 @@ def load_file(data_root: str, scenario: str, file: int) -> FileData:
 CONTESTED_GAP_S = 1.0
 
 
-def synthetic_file(seed: int, contested: bool = False) -> FileData:
-    """The synthetic roundabout of ``seed``. ``contested``: the entering car is generated
-    ``CONTESTED_GAP_S`` behind the circulating one (instead of 1.5-2.5 s), which puts the
-    two, at their start-frame speeds, within about 0.1 s of each other at the merge (see
+def synthetic_scene(seed: int, contested: bool = False):
+    """The synthetic roundabout of ``seed`` (a :class:`data.synthetic.SyntheticScene`).
+    ``contested``: the entering car is generated ``CONTESTED_GAP_S`` behind the
+    circulating one (instead of 1.5-2.5 s), which puts the two, at their start-frame
+    speeds, within about 0.1 s of each other at the merge (see
     :func:`data.mining.constant_velocity_gap_s`): someone has to give way, so the closed
     loop's outcome can depend on the drivers' styles rather than on who arrives first."""
     cfg = SyntheticConfig(gap_s=(CONTESTED_GAP_S, CONTESTED_GAP_S)) if contested else None
-    scene = generate(np.random.default_rng(seed), cfg)
+    return generate(np.random.default_rng(seed), cfg)
+
+
+def synthetic_file(seed: int, contested: bool = False) -> FileData:
+    """:func:`synthetic_scene` as the loaders' :class:`FileData`."""
+    scene = synthetic_scene(seed, contested)
     return FileData("synthetic", 0, scene.tracks(), scene.road_map)
 
 

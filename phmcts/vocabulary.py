@@ -62,6 +62,17 @@ budget = at_most(MAX_ITERATIONS, "a tree takes about 220 bytes an iteration")
 budget.__doc__ = "An iteration budget: 1 to :data:`~planner.game.config.MAX_ITERATIONS`."
 
 
+def choices(text: str, allowed, flag: str) -> list[str]:
+    """A comma list of names from ``allowed`` (``--flag``'s value; one line naming a bad
+    one, or none given, otherwise)."""
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    bad = [n for n in names if n not in allowed]
+    if bad or not names:
+        raise DataError(f"--{flag}: {', '.join(bad) or 'none'} is not among "
+                        f"{', '.join(allowed)}")
+    return names
+
+
 def add_traffic_arg(p) -> None:
     """``--traffic predicted|log|none`` (``plan``, ``simulate`` and the experiments)."""
     p.add_argument("--traffic", choices=TRAFFIC_SOURCES, default="predicted",

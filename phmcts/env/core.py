@@ -45,7 +45,7 @@ class PairEpisode:
     """An episode of the pair's loop whose car 0 (and, with ``both``, car 1) is driven
     from outside; see the module docstring."""
 
-    def __init__(self, catalogue, index: int, sim, heuristic: str, job: dict, world: bool,
+    def __init__(self, catalogue, index: int, sim, heuristic, job: dict, world: bool,
                  both: bool = False) -> None:
         self.pending = [0.0, 0.0]
         other = (lambda k, st: self.pending[1]) if both else None
@@ -53,14 +53,18 @@ class PairEpisode:
             catalogue, index, sim, heuristic, job, world, lambda k, st: self.pending[0],
             opponent_policy=other)
         self.sim, self.cfg = sim, self.setup.cfg
-        self.ended = self.stepper.begin()
+        self.stepper.begin()
+
+    @property
+    def ended(self) -> bool:
+        """Whether the loop has ended (its duration, a path's or a recording's end)."""
+        return self.stepper.done
 
     def step(self, actions: list) -> bool:
         """One 0.1 s step with the given accelerations of the cars driven from outside;
         whether the loop has ended."""
         self.pending[:len(actions)] = [float(a) for a in actions]
-        self.ended = self.stepper.step()
-        return self.ended
+        return self.stepper.step()
 
     def reward(self, who: int, gamma: float) -> float:
         """The game's reward of car ``who`` at ``gamma`` for the last step."""

@@ -58,14 +58,10 @@ class Catalogue:
             raise
 
     def _synthetic_default(self) -> str:
-        from data.synthetic import SyntheticConfig, generate
-        import numpy as np
-
-        from ..sources import CONTESTED_GAP_S
+        from ..sources import synthetic_scene
         self._temporary()
-        cfg = SyntheticConfig(gap_s=(CONTESTED_GAP_S, CONTESTED_GAP_S))
         for seed in range(SYNTHETIC_FILES):
-            generate(np.random.default_rng(seed), cfg).write(self._tmp, seed)
+            synthetic_scene(seed, contested=True).write(self._tmp, seed)
         return self._tmp
 
     def _temporary(self) -> str:
@@ -124,10 +120,12 @@ class Catalogue:
             self._tmp = None
 
 
-def start(cat: Catalogue, index: int, sim, heuristic: str, job: dict, world: bool,
+def start(cat: Catalogue, index: int, sim, heuristic, job: dict, world: bool,
           policy, opponent_policy=None):
     """The episode's loop: ``(setup, body, stepper)`` with the controlled car driven by
-    ``policy(k, st)`` (and the other by ``opponent_policy``, if given); ``job``: the
+    ``policy(k, st)`` (and the other by ``opponent_policy``, if given); ``heuristic``: a
+    name of :data:`planner.game.config.HEURISTICS` or a user's predictor
+    (:mod:`phmcts.env.predictors`), which guides instead of the ensemble; ``job``: the
     roles, gammas, seed, checkpoint and traffic view of
     :func:`phmcts.experiments.loops.loop_setup`; ``world``: whether the recorded
     vehicles are in the world (else none, whatever the view)."""
@@ -135,13 +133,12 @@ def start(cat: Catalogue, index: int, sim, heuristic: str, job: dict, world: boo
     from planner.loop.loop_traffic import LoopTraffic
 
     from ..experiments.loops import loop_setup
-    job = dict(job)
-    predictor = job.pop("predictor", None)
+    named = not callable(heuristic)
     u = loop_setup(job | {"pair": cat.pairs[index], "pair_index": index,
-                          "data_root": cat.root}, sim, heuristic)
-    if predictor is not None:  # a user's predictor guides instead of the ensemble
+                          "data_root": cat.root}, sim, heuristic if named else "none")
+    if not named:  # (set up without the ensemble, then guided by the user's predictor)
         from .predictors import as_heuristic
-        u = u._replace(heuristic=as_heuristic(predictor, u.scene))
+        u = u._replace(heuristic=as_heuristic(heuristic, u.scene))
     traffic = u.traffic if world else LoopTraffic()
     ego, opp = u.agents
     body, st = start_loop(ego, opp, (u.scene.ego.s_ip, u.scene.opponent.s_ip), u.cfg, sim,

@@ -76,7 +76,7 @@ class InteractionEnv(gym.Env):
                                      ("heuristic", heuristic, HEURISTICS),
                                      ("render_mode", render_mode, (None, "rgb_array"))):
             _check(name, value, allowed)
-        self._gammas = self._check_gammas(gamma_ego, gamma_opponent, opponent)
+        self._gammas = self._check_gammas(gamma_ego, gamma_opponent)
         many = pairs if isinstance(pairs, int) else len(pairs or ()) or 0
         if not (0 < duration_s <= 60 and iterations >= 1 and many >= 1):
             raise DataError("duration_s must be in (0, 60], iterations >= 1 and pairs a "
@@ -98,7 +98,6 @@ class InteractionEnv(gym.Env):
         self.render_mode = render_mode
         self.cfg = PlannerConfig()
         self.catalogue = Catalogue(data_root, scenario, split, pairs, max_gap)
-        self.action_type = action_type
         lo, hi = min(self.cfg.actions), max(self.cfg.actions)
         self.action_space = (spaces.Discrete(self.cfg.n_actions) if action_type == "discrete"
                              else spaces.Box(lo, hi, shape=(1,), dtype=np.float32))
@@ -106,7 +105,7 @@ class InteractionEnv(gym.Env):
         self._ep, self._done = None, False
 
     @staticmethod
-    def _check_gammas(gamma_ego, gamma_opponent, opponent) -> tuple:
+    def _check_gammas(gamma_ego, gamma_opponent) -> tuple:
         def ok(g):
             return isinstance(g, (int, float)) and math.isfinite(g) and 0 <= g <= 1
         if not ok(gamma_ego):
@@ -166,7 +165,7 @@ class InteractionEnv(gym.Env):
 
 
 def episode_job(env, options: dict | None, players: int = 1):
-    """``(SimConfig, job, heuristic)`` of an episode of ``env`` (its ``options``, its
+    """``(SimConfig, job, heuristic or predictor)`` of an episode of ``env`` (its ``options``, its
     ``np_random`` and gammas): the loop's seed drawn (or ``options["loop_seed"]``), the
     opponent's gamma drawn from the prior's candidates where it is ``"prior"``."""
     from planner.inference.inference import InferenceConfig
@@ -186,6 +185,5 @@ def episode_job(env, options: dict | None, players: int = 1):
     plans = driver == "ph-mcts" and players == 1
     heuristic = o["heuristic"] if plans or o["prediction"] else "none"
     if o["predictor"] is not None and heuristic == "learned":
-        job["predictor"] = o["predictor"]  # (the loop is set up without the ensemble)
-        heuristic = "none"
+        heuristic = o["predictor"]  # the user's predictor in the ensemble's place
     return sim, job, heuristic

@@ -58,22 +58,14 @@ def add_args(p, positive_int) -> None:
     add_contest_args(p)
 
 
-def _names(text: str, allowed, what: str) -> list[str]:
-    names = [t.strip() for t in text.split(",") if t.strip()]
-    bad = [n for n in names if n not in allowed]
-    if bad or not names:
-        raise DataError(f"--{what}: {', '.join(bad) or 'none'} is not among "
-                        f"{', '.join(allowed)}")
-    return names
-
-
 def build(args) -> tuple[dict, list[dict]]:
     from planner.game.config import DRIVERS
 
     from ..env.policies import POLICIES
-    policies = _names(args.policies, POLICIES, "policies")
-    drivers = _names(args.drivers, DRIVERS, "drivers")
-    predictors = _names(args.predictors, PREDICTORS, "predictors")
+    from ..vocabulary import choices
+    policies = choices(args.policies, POLICIES, "policies")
+    drivers = choices(args.drivers, DRIVERS, "drivers")
+    predictors = choices(args.predictors, PREDICTORS, "predictors")
     for g in (args.gamma_ego, args.gamma_opponent):
         if not (np.isfinite(g) and 0 <= g <= 1):
             raise DataError("--gamma-ego and --gamma-opponent must be in [0, 1]")

@@ -139,10 +139,10 @@ def loop_setup(job: dict, sim, heuristic: str) -> LoopSetup:
     traffic = planning.loop_traffic(job.get("traffic", "none"), fd, scene, sim.duration_s,
                                     sim.sim_dt, job["checkpoint"], calibration=cal)
     cfg = planning.planner_config((scene.ego, scene.opponent))
-    replay = planning.replay_of(scene) if sim.opponent_driver == "log" else None
-    idm = planning.idm_of(scene) if sim.opponent_driver == "idm" else None
+    drive = planning.driver_args(scene, sim.opponent_driver)
     seed = job.get("loop_seed", job["seed"] * 10007 + job["pair_index"])
-    return LoopSetup(fd, scene, (ego, opp), h, traffic, cal, cfg, replay, idm, seed)
+    return LoopSetup(fd, scene, (ego, opp), h, traffic, cal, cfg, drive["replay"],
+                     drive["idm"], seed)
 
 
 def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,

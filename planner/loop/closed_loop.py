@@ -51,7 +51,7 @@ from ..search.plan import plan
 from .idm import IdmOpponent, opponent_action
 from .loop_traffic import LoopTraffic
 from .sim_record import TIMINGS, Recorder, SimResult, loop_joint
-from .skeleton import LoopHeuristic, LoopParts, Stepper, plan_view, poses, run_steps
+from .skeleton import LoopHeuristic, LoopParts, Stepper, plan_view, poses
 
 __all__ = ["PRESETS", "DRIVERS", "SimConfig", "Replay", "IdmOpponent", "LoopHeuristic",
            "Observer", "StateHook", "GameState", "LoopTraffic", "SimResult", "loop_joint",
@@ -298,13 +298,16 @@ def _infer(loop: _Loop, k: int, st: np.ndarray, agents, ranges_e, tr: dict):
 
 def _opponent_step(loop: _Loop, k: int, st: np.ndarray, tr: dict):
     """The opponent's step: its prediction of the ego (``ranges_e``, which the ego's
-    inference reuses; ``pred_ms`` its time) and its plan with its true gamma
+    inference reuses; ``pred_ms`` its time; made only where its plan or that inference
+    reads it) and its plan with its true gamma
     (``loop.plans[1]``), or, replayed, its recorded acceleration (``first``):
     ``(ego, opponent, pred_ms, ranges_e, first or None)``."""
     cfg, sim = loop.cfg, loop.sim
     e, o = loop.agents(st, loop.opponent.gamma)
+    plans = loop.replay is None and loop.idm is None and loop.opponent_policy is None
+    infers = loop.ego_policy is None and sim.belief == "infer"
     t1 = time.perf_counter()
-    pred_e = loop.prediction(0, st, tr["t_root"])
+    pred_e = loop.prediction(0, st, tr["t_root"]) if plans or infers else None
     pred_ms = (time.perf_counter() - t1) * 1000
     ranges_e = _ranges(pred_e, e, cfg, 0)
     if loop.replay is not None:  # the recorded human: no plan, its recorded acceleration
@@ -365,8 +368,7 @@ def simulate(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Planne
     loop, st = start_loop(ego, opponent, s_ip, cfg, sim, heuristic, seed, traffic,
                           observer=observer, law=law, on_state=on_state, replay=replay,
                           idm=idm)
-    run_steps(loop, st, loop.vmax, steps=loop.steps, dt=sim.sim_dt,
-              window=sim.inference.window)
+    stepper(loop, st).run()
     return result_of(loop)
 
 
@@ -376,9 +378,8 @@ def start_loop(ego: Agent, opponent: Agent, s_ip: tuple[float, float], cfg: Plan
                law: OpponentLaw | None = None, on_state: StateHook | None = None,
                replay: Replay | None = None, idm: IdmOpponent | None = None,
                ego_policy=None, opponent_policy=None) -> tuple["_Loop", np.ndarray]:
-    """:func:`simulate`'s loop before its first step: ``(body, st [2, 2])`` to run with
-    :func:`planner.loop.skeleton.run_steps` or step by step with
-    :func:`stepper`; ``ego_policy(k, st) -> acceleration``: the ego driven from outside
+    """:func:`simulate`'s loop before its first step: ``(body, st [2, 2])`` to run whole
+    or step by step with :func:`stepper`; ``ego_policy(k, st) -> acceleration``: the ego driven from outside
     (no plan, no inference of its own); ``opponent_policy`` likewise for the opponent
     (PettingZoo's parallel environment drives both; the opponent driver stays
     ``ph-mcts`` in name, no plan is made)."""

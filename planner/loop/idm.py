@@ -38,8 +38,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from data.errors import require_positive
+
 LANE_M = 2.0  # a vehicle within this of the path's centreline is on it
-STOPPED_MPS = 0.5  # a stop counts at or below this speed (data.rules.STOP_SPEED_MPS)
 
 
 @dataclass(frozen=True)
@@ -57,10 +58,9 @@ class IdmConfig:
     lookahead_s: float = 2.0
 
     def __post_init__(self) -> None:
-        for name in ("min_gap_m", "headway_s", "accel_mps2", "decel_mps2", "exponent",
-                     "max_decel_mps2", "critical_gap_s", "clearance_m", "lookahead_s"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"IdmConfig.{name} must be > 0")
+        require_positive(self, ("min_gap_m", "headway_s", "accel_mps2", "decel_mps2",
+                                "exponent", "max_decel_mps2", "critical_gap_s",
+                                "clearance_m", "lookahead_s"), ValueError)
 
 
 def idm_acceleration(v: float, v_desired: float, gap: float | None, v_lead: float,

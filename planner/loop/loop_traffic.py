@@ -91,11 +91,12 @@ class TrafficWorld:
         self.sim_dt = sim_dt
         self.hits: dict = {}  # (agent, vehicle id) -> (step, "at_fault" | "behind" | "stopped")
         self.xy, self.heading = [], []
+        self._table = None  # every step's poses, tabulated at the first call of poses
 
     def poses(self, k: int):
         """``(xy [V, 2], heading [V], valid [V])`` of the world's vehicles at step ``k``
         (every step's computed once, at the first call: one interpolation a vehicle)."""
-        if not hasattr(self, "_table"):
+        if self._table is None:
             self._table = self._tabulate()
         xy, h, ok = self._table
         if k >= len(ok):  # past every recording: nobody there

@@ -226,12 +226,15 @@ class Stepper:
         self.done = bool(body.record(self.k, st))
         return self.done
 
+    def run(self) -> None:
+        """Every step to the loop's end."""
+        if not self.begin():
+            while not self.step():
+                pass
+
 
 def run_steps(body: LoopBody, st: np.ndarray, vmax, *, steps: int, dt: float,
               window: int) -> None:
     """Runs the loop from ``st [M, 2]`` (updated in place) for at most ``steps`` steps of
     ``dt`` s (``vmax [M]`` m/s; see the module docstring)."""
-    stepper = Stepper(body, st, vmax, steps=steps, dt=dt, window=window)
-    if not stepper.begin():
-        while not stepper.step():
-            pass
+    Stepper(body, st, vmax, steps=steps, dt=dt, window=window).run()
