@@ -201,6 +201,46 @@ def test_pettingzoos_parallel_api_test_passes_and_both_are_agents():
     env.close()
 
 
+@pytest.mark.real
+def test_a_group_of_three_as_pettingzoo_agents(interaction_root):
+    from pettingzoo.test import parallel_api_test
+
+    from phmcts.env import parallel_env
+    env = parallel_env(players=3, gammas=(1.0, 0.5, 0.0), data_root=str(interaction_root),
+                       scenario="DR_USA_Roundabout_FT", groups=2)
+    assert len(env.entries) == 2 and env.possible_agents == ["first", "second", "third"]
+    parallel_api_test(env, num_cycles=30)
+    obs, infos = env.reset(seed=0, options={"episode": 1})
+    assert obs["first"]["others"].shape == (2, 8)
+    ids = infos["first"]["group"]["agent_ids"]
+    assert len(set(ids)) == 3 and infos["third"]["gamma"] == 0.0
+    # the second's "others" are the first and the third, in group order
+    np.testing.assert_allclose(obs["second"]["others"][0], obs["first"]["self"])
+    np.testing.assert_allclose(obs["second"]["others"][1], obs["third"]["self"])
+    acts = {a: np.array([1.0], np.float32) for a in env.agents}
+    _, rewards, *_ = env.step(acts)
+    assert len(set(rewards.values())) == 3  # each at its own gamma
+    while env.agents:
+        *_, infos = env.step({a: np.array([1.0], np.float32) for a in env.agents})
+    outcome = next(iter(infos.values()))["outcome"]
+    assert set(outcome) == {"first", "second", "third"}
+    assert all(o["progress_m"] > 0 for o in outcome.values())
+    with pytest.raises(DataError, match="gammas"):
+        parallel_env(players=3, gammas=(0.5, 0.5), data_root=str(interaction_root),
+                     scenario="DR_USA_Roundabout_FT")
+    with pytest.raises(DataError, match="not prediction"):
+        parallel_env(players=3, prediction=True, data_root=str(interaction_root),
+                     scenario="DR_USA_Roundabout_FT")
+
+
+def test_a_group_needs_a_dataset_and_players_is_two_or_three():
+    from phmcts.env import parallel_env
+    with pytest.raises(DataError, match="no group of three"):
+        parallel_env(players=3)
+    with pytest.raises(DataError, match="players=4"):
+        parallel_env(players=4)
+
+
 def test_bench_env_reports_each_driver(capsys):
     from phmcts.cli import main
     assert main(["bench-env", "--opponents", "idm,log", "--episodes", "1", "--duration", "1",
@@ -236,16 +276,11 @@ def test_a_users_predictor_guides_the_ph_mcts_driver():
 
 @pytest.mark.parametrize("name", ["constant-speed", "idm", "mcts", "ph-mcts"])
 def test_each_baseline_policy_drives_an_episode(name):
-    from phmcts.env.policies import policy
+    from phmcts.env.policies import play, policy
     env = InteractionEnv(opponent="idm", prediction=name == "ph-mcts", iterations=500,
                          duration_s=1.0)
-    env.reset(seed=0, options={"episode": 0})
-    act = policy(name)
-    while True:
-        *_, term, trunc, info = env.step(act(env))
-        if term or trunc:
-            break
-    assert info["outcome"]["ego_progress_m"] > 0  # everyone moves off
+    steps, term, info = play(env, policy(name), {"episode": 0})
+    assert steps >= 1 and info["outcome"]["ego_progress_m"] > 0  # everyone moves off
     env.close()
     with pytest.raises(ValueError, match="unknown policy"):
         policy("teleport")

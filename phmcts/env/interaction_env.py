@@ -158,7 +158,8 @@ class InteractionEnv(gym.Env):
     def render(self):
         if self.render_mode != "rgb_array" or self._ep is None:
             return None
-        return obs_mod.render(self._ep.loop, self._ep.setup)
+        return obs_mod.render(self._ep.loop, self._ep.setup.fd.road_map,
+                      (self._ep.loop.ego, self._ep.loop.opponent))
 
     def close(self) -> None:
         self.catalogue.close()

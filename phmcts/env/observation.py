@@ -121,19 +121,9 @@ def observe(loop, stepper, prediction: bool, who: int = 0) -> dict:
     docstring)."""
     from planner.loop.skeleton import poses
     st, k, dt = stepper.st, stepper.k, loop.sim.sim_dt
-    v_prev = stepper.speeds[-2] if len(stepper.speeds) > 1 else st[:, 1]
-    cars = [car_block(a.path, float(st[i, 0]), float(st[i, 1]), loop.s_ip[i],
-                      loop.outcome.owed[i], float(st[i, 1] - v_prev[i]) / dt)
-            for i, a in enumerate((loop.ego, loop.opponent))]
+    cars = car_blocks(stepper, (loop.ego, loop.opponent), loop.s_ip, loop.outcome.owed, dt)
     pose = poses(loop.g0, st)[who]
-    w = loop.world
-    out = {"self": cars[who], "other": cars[1 - who],
-           "traffic": np.zeros((TRAFFIC_SLOTS, len(TRAFFIC_FIELDS)))}
-    if w.obstacles and w.xy:
-        xy, heading = w.xy[-1], w.heading[-1]
-        before = w.xy[-2] if len(w.xy) > 1 else w.poses(k + 1)[0]
-        speed = np.nan_to_num(np.hypot(*(xy - before).T) / dt)
-        out["traffic"] = traffic_block(pose, xy, heading, speed, np.isfinite(xy[:, 0]))
+    out = {"self": cars[who], "other": cars[1 - who], "traffic": world_block(loop, stepper, pose)}
     if prediction:
         pred = loop.prediction(1 - who, st, k * dt)
         out["prediction"] = prediction_block(pose, None if pred is None else
@@ -141,22 +131,43 @@ def observe(loop, stepper, prediction: bool, who: int = 0) -> dict:
     return clipped(out)
 
 
-def render(loop, setup) -> np.ndarray:
-    """``[H, W, 3]`` uint8: the map's lanes, the pair's boxes (the controlled car blue)
-    and the recorded traffic (grey) at the loop's present step."""
+def car_blocks(stepper, agents, s_ip, owed, dt: float) -> list[np.ndarray]:
+    """``[M] x [8]``: every planned car's fields at the stepper's state (``agents``:
+    :class:`planner.game.Agent` s, ``s_ip`` and ``owed`` per car)."""
+    st = stepper.st
+    v_prev = stepper.speeds[-2] if len(stepper.speeds) > 1 else st[:, 1]
+    return [car_block(a.path, float(st[i, 0]), float(st[i, 1]), s_ip[i], owed[i],
+                      float(st[i, 1] - v_prev[i]) / dt) for i, a in enumerate(agents)]
+
+
+def world_block(loop, stepper, pose) -> np.ndarray:
+    """``[8, 6]``: the recorded traffic of the loop's world around ``pose``."""
+    w, dt = loop.world, loop.sim.sim_dt
+    if not (w.obstacles and w.xy):
+        return np.zeros((TRAFFIC_SLOTS, len(TRAFFIC_FIELDS)))
+    xy, heading = w.xy[-1], w.heading[-1]
+    before = w.xy[-2] if len(w.xy) > 1 else w.poses(stepper.k + 1)[0]
+    speed = np.nan_to_num(np.hypot(*(xy - before).T) / dt)
+    return traffic_block(pose, xy, heading, speed, np.isfinite(xy[:, 0]))
+
+
+def render(loop, road_map, agents) -> np.ndarray:
+    """``[H, W, 3]`` uint8: the map's lanes, the planned cars' boxes (``agents``, the
+    first, the controlled car, blue; the others red) and the recorded traffic (grey) at
+    the loop's present step."""
     from matplotlib.figure import Figure
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.patches import Rectangle
     fig = Figure(figsize=(4, 4), dpi=80)
     canvas = FigureCanvasAgg(fig)
     ax = fig.add_subplot()
-    for lane in (setup.fd.road_map.lanes if setup.fd.road_map else ()):
+    for lane in (road_map.lanes if road_map else ()):
         ax.plot(*lane.centerline.T, color="0.8", lw=0.8)
     xy = loop.rec.rec["xy"][-1]
     heading = loop.rec.rec["heading"][-1]
     w = loop.world
-    boxes = [(xy[i], heading[i], a.length, a.width, c) for i, (a, c) in enumerate(
-        ((loop.ego, "tab:blue"), (loop.opponent, "tab:red")))]
+    boxes = [(xy[i], heading[i], a.length, a.width, "tab:red" if i else "tab:blue")
+             for i, a in enumerate(agents)]
     if w.xy:
         boxes += [(p, h, o.length, o.width, "0.5") for p, h, o in
                   zip(w.xy[-1], w.heading[-1], w.obstacles) if np.isfinite(p[0])]

@@ -1,7 +1,9 @@
 """Policies for the controlled car, the baselines of ``experiment env-baselines`` (issue 46).
 
-Each is a callable ``policy(env) -> action`` on an :class:`phmcts.env.InteractionEnv`
-(unwrapped) after ``reset`` or ``step``; :data:`POLICIES` names them:
+Each is a callable ``policy(env, obs) -> action`` on an :class:`phmcts.env.InteractionEnv`
+(unwrapped) after ``reset`` or ``step`` (``obs`` the observation they returned; a learned
+policy reads it, these baselines read the loop); :data:`POLICIES` names them, and
+:func:`play` drives one episode with any such callable:
 
 * ``constant-speed``: 0 m/s^2, whatever happens (the field's simplest baseline);
 * ``idm``: the IDM driver of :mod:`planner.loop.idm` driving the controlled car, yielding
@@ -26,11 +28,11 @@ def _accel(env, a: float) -> np.ndarray:
     return np.array([a], dtype=np.float32)
 
 
-def constant_speed(env) -> np.ndarray:
+def constant_speed(env, obs=None) -> np.ndarray:
     return _accel(env, 0.0)
 
 
-def idm(env) -> np.ndarray:
+def idm(env, obs=None) -> np.ndarray:
     """IDM for the controlled car (car 0), the other car's state its conflict's other."""
     from planner.loop.idm import IdmConfig, idm_action, pair_view
     ep = env._ep
@@ -42,7 +44,7 @@ def idm(env) -> np.ndarray:
 
 def planner(method: str):
     """The policy of one of the project's planners (module docstring)."""
-    def act(env) -> np.ndarray:
+    def act(env, obs=None) -> np.ndarray:
         from planner.game.ranges import ranges_from_prediction
         from planner.search.plan import plan
         ep = env._ep
@@ -65,3 +67,15 @@ def policy(name: str):
     if name not in POLICIES:
         raise ValueError(f"unknown policy {name!r} (choose from {', '.join(POLICIES)})")
     return {"constant-speed": constant_speed, "idm": idm}.get(name) or planner(name)
+
+
+def play(env, act, options: dict | None = None) -> tuple[int, bool, dict]:
+    """One episode of ``env`` (reset with ``options``) driven by ``act(env, obs)``:
+    ``(steps, terminated, last info)``, the info holding the ``outcome``."""
+    obs, _ = env.reset(options=options)
+    steps = 0
+    while True:
+        obs, _, term, trunc, info = env.step(act(env, obs))
+        steps += 1
+        if term or trunc:
+            return steps, bool(term), info

@@ -95,7 +95,7 @@ def run_job(job: dict) -> dict:
     import torch
 
     from ..env import InteractionEnv
-    from ..env.policies import policy
+    from ..env.policies import play, policy
     torch.set_num_threads(1)
     env = InteractionEnv(
         data_root=job["data_root"], scenario=job["scenario"], pairs=[job["pair"]],
@@ -103,23 +103,23 @@ def run_job(job: dict) -> dict:
         gamma_opponent=job["gamma_opponent"], duration_s=job["duration_s"],
         iterations=job["iterations"], traffic="none" if job["traffic"] == "none"
         else "replay", traffic_view=job["traffic"], **_guide(job))
-    act = policy(job["policy"])
     t0 = time.perf_counter()
     try:
-        env.reset(options={"episode": 0, "loop_seed": job["seed"] * 10007 + job["pair_index"]})
-        steps, term = 0, False
-        while True:
-            _, _, term, trunc, info = env.step(act(env))
-            steps += 1
-            if term or trunc:
-                break
+        steps, term, info = play(env, policy(job["policy"]), {
+            "episode": 0, "loop_seed": job["seed"] * 10007 + job["pair_index"]})
     finally:
         env.close()
-    out = info["outcome"]
     return {k: job[k] for k in ("pair_index", "seed", "policy", "driver")} | {
         "predictor": job.get("predictor", "learned"),
-        "steps": steps, "terminated": bool(term), "cleared": bool(info["cleared"]),
-        **{k: out[k] for k in METRICS}, "wall_time_s": round(time.perf_counter() - t0, 3)}
+        **episode_record(steps, term, info), "wall_time_s": round(time.perf_counter() - t0, 3)}
+
+
+def episode_record(steps: int, terminated: bool, info: dict) -> dict:
+    """An episode's record of :data:`METRICS` (from its last ``info``), as
+    :func:`aggregate` reads it."""
+    out = info["outcome"]
+    return {"steps": steps, "terminated": terminated, "cleared": bool(info["cleared"]),
+            **{k: out[k] for k in METRICS}}
 
 
 def _guide(job: dict) -> dict:
@@ -170,8 +170,16 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
              f"the controlled car the leader at gamma {st['gamma_ego']:g}; the PH-MCTS "
              f"driver at {st['gamma_opponent']:g}; {st['duration_s']:g} s episodes, "
              f"{st['iterations']} iterations per plan; traffic view {st['traffic']}. "
-             "Mean ± 95% over pairs.", "",
-             "| driver | policy | ego realised reward | time to clear [s] | cleared | "
+             "Mean ± 95% over pairs.", "", *table_lines(s), "", "![baselines](baselines.png)"]
+    text = "\n".join(lines) + "\n"
+    write_text(out / "report.md", text)
+    return text
+
+
+def table_lines(s: dict) -> list[str]:
+    """The outcome table of :func:`aggregate`'s ``by_driver`` (markdown lines), a row a
+    driver and policy."""
+    lines = ["| driver | policy | ego realised reward | time to clear [s] | cleared | "
              "max abs jerk | min TTC [s] | collisions | at fault |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for d, by in s.items():
@@ -180,10 +188,7 @@ def report(doc: dict, timings: list[dict], out: Path) -> str:
                          f"{_fmt(c['ego_time_to_clear_s'])} | {_fmt(c['cleared'])} | "
                          f"{_fmt(c['ego_max_abs_jerk'], 1)} | {_fmt(c['min_ttc_s'])} | "
                          f"{_fmt(c['collisions'], 3)} | {_fmt(c['at_fault'], 3)} |")
-    lines += ["", "![baselines](baselines.png)"]
-    text = "\n".join(lines) + "\n"
-    write_text(out / "report.md", text)
-    return text
+    return lines
 
 
 def plot_baselines(s: dict, ax=None):

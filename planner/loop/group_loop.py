@@ -37,16 +37,16 @@ from ..search.extraction import action_stats, node_after
 from ..search.plan import plan
 from .loop_traffic import LoopTraffic
 from .sim_record import SimResult
-from .skeleton import LoopHeuristic, LoopParts, plan_view, run_steps
+from .skeleton import LoopHeuristic, LoopParts, Stepper, plan_view, run_steps
 
 
 class _GroupLoop(LoopParts):
     """The group's loop body (:class:`planner.loop.skeleton.LoopBody`; its state:
     :class:`planner.loop.skeleton.LoopParts`)."""
 
-    def __init__(self, agents, s_ip, cfg, sim, heuristic, seed, traffic) -> None:
+    def __init__(self, agents, s_ip, cfg, sim, heuristic, seed, traffic, driven=None) -> None:
         self.agents, self.cfg, self.sim, self.h = list(agents), cfg, sim, heuristic
-        self.m, self.seed = len(agents), seed
+        self.m, self.seed, self.driven = len(agents), seed, driven
         self.start(self.agents, s_ip, cfg, sim, seed, traffic, ("step_ms",))
 
     def view(self, st, gammas):
@@ -71,6 +71,11 @@ class _GroupLoop(LoopParts):
 
     def decide(self, k: int, st: np.ndarray) -> tuple[list, list]:
         t0 = time.perf_counter()
+        if self.driven is not None:  # every agent driven from outside: no plan, no belief
+            acts = [float(a) for a in self.driven(k, st)]
+            self.rec.decision(acts, self.rec.none, None,
+                              {"step_ms": (time.perf_counter() - t0) * 1000})
+            return acts, [None] * (self.m - 1)
         preds = [self.prediction(j, st, k * self.sim.sim_dt) for j in range(self.m)]
         acts, inferred, predicted, near = _plans(self, k, st, preds)
         decisions = (_inference(self, k, st, preds) if self.sim.belief == "infer"
@@ -127,6 +132,20 @@ def _inference(loop: _GroupLoop, k: int, st: np.ndarray, preds: list) -> list:
                              split=False)
         decisions.append(loop.ests[j - 1].decision(stats))
     return decisions
+
+
+def start_group(agents: list[Agent], s_ip, cfg: PlannerConfig, sim, seed: int = 0,
+                traffic: LoopTraffic | None = None, *, driven) -> tuple[_GroupLoop, Stepper]:
+    """The group's loop with every agent driven from outside, ``driven(k, st) -> [M]``
+    accelerations (m/s^2; the PettingZoo group of three), and its :class:`Stepper` (not
+    begun): the same body, recording, outcome and traffic as :func:`simulate_group`,
+    without planning or inference. Its result: ``loop.rec.result(gammas, loop.outcome,
+    loop.world)``."""
+    loop = _GroupLoop(agents, s_ip, cfg, replace(sim, belief="fixed"), LoopHeuristic(),
+                      seed, traffic or LoopTraffic(), driven)
+    st = loop.g0.state0.copy()
+    return loop, Stepper(loop, st, loop.vmax, steps=loop.steps, dt=sim.sim_dt,
+                         window=sim.inference.window)
 
 
 def simulate_group(agents: list[Agent], s_ip, cfg: PlannerConfig, sim,
