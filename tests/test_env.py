@@ -310,3 +310,21 @@ def test_env_baselines_experiment_quick(synthetic_dataset, tmp_path):
                  "--out", str(out2)]) == 0
     rows = __import__("json").loads((out2 / "results.json").read_text())["summary"]["by_driver"]
     assert set(rows) == {"ph-mcts", "ph-mcts (noisy-gt)", "ph-mcts (constant-velocity)"}
+
+
+def test_the_ppo_example_trains_and_scores_beside_the_baselines(tmp_path):
+    """examples/ppo_roundabout.py end to end at a toy size (its figures are the
+    example's run, docs/results/env_ppo)."""
+    import importlib.util
+    from pathlib import Path
+    path = Path(__file__).resolve().parents[1] / "examples" / "ppo_roundabout.py"
+    spec = importlib.util.spec_from_file_location("ppo_roundabout", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.main(["--timesteps", "64", "--iterations", "300", "--eval-pairs", "1",
+              "--out", str(tmp_path)])
+    text = (tmp_path / "report.md").read_text()
+    for name in ("constant-speed", "idm", "mcts", "ph-mcts", "ppo"):
+        assert f"| ph-mcts | {name} |" in text
+    assert (tmp_path / "learning_curve.png").stat().st_size > 0
+    assert (tmp_path / "ppo.zip").exists()
