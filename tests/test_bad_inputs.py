@@ -8,7 +8,7 @@ import shutil
 import numpy as np
 import pytest
 
-from phmcts.cli import main
+from phmcts.commands.cli import main
 
 SCEN = "SYN_Roundabout"
 
@@ -156,7 +156,7 @@ def _checkpoint(tmp_path, doc):
 ])
 def test_checkpoints_against_their_schema(tmp_path, capsys, change, says):
     from models.checkpoint import read_checkpoint
-    from phmcts.adapters import DEFAULT_CHECKPOINT
+    from phmcts.wiring.adapters import DEFAULT_CHECKPOINT
     doc = {k: v for k, v in read_checkpoint(DEFAULT_CHECKPOINT).items() if k != "net_config"}
     change(doc)
     path = _checkpoint(tmp_path, doc)
@@ -257,7 +257,7 @@ def test_writes_that_fail_are_one_line(root, capsys, tmp_path):
     _bad(args + ["--plot", tmp_path / ("x" * 300 + ".png")], capsys, "at most 239 bytes")
     assert not list(tmp_path.glob("x*"))
     with open("/dev/full", "w") as full:
-        out = subprocess.run([sys.executable, "-m", "phmcts.cli", *map(str, args), "--json",
+        out = subprocess.run([sys.executable, "-m", "phmcts.commands.cli", *map(str, args), "--json",
                               "--iterations", "100"], stdout=full, stderr=subprocess.PIPE,
                              text=True)
     lines = out.stderr.strip().splitlines()
@@ -373,9 +373,9 @@ def test_a_write_that_fails_leaves_nothing_behind(root, capsys, tmp_path, monkey
         m.setattr(pd.DataFrame, "to_csv", _full_disk(None))
         _bad(["synth", "--out", tmp_path / "syn"], capsys, "No space left", "vehicle_tracks")
     assert not (tmp_path / "syn").exists()
-    import phmcts.demo
+    import phmcts.commands.demo
     with monkeypatch.context() as m:
-        m.setattr(phmcts.demo.adapters, "learned_prediction", lambda *a: _full_disk(None)(
+        m.setattr(phmcts.commands.demo.adapters, "learned_prediction", lambda *a: _full_disk(None)(
             None, tmp_path / "demo" / "x"))
         _bad(["demo", "--out", tmp_path / "demo"], capsys, "No space left")
     assert not (tmp_path / "demo").exists()
@@ -436,7 +436,7 @@ def test_train_and_evaluate_refuse_another_scenes_map(interaction_root, tmp_path
     _bad(["train", "--data-root", tmp_path, "--scenario", scen, "--out", tmp_path / "t.pt",
           "--cache-dir", tmp_path / "c", "--members", "1", "--epochs", "1"], capsys,
          "does not fit")
-    from phmcts.adapters import DEFAULT_CHECKPOINT
+    from phmcts.wiring.adapters import DEFAULT_CHECKPOINT
     _bad(["evaluate", "--data-root", tmp_path, "--scenario", scen, "--checkpoint",
           DEFAULT_CHECKPOINT, "--cache-dir", tmp_path / "c"], capsys, "does not fit")
     assert not (tmp_path / "t.pt").exists()

@@ -118,5 +118,5 @@ def test_old_checkpoint_configs_read_as_pointnet():
 
 def test_the_cli_spells_the_lane_encoders_as_the_network_does():
     from models.net import LANE_ENCODERS
-    from phmcts.vocabulary import LANE_ENCODERS as CLI
+    from phmcts.wiring.vocabulary import LANE_ENCODERS as CLI
     assert CLI == LANE_ENCODERS

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from phmcts.cli import main
+from phmcts.commands.cli import main
 
 
 def _run(args, capsys):
@@ -115,7 +115,7 @@ def test_bad_input_exits_2_with_one_line(case, synthetic_root, bad_csv_root, tmp
 
 
 def test_console_script_entry_point(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "phmcts.cli", "scenes", "--data-root",
+    r = subprocess.run([sys.executable, "-m", "phmcts.commands.cli", "scenes", "--data-root",
                         str(tmp_path / "none"), "--scenario", "S"], capture_output=True,
                        text=True)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
@@ -237,7 +237,7 @@ def test_simulate_synthetic_infers_an_egoistic_opponent(capsys):
 
 def test_contested_synthetic_scene():
     from data.mining import constant_velocity_gap_s
-    from phmcts import sources
+    from phmcts.wiring import sources
     for seed in range(4):
         fd = sources.synthetic_file(seed, contested=True)
         (pair,) = sources.mined(fd)
@@ -280,7 +280,7 @@ def test_simulate_contested_start_is_the_experiments():
     import argparse
 
     from data.contest import ContestConfig, free_drive_gap_s
-    from phmcts.sim_cmds import _sim_scene
+    from phmcts.commands.sim_cmds import _sim_scene
     args = dict(synthetic=True, data_root=None, scenario=None, file=0, pair=0)
     fd, plain = _sim_scene(argparse.Namespace(contested=False, **args))
     _, scene = _sim_scene(argparse.Namespace(contested=True, **args))
@@ -295,7 +295,7 @@ def test_an_internal_error_is_one_line_naming_its_traceback(monkeypatch, capsys)
     import re
     from pathlib import Path
 
-    from phmcts import cli
+    from phmcts.commands import cli
 
     def broken(args):
         raise ZeroDivisionError("division by zero in a test")
@@ -314,7 +314,7 @@ def test_an_internal_error_is_one_line_naming_its_traceback(monkeypatch, capsys)
 def test_library_warnings_add_no_stderr_lines(monkeypatch, capsys):
     import warnings
 
-    from phmcts import cli
+    from phmcts.commands import cli
 
     def noisy(args):
         warnings.warn("overflow encountered in a library", RuntimeWarning)
@@ -343,7 +343,7 @@ def test_info_reads_the_map(synthetic_root, tmp_path, capsys):
 def test_an_unwritable_matplotlib_home_gets_a_temporary_one(tmp_path, monkeypatch):
     """(issue 45) a read-only home: matplotlib's two warning lines broke the one-line
     error; the CLI points it at a temporary folder first."""
-    from phmcts.cli import matplotlib_home
+    from phmcts.commands.cli import matplotlib_home
     blocker = tmp_path / "not-a-folder"
     blocker.write_text("x")
     monkeypatch.delenv("MPLCONFIGDIR", raising=False)

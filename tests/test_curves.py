@@ -8,7 +8,7 @@ import pytest
 
 from data.refpath import ReferencePath
 from data.rules import STOP_DECEL_MPS2
-from phmcts.cli import main
+from phmcts.commands.cli import main
 from planner.game.config import PlannerConfig
 from planner.game.curves import curve_speeds, speed_envelope
 from planner.game.dynamics import advance

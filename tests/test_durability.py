@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from phmcts.cli import main
+from phmcts.commands.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -25,7 +25,7 @@ def _args(root, out, *extra):
 def _kill_after(args, journal: Path, lines: int, timeout_s: float = 120.0) -> None:
     """Starts the CLI, SIGKILLs it once the journal holds ``lines`` lines."""
     env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
-    proc = subprocess.Popen([sys.executable, "-m", "phmcts.cli", *args], cwd=ROOT, env=env,
+    proc = subprocess.Popen([sys.executable, "-m", "phmcts.commands.cli", *args], cwd=ROOT, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     t0 = time.time()
     try:

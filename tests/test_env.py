@@ -73,11 +73,11 @@ def test_registered_under_its_id_and_importable_by_entry_point():
     code = ("import gymnasium as gym, sys\n"
             "env = gym.make('phmcts.env:phmcts/Interaction-v0', opponent='idm')\n"
             "env.reset(seed=0); print('ok')\n"
-            "import phmcts.cli\n")
+            "import phmcts.commands.cli\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
                          text=True)
     assert out.returncode == 0 and out.stdout.startswith("ok"), out.stderr[-1500:]
-    cli = subprocess.run([sys.executable, "-c", "import sys, phmcts.cli; "
+    cli = subprocess.run([sys.executable, "-c", "import sys, phmcts.commands.cli; "
                           "print('gymnasium' in sys.modules)"], cwd=ROOT,
                          capture_output=True, text=True)
     assert cli.stdout.strip() == "False"  # the command line does not import gymnasium
@@ -86,7 +86,7 @@ def test_registered_under_its_id_and_importable_by_entry_point():
 def test_the_episode_is_simulates_loop_step_for_step():
     """The ego's actions of `simulate`'s loop fed to the environment as its policy give
     the same loop: both cars' states at every step, the opponent planning as it did."""
-    from phmcts import planning
+    from phmcts.wiring import planning
     from planner.loop.closed_loop import LoopHeuristic, SimConfig, simulate
     env = InteractionEnv(opponent="ph-mcts", heuristic="none", iterations=600,
                          duration_s=1.5, gamma_ego=1.0, gamma_opponent=0.8, traffic="none")
@@ -242,7 +242,7 @@ def test_a_group_needs_a_dataset_and_players_is_two_or_three():
 
 
 def test_bench_env_reports_each_driver(capsys):
-    from phmcts.cli import main
+    from phmcts.commands.cli import main
     assert main(["bench-env", "--opponents", "idm,log", "--episodes", "1", "--duration", "1",
                  "--json"]) == 0
     doc = __import__("json").loads(capsys.readouterr().out)
@@ -287,7 +287,7 @@ def test_each_baseline_policy_drives_an_episode(name):
 
 
 def test_env_baselines_experiment_quick(synthetic_dataset, tmp_path):
-    from phmcts.cli import main
+    from phmcts.commands.cli import main
     out = tmp_path / "eb"
     assert main(["experiment", "env-baselines", "--data-root", str(synthetic_dataset),
                  "--scenario", "SYN_Roundabout", "--max-gap", "1.0", "--quick",

@@ -6,7 +6,7 @@ import re
 import numpy as np
 import pytest
 
-from phmcts.cli import main
+from phmcts.commands.cli import main
 
 
 def _search(root, out, *extra):
@@ -335,7 +335,7 @@ def test_ideal_belief_by_hand():
 def test_search_from_contested_starts(synthetic_dataset, tmp_path):
     from argparse import Namespace
 
-    from phmcts.experiments.loops import contested_pairs
+    from phmcts.wiring.loops import contested_pairs
     doc = _results("search", synthetic_dataset, tmp_path / "c", "--split", "all", "--quick",
                    "--starts", "contested", "--max-gap", "1.0", "--methods", "mcts",
                    "--gamma-ego", "1.0", "--gamma-opponent", "0.8")

@@ -150,7 +150,7 @@ RESULTS = st.one_of(PLAIN, st.fixed_dictionaries(
 @BUDGET
 @given(st.lists(RESULTS, min_size=1, max_size=2), st.booleans())
 def test_merge_never_crashes(docs, run_json):
-    from phmcts.cli import main
+    from phmcts.commands.cli import main
     with tempfile.TemporaryDirectory() as d:
         dirs = []
         for k, doc in enumerate(docs):

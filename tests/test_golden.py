@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from phmcts.adapters import DEFAULT_CHECKPOINT
-from phmcts.cli import main
+from phmcts.wiring.adapters import DEFAULT_CHECKPOINT
+from phmcts.commands.cli import main
 
 NO_CURVES = ("--lateral-accel", "inf")
 FT_ONLY = str(DEFAULT_CHECKPOINT.parent / "ensemble_ft.pt")

@@ -9,8 +9,8 @@ import pytest
 from data.groups import mine_groups
 from data.scene import build_scene
 from data.synthetic import SyntheticConfig, generate
-from phmcts import group_planning, planning, sources
-from phmcts.cli import main
+from phmcts.wiring import group_planning, planning, sources
+from phmcts.commands.cli import main
 from planner.values.best_response import best_response
 from planner.game.config import PlannerConfig
 from planner.game.game import game_arrays

@@ -218,7 +218,7 @@ def test_bad_inference_inputs():
 def test_closed_loop_invariants(synthetic_scene):
     from data.mining import mine_pairs
     from data.scene import build_scene
-    from phmcts import planning
+    from phmcts.wiring import planning
     table = synthetic_scene.tracks()
     scene = build_scene(table, mine_pairs(table, 0, synthetic_scene.road_map)[0],
                         synthetic_scene.road_map)
@@ -277,7 +277,7 @@ def test_each_search_source_gives_every_candidate_its_values(searches, synthetic
     gamma) E_E)."""
     from data.mining import mine_pairs
     from data.scene import build_scene
-    from phmcts import planning
+    from phmcts.wiring import planning
     from planner.inference.sources import OpponentGame, law_source
     table = synthetic_scene.tracks()
     scene = build_scene(table, mine_pairs(table, 0, synthetic_scene.road_map)[0],
@@ -306,7 +306,7 @@ def test_the_record_until_a_step_is_what_the_predictor_saw(synthetic_scene):
     from data.mining import mine_pairs
     from data.prediction import Prediction
     from data.scene import build_scene
-    from phmcts import planning
+    from phmcts.wiring import planning
     table = synthetic_scene.tracks()
     scene = build_scene(table, mine_pairs(table, 0, synthetic_scene.road_map)[0],
                         synthetic_scene.road_map)

@@ -131,7 +131,7 @@ def test_the_courtesy_posterior_reads_the_recorded_past():
 def test_evaluate_joint_reports_the_joint_metrics(synthetic_dataset, capsys, tmp_path):
     import json
 
-    from phmcts.cli import main
+    from phmcts.commands.cli import main
     args = ["evaluate-joint", "--data-root", str(synthetic_dataset), "--scenario",
             "SYN_Roundabout", "--files", "0", "--pairs", "2", "--heuristic", "noisy-gt",
             "--iterations", "300"]

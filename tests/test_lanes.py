@@ -93,7 +93,7 @@ def test_real_junction_lanes(interaction_root):
 
 
 def test_kinds_lists_are_checked():
-    from phmcts.sources import mining_of
+    from phmcts.wiring.sources import mining_of
     assert mining_of("diverge, follow").kinds == ("diverge", "follow")
     for bad in ("", "cross,overtake", ","):
         with pytest.raises(DataError, match="--kinds"):
@@ -101,7 +101,7 @@ def test_kinds_lists_are_checked():
 
 
 def test_bad_kinds_at_the_cli_are_one_line_and_exit_2(interaction_root, capsys):
-    from phmcts.cli import main
+    from phmcts.commands.cli import main
     for argv in (["scenes", "--data-root", str(interaction_root), "--scenario",
                   "DR_USA_Intersection_MA", "--files", "0", "--kinds", "cross,u-turn"],
                  ["evaluate-joint", "--data-root", str(interaction_root), "--scenario",

@@ -163,7 +163,7 @@ def test_law_checkpoint_round_trip_and_bad_files(tmp_path):
 
 
 def test_counts_and_the_noise_floor():
-    from phmcts.law_data import counts_of, noise_floor
+    from phmcts.law.labels import counts_of, noise_floor
     rows = {"action": np.array([0, 1, 2, 2]), "twin": np.array([-1, 1, 3, -1])}
     np.testing.assert_array_equal(counts_of(rows, 4), [[1, 0, 0, 0], [0, 2, 0, 0],
                                                        [0, 0, 1, 1], [0, 0, 1, 0]])
@@ -173,7 +173,7 @@ def test_counts_and_the_noise_floor():
 
 
 def test_law_scores_by_hand():
-    from phmcts.law_eval import law_scores
+    from phmcts.law.scores import law_scores
     ref = np.array([[[0.5, 0.5], [0.9, 0.1]]])  # one state, two gammas
     arr = {"reference": ref, "learned": ref.copy(), "search": np.array([[[1.0, 0.0],
                                                                         [0.5, 0.5]]]),
@@ -187,7 +187,7 @@ def test_law_scores_by_hand():
 
 
 def test_calibration_summary():
-    from phmcts.law_eval import sbc_summary
+    from phmcts.law.scores import sbc_summary
     flat = [{"u": [u]} for u in np.linspace(0.01, 0.99, 50)]
     low = [{"u": [u]} for u in np.linspace(0.0, 0.1, 50)]
     assert sbc_summary(flat, [1.5])["1.5"]["ks_p"] > 0.5
@@ -196,7 +196,7 @@ def test_calibration_summary():
 
 
 def test_train_and_evaluate_law_quick(synthetic_dataset, tmp_path, capsys):
-    from phmcts.cli import main
+    from phmcts.commands.cli import main
     root = ["--data-root", str(synthetic_dataset), "--scenario", "SYN_Roundabout",
             "--max-gap", "1.0"]
     out = tmp_path / "law.pt"
@@ -243,7 +243,7 @@ def test_train_and_evaluate_law_quick(synthetic_dataset, tmp_path, capsys):
 
 
 def test_bad_law_input_is_one_line(synthetic_dataset, tmp_path, capsys):
-    from phmcts.cli import main
+    from phmcts.commands.cli import main
     base = ["--data-root", str(synthetic_dataset), "--scenario", "SYN_Roundabout"]
     cases = [["train-law", *base, "--out", str(tmp_path / "x.txt")],
              ["train-law", *base, "--label-every", "2", "--twin-every", "3",
@@ -285,7 +285,7 @@ def test_probes_see_the_conflict_and_the_reward():
 def test_train_law_fails_before_it_writes_its_parts(synthetic_dataset, tmp_path, capsys):
     """(issue 45) an unknown scenario, a checkpoint that is no checkpoint and a Ray
     address that is no address: one line, exit 2, no ``OUT.parts/`` left."""
-    from phmcts.cli import main
+    from phmcts.commands.cli import main
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"\x80not a pickle")
     out = tmp_path / "law.pt"
@@ -302,7 +302,7 @@ def test_train_law_fails_before_it_writes_its_parts(synthetic_dataset, tmp_path,
 def test_a_damaged_part_is_labelled_again(tmp_path):
     """(issue 45) a corrupt part under `train-law --resume` failed with a Python error;
     now it is removed and its loop run again, a whole one kept."""
-    from phmcts.law_data import ROW_FIELDS, part_ok, part_path
+    from phmcts.law.labels import ROW_FIELDS, part_ok, part_path
     job = {"round": 0, "job_index": 3}
     path = part_path(tmp_path, job)
     path.parent.mkdir(parents=True)

@@ -44,6 +44,47 @@ def test_each_room_imports_alone_in_a_fresh_process():
         assert out.returncode == 0, out.stderr[-1500:]
 
 
+def test_the_composition_root_is_rooms_on_floors():
+    """``phmcts/`` is rooms by role, none of its code at the top; a module of a room
+    imports only its own room and the rooms on the floors below (:data:`phmcts.ROOMS`,
+    lowest first), so no room can reach up into the commands."""
+    import phmcts
+    top = [p.name for p in (ROOT / "phmcts").iterdir() if p.suffix == ".py"]
+    assert top == ["__init__.py"], top
+    rooms = sorted(p.name for p in (ROOT / "phmcts").iterdir()
+                   if p.is_dir() and (p / "__init__.py").exists())
+    assert rooms == sorted(phmcts.ROOMS)
+    floor = {r: i for i, r in enumerate(phmcts.ROOMS)}
+    up = []
+    for room in phmcts.ROOMS:
+        for path in (ROOT / "phmcts" / room).rglob("*.py"):
+            for mod in _imports(path, "phmcts"):
+                other = mod.split(".")[1] if mod.count(".") else None
+                if other in floor and floor[other] > floor[room]:
+                    up.append(f"{path.relative_to(ROOT)} -> {mod}")
+    assert not up, up
+
+
+@pytest.mark.parametrize("room", ["wiring", "env", "experiments", "law", "commands"])
+def test_every_composition_room_names_a_public_api_that_resolves(room):
+    mod = importlib.import_module(f"phmcts.{room}")
+    assert mod.__doc__ and len(mod.__all__) >= 2
+    for name in mod.__all__:
+        assert getattr(mod, name) is not None
+    with pytest.raises(AttributeError):
+        getattr(mod, "no_such_name")
+
+
+def test_each_composition_room_imports_alone_in_a_fresh_process():
+    import phmcts
+    for room in phmcts.ROOMS:
+        code = (f"import importlib; m = importlib.import_module('phmcts.{room}'); "
+                "[getattr(m, n) for n in m.__all__]")
+        out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                             text=True)
+        assert out.returncode == 0, (room, out.stderr[-1500:])
+
+
 def _imports(path: Path, package: str) -> set[str]:
     """The first-party modules a file imports, at the top or inside a function."""
     import ast
@@ -104,7 +145,7 @@ def test_the_planner_raises_no_bad_input_errors():
 
 def test_a_config_built_from_flags_turns_its_value_error_into_bad_input():
     from data.errors import DataError
-    from phmcts.vocabulary import from_flags
+    from phmcts.wiring.vocabulary import from_flags
     from planner.inference.inference import InferenceConfig
     with pytest.raises(ValueError) as raw:
         InferenceConfig(window=0)

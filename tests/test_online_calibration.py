@@ -132,7 +132,7 @@ def test_online_covariance_scales_by_the_tracked_factor():
 def test_evaluate_online_json(interaction_root, tmp_path, capsys):
     """The shipped ensemble as a stream on one FT validation file: the keys scripts read,
     every window in the minutes, the online coverage its own (the tracker's) figure."""
-    from phmcts.cli import main
+    from phmcts.commands.cli import main
     args = ["evaluate", "--data-root", str(interaction_root), "--scenario",
             "DR_USA_Roundabout_FT", "--files", "3", "--json", "--cache-dir", str(tmp_path)]
     assert main(args + ["--calibration", "online", "--plot-time",
@@ -154,7 +154,7 @@ def test_evaluate_online_json(interaction_root, tmp_path, capsys):
 
 
 def _calibration(scene):
-    from phmcts.online import LoopCalibration
+    from phmcts.wiring.online import LoopCalibration
     return LoopCalibration(QuantileTracker(30), scene.tracks())
 
 
@@ -199,10 +199,10 @@ def test_loop_calibration_drops_a_vehicle_that_left(synthetic_scene):
 
 
 def test_loop_warm_start_uses_only_what_resolved_before_the_start(synthetic_scene):
-    from phmcts import online
-    from phmcts.sources import FileData
+    from phmcts.wiring import online
+    from phmcts.wiring.sources import FileData
     fd = FileData("synthetic", 0, synthetic_scene.tracks(), synthetic_scene.road_map)
-    from phmcts.adapters import DEFAULT_CHECKPOINT
+    from phmcts.wiring.adapters import DEFAULT_CHECKPOINT
     st = online.file_stream(fd, str(DEFAULT_CHECKPOINT))
     frame = int(np.median(st.frame)) + 30
     cal = online.loop_calibration("online", fd, frame)
@@ -217,7 +217,7 @@ def test_loop_warm_start_uses_only_what_resolved_before_the_start(synthetic_scen
 def test_simulate_and_experiment_with_online_calibration(interaction_root, tmp_path, capsys):
     """EP, predicted traffic: the loop's tracker is warmed on the file and fed in the loop
     (predictions at 0-0.5 s resolve by 3.5 s); the experiments record it per loop."""
-    from phmcts.cli import main
+    from phmcts.commands.cli import main
     args = ["simulate", "--data-root", str(interaction_root), "--scenario",
             "DR_USA_Roundabout_EP", "--file", "0", "--pair", "3", "--setting",
             "both-egoistic", "--duration", "3.6", "--iterations", "1000", "--json"]

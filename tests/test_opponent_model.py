@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from phmcts.cli import main
+from phmcts.commands.cli import main
 from phmcts.experiments.opponent_law import FITS, Law, evidence, fit, law_likelihood, nll, replay
 from phmcts.experiments.opponent_model import (
     AGAINST,

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from data.refpath import path_from_positions
-from phmcts.cli import main
+from phmcts.commands.cli import main
 from planner.game.config import PlannerConfig
 from planner.game.game import Agent
 from planner.loop.outcomes import agent_outcomes, min_ttc_s, overlap, pair_outcome
@@ -218,7 +218,7 @@ def test_against_the_recorded_human(capsys):
     """`--opponent-driver log`: the opponent follows its recording step for step (the
     loop's states are the recorded ones), the ego still infers from its actions, and the
     human the ego replaced is reported from the recording."""
-    from phmcts import planning, sources
+    from phmcts.wiring import planning, sources
     from planner.loop.closed_loop import SimConfig, simulate
     assert main(["simulate", "--synthetic", "--opponent-driver", "log", "--gamma-ego", "0.5",
                  "--duration", "2", "--iterations", "2000", "--json"]) == 0
@@ -258,7 +258,7 @@ def test_log_driver_flags_that_mean_nothing_exit_2(extra, says, capsys):
 
 
 def test_a_pair_swapped_is_the_other_role():
-    from phmcts import sources
+    from phmcts.wiring import sources
     pair = sources.scene_of(sources.synthetic_file(0), 0).pair
     sw = pair.swapped()
     assert (sw.ego_id, sw.opponent_id) == (pair.opponent_id, pair.ego_id)

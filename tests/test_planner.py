@@ -312,7 +312,7 @@ def test_pruned_collision_checks_equal_the_substep_tests(scene):
         ego, opp = _crossing(s_e=30.0, s_o=30.0)
     else:
         from data.scene import build_scene
-        from phmcts import planning, sources
+        from phmcts.wiring import planning, sources
         fd = sources.synthetic_file(0, contested=True)
         sc = build_scene(fd.tracks, sources.mined(fd)[0], fd.road_map)
         ego, opp = planning.agents(sc, 0.5, 0.5)
@@ -456,8 +456,8 @@ def test_range_centres_match_the_recorded_first_action(interaction_root):
     acceleration that the (s, v) range centre of step 1 implies equals the one of the
     recorded speed at 0.5 s far more often with the end-of-step speed than with the
     step-average speed (measured: 13 and 5 of 16)."""
-    from phmcts import planning
-    from phmcts.experiments.common import scene_for, select_pairs
+    from phmcts.wiring import planning
+    from phmcts.wiring.pairs import scene_for, select_pairs
     cfg = PlannerConfig()
     acts = np.asarray(cfg.actions)
     hits = {"end": 0, "average": 0}

@@ -5,7 +5,7 @@ import os
 
 import pytest
 
-from phmcts.cli import main
+from phmcts.commands.cli import main
 
 ray = pytest.importorskip(
     "ray", reason="the ray extra is not installed: pip install -e '.[test,ray]'")

@@ -56,7 +56,7 @@ def test_stop_line_on_the_path():
 
 @pytest.fixture(scope="module")
 def ma(interaction_root):
-    from phmcts.sources import load_file
+    from phmcts.wiring.sources import load_file
     return load_file(str(interaction_root), "DR_USA_Intersection_MA", 0)
 
 
@@ -85,7 +85,7 @@ def test_the_leader_never_reads_the_recorded_future(ma):
 
 
 def test_scenes_on_the_junctions_name_a_start_frame_rule(interaction_root, capsys):
-    from phmcts.cli import main
+    from phmcts.commands.cli import main
     for scen in ("DR_USA_Intersection_MA", "DR_USA_Intersection_EP0"):
         assert main(["scenes", "--data-root", str(interaction_root), "--scenario", scen,
                      "--files", "0", "--json"]) == 0

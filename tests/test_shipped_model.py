@@ -5,7 +5,7 @@ import torch
 
 from models.checkpoint import read_checkpoint
 from models.predictor import EnsemblePredictor
-from phmcts.adapters import DEFAULT_CHECKPOINT
+from phmcts.wiring.adapters import DEFAULT_CHECKPOINT
 from training.evaluate import EVAL_STRIDE, constant_velocity, member_nll, score
 from training.windows import build_windows
 

@@ -135,7 +135,7 @@ def test_a_value_at_the_horizon_starts_a_car_at_rest():
 
 @pytest.mark.skipif(not os.environ.get("INTERACTION_ROOT"), reason="INTERACTION_ROOT not set")
 def test_junction_scenes_owe_stops_and_the_loop_keeps_them():
-    from phmcts import planning, sources
+    from phmcts.wiring import planning, sources
     from data.scene import build_scene
     fd = sources.load_file(os.environ["INTERACTION_ROOT"], "DR_USA_Intersection_MA", 0)
     owing = []

@@ -53,7 +53,7 @@ def test_a_layouts_files_are_the_same_wherever_written(tmp_path):
 def test_every_layout_is_a_scenario_with_contested_starts_and_a_split(tmp_path):
     import argparse
 
-    from phmcts.experiments.loops import contested_pairs
+    from phmcts.wiring.loops import contested_pairs
     write_layouts(tmp_path, list(LAYOUTS), 8)
     ds = Dataset.open(tmp_path)
     kinds = {}
@@ -73,7 +73,7 @@ def test_every_layout_is_a_scenario_with_contested_starts_and_a_split(tmp_path):
 
 
 def test_synth_writes_layouts_lists_them_and_refuses_a_bad_name(tmp_path, capsys):
-    from phmcts.cli import main
+    from phmcts.commands.cli import main
     assert main(["synth", "--list", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert [r["layout"] for r in rows] == list(LAYOUTS)

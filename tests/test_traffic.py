@@ -14,7 +14,7 @@ from planner.game.config import PlannerConfig
 from planner.game.game import game_arrays
 from planner.search.plan import plan
 from planner.game.safety import boxes_overlap, traffic_clear
-from phmcts import planning, sources
+from phmcts.wiring import planning, sources
 
 
 
@@ -207,7 +207,7 @@ def test_real_pairs_carry_their_traffic(interaction_root):
 
 
 def test_traffic_flags_refuse_bad_values(capsys):
-    from phmcts.cli import main
+    from phmcts.commands.cli import main
     for argv in (["plan", "--traffic", "oracle"], ["bench", "--traffic", "51"],
                  ["simulate", "--synthetic", "--setting", "both-egoistic", "--traffic", "x"]):
         code = main(argv)
@@ -218,7 +218,7 @@ def test_traffic_flags_refuse_bad_values(capsys):
 def test_bench_reports_the_traffic_ratio(capsys):
     import json
 
-    from phmcts.cli import main
+    from phmcts.commands.cli import main
     assert main(["bench", "--iterations", "2000", "--repeats", "2", "--traffic", "10",
                  "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
@@ -228,7 +228,7 @@ def test_bench_reports_the_traffic_ratio(capsys):
 def test_the_learned_loop_heuristic_sees_the_replayed_traffic(interaction_root):
     """With traffic, the closed loop's predictor takes the replayed vehicles' recorded
     histories as neighbours (as in training); without, only the other planned car."""
-    from phmcts import adapters
+    from phmcts.wiring import adapters
     from planner.loop.sim_record import Recorder
     fd = sources.load_file(str(interaction_root), "DR_USA_Roundabout_FT", 3)
     scene = sources.scene_of(fd, 2)

@@ -11,7 +11,7 @@ import torch
 
 from models.checkpoint import CheckpointError, load_members, read_checkpoint
 from models.predictor import EnsemblePredictor
-from phmcts.cli import main
+from phmcts.commands.cli import main
 
 TINY = ["--hidden", "16", "--epochs", "1", "--max-windows", "300", "--batch-size", "64",
         "--threads", "1"]
@@ -116,7 +116,7 @@ def test_resume_continues_and_refuses_to_overwrite(synthetic_dataset, tmp_path):
 def test_torchrun_two_processes(synthetic_dataset, tmp_path):
     env = dict(os.environ, OMP_NUM_THREADS="1")
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2",
-           "--master_port", "29517", "-m", "phmcts.cli", "train", "--data-root",
+           "--master_port", "29517", "-m", "phmcts.commands.cli", "train", "--data-root",
            str(synthetic_dataset), "--scenario", "SYN_Roundabout", "--out",
            str(tmp_path / "ddp.pt"), "--cache-dir", str(tmp_path / "c"), "--members", "1",
            *TINY]

@@ -40,7 +40,7 @@ MARGINS = (0.0, 0.01, 0.02, 0.05)
 def _table(root, scenario, split, n):
     """``(X [P, F], Y [P, G])``: features and each gamma pair's minJointFDE6."""
     from gamma_value import grid_fde, scenes
-    from phmcts import joint_eval as je
+    from phmcts.wiring import joint_eval as je
     from planner.game.config import PlannerConfig
     from planner.joint.modes import mode_scores
     cfg, grid = PlannerConfig(), list(itertools.product(GRID, GRID))

@@ -41,7 +41,7 @@ def main(root: str, scenario: str, split: str, n: int) -> None:
     from data.errors import DataError
     from data.scene import build_scene
     from gamma_value import scenes
-    from phmcts import planning
+    from phmcts.wiring import planning
     from phmcts.experiments.common import mean_ci
 
     def planned(fd, scene, gammas):

@@ -41,8 +41,8 @@ def scenes(root: str, scenario: str, split: str, n: int):
     """``(pair, file data, scene)`` of the first ``n`` crossing and merging pairs of
     ``split``, round-robin over its files (the experiments' pick)."""
     from data.scene import build_scene
-    from phmcts import sources
-    from phmcts.experiments.common import pair_from_json, select_pairs
+    from phmcts.wiring import sources
+    from phmcts.wiring.pairs import pair_from_json, select_pairs
     for pj in select_pairs(root, scenario, split, n, mining=sources.mining_of("cross,merge")):
         pair = pair_from_json(pj)
         fd = sources.load_file(root, scenario, pair.file)
@@ -51,12 +51,12 @@ def scenes(root: str, scenario: str, split: str, n: int):
 
 def grid_fde(w, gammas) -> float:
     """minJointFDE6 of the game's joint modes of the window ``w`` at ``gammas``."""
-    from phmcts import joint_eval as je
+    from phmcts.wiring import joint_eval as je
     return je.scores(w, je.joint_of(w, "game", tuple(map(float, gammas))))["minJointFDE6"]
 
 
 def main(root: str, scenario: str, split: str, n: int) -> None:
-    from phmcts import joint_eval as je
+    from phmcts.wiring import joint_eval as je
     from phmcts.experiments.common import mean_ci
     from planner.game.config import PlannerConfig
     from planner.joint.courtesy import courtesy_posterior

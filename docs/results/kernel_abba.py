@@ -48,7 +48,7 @@ def main(checkout: str, rounds: int = 60, fresh: bool = False, n: int = 30_000,
     sys.path.insert(0, str(_old_package(Path(checkout).resolve(), fresh)))
     import oldplanner.game.game as old_game_mod
     from oldplanner.search.search import search as old_search
-    from phmcts.plan_cmds import bench_problem
+    from phmcts.commands.plan_cmds import bench_problem
     from planner.game.game import game_arrays
     from planner.search.search import search
 

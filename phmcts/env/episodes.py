@@ -1,18 +1,18 @@
 """Where the environment's episodes come from, and how one starts (issue 46).
 
-An episode is a contested pair's start (:func:`phmcts.experiments.loops.contested_pairs`,
+An episode is a contested pair's start (:func:`phmcts.wiring.loops.contested_pairs`,
 the experiments' own selection: the free-drive gap at most ``max_gap``) of one of three
 sources, all read from a folder in the release layout:
 
 * no ``data_root`` and no ``scenario``: the embedded synthetic roundabout, its contested
-  variant (:func:`phmcts.sources.synthetic_file`, generator seeds ``0 .. SYNTHETIC_FILES -
+  variant (:func:`phmcts.wiring.sources.synthetic_file`, generator seeds ``0 .. SYNTHETIC_FILES -
   1``, each a file of scenario ``SYN_Roundabout``), written to a temporary folder;
 * ``scenario`` a layout of the synthetic family (:mod:`data.synth_layouts`), written
   likewise;
 * ``data_root`` and ``scenario``: the dataset's, from the ``split``'s files.
 
 :func:`start` sets up the loop of an episode as the experiments set up theirs
-(:func:`phmcts.experiments.loops.loop_setup`) and starts it with the controlled car
+(:func:`phmcts.wiring.loops.loop_setup`) and starts it with the controlled car
 driven from outside (:func:`planner.loop.closed_loop.start_loop`).
 """
 
@@ -41,7 +41,7 @@ class Catalogue:
             self.root, scenario = self._synthetic_default(), "SYN_Roundabout"
             split = "all"
         elif scenario in LAYOUTS:
-            from ..synth_sources import roots_of
+            from ..wiring.synth_sources import roots_of
             self.root = roots_of(None, (scenario,), self._temporary())[0][0]
         elif data_root is None or scenario is None:
             raise DataError("the environment needs data_root and scenario together (or "
@@ -58,7 +58,7 @@ class Catalogue:
             raise
 
     def _synthetic_default(self) -> str:
-        from ..sources import synthetic_scene
+        from ..wiring.sources import synthetic_scene
         self._temporary()
         for seed in range(SYNTHETIC_FILES):
             synthetic_scene(seed, contested=True).write(self._tmp, seed)
@@ -86,7 +86,7 @@ class Catalogue:
     def _select(self, pairs, max_gap: float) -> list[dict]:
         """Up to ``pairs`` contested pairs (at least one, else one line saying so), or
         ``pairs`` itself where it is a list of them (as the experiments pick them)."""
-        from ..experiments.loops import contested_pairs
+        from ..wiring.loops import contested_pairs
         if isinstance(pairs, (list, tuple)):
             if not pairs or not all(isinstance(p, dict) and "file" in p for p in pairs):
                 raise DataError("pairs= takes a count or a list of mined pairs (dicts)")
@@ -127,12 +127,12 @@ def start(cat: Catalogue, index: int, sim, heuristic, job: dict, world: bool,
     name of :data:`planner.game.config.HEURISTICS` or a user's predictor
     (:mod:`phmcts.env.predictors`), which guides instead of the ensemble; ``job``: the
     roles, gammas, seed, checkpoint and traffic view of
-    :func:`phmcts.experiments.loops.loop_setup`; ``world``: whether the recorded
+    :func:`phmcts.wiring.loops.loop_setup`; ``world``: whether the recorded
     vehicles are in the world (else none, whatever the view)."""
     from planner.loop.closed_loop import start_loop, stepper
     from planner.loop.loop_traffic import LoopTraffic
 
-    from ..experiments.loops import loop_setup
+    from ..wiring.loops import loop_setup
     named = not callable(heuristic)
     u = loop_setup(job | {"pair": cat.pairs[index], "pair_index": index,
                           "data_root": cat.root}, sim, heuristic if named else "none")

@@ -1,7 +1,7 @@
 """``parallel_env(players=3)``: a mined group of three as a PettingZoo ``ParallelEnv``
 (issue 46, item 2).
 
-The groups are the project's (:func:`phmcts.group_planning.groups_of`: three vehicles
+The groups are the project's (:func:`phmcts.wiring.group_planning.groups_of`: three vehicles
 of a file linked by mined pairs, in right-of-way order, ``simulate --agents 3``'s), taken
 round-robin over the ``split``'s files of ``data_root``'s ``scenario`` (the synthetic
 scenes have none: three cars there never meet). Agents ``"first"``, ``"second"`` and
@@ -35,9 +35,9 @@ def select_groups(root: str, scenario: str, split: str, n: int) -> list[dict]:
     least one, else one line saying so), each ``{"file", "group"}`` plus its JSON."""
     from data.dataset import Dataset
 
-    from ..experiments.common import round_robin
-    from ..group_planning import groups_of
-    from ..sources import load_file
+    from ..wiring.pairs import round_robin
+    from ..wiring.group_planning import groups_of
+    from ..wiring.sources import load_file
     ds = Dataset.open(root)
     ds.check_scenario(scenario)
     per_file = []
@@ -61,9 +61,9 @@ class GroupEpisode:
         from planner.loop.group_loop import start_group
         from planner.loop.loop_traffic import LoopTraffic
 
-        from ..group_planning import group_agents, group_scene_of
-        from ..planning import loop_traffic, planner_config
-        from ..sources import load_file
+        from ..wiring.group_planning import group_agents, group_scene_of
+        from ..wiring.planning import loop_traffic, planner_config
+        from ..wiring.sources import load_file
         self.fd = load_file(root, scenario, entry["file"])
         gs = group_scene_of(self.fd, entry["group"])
         self.agents = group_agents(gs, list(gammas), 3)

@@ -11,7 +11,7 @@ are wall times. This module runs them alike. Each run writes into ``--out DIR``:
   whole list) and the summary. It holds no wall time, so the same seeds and shards give
   the same file whether run whole or sharded and merged;
 * ``run.json`` — the command, the shard, the wall times and the machine's environment
-  (:mod:`phmcts.environment`), which no two runs share;
+  (:mod:`phmcts.wiring.provenance`), which no two runs share;
 * ``report.md`` and PNG figures;
 
 ``--traffic`` (every experiment; ``job["traffic"]``, default ``predicted``) is what the
@@ -36,9 +36,8 @@ from data.dataset import SPLITS
 from data.outputs import check_folder
 
 from . import (closed_loop, env_baselines, groups, heuristics, identifiability,
-               inference_value, joint,
-               opponent_model, search)
-from ..vocabulary import add_calibration_arg, add_traffic_arg, at_most
+    inference_value, joint, opponent_model, search)
+from ..wiring.vocabulary import add_calibration_arg, add_traffic_arg, at_most
 from .common import parse_shard, run_jobs, shard
 from .store import Journal, load_results, load_run, merged_records, resumed, write_json
 
@@ -100,7 +99,7 @@ def _publish(mod, out: Path, doc: dict, timings: list, command: str, spec,
              shards: list | None = None) -> None:
     """Write results.json, run.json (``environment``: this machine's record, and for a
     merge ``shard_environments``: each shard's) and the report."""
-    from ..environment import environment
+    from ..wiring.provenance import environment
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "results.json", doc)
     run = {"command": command, "shard": list(spec), "timings": timings,

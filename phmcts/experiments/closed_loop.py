@@ -42,17 +42,12 @@ from data.outputs import write_text
 from data.plotting import new_axes, save
 from planner.game.config import BELIEF_BY_S, BELIEF_TOL
 
-from .. import online
-from ..vocabulary import (
-    INFERENCE_SWITCHES,
-    PRESETS,
-    add_inference_args,
-    belief_of,
-    inference_config,
-    loop_law,
-)
+from ..wiring import online
+from ..wiring.vocabulary import (INFERENCE_SWITCHES, PRESETS, add_inference_args, belief_of,
+    inference_config, loop_law)
 from .common import ci_text as _ci, mean_ci, pair_settings
-from .loops import EXPECTED, add_loop_args, contested_pairs, loop_budget, run_loop, step_times
+from ..wiring.loops import (EXPECTED, add_loop_args, contested_pairs, loop_budget, run_loop,
+    step_times)
 
 HELP = "the three presets in closed loop: collisions, who passes first, gamma inference"
 QUICK_HELP = "2 pairs, 1 seed, 3 s loops of 2,000 iterations per plan"

@@ -1,7 +1,7 @@
 """``phmcts experiment env-baselines``: the environment's baselines on the same episodes
 (issue 46).
 
-Every contested pair (:func:`.loops.contested_pairs`) is an episode of
+Every contested pair (:func:`phmcts.wiring.loops.contested_pairs`) is an episode of
 :class:`phmcts.env.InteractionEnv` for each policy of the controlled car
 (:data:`phmcts.env.policies.POLICIES`: constant speed, IDM, MCTS, PH-MCTS) against each
 driver of the other car (:data:`planner.game.config.DRIVERS`: PH-MCTS at
@@ -27,7 +27,7 @@ from data.outputs import write_text
 from data.plotting import save
 
 from .common import mean_ci, pair_settings
-from .loops import add_contest_args, contested_pairs
+from ..wiring.loops import add_contest_args, contested_pairs
 
 HELP = "constant speed, IDM, MCTS and PH-MCTS driving the environment's car, per driver"
 QUICK_HELP = "2 pairs, 1 s episodes, 1,000 iterations per plan"
@@ -43,7 +43,7 @@ METRICS = ("ego_realised_reward", "ego_time_to_clear_s", "ego_progress_m",
 
 
 def add_args(p, positive_int) -> None:
-    from ..vocabulary import budget
+    from ..wiring.vocabulary import budget
     p.add_argument("--policies", default="constant-speed,idm,mcts,ph-mcts", metavar="LIST")
     p.add_argument("--drivers", default="ph-mcts,idm,log", metavar="LIST")
     p.add_argument("--predictors", default="learned", metavar="LIST",
@@ -62,7 +62,7 @@ def build(args) -> tuple[dict, list[dict]]:
     from planner.game.config import DRIVERS
 
     from ..env.policies import POLICIES
-    from ..vocabulary import choices
+    from ..wiring.vocabulary import choices
     policies = choices(args.policies, POLICIES, "policies")
     drivers = choices(args.drivers, DRIVERS, "drivers")
     predictors = choices(args.predictors, PREDICTORS, "predictors")

@@ -31,9 +31,10 @@ from data.plotting import new_axes, save
 from data.scene import build_group_scene
 from planner.game.config import GROUP_METHODS
 
-from .. import sources
-from ..vocabulary import GUIDING, budget
-from .common import ci_text as _ci, file_data, mean_ci, round_robin
+from ..wiring import sources
+from ..wiring.vocabulary import GUIDING, budget
+from ..wiring.pairs import file_data, round_robin
+from .common import ci_text as _ci, mean_ci
 
 HELP = "PH-MCTS against general MCTS on real groups of three, at M = 2 and 3"
 QUICK_HELP = "3 groups, 1 seed, 3,000 iterations"
@@ -67,7 +68,7 @@ def _parse(args) -> tuple[list[str], list[int]]:
 def select_groups(data_root: str, scenario: str, split: str, n: int) -> list[dict]:
     """``n`` groups round-robin over the split's files, as JSON (scenario added)."""
     ds = Dataset.open(data_root)
-    from ..group_planning import groups_of
+    from ..wiring.group_planning import groups_of
     per_file = [groups_of(file_data(data_root, scenario, f))
                 for f in ds.split_files(scenario, split)]
     chosen = round_robin(per_file, n)
@@ -113,7 +114,7 @@ def run_job(job: dict) -> dict:
     from planner.search.plan import action_indices, plan
     from planner.values.group_value import follower_value
 
-    from .. import group_planning as gp, planning
+    from ..wiring import group_planning as gp, planning
     torch.set_num_threads(1)
     fd, gs = group_scene(job)
     m = job["agents"]

@@ -18,7 +18,8 @@ from data.errors import DataError
 from data.outputs import write_text
 from data.plotting import save
 
-from .common import pair_settings, parse_iterations, select_pairs
+from ..wiring.pairs import select_pairs
+from .common import pair_settings, parse_iterations
 from .joint import error_rows, error_summary, errors_job, plot_errors
 from .search import DEFAULT_ITERATIONS, QUICK_ITERATIONS, plot_rewards, reward_table
 from .search_stats import summarise, wall_ms

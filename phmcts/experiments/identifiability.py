@@ -47,8 +47,8 @@ from data.outputs import write_text
 from data.plotting import new_axes, save
 from planner.game.config import BELIEF_BY_S, BELIEF_TOL
 
-from ..vocabulary import PRESETS, budget
-from .loops import add_contest_args, contested_pairs, parse_presets, run_loop
+from ..wiring.vocabulary import PRESETS, budget
+from ..wiring.loops import add_contest_args, contested_pairs, parse_presets, run_loop
 from .common import pair_settings
 
 HELP = "what the opponent's actions could tell of its gamma (ideal observer, per loop)"

@@ -1,6 +1,6 @@
 """``phmcts experiment inference-value``: does reading the other driver pay? (issue 44)
 
-Every contested pair (:func:`.loops.contested_pairs`) is run in closed loop, for each
+Every contested pair (:func:`phmcts.wiring.loops.contested_pairs`) is run in closed loop, for each
 gamma pair (the three presets, and ``--draws`` pairs drawn per pair from the prior: each
 gamma uniform on the inference's candidate grid, drawn from ``Generator([44, pair index,
 draw])``, so the draws read no outcome) and each *belief* of the ego
@@ -36,11 +36,12 @@ import numpy as np
 from data.contest import free_drive_gap_s
 from data.errors import DataError
 
-from ..vocabulary import (PRESETS, add_driver_arg, add_jerk_arg, add_law_source_args,
-                          inference_config, loop_law)
-from ..planning import replaced_outcome
+from ..wiring.vocabulary import (PRESETS, add_driver_arg, add_jerk_arg, add_law_source_args,
+    inference_config, loop_law)
+from ..wiring.planning import replaced_outcome
 from .common import pair_settings
-from .loops import EXPECTED, add_loop_args, contested_pairs, loop_budget, run_loop, step_times
+from ..wiring.loops import (EXPECTED, add_loop_args, contested_pairs, loop_budget, run_loop,
+    step_times)
 from .value_summary import ROLES, aggregate, report
 
 __all__ = ["HELP", "QUICK_HELP", "DEFAULT_PAIRS", "MODES", "TIMING_KEYS", "add_args", "build",

@@ -20,8 +20,9 @@ import numpy as np
 from data.outputs import write_text
 from data.plotting import new_axes, save
 
-from ..vocabulary import budget
-from .common import check_gamma, mean_ci, pair_settings, scene_for, select_pairs
+from ..wiring.vocabulary import budget
+from ..wiring.pairs import scene_for, select_pairs
+from .common import check_gamma, mean_ci, pair_settings
 
 HELP = "inferred vs predicted opponent trajectories against the ground truth"
 QUICK_HELP = "4 pairs, 2 seeds, 3,000 iterations"
@@ -65,7 +66,7 @@ def errors_job(job: dict, heuristic: str, noise_m: float | None = None) -> tuple
     """Plans ``job`` with ``heuristic``; returns (plan result, the opponent errors)."""
     import torch
 
-    from .. import planning
+    from ..wiring import planning
     torch.set_num_threads(1)
     fd, scene = scene_for(job)
     obstacles = planning.traffic_obstacles(job.get("traffic", "none"), fd, scene,

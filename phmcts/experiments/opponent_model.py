@@ -57,21 +57,12 @@ import numpy as np
 from data.outputs import write_text
 from planner.game.config import BELIEF_BY_S, BELIEF_TOL
 
-from ..vocabulary import PRESETS, add_law_args, add_searches_arg, budget, from_flags
-from .loops import add_contest_args, contested_pairs, loop_budget, run_loop
+from ..wiring.vocabulary import PRESETS, add_law_args, add_searches_arg, budget, from_flags
+from ..wiring.loops import add_contest_args, contested_pairs, loop_budget, run_loop
 from .common import pair_settings
 from .identifiability import GAMMAS, opponent_view
-from .opponent_law import (
-    FITS,
-    Law,
-    criteria,
-    evidence,
-    fit,
-    nll,
-    record_likelihood,
-    replay,
-    stack,
-)
+from .opponent_law import (FITS, Law, criteria, evidence, fit, nll, record_likelihood,
+    replay, stack)
 
 HELP = "how well the inference's law predicts the opponent; its rationality fitted by ML"
 QUICK_HELP = "1 pair, 1 seed, 1 s loops of 2,000 iterations"

@@ -34,19 +34,12 @@ from data.outputs import write_text
 from data.plotting import save
 from planner.game.config import HEURISTICS, METHODS, RANGE_SPACES
 
-from .. import planning
-from .loops import add_contest_args, contested_pairs
-from .common import check_gamma, pair_settings, parse_iterations, scene_for, select_pairs
-from .search_stats import (
-    by_game,
-    claims,
-    curves,
-    iterations_to,
-    paired_differences,
-    summarise,
-    vmax_ratio,
-    wall_ms,
-)
+from ..wiring import planning
+from ..wiring.loops import add_contest_args, contested_pairs
+from ..wiring.pairs import scene_for, select_pairs
+from .common import check_gamma, pair_settings, parse_iterations
+from .search_stats import (by_game, claims, curves, iterations_to, paired_differences,
+    summarise, vmax_ratio, wall_ms)
 
 HELP = "reward vs iterations, depth and visits per layer"
 QUICK_HELP = "4 pairs, 2 seeds, 3 budgets"
@@ -68,7 +61,7 @@ def parse_method(spec: str) -> tuple[str, str, str]:
 
 @lru_cache(maxsize=64)
 def _coupling(pair: str, data_root: str) -> dict:
-    """The pair's :func:`phmcts.planning.scene_coupling` (once per pair and process)."""
+    """The pair's :func:`phmcts.wiring.planning.scene_coupling` (once per pair and process)."""
     _, scene = scene_for({"pair": json.loads(pair), "data_root": data_root})
     cfg = planning.planner_config((scene.ego, scene.opponent))
     return planning.scene_coupling(scene, cfg).to_json()

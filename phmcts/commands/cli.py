@@ -24,7 +24,7 @@ import warnings
 from data.errors import DataError
 from data.outputs import check_file, check_folder, made_folder
 
-from .vocabulary import non_negative_int, positive_int
+from ..wiring.vocabulary import non_negative_int, positive_int
 
 
 class UsageError(DataError):
@@ -37,10 +37,10 @@ class _Parser(argparse.ArgumentParser):
 
 
 class _Version(argparse.Action):
-    """``--version``: the whole environment record (:mod:`phmcts.environment`)."""
+    """``--version``: the whole environment record (:mod:`phmcts.wiring.provenance`)."""
 
     def __call__(self, parser, namespace, values, option_string=None):
-        from .environment import version_text
+        from ..wiring.provenance import version_text
         print(version_text())
         raise _Shown
 
@@ -136,17 +136,17 @@ def build_parser() -> argparse.ArgumentParser:
     from . import sim_cmds
     sim_cmds.add_simulate(sub, positive_int, non_negative_int)
     sim_cmds.add_evaluate_joint(sub, positive_int, non_negative_int)
-    from . import law_cmds
-    law_cmds.add_train_law(sub, positive_int, non_negative_int)
-    from . import law_eval_cmds
-    law_eval_cmds.add_evaluate_law(sub, positive_int, non_negative_int)
-    from .experiments.cli import add_experiment
+    from ..law import train_cmd
+    train_cmd.add_train_law(sub, positive_int, non_negative_int)
+    from ..law import evaluate_cmd
+    evaluate_cmd.add_evaluate_law(sub, positive_int, non_negative_int)
+    from ..experiments.cli import add_experiment
     add_experiment(sub, positive_int, non_negative_int)
     return parser
 
 
 def _file_data(args):
-    from . import sources
+    from ..wiring import sources
     if args.data_root is None:
         return sources.synthetic_file(args.seed)
     if not args.scenario:
@@ -159,7 +159,7 @@ def _cmd_scenes(args) -> int:
 
     from data.dataset import Dataset, parse_file_list
 
-    from . import sources
+    from ..wiring import sources
     if not args.scenario:
         raise UsageError("--scenario is required")
     ds = Dataset.open(args.data_root)
@@ -200,7 +200,7 @@ def _cmd_scenes(args) -> int:
 def _print_groups(args, ds, files) -> int:
     from tqdm import tqdm
 
-    from . import group_planning, sources
+    from ..wiring import group_planning, sources
     groups = []
     for f in tqdm(files, desc="mining", unit="file", disable=None, file=sys.stderr):
         groups += group_planning.groups_of(sources.load_file(args.data_root, args.scenario, f))
@@ -265,7 +265,7 @@ def _map_error(path) -> str | None:
 def _cmd_show(args) -> int:
     from data.plotting import plot_scene, save
 
-    from . import sources
+    from ..wiring import sources
     check_file(args.out, what="figure")
     fd = _file_data(args)
     scene = sources.scene_of(fd, args.pair, path_source=args.path_source)
@@ -290,7 +290,7 @@ def _cmd_synth(args) -> int:
         raise UsageError("--out is required (unless --list)")
     names = None
     if args.layout:
-        from .synth_sources import parse_scenarios
+        from ..wiring.synth_sources import parse_scenarios
         names = list(LAYOUTS) if args.layout == "all" else parse_scenarios(args.layout)
         from data.synth_layouts import check_layouts
         check_layouts(names)

@@ -12,21 +12,9 @@ from data.constants import FRAME_DT
 from data.errors import DataError
 from data.outputs import check_file
 
-from .vocabulary import (
-    GUIDING,
-    HEURISTICS,
-    PRESETS,
-    add_inference_args,
-    add_calibration_arg,
-    add_driver_arg,
-    add_jerk_arg,
-    add_lateral_accel_arg,
-    add_traffic_arg,
-    belief_of,
-    budget,
-    inference_config,
-    loop_law,
-)
+from ..wiring.vocabulary import (GUIDING, HEURISTICS, PRESETS, add_inference_args,
+    add_calibration_arg, add_driver_arg, add_jerk_arg, add_lateral_accel_arg,
+    add_traffic_arg, belief_of, budget, inference_config, loop_law)
 
 
 def add_simulate(sub, positive_int, non_negative_int) -> None:
@@ -107,7 +95,7 @@ def _gammas(args) -> tuple[float, float]:
 
 
 def _sim_scene(args):
-    from . import sources
+    from ..wiring import sources
     if args.synthetic or args.data_root is None:
         if args.data_root is not None:
             raise DataError("--synthetic and --data-root exclude each other")
@@ -131,7 +119,7 @@ def _sim_scene(args):
 def cmd_simulate(args) -> int:
     from planner.loop.closed_loop import simulate
 
-    from . import adapters, online, planning
+    from ..wiring import adapters, online, planning
     ge, go = _gammas(args)
     if not 0 < args.duration <= 60:
         raise DataError("--duration must be in (0, 60] s")
@@ -189,7 +177,7 @@ def _loop_doc(args, res, scene, agents, cfg, sim, *, wall: float, traffic, cal) 
     from planner.loop.closed_loop import loop_joint
     from planner.loop.outcomes import pair_outcome
 
-    from . import online, planning
+    from ..wiring import online, planning
     from .loop_report import loop_summary
     doc = {"gamma_ego": agents[0].gamma, "gamma_opponent": agents[1].gamma,
            "collision": res.collision,
@@ -251,7 +239,7 @@ def joint_errors(fd, scene, heuristic: str, seed: int, pair_index: int, iteratio
                  checkpoint=None) -> dict:
     """ADE/FDE over the planning horizon of the inferred opponent trajectory and of the
     heuristic's most probable mode, both against the recorded positions."""
-    from . import planning
+    from ..wiring import planning
     _, d = planning.plan_errors(fd, scene, heuristic, iterations, seed, pair_index,
                                 checkpoint=checkpoint)
     return {k: (float(v.mean()), float(v[-1])) for k, v in d.items()}
@@ -291,8 +279,8 @@ def _joint_pairs(args) -> list[dict]:
     ``--pairs``), else ``--pairs`` validation pairs round-robin over the files."""
     from data.dataset import Dataset, parse_file_list
 
-    from . import sources
-    from .experiments.common import select_pairs
+    from ..wiring import sources
+    from ..wiring.pairs import select_pairs
     ds = Dataset.open(args.data_root)
     ds.check_scenario(args.scenario)
     mining = sources.mining_of(args.kinds)
@@ -318,8 +306,8 @@ def _evaluate_pairs(args, pairs: list[dict]) -> tuple[list, list]:
 
     from data.scene import build_scene
 
-    from . import sources
-    from .experiments.common import pair_from_json
+    from ..wiring import sources
+    from ..wiring.pairs import pair_from_json
     rows, joint = [], []
     for i, pj in enumerate(tqdm(pairs, desc="pairs", unit="pair", disable=None,
                                 file=sys.stderr)):
@@ -342,7 +330,7 @@ def _plot_joint(path: str, fd, scene, checkpoint) -> None:
     from data.plotting import save
     from planner.viz.joint_plot import plot_joint_modes
 
-    from . import joint_eval as je
+    from ..wiring import joint_eval as je
     w = je.pair_window(fd, scene, checkpoint)
     if w is None:
         raise DataError("--plot-pair: a driver's recording ends before the predictor's "
@@ -363,7 +351,7 @@ def _joint_row(fd, scene, checkpoint, noisy_rng=None) -> dict | None:
     ``noisy_rng`` (``--heuristic noisy-gt``) the marginals are the noisy ground truth
     and both courtesies 0.5 (a past window's noisy truth would reach past the start
     frame)."""
-    from . import joint_eval as je
+    from ..wiring import joint_eval as je
     t0 = time.perf_counter()
     w = je.pair_window(fd, scene, checkpoint, noisy_rng)
     if w is None:
@@ -381,8 +369,8 @@ def _joint_doc(rows: list) -> dict:
     | "game" | "game_gamma05" | "cover_only": {metric: {"mean", "ci95", "n"}},
     "game_minus_marginal" | "game_minus_game_gamma05" | "game_minus_cover_only": {metric:
     {...}}}``: means over the pairs with 95% intervals, and the paired differences."""
-    from .experiments.common import mean_ci
-    from .joint_eval import METHODS
+    from ..experiments.common import mean_ci
+    from ..wiring.joint_eval import METHODS
     rows = [r for r in rows if r is not None]
     keys = list(rows[0]["marginal"]) if rows else []
     ms = np.array([r["ms"] for r in rows])

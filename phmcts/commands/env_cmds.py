@@ -23,7 +23,7 @@ from data.errors import DataError
 
 
 def add_bench_env(sub, positive_int) -> None:
-    from .vocabulary import budget
+    from ..wiring.vocabulary import budget
     p = sub.add_parser("bench-env", help="the Gymnasium environment's speed, per driver")
     p.add_argument("--data-root", metavar="DIR",
                    help="INTERACTION folder (default: the synthetic roundabout)")
@@ -37,7 +37,7 @@ def add_bench_env(sub, positive_int) -> None:
 
 
 def _driver(args, opponent: str) -> dict:
-    from .env import InteractionEnv
+    from ..env import InteractionEnv
     env = InteractionEnv(data_root=args.data_root, scenario=args.scenario,
                          opponent=opponent, heuristic="learned" if opponent == "ph-mcts"
                          else "none", traffic="replay", traffic_view="log",
@@ -71,7 +71,7 @@ def cmd_bench_env(args) -> int:
     from planner.game.config import DRIVERS
 
     from .plan_cmds import bench_iterations_per_s
-    from .vocabulary import choices
+    from ..wiring.vocabulary import choices
     names = choices(args.opponents, DRIVERS, "opponents")
     if not 0 < args.duration <= 60:
         raise DataError("--duration must be in (0, 60] s")
@@ -79,7 +79,7 @@ def cmd_bench_env(args) -> int:
            "drivers": {n: _driver(args, n) for n in names},
            "planner_iterations_per_s": bench_iterations_per_s()}
     if args.json:
-        from .environment import environment
+        from ..wiring.provenance import environment
         print(json.dumps(doc | {"environment": environment()}))
         return 0
     for n, d in doc["drivers"].items():

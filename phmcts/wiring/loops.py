@@ -15,8 +15,8 @@ from data.contest import ContestConfig, contested_start
 from data.errors import DataError
 from data.scene import speed_limit_mps
 
-from ..vocabulary import PRESETS
-from .common import scene_for, select_pairs
+from .vocabulary import PRESETS
+from .pairs import scene_for, select_pairs
 
 
 EXPECTED = {"courteous-ego": "opponent", "courteous-opponent": "ego", "both-egoistic": "ego"}
@@ -36,7 +36,7 @@ def step_times(res) -> dict:
 def add_loop_args(p) -> None:
     """``--heuristic``, ``--iterations``, ``--duration`` and ``--max-gap``: the closed-loop
     experiments' loops."""
-    from ..vocabulary import GUIDING, budget
+    from .vocabulary import GUIDING, budget
     p.add_argument("--heuristic", choices=GUIDING, default="learned")
     p.add_argument("--iterations", type=budget, default=30000, help="per plan")
     p.add_argument("--duration", type=float, default=8.0, metavar="S")
@@ -97,7 +97,7 @@ class LoopRun(NamedTuple):
     heuristic: object
     wall_s: float
     traffic: object = None  # the loop's planner.loop.LoopTraffic
-    calibration: object = None  # its phmcts.online.LoopCalibration (None: offline)
+    calibration: object = None  # its phmcts.wiring.online.LoopCalibration (None: offline)
     cfg: object = None  # the loop's planner.game.config.PlannerConfig
 
 
@@ -122,7 +122,7 @@ def loop_setup(job: dict, sim, heuristic: str) -> LoopSetup:
     traffic, calibration, planner configuration, opponent driver and seed."""
     import torch
 
-    from .. import adapters, online, planning
+    from . import adapters, online, planning
     torch.set_num_threads(1)
     fd, scene = scene_for(job)
     if job.get("role", "leader") == "follower":  # the ego takes the follower's place
@@ -153,8 +153,8 @@ def run_loop(job: dict, sim, heuristic: str, observer=None, *, law=None,
     ``calibration``: default banded) as this experiment runs it, with the loop's seed
     ``seed * 10007 + pair index`` (or ``loop_seed``); one torch thread; ``observer``,
     ``law``, ``on_state``: see :func:`planner.loop.simulate`; with ``sim.opponent_driver
-    == "log"`` the opponent is its recording (:func:`phmcts.planning.replay_of`), with
-    ``"idm"`` the IDM driver (:func:`phmcts.planning.idm_of`)."""
+    == "log"`` the opponent is its recording (:func:`phmcts.wiring.planning.replay_of`), with
+    ``"idm"`` the IDM driver (:func:`phmcts.wiring.planning.idm_of`)."""
     import time
 
     from planner.loop.closed_loop import simulate

@@ -11,8 +11,8 @@ from data.dataset import Dataset
 from data.errors import DataError
 from data.outputs import check_file, check_folder
 
-from .adapters import DEFAULT_CHECKPOINT
-from .vocabulary import EVAL_CALIBRATIONS, LANE_ENCODERS, SPLITS
+from ..wiring.adapters import DEFAULT_CHECKPOINT
+from ..wiring.vocabulary import EVAL_CALIBRATIONS, LANE_ENCODERS, SPLITS
 
 
 def add_train(sub, positive_int, non_negative_int) -> None:

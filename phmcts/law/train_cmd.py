@@ -1,6 +1,6 @@
 """``phmcts train-law``: the learned law of the opponent, data and training from scratch.
 
-Round 0 runs :mod:`phmcts.law_data`'s loops on contested pairs of the scenario's
+Round 0 runs :mod:`phmcts.law.labels`'s loops on contested pairs of the scenario's
 *training* files with the search law and labels their states with searches of the
 opponent's own game; each relabelling round runs new loops with the previous round's
 learned law, labels them and refits on all rows (:mod:`training.law`). The checkpoint
@@ -44,8 +44,8 @@ def add_source_args(p, many: bool = False) -> None:
 
 
 def add_train_law(sub, positive_int, non_negative_int) -> None:
-    from .experiments.loops import add_contest_args
-    from .vocabulary import budget
+    from ..wiring.loops import add_contest_args
+    from ..wiring.vocabulary import budget
     p = sub.add_parser("train-law", help="learn the opponent's law of its first action "
                        "from the planner's own searches (resumable)")
     add_source_args(p, many=True)
@@ -87,7 +87,7 @@ def add_train_law(sub, positive_int, non_negative_int) -> None:
 
 
 def _settings(args) -> dict:
-    from .synth_sources import check_sources, parse_scenarios
+    from ..wiring.synth_sources import check_sources, parse_scenarios
     args.scenarios = parse_scenarios(args.scenario)
     check_sources(args.data_root, args.scenarios)
     if not 0 < args.duration <= 60:
@@ -95,7 +95,7 @@ def _settings(args) -> dict:
     if args.address and args.backend != "ray":
         raise DataError("--address needs --backend ray")
     if args.address:
-        from .experiments.ray_backend import check_address
+        from ..experiments.ray_backend import check_address
         check_address(args.address)
     if args.twin_every % args.label_every:
         raise DataError("--twin-every must be a multiple of --label-every")
@@ -112,10 +112,10 @@ def _settings(args) -> dict:
 
 
 def _run(jobs: list[dict], args, desc: str) -> list[dict]:
-    from .experiments.common import run_jobs
-    from .law_data import run_label_job
+    from ..experiments.common import run_jobs
+    from .labels import run_label_job
     if args.backend == "ray":
-        from .experiments.ray_backend import run_ray
+        from ..experiments.ray_backend import run_ray
         return run_ray(run_label_job, jobs, args.workers, desc, address=args.address)
     return run_jobs(run_label_job, jobs, args.workers, desc)
 
@@ -128,7 +128,7 @@ def _fit(rows: dict, args, torch_threads: int):
     from planner.inference.probing import GAMMA_INPUTS, N_PROBE, gamma_inputs
     from training.law import LawTrainConfig, fit_law
 
-    from .law_data import counts_of
+    from .labels import counts_of
     torch.set_num_threads(torch_threads)
     x = rows["x"]
     probed = args.probe_iterations > 0
@@ -179,8 +179,8 @@ def _source_pairs(args, work: Path, per_round: int) -> list[list[dict]]:
     """Per round, its pairs: the r-th ``per_round`` contested pairs of each scenario's
     training files, each with the ``data_root`` it is read from (the synthetic layouts
     written into ``work``/synthetic)."""
-    from .experiments.loops import contested_pairs
-    from .synth_sources import roots_of
+    from ..wiring.loops import contested_pairs
+    from ..wiring.synth_sources import roots_of
     rounds, per_source = args.rounds + 1, []
     for root, scenario in roots_of(args.data_root, args.scenarios, work / "synthetic"):
         ns = argparse.Namespace(**vars(args) | {"data_root": root, "scenario": scenario,
@@ -191,7 +191,7 @@ def _source_pairs(args, work: Path, per_round: int) -> list[list[dict]]:
 
 
 def cmd_train_law(args) -> int:
-    from .law_data import jobs_for, load_parts, part_ok
+    from .labels import jobs_for, load_parts, part_ok
     t0 = time.perf_counter()
     settings = _settings(args)
     out = check_file(args.out, (".pt",), "law checkpoint")
@@ -246,7 +246,7 @@ def _meta(args, settings: dict, rows: dict, pairs: list[dict], loops: int) -> di
     """The checkpoint's record of how it was made (without its wall time)."""
     from planner.inference.law import FEATURES
 
-    from .law_data import noise_floor
+    from .labels import noise_floor
     states = len({(int(g), int(k)) for g, k in zip(rows["group"], rows["step"])})
     # every row is one search (the loop's own opponent or a label search), every twin one
     # more: counted from the parts, so a resumed run counts the earlier runs' too

@@ -11,12 +11,12 @@ import numpy as np
 
 from data.errors import DataError
 
-from .law_cmds import add_source_args
+from .train_cmd import add_source_args
 
 
 def add_evaluate_law(sub, positive_int, non_negative_int) -> None:
-    from .experiments.loops import add_contest_args
-    from .vocabulary import SPLITS, budget
+    from ..wiring.loops import add_contest_args
+    from ..wiring.vocabulary import SPLITS, budget
     p = sub.add_parser("evaluate-law", help="the learned law against the search law and "
                        "a reference of many searches, and the belief's calibration")
     add_source_args(p)
@@ -49,9 +49,9 @@ def add_evaluate_law(sub, positive_int, non_negative_int) -> None:
 def _eval_jobs(args, pairs: list[dict]) -> tuple[list[dict], list[dict]]:
     from planner.inference.inference import InferenceConfig
 
-    from .experiments.loops import parse_presets
-    from .experiments.identifiability import parse_gammas
-    from .vocabulary import PRESETS
+    from ..wiring.loops import parse_presets
+    from ..experiments.identifiability import parse_gammas
+    from ..wiring.vocabulary import PRESETS
     presets, gammas = parse_presets(args.presets), parse_gammas(args.gammas)
     base = {"data_root": args.data_root, "checkpoint": args.checkpoint, "law": args.law,
             "iterations": args.iterations, "traffic": "none"}
@@ -100,7 +100,7 @@ def _difference(records: list[dict]) -> dict:
     """The learned law minus the search law, paired over loops (each loop's nats per
     observation at the truth and KL to the reference): ``{mean, ci95, n}`` each, the
     interval normal over loops."""
-    from .experiments.common import mean_ci
+    from ..experiments.common import mean_ci
 
     def per_loop(name: str, key: str) -> np.ndarray:
         if key == "nats":
@@ -141,16 +141,16 @@ def cmd_evaluate_law(args) -> int:
     if args.scenario not in LAYOUTS:
         return _evaluate(args)
     with tempfile.TemporaryDirectory(prefix="phmcts-synthetic-") as tmp:
-        from .synth_sources import roots_of
+        from ..wiring.synth_sources import roots_of
         args.data_root = roots_of(None, (args.scenario,), tmp)[0][0]
         return _evaluate(args)
 
 
 def _evaluate(args) -> int:
-    from . import adapters
-    from .experiments.loops import contested_pairs
-    from .experiments.common import run_jobs
-    from .law_eval import run_law_job, run_sbc_job, sbc_summary
+    from ..wiring import adapters
+    from ..wiring.loops import contested_pairs
+    from ..experiments.common import run_jobs
+    from .scores import run_law_job, run_sbc_job, sbc_summary
     from models.law_net import load_law
     if not args.data_root:
         raise DataError("--data-root is required (or set INTERACTION_ROOT) for a dataset's "
@@ -210,8 +210,8 @@ def _write_eval(out: Path, doc: dict, records: list, cal: list, command) -> None
     from data.outputs import write_text
     from data.plotting import save
 
-    from .experiments.store import write_json
-    from .law_plot import plot_calibration
+    from ..experiments.store import write_json
+    from .plot import plot_calibration
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "results.json", doc | {"command": command, "records": records,
                                             "calibration_records": cal})

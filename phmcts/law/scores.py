@@ -77,8 +77,8 @@ def run_law_job(job: dict) -> dict:
     from planner.game.config import PlannerConfig
     from planner.inference.inference import GammaEstimator, InferenceConfig
 
-    from . import adapters
-    from .experiments.loops import run_loop
+    from ..wiring import adapters
+    from ..wiring.loops import run_loop
     t0 = time.perf_counter()
     cfg, law = PlannerConfig(), adapters.opponent_law(job["law"])
     gammas = sorted(set(job["gammas"]) | {job["gamma_opponent"]})
@@ -133,8 +133,8 @@ def run_sbc_job(job: dict) -> dict:
     from planner.loop.closed_loop import SimConfig
     from planner.inference.inference import InferenceConfig
 
-    from . import adapters
-    from .experiments.loops import run_loop
+    from ..wiring import adapters
+    from ..wiring.loops import run_loop
     law = adapters.opponent_law(job["law"])
     grid = np.asarray(InferenceConfig().candidates, dtype=float)
     seen = {}

@@ -30,9 +30,9 @@ from planner.game.config import BELIEF_TOL, PlannerConfig
 from planner.search.plan import plan
 from planner.viz.plot import plot_search
 
-from . import adapters, planning
+from ..wiring import adapters, planning
 from .loop_report import seconds
-from .sources import FileData
+from ..wiring.sources import FileData
 
 ITERATIONS = 30000  # per plan, also in the closed loop (its inference needs the full budget)
 SETTING = "both-egoistic"
@@ -152,7 +152,7 @@ def _closed_loop(seed: int, out: Path, figures: list):
     from planner.loop.closed_loop import PRESETS, SimConfig, simulate
     from planner.viz.sim_plot import animate, plot_closed_loop
 
-    from .sources import scene_of, synthetic_file
+    from ..wiring.sources import scene_of, synthetic_file
     fd = synthetic_file(seed, contested=True)
     scene = scene_of(fd, 0)
     ego, opp = planning.agents(scene, *PRESETS[SETTING])

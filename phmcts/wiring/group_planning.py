@@ -3,7 +3,7 @@
 
 The ego is the group's first agent (it has the right of way over the others it meets);
 the heuristic predicts every other member, at the group's frame, as for a pair
-(:mod:`phmcts.planning`): ``learned`` — the ensemble on its recorded history;
+(:mod:`phmcts.wiring.planning`): ``learned`` — the ensemble on its recorded history;
 ``noisy-gt`` — its recorded future with N(0, 0.4^2) m noise, K = 6; ``none``.
 ``agents = 2`` plans the group's first two members alone (the pair inside the group).
 """

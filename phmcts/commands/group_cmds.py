@@ -11,7 +11,7 @@ from data.outputs import check_file
 
 
 def _group_source(args):
-    from . import group_planning, sources
+    from ..wiring import group_planning, sources
     if args.data_root is None or not args.scenario:
         raise DataError("a group game needs --data-root and --scenario (real groups)")
     if any(v is not None for v in (args.pair, args.ego, args.opponent, args.frame)):
@@ -26,7 +26,7 @@ def cmd_plan_group(args) -> int:
     from planner.search.plan import action_indices, plan
     from planner.values.group_value import follower_value
 
-    from . import group_planning, planning
+    from ..wiring import group_planning, planning
     _check_plan_group(args, GROUP_METHODS)
     fd, gs = _group_source(args)
     m = args.agents
@@ -92,7 +92,7 @@ def _group_predictions(args, fd, gs):
     from data.constants import FRAME_DT
     from planner.loop.skeleton import LoopHeuristic
 
-    from . import adapters, online, planning
+    from ..wiring import adapters, online, planning
     cal = online.loop_calibration(args.calibration, fd, gs.group.frame, gs.group.case_id,
                                   args.checkpoint)
     h = LoopHeuristic("learned", adapters.learned_group_heuristic(fd, gs, args.checkpoint)) \
@@ -111,9 +111,9 @@ def cmd_simulate_group(args, ge: float, go: float) -> int:
     from planner.loop.group_loop import simulate_group
     from planner.loop.outcomes import agent_outcomes
 
-    from . import group_planning, online, planning
+    from ..wiring import group_planning, online, planning
     from .loop_report import loop_summary, print_traffic, seconds
-    from .vocabulary import belief_of, inference_config
+    from ..wiring.vocabulary import belief_of, inference_config
     if args.agents != 3:
         raise DataError(f"--group needs --agents 3 (its whole group), got {args.agents}")
     if args.contested or args.synthetic:

@@ -11,8 +11,8 @@ from data.constants import FRAME_DT
 from data.errors import DataError
 from data.outputs import check_file
 
-from .vocabulary import (HEURISTICS, METHODS, RANGE_SPACES, add_lateral_accel_arg,
-                         add_traffic_arg, at_most, budget)
+from ..wiring.vocabulary import (HEURISTICS, METHODS, RANGE_SPACES, add_lateral_accel_arg,
+    add_traffic_arg, at_most, budget)
 
 
 def add_plan(sub, positive_int, non_negative_int) -> None:
@@ -60,7 +60,7 @@ def _scene(args):
     from data.mining import pair_for
     from data.scene import build_scene
 
-    from . import sources
+    from ..wiring import sources
     if args.data_root is None:
         fd = sources.synthetic_file(0)
     elif not args.scenario:
@@ -83,7 +83,7 @@ def _check_gamma(*values) -> None:
 
 
 def cmd_plan(args) -> int:
-    from . import planning
+    from ..wiring import planning
     _check_gamma(args.gamma_ego, args.gamma_opponent)
     if args.agents != 2 or args.group is not None:
         from .group_cmds import cmd_plan_group
@@ -153,7 +153,7 @@ def bench_problem(traffic: int = 0):
     from data.scene import build_scene
     from planner.game.config import PlannerConfig
 
-    from . import planning, sources
+    from ..wiring import planning, sources
     gen = generate(np.random.default_rng(0), SyntheticConfig(traffic=traffic))
     fd = sources.FileData("synthetic", 0, gen.tracks(), gen.road_map)
     pair = next(p for p in sources.mined(fd) if {p.ego_id, p.opponent_id} == {1, 2})
@@ -214,7 +214,7 @@ def cmd_bench(args) -> int:
                           "iterations_per_s": round(float(args.iterations / np.median(tt)), 1),
                           "ratio": round(float(np.median(t) / np.median(tt)), 3)}
     if args.json:
-        from .environment import environment
+        from ..wiring.provenance import environment
         print(json.dumps(doc | {"environment": environment()}))
         return 0
     print(f"{doc['iterations_per_s']:.0f} iterations/s; a {args.iterations}-iteration plan "
@@ -244,8 +244,8 @@ def cmd_bench_predictor(args) -> int:
     from models.features import windows
     from models.predictor import EnsemblePredictor
 
-    from . import sources
-    from .adapters import DEFAULT_CHECKPOINT
+    from ..wiring import sources
+    from ..wiring.adapters import DEFAULT_CHECKPOINT
     fd = sources.synthetic_file(0)
     pred = EnsemblePredictor.load(args.checkpoint or DEFAULT_CHECKPOINT, fd.road_map)
     s = windows(fd.tracks, pred.bank, pred.cfg.features, 1)

@@ -102,7 +102,7 @@ def add_lateral_accel_arg(p) -> None:
 
 def add_calibration_arg(p) -> None:
     """``--calibration banded|online`` of the loop's predictions (``simulate`` and the
-    experiments; :mod:`phmcts.online`)."""
+    experiments; :mod:`phmcts.wiring.online`)."""
     p.add_argument("--calibration", choices=LOOP_CALIBRATIONS, default="banded",
                    help="the predictions' covariances: the offline calibration as fitted, "
                         "or online (tracked from the recording's resolved predictions, "

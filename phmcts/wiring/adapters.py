@@ -13,7 +13,7 @@ import numpy as np
 
 from data.constants import FRAME_DT
 
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "ensemble_ft_ma.pt"
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "ensemble_ft_ma.pt"
 
 DEFAULT_LAW = DEFAULT_CHECKPOINT.parent / "law_multi.pt"  # FT, MA and six synthetic layouts
 

@@ -129,7 +129,7 @@ def loop_traffic(kind: str, fd: FileData, scene, duration_s: float, sim_dt: floa
     the world replays every other vehicle recorded over the loop and the planner's
     horizon; the planners see them as ``kind`` says (``predicted``: the ensemble at the
     loop's current frame, refreshed every ``every`` steps, fed to and scaled by
-    ``calibration``, a :class:`phmcts.online.LoopCalibration`, where one is given).
+    ``calibration``, a :class:`phmcts.wiring.online.LoopCalibration`, where one is given).
     Obstacles are put on the loop's clock (t = 0 at the start frame)."""
     from dataclasses import replace
 

@@ -121,14 +121,14 @@ class UniformLaw:
 
 def run_label_job(job: dict) -> dict:
     """Runs one job's loop with its labeller (the loop of ``experiment closed-loop``,
-    :func:`~phmcts.experiments.loops.run_loop`, with the job's own loop seed) and
+    :func:`~phmcts.wiring.loops.run_loop`, with the job's own loop seed) and
     writes its part (see the module docstring); returns ``{"rows", "steps", "wall_s"}``."""
     from planner.loop.closed_loop import SimConfig
     from planner.game.config import PlannerConfig
     from planner.inference.inference import InferenceConfig
 
-    from . import adapters
-    from .experiments.loops import run_loop
+    from ..wiring import adapters
+    from ..wiring.loops import run_loop
     t0 = time.perf_counter()
     probe_n = job.get("probe_iterations", 0)
     law = adapters.opponent_law(job["law"]) if job["law"] else UniformLaw(probe_n)
