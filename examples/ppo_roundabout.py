@@ -34,6 +34,8 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument("--iterations", type=int, default=30000, help="per PH-MCTS plan")
     p.add_argument("--eval-scenario", default="SYN_Roundabout_R20_A4")
     p.add_argument("--eval-pairs", type=int, default=8)
+    p.add_argument("--model", metavar="ZIP", help="score this trained model (its curve.json "
+                   "beside it) instead of training one")
     return p.parse_args(argv)
 
 
@@ -127,16 +129,30 @@ def plot_curve(points, ax=None):
     return ax.figure
 
 
+def trained(args, out: Path):
+    """``(model, curve, training wall s)``: trained now (model and curve saved under
+    ``out`` at once), or ``--model``'s with the curve saved beside it."""
+    if args.model:
+        from stable_baselines3 import PPO
+        saved = json.loads((Path(args.model).parent / "curve.json").read_text())
+        args.timesteps = saved["timesteps"]
+        return PPO.load(args.model, device="cpu"), saved["curve"], saved["train_wall_s"]
+    t0 = time.perf_counter()
+    model, points = train(args)
+    train_s = time.perf_counter() - t0
+    model.save(out / "ppo.zip")
+    (out / "curve.json").write_text(json.dumps({"curve": points, "train_wall_s": train_s,
+                                                 "timesteps": args.timesteps}))
+    return model, points, train_s
+
+
 def main(argv=None) -> None:
     from data.plotting import save
     from phmcts.experiments.env_baselines import aggregate, table_lines
     args = parse(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    model, points = train(args)
-    train_s = time.perf_counter() - t0
-    model.save(out / "ppo.zip")
+    model, points, train_s = trained(args, out)
     save(plot_curve(points), out / "learning_curve.png")
     records = evaluate(args, model)
     summary = aggregate(records, {"policies": ["constant-speed", "idm", "mcts", "ph-mcts",
@@ -148,7 +164,8 @@ def main(argv=None) -> None:
     text = "\n".join([
         "# PPO in the environment", "",
         f"Command: `python examples/ppo_roundabout.py --timesteps {args.timesteps} "
-        f"--out {args.out}`", "",
+        f"--out {args.out}`" + (f" (scored: `--model {args.model}`)" if args.model else ""),
+        "",
         f"Trained {args.timesteps} steps ({len(points)} episodes) in {train_s / 60:.1f} min "
         f"on one core; mean return of the first 25 episodes {first:.2f}, of the last 25 "
         f"{last:.2f}. Scored on {len(records) // 5} held-out episodes of "
