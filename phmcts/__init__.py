@@ -16,7 +16,7 @@ only downwards (tested):
 5. :mod:`phmcts.commands` — the command line (``phmcts = phmcts.commands.cli:main``).
 """
 
-from planner import _lazy_api
+from planner import _lazy_api  # noqa: F401  (the rooms' lazy public APIs)
 
 ROOMS = ("wiring", "env", "experiments", "law", "commands")
 """The rooms by floor, lowest first: a room imports only rooms before it."""
