@@ -22,9 +22,10 @@ def test_the_planner_is_rooms_with_few_files_at_the_top():
     assert rooms == sorted(ROOMS)
 
 
-@pytest.mark.parametrize("room", ROOMS)
+@pytest.mark.parametrize("room", [f"planner.{r}" for r in ROOMS] + [
+    f"phmcts.{r}" for r in ("wiring", "env", "experiments", "law", "commands")])
 def test_every_room_names_a_public_api_that_resolves(room):
-    mod = importlib.import_module(f"planner.{room}")
+    mod = importlib.import_module(room)
     assert mod.__doc__ and len(mod.__all__) >= 2
     for name in mod.__all__:
         assert getattr(mod, name) is not None
@@ -63,16 +64,6 @@ def test_the_composition_root_is_rooms_on_floors():
                 if other in floor and floor[other] > floor[room]:
                     up.append(f"{path.relative_to(ROOT)} -> {mod}")
     assert not up, up
-
-
-@pytest.mark.parametrize("room", ["wiring", "env", "experiments", "law", "commands"])
-def test_every_composition_room_names_a_public_api_that_resolves(room):
-    mod = importlib.import_module(f"phmcts.{room}")
-    assert mod.__doc__ and len(mod.__all__) >= 2
-    for name in mod.__all__:
-        assert getattr(mod, name) is not None
-    with pytest.raises(AttributeError):
-        getattr(mod, "no_such_name")
 
 
 def test_each_composition_room_imports_alone_in_a_fresh_process():

@@ -136,6 +136,8 @@ def build_parser() -> argparse.ArgumentParser:
     from . import sim_cmds
     sim_cmds.add_simulate(sub, positive_int, non_negative_int)
     sim_cmds.add_evaluate_joint(sub, positive_int, non_negative_int)
+    from . import train_joint
+    train_joint.add_train_joint(sub, positive_int, non_negative_int)
     from ..law import train_cmd
     train_cmd.add_train_law(sub, positive_int, non_negative_int)
     from ..law import evaluate_cmd

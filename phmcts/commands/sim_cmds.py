@@ -69,6 +69,8 @@ def add_evaluate_joint(sub, positive_int, non_negative_int) -> None:
     p.add_argument("--plot-pair", type=non_negative_int, default=0, metavar="I",
                    help="which of the evaluated pairs --plot draws (default 0)")
     p.add_argument("--json", action="store_true")
+    from .joint_cmds import add_protocol_args
+    add_protocol_args(p, positive_int)
     p.set_defaults(run=cmd_evaluate_joint)
 
 
@@ -246,6 +248,9 @@ def joint_errors(fd, scene, heuristic: str, seed: int, pair_index: int, iteratio
 
 
 def cmd_evaluate_joint(args) -> int:
+    if args.protocol == "multi-agent":
+        from .joint_cmds import cmd_multi_agent
+        return cmd_multi_agent(args)
     if args.plot:
         check_file(args.plot, what="figure")
     pairs = _joint_pairs(args)

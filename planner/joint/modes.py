@@ -38,6 +38,7 @@ from typing import NamedTuple
 import numpy as np
 
 from data.joint_metrics import JointPrediction, mode_overlaps
+from data.joint_select import greedy_cover
 from data.prediction import Prediction
 
 from ..game.config import PlannerConfig
@@ -60,10 +61,17 @@ def mode_egoism(pred: Prediction, start: np.ndarray, v0: float,
                 cfg: PlannerConfig) -> np.ndarray:
     """``[K]``: each mode's egoism in [0, 1] on the planner's grid (``start [2]`` m and
     ``v0`` m/s: the driver's present position and speed)."""
-    pts = pred.resample(cfg.dt, cfg.horizon).modes  # [K, N, 2]
-    prev = np.concatenate([np.broadcast_to(start, (pred.k, 1, 2)), pts[:, :-1]], 1)
+    return points_egoism(pred.resample(cfg.dt, cfg.horizon).modes, start, v0, cfg)
+
+
+def points_egoism(pts: np.ndarray, start: np.ndarray, v0: float,
+                  cfg: PlannerConfig) -> np.ndarray:
+    """``[K]``: :func:`mode_egoism` of ``K`` trajectories already on the planner's grid
+    (``pts [K, N, 2]``, the positions at ``dt, 2 dt, ...``)."""
+    k = len(pts)
+    prev = np.concatenate([np.broadcast_to(start, (k, 1, 2)), pts[:, :-1]], 1)
     v = np.linalg.norm(pts - prev, axis=-1) / cfg.dt  # [K, N]
-    a = np.diff(np.concatenate([np.full((pred.k, 1), v0), v], 1), axis=1) / cfg.dt
+    a = np.diff(np.concatenate([np.full((k, 1), v0), v], 1), axis=1) / cfg.dt
     r = cfg.reward
     eg = (r.theta[0] * np.exp(-r.alpha * a ** 2)
           + r.progress_weights(cfg.horizon) * (1 - np.exp(-r.beta * v ** 2)))
@@ -137,13 +145,7 @@ def cover(jp: JointPrediction, k: int) -> JointPrediction:
         return jp
     final = jp.modes[:, :, -1]  # [J, A, 2]
     dist = np.linalg.norm(final[:, None] - final[None, :], axis=-1).mean(-1)  # [J, J]
-    chosen, near = [], np.full(jp.j, np.inf)
-    for _ in range(k):
-        cost = (jp.probs[:, None] * np.minimum(near[:, None], dist)).sum(0)
-        cost[chosen] = np.inf
-        best = int(np.argmin(cost))
-        chosen.append(best)
-        near = np.minimum(near, dist[:, best])
+    chosen = greedy_cover(jp.probs, dist, k)
     owner = np.asarray(chosen)[np.argmin(dist[:, chosen], axis=1)]
     mass = np.array([jp.probs[owner == c].sum() for c in chosen])
     return JointPrediction(jp.modes[chosen], mass / mass.sum(), jp.covs[chosen], jp.dt,

@@ -1,0 +1,96 @@
+"""Choosing a case's joint modes from its agents' marginals (issue 47): numpy shared by
+the planner's joint predictor, the learned joint head's anchors and the composition
+root's ``evaluate-joint --protocol multi-agent``.
+
+The marginals ``m`` are a :class:`Marginals` (``modes [N, K, T, 2]``, ``probs [N, K]``, one
+row an agent); a *choice* ``[J, N]`` picks agent ``n``'s mode ``choice[j, n]`` in joint
+mode ``j``:
+
+* :func:`product_top`: the ``k`` most probable choices of the product of the marginals
+  (each agent's mode chosen independently), best first;
+* :func:`cover_choices`: ``k`` choices that cover the product's law, by
+  :func:`greedy_cover`'s rule (minimise the expected distance from a joint mode of the
+  law to the nearest chosen one, ``D`` the mean over the ``scored`` agents of the final
+  displacement); the product has ``K^N`` joint modes, so the cover is chosen over
+  ``draws`` choices drawn from it (and the product's ``k`` most probable), each drawn
+  one weighing ``1 / draws``.
+"""
+
+from __future__ import annotations
+
+import heapq
+from typing import NamedTuple
+
+import numpy as np
+
+K_JOINT = 6
+DRAWS = 512
+
+
+class Marginals(NamedTuple):
+    """Every agent's marginal: ``modes [N, K, T, 2]`` (m), ``probs [N, K]``."""
+
+    modes: np.ndarray
+    probs: np.ndarray
+
+
+def greedy_cover(weight: np.ndarray, dist: np.ndarray, k: int) -> list[int]:
+    """The ``k`` (at most ``J``) indices chosen greedily to minimise ``sum_j w_j min_{s in
+    S} D(j, s)`` (``weight [J]``, ``dist [J, J]``): :func:`cover`'s rule."""
+    chosen, near = [], np.full(len(weight), np.inf)
+    for _ in range(min(k, len(weight))):
+        cost = (weight[:, None] * np.minimum(near[:, None], dist)).sum(0)
+        cost[chosen] = np.inf
+        best = int(np.argmin(cost))
+        chosen.append(best)
+        near = np.minimum(near, dist[:, best])
+    return chosen
+
+
+def product_top(m, k: int = K_JOINT) -> np.ndarray:
+    """``[k, N]``: the ``k`` most probable mode choices of the product (best first; a
+    best-first search over each agent's modes sorted by probability)."""
+    order = np.argsort(-m.probs, axis=1, kind="stable")  # [N, K]
+    logp = np.log(np.maximum(np.take_along_axis(m.probs, order, 1), 1e-300))
+    n, kk = logp.shape
+    start = (0,) * n
+    heap, seen, out = [(-logp[:, 0].sum(), start)], {start}, []
+    while heap and len(out) < k:
+        neg, ranks = heapq.heappop(heap)
+        out.append(ranks)
+        for a in range(n):
+            if ranks[a] + 1 < kk:
+                nxt = ranks[:a] + (ranks[a] + 1,) + ranks[a + 1:]
+                if nxt not in seen:
+                    seen.add(nxt)
+                    heapq.heappush(heap, (neg + logp[a, ranks[a]] - logp[a, ranks[a] + 1],
+                                          nxt))
+    return np.take_along_axis(order, np.asarray(out).T, 1).T
+
+
+def product_draws(m: Marginals, rng: np.random.Generator, k: int = K_JOINT,
+                  draws: int = DRAWS) -> tuple[np.ndarray, np.ndarray]:
+    """``(choices [C, N], weight [C])``: the distinct choices among ``draws`` drawn from
+    the product (and its ``k`` most probable), each weighing its share of the draws."""
+    n, kk = m.probs.shape
+    drawn = np.stack([rng.choice(kk, size=draws, p=m.probs[a] / m.probs[a].sum())
+                      for a in range(n)], 1)  # [draws, N]
+    cand = np.unique(np.concatenate([product_top(m, k), drawn]), axis=0)  # [C, N]
+    weight = np.array([(drawn == c).all(1).sum() for c in cand], float)
+    return cand, weight / weight.sum()
+
+
+def final_distance(m: Marginals, cand: np.ndarray, scored: np.ndarray) -> np.ndarray:
+    """``[C, C]``: the mean over the ``scored`` agents of the final displacement between
+    the joint modes of two choices."""
+    final = m.modes[:, :, -1]  # [N, K, 2]
+    per_agent = np.linalg.norm(final[:, :, None] - final[:, None], axis=-1)  # [N, K, K]
+    return np.mean([per_agent[a][cand[:, a][:, None], cand[:, a][None]]
+                    for a in np.flatnonzero(scored)], 0)
+
+
+def cover_choices(m: Marginals, scored: np.ndarray, rng: np.random.Generator,
+                  k: int = K_JOINT, draws: int = DRAWS) -> np.ndarray:
+    """``[k, N]``: the mode choices that cover the product's law (module docstring)."""
+    cand, weight = product_draws(m, rng, k, draws)
+    return cand[greedy_cover(weight, final_distance(m, cand, scored), k)]

@@ -1,0 +1,88 @@
+"""The multi-agent track's table and figure from ``evaluate-joint --protocol multi-agent
+--json`` runs, one a scenario (issue 47).
+
+    for S in DR_USA_Roundabout_FT DR_USA_Roundabout_EP DR_USA_Intersection_MA \\
+             DR_USA_Intersection_EP0; do
+      phmcts evaluate-joint --protocol multi-agent --data-root $D --scenario $S \\
+        --cases 1000 --json > OUT/$S.json
+    done
+    python docs/results/multi_agent_table.py OUT/*.json --out docs/results/joint_multi_agent
+
+Writes ``report.md`` (per scenario, each method's metrics, mean ± 95% over cases, the
+paired differences and the time a case) and ``min_joint_fde.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+METRICS = ("minJointADE", "minJointFDE", "cross_collision_rate", "minJointMR",
+           "consistent_minJointMR")
+SHORT = {"DR_USA_Roundabout_FT": "FT", "DR_USA_Roundabout_EP": "EP",
+         "DR_USA_Intersection_MA": "MA", "DR_USA_Intersection_EP0": "EP0"}
+
+
+def cell(c: dict, digits: int = 3) -> str:
+    return f"{c['mean']:.{digits}f} ± {c['ci95']:.{digits}f}"
+
+
+def scenario_lines(doc: dict) -> list[str]:
+    name = SHORT.get(doc["scenario"], doc["scenario"])
+    out = [f"### {name} ({doc['cases']} cases, {doc['agents_per_case']:.1f} agents a case)",
+           "", "| method | " + " | ".join(METRICS) + " | ms a case |",
+           "| --- |" + " --- |" * (len(METRICS) + 1)]
+    for m, by in doc["methods"].items():
+        out.append(f"| {m} | " + " | ".join(cell(by[k]) for k in METRICS)
+                   + f" | {1000 * doc['time_per_case_s'][m]:.0f} |")
+    out += ["", "| paired difference | " + " | ".join(METRICS) + " |",
+            "| --- |" + " --- |" * len(METRICS)]
+    for d, by in doc["differences"].items():
+        out.append(f"| {d} | " + " | ".join(f"{by[k]['mean']:+.3f} ± {by[k]['ci95']:.3f}"
+                                            for k in METRICS) + " |")
+    return out + [""]
+
+
+def plot(docs: list[dict], ax=None):
+    """minJointFDE per method, one group of bars a scenario (95% intervals)."""
+    import matplotlib.pyplot as plt
+    if ax is None:
+        _, ax = plt.subplots(figsize=(7, 3.5))
+    methods = list(docs[0]["methods"])
+    w = 0.8 / len(methods)
+    for j, m in enumerate(methods):
+        mean = [d["methods"][m]["minJointFDE"]["mean"] for d in docs]
+        ci = [d["methods"][m]["minJointFDE"]["ci95"] for d in docs]
+        ax.bar(np.arange(len(docs)) + (j - (len(methods) - 1) / 2) * w, mean, w, yerr=ci,
+               capsize=2, label=m)
+    ax.set_xticks(range(len(docs)), [SHORT.get(d["scenario"], d["scenario"]) for d in docs])
+    ax.set_ylabel("minJointFDE (m)")
+    ax.legend(fontsize=7, ncols=3)
+    return ax.figure
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("runs", nargs="+")
+    p.add_argument("--out", required=True)
+    args = p.parse_args(argv)
+    docs = [json.loads(Path(r).read_text()) for r in args.runs]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    from data.plotting import save
+    save(plot(docs), out / "min_joint_fde.png")
+    lines = ["# Joint prediction on the multi-agent track's protocol", "",
+             "Commands: the module docstring of `docs/results/multi_agent_table.py`. "
+             "Mean ± 95% over cases; differences paired over the same cases.", ""]
+    for d in docs:
+        lines += scenario_lines(d)
+    lines += ["![minJointFDE](min_joint_fde.png)", ""]
+    (out / "report.md").write_text("\n".join(lines))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

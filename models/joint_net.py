@@ -1,0 +1,211 @@
+"""A learned joint predictor: scene-level modes over a case's agents, on top of the shipped
+ensemble's frozen marginals (issue 47).
+
+**Inputs** (:func:`case_inputs`, numpy), per agent ``i`` of a case, in its own frame at
+the present (x forward, positions x :data:`SCALE`): its recorded past ``[10, 2]``, the
+ensemble's ``K = 6`` marginal modes subsampled every 0.5 s ``[6, 6, 2]`` and their
+probabilities ``[6]``, its present pose and speed in the *scene frame* (the interesting
+agent's present position and heading: ``x, y`` / 20 m, the cosine and sine of its
+heading there, speed / 10 m/s) and whether it is the interesting agent: 104 numbers.
+The ensemble (encoder and decoder) is frozen: what is trained is this head alone.
+
+**Network** (``d`` = ``hidden``): each agent's inputs through an MLP to ``d``; two
+transformer layers over the case's agents (every agent attends to all, padding masked);
+``J`` learned scene-mode queries added to every agent's token, with the embedding of
+the scene mode's *anchor* (the agent's marginal mode that the covering selection of the
+product of marginals, :func:`data.joint_select.cover_choices`, picks for it in joint
+mode ``j``), and one more transformer layer over the agents *within* each scene mode,
+so that a scene mode is decided jointly. Each (mode, agent) token gives weights over
+the agent's six marginal modes (``softmax(g onehot(anchor) + f(z))``, ``g`` learned,
+starting at 2) and a residual: the agent's trajectory in scene mode ``j`` is ``sum_k
+w_jik m_ik + r_ji`` (agent frame, 30 steps of 0.1 s; the residual's last layer starts at
+zero), and each scene mode a logit from the mean of its agents' tokens. So training
+starts from the cover and learns what the marginals' product cannot: which agents'
+modes go together, and how far to move them.
+
+**Loss** (:func:`joint_loss`, joint winner-takes-all as in SceneTransformer / FJMP):
+the winning scene mode ``j* = argmin_j mean_i ADE_ji`` over the case's agents; its
+average displacement over every agent and step (m), plus cross-entropy on ``j*``, plus
+the cross-entropy of the winning mode's choice of each agent's marginal mode against
+the one nearest its truth (a direct signal for which agents' modes go together).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from data.cases import HISTORY
+
+SCALE = 0.1
+FUTURE = 30
+SUB = np.arange(4, FUTURE, 5)  # the marginal modes' points every 0.5 s
+N_FEATURES = HISTORY * 2 + 6 * len(SUB) * 2 + 6 + 5 + 1
+
+
+@dataclass(frozen=True)
+class JointConfig:
+    modes: int = 6
+    hidden: int = 128
+    heads: int = 4
+    marginal_modes: int = 6
+    anchor_gain: float = 2.0  # g's start (0: no anchors, the choice learned from nothing)
+
+    def __post_init__(self) -> None:
+        if not (1 <= self.modes <= 64 and self.hidden % self.heads == 0
+                and self.marginal_modes == 6):
+            raise ValueError("JointConfig: modes in [1, 64], hidden divisible by heads, "
+                             "six marginal modes")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _to_frame(xy: np.ndarray, origin: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """Points ``xy [N, ..., 2]`` in each agent's frame (``origin [N, 2]``, ``heading [N]``)."""
+    c, s = np.cos(heading), np.sin(heading)
+    shape = (len(origin),) + (1,) * (xy.ndim - 2)
+    d = xy - origin.reshape(*shape, 2)
+    c, s = c.reshape(shape), s.reshape(shape)
+    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
+
+
+def from_frame(xy: np.ndarray, origin: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """The inverse of :func:`_to_frame`: agent-frame points ``[..., N, T, 2]`` to the world."""
+    c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
+    x, y = xy[..., 0], xy[..., 1]
+    return np.stack([c * x - s * y, s * x + c * y], -1) + origin[:, None]
+
+
+def case_inputs(case, modes: np.ndarray, probs: np.ndarray, anchor: np.ndarray) -> dict:
+    """The network's inputs of a :class:`data.cases.Case`, its agents' marginals (``modes
+    [N, 6, 30, 2]`` world, ``probs [N, 6]``) and the anchors ``anchor [J, N]``: ``feat [N,
+    104]``, ``marg [N, 6, 30, 2]`` (agent frame, scaled), ``anchor [N, J]``, ``origin [N,
+    2]``, ``heading [N]``."""
+    now = HISTORY - 1
+    origin, heading = case.xy[:, now], case.psi[:, now]
+    past = _to_frame(case.xy[:, :HISTORY], origin, heading) * SCALE
+    marg = _to_frame(modes, origin, heading) * SCALE
+    e = case.interesting
+    rel = _to_frame(origin[None], origin[e:e + 1], heading[e:e + 1])[0] / 20.0
+    dh = heading - heading[e]
+    flag = np.zeros(case.n)
+    flag[e] = 1.0
+    feat = np.concatenate([past.reshape(case.n, -1), marg[:, :, SUB].reshape(case.n, -1),
+                           probs, rel, np.cos(dh)[:, None], np.sin(dh)[:, None],
+                           case.speed[:, now, None] / 10.0, flag[:, None]], 1)
+    return {"feat": feat.astype(np.float32), "marg": marg.astype(np.float32),
+            "anchor": np.asarray(anchor, np.int64).T.copy(), "origin": origin,
+            "heading": heading}
+
+
+def _layer(d: int, heads: int) -> nn.TransformerEncoderLayer:
+    return nn.TransformerEncoderLayer(d, heads, 2 * d, dropout=0.0, batch_first=True)
+
+
+class JointNet(nn.Module):
+    def __init__(self, cfg: JointConfig) -> None:
+        super().__init__()
+        self.cfg, d = cfg, cfg.hidden
+        self.embed = nn.Sequential(nn.Linear(N_FEATURES, d), nn.ReLU(), nn.Linear(d, d))
+        self.scene = nn.ModuleList([_layer(d, cfg.heads) for _ in range(2)])
+        self.queries = nn.Parameter(torch.randn(cfg.modes, d) * 0.1)
+        self.within = _layer(d, cfg.heads)
+        self.pick = nn.Linear(d, cfg.marginal_modes)
+        self.anchor = nn.Linear(cfg.marginal_modes, d)
+        self.gain = nn.Parameter(torch.tensor(float(cfg.anchor_gain)),
+                                 requires_grad=cfg.anchor_gain > 0)
+        self.residual = nn.Sequential(nn.Linear(d, d), nn.ReLU(), nn.Linear(d, FUTURE * 2))
+        nn.init.zeros_(self.residual[2].weight)
+        nn.init.zeros_(self.residual[2].bias)
+        self.logit = nn.Sequential(nn.Linear(d, d), nn.ReLU(), nn.Linear(d, 1))
+
+    def forward(self, feat, marg, mask, anchor):
+        """``feat [B, N, 104]``, ``marg [B, N, 6, 30, 2]``, ``mask [B, N]`` (True: an
+        agent), ``anchor [B, J, N]`` (marginal mode indices) -> ``traj [B, J, N, 30, 2]``
+        (agent frames, scaled) and ``logits [B, J]``."""
+        b, n, _ = feat.shape
+        j = self.cfg.modes
+        h = self.embed(feat)
+        for layer in self.scene:
+            h = layer(h, src_key_padding_mask=~mask)
+        onehot = nn.functional.one_hot(anchor, self.cfg.marginal_modes).float()
+        z = h[:, None] + self.queries[None, :, None] + \
+            (self.anchor(onehot) if self.cfg.anchor_gain > 0 else 0)
+        z = z.reshape(b * j, n, -1)
+        z = self.within(z, src_key_padding_mask=~mask.repeat_interleave(j, 0))
+        z = z.reshape(b, j, n, -1)
+        pick = self.pick(z) + self.gain * onehot  # [B, J, N, 6]
+        traj = torch.einsum("bjnk,bnktc->bjntc", torch.softmax(pick, -1), marg) + \
+            self.residual(z).reshape(b, j, n, FUTURE, 2)
+        m = mask[:, None, :, None].float()
+        pooled = (z * m).sum(2) / m.sum(2).clamp(min=1)
+        return traj, self.logit(pooled)[..., 0], pick
+
+
+def joint_loss(traj, logits, gt, mask, pick=None, marg=None):
+    """Joint winner-takes-all (module docstring): ``traj [B, J, N, 30, 2]``, ``gt [B, N,
+    30, 2]`` (agent frames, scaled), ``mask [B, N]``; with ``pick [B, J, N, 6]`` and
+    ``marg [B, N, 6, 30, 2]``, also the cross-entropy of the winning mode's choices
+    against each agent's nearest marginal mode (ADE). Returns ``(loss, j* [B])``."""
+    m = mask.float()
+    with torch.no_grad():
+        ade = (traj - gt[:, None]).norm(dim=-1).mean(-1)  # [B, J, N]
+        best = ((ade * m[:, None]).sum(-1) / m.sum(-1)[:, None]).argmin(1)
+    rows = torch.arange(len(best))
+    win = traj[rows, best]  # [B, N, 30, 2]
+    reg = ((win - gt).norm(dim=-1).mean(-1) * m).sum() / m.sum() / SCALE  # m
+    loss = reg + nn.functional.cross_entropy(logits, best)
+    if pick is not None:
+        with torch.no_grad():
+            near = (marg - gt[:, :, None]).norm(dim=-1).mean(-1).argmin(-1)  # [B, N]
+        ce = nn.functional.cross_entropy(pick[rows, best].transpose(1, 2), near,
+                                         reduction="none")
+        loss = loss + (ce * m).sum() / m.sum()
+    return loss, best
+
+
+FORMAT, VERSION = "phmcts-joint", 1
+
+
+def save_joint(path, cfg: JointConfig, net: JointNet, meta: dict):
+    """Writes the joint head atomically (format ``phmcts-joint``, version 1)."""
+    import json
+
+    from .checkpoint import save_doc
+    return save_doc(path, {"format": FORMAT, "version": VERSION, "config": cfg.to_dict(),
+                           "state": net.state_dict(),
+                           "meta": json.loads(json.dumps(meta, default=str))})
+
+
+def load_joint(path) -> tuple[JointNet, dict]:
+    """``(net, meta)`` of a joint checkpoint, validated (one line if unusable)."""
+    from .checkpoint import CheckpointError, load_doc
+    doc = load_doc(path, FORMAT, VERSION, "joint checkpoint")
+    try:
+        net = JointNet(JointConfig(**doc["config"]))
+        net.load_state_dict(doc["state"])
+        if not all(bool(torch.isfinite(t).all()) for t in net.state_dict().values()):
+            raise ValueError("weights that are not finite")
+    except (KeyError, TypeError, ValueError, RuntimeError) as e:
+        raise CheckpointError(f"{path}: invalid joint checkpoint "
+                              f"({type(e).__name__}: {str(e).splitlines()[0]})") from None
+    net.eval()
+    return net, doc.get("meta", {})
+
+
+@torch.inference_mode()
+def predict_joint(net: JointNet, case, modes: np.ndarray, probs: np.ndarray,
+                  anchor: np.ndarray):
+    """``(joint modes [J, N, 30, 2] world, probs [J])`` of a case from its agents'
+    marginals (``modes [N, 6, 30, 2]`` world, ``probs [N, 6]``) and anchors ``[J, N]``."""
+    x = case_inputs(case, modes, probs, anchor)
+    traj, logits, _ = net(torch.from_numpy(x["feat"])[None], torch.from_numpy(x["marg"])[None],
+                       torch.ones(1, case.n, dtype=torch.bool),
+                       torch.from_numpy(x["anchor"].T.copy())[None])
+    local = traj[0].double().numpy() / SCALE  # [J, N, 30, 2]
+    world = np.stack([from_frame(t, x["origin"], x["heading"]) for t in local])
+    return world, torch.softmax(logits[0].double(), -1).numpy()

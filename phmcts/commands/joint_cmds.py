@@ -1,0 +1,138 @@
+"""``phmcts evaluate-joint --protocol multi-agent``: every agent of a case predicted
+jointly, scored by the INTERPRET multi-agent track's metrics (issue 47).
+
+The cases are :func:`data.cases.cut_cases`' of the split's files, taken round-robin over
+the files (the first of every file, then the second, ...) up to ``--cases``; each
+method's six joint modes (:mod:`phmcts.wiring.multi_agent`) are scored by
+:func:`data.multi_agent_metrics.case_scores`. The summary gives per method and metric
+``{mean, ci95, n}`` over cases and per compared pair ``differences.<a>_minus_<b>`` the
+paired mean and 95% interval over the same cases; ``time_per_case_s`` each method's
+wall time a case beyond the shared marginals.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+import numpy as np
+
+from data.errors import DataError
+
+METHODS = ("product", "cover_only", "learned", "game", "game_rescored")
+COMPARED = (("cover_only", "product"), ("learned", "cover_only"), ("game", "cover_only"),
+            ("game_rescored", "learned"))
+
+
+def add_protocol_args(p, positive_int) -> None:
+    p.add_argument("--protocol", choices=("pairs", "multi-agent"), default="pairs",
+                   help="pairs: mined pairs at their start frames (the default); "
+                        "multi-agent: the INTERPRET multi-agent track's cases and metrics")
+    p.add_argument("--cases", type=positive_int, default=300,
+                   help="multi-agent: how many cases (round-robin over the files)")
+    p.add_argument("--split", default="val", help="multi-agent: the files' split")
+    p.add_argument("--joint-checkpoint", metavar="PATH",
+                   help="multi-agent: the learned joint predictor (default: shipped, "
+                        "checkpoints/joint_ft_ma.pt)")
+
+
+def select_cases(data_root: str, scenario: str, split: str, n: int, files=None) -> list:
+    """``[(file data, case)]``: up to ``n`` cases round-robin over the files (at least one,
+    else one line saying so)."""
+    from data.cases import cut_cases
+    from data.dataset import Dataset
+
+    from ..wiring.pairs import round_robin
+    from ..wiring.sources import load_file
+    ds = Dataset.open(data_root)
+    ds.check_scenario(scenario)
+    names = files if files is not None else ds.split_files(scenario, split)
+    per_file = []
+    for f in names:
+        fd = load_file(data_root, scenario, f)
+        per_file.append([(fd, c) for c in cut_cases(fd.tracks, f)])
+    chosen = round_robin(per_file, n)
+    if not chosen:
+        raise DataError(f"no case of three or more fully observed vehicles in the {split} "
+                        f"split of {scenario}")
+    return chosen
+
+
+def case_record(fd, case, index, args, rng) -> dict:
+    """One case's scores per method and each method's time (s)."""
+    from data.multi_agent_metrics import case_scores, truth_collides
+
+    from ..wiring import multi_agent as ma
+    t0 = time.perf_counter()
+    m = ma.case_marginals(fd, case, args.checkpoint, index)
+    rec = {"case": case.to_json(), "agents": case.n, "truth_collides": truth_collides(case),
+           "marginals_s": time.perf_counter() - t0, "scores": {}, "time_s": {}}
+    t = time.perf_counter()
+    drawn = ma.candidates(m, rng)
+    cover = ma.joint_of(m, ma.cover_only(m, case.scored, drawn))
+    t_cover = time.perf_counter() - t
+    t = time.perf_counter()
+    learned = ma.learned_joint(args.joint_checkpoint, case, m, ma.cover_only(
+        m, case.scored, drawn))[0]
+    t_learned = time.perf_counter() - t + t_cover
+    made = {"product": lambda: ma.joint_of(m, ma.product_top(m)),
+            "cover_only": lambda: cover, "learned": lambda: learned,
+            "game": lambda: ma.game(m, case, drawn),
+            "game_rescored": lambda: ma.game_rescored(case, learned, cover)}
+    base = {"product": 0.0, "cover_only": t_cover, "learned": t_learned,
+            "game": t_cover, "game_rescored": t_learned}
+    for name in METHODS:
+        t = time.perf_counter()
+        modes = made[name]()
+        rec["time_s"][name] = time.perf_counter() - t + base[name]
+        rec["scores"][name] = case_scores(modes, case)
+    return rec
+
+
+def summary(records: list[dict]) -> dict:
+    """The ``--json`` document's methods, differences and times (module docstring)."""
+    from data.multi_agent_metrics import METRICS
+
+    from ..experiments.common import mean_ci
+    methods = {m: {k: mean_ci([r["scores"][m][k] for r in records]) for k in METRICS}
+               for m in METHODS}
+    diffs = {f"{a}_minus_{b}": {k: {key: v for key, v in mean_ci(
+        [r["scores"][a][k] - r["scores"][b][k] for r in records]).items() if key != "n"}
+        for k in METRICS} for a, b in COMPARED}
+    times = {m: float(np.mean([r["time_s"][m] + r["marginals_s"] for r in records]))
+             for m in METHODS}
+    return {"methods": methods, "differences": diffs, "time_per_case_s": times}
+
+
+def cmd_multi_agent(args) -> int:
+    from tqdm import tqdm
+
+    from data.dataset import parse_file_list
+    from models.features import frame_index
+    files = parse_file_list(args.files) if args.files else None
+    cases = select_cases(args.data_root, args.scenario, args.split, args.cases, files)
+    t0, records, index = time.perf_counter(), [], {}
+    for i, (fd, case) in enumerate(tqdm(cases, desc="cases", unit="case", disable=None,
+                                        file=sys.stderr)):
+        ix = index.setdefault(case.file, frame_index(fd.tracks))
+        rng = np.random.default_rng([args.seed, case.file, case.frame])
+        records.append(case_record(fd, case, ix, args, rng))
+    doc = {"protocol": "multi-agent", "scenario": args.scenario, "split": args.split,
+           "cases": len(records), "agents_per_case": float(np.mean([r["agents"] for r in records])),
+           "truth_cross_collision_rate": float(np.mean([r["truth_collides"] for r in records])),
+           **summary(records), "seed": args.seed,
+           "wall_time_s": round(time.perf_counter() - t0, 2)}
+    if args.json:
+        print(json.dumps(doc))
+        return 0
+    print(f"{doc['cases']} cases of {args.scenario} ({args.split}), "
+          f"{doc['agents_per_case']:.1f} agents a case")
+    for m, by in doc["methods"].items():
+        print(f"  {m:>12}: " + "  ".join(f"{k} {v['mean']:.3f} ± {v['ci95']:.3f}"
+                                         for k, v in by.items())
+              + f"  ({1000 * doc['time_per_case_s'][m]:.0f} ms a case)")
+    for d, by in doc["differences"].items():
+        print(f"  {d}: " + "  ".join(f"{k} {v['mean']:+.3f} ± {v['ci95']:.3f}"
+                                     for k, v in by.items()))
+    return 0

@@ -1,0 +1,93 @@
+"""``phmcts train-joint``: the learned joint predictor's head on the training files'
+cases, over the shipped ensemble's frozen marginals (issue 47; :mod:`training.joint`)."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+from data.errors import DataError
+
+DEFAULT_OUT = "checkpoints/joint_ft_ma.pt"
+
+
+def add_train_joint(sub, positive_int, non_negative_int) -> None:
+    p = sub.add_parser("train-joint", help="train the learned joint predictor (scene-level "
+                       "modes over a case's agents) on the ensemble's frozen marginals")
+    p.add_argument("--data-root", required=True, metavar="DIR")
+    p.add_argument("--scenario", default="DR_USA_Roundabout_FT,DR_USA_Intersection_MA",
+                   metavar="LIST", help="the scenarios whose training files it learns from")
+    p.add_argument("--checkpoint", metavar="PATH", help="the ensemble (default: shipped)")
+    p.add_argument("--out", default=DEFAULT_OUT, metavar="PATH")
+    p.add_argument("--epochs", type=positive_int, default=30)
+    p.add_argument("--stride", type=positive_int, default=10, metavar="FRAMES")
+    p.add_argument("--seed", type=non_negative_int, default=0)
+    p.add_argument("--anchor-gain", type=float, default=2.0, metavar="G",
+                   help="how firmly a scene mode starts at the cover's choice (0: no anchor)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=cmd_train_joint)
+
+
+def _items(args, scenarios) -> tuple[list, list, dict]:
+    """``(train, dev, counts)``: every training file's cases, every tenth file's the dev
+    share."""
+    from tqdm import tqdm
+
+    from data.dataset import Dataset
+    from training.joint import file_items
+
+    from ..wiring.adapters import DEFAULT_CHECKPOINT, predictor_for
+    from ..wiring.sources import load_file
+    ds = Dataset.open(args.data_root)
+    train, dev, counts = [], [], {}
+    for sc in scenarios:
+        ds.check_scenario(sc)
+        files = ds.split_files(sc, "train")
+        for i, f in enumerate(tqdm(files, desc=sc, unit="file", disable=None,
+                                   file=sys.stderr)):
+            fd = load_file(args.data_root, sc, f)
+            pred = predictor_for(str(args.checkpoint or DEFAULT_CHECKPOINT), fd.road_map)
+            items = file_items(fd.tracks, f, pred, args.stride)
+            (dev if i % 10 == 9 else train).extend(items)
+        counts[sc] = len(files)
+    if not train:
+        raise DataError(f"no training case in {', '.join(scenarios)}")
+    return train, dev, counts
+
+
+def cmd_train_joint(args) -> int:
+    from data.outputs import check_file
+    from models.joint_net import JointConfig, save_joint
+    from training.joint import JointTrainConfig, fit, n_parameters
+
+    from ..wiring.provenance import environment
+    check_file(args.out, suffixes=(".pt",), what="checkpoint")
+    scenarios = tuple(s.strip() for s in args.scenario.split(",") if s.strip())
+    t0 = time.perf_counter()
+    train, dev, files = _items(args, scenarios)
+    t_data = time.perf_counter() - t0
+    cfg, tc = JointConfig(anchor_gain=args.anchor_gain), JointTrainConfig(epochs=args.epochs, stride=args.stride,
+                                              seed=args.seed)
+
+    def show(h):
+        if not args.json:
+            print(f"epoch {h['epoch']:>3}: loss {h['train_loss']:.4f}, dev minJointFDE "
+                  f"{h['dev_minJointFDE']:.3f} m", file=sys.stderr)
+    net, history = fit(train, dev, cfg, tc, show)
+    wall = time.perf_counter() - t0
+    meta = {"scenarios": scenarios, "training_files": files, "train_cases": len(train),
+            "dev_cases": len(dev), "agents": int(sum(len(x["feat"]) for x in train)),
+            "train_config": tc.__dict__, "trained_parameters": n_parameters(net),
+            "ensemble": str(args.checkpoint or "shipped (checkpoints/ensemble_ft_ma.pt)"),
+            "history": history, "data_s": round(t_data, 1), "wall_s": round(wall, 1),
+            "environment": environment()}
+    save_joint(args.out, cfg, net, meta)
+    doc = {k: meta[k] for k in ("scenarios", "train_cases", "dev_cases", "agents",
+                                "trained_parameters", "data_s", "wall_s")} | {
+        "out": args.out, "final": history[-1]}
+    print(json.dumps(doc) if args.json else
+          f"wrote {args.out}: {doc['train_cases']} cases ({doc['agents']} agents), "
+          f"{doc['trained_parameters']} parameters trained, {wall / 60:.1f} min; dev "
+          f"minJointFDE {history[-1]['dev_minJointFDE']:.3f} m")
+    return 0

@@ -1,0 +1,108 @@
+"""Joint prediction of a whole case on the multi-agent track's protocol (issue 47): the
+cases (:func:`data.cases.cut_cases`) of a split, every agent's learned marginal at the
+case's present frame, and the joint predictors built from them, each giving six joint
+modes ``[6, N, 30, 2]`` scored by :mod:`data.multi_agent_metrics`.
+
+* ``product``: the six most probable joint modes of the product of the marginals
+  (:func:`data.joint_select.product_top`);
+* ``cover_only``: six joint modes that cover the product's law (the pair protocol's
+  covering selection over ``N`` agents, :func:`data.joint_select.cover_choices`);
+* ``learned``: the learned joint predictor's six scene-level modes over the same
+  marginals, anchored on the cover's (:mod:`models.joint_net`).
+
+Nothing after the present frame decides an input: the marginals read the recorded past
+only, the interesting agent is the present's (:func:`data.cases.most_interactive`) and
+the futures are scored only.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from data import joint_select as js
+from data.cases import Case
+from data.joint_select import K_JOINT, Marginals
+
+_JOINT: dict = {}
+
+
+def case_marginals(fd, case: Case, checkpoint=None, index=None) -> Marginals:
+    """The ensemble's :class:`data.joint_select.Marginals` of the case's agents at its
+    present (one batch; ``[N, 6, 30, 2]``, the first 3 s); ``index``: a
+    :func:`models.features.frame_index` of the file, reused across its cases."""
+    from models.features import samples_at
+
+    from .adapters import DEFAULT_CHECKPOINT, predictor_for
+    pred = predictor_for(str(checkpoint or DEFAULT_CHECKPOINT), fd.road_map)
+    samples = samples_at(fd.tracks, list(case.track_ids), case.frame, pred.bank,
+                         pred.cfg.features, case.case_id, index)
+    modes, probs, _ = pred.predict_arrays(samples)
+    return Marginals(modes[:, :, :30], probs)
+
+
+def joint_of(m: Marginals, choice: np.ndarray) -> np.ndarray:
+    """``[J, N, T, 2]``: the joint modes that take agent ``n``'s mode ``choice[j, n]``."""
+    n = m.modes.shape[0]
+    return m.modes[np.arange(n)[None], choice]
+
+
+def product_top(m: Marginals, k: int = K_JOINT) -> np.ndarray:
+    """:func:`data.joint_select.product_top`."""
+    return js.product_top(m, k)
+
+
+def candidates(m: Marginals, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The product's drawn choices and their weights (:func:`data.joint_select.product_draws`,
+    512 draws), shared by ``cover_only`` and ``game``."""
+    return js.product_draws(m, rng)
+
+
+def cover_only(m: Marginals, scored: np.ndarray, drawn: tuple) -> np.ndarray:
+    """``[6, N]``: the choices that cover the product's law over ``drawn``
+    (:func:`candidates`)."""
+    cand, weight = drawn
+    return cand[js.greedy_cover(weight, js.final_distance(m, cand, scored), K_JOINT)]
+
+
+def present(case: Case) -> tuple:
+    """The drivers' present ``(positions [N, 2], headings [N], speeds [N], sizes [N, 2])``."""
+    from data.cases import HISTORY
+    now = HISTORY - 1
+    return case.xy[:, now], case.psi[:, now], case.speed[:, now], case.sizes
+
+
+def game(m: Marginals, case: Case, drawn: tuple) -> np.ndarray:
+    """``[6, N, 30, 2]``: the game's law over the product's drawn joint modes (its
+    probabilities the prior), unsafe ones filtered, then covered
+    (:func:`planner.joint.rescore.game_select`, all N drivers in one game)."""
+    from planner.game.config import PlannerConfig
+    from planner.joint.rescore import game_select
+    cand, weight = drawn
+    modes = joint_of(m, cand)
+    return modes[game_select(modes, weight, present(case), case.scored, PlannerConfig())]
+
+
+def game_rescored(case: Case, learned: np.ndarray, cover: np.ndarray) -> np.ndarray:
+    """``[6, N, 30, 2]``: six of the learned joint predictor's and the cover's joint modes
+    (12 candidates, alike a priori) kept by the game's law and safety
+    (:func:`planner.joint.rescore.game_select`)."""
+    from planner.game.config import PlannerConfig
+    from planner.joint.rescore import game_select
+    modes = np.concatenate([learned, cover])
+    keep = game_select(modes, np.full(len(modes), 1.0 / len(modes)), present(case),
+                       case.scored, PlannerConfig())
+    return modes[keep]
+
+
+def learned_joint(checkpoint, case: Case, m: Marginals, anchor: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The learned joint predictor's ``(modes [6, N, 30, 2], probs [6])`` of the case,
+    anchored on the choices ``anchor [6, N]`` (the cover's); ``checkpoint``: a joint
+    head (None: the shipped one), loaded once a process."""
+    from models.joint_net import load_joint, predict_joint
+
+    from .adapters import DEFAULT_JOINT
+    path = str(checkpoint or DEFAULT_JOINT)
+    if path not in _JOINT:
+        _JOINT[path] = load_joint(path)[0]
+    return predict_joint(_JOINT[path], case, m.modes, m.probs, anchor)

@@ -1,0 +1,76 @@
+"""The game as a re-scorer of a case's candidate joint modes (issue 47, method
+``game_rescored``).
+
+A case of ``N`` drivers has candidate joint modes ``modes [C, N, T, 2]`` (T steps of 0.1
+s) from some joint predictor. The game reads each with its own rules, as the pair's
+joint modes are read (:mod:`planner.joint.modes`), over all ``N`` drivers:
+
+* **safety as the filter**: a candidate in which two drivers' boxes, grown by the
+  collision margin, overlap at some step (headings along the motion) is unsafe; unsafe
+  candidates get no weight unless every candidate is unsafe;
+* **the law as the weights**: every driver's egoism along its trajectory on the
+  planner's grid (:func:`planner.joint.modes.points_egoism`), each driver's reward at
+  the courtesy ``gamma`` ``gamma eg_i + (1 - gamma) mean_{j != i} eg_j``, and the
+  candidate's weight ``w_c ∝ prior_c exp(lambda mean_i R_i)`` (``lambda`` the pair
+  game's rationality, fitted on FT training pairs, never on the cases);
+* :func:`game_select` then keeps ``k`` candidates that cover that law
+  (:func:`data.joint_select.greedy_cover`, ``D`` the mean over the scored drivers of the
+  final displacement), as the pair's game keeps six of its 36 mode pairs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from data.joint_metrics import boxes_overlap, headings
+from data.joint_select import greedy_cover
+
+from ..game.config import PlannerConfig
+from .modes import RATIONALITY, points_egoism
+
+STEP_S = 0.1
+
+
+def unsafe(modes: np.ndarray, start: np.ndarray, heading0: np.ndarray, sizes,
+           cfg: PlannerConfig) -> np.ndarray:
+    """``[C]`` bool: two drivers' grown boxes overlap at some step (``start [N, 2]``,
+    ``heading0 [N]``, ``sizes [N, 2]``)."""
+    c, n = modes.shape[:2]
+    h = headings(np.broadcast_to(start, (c, n, 2)), modes, np.broadcast_to(heading0, (c, n)))
+    g = 2 * cfg.collision_margin_m
+    hit = np.zeros(c, bool)
+    for a in range(n):
+        for b in range(a):
+            hit |= boxes_overlap(modes[:, a], h[:, a], (sizes[a][0] + g, sizes[a][1] + g),
+                                 modes[:, b], h[:, b], (sizes[b][0] + g, sizes[b][1] + g)
+                                 ).any(-1)
+    return hit
+
+
+def game_weights(modes: np.ndarray, prior: np.ndarray, present: tuple, cfg: PlannerConfig,
+                 gamma: float = 0.5, rationality: float = RATIONALITY) -> np.ndarray:
+    """``[C]``: the law of the module docstring over the candidates (``present = (start
+    [N, 2], heading0 [N], v0 [N], sizes [N, 2])``, the drivers' present states)."""
+    start, heading0, v0, sizes = present
+    every = round(cfg.dt / STEP_S)
+    pts = modes[:, :, every - 1::every][:, :, :cfg.horizon]  # [C, N, H, 2]
+    eg = np.stack([points_egoism(pts[:, i], start[i], float(v0[i]), cfg)
+                   for i in range(modes.shape[1])], 1)  # [C, N]
+    others = (eg.sum(1, keepdims=True) - eg) / max(eg.shape[1] - 1, 1)
+    reward = (gamma * eg + (1 - gamma) * others).mean(1)
+    safe = ~unsafe(modes, start, heading0, sizes, cfg)
+    w = np.asarray(prior, float) * np.exp(rationality * (reward - reward.max()))
+    if safe.any():
+        w = w * safe
+    return w / w.sum()
+
+
+def game_select(modes: np.ndarray, prior: np.ndarray, present: tuple, scored: np.ndarray,
+                cfg: PlannerConfig, k: int = 6) -> list[int]:
+    """The ``k`` candidates that cover the game's law (module docstring)."""
+    w = game_weights(modes, prior, present, cfg)
+    final = modes[:, scored, -1]  # [C, n, 2]
+    dist = np.linalg.norm(final[:, None] - final[None], axis=-1).mean(-1)
+    keep = np.flatnonzero(w > 0)
+    chosen = greedy_cover(w[keep], dist[np.ix_(keep, keep)], k)
+    return [int(keep[i]) for i in chosen]

@@ -1,0 +1,186 @@
+"""The multi-agent track's protocol (issue 47): cases cut by the documented rule, the
+track's metrics as its README and calculate_collision.py define them, the joint
+selections from marginals, the learned joint head and ``evaluate-joint --protocol
+multi-agent``."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from data.cases import FUTURE, HISTORY, Case, CaseConfig, cut_cases, most_interactive
+from data.joint_select import Marginals, cover_choices, greedy_cover, product_top
+from data.multi_agent_metrics import case_scores, circles, cross_collisions
+from data.tracks import table_from_frame
+
+
+def _table(tracks: list[tuple[int, int, int, float]]):
+    """Tracks ``(id, first frame, frames, y)`` driving along x at 5 m/s."""
+    rows = []
+    for tid, first, n, y in tracks:
+        for k in range(n):
+            rows.append((tid, first + k, (first + k) * 100, "car", 5.0 * 0.1 * k, y, 5.0,
+                         0.0, 0.0, 4.5, 1.8))
+    return table_from_frame(pd.DataFrame(rows, columns=["track_id", "frame_id",
+                                                         "timestamp_ms", "agent_type", "x",
+                                                         "y", "vx", "vy", "psi_rad",
+                                                         "length", "width"]))
+
+
+def _case(n: int = 3, gap: float = 3.0) -> Case:
+    """``n`` cars side by side ``gap`` m apart, driving along x at 5 m/s."""
+    t = np.arange(HISTORY + FUTURE) * 0.5
+    xy = np.stack([np.stack([t, np.full_like(t, i * gap)], -1) for i in range(n)])
+    return Case(0, HISTORY - 1, tuple(range(1, n + 1)), 0, xy, np.zeros((n, len(t))),
+                np.full((n, len(t)), 5.0), np.tile([4.5, 1.8], (n, 1)))
+
+
+def test_cases_are_the_fully_observed_windows_with_two_scored_agents():
+    # track 1 and 2 cover frames 0-79 (two windows); 3 only 0-45 (the first); 4 is too short
+    table = _table([(1, 0, 80, 0.0), (2, 0, 80, 20.0), (3, 0, 46, 45.0), (4, 30, 20, 9.0)])
+    cases = cut_cases(table, 7)
+    assert [c.frame for c in cases] == [HISTORY - 1]  # the second window has 2 agents only
+    c = cases[0]
+    assert c.track_ids == (1, 2, 3) and c.xy.shape == (3, HISTORY + FUTURE, 2)
+    assert c.interesting == 1  # the middle car has the most others within 30 m
+    assert c.scored.tolist() == [True, False, True] and c.to_json()["interesting"] == 2
+    assert len(cut_cases(table, 7, CaseConfig(min_scored=1))) == 2
+    with pytest.raises(ValueError):
+        CaseConfig(stride=0)
+
+
+def test_the_interesting_agent_ties_to_the_lower_track_id():
+    assert most_interactive(np.array([[0.0, 0.0], [100.0, 0.0]]), (9, 4)) == 1
+
+
+def test_the_truth_scores_zero_and_a_shift_scores_its_size():
+    c = _case()
+    s = case_scores(c.future[None], c)
+    assert s["minJointADE"] == s["minJointFDE"] == s["minJointMR"] == 0
+    assert s["cross_collision_rate"] == 0
+    off = c.future.copy()
+    off[:, :, 0] += 1.5  # 1.5 m ahead: beyond the 1.25 m longitudinal threshold at 5 m/s
+    s = case_scores(np.stack([off, c.future]), c)
+    assert s["minJointFDE"] == 0 and s["minJointMR"] == 0  # the min over the modes
+    s = case_scores(off[None], c)
+    assert s["minJointFDE"] == pytest.approx(1.5) and s["minJointMR"] == 1.0
+
+
+def test_circles_follow_calculate_collision():
+    xy, yaw = np.zeros(2), np.array(0.0)
+    c = circles(xy, yaw, 3.5, 1.8)
+    assert np.isnan(c[2:]).all() and np.allclose(c[:2, 0], [-0.85, 0.85])
+    assert np.isfinite(circles(xy, yaw, 5.0, 1.8)).sum() == 6
+    assert np.allclose(circles(xy, yaw, 9.0, 2.0)[3:, 0], [-1.75, 1.75])
+
+
+def test_cross_collisions_count_scored_pairs_only():
+    c = _case(3, gap=1.0)  # 1 m apart: within (1.8 + 1.8) / sqrt(3.8) = 1.85 m
+    yaw = np.zeros((1, 3, FUTURE))
+    among = np.array([True, True, True])
+    assert cross_collisions(c.future[None], yaw, c.sizes, among).tolist() == [True]
+    far = _case(3, gap=5.0)
+    assert cross_collisions(far.future[None], yaw, far.sizes, among).tolist() == [False]
+    # two colliding only with the (unscored) interesting agent: no cross collision
+    close = far.future.copy()
+    close[1] = close[0] + [0.0, 1.0]
+    assert cross_collisions(close[None], yaw, far.sizes, np.array([False, True, True]))[0] \
+        == np.False_
+    s = case_scores(np.stack([c.future, far.future]), c)  # the case's first agent unscored
+    assert s["cross_collision_rate"] == 0.5 and s["consistent_minJointMR"] <= 1
+
+
+def test_consistent_mr_is_one_when_every_mode_collides():
+    c = _case(3, gap=1.0)
+    c = Case(c.file, c.frame, c.track_ids, 0, c.xy, c.psi, c.speed, c.sizes)
+    s = case_scores(c.future[None], c)
+    assert s["minJointMR"] == 0 and s["consistent_minJointMR"] == 1.0
+
+
+def _marginals(n: int = 3, k: int = 6, seed: int = 0) -> Marginals:
+    rng = np.random.default_rng(seed)
+    modes = rng.normal(size=(n, k, FUTURE, 2)).cumsum(2)
+    probs = rng.dirichlet(np.ones(k), size=n)
+    return Marginals(modes, probs)
+
+
+def test_product_top_is_the_most_probable_choices_best_first():
+    m = _marginals(3, 4)
+    top = product_top(m, 6)
+    grid = np.stack(np.meshgrid(*[np.arange(4)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    logp = np.log(m.probs[np.arange(3), grid]).sum(1)
+    best = grid[np.argsort(-logp, kind="stable")[:6]]
+    got = np.log(m.probs[np.arange(3), top]).sum(1)
+    assert np.allclose(got, np.sort(logp)[::-1][:6]) and (top[0] == best[0]).all()
+
+
+def test_the_cover_is_greedy_and_reproducible():
+    m = _marginals(4)
+    a = cover_choices(m, np.ones(4, bool), np.random.default_rng(1))
+    b = cover_choices(m, np.ones(4, bool), np.random.default_rng(1))
+    assert a.shape == (6, 4) and (a == b).all() and len({tuple(r) for r in a}) == 6
+    dist = np.array([[0.0, 1, 5], [1, 0, 4], [5, 4, 0]])
+    assert greedy_cover(np.array([0.4, 0.4, 0.2]), dist, 2) == [1, 2]
+
+
+def test_the_joint_head_starts_at_its_anchors_and_learns():
+    import torch
+
+    from models.joint_net import JointConfig, JointNet, case_inputs, joint_loss
+    from training.joint import collate
+    c, m = _case(3), _marginals(3)
+    anchor = product_top(m, 6)
+    x = case_inputs(c, m.modes, m.probs, anchor)
+    x["gt"] = x["marg"][:, 0].copy()
+    torch.manual_seed(0)
+    net = JointNet(JointConfig(anchor_gain=30.0))
+    feat, marg, gt, mask, anc = collate([x])
+    traj, logits, pick = net(feat, marg, mask, anc)
+    assert traj.shape == (1, 6, 3, FUTURE, 2) and logits.shape == (1, 6)
+    # a scene mode starts at its anchors' marginal modes (the residual starts at zero)
+    want = marg[0, torch.arange(3), anc[0, 0]]
+    assert torch.allclose(traj[0, 0], want, atol=1e-3)
+    loss, best = joint_loss(traj, logits, gt, mask)
+    assert loss.item() > 0 and best.shape == (1,)
+    with_pick, _ = joint_loss(traj, logits, gt, mask, pick, marg)
+    assert with_pick.item() > loss.item()
+    with_pick.backward()  # the choice's cross-entropy reaches the choice head
+    assert net.pick.weight.grad.abs().sum() > 0
+
+
+def test_evaluate_joint_multi_agent_json(busy_dataset, capsys):
+    from phmcts.commands.cli import main
+    code = main(["evaluate-joint", "--protocol", "multi-agent", "--data-root",
+                 str(busy_dataset), "--scenario", "SYN_Roundabout", "--split", "all",
+                 "--cases", "3", "--json"])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["protocol"] == "multi-agent" and doc["cases"] >= 1
+    for method in ("product", "cover_only", "learned"):
+        assert set(doc["methods"][method]) >= {"minJointFDE", "consistent_minJointMR"}
+        assert {"mean", "ci95", "n"} <= set(doc["methods"][method]["minJointFDE"])
+    assert set(doc["differences"]["learned_minus_cover_only"]["minJointFDE"]) == {"mean",
+                                                                                  "ci95"}
+
+
+def test_the_game_filters_unsafe_candidates_and_prefers_progress():
+    from planner.game.config import PlannerConfig
+    from planner.joint.rescore import game_select, game_weights, unsafe
+    cfg = PlannerConfig()
+    c = _case(3, gap=5.0)
+    go = c.future.copy()  # all drive on at 5 m/s
+    slow = go.copy()
+    slow[1] = slow[1][:1].repeat(FUTURE, 0)  # the second stops at once
+    crash = go.copy()
+    crash[2] = crash[1] + [0.0, 0.5]  # the third drives into the second
+    modes = np.stack([go, slow, crash])
+    start, psi = c.xy[:, HISTORY - 1], c.psi[:, HISTORY - 1]
+    assert unsafe(modes, start, psi, c.sizes, cfg).tolist() == [False, False, True]
+    present = (start, psi, c.speed[:, HISTORY - 1], c.sizes)
+    w = game_weights(modes, np.ones(3) / 3, present, cfg)
+    assert w[2] == 0 and w[0] > w[1] > 0
+    assert game_select(modes, np.ones(3) / 3, present, c.scored, cfg, k=6) == [0, 1]

@@ -1,0 +1,128 @@
+"""Training the learned joint predictor (:mod:`models.joint_net`) on cases of the
+training files (issue 47).
+
+Cases are :func:`data.cases.cut_cases`' with a shorter stride than evaluation's (10
+frames: windows overlap, four times the cases), their agents' marginals the frozen
+shipped ensemble's at each case's present, computed once (:func:`file_items`); the head
+is then fitted by Adam on the joint winner-takes-all loss for a fixed number of epochs
+(no early stopping on any evaluation data: a dev share of the training cases, every
+tenth training file's, is reported only).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from data.cases import CaseConfig, cut_cases
+from data.joint_select import Marginals, cover_choices
+from models.joint_net import SCALE, JointConfig, JointNet, _to_frame, case_inputs, joint_loss
+
+
+@dataclass(frozen=True)
+class JointTrainConfig:
+    epochs: int = 30
+    batch: int = 32
+    lr: float = 5e-4
+    stride: int = 10
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not (self.epochs >= 1 and self.batch >= 1 and self.lr > 0 and self.stride >= 1):
+            raise ValueError("JointTrainConfig: epochs, batch, stride >= 1 and lr > 0")
+
+
+def file_items(tracks, file: int, predictor, stride: int) -> list[dict]:
+    """Every case of one file (``stride`` frames apart) as the network's inputs and its
+    agents' recorded futures (agent frame, scaled): one batch of the ensemble a file."""
+    from models.features import frame_index, samples_at
+    cases = cut_cases(tracks, file, CaseConfig(stride=stride))
+    if not cases:
+        return []
+    ix = frame_index(tracks)
+    parts = [samples_at(tracks, list(c.track_ids), c.frame, predictor.bank,
+                        predictor.cfg.features, c.case_id, ix) for c in cases]
+    samples = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    modes, probs, _ = predictor.predict_arrays(samples)
+    out, a = [], 0
+    for c in cases:
+        m = Marginals(modes[a:a + c.n, :, :30], probs[a:a + c.n])
+        anchor = cover_choices(m, c.scored, np.random.default_rng([0, c.file, c.frame]))
+        x = case_inputs(c, m.modes, m.probs, anchor)
+        x["gt"] = (_to_frame(c.future, x["origin"], x["heading"]) * SCALE).astype(np.float32)
+        out.append(x)
+        a += c.n
+    return out
+
+
+def collate(items: list[dict]):
+    """Padded tensors ``feat [B, N, F]``, ``marg [B, N, 6, 30, 2]``, ``gt [B, N, 30, 2]``,
+    ``mask [B, N]``, ``anchor [B, J, N]`` (N the batch's largest case)."""
+    n = max(len(x["feat"]) for x in items)
+
+    def pad(key):
+        a = items[0][key]
+        out = np.zeros((len(items), n, *a.shape[1:]), np.float32)
+        for i, x in enumerate(items):
+            out[i, :len(x[key])] = x[key]
+        return torch.from_numpy(out)
+    mask = torch.zeros(len(items), n, dtype=torch.bool)
+    for i, x in enumerate(items):
+        mask[i, :len(x["feat"])] = True
+    anchor = torch.zeros(len(items), items[0]["anchor"].shape[1], n, dtype=torch.long)
+    for i, x in enumerate(items):
+        anchor[i, :, :len(x["anchor"])] = torch.from_numpy(x["anchor"].T.copy())
+    return pad("feat"), pad("marg"), pad("gt"), mask, anchor
+
+
+def fit(train: list[dict], dev: list[dict], cfg: JointConfig, tc: JointTrainConfig,
+        progress=None) -> tuple[JointNet, list[dict]]:
+    """The trained head and its per-epoch ``{epoch, train_loss, dev_minJointFDE}``."""
+    torch.manual_seed(tc.seed)
+    rng = np.random.default_rng(tc.seed)
+    net = JointNet(cfg)
+    opt = torch.optim.Adam(net.parameters(), lr=tc.lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, tc.epochs)
+    history = []
+    for epoch in range(tc.epochs):
+        net.train()
+        order, losses = rng.permutation(len(train)), []
+        for a in range(0, len(order), tc.batch):
+            feat, marg, gt, mask, anchor = collate([train[i] for i in order[a:a + tc.batch]])
+            traj, logits, pick = net(feat, marg, mask, anchor)
+            loss, _ = joint_loss(traj, logits, gt, mask, pick, marg)
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
+            opt.step()
+            losses.append(float(loss))
+        sched.step()
+        history.append({"epoch": epoch + 1, "train_loss": float(np.mean(losses)),
+                        "dev_minJointFDE": dev_fde(net, dev)})
+        if progress is not None:
+            progress(history[-1])
+    net.eval()
+    return net, history
+
+
+@torch.inference_mode()
+def dev_fde(net: JointNet, dev: list[dict], batch: int = 64) -> float:
+    """The mean over dev cases of minJointFDE over all their agents (m)."""
+    if not dev:
+        return float("nan")
+    net.eval()
+    out = []
+    for a in range(0, len(dev), batch):
+        feat, marg, gt, mask, anchor = collate(dev[a:a + batch])
+        traj, *_ = net(feat, marg, mask, anchor)
+        fde = (traj[..., -1, :] - gt[:, None, :, -1]).norm(dim=-1) / SCALE  # [B, J, N]
+        m = mask[:, None].float()
+        out += ((fde * m).sum(-1) / m.sum(-1)).min(1).values.tolist()
+    return float(np.mean(out))
+
+
+def n_parameters(net: JointNet) -> int:
+    return int(sum(p.numel() for p in net.parameters()))
+
