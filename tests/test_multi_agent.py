@@ -184,3 +184,9 @@ def test_the_game_filters_unsafe_candidates_and_prefers_progress():
     w = game_weights(modes, np.ones(3) / 3, present, cfg)
     assert w[2] == 0 and w[0] > w[1] > 0
     assert game_select(modes, np.ones(3) / 3, present, c.scored, cfg, k=6) == [0, 1]
+    from planner.joint.rescore import game_repair
+    own = np.stack([crash, slow])  # a predictor's two modes, the first unsafe
+    fixed = game_repair(own, modes, np.ones(3) / 3, present, cfg)
+    assert np.array_equal(fixed[0], go) and np.array_equal(fixed[1], slow)
+    clean = own[1:]  # no unsafe mode: nothing changes
+    assert game_repair(clean, modes, np.ones(3) / 3, present, cfg) is clean

@@ -43,6 +43,16 @@ def scenario_lines(doc: dict) -> list[str]:
     for d, by in doc["differences"].items():
         out.append(f"| {d} | " + " | ".join(f"{by[k]['mean']:+.3f} ± {by[k]['ci95']:.3f}"
                                             for k in METRICS) + " |")
+    if "where" in doc:
+        out += ["", "Where the game adds and costs (paired, minJointFDE / consistent "
+                "minJointMR):", "", "| cases | n | game − cover_only | game_rescored − learned |",
+                "| --- | --- | --- | --- |"]
+        for g, by in doc["where"].items():
+            out.append(f"| {g} | {by['cases']} | " + " | ".join(
+                " / ".join("–" if by[d][k]["mean"] is None else
+                           f"{by[d][k]['mean']:+.3f} ± {by[d][k]['ci95']:.3f}"
+                           for k in ("minJointFDE", "consistent_minJointMR"))
+                for d in ("game_minus_cover_only", "game_rescored_minus_learned")) + " |")
     return out + [""]
 
 

@@ -66,7 +66,9 @@ def case_record(fd, case, index, args, rng) -> dict:
     from ..wiring import multi_agent as ma
     t0 = time.perf_counter()
     m = ma.case_marginals(fd, case, args.checkpoint, index)
+    from data.cases import HISTORY
     rec = {"case": case.to_json(), "agents": case.n, "truth_collides": truth_collides(case),
+           "speed": float(case.speed[case.scored, HISTORY - 1].mean()),
            "marginals_s": time.perf_counter() - t0, "scores": {}, "time_s": {}}
     t = time.perf_counter()
     drawn = ma.candidates(m, rng)
@@ -79,7 +81,7 @@ def case_record(fd, case, index, args, rng) -> dict:
     made = {"product": lambda: ma.joint_of(m, ma.product_top(m)),
             "cover_only": lambda: cover, "learned": lambda: learned,
             "game": lambda: ma.game(m, case, drawn),
-            "game_rescored": lambda: ma.game_rescored(case, learned, cover)}
+            "game_rescored": lambda: ma.game_rescored(m, case, learned, drawn)}
     base = {"product": 0.0, "cover_only": t_cover, "learned": t_learned,
             "game": t_cover, "game_rescored": t_learned}
     for name in METHODS:
@@ -102,7 +104,29 @@ def summary(records: list[dict]) -> dict:
         for k in METRICS} for a, b in COMPARED}
     times = {m: float(np.mean([r["time_s"][m] + r["marginals_s"] for r in records]))
              for m in METHODS}
-    return {"methods": methods, "differences": diffs, "time_per_case_s": times}
+    return {"methods": methods, "differences": diffs, "time_per_case_s": times,
+            "where": breakdown(records)}
+
+
+GROUPS = {"cover_collides": lambda r: r["scores"]["cover_only"]["cross_collision_rate"] > 0,
+          "cover_clean": lambda r: r["scores"]["cover_only"]["cross_collision_rate"] == 0,
+          "slow": lambda r: r["speed"] < SLOW_MPS, "moving": lambda r: r["speed"] >= SLOW_MPS}
+SLOW_MPS = 3.0  # the scored agents' mean present speed: queues and yields below it
+
+
+def breakdown(records: list[dict]) -> dict:
+    """Where the game adds and where it costs: per group of cases (:data:`GROUPS`: the
+    cover's modes colliding or not, the agents slow or moving at the present) the game's
+    paired differences in minJointFDE and consistent minJointMR, and the group's size."""
+    from ..experiments.common import mean_ci
+    out = {}
+    for g, keep in GROUPS.items():
+        rows = [r for r in records if keep(r)]
+        out[g] = {"cases": len(rows)} | {f"{a}_minus_{b}": {k: mean_ci(
+            [r["scores"][a][k] - r["scores"][b][k] for r in rows])
+            for k in ("minJointFDE", "consistent_minJointMR")}
+            for a, b in (("game", "cover_only"), ("game_rescored", "learned"))}
+    return out
 
 
 def cmd_multi_agent(args) -> int:

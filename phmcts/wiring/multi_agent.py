@@ -8,7 +8,10 @@ modes ``[6, N, 30, 2]`` scored by :mod:`data.multi_agent_metrics`.
 * ``cover_only``: six joint modes that cover the product's law (the pair protocol's
   covering selection over ``N`` agents, :func:`data.joint_select.cover_choices`);
 * ``learned``: the learned joint predictor's six scene-level modes over the same
-  marginals, anchored on the cover's (:mod:`models.joint_net`).
+  marginals, anchored on the cover's (:mod:`models.joint_net`);
+* ``game``: the game's law and safety over the product's drawn joint modes, covered;
+  ``game_rescored``: the learned modes with those the game finds unsafe replaced
+  (:mod:`planner.joint.rescore`).
 
 Nothing after the present frame decides an input: the marginals read the recorded past
 only, the interesting agent is the present's (:func:`data.cases.most_interactive`) and
@@ -82,16 +85,14 @@ def game(m: Marginals, case: Case, drawn: tuple) -> np.ndarray:
     return modes[game_select(modes, weight, present(case), case.scored, PlannerConfig())]
 
 
-def game_rescored(case: Case, learned: np.ndarray, cover: np.ndarray) -> np.ndarray:
-    """``[6, N, 30, 2]``: six of the learned joint predictor's and the cover's joint modes
-    (12 candidates, alike a priori) kept by the game's law and safety
-    (:func:`planner.joint.rescore.game_select`)."""
+def game_rescored(m: Marginals, case: Case, learned: np.ndarray, drawn: tuple) -> np.ndarray:
+    """``[6, N, 30, 2]``: the learned joint predictor's modes, each the game finds unsafe
+    replaced by the safe joint mode of most weight under its law among the product's
+    drawn ones (:func:`planner.joint.rescore.game_repair`)."""
     from planner.game.config import PlannerConfig
-    from planner.joint.rescore import game_select
-    modes = np.concatenate([learned, cover])
-    keep = game_select(modes, np.full(len(modes), 1.0 / len(modes)), present(case),
-                       case.scored, PlannerConfig())
-    return modes[keep]
+    from planner.joint.rescore import game_repair
+    cand, weight = drawn
+    return game_repair(learned, joint_of(m, cand), weight, present(case), PlannerConfig())
 
 
 def learned_joint(checkpoint, case: Case, m: Marginals, anchor: np.ndarray

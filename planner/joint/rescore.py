@@ -15,7 +15,10 @@ joint modes are read (:mod:`planner.joint.modes`), over all ``N`` drivers:
   game's rationality, fitted on FT training pairs, never on the cases);
 * :func:`game_select` then keeps ``k`` candidates that cover that law
   (:func:`data.joint_select.greedy_cover`, ``D`` the mean over the scored drivers of the
-  final displacement), as the pair's game keeps six of its 36 mode pairs.
+  final displacement), as the pair's game keeps six of its 36 mode pairs;
+* :func:`game_repair` keeps a joint predictor's own modes and replaces only those the
+  game finds unsafe, each by the safe candidate of most weight under the game's law not
+  already kept: where no mode collides it changes nothing.
 """
 
 from __future__ import annotations
@@ -74,3 +77,21 @@ def game_select(modes: np.ndarray, prior: np.ndarray, present: tuple, scored: np
     keep = np.flatnonzero(w > 0)
     chosen = greedy_cover(w[keep], dist[np.ix_(keep, keep)], k)
     return [int(keep[i]) for i in chosen]
+
+
+def game_repair(own: np.ndarray, modes: np.ndarray, prior: np.ndarray, present: tuple,
+                cfg: PlannerConfig) -> np.ndarray:
+    """``[J, N, T, 2]``: the joint modes ``own`` with each unsafe one replaced by the most
+    weighted safe candidate of ``modes [C, N, T, 2]`` (weights :func:`game_weights` with
+    ``prior [C]``) not yet used (module docstring)."""
+    start, heading0, _, sizes = present
+    bad = np.flatnonzero(unsafe(own, start, heading0, sizes, cfg))
+    if len(bad) == 0:
+        return own
+    w = game_weights(modes, prior, present, cfg)
+    safe = ~unsafe(modes, start, heading0, sizes, cfg)
+    order = [int(c) for c in np.argsort(-w, kind="stable") if safe[c]]
+    out = own.copy()
+    for j, c in zip(bad, order):
+        out[j] = modes[c]
+    return out
