@@ -53,12 +53,13 @@ class JointConfig:
     heads: int = 4
     marginal_modes: int = 6
     anchor_gain: float = 2.0  # g's start (0: no anchors, the choice learned from nothing)
+    dropout: float = 0.0  # in the transformer layers, while training
 
     def __post_init__(self) -> None:
         if not (1 <= self.modes <= 64 and self.hidden % self.heads == 0
-                and self.marginal_modes == 6):
+                and self.marginal_modes == 6 and 0 <= self.dropout < 1):
             raise ValueError("JointConfig: modes in [1, 64], hidden divisible by heads, "
-                             "six marginal modes")
+                             "six marginal modes, dropout in [0, 1)")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -102,8 +103,8 @@ def case_inputs(case, modes: np.ndarray, probs: np.ndarray, anchor: np.ndarray) 
             "heading": heading}
 
 
-def _layer(d: int, heads: int) -> nn.TransformerEncoderLayer:
-    return nn.TransformerEncoderLayer(d, heads, 2 * d, dropout=0.0, batch_first=True)
+def _layer(d: int, heads: int, dropout: float = 0.0) -> nn.TransformerEncoderLayer:
+    return nn.TransformerEncoderLayer(d, heads, 2 * d, dropout=dropout, batch_first=True)
 
 
 class JointNet(nn.Module):
@@ -111,9 +112,9 @@ class JointNet(nn.Module):
         super().__init__()
         self.cfg, d = cfg, cfg.hidden
         self.embed = nn.Sequential(nn.Linear(N_FEATURES, d), nn.ReLU(), nn.Linear(d, d))
-        self.scene = nn.ModuleList([_layer(d, cfg.heads) for _ in range(2)])
+        self.scene = nn.ModuleList([_layer(d, cfg.heads, cfg.dropout) for _ in range(2)])
         self.queries = nn.Parameter(torch.randn(cfg.modes, d) * 0.1)
-        self.within = _layer(d, cfg.heads)
+        self.within = _layer(d, cfg.heads, cfg.dropout)
         self.pick = nn.Linear(d, cfg.marginal_modes)
         self.anchor = nn.Linear(cfg.marginal_modes, d)
         self.gain = nn.Parameter(torch.tensor(float(cfg.anchor_gain)),
@@ -146,14 +147,16 @@ class JointNet(nn.Module):
         return traj, self.logit(pooled)[..., 0], pick
 
 
-def joint_loss(traj, logits, gt, mask, pick=None, marg=None):
+def joint_loss(traj, logits, gt, mask, pick=None, marg=None, fde_weight: float = 0.0):
     """Joint winner-takes-all (module docstring): ``traj [B, J, N, 30, 2]``, ``gt [B, N,
     30, 2]`` (agent frames, scaled), ``mask [B, N]``; with ``pick [B, J, N, 6]`` and
     ``marg [B, N, 6, 30, 2]``, also the cross-entropy of the winning mode's choices
-    against each agent's nearest marginal mode (ADE). Returns ``(loss, j* [B])``."""
+    against each agent's nearest marginal mode (ADE); the winner minimises ADE +
+    ``fde_weight`` x FDE (0: the minADE scene mode). Returns ``(loss, j* [B])``."""
     m = mask.float()
     with torch.no_grad():
-        ade = (traj - gt[:, None]).norm(dim=-1).mean(-1)  # [B, J, N]
+        err = (traj - gt[:, None]).norm(dim=-1)  # [B, J, N, 30]
+        ade = err.mean(-1) + fde_weight * err[..., -1]  # [B, J, N]
         best = ((ade * m[:, None]).sum(-1) / m.sum(-1)[:, None]).argmin(1)
     rows = torch.arange(len(best))
     win = traj[rows, best]  # [B, N, 30, 2]

@@ -28,10 +28,14 @@ class JointTrainConfig:
     lr: float = 5e-4
     stride: int = 10
     seed: int = 0
+    fde_weight: float = 0.0  # the winner by ADE + w FDE
+    weight_decay: float = 0.0  # AdamW's
 
     def __post_init__(self) -> None:
-        if not (self.epochs >= 1 and self.batch >= 1 and self.lr > 0 and self.stride >= 1):
-            raise ValueError("JointTrainConfig: epochs, batch, stride >= 1 and lr > 0")
+        if not (self.epochs >= 1 and self.batch >= 1 and self.lr > 0 and self.stride >= 1
+                and self.fde_weight >= 0 and self.weight_decay >= 0):
+            raise ValueError("JointTrainConfig: epochs, batch, stride >= 1, lr > 0, "
+                             "fde_weight and weight_decay >= 0")
 
 
 def file_items(tracks, file: int, predictor, stride: int) -> list[dict]:
@@ -83,7 +87,7 @@ def fit(train: list[dict], dev: list[dict], cfg: JointConfig, tc: JointTrainConf
     torch.manual_seed(tc.seed)
     rng = np.random.default_rng(tc.seed)
     net = JointNet(cfg)
-    opt = torch.optim.Adam(net.parameters(), lr=tc.lr)
+    opt = torch.optim.AdamW(net.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, tc.epochs)
     history = []
     for epoch in range(tc.epochs):
@@ -92,7 +96,7 @@ def fit(train: list[dict], dev: list[dict], cfg: JointConfig, tc: JointTrainConf
         for a in range(0, len(order), tc.batch):
             feat, marg, gt, mask, anchor = collate([train[i] for i in order[a:a + tc.batch]])
             traj, logits, pick = net(feat, marg, mask, anchor)
-            loss, _ = joint_loss(traj, logits, gt, mask, pick, marg)
+            loss, _ = joint_loss(traj, logits, gt, mask, pick, marg, tc.fde_weight)
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)

@@ -25,6 +25,10 @@ def add_train_joint(sub, positive_int, non_negative_int) -> None:
     p.add_argument("--seed", type=non_negative_int, default=0)
     p.add_argument("--anchor-gain", type=float, default=2.0, metavar="G",
                    help="how firmly a scene mode starts at the cover's choice (0: no anchor)")
+    p.add_argument("--fde-weight", type=float, default=0.0, metavar="W",
+                   help="the winning scene mode by ADE + W x FDE")
+    p.add_argument("--dropout", type=float, default=0.0)
+    p.add_argument("--weight-decay", type=float, default=0.0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=cmd_train_joint)
 
@@ -67,8 +71,9 @@ def cmd_train_joint(args) -> int:
     t0 = time.perf_counter()
     train, dev, files = _items(args, scenarios)
     t_data = time.perf_counter() - t0
-    cfg, tc = JointConfig(anchor_gain=args.anchor_gain), JointTrainConfig(epochs=args.epochs, stride=args.stride,
-                                              seed=args.seed)
+    cfg = JointConfig(anchor_gain=args.anchor_gain, dropout=args.dropout)
+    tc = JointTrainConfig(epochs=args.epochs, stride=args.stride, seed=args.seed,
+                          fde_weight=args.fde_weight, weight_decay=args.weight_decay)
 
     def show(h):
         if not args.json:
