@@ -41,7 +41,36 @@ def parse_action(action, space, actions: tuple) -> float:
     return float(a[0])
 
 
-class PairEpisode:
+class EpisodeReads:
+    """What an episode reads of its loop for every car it drives (the pair's and the
+    group's alike): ``loop``, ``stepper``, ``sim``, the cars ``cars`` and their
+    interaction points ``s_ip``."""
+
+    @property
+    def ended(self) -> bool:
+        """Whether the loop has ended (its duration, a path's or a recording's end)."""
+        return self.stepper.done
+
+    def collided(self, who: int) -> bool:
+        """Car ``who`` in contact with another planned car or with the recorded traffic."""
+        return bool(self.loop.outcome.collision
+                    or any(a == who for a, _ in self.loop.world.hits))
+
+    def cleared(self, who: int) -> bool:
+        return float(self.stepper.st[who, 0]) - 0.5 * self.cars[who].length >= self.s_ip[who]
+
+    def finished(self, who: int) -> bool:
+        """Car ``who`` has cleared the conflict and reached its path's end."""
+        return self.cleared(who) and \
+            float(self.stepper.st[who, 0]) >= self.cars[who].path.length - 1
+
+    def info(self, who: int) -> dict:
+        k = self.stepper.k
+        return {"t": round(k * self.sim.sim_dt, 3), "step": k,
+                "collision": self.collided(who), "cleared": self.cleared(who)}
+
+
+class PairEpisode(EpisodeReads):
     """An episode of the pair's loop whose car 0 (and, with ``both``, car 1) is driven
     from outside; see the module docstring."""
 
@@ -53,12 +82,8 @@ class PairEpisode:
             catalogue, index, sim, heuristic, job, world, lambda k, st: self.pending[0],
             opponent_policy=other)
         self.sim, self.cfg = sim, self.setup.cfg
+        self.cars, self.s_ip = (self.loop.ego, self.loop.opponent), self.loop.s_ip
         self.stepper.begin()
-
-    @property
-    def ended(self) -> bool:
-        """Whether the loop has ended (its duration, a path's or a recording's end)."""
-        return self.stepper.done
 
     def step(self, actions: list) -> bool:
         """One 0.1 s step with the given accelerations of the cars driven from outside;
@@ -73,27 +98,8 @@ class PairEpisode:
                         self.cfg, self.sim.sim_dt)
         return float(gamma * e[who] + (1 - gamma) * e[1 - who])
 
-    def collided(self, who: int) -> bool:
-        """Car ``who`` in contact with the other car or with the recorded traffic."""
-        return bool(self.loop.outcome.collision
-                    or any(a == who for a, _ in self.loop.world.hits))
-
-    def cleared(self, who: int) -> bool:
-        agent = (self.loop.ego, self.loop.opponent)[who]
-        return float(self.stepper.st[who, 0]) - 0.5 * agent.length >= self.loop.s_ip[who]
-
-    def finished(self, who: int) -> bool:
-        """Car ``who`` has cleared the conflict and reached its path's end."""
-        agent = (self.loop.ego, self.loop.opponent)[who]
-        return self.cleared(who) and float(self.stepper.st[who, 0]) >= agent.path.length - 1
-
     def observe(self, who: int, prediction: bool) -> dict:
         return obs_mod.observe(self.loop, self.stepper, prediction, who)
-
-    def info(self, who: int) -> dict:
-        k = self.stepper.k
-        return {"t": round(k * self.sim.sim_dt, 3), "step": k,
-                "collision": self.collided(who), "cleared": self.cleared(who)}
 
     def outcome(self, styleless: bool) -> dict:
         """The loop's outcome so far (:func:`planner.loop.outcomes.pair_outcome`);

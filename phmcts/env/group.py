@@ -27,6 +27,8 @@ import numpy as np
 
 from data.errors import DataError
 
+from .core import EpisodeReads
+
 AGENTS3 = ("first", "second", "third")
 
 
@@ -52,7 +54,7 @@ def select_groups(root: str, scenario: str, split: str, n: int) -> list[dict]:
     return chosen
 
 
-class GroupEpisode:
+class GroupEpisode(EpisodeReads):
     """An episode of a group's loop, every member driven from outside (the interface of
     :class:`phmcts.env.core.PairEpisode` over M cars)."""
 
@@ -68,17 +70,13 @@ class GroupEpisode:
         gs = group_scene_of(self.fd, entry["group"])
         self.agents = group_agents(gs, list(gammas), 3)
         self.cfg, self.sim, self.gammas = planner_config(gs.agents), sim, tuple(gammas)
-        self.s_ip = [a.s_ip for a in gs.agents]
+        self.s_ip, self.cars = [a.s_ip for a in gs.agents], self.agents
         traffic = loop_traffic("log", self.fd, gs, sim.duration_s, sim.sim_dt) if world \
             else LoopTraffic()
         self.pending = [0.0] * 3
         self.loop, self.stepper = start_group(self.agents, self.s_ip, self.cfg, sim, seed,
                                               traffic, driven=lambda k, st: self.pending)
         self.stepper.begin()
-
-    @property
-    def ended(self) -> bool:
-        return self.stepper.done
 
     def step(self, actions: list) -> bool:
         self.pending[:] = [float(a) for a in actions]
@@ -90,17 +88,6 @@ class GroupEpisode:
                         self.sim.sim_dt)
         return float(gamma * e[who] + (1 - gamma) * np.delete(e, who).mean())
 
-    def collided(self, who: int) -> bool:
-        return bool(self.loop.outcome.collision
-                    or any(a == who for a, _ in self.loop.world.hits))
-
-    def cleared(self, who: int) -> bool:
-        return float(self.stepper.st[who, 0]) - 0.5 * self.agents[who].length >= self.s_ip[who]
-
-    def finished(self, who: int) -> bool:
-        return self.cleared(who) and \
-            float(self.stepper.st[who, 0]) >= self.agents[who].path.length - 1
-
     def observe(self, who: int, prediction: bool = False) -> dict:
         from planner.loop.skeleton import poses
 
@@ -111,11 +98,6 @@ class GroupEpisode:
         return obs.clipped({"self": cars[who],
                             "others": np.stack([c for i, c in enumerate(cars) if i != who]),
                             "traffic": obs.world_block(self.loop, self.stepper, pose)})
-
-    def info(self, who: int) -> dict:
-        k = self.stepper.k
-        return {"t": round(k * self.sim.sim_dt, 3), "step": k,
-                "collision": self.collided(who), "cleared": self.cleared(who)}
 
     def outcome(self, styleless: bool = False) -> dict:
         """Each member's outcome, keyed by agent name."""
