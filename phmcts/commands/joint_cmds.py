@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 
+from data.cases import HISTORY
 from data.errors import DataError
 
 METHODS = ("product", "cover_only", "learned", "game", "game_rescored")
@@ -66,24 +67,23 @@ def case_record(fd, case, index, args, rng) -> dict:
     from ..wiring import multi_agent as ma
     t0 = time.perf_counter()
     m = ma.case_marginals(fd, case, args.checkpoint, index)
-    from data.cases import HISTORY
     rec = {"case": case.to_json(), "agents": case.n, "truth_collides": truth_collides(case),
            "speed": float(case.speed[case.scored, HISTORY - 1].mean()),
            "marginals_s": time.perf_counter() - t0, "scores": {}, "time_s": {}}
     t = time.perf_counter()
     drawn = ma.candidates(m, rng)
-    cover = ma.joint_of(m, ma.cover_only(m, case.scored, drawn))
+    t_draw = time.perf_counter() - t
+    choice = ma.cover_only(m, case.scored, drawn)
     t_cover = time.perf_counter() - t
     t = time.perf_counter()
-    learned = ma.learned_joint(args.joint_checkpoint, case, m, ma.cover_only(
-        m, case.scored, drawn))[0]
+    learned = ma.learned_joint(args.joint_checkpoint, case, m, choice)[0]
     t_learned = time.perf_counter() - t + t_cover
     made = {"product": lambda: ma.joint_of(m, ma.product_top(m)),
-            "cover_only": lambda: cover, "learned": lambda: learned,
+            "cover_only": lambda: ma.joint_of(m, choice), "learned": lambda: learned,
             "game": lambda: ma.game(m, case, drawn),
             "game_rescored": lambda: ma.game_rescored(m, case, learned, drawn)}
     base = {"product": 0.0, "cover_only": t_cover, "learned": t_learned,
-            "game": t_cover, "game_rescored": t_learned}
+            "game": t_draw, "game_rescored": t_learned}
     for name in METHODS:
         t = time.perf_counter()
         modes = made[name]()
