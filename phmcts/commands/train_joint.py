@@ -20,15 +20,15 @@ def add_train_joint(sub, positive_int, non_negative_int) -> None:
                    metavar="LIST", help="the scenarios whose training files it learns from")
     p.add_argument("--checkpoint", metavar="PATH", help="the ensemble (default: shipped)")
     p.add_argument("--out", default=DEFAULT_OUT, metavar="PATH")
-    p.add_argument("--epochs", type=positive_int, default=30)
+    p.add_argument("--epochs", type=positive_int, default=20)
     p.add_argument("--stride", type=positive_int, default=10, metavar="FRAMES")
     p.add_argument("--seed", type=non_negative_int, default=0)
     p.add_argument("--anchor-gain", type=float, default=2.0, metavar="G",
                    help="how firmly a scene mode starts at the cover's choice (0: no anchor)")
-    p.add_argument("--fde-weight", type=float, default=0.0, metavar="W",
+    p.add_argument("--fde-weight", type=float, default=1.0, metavar="W",
                    help="the winning scene mode by ADE + W x FDE")
-    p.add_argument("--dropout", type=float, default=0.0)
-    p.add_argument("--weight-decay", type=float, default=0.0)
+    p.add_argument("--dropout", type=float, default=0.1)
+    p.add_argument("--weight-decay", type=float, default=0.01)
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=cmd_train_joint)
 
