@@ -10,7 +10,7 @@ Importing this package registers ``phmcts/Interaction-v0``::
 
 (``gym.make("phmcts.env:phmcts/Interaction-v0")`` imports it by itself);
 ``parallel_env(**options)`` is the same pair as a PettingZoo ``ParallelEnv``, both
-drivers agents. The command line never imports this package: gymnasium and pettingzoo
+drivers agents (``players=3``: a mined group of three, :mod:`phmcts.env.group`). The command line never imports this package: gymnasium and pettingzoo
 are needed only here. See docs/env.md.
 """
 
