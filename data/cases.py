@@ -83,6 +83,13 @@ class Case:
         return out
 
     @property
+    def present(self) -> tuple:
+        """The agents at the present frame: ``(positions [N, 2], headings [N], speeds [N],
+        sizes [N, 2])``."""
+        now = HISTORY - 1
+        return self.xy[:, now], self.psi[:, now], self.speed[:, now], self.sizes
+
+    @property
     def future(self) -> np.ndarray:
         """``[N, 30, 2]``: the recorded futures (scored only)."""
         return self.xy[:, HISTORY:]

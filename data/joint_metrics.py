@@ -121,13 +121,25 @@ def mode_overlaps(jp: JointPrediction, start: np.ndarray, heading0: np.ndarray,
     """``[J]`` bool: whether joint mode j puts two agents' boxes over one another at some
     step (``start [A, 2]``, ``heading0 [A]``: the agents' present positions and headings;
     ``sizes [A]`` of (length, width))."""
-    h = headings(np.broadcast_to(start, (jp.j, *start.shape)), jp.modes,
-                 np.broadcast_to(heading0, (jp.j, len(heading0))))
-    hit = np.zeros(jp.j, bool)
-    a_n = jp.modes.shape[1]
-    for a in range(a_n):
+    return modes_overlap(jp.modes, start, heading0, sizes)
+
+
+def mode_headings(modes: np.ndarray, start: np.ndarray, heading0: np.ndarray) -> np.ndarray:
+    """``[J, A, T]``: :func:`headings` of joint modes ``modes [J, A, T, 2]`` from the agents'
+    present positions ``start [A, 2]`` and headings ``heading0 [A]``."""
+    j = len(modes)
+    return headings(np.broadcast_to(start, (j, *start.shape)), modes,
+                    np.broadcast_to(heading0, (j, len(heading0))))
+
+
+def modes_overlap(modes: np.ndarray, start: np.ndarray, heading0: np.ndarray,
+                  sizes) -> np.ndarray:
+    """:func:`mode_overlaps` of bare joint modes ``modes [J, A, T, 2]``."""
+    h = mode_headings(modes, start, heading0)
+    hit = np.zeros(len(modes), bool)
+    for a in range(modes.shape[1]):
         for b in range(a):
-            hit |= boxes_overlap(jp.modes[:, a], h[:, a], sizes[a], jp.modes[:, b], h[:, b],
+            hit |= boxes_overlap(modes[:, a], h[:, a], sizes[a], modes[:, b], h[:, b],
                                  sizes[b]).any(-1)
     return hit
 

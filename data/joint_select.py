@@ -89,8 +89,19 @@ def final_distance(m: Marginals, cand: np.ndarray, scored: np.ndarray) -> np.nda
                     for a in np.flatnonzero(scored)], 0)
 
 
+def cover_of(m: Marginals, drawn: tuple, scored: np.ndarray, k: int = K_JOINT) -> np.ndarray:
+    """``[k, N]``: the choices of ``drawn = (choices, weights)`` (:func:`product_draws`)
+    that cover their law."""
+    cand, weight = drawn
+    return cand[greedy_cover(weight, final_distance(m, cand, scored), k)]
+
+
 def cover_choices(m: Marginals, scored: np.ndarray, rng: np.random.Generator,
                   k: int = K_JOINT, draws: int = DRAWS) -> np.ndarray:
     """``[k, N]``: the mode choices that cover the product's law (module docstring)."""
-    cand, weight = product_draws(m, rng, k, draws)
-    return cand[greedy_cover(weight, final_distance(m, cand, scored), k)]
+    return cover_of(m, product_draws(m, rng, k, draws), scored, k)
+
+
+def joint_of(m: Marginals, choice: np.ndarray) -> np.ndarray:
+    """``[J, N, T, 2]``: the joint modes that take agent ``n``'s mode ``choice[j, n]``."""
+    return m.modes[np.arange(m.modes.shape[0])[None], choice]

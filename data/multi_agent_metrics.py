@@ -35,7 +35,7 @@ from __future__ import annotations
 import numpy as np
 
 from .cases import HISTORY
-from .joint_metrics import headings
+from .joint_metrics import mode_headings
 from .metrics import miss_threshold
 
 METRICS = ("minJointADE", "minJointFDE", "cross_collision_rate", "minJointMR",
@@ -75,14 +75,6 @@ def cross_collisions(modes: np.ndarray, yaw: np.ndarray, sizes: np.ndarray,
     return hit
 
 
-def mode_headings(modes: np.ndarray, xy_now: np.ndarray, psi_now: np.ndarray) -> np.ndarray:
-    """``[K, N, T]``: each mode's headings along its motion from the present positions
-    ``xy_now [N, 2]`` (the present headings ``psi_now [N]`` before any motion)."""
-    k = len(modes)
-    return headings(np.broadcast_to(xy_now, (k, *xy_now.shape)), modes,
-                    np.broadcast_to(psi_now, (k, len(psi_now))))
-
-
 def case_scores(modes: np.ndarray, case) -> dict:
     """The metrics (module docstring) of ``modes [K, N, T, 2]`` for a
     :class:`data.cases.Case` (``K`` ≤ 6; its agents in the case's order)."""
@@ -90,7 +82,7 @@ def case_scores(modes: np.ndarray, case) -> dict:
     gt = case.future[s]  # [n, T, 2]
     m = modes[:, s]
     err = np.linalg.norm(m - gt[None], axis=-1)  # [K, n, T]
-    yaw = mode_headings(modes, case.xy[:, HISTORY - 1], case.psi[:, HISTORY - 1])
+    yaw = mode_headings(modes, *case.present[:2])
     crash = cross_collisions(modes, yaw, case.sizes, s)
     h, v = case.psi[s, -1], case.speed[s, -1]
     e = m[:, :, -1] - gt[None, :, -1]  # [K, n, 2]

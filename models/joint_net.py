@@ -65,7 +65,7 @@ class JointConfig:
         return asdict(self)
 
 
-def _to_frame(xy: np.ndarray, origin: np.ndarray, heading: np.ndarray) -> np.ndarray:
+def to_frame(xy: np.ndarray, origin: np.ndarray, heading: np.ndarray) -> np.ndarray:
     """Points ``xy [N, ..., 2]`` in each agent's frame (``origin [N, 2]``, ``heading [N]``)."""
     c, s = np.cos(heading), np.sin(heading)
     shape = (len(origin),) + (1,) * (xy.ndim - 2)
@@ -75,7 +75,7 @@ def _to_frame(xy: np.ndarray, origin: np.ndarray, heading: np.ndarray) -> np.nda
 
 
 def from_frame(xy: np.ndarray, origin: np.ndarray, heading: np.ndarray) -> np.ndarray:
-    """The inverse of :func:`_to_frame`: agent-frame points ``[..., N, T, 2]`` to the world."""
+    """The inverse of :func:`to_frame`: agent-frame points ``[..., N, T, 2]`` to the world."""
     c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
     x, y = xy[..., 0], xy[..., 1]
     return np.stack([c * x - s * y, s * x + c * y], -1) + origin[:, None]
@@ -88,10 +88,10 @@ def case_inputs(case, modes: np.ndarray, probs: np.ndarray, anchor: np.ndarray) 
     2]``, ``heading [N]``."""
     now = HISTORY - 1
     origin, heading = case.xy[:, now], case.psi[:, now]
-    past = _to_frame(case.xy[:, :HISTORY], origin, heading) * SCALE
-    marg = _to_frame(modes, origin, heading) * SCALE
+    past = to_frame(case.xy[:, :HISTORY], origin, heading) * SCALE
+    marg = to_frame(modes, origin, heading) * SCALE
     e = case.interesting
-    rel = _to_frame(origin[None], origin[e:e + 1], heading[e:e + 1])[0] / 20.0
+    rel = to_frame(origin[None], origin[e:e + 1], heading[e:e + 1])[0] / 20.0
     dh = heading - heading[e]
     flag = np.zeros(case.n)
     flag[e] = 1.0

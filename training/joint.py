@@ -18,7 +18,7 @@ import torch
 
 from data.cases import CaseConfig, cut_cases
 from data.joint_select import Marginals, cover_choices
-from models.joint_net import SCALE, JointConfig, JointNet, _to_frame, case_inputs, joint_loss
+from models.joint_net import SCALE, JointConfig, JointNet, to_frame, case_inputs, joint_loss
 
 
 @dataclass(frozen=True)
@@ -55,7 +55,7 @@ def file_items(tracks, file: int, predictor, stride: int) -> list[dict]:
         m = Marginals(modes[a:a + c.n, :, :30], probs[a:a + c.n])
         anchor = cover_choices(m, c.scored, np.random.default_rng([0, c.file, c.frame]))
         x = case_inputs(c, m.modes, m.probs, anchor)
-        x["gt"] = (_to_frame(c.future, x["origin"], x["heading"]) * SCALE).astype(np.float32)
+        x["gt"] = (to_frame(c.future, x["origin"], x["heading"]) * SCALE).astype(np.float32)
         out.append(x)
         a += c.n
     return out

@@ -20,14 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
+from phmcts.experiments.common import ci_text
+
 METRICS = ("minJointADE", "minJointFDE", "cross_collision_rate", "minJointMR",
            "consistent_minJointMR")
 SHORT = {"DR_USA_Roundabout_FT": "FT", "DR_USA_Roundabout_EP": "EP",
          "DR_USA_Intersection_MA": "MA", "DR_USA_Intersection_EP0": "EP0"}
-
-
-def cell(c: dict, digits: int = 3) -> str:
-    return f"{c['mean']:.{digits}f} ± {c['ci95']:.{digits}f}"
 
 
 def scenario_lines(doc: dict) -> list[str]:
@@ -36,7 +34,7 @@ def scenario_lines(doc: dict) -> list[str]:
            "", "| method | " + " | ".join(METRICS) + " | ms a case |",
            "| --- |" + " --- |" * (len(METRICS) + 1)]
     for m, by in doc["methods"].items():
-        out.append(f"| {m} | " + " | ".join(cell(by[k]) for k in METRICS)
+        out.append(f"| {m} | " + " | ".join(ci_text(by[k], ".3f") for k in METRICS)
                    + f" | {1000 * doc['time_per_case_s'][m]:.0f} |")
     out += ["", "| paired difference | " + " | ".join(METRICS) + " |",
             "| --- |" + " --- |" * len(METRICS)]

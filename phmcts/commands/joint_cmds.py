@@ -18,7 +18,6 @@ import time
 
 import numpy as np
 
-from data.cases import HISTORY
 from data.errors import DataError
 
 METHODS = ("product", "cover_only", "learned", "game", "game_rescored")
@@ -62,24 +61,25 @@ def select_cases(data_root: str, scenario: str, split: str, n: int, files=None) 
 
 def case_record(fd, case, index, args, rng) -> dict:
     """One case's scores per method and each method's time (s)."""
+    from data import joint_select as js
     from data.multi_agent_metrics import case_scores, truth_collides
 
     from ..wiring import multi_agent as ma
     t0 = time.perf_counter()
     m = ma.case_marginals(fd, case, args.checkpoint, index)
     rec = {"case": case.to_json(), "agents": case.n, "truth_collides": truth_collides(case),
-           "speed": float(case.speed[case.scored, HISTORY - 1].mean()),
+           "speed": float(case.present[2][case.scored].mean()),
            "marginals_s": time.perf_counter() - t0, "scores": {}, "time_s": {}}
     t = time.perf_counter()
-    drawn = ma.candidates(m, rng)
+    drawn = js.product_draws(m, rng)
     t_draw = time.perf_counter() - t
-    choice = ma.cover_only(m, case.scored, drawn)
+    choice = js.cover_of(m, drawn, case.scored)
     t_cover = time.perf_counter() - t
     t = time.perf_counter()
     learned = ma.learned_joint(args.joint_checkpoint, case, m, choice)[0]
     t_learned = time.perf_counter() - t + t_cover
-    made = {"product": lambda: ma.joint_of(m, ma.product_top(m)),
-            "cover_only": lambda: ma.joint_of(m, choice), "learned": lambda: learned,
+    made = {"product": lambda: js.joint_of(m, js.product_top(m)),
+            "cover_only": lambda: js.joint_of(m, choice), "learned": lambda: learned,
             "game": lambda: ma.game(m, case, drawn),
             "game_rescored": lambda: ma.game_rescored(m, case, learned, drawn)}
     base = {"product": 0.0, "cover_only": t_cover, "learned": t_learned,

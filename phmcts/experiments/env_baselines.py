@@ -26,7 +26,7 @@ from data.errors import DataError
 from data.outputs import write_text
 from data.plotting import save
 
-from .common import mean_ci, pair_settings
+from .common import ci_text, mean_ci, pair_settings
 from ..wiring.loops import add_contest_args, contested_pairs
 
 HELP = "constant speed, IDM, MCTS and PH-MCTS driving the environment's car, per driver"
@@ -158,10 +158,6 @@ def aggregate(records: list[dict], settings: dict) -> dict:
     return {"by_driver": out}
 
 
-def _fmt(c: dict, digits: int = 2) -> str:
-    return "–" if c["mean"] is None else f"{c['mean']:.{digits}f} ± {c['ci95']:.{digits}f}"
-
-
 def report(doc: dict, timings: list[dict], out: Path) -> str:
     s, st = doc["summary"]["by_driver"], doc["settings"]
     save(plot_baselines(s), out / "baselines.png")
@@ -184,10 +180,11 @@ def table_lines(s: dict) -> list[str]:
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for d, by in s.items():
         for pol, c in by.items():
-            lines.append(f"| {d} | {pol} | {_fmt(c['ego_realised_reward'])} | "
-                         f"{_fmt(c['ego_time_to_clear_s'])} | {_fmt(c['cleared'])} | "
-                         f"{_fmt(c['ego_max_abs_jerk'], 1)} | {_fmt(c['min_ttc_s'])} | "
-                         f"{_fmt(c['collisions'], 3)} | {_fmt(c['at_fault'], 3)} |")
+            lines.append(f"| {d} | {pol} | {ci_text(c['ego_realised_reward'])} | "
+                         f"{ci_text(c['ego_time_to_clear_s'])} | {ci_text(c['cleared'])} | "
+                         f"{ci_text(c['ego_max_abs_jerk'], '.1f')} | "
+                         f"{ci_text(c['min_ttc_s'])} | {ci_text(c['collisions'], '.3f')} | "
+                         f"{ci_text(c['at_fault'], '.3f')} |")
     return lines
 
 

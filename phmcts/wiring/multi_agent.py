@@ -22,9 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from data import joint_select as js
 from data.cases import Case
-from data.joint_select import K_JOINT, Marginals
+from data.joint_select import Marginals, joint_of
 
 _JOINT: dict = {}
 
@@ -43,37 +42,6 @@ def case_marginals(fd, case: Case, checkpoint=None, index=None) -> Marginals:
     return Marginals(modes[:, :, :30], probs)
 
 
-def joint_of(m: Marginals, choice: np.ndarray) -> np.ndarray:
-    """``[J, N, T, 2]``: the joint modes that take agent ``n``'s mode ``choice[j, n]``."""
-    n = m.modes.shape[0]
-    return m.modes[np.arange(n)[None], choice]
-
-
-def product_top(m: Marginals, k: int = K_JOINT) -> np.ndarray:
-    """:func:`data.joint_select.product_top`."""
-    return js.product_top(m, k)
-
-
-def candidates(m: Marginals, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """The product's drawn choices and their weights (:func:`data.joint_select.product_draws`,
-    512 draws), shared by ``cover_only`` and ``game``."""
-    return js.product_draws(m, rng)
-
-
-def cover_only(m: Marginals, scored: np.ndarray, drawn: tuple) -> np.ndarray:
-    """``[6, N]``: the choices that cover the product's law over ``drawn``
-    (:func:`candidates`)."""
-    cand, weight = drawn
-    return cand[js.greedy_cover(weight, js.final_distance(m, cand, scored), K_JOINT)]
-
-
-def present(case: Case) -> tuple:
-    """The drivers' present ``(positions [N, 2], headings [N], speeds [N], sizes [N, 2])``."""
-    from data.cases import HISTORY
-    now = HISTORY - 1
-    return case.xy[:, now], case.psi[:, now], case.speed[:, now], case.sizes
-
-
 def game(m: Marginals, case: Case, drawn: tuple) -> np.ndarray:
     """``[6, N, 30, 2]``: the game's law over the product's drawn joint modes (its
     probabilities the prior), unsafe ones filtered, then covered
@@ -82,7 +50,7 @@ def game(m: Marginals, case: Case, drawn: tuple) -> np.ndarray:
     from planner.joint.rescore import game_select
     cand, weight = drawn
     modes = joint_of(m, cand)
-    return modes[game_select(modes, weight, present(case), case.scored, PlannerConfig())]
+    return modes[game_select(modes, weight, case.present, case.scored, PlannerConfig())]
 
 
 def game_rescored(m: Marginals, case: Case, learned: np.ndarray, drawn: tuple) -> np.ndarray:
@@ -92,7 +60,7 @@ def game_rescored(m: Marginals, case: Case, learned: np.ndarray, drawn: tuple) -
     from planner.game.config import PlannerConfig
     from planner.joint.rescore import game_repair
     cand, weight = drawn
-    return game_repair(learned, joint_of(m, cand), weight, present(case), PlannerConfig())
+    return game_repair(learned, joint_of(m, cand), weight, case.present, PlannerConfig())
 
 
 def learned_joint(checkpoint, case: Case, m: Marginals, anchor: np.ndarray

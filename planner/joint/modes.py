@@ -98,12 +98,18 @@ def mode_scores(leader: Prediction, follower: Prediction, now: Present,
     """The :class:`ModeScores` of the pair ``now``."""
     start, heading0, v0, sizes = now
     prior = JointPrediction.from_marginals([leader, follower])
-    grown = [(length + 2 * cfg.collision_margin_m, width + 2 * cfg.collision_margin_m)
-             for length, width in sizes]
-    safe = ~mode_overlaps(prior, start, heading0, grown).reshape(leader.k, follower.k)
+    safe = ~mode_overlaps(prior, start, heading0, grown(sizes, cfg)).reshape(leader.k,
+                                                                            follower.k)
     return ModeScores(prior, leader.probs, follower.probs, safe,
                       mode_egoism(leader, start[0], float(v0[0]), cfg),
                       mode_egoism(follower, start[1], float(v0[1]), cfg))
+
+
+def grown(sizes, cfg: PlannerConfig) -> list[tuple[float, float]]:
+    """Vehicle ``sizes`` ``(length, width)`` grown by the collision margin on every side:
+    the boxes the game's safety tests."""
+    g = 2 * cfg.collision_margin_m
+    return [(float(length) + g, float(width) + g) for length, width in sizes]
 
 
 def game_law(scores: ModeScores, gammas=(0.5, 0.5),

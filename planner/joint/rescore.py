@@ -25,11 +25,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from data.joint_metrics import boxes_overlap, headings
+from data.joint_metrics import modes_overlap
 from data.joint_select import greedy_cover
 
 from ..game.config import PlannerConfig
-from .modes import RATIONALITY, points_egoism
+from .modes import RATIONALITY, grown, points_egoism
 
 STEP_S = 0.1
 
@@ -37,17 +37,8 @@ STEP_S = 0.1
 def unsafe(modes: np.ndarray, start: np.ndarray, heading0: np.ndarray, sizes,
            cfg: PlannerConfig) -> np.ndarray:
     """``[C]`` bool: two drivers' grown boxes overlap at some step (``start [N, 2]``,
-    ``heading0 [N]``, ``sizes [N, 2]``)."""
-    c, n = modes.shape[:2]
-    h = headings(np.broadcast_to(start, (c, n, 2)), modes, np.broadcast_to(heading0, (c, n)))
-    g = 2 * cfg.collision_margin_m
-    hit = np.zeros(c, bool)
-    for a in range(n):
-        for b in range(a):
-            hit |= boxes_overlap(modes[:, a], h[:, a], (sizes[a][0] + g, sizes[a][1] + g),
-                                 modes[:, b], h[:, b], (sizes[b][0] + g, sizes[b][1] + g)
-                                 ).any(-1)
-    return hit
+    ``heading0 [N]``, ``sizes [N, 2]``; :func:`data.joint_metrics.modes_overlap`)."""
+    return modes_overlap(modes, start, heading0, grown(sizes, cfg))
 
 
 def game_weights(modes: np.ndarray, prior: np.ndarray, present: tuple, cfg: PlannerConfig,
