@@ -28,10 +28,13 @@ DRAWS = 512
 
 
 class Marginals(NamedTuple):
-    """Every agent's marginal: ``modes [N, K, T, 2]`` (m), ``probs [N, K]``."""
+    """Every agent's marginal: ``modes [N, K, T, 2]`` (m), ``probs [N, K]``; ``context [N,
+    E]``, where the predictor gives it, what it encoded of each agent's scene (None:
+    none)."""
 
     modes: np.ndarray
     probs: np.ndarray
+    context: np.ndarray | None = None
 
 
 def greedy_cover(weight: np.ndarray, dist: np.ndarray, k: int) -> list[int]:

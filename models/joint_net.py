@@ -7,9 +7,18 @@ ensemble's ``K = 6`` marginal modes subsampled every 0.5 s ``[6, 6, 2]`` and the
 probabilities ``[6]``, its present pose and speed in the *scene frame* (the interesting
 agent's present position and heading: ``x, y`` / 20 m, the cosine and sine of its
 heading there, speed / 10 m/s) and whether it is the interesting agent: 104 numbers.
-The ensemble (encoder and decoder) is frozen: what is trained is this head alone.
+With ``context = E > 0`` (:class:`JointConfig`), also what the ensemble's members encoded
+of the agent's scene, ``[E]`` (its history fused with its neighbours and lane pieces,
+:meth:`models.net.TrajectoryNet.encode`, the members side by side): the map, which the
+marginal modes show only through where they go. With ``game = G > 0``, also what the game
+reads of the agent's modes, ``[G]``, given by the caller (the planner's
+:func:`planner.joint.case_pairs.mode_readings`: each mode's expected unsafe encounters
+with the others' modes and its egoism): the game's law taught to the predictor. The
+ensemble (encoder and decoder) is frozen: what is trained is this head alone.
 
-**Network** (``d`` = ``hidden``): each agent's inputs through an MLP to ``d``; two
+**Network** (``d`` = ``hidden``): each agent's inputs through an MLP to ``d`` (the
+context, layer-normalised, through a linear map, and the game's readings through an MLP,
+to ``d``, added to it); two
 transformer layers over the case's agents (every agent attends to all, padding masked);
 ``J`` learned scene-mode queries added to every agent's token, with the embedding of
 the scene mode's *anchor* (the agent's marginal mode that the covering selection of the
@@ -27,7 +36,8 @@ modes go together, and how far to move them.
 the winning scene mode ``j* = argmin_j mean_i ADE_ji`` over the case's agents; its
 average displacement over every agent and step (m), plus cross-entropy on ``j*``, plus
 the cross-entropy of the winning mode's choice of each agent's marginal mode against
-the one nearest its truth (a direct signal for which agents' modes go together).
+the one nearest its truth (a direct signal for which agents' modes go together); with
+``final_weight`` ``w``, the winner's final displacement weighted ``w`` beside its average.
 """
 
 from __future__ import annotations
@@ -54,12 +64,15 @@ class JointConfig:
     marginal_modes: int = 6
     anchor_gain: float = 2.0  # g's start (0: no anchors, the choice learned from nothing)
     dropout: float = 0.0  # in the transformer layers, while training
+    context: int = 0  # E: the ensemble's encodings of each agent (0: not read)
+    game: int = 0  # G: the game's readings of each agent's modes (0: not read)
 
     def __post_init__(self) -> None:
         if not (1 <= self.modes <= 64 and self.hidden % self.heads == 0
-                and self.marginal_modes == 6 and 0 <= self.dropout < 1):
+                and self.marginal_modes == 6 and 0 <= self.dropout < 1
+                and self.context >= 0 and self.game >= 0):
             raise ValueError("JointConfig: modes in [1, 64], hidden divisible by heads, "
-                             "six marginal modes, dropout in [0, 1)")
+                             "six marginal modes, dropout in [0, 1), context, game >= 0")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -81,11 +94,13 @@ def from_frame(xy: np.ndarray, origin: np.ndarray, heading: np.ndarray) -> np.nd
     return np.stack([c * x - s * y, s * x + c * y], -1) + origin[:, None]
 
 
-def case_inputs(case, modes: np.ndarray, probs: np.ndarray, anchor: np.ndarray) -> dict:
+def case_inputs(case, modes: np.ndarray, probs: np.ndarray, anchor: np.ndarray,
+                context: np.ndarray | None = None, game: np.ndarray | None = None) -> dict:
     """The network's inputs of a :class:`data.cases.Case`, its agents' marginals (``modes
-    [N, 6, 30, 2]`` world, ``probs [N, 6]``) and the anchors ``anchor [J, N]``: ``feat [N,
+    [N, 6, 30, 2]`` world, ``probs [N, 6]``, ``context [N, E]`` or None), the game's
+    readings ``game [N, G]`` or None, and the anchors ``anchor [J, N]``: ``feat [N,
     104]``, ``marg [N, 6, 30, 2]`` (agent frame, scaled), ``anchor [N, J]``, ``origin [N,
-    2]``, ``heading [N]``."""
+    2]``, ``heading [N]``, and ``ctx [N, E]``, ``game [N, G]`` if given."""
     now = HISTORY - 1
     origin, heading = case.xy[:, now], case.psi[:, now]
     past = to_frame(case.xy[:, :HISTORY], origin, heading) * SCALE
@@ -98,9 +113,13 @@ def case_inputs(case, modes: np.ndarray, probs: np.ndarray, anchor: np.ndarray) 
     feat = np.concatenate([past.reshape(case.n, -1), marg[:, :, SUB].reshape(case.n, -1),
                            probs, rel, np.cos(dh)[:, None], np.sin(dh)[:, None],
                            case.speed[:, now, None] / 10.0, flag[:, None]], 1)
-    return {"feat": feat.astype(np.float32), "marg": marg.astype(np.float32),
-            "anchor": np.asarray(anchor, np.int64).T.copy(), "origin": origin,
-            "heading": heading}
+    out = {"feat": feat.astype(np.float32), "marg": marg.astype(np.float32),
+           "anchor": np.asarray(anchor, np.int64).T.copy(), "origin": origin,
+           "heading": heading}
+    for key, a in (("ctx", context), ("game", game)):
+        if a is not None:
+            out[key] = np.asarray(a, np.float32)
+    return out
 
 
 def _layer(d: int, heads: int, dropout: float = 0.0) -> nn.TransformerEncoderLayer:
@@ -112,6 +131,10 @@ class JointNet(nn.Module):
         super().__init__()
         self.cfg, d = cfg, cfg.hidden
         self.embed = nn.Sequential(nn.Linear(N_FEATURES, d), nn.ReLU(), nn.Linear(d, d))
+        if cfg.context:
+            self.context = nn.Sequential(nn.LayerNorm(cfg.context), nn.Linear(cfg.context, d))
+        if cfg.game:
+            self.game = nn.Sequential(nn.Linear(cfg.game, d), nn.ReLU(), nn.Linear(d, d))
         self.scene = nn.ModuleList([_layer(d, cfg.heads, cfg.dropout) for _ in range(2)])
         self.queries = nn.Parameter(torch.randn(cfg.modes, d) * 0.1)
         self.within = _layer(d, cfg.heads, cfg.dropout)
@@ -124,13 +147,18 @@ class JointNet(nn.Module):
         nn.init.zeros_(self.residual[2].bias)
         self.logit = nn.Sequential(nn.Linear(d, d), nn.ReLU(), nn.Linear(d, 1))
 
-    def forward(self, feat, marg, mask, anchor):
+    def forward(self, feat, marg, mask, anchor, ctx=None, game=None):
         """``feat [B, N, 104]``, ``marg [B, N, 6, 30, 2]``, ``mask [B, N]`` (True: an
-        agent), ``anchor [B, J, N]`` (marginal mode indices) -> ``traj [B, J, N, 30, 2]``
-        (agent frames, scaled) and ``logits [B, J]``."""
+        agent), ``anchor [B, J, N]`` (marginal mode indices), ``ctx [B, N, E]`` and ``game
+        [B, N, G]`` (read if configured) -> ``traj [B, J, N, 30, 2]`` (agent frames,
+        scaled), ``logits [B, J]`` and the choices' logits ``pick [B, J, N, 6]``."""
         b, n, _ = feat.shape
         j = self.cfg.modes
         h = self.embed(feat)
+        if self.cfg.context:
+            h = h + self.context(ctx)
+        if self.cfg.game:
+            h = h + self.game(game)
         for layer in self.scene:
             h = layer(h, src_key_padding_mask=~mask)
         onehot = nn.functional.one_hot(anchor, self.cfg.marginal_modes).float()
@@ -147,12 +175,14 @@ class JointNet(nn.Module):
         return traj, self.logit(pooled)[..., 0], pick
 
 
-def joint_loss(traj, logits, gt, mask, pick=None, marg=None, fde_weight: float = 0.0):
+def joint_loss(traj, logits, gt, mask, pick=None, marg=None, fde_weight: float = 0.0,
+               final_weight: float = 0.0):
     """Joint winner-takes-all (module docstring): ``traj [B, J, N, 30, 2]``, ``gt [B, N,
     30, 2]`` (agent frames, scaled), ``mask [B, N]``; with ``pick [B, J, N, 6]`` and
     ``marg [B, N, 6, 30, 2]``, also the cross-entropy of the winning mode's choices
     against each agent's nearest marginal mode (ADE); the winner minimises ADE +
-    ``fde_weight`` x FDE (0: the minADE scene mode). Returns ``(loss, j* [B])``."""
+    ``fde_weight`` x FDE (0: the minADE scene mode), and its regression adds
+    ``final_weight`` x its FDE. Returns ``(loss, j* [B])``."""
     m = mask.float()
     with torch.no_grad():
         err = (traj - gt[:, None]).norm(dim=-1)  # [B, J, N, 30]
@@ -160,7 +190,8 @@ def joint_loss(traj, logits, gt, mask, pick=None, marg=None, fde_weight: float =
         best = ((ade * m[:, None]).sum(-1) / m.sum(-1)[:, None]).argmin(1)
     rows = torch.arange(len(best))
     win = traj[rows, best]  # [B, N, 30, 2]
-    reg = ((win - gt).norm(dim=-1).mean(-1) * m).sum() / m.sum() / SCALE  # m
+    d = (win - gt).norm(dim=-1)  # [B, N, 30]
+    reg = (((d.mean(-1) + final_weight * d[..., -1]) * m).sum() / m.sum()) / SCALE  # m
     loss = reg + nn.functional.cross_entropy(logits, best)
     if pick is not None:
         with torch.no_grad():
@@ -202,13 +233,22 @@ def load_joint(path) -> tuple[JointNet, dict]:
 
 @torch.inference_mode()
 def predict_joint(net: JointNet, case, modes: np.ndarray, probs: np.ndarray,
-                  anchor: np.ndarray):
+                  anchor: np.ndarray, context: np.ndarray | None = None,
+                  game: np.ndarray | None = None):
     """``(joint modes [J, N, 30, 2] world, probs [J])`` of a case from its agents'
-    marginals (``modes [N, 6, 30, 2]`` world, ``probs [N, 6]``) and anchors ``[J, N]``."""
-    x = case_inputs(case, modes, probs, anchor)
+    marginals (``modes [N, 6, 30, 2]`` world, ``probs [N, 6]``, ``context [N, E]``), the
+    game's readings ``game [N, G]`` (each needed if the net reads it) and anchors ``[J,
+    N]``."""
+    for name, a, want in (("the ensemble's encodings (Marginals.context)", context,
+                           net.cfg.context), ("the game's readings", game, net.cfg.game)):
+        if want and (a is None or a.shape[-1] != want):
+            raise ValueError(f"this joint head reads {name} [N, {want}]: give them")
+    x = case_inputs(case, modes, probs, anchor, context if net.cfg.context else None,
+                    game if net.cfg.game else None)
+    extra = [torch.from_numpy(x[k])[None] if k in x else None for k in ("ctx", "game")]
     traj, logits, _ = net(torch.from_numpy(x["feat"])[None], torch.from_numpy(x["marg"])[None],
                        torch.ones(1, case.n, dtype=torch.bool),
-                       torch.from_numpy(x["anchor"].T.copy())[None])
+                       torch.from_numpy(x["anchor"].T.copy())[None], *extra)
     local = traj[0].double().numpy() / SCALE  # [J, N, 30, 2]
     world = np.stack([from_frame(t, x["origin"], x["heading"]) for t in local])
     return world, torch.softmax(logits[0].double(), -1).numpy()

@@ -144,9 +144,24 @@ class TrajectoryNet(nn.Module):
         self.decode = nn.Sequential(nn.Linear(d, 2 * d), nn.ReLU(),
                                     nn.Linear(2 * d, f.future * 5 + 1))
 
-    def forward(self, x: dict):
-        """``x`` from :func:`agent_frame`. Returns ``mu [B, K, F, 2]`` (m, agent frame),
-        ``sigma [B, K, F, 2]`` (m), ``rho [B, K, F]`` and ``logits [B, K]``."""
+    def forward(self, x: dict, h: torch.Tensor | None = None):
+        """``x`` from :func:`agent_frame` (``h``: its :meth:`encode`, if already computed).
+        Returns ``mu [B, K, F, 2]`` (m, agent frame), ``sigma [B, K, F, 2]`` (m), ``rho [B,
+        K, F]`` and ``logits [B, K]``."""
+        b = x["hist"].shape[0]
+        out = self._decode(self.encode(x) if h is None else h)  # [B, K, F*5 + 1]
+        f = self.cfg.features.future
+        traj = out[..., :-1].reshape(b, self.cfg.modes, f, 5)
+        mu = (torch.cumsum(traj[..., :2], dim=2) if self.cfg.cumulative else traj[..., :2]) \
+            / SCALE
+        # (contiguous first: the elementwise kernels are several times slower on the slices)
+        sigma = nn.functional.softplus(traj[..., 2:4].contiguous()) + MIN_SIGMA
+        rho = torch.tanh(traj[..., 4].contiguous()) * MAX_RHO
+        return mu, sigma, rho, out[..., -1]
+
+    def encode(self, x: dict) -> torch.Tensor:
+        """The agent's context ``h [B, d]``: its history fused with what it attends to
+        among its neighbours and lane pieces (``x`` from :func:`agent_frame`)."""
         b = x["hist"].shape[0]
         tgt = self.target(x["hist"].reshape(b, -1))
         nbr = self.neighbour(x["nbr"].reshape(b, x["nbr"].shape[1], -1))
@@ -159,16 +174,7 @@ class TrajectoryNet(nn.Module):
         lane_ok = x["lane_ok"] if self.cfg.use_map else torch.zeros_like(x["lane_ok"])
         ok = torch.cat([torch.ones(b, 1, dtype=torch.bool, device=tgt.device),
                         x["nbr_ok"], lane_ok], 1)
-        h = self.fuse(torch.cat([tgt, attend_one(self.attn, tgt, tokens, ok)], -1))
-        out = self._decode(h)  # [B, K, F*5 + 1]
-        f = self.cfg.features.future
-        traj = out[..., :-1].reshape(b, self.cfg.modes, f, 5)
-        mu = (torch.cumsum(traj[..., :2], dim=2) if self.cfg.cumulative else traj[..., :2]) \
-            / SCALE
-        # (contiguous first: the elementwise kernels are several times slower on the slices)
-        sigma = nn.functional.softplus(traj[..., 2:4].contiguous()) + MIN_SIGMA
-        rho = torch.tanh(traj[..., 4].contiguous()) * MAX_RHO
-        return mu, sigma, rho, out[..., -1]
+        return self.fuse(torch.cat([tgt, attend_one(self.attn, tgt, tokens, ok)], -1))
 
     def _decode(self, h: torch.Tensor) -> torch.Tensor:
         """``decode(h[:, None] + queries[None])``, ``h [B, d]`` -> ``[B, K, F*5 + 1]``,

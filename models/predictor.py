@@ -45,24 +45,29 @@ class EnsemblePredictor:
 
     @torch.inference_mode()
     def members_raw(self, samples: dict, chunks: torch.Tensor | None = None,
-                    batch_size: int = 2048):
+                    batch_size: int = 2048, context: bool = False):
         """Per-member world-frame outputs: ``modes [M, B, K, F, 2]``, ``probs [M, B, K]``,
-        ``covs [M, B, K, F, 2, 2]`` (numpy)."""
+        ``covs [M, B, K, F, 2, 2]`` (numpy); with ``context``, also every member's
+        encoding of each sample side by side, ``[B, M d]`` (float32; :meth:`TrajectoryNet.
+        encode`)."""
         chunks = self._chunks if chunks is None else chunks
         n = len(samples["origin"])
-        parts = [[] for _ in self.nets]
+        parts, ctx = [[] for _ in self.nets], []
         for a in range(0, n, batch_size):
             b = {k: torch.from_numpy(np.ascontiguousarray(v[a:a + batch_size]))
                  for k, v in samples.items() if k in _INPUT_KEYS}
             x = agent_frame(b, chunks)  # (once for all members)
+            hs = [net.encode(x) for net in self.nets]
             for m, net in enumerate(self.nets):
-                mu, sigma, rho, logits = net(x)
+                mu, sigma, rho, logits = net(x, hs[m])
                 world, cov = to_world(mu, sigma, rho, b["origin"], b["heading"])
                 parts[m].append((world.double().numpy(),
                                  torch.softmax(logits.double(), -1).numpy(),
                                  cov.double().numpy()))
+            ctx.append(torch.cat(hs, -1).float().numpy())
         outs = [[np.concatenate([p[i] for p in ps]) for i in range(3)] for ps in parts]
-        return tuple(np.stack([o[i] for o in outs]) for i in range(3))
+        raw = tuple(np.stack([o[i] for o in outs]) for i in range(3))
+        return raw + (np.concatenate(ctx),) if context else raw
 
     @property
     def calibration(self) -> CovCalibration | None:
@@ -102,6 +107,11 @@ class EnsemblePredictor:
         """The combined, calibrated ensemble: ``modes [B, K, F, 2]``, ``probs [B, K]``,
         ``covs [B, K, F, 2, 2]``."""
         return self.combine(self.members_raw(samples, chunks), samples)
+
+    def predict_with_context(self, samples: dict) -> tuple:
+        """:meth:`predict_arrays` and the members' encodings ``[B, M d]`` (one pass)."""
+        *raw, ctx = self.members_raw(samples, context=True)
+        return self.combine(tuple(raw), samples) + (ctx,)
 
     def combine(self, raw: tuple, samples: dict):
         """Combined members (:func:`models.ensemble.combine_parts`), calibrated for the

@@ -137,7 +137,8 @@ def test_the_joint_head_starts_at_its_anchors_and_learns():
     x["gt"] = x["marg"][:, 0].copy()
     torch.manual_seed(0)
     net = JointNet(JointConfig(anchor_gain=30.0))
-    feat, marg, gt, mask, anc = collate([x])
+    feat, marg, gt, mask, anc, ctx, game = collate([x])
+    assert ctx is None and game is None  # (no encodings, no readings given)
     traj, logits, pick = net(feat, marg, mask, anc)
     assert traj.shape == (1, 6, 3, FUTURE, 2) and logits.shape == (1, 6)
     # a scene mode starts at its anchors' marginal modes (the residual starts at zero)
@@ -149,6 +150,31 @@ def test_the_joint_head_starts_at_its_anchors_and_learns():
     assert with_pick.item() > loss.item()
     with_pick.backward()  # the choice's cross-entropy reaches the choice head
     assert net.pick.weight.grad.abs().sum() > 0
+
+
+def test_the_joint_head_reads_the_encodings_when_configured():
+    import torch
+
+    from models.joint_net import JointConfig, JointNet, case_inputs, predict_joint
+    from training.joint import collate
+    c, m = _case(3), _marginals(3)
+    anchor = product_top(m, 6)
+    enc = np.random.default_rng(2).normal(size=(3, 16)).astype(np.float32)
+    x = case_inputs(c, m.modes, m.probs, anchor, enc)
+    x["gt"] = x["marg"][:, 0].copy()
+    feat, marg, gt, mask, anc, ctx, _ = collate([x])
+    assert ctx.shape == (1, 3, 16)
+    torch.manual_seed(0)
+    net = JointNet(JointConfig(context=16)).eval()
+    net.residual[2].weight.data.normal_()  # (a residual that shows what the head read)
+    with torch.no_grad():
+        a = net(feat, marg, mask, anc, ctx)[0]
+        b = net(feat, marg, mask, anc, ctx * 0 + 1)[0]
+    assert not torch.allclose(a, b)
+    with pytest.raises(ValueError, match="encodings"):
+        predict_joint(net, c, m.modes, m.probs, anchor)
+    modes, probs = predict_joint(net, c, m.modes, m.probs, anchor, enc)
+    assert modes.shape == (6, 3, FUTURE, 2) and np.isclose(probs.sum(), 1)
 
 
 def test_evaluate_joint_multi_agent_json(busy_dataset, capsys):
@@ -190,3 +216,97 @@ def test_the_game_filters_unsafe_candidates_and_prefers_progress():
     assert np.array_equal(fixed[0], go) and np.array_equal(fixed[1], slow)
     clean = own[1:]  # no unsafe mode: nothing changes
     assert game_repair(clean, modes, np.ones(3) / 3, present, cfg) is clean
+
+
+def _crossing():
+    """Marginals of three drivers, two modes each (on, stopped): 0 eastwards and 1
+    northwards through the origin at 5 m/s, 1 a little later; 2 far away. ``(modes [3,
+    2, 30, 2], probs [3, 2], present)``."""
+    t = (np.arange(FUTURE) + 1) * 0.1
+    start = np.array([[-10.0, 0.0], [0.0, -12.0], [100.0, 100.0]])
+    way = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 0.0]])
+    on = start[:, None] + 5.0 * t[None, :, None] * way[:, None]
+    stop = np.repeat(start[:, None], FUTURE, 1) + 1e-3 * t[None, :, None] * way[:, None]
+    modes = np.stack([on, stop], 1)
+    probs = np.array([[0.7, 0.3], [0.6, 0.4], [0.5, 0.5]])
+    present = (start, np.array([0.0, np.pi / 2, 0.0]), np.full(3, 5.0),
+               np.tile([4.5, 1.8], (3, 1)))
+    return modes, probs, present
+
+
+def test_the_pair_game_replaces_only_the_interacting_pair():
+    from planner.game.config import PlannerConfig
+    from planner.joint.case_pairs import game_pairs, interacting_pairs, leader_first
+    cfg = PlannerConfig()
+    modes, probs, present = _crossing()
+    pairs = interacting_pairs(modes, probs, present, cfg)
+    assert [(a, b) for a, b, _ in pairs] == [(0, 1)]
+    assert pairs[0][2].tolist() == [[True, False], [False, False]]  # both on: a crash
+    assert leader_first(modes, probs, 0, 1) and not leader_first(modes, probs, 1, 0)
+    # a joint predictor's two scene modes: both drive on, and all stopped
+    scene = np.stack([modes[:, 0], modes[:, 1]])
+    out = game_pairs(scene, modes, probs, present, cfg)
+    assert np.array_equal(out[:, 2], scene[:, 2])  # the driver outside the pair: kept
+    pair_choices = {tuple(int(np.argmin(np.abs(out[j, i] - modes[i]).sum((1, 2))))
+                         for i in (0, 1)) for j in range(2)}
+    assert len(pair_choices) == 2 and (0, 0) not in pair_choices  # the crash is gone
+    clean = np.stack([modes[:, 1], modes[:, 1]])
+    far = modes.copy()
+    far[1] += 50.0  # no pair interacts: nothing changes
+    assert np.array_equal(game_pairs(clean, far, probs, present, cfg), clean)
+
+
+def test_the_pairs_unsafe_mode_pairs_are_read_row_by_the_first():
+    from planner.game.config import PlannerConfig
+    from planner.joint.case_pairs import interacting_pairs
+    modes, probs, present = _crossing()
+    modes[0, 1] = np.minimum(modes[0, 0], 0.0)  # 0's second mode halts on the crossing
+    (a, b, bad), = interacting_pairs(modes, probs, present, PlannerConfig())
+    assert (a, b) == (0, 1) and bad.tolist() == [[True, False], [True, False]]
+
+
+def test_a_pair_mode_that_meets_an_outsider_counts_as_a_clash():
+    from planner.game.config import PlannerConfig
+    from planner.joint.case_pairs import _clashes
+    modes, probs, (start, psi, v0, sizes) = _crossing()
+    start = start.copy()
+    start[2] = [0.0, 0.0]  # the third parked where 0 passes
+    parked = np.repeat(start[2][None], FUTURE, 0)
+    scene = np.stack([modes[:, 1], modes[:, 1]])
+    scene[:, 2] = parked
+    game = np.stack([np.stack([modes[0, 0], modes[1, 1]]),  # 0 drives on, into it
+                     np.stack([modes[0, 1], modes[1, 1]])])  # both stay
+    hit = _clashes(scene, game, (0, 1), (start, psi, v0, sizes), PlannerConfig())
+    assert hit.tolist() == [[True, False], [True, False]]
+
+
+def test_train_joint_writes_heads_that_evaluate_joint_reads(busy_dataset, tmp_path, capsys):
+    from phmcts.commands.cli import main
+    from models.joint_net import load_joint
+    heads = {}
+    for name, extra in (("plain", ["--no-context"]), ("taught", ["--game-readings"])):
+        out = tmp_path / f"{name}.pt"
+        code = main(["train-joint", "--data-root", str(busy_dataset), "--scenario",
+                     "SYN_Roundabout", "--epochs", "1", "--stride", "40", "--out", str(out),
+                     "--json", *extra])
+        doc = json.loads(capsys.readouterr().out)
+        assert code == 0 and out.exists() and doc["train_cases"] >= 1
+        heads[name] = load_joint(out)[0].cfg
+    assert heads["plain"].context == 0 and heads["plain"].game == 0
+    assert heads["taught"].context == 384 and heads["taught"].game == 12
+    code = main(["evaluate-joint", "--protocol", "multi-agent", "--data-root",
+                 str(busy_dataset), "--scenario", "SYN_Roundabout", "--split", "all",
+                 "--cases", "2", "--joint-checkpoint", str(tmp_path / "plain.pt"),
+                 "--game-checkpoint", str(tmp_path / "taught.pt"), "--json"])
+    doc = json.loads(capsys.readouterr().out)
+    assert code == 0 and "game_taught_minus_learned" in doc["differences"]
+
+
+def test_train_joint_refuses_a_bad_option_at_once(busy_dataset, tmp_path, capsys):
+    from phmcts.commands.cli import main
+    out = tmp_path / "bad.pt"
+    code = main(["train-joint", "--data-root", str(busy_dataset), "--final-weight", "-1",
+                 "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and "final_weight" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()

@@ -30,17 +30,20 @@ class JointTrainConfig:
     seed: int = 0
     fde_weight: float = 0.0  # the winner by ADE + w FDE
     weight_decay: float = 0.0  # AdamW's
+    final_weight: float = 0.0  # the winner's regression: ADE + w FDE
 
     def __post_init__(self) -> None:
         if not (self.epochs >= 1 and self.batch >= 1 and self.lr > 0 and self.stride >= 1
-                and self.fde_weight >= 0 and self.weight_decay >= 0):
+                and min(self.fde_weight, self.weight_decay, self.final_weight) >= 0):
             raise ValueError("JointTrainConfig: epochs, batch, stride >= 1, lr > 0, "
-                             "fde_weight and weight_decay >= 0")
+                             "fde_weight, weight_decay and final_weight >= 0")
 
 
-def file_items(tracks, file: int, predictor, stride: int) -> list[dict]:
-    """Every case of one file (``stride`` frames apart) as the network's inputs and its
-    agents' recorded futures (agent frame, scaled): one batch of the ensemble a file."""
+def file_items(tracks, file: int, predictor, stride: int, readings=None) -> list[dict]:
+    """Every case of one file (``stride`` frames apart) as the network's inputs (the
+    ensemble's encodings ``ctx`` among them, and ``game``, ``readings(case, marginals)
+    [N, G]``, if given) and its agents' recorded futures (agent frame, scaled): one batch
+    of the ensemble a file."""
     from models.features import frame_index, samples_at
     cases = cut_cases(tracks, file, CaseConfig(stride=stride))
     if not cases:
@@ -49,12 +52,13 @@ def file_items(tracks, file: int, predictor, stride: int) -> list[dict]:
     parts = [samples_at(tracks, list(c.track_ids), c.frame, predictor.bank,
                         predictor.cfg.features, c.case_id, ix) for c in cases]
     samples = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    modes, probs, _ = predictor.predict_arrays(samples)
+    modes, probs, _, context = predictor.predict_with_context(samples)
     out, a = [], 0
     for c in cases:
-        m = Marginals(modes[a:a + c.n, :, :30], probs[a:a + c.n])
+        m = Marginals(modes[a:a + c.n, :, :30], probs[a:a + c.n], context[a:a + c.n])
         anchor = cover_choices(m, c.scored, np.random.default_rng([0, c.file, c.frame]))
-        x = case_inputs(c, m.modes, m.probs, anchor)
+        x = case_inputs(c, m.modes, m.probs, anchor, m.context,
+                        None if readings is None else readings(c, m))
         x["gt"] = (to_frame(c.future, x["origin"], x["heading"]) * SCALE).astype(np.float32)
         out.append(x)
         a += c.n
@@ -63,7 +67,8 @@ def file_items(tracks, file: int, predictor, stride: int) -> list[dict]:
 
 def collate(items: list[dict]):
     """Padded tensors ``feat [B, N, F]``, ``marg [B, N, 6, 30, 2]``, ``gt [B, N, 30, 2]``,
-    ``mask [B, N]``, ``anchor [B, J, N]`` (N the batch's largest case)."""
+    ``mask [B, N]``, ``anchor [B, J, N]``, ``ctx [B, N, E]`` and ``game [B, N, G]`` (each
+    None if the items have none; N the batch's largest case)."""
     n = max(len(x["feat"]) for x in items)
 
     def pad(key):
@@ -78,7 +83,8 @@ def collate(items: list[dict]):
     anchor = torch.zeros(len(items), items[0]["anchor"].shape[1], n, dtype=torch.long)
     for i, x in enumerate(items):
         anchor[i, :, :len(x["anchor"])] = torch.from_numpy(x["anchor"].T.copy())
-    return pad("feat"), pad("marg"), pad("gt"), mask, anchor
+    extra = tuple(pad(k) if k in items[0] else None for k in ("ctx", "game"))
+    return (pad("feat"), pad("marg"), pad("gt"), mask, anchor) + extra
 
 
 def fit(train: list[dict], dev: list[dict], cfg: JointConfig, tc: JointTrainConfig,
@@ -94,14 +100,16 @@ def fit(train: list[dict], dev: list[dict], cfg: JointConfig, tc: JointTrainConf
         net.train()
         order, losses = rng.permutation(len(train)), []
         for a in range(0, len(order), tc.batch):
-            feat, marg, gt, mask, anchor = collate([train[i] for i in order[a:a + tc.batch]])
-            traj, logits, pick = net(feat, marg, mask, anchor)
-            loss, _ = joint_loss(traj, logits, gt, mask, pick, marg, tc.fde_weight)
+            feat, marg, gt, mask, anchor, *extra = collate([train[i]
+                                                            for i in order[a:a + tc.batch]])
+            traj, logits, pick = net(feat, marg, mask, anchor, *extra)
+            loss, _ = joint_loss(traj, logits, gt, mask, pick, marg, tc.fde_weight,
+                                 tc.final_weight)
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
             opt.step()
-            losses.append(float(loss))
+            losses.append(float(loss.detach()))
         sched.step()
         history.append({"epoch": epoch + 1, "train_loss": float(np.mean(losses)),
                         "dev_minJointFDE": dev_fde(net, dev)})
@@ -119,8 +127,8 @@ def dev_fde(net: JointNet, dev: list[dict], batch: int = 64) -> float:
     net.eval()
     out = []
     for a in range(0, len(dev), batch):
-        feat, marg, gt, mask, anchor = collate(dev[a:a + batch])
-        traj, *_ = net(feat, marg, mask, anchor)
+        feat, marg, gt, mask, anchor, *extra = collate(dev[a:a + batch])
+        traj, *_ = net(feat, marg, mask, anchor, *extra)
         fde = (traj[..., -1, :] - gt[:, None, :, -1]).norm(dim=-1) / SCALE  # [B, J, N]
         m = mask[:, None].float()
         out += ((fde * m).sum(-1) / m.sum(-1)).min(1).values.tolist()

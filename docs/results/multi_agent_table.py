@@ -42,16 +42,24 @@ def scenario_lines(doc: dict) -> list[str]:
         out.append(f"| {d} | " + " | ".join(f"{by[k]['mean']:+.3f} ± {by[k]['ci95']:.3f}"
                                             for k in METRICS) + " |")
     if "where" in doc:
-        out += ["", "Where the game adds and costs (paired, minJointFDE / consistent "
-                "minJointMR):", "", "| cases | n | game − cover_only | game_rescored − learned |",
-                "| --- | --- | --- | --- |"]
-        for g, by in doc["where"].items():
-            out.append(f"| {g} | {by['cases']} | " + " | ".join(
-                " / ".join("–" if by[d][k]["mean"] is None else
-                           f"{by[d][k]['mean']:+.3f} ± {by[d][k]['ci95']:.3f}"
-                           for k in ("minJointFDE", "consistent_minJointMR"))
-                for d in ("game_minus_cover_only", "game_rescored_minus_learned")) + " |")
+        out += where_lines(doc["where"])
     return out + [""]
+
+
+def where_lines(where: dict) -> list[str]:
+    """The table of where each game adds and costs (paired, minJointFDE / consistent
+    minJointMR) per group of cases."""
+    games = [d for d in next(iter(where.values())) if d != "cases"]
+    out = ["", "Where the game adds and costs (paired, minJointFDE / consistent minJointMR):",
+           "", "| cases | n | " + " | ".join(d.replace("_minus_", " − ") for d in games)
+           + " |", "| --- | --- |" + " --- |" * len(games)]
+    for g, by in where.items():
+        out.append(f"| {g} | {by['cases']} | " + " | ".join(
+            " / ".join("–" if by[d][k]["mean"] is None else
+                       f"{by[d][k]['mean']:+.3f} ± {by[d][k]['ci95']:.3f}"
+                       for k in ("minJointFDE", "consistent_minJointMR"))
+            for d in games) + " |")
+    return out
 
 
 def plot(docs: list[dict], ax=None):

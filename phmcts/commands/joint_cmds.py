@@ -20,9 +20,11 @@ import numpy as np
 
 from data.errors import DataError
 
-METHODS = ("product", "cover_only", "learned", "game", "game_rescored")
-COMPARED = (("cover_only", "product"), ("learned", "cover_only"), ("game", "cover_only"),
-            ("game_rescored", "learned"))
+METHODS = ("product", "cover_only", "learned", "game", "game_rescored", "game_pairs",
+           "game_taught")
+GAMES = (("game", "cover_only"), ("game_rescored", "learned"), ("game_pairs", "learned"),
+         ("game_taught", "learned"))
+COMPARED = (("cover_only", "product"), ("learned", "cover_only")) + GAMES
 
 
 def add_protocol_args(p, positive_int) -> None:
@@ -35,6 +37,9 @@ def add_protocol_args(p, positive_int) -> None:
     p.add_argument("--joint-checkpoint", metavar="PATH",
                    help="multi-agent: the learned joint predictor (default: shipped, "
                         "checkpoints/joint_ft_ma.pt)")
+    p.add_argument("--game-checkpoint", metavar="PATH",
+                   help="multi-agent: the joint predictor taught the game's readings, "
+                        "game_taught (default: shipped, checkpoints/joint_game_ft_ma.pt)")
 
 
 def select_cases(data_root: str, scenario: str, split: str, n: int, files=None) -> list:
@@ -81,15 +86,30 @@ def case_record(fd, case, index, args, rng) -> dict:
     made = {"product": lambda: js.joint_of(m, js.product_top(m)),
             "cover_only": lambda: js.joint_of(m, choice), "learned": lambda: learned,
             "game": lambda: ma.game(m, case, drawn),
-            "game_rescored": lambda: ma.game_rescored(m, case, learned, drawn)}
+            "game_rescored": lambda: ma.game_rescored(m, case, learned, drawn),
+            "game_pairs": lambda: ma.game_pairs(m, case, learned),
+            "game_taught": lambda: ma.learned_joint(args.game_checkpoint, case, m, choice,
+                                                    "game")[0]}
     base = {"product": 0.0, "cover_only": t_cover, "learned": t_learned,
-            "game": t_draw, "game_rescored": t_learned}
+            "game": t_draw, "game_rescored": t_learned, "game_pairs": t_learned,
+            "game_taught": t_cover}
+    out = {}
     for name in METHODS:
         t = time.perf_counter()
-        modes = made[name]()
+        out[name] = made[name]()
         rec["time_s"][name] = time.perf_counter() - t + base[name]
-        rec["scores"][name] = case_scores(modes, case)
+        rec["scores"][name] = case_scores(out[name], case)
+    rec["changed"] = {name: bool(not np.array_equal(out[name], learned))
+                      for name in ("game_rescored", "game_pairs")}
+    rec["spread_m"] = spread(learned[:, case.scored, -1])
     return rec
+
+
+def spread(final: np.ndarray) -> float:
+    """The mean over pairs of joint modes of their mean final distance (m): ``final [J,
+    n, 2]``, the scored agents' last points."""
+    d = np.linalg.norm(final[:, None] - final[None], axis=-1).mean(-1)
+    return float(d.sum() / max(len(final) * (len(final) - 1), 1))
 
 
 def summary(records: list[dict]) -> dict:
@@ -110,22 +130,27 @@ def summary(records: list[dict]) -> dict:
 
 GROUPS = {"cover_collides": lambda r: r["scores"]["cover_only"]["cross_collision_rate"] > 0,
           "cover_clean": lambda r: r["scores"]["cover_only"]["cross_collision_rate"] == 0,
-          "slow": lambda r: r["speed"] < SLOW_MPS, "moving": lambda r: r["speed"] >= SLOW_MPS}
+          "slow": lambda r: r["speed"] < SLOW_MPS, "moving": lambda r: r["speed"] >= SLOW_MPS,
+          "pairs_changed": lambda r: r["changed"]["game_pairs"],
+          "modes_close": lambda r: r["spread_m"] < SPREAD_M,
+          "modes_apart": lambda r: r["spread_m"] >= SPREAD_M}
 SLOW_MPS = 3.0  # the scored agents' mean present speed: queues and yields below it
+SPREAD_M = 1.0  # the learned modes' mean pairwise final distance: the track's lateral
+#                 miss threshold (modes closer than it differ by less than a miss)
 
 
 def breakdown(records: list[dict]) -> dict:
     """Where the game adds and where it costs: per group of cases (:data:`GROUPS`: the
-    cover's modes colliding or not, the agents slow or moving at the present) the game's
-    paired differences in minJointFDE and consistent minJointMR, and the group's size."""
+    cover's modes colliding or not, the agents slow or moving at the present, the pair
+    game changing the learned modes, the learned modes close or apart) the games' paired
+    differences in minJointFDE and consistent minJointMR, and the group's size."""
     from ..experiments.common import mean_ci
     out = {}
     for g, keep in GROUPS.items():
         rows = [r for r in records if keep(r)]
         out[g] = {"cases": len(rows)} | {f"{a}_minus_{b}": {k: mean_ci(
             [r["scores"][a][k] - r["scores"][b][k] for r in rows])
-            for k in ("minJointFDE", "consistent_minJointMR")}
-            for a, b in (("game", "cover_only"), ("game_rescored", "learned"))}
+            for k in ("minJointFDE", "consistent_minJointMR")} for a, b in GAMES}
     return out
 
 

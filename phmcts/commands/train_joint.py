@@ -27,6 +27,15 @@ def add_train_joint(sub, positive_int, non_negative_int) -> None:
                    help="how firmly a scene mode starts at the cover's choice (0: no anchor)")
     p.add_argument("--fde-weight", type=float, default=1.0, metavar="W",
                    help="the winning scene mode by ADE + W x FDE")
+    p.add_argument("--final-weight", type=float, default=1.0, metavar="W",
+                   help="the winner's regression: its ADE + W x its FDE")
+    p.add_argument("--no-context", dest="context", action="store_false",
+                   help="the head does not read the ensemble's encodings of each agent's "
+                   "scene (its map and neighbours), as the designs before the shipped one")
+    p.add_argument("--game-readings", action="store_true",
+                   help="the head also reads the game's readings of every agent's modes "
+                   "(unsafe encounters with the others' modes, egoism): the game taught "
+                   "to the predictor")
     p.add_argument("--dropout", type=float, default=0.1)
     p.add_argument("--weight-decay", type=float, default=0.01)
     p.add_argument("--json", action="store_true")
@@ -42,6 +51,7 @@ def _items(args, scenarios) -> tuple[list, list, dict]:
     from training.joint import file_items
 
     from ..wiring.adapters import DEFAULT_CHECKPOINT, predictor_for
+    from ..wiring.multi_agent import game_readings
     from ..wiring.sources import load_file
     ds = Dataset.open(args.data_root)
     train, dev, counts = [], [], {}
@@ -52,7 +62,8 @@ def _items(args, scenarios) -> tuple[list, list, dict]:
                                    file=sys.stderr)):
             fd = load_file(args.data_root, sc, f)
             pred = predictor_for(str(args.checkpoint or DEFAULT_CHECKPOINT), fd.road_map)
-            items = file_items(fd.tracks, f, pred, args.stride)
+            items = file_items(fd.tracks, f, pred, args.stride,
+                               game_readings if args.game_readings else None)
             (dev if i % 10 == 9 else train).extend(items)
         counts[sc] = len(files)
     if not train:
@@ -68,12 +79,19 @@ def cmd_train_joint(args) -> int:
     from ..wiring.provenance import environment
     check_file(args.out, suffixes=(".pt",), what="checkpoint")
     scenarios = tuple(s.strip() for s in args.scenario.split(",") if s.strip())
+    try:  # bad options: one line now, not after the cases are cut
+        tc = JointTrainConfig(epochs=args.epochs, stride=args.stride, seed=args.seed,
+                              fde_weight=args.fde_weight, weight_decay=args.weight_decay,
+                              final_weight=args.final_weight)
+        JointConfig(anchor_gain=args.anchor_gain, dropout=args.dropout)
+    except ValueError as e:
+        raise DataError(str(e)) from None
     t0 = time.perf_counter()
     train, dev, files = _items(args, scenarios)
     t_data = time.perf_counter() - t0
-    cfg = JointConfig(anchor_gain=args.anchor_gain, dropout=args.dropout)
-    tc = JointTrainConfig(epochs=args.epochs, stride=args.stride, seed=args.seed,
-                          fde_weight=args.fde_weight, weight_decay=args.weight_decay)
+    cfg = JointConfig(anchor_gain=args.anchor_gain, dropout=args.dropout,
+                      context=train[0]["ctx"].shape[-1] if args.context else 0,
+                      game=train[0]["game"].shape[-1] if args.game_readings else 0)
 
     def show(h):
         if not args.json:

@@ -16,6 +16,7 @@ from data.constants import FRAME_DT
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "ensemble_ft_ma.pt"
 
 DEFAULT_JOINT = DEFAULT_CHECKPOINT.parent / "joint_ft_ma.pt"  # the learned joint predictor
+DEFAULT_GAME_JOINT = DEFAULT_CHECKPOINT.parent / "joint_game_ft_ma.pt"  # it, taught the game
 DEFAULT_LAW = DEFAULT_CHECKPOINT.parent / "law_multi.pt"  # FT, MA and six synthetic layouts
 
 _PREDICTORS: dict = {}

@@ -11,7 +11,10 @@ modes ``[6, N, 30, 2]`` scored by :mod:`data.multi_agent_metrics`.
   marginals, anchored on the cover's (:mod:`models.joint_net`);
 * ``game``: the game's law and safety over the product's drawn joint modes, covered;
   ``game_rescored``: the learned modes with those the game finds unsafe replaced
-  (:mod:`planner.joint.rescore`).
+  (:mod:`planner.joint.rescore`); ``game_pairs``: the learned modes with the case's
+  interacting pairs' trajectories the pair game's (:mod:`planner.joint.case_pairs`);
+* ``game_taught``: the learned joint predictor's design with the game's readings of the
+  marginal modes among its inputs, trained so (:mod:`models.joint_net`).
 
 Nothing after the present frame decides an input: the marginals read the recorded past
 only, the interesting agent is the present's (:func:`data.cases.most_interactive`) and
@@ -30,7 +33,8 @@ _JOINT: dict = {}
 
 def case_marginals(fd, case: Case, checkpoint=None, index=None) -> Marginals:
     """The ensemble's :class:`data.joint_select.Marginals` of the case's agents at its
-    present (one batch; ``[N, 6, 30, 2]``, the first 3 s); ``index``: a
+    present (one batch; ``[N, 6, 30, 2]``, the first 3 s; the members' encodings ``[N,
+    M d]`` the context); ``index``: a
     :func:`models.features.frame_index` of the file, reused across its cases."""
     from models.features import samples_at
 
@@ -38,8 +42,8 @@ def case_marginals(fd, case: Case, checkpoint=None, index=None) -> Marginals:
     pred = predictor_for(str(checkpoint or DEFAULT_CHECKPOINT), fd.road_map)
     samples = samples_at(fd.tracks, list(case.track_ids), case.frame, pred.bank,
                          pred.cfg.features, case.case_id, index)
-    modes, probs, _ = pred.predict_arrays(samples)
-    return Marginals(modes[:, :, :30], probs)
+    modes, probs, _, context = pred.predict_with_context(samples)
+    return Marginals(modes[:, :, :30], probs, context)
 
 
 def game(m: Marginals, case: Case, drawn: tuple) -> np.ndarray:
@@ -63,15 +67,35 @@ def game_rescored(m: Marginals, case: Case, learned: np.ndarray, drawn: tuple) -
     return game_repair(learned, joint_of(m, cand), weight, case.present, PlannerConfig())
 
 
-def learned_joint(checkpoint, case: Case, m: Marginals, anchor: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def game_pairs(m: Marginals, case: Case, learned: np.ndarray) -> np.ndarray:
+    """``[6, N, 30, 2]``: the learned joint predictor's modes with each interacting
+    pair's trajectories the game's pair modes over the marginals
+    (:func:`planner.joint.case_pairs.game_pairs`)."""
+    from planner.game.config import PlannerConfig
+    from planner.joint.case_pairs import game_pairs as pairs
+    return pairs(learned, m.modes, m.probs, case.present, PlannerConfig())
+
+
+def game_readings(case: Case, m: Marginals) -> np.ndarray:
+    """``[N, 12]``: the game's readings of every agent's marginal modes for a joint head
+    that reads them (:func:`planner.joint.case_pairs.mode_readings`)."""
+    from planner.game.config import PlannerConfig
+    from planner.joint.case_pairs import mode_readings
+    return mode_readings(m.modes, m.probs, case.present, PlannerConfig())
+
+
+def learned_joint(checkpoint, case: Case, m: Marginals, anchor: np.ndarray,
+                  default: str = "joint") -> tuple[np.ndarray, np.ndarray]:
     """The learned joint predictor's ``(modes [6, N, 30, 2], probs [6])`` of the case,
     anchored on the choices ``anchor [6, N]`` (the cover's); ``checkpoint``: a joint
-    head (None: the shipped one), loaded once a process."""
+    head (None: the shipped ``default``, ``"joint"`` or ``"game"``, the one taught the
+    game's readings), loaded once a process."""
     from models.joint_net import load_joint, predict_joint
 
-    from .adapters import DEFAULT_JOINT
-    path = str(checkpoint or DEFAULT_JOINT)
+    from .adapters import DEFAULT_GAME_JOINT, DEFAULT_JOINT
+    path = str(checkpoint or {"joint": DEFAULT_JOINT, "game": DEFAULT_GAME_JOINT}[default])
     if path not in _JOINT:
         _JOINT[path] = load_joint(path)[0]
-    return predict_joint(_JOINT[path], case, m.modes, m.probs, anchor)
+    net = _JOINT[path]
+    game = game_readings(case, m) if net.cfg.game else None
+    return predict_joint(net, case, m.modes, m.probs, anchor, m.context, game)
