@@ -6,6 +6,10 @@
       phmcts evaluate-joint --protocol multi-agent --data-root $D --scenario $S \\
         --cases 1000 --json > OUT/$S.json
     done
+    for S in DR_USA_Roundabout_EP DR_USA_Intersection_EP0; do  # (never trained on)
+      phmcts evaluate-joint --protocol multi-agent --data-root $D --scenario $S \
+        --split all --cases 1000 --json > OUT/${S}_all.json
+    done
     python docs/results/multi_agent_table.py OUT/*.json --out docs/results/joint_multi_agent
 
 Writes ``report.md`` (per scenario, each method's metrics, mean ± 95% over cases, the
@@ -28,8 +32,14 @@ SHORT = {"DR_USA_Roundabout_FT": "FT", "DR_USA_Roundabout_EP": "EP",
          "DR_USA_Intersection_MA": "MA", "DR_USA_Intersection_EP0": "EP0"}
 
 
-def scenario_lines(doc: dict) -> list[str]:
+def label(doc: dict) -> str:
+    """The scenario's short name, with its split where it is not the validation files."""
     name = SHORT.get(doc["scenario"], doc["scenario"])
+    return name if doc.get("split", "val") == "val" else f"{name} {doc['split']}"
+
+
+def scenario_lines(doc: dict) -> list[str]:
+    name = label(doc)
     out = [f"### {name} ({doc['cases']} cases, {doc['agents_per_case']:.1f} agents a case)",
            "", "| method | " + " | ".join(METRICS) + " | ms a case |",
            "| --- |" + " --- |" * (len(METRICS) + 1)]
@@ -66,7 +76,7 @@ def plot(docs: list[dict], ax=None):
     """minJointFDE per method, one group of bars a scenario (95% intervals)."""
     import matplotlib.pyplot as plt
     if ax is None:
-        _, ax = plt.subplots(figsize=(7, 3.5))
+        _, ax = plt.subplots(figsize=(7.5, 4.2), layout="constrained")
     methods = list(docs[0]["methods"])
     w = 0.8 / len(methods)
     for j, m in enumerate(methods):
@@ -74,9 +84,9 @@ def plot(docs: list[dict], ax=None):
         ci = [d["methods"][m]["minJointFDE"]["ci95"] for d in docs]
         ax.bar(np.arange(len(docs)) + (j - (len(methods) - 1) / 2) * w, mean, w, yerr=ci,
                capsize=2, label=m)
-    ax.set_xticks(range(len(docs)), [SHORT.get(d["scenario"], d["scenario"]) for d in docs])
+    ax.set_xticks(range(len(docs)), [label(d) for d in docs])
     ax.set_ylabel("minJointFDE (m)")
-    ax.legend(fontsize=7, ncols=3)
+    ax.legend(fontsize=7, ncols=4, loc="upper center", bbox_to_anchor=(0.5, -0.1))
     return ax.figure
 
 

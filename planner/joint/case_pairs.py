@@ -51,7 +51,7 @@ def unsafe_pairs(modes: np.ndarray, present: tuple, cfg: PlannerConfig) -> dict:
     start, heading0, _, sizes = present
     h = mode_headings(modes.transpose(1, 0, 2, 3), start, heading0).transpose(1, 0, 2)
     box = grown(sizes, cfg)
-    reach = max(s[0] for s in box) * 2  # two boxes' centres farther apart never touch
+    reach = max(length + width for length, width in box)  # (>= two half-diagonals)
     out = {}
     for a in range(len(modes)):
         for b in range(a):
