@@ -121,8 +121,7 @@ def pair_modes(modes: np.ndarray, probs: np.ndarray, present: tuple, lead: int,
     law = game_law(scores, rationality=rationality)  # [K_L K_F], the leader slowest
     safe = ~unsafe.reshape(-1)
     keep = np.flatnonzero(safe) if safe.any() else np.arange(len(law))
-    kl, kf = len(probs[lead]), len(probs[follow])
-    li, fi = np.divmod(keep, kf)
+    li, fi = np.divmod(keep, len(probs[follow]))
     joint = np.stack([modes[lead][li], modes[follow][fi]], 1)  # [C, 2, T, 2]
     final = joint[:, :, -1]
     dist = np.linalg.norm(final[:, None] - final[None], axis=-1).mean(-1)
