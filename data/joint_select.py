@@ -13,7 +13,11 @@ mode ``j``:
   law to the nearest chosen one, ``D`` the mean over the ``scored`` agents of the final
   displacement); the product has ``K^N`` joint modes, so the cover is chosen over
   ``draws`` choices drawn from it (and the product's ``k`` most probable), each drawn
-  one weighing ``1 / draws``.
+  one weighing ``1 / draws``;
+* :func:`pooled_cover`: ``k`` of the joint modes that several predictors (an ensemble of
+  joint heads) give, by the same rule over their pooled law (each predictor's mode
+  weights ``1 / H`` of its probability), so that every chosen mode is one predictor's
+  whole scene mode and none an average of two that disagree on who goes first.
 """
 
 from __future__ import annotations
@@ -108,3 +112,20 @@ def cover_choices(m: Marginals, scored: np.ndarray, rng: np.random.Generator,
 def joint_of(m: Marginals, choice: np.ndarray) -> np.ndarray:
     """``[J, N, T, 2]``: the joint modes that take agent ``n``'s mode ``choice[j, n]``."""
     return m.modes[np.arange(m.modes.shape[0])[None], choice]
+
+
+def pooled_cover(modes: np.ndarray, probs: np.ndarray, scored: np.ndarray,
+                 k: int = K_JOINT) -> tuple[np.ndarray, np.ndarray]:
+    """``(modes [k, N, T, 2], probs [k])``: the ``k`` of ``H`` predictors' joint modes
+    (``modes [H, J, N, T, 2]``, ``probs [H, J]``) that cover their pooled law, ``D`` the
+    mean over the ``scored`` agents of the final displacement; the chosen modes' probs
+    renormalised. One predictor (``H = 1``) keeps its modes as they are."""
+    h, j = probs.shape
+    if h == 1:
+        return modes[0], probs[0]
+    pool = modes.reshape(h * j, *modes.shape[2:])  # [H J, N, T, 2]
+    final = pool[:, scored, -1]  # [H J, n, 2]
+    dist = np.linalg.norm(final[:, None] - final[None], axis=-1).mean(-1)  # [H J, H J]
+    weight = probs.reshape(-1) / h
+    chosen = greedy_cover(weight, dist, k)
+    return pool[chosen], weight[chosen] / weight[chosen].sum()

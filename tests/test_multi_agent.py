@@ -12,7 +12,8 @@ import pandas as pd
 import pytest
 
 from data.cases import FUTURE, HISTORY, Case, CaseConfig, cut_cases, most_interactive
-from data.joint_select import Marginals, cover_choices, greedy_cover, product_top
+from data.joint_select import (Marginals, cover_choices, greedy_cover, pooled_cover,
+                               product_top)
 from data.multi_agent_metrics import case_scores, circles, cross_collisions
 from data.tracks import table_from_frame
 
@@ -124,6 +125,25 @@ def test_the_cover_is_greedy_and_reproducible():
     assert a.shape == (6, 4) and (a == b).all() and len({tuple(r) for r in a}) == 6
     dist = np.array([[0.0, 1, 5], [1, 0, 4], [5, 4, 0]])
     assert greedy_cover(np.array([0.4, 0.4, 0.2]), dist, 2) == [1, 2]
+
+
+def test_pooled_heads_keep_whole_modes_and_a_copy_adds_nothing():
+    rng = np.random.default_rng(0)
+    modes = rng.normal(size=(1, 6, 3, 30, 2)) * 5.0  # one head's six joint modes
+    probs = rng.dirichlet(np.ones(6), size=1)
+    scored = np.array([True, True, False])
+    same_m, same_p = pooled_cover(modes, probs, scored)
+    assert np.array_equal(same_m, modes[0]) and np.array_equal(same_p, probs[0])
+    twice_m, twice_p = pooled_cover(np.concatenate([modes, modes]), np.concatenate([probs,
+                                                                                    probs]), scored)
+    key = lambda ms: sorted(tuple(np.round(m[:, -1].ravel(), 9)) for m in ms)
+    assert key(twice_m) == key(modes[0]) and np.isclose(twice_p.sum(), 1.0)
+    other = modes.copy()
+    other[0, 0] += 100.0  # the second head puts its likeliest mode far from all the first's
+    probs2 = np.array([[0.9] + [0.02] * 5])
+    pooled, _ = pooled_cover(np.concatenate([modes, other]), np.concatenate([probs, probs2]),
+                             scored)
+    assert any(np.array_equal(m, other[0, 0]) for m in pooled)
 
 
 def test_the_joint_head_starts_at_its_anchors_and_learns():
@@ -300,6 +320,12 @@ def test_train_joint_writes_heads_that_evaluate_joint_reads(busy_dataset, tmp_pa
                  "--game-checkpoint", str(tmp_path / "taught.pt"), "--json"])
     doc = json.loads(capsys.readouterr().out)
     assert code == 0 and "game_taught_minus_learned" in doc["differences"]
+    pair = ",".join([str(tmp_path / "plain.pt"), str(tmp_path / "taught.pt")])
+    code = main(["evaluate-joint", "--protocol", "multi-agent", "--data-root",
+                 str(busy_dataset), "--scenario", "SYN_Roundabout", "--split", "all",
+                 "--cases", "2", "--joint-checkpoint", pair, "--json"])
+    ens = json.loads(capsys.readouterr().out)
+    assert code == 0 and ens["methods"]["learned"]["minJointFDE"]["n"] == 2
 
 
 def test_train_joint_refuses_a_bad_option_at_once(busy_dataset, tmp_path, capsys):

@@ -34,12 +34,21 @@ def add_protocol_args(p, positive_int) -> None:
     p.add_argument("--cases", type=positive_int, default=300,
                    help="multi-agent: how many cases (round-robin over the files)")
     p.add_argument("--split", default="val", help="multi-agent: the files' split")
-    p.add_argument("--joint-checkpoint", metavar="PATH",
-                   help="multi-agent: the learned joint predictor (default: shipped, "
-                        "checkpoints/joint_ft_ma.pt)")
-    p.add_argument("--game-checkpoint", metavar="PATH",
+    p.add_argument("--joint-checkpoint", metavar="PATH[,PATH...]", type=path_list,
+                   help="multi-agent: the learned joint predictor, one head or an "
+                        "ensemble of heads, comma-separated (default: shipped)")
+    p.add_argument("--game-checkpoint", metavar="PATH[,PATH...]", type=path_list,
                    help="multi-agent: the joint predictor taught the game's readings, "
-                        "game_taught (default: shipped, checkpoints/joint_game_ft_ma.pt)")
+                        "game_taught, one head or several (default: shipped)")
+
+
+def path_list(text: str) -> list[str]:
+    """``"a.pt,b.pt"`` -> ``["a.pt", "b.pt"]`` (an ensemble of joint heads)."""
+    import argparse
+    paths = [p.strip() for p in text.split(",")]
+    if not all(paths):
+        raise argparse.ArgumentTypeError(f"an empty path in {text!r}")
+    return paths
 
 
 def select_cases(data_root: str, scenario: str, split: str, n: int, files=None) -> list:

@@ -8,7 +8,8 @@ modes ``[6, N, 30, 2]`` scored by :mod:`data.multi_agent_metrics`.
 * ``cover_only``: six joint modes that cover the product's law (the pair protocol's
   covering selection over ``N`` agents, :func:`data.joint_select.cover_choices`);
 * ``learned``: the learned joint predictor's six scene-level modes over the same
-  marginals, anchored on the cover's (:mod:`models.joint_net`);
+  marginals, anchored on the cover's (:mod:`models.joint_net`); several heads (an
+  ensemble) give the six that cover their pooled modes;
 * ``game``: the game's law and safety over the product's drawn joint modes, covered;
   ``game_rescored``: the learned modes with those the game finds unsafe replaced
   (:mod:`planner.joint.rescore`); ``game_pairs``: the learned modes with the case's
@@ -23,10 +24,12 @@ the futures are scored only.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from data.cases import Case
-from data.joint_select import Marginals, joint_of
+from data.joint_select import Marginals, joint_of, pooled_cover
 
 _JOINT: dict = {}
 
@@ -88,14 +91,21 @@ def learned_joint(checkpoint, case: Case, m: Marginals, anchor: np.ndarray,
                   default: str = "joint") -> tuple[np.ndarray, np.ndarray]:
     """The learned joint predictor's ``(modes [6, N, 30, 2], probs [6])`` of the case,
     anchored on the choices ``anchor [6, N]`` (the cover's); ``checkpoint``: a joint
-    head (None: the shipped ``default``, ``"joint"`` or ``"game"``, the one taught the
-    game's readings), loaded once a process."""
+    head's path or several (an ensemble of heads, their modes pooled by
+    :func:`data.joint_select.pooled_cover`); None: the shipped ``default``, ``"joint"``
+    or ``"game"`` (the one taught the game's readings). Each head loaded once a
+    process."""
     from models.joint_net import load_joint, predict_joint
 
     from .adapters import DEFAULT_GAME_JOINT, DEFAULT_JOINT
-    path = str(checkpoint or {"joint": DEFAULT_JOINT, "game": DEFAULT_GAME_JOINT}[default])
-    if path not in _JOINT:
-        _JOINT[path] = load_joint(path)[0]
-    net = _JOINT[path]
-    game = game_readings(case, m) if net.cfg.game else None
-    return predict_joint(net, case, m.modes, m.probs, anchor, m.context, game)
+    paths = checkpoint or {"joint": DEFAULT_JOINT, "game": DEFAULT_GAME_JOINT}[default]
+    paths = [str(p) for p in ([paths] if isinstance(paths, (str, Path)) else paths)]
+    for p in paths:
+        if p not in _JOINT:
+            _JOINT[p] = load_joint(p)[0]
+    nets = [_JOINT[p] for p in paths]
+    game = game_readings(case, m) if any(net.cfg.game for net in nets) else None
+    out = [predict_joint(net, case, m.modes, m.probs, anchor, m.context, game)
+           for net in nets]
+    return pooled_cover(np.stack([o[0] for o in out]), np.stack([o[1] for o in out]),
+                        case.scored)
