@@ -326,6 +326,7 @@ def test_train_joint_writes_heads_that_evaluate_joint_reads(busy_dataset, tmp_pa
                  "--cases", "2", "--joint-checkpoint", pair, "--json"])
     ens = json.loads(capsys.readouterr().out)
     assert code == 0 and ens["methods"]["learned"]["minJointFDE"]["n"] == 2
+    assert ens["heads"]["learned"] == ["plain.pt", "taught.pt"]
 
 
 def test_train_joint_refuses_a_bad_option_at_once(busy_dataset, tmp_path, capsys):

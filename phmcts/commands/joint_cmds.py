@@ -163,6 +163,15 @@ def breakdown(records: list[dict]) -> dict:
     return out
 
 
+def heads_used(args) -> dict:
+    """The joint heads behind ``learned`` and ``game_taught`` (file names)."""
+    from pathlib import Path
+
+    from ..wiring.multi_agent import head_paths
+    return {"learned": [Path(p).name for p in head_paths(args.joint_checkpoint)],
+            "game_taught": [Path(p).name for p in head_paths(args.game_checkpoint, "game")]}
+
+
 def cmd_multi_agent(args) -> int:
     from tqdm import tqdm
 
@@ -179,7 +188,7 @@ def cmd_multi_agent(args) -> int:
     doc = {"protocol": "multi-agent", "scenario": args.scenario, "split": args.split,
            "cases": len(records), "agents_per_case": float(np.mean([r["agents"] for r in records])),
            "truth_cross_collision_rate": float(np.mean([r["truth_collides"] for r in records])),
-           **summary(records), "seed": args.seed,
+           **summary(records), "seed": args.seed, "heads": heads_used(args),
            "wall_time_s": round(time.perf_counter() - t0, 2)}
     if args.json:
         print(json.dumps(doc))

@@ -96,10 +96,7 @@ def learned_joint(checkpoint, case: Case, m: Marginals, anchor: np.ndarray,
     or ``"game"`` (the one taught the game's readings). Each head loaded once a
     process."""
     from models.joint_net import load_joint, predict_joint
-
-    from .adapters import DEFAULT_GAME_JOINT, DEFAULT_JOINT
-    paths = checkpoint or {"joint": DEFAULT_JOINT, "game": DEFAULT_GAME_JOINT}[default]
-    paths = [str(p) for p in ([paths] if isinstance(paths, (str, Path)) else paths)]
+    paths = head_paths(checkpoint, default)
     for p in paths:
         if p not in _JOINT:
             _JOINT[p] = load_joint(p)[0]
@@ -109,3 +106,11 @@ def learned_joint(checkpoint, case: Case, m: Marginals, anchor: np.ndarray,
            for net in nets]
     return pooled_cover(np.stack([o[0] for o in out]), np.stack([o[1] for o in out]),
                         case.scored)
+
+
+def head_paths(checkpoint, default: str = "joint") -> list[str]:
+    """The joint heads' paths that ``checkpoint`` names (one path or several; None: the
+    shipped ``default``, ``"joint"`` or ``"game"``)."""
+    from .adapters import DEFAULT_GAME_JOINT, DEFAULT_JOINT
+    paths = checkpoint or {"joint": DEFAULT_JOINT, "game": DEFAULT_GAME_JOINT}[default]
+    return [str(p) for p in ([paths] if isinstance(paths, (str, Path)) else paths)]
