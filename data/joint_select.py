@@ -96,6 +96,13 @@ def final_distance(m: Marginals, cand: np.ndarray, scored: np.ndarray) -> np.nda
                     for a in np.flatnonzero(scored)], 0)
 
 
+def modes_distance(modes: np.ndarray, scored: np.ndarray | None = None) -> np.ndarray:
+    """``[C, C]``: the mean over the ``scored`` agents (None: all) of the final
+    displacement between joint modes ``modes [C, N, T, 2]``."""
+    final = modes[:, :, -1] if scored is None else modes[:, scored, -1]  # [C, n, 2]
+    return np.linalg.norm(final[:, None] - final[None], axis=-1).mean(-1)
+
+
 def cover_of(m: Marginals, drawn: tuple, scored: np.ndarray, k: int = K_JOINT) -> np.ndarray:
     """``[k, N]``: the choices of ``drawn = (choices, weights)`` (:func:`product_draws`)
     that cover their law."""
@@ -123,9 +130,6 @@ def pooled_cover(modes: np.ndarray, probs: np.ndarray, scored: np.ndarray,
     h, j = probs.shape
     if h == 1:
         return modes[0], probs[0]
-    pool = modes.reshape(h * j, *modes.shape[2:])  # [H J, N, T, 2]
-    final = pool[:, scored, -1]  # [H J, n, 2]
-    dist = np.linalg.norm(final[:, None] - final[None], axis=-1).mean(-1)  # [H J, H J]
-    weight = probs.reshape(-1) / h
-    chosen = greedy_cover(weight, dist, k)
+    pool, weight = modes.reshape(h * j, *modes.shape[2:]), probs.reshape(-1) / h
+    chosen = greedy_cover(weight, modes_distance(pool, scored), k)
     return pool[chosen], weight[chosen] / weight[chosen].sum()

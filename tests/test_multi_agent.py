@@ -229,13 +229,33 @@ def test_the_game_filters_unsafe_candidates_and_prefers_progress():
     present = (start, psi, c.speed[:, HISTORY - 1], c.sizes)
     w = game_weights(modes, np.ones(3) / 3, present, cfg)
     assert w[2] == 0 and w[0] > w[1] > 0
-    assert game_select(modes, np.ones(3) / 3, present, c.scored, cfg, k=6) == [0, 1]
+    assert game_select(modes, np.ones(3) / 3, present, c.scored, cfg, k=2) == [0, 1]
+    assert game_select(modes, np.ones(3) / 3, present, c.scored, cfg, k=6) == [0, 1, 2]
     from planner.joint.rescore import game_repair
     own = np.stack([crash, slow])  # a predictor's two modes, the first unsafe
     fixed = game_repair(own, modes, np.ones(3) / 3, present, cfg)
     assert np.array_equal(fixed[0], go) and np.array_equal(fixed[1], slow)
     clean = own[1:]  # no unsafe mode: nothing changes
     assert game_repair(clean, modes, np.ones(3) / 3, present, cfg) is clean
+
+
+def test_the_game_over_pooled_heads_drops_the_mode_that_collides():
+    from phmcts.wiring.multi_agent import game_pooled
+    c = _case(3, gap=5.0)
+    ahead = np.arange(1, 7)[:, None, None, None] * np.array([0.5, 0.0])  # six variants
+    head_a = c.future[None] + ahead * np.linspace(0, 1, FUTURE)[None, None, :, None]
+    head_b = head_a.copy()
+    head_b[0, 2] = head_b[0, 1] + [0.0, 0.5]  # its likeliest mode drives 2 into 1
+    modes = np.stack([head_a, head_b])  # [2, 6, 3, 30, 2]
+    probs = np.array([[1 / 6] * 6, [0.9] + [0.02] * 5])
+    crash = head_b[0]
+    plain, _ = pooled_cover(modes, probs, c.scored)
+    chosen = game_pooled(c, (modes, probs))
+    assert any(np.array_equal(m, crash) for m in plain)
+    assert chosen.shape == (6, 3, FUTURE, 2)
+    assert not any(np.array_equal(m, crash) for m in chosen)
+    pool = modes.reshape(-1, 3, FUTURE, 2)
+    assert all(any(np.array_equal(m, p) for p in pool) for m in chosen)
 
 
 def _crossing():

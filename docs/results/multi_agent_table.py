@@ -13,7 +13,8 @@
     python docs/results/multi_agent_table.py OUT/*.json --out docs/results/joint_multi_agent
 
 Writes ``report.md`` (per scenario, each method's metrics, mean ± 95% over cases, the
-paired differences and the time a case) and ``min_joint_fde.png``.
+paired differences and the time a case), ``min_joint_fde.png`` and
+``games_minus_learned.png`` (each game's paired difference from ``learned``).
 """
 
 from __future__ import annotations
@@ -90,6 +91,26 @@ def plot(docs: list[dict], ax=None):
     return ax.figure
 
 
+def plot_differences(docs: list[dict], metric: str = "minJointFDE", ax=None):
+    """Each game's paired difference from the learned predictor per scenario, with its
+    95% interval: below 0 the game predicts better."""
+    import matplotlib.pyplot as plt
+    if ax is None:
+        _, ax = plt.subplots(figsize=(7.5, 3.6), layout="constrained")
+    diffs = [d for d in docs[0]["differences"] if d.endswith("_minus_learned")]
+    w = 0.8 / len(diffs)
+    for j, d in enumerate(diffs):
+        by = [doc["differences"][d][metric] for doc in docs]
+        ax.errorbar(np.arange(len(docs)) + (j - (len(diffs) - 1) / 2) * w,
+                    [b["mean"] for b in by], yerr=[b["ci95"] for b in by], fmt="o",
+                    capsize=3, label=d.replace("_minus_", " − "))
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xticks(range(len(docs)), [label(d) for d in docs])
+    ax.set_ylabel(f"{metric} difference (m)" if "FDE" in metric else f"{metric} difference")
+    ax.legend(fontsize=7, ncols=2)
+    return ax.figure
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("runs", nargs="+")
@@ -100,12 +121,17 @@ def main(argv=None) -> None:
     out.mkdir(parents=True, exist_ok=True)
     from data.plotting import save
     save(plot(docs), out / "min_joint_fde.png")
+    save(plot_differences(docs), out / "games_minus_learned.png")
     lines = ["# Joint prediction on the multi-agent track's protocol", "",
              "Commands: the module docstring of `docs/results/multi_agent_table.py`. "
              "Mean ± 95% over cases; differences paired over the same cases.", ""]
+    if "heads" in docs[0]:
+        lines += ["Joint heads: " + "; ".join(f"{k} {', '.join(v)}"
+                                              for k, v in docs[0]["heads"].items()), ""]
     for d in docs:
         lines += scenario_lines(d)
-    lines += ["![minJointFDE](min_joint_fde.png)", ""]
+    lines += ["![minJointFDE](min_joint_fde.png)", "",
+              "![each game minus learned](games_minus_learned.png)", ""]
     (out / "report.md").write_text("\n".join(lines))
     print("\n".join(lines))
 

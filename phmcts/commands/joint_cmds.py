@@ -20,10 +20,10 @@ import numpy as np
 
 from data.errors import DataError
 
-METHODS = ("product", "cover_only", "learned", "game", "game_rescored", "game_pairs",
-           "game_taught")
-GAMES = (("game", "cover_only"), ("game_rescored", "learned"), ("game_pairs", "learned"),
-         ("game_taught", "learned"))
+METHODS = ("product", "cover_only", "learned", "game", "game_rescored", "game_pooled",
+           "game_pairs", "game_taught")
+GAMES = (("game", "cover_only"), ("game_rescored", "learned"), ("game_pooled", "learned"),
+         ("game_pairs", "learned"), ("game_taught", "learned"))
 COMPARED = (("cover_only", "product"), ("learned", "cover_only")) + GAMES
 
 
@@ -90,17 +90,21 @@ def case_record(fd, case, index, args, rng) -> dict:
     choice = js.cover_of(m, drawn, case.scored)
     t_cover = time.perf_counter() - t
     t = time.perf_counter()
-    learned = ma.learned_joint(args.joint_checkpoint, case, m, choice)[0]
+    heads = ma.heads_modes(args.joint_checkpoint, case, m, choice)
+    t_heads = time.perf_counter() - t + t_cover
+    learned = js.pooled_cover(*heads, case.scored)[0]
     t_learned = time.perf_counter() - t + t_cover
     made = {"product": lambda: js.joint_of(m, js.product_top(m)),
             "cover_only": lambda: js.joint_of(m, choice), "learned": lambda: learned,
             "game": lambda: ma.game(m, case, drawn),
             "game_rescored": lambda: ma.game_rescored(m, case, learned, drawn),
+            "game_pooled": lambda: ma.game_pooled(case, heads),
             "game_pairs": lambda: ma.game_pairs(m, case, learned),
             "game_taught": lambda: ma.learned_joint(args.game_checkpoint, case, m, choice,
                                                     "game")[0]}
     base = {"product": 0.0, "cover_only": t_cover, "learned": t_learned,
-            "game": t_draw, "game_rescored": t_learned, "game_pairs": t_learned,
+            "game": t_draw, "game_rescored": t_learned, "game_pooled": t_heads,
+            "game_pairs": t_learned,
             "game_taught": t_cover}
     out = {}
     for name in METHODS:
@@ -109,16 +113,17 @@ def case_record(fd, case, index, args, rng) -> dict:
         rec["time_s"][name] = time.perf_counter() - t + base[name]
         rec["scores"][name] = case_scores(out[name], case)
     rec["changed"] = {name: bool(not np.array_equal(out[name], learned))
-                      for name in ("game_rescored", "game_pairs")}
-    rec["spread_m"] = spread(learned[:, case.scored, -1])
+                      for name in ("game_rescored", "game_pooled", "game_pairs")}
+    rec["spread_m"] = spread(learned, case.scored)
     return rec
 
 
-def spread(final: np.ndarray) -> float:
-    """The mean over pairs of joint modes of their mean final distance (m): ``final [J,
-    n, 2]``, the scored agents' last points."""
-    d = np.linalg.norm(final[:, None] - final[None], axis=-1).mean(-1)
-    return float(d.sum() / max(len(final) * (len(final) - 1), 1))
+def spread(modes: np.ndarray, scored: np.ndarray) -> float:
+    """The mean over pairs of joint modes ``modes [J, N, T, 2]`` of their mean final
+    distance over the ``scored`` agents (m)."""
+    from data.joint_select import modes_distance
+    j = len(modes)
+    return float(modes_distance(modes, scored).sum() / max(j * (j - 1), 1))
 
 
 def summary(records: list[dict]) -> dict:

@@ -15,8 +15,10 @@ from data.constants import FRAME_DT
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "ensemble_ft_ma.pt"
 
-DEFAULT_JOINT = DEFAULT_CHECKPOINT.parent / "joint_ft_ma.pt"  # the learned joint predictor
-DEFAULT_GAME_JOINT = DEFAULT_CHECKPOINT.parent / "joint_game_ft_ma.pt"  # it, taught the game
+# The learned joint predictor and it taught the game: three heads each, seeds 0, 1, 2.
+SEEDS = ("", "_s1", "_s2")
+DEFAULT_JOINT = tuple(DEFAULT_CHECKPOINT.parent / f"joint_ft_ma{s}.pt" for s in SEEDS)
+DEFAULT_GAME_JOINT = tuple(DEFAULT_CHECKPOINT.parent / f"joint_game_ft_ma{s}.pt" for s in SEEDS)
 DEFAULT_LAW = DEFAULT_CHECKPOINT.parent / "law_multi.pt"  # FT, MA and six synthetic layouts
 
 _PREDICTORS: dict = {}

@@ -12,8 +12,10 @@ modes ``[6, N, 30, 2]`` scored by :mod:`data.multi_agent_metrics`.
   ensemble) give the six that cover their pooled modes;
 * ``game``: the game's law and safety over the product's drawn joint modes, covered;
   ``game_rescored``: the learned modes with those the game finds unsafe replaced
-  (:mod:`planner.joint.rescore`); ``game_pairs``: the learned modes with the case's
-  interacting pairs' trajectories the pair game's (:mod:`planner.joint.case_pairs`);
+  (:mod:`planner.joint.rescore`); ``game_pooled``: six of the learned heads' pooled
+  modes chosen by the game's law and safety instead of the heads' law; ``game_pairs``:
+  the learned modes with the case's interacting pairs' trajectories the pair game's
+  (:mod:`planner.joint.case_pairs`);
 * ``game_taught``: the learned joint predictor's design with the game's readings of the
   marginal modes among its inputs, trained so (:mod:`models.joint_net`).
 
@@ -93,8 +95,14 @@ def learned_joint(checkpoint, case: Case, m: Marginals, anchor: np.ndarray,
     anchored on the choices ``anchor [6, N]`` (the cover's); ``checkpoint``: a joint
     head's path or several (an ensemble of heads, their modes pooled by
     :func:`data.joint_select.pooled_cover`); None: the shipped ``default``, ``"joint"``
-    or ``"game"`` (the one taught the game's readings). Each head loaded once a
-    process."""
+    or ``"game"`` (the one taught the game's readings)."""
+    return pooled_cover(*heads_modes(checkpoint, case, m, anchor, default), case.scored)
+
+
+def heads_modes(checkpoint, case: Case, m: Marginals, anchor: np.ndarray,
+                default: str = "joint") -> tuple[np.ndarray, np.ndarray]:
+    """Every head's ``(modes [H, 6, N, 30, 2], probs [H, 6])`` (:func:`learned_joint`'s
+    arguments); each head loaded once a process."""
     from models.joint_net import load_joint, predict_joint
     paths = head_paths(checkpoint, default)
     for p in paths:
@@ -104,8 +112,20 @@ def learned_joint(checkpoint, case: Case, m: Marginals, anchor: np.ndarray,
     game = game_readings(case, m) if any(net.cfg.game for net in nets) else None
     out = [predict_joint(net, case, m.modes, m.probs, anchor, m.context, game)
            for net in nets]
-    return pooled_cover(np.stack([o[0] for o in out]), np.stack([o[1] for o in out]),
-                        case.scored)
+    return np.stack([o[0] for o in out]), np.stack([o[1] for o in out])
+
+
+def game_pooled(case: Case, heads: tuple) -> np.ndarray:
+    """``[6, N, 30, 2]``: the game's law and safety over the heads' pooled modes
+    (``heads = (modes [H, J, N, 30, 2], probs [H, J])``, each mode's prior its head's
+    probability over ``H``), six that cover it (:func:`planner.joint.rescore.game_select`):
+    the choice ``learned`` makes by the heads' law alone, made by the game's."""
+    from planner.game.config import PlannerConfig
+    from planner.joint.rescore import game_select
+    modes, probs = heads
+    pool = modes.reshape(-1, *modes.shape[2:])
+    prior = probs.reshape(-1) / len(probs)
+    return pool[game_select(pool, prior, case.present, case.scored, PlannerConfig())]
 
 
 def head_paths(checkpoint, default: str = "joint") -> list[str]:

@@ -30,7 +30,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from data.joint_metrics import boxes_overlap, mode_headings
-from data.joint_select import greedy_cover
+from data.joint_select import greedy_cover, modes_distance
 
 from ..game.config import PlannerConfig
 from .modes import RATIONALITY, ModeScores, game_law, grown, points_egoism
@@ -123,9 +123,7 @@ def pair_modes(modes: np.ndarray, probs: np.ndarray, present: tuple, lead: int,
     keep = np.flatnonzero(safe) if safe.any() else np.arange(len(law))
     li, fi = np.divmod(keep, len(probs[follow]))
     joint = np.stack([modes[lead][li], modes[follow][fi]], 1)  # [C, 2, T, 2]
-    final = joint[:, :, -1]
-    dist = np.linalg.norm(final[:, None] - final[None], axis=-1).mean(-1)
-    return joint[greedy_cover(law[keep] / law[keep].sum(), dist, k)]
+    return joint[greedy_cover(law[keep] / law[keep].sum(), modes_distance(joint), k)]
 
 
 def game_pairs(scene: np.ndarray, modes: np.ndarray, probs: np.ndarray, present: tuple,

@@ -15,7 +15,10 @@ joint modes are read (:mod:`planner.joint.modes`), over all ``N`` drivers:
   game's rationality, fitted on FT training pairs, never on the cases);
 * :func:`game_select` then keeps ``k`` candidates that cover that law
   (:func:`data.joint_select.greedy_cover`, ``D`` the mean over the scored drivers of the
-  final displacement), as the pair's game keeps six of its 36 mode pairs;
+  final displacement), as the pair's game keeps six of its 36 mode pairs — over the
+  product's drawn joint modes (``game``) or over an ensemble of joint heads' pooled
+  modes (``game_pooled``, where the heads' own choice is the same cover of their law
+  without the game);
 * :func:`game_repair` keeps a joint predictor's own modes and replaces only those the
   game finds unsafe, each by the safe candidate of most weight under the game's law not
   already kept: where no mode collides it changes nothing.
@@ -26,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from data.joint_metrics import modes_overlap
-from data.joint_select import greedy_cover
+from data.joint_select import greedy_cover, modes_distance
 
 from ..game.config import PlannerConfig
 from .modes import RATIONALITY, grown, points_egoism
@@ -61,13 +64,15 @@ def game_weights(modes: np.ndarray, prior: np.ndarray, present: tuple, cfg: Plan
 
 def game_select(modes: np.ndarray, prior: np.ndarray, present: tuple, scored: np.ndarray,
                 cfg: PlannerConfig, k: int = 6) -> list[int]:
-    """The ``k`` candidates that cover the game's law (module docstring)."""
+    """The ``k`` candidates that cover the game's law (module docstring); where fewer
+    than ``k`` are safe, the unsafe ones of most prior fill the ``k``."""
     w = game_weights(modes, prior, present, cfg)
-    final = modes[:, scored, -1]  # [C, n, 2]
-    dist = np.linalg.norm(final[:, None] - final[None], axis=-1).mean(-1)
+    dist = modes_distance(modes, scored)
     keep = np.flatnonzero(w > 0)
-    chosen = greedy_cover(w[keep], dist[np.ix_(keep, keep)], k)
-    return [int(keep[i]) for i in chosen]
+    chosen = [int(keep[i]) for i in greedy_cover(w[keep], dist[np.ix_(keep, keep)], k)]
+    rest = [int(c) for c in np.argsort(-np.asarray(prior, float), kind="stable")
+            if c not in chosen]
+    return chosen + rest[:k - len(chosen)]
 
 
 def game_repair(own: np.ndarray, modes: np.ndarray, prior: np.ndarray, present: tuple,
