@@ -347,6 +347,7 @@ def test_train_joint_writes_heads_that_evaluate_joint_reads(busy_dataset, tmp_pa
     ens = json.loads(capsys.readouterr().out)
     assert code == 0 and ens["methods"]["learned"]["minJointFDE"]["n"] == 2
     assert ens["heads"]["learned"] == ["plain.pt", "taught.pt"]
+    assert set(ens["changed_cases"]) == {"game_rescored", "game_pooled", "game_pairs"}
 
 
 def test_train_joint_refuses_a_bad_option_at_once(busy_dataset, tmp_path, capsys):

@@ -7,7 +7,9 @@ method's six joint modes (:mod:`phmcts.wiring.multi_agent`) are scored by
 :func:`data.multi_agent_metrics.case_scores`. The summary gives per method and metric
 ``{mean, ci95, n}`` over cases and per compared pair ``differences.<a>_minus_<b>`` the
 paired mean and 95% interval over the same cases; ``time_per_case_s`` each method's
-wall time a case beyond the shared marginals.
+wall time a case beyond the shared marginals; ``changed_cases`` in how many cases each
+game that starts from the learned modes (``game_rescored``, ``game_pooled``,
+``game_pairs``) gives another set of modes.
 """
 
 from __future__ import annotations
@@ -112,10 +114,16 @@ def case_record(fd, case, index, args, rng) -> dict:
         out[name] = made[name]()
         rec["time_s"][name] = time.perf_counter() - t + base[name]
         rec["scores"][name] = case_scores(out[name], case)
-    rec["changed"] = {name: bool(not np.array_equal(out[name], learned))
+    rec["changed"] = {name: not same_modes(out[name], learned)
                       for name in ("game_rescored", "game_pooled", "game_pairs")}
     rec["spread_m"] = spread(learned, case.scored)
     return rec
+
+
+def same_modes(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two sets of joint modes ``[J, N, T, 2]`` hold the same modes, in any
+    order."""
+    return a.shape == b.shape and all(any(np.array_equal(x, y) for y in b) for x in a)
 
 
 def spread(modes: np.ndarray, scored: np.ndarray) -> float:
@@ -138,8 +146,9 @@ def summary(records: list[dict]) -> dict:
         for k in METRICS} for a, b in COMPARED}
     times = {m: float(np.mean([r["time_s"][m] + r["marginals_s"] for r in records]))
              for m in METHODS}
+    changed = {m: int(sum(r["changed"][m] for r in records)) for m in records[0]["changed"]}
     return {"methods": methods, "differences": diffs, "time_per_case_s": times,
-            "where": breakdown(records)}
+            "changed_cases": changed, "where": breakdown(records)}
 
 
 GROUPS = {"cover_collides": lambda r: r["scores"]["cover_only"]["cross_collision_rate"] > 0,
