@@ -133,14 +133,16 @@ def mode_headings(modes: np.ndarray, start: np.ndarray, heading0: np.ndarray) ->
 
 
 def modes_overlap(modes: np.ndarray, start: np.ndarray, heading0: np.ndarray,
-                  sizes) -> np.ndarray:
-    """:func:`mode_overlaps` of bare joint modes ``modes [J, A, T, 2]``."""
+                  sizes, pairs=None) -> np.ndarray:
+    """:func:`mode_overlaps` of bare joint modes ``modes [J, A, T, 2]``, over the agent
+    ``pairs`` ``[(a, b), ...]`` given (None: every two agents)."""
     h = mode_headings(modes, start, heading0)
     hit = np.zeros(len(modes), bool)
-    for a in range(modes.shape[1]):
-        for b in range(a):
-            hit |= boxes_overlap(modes[:, a], h[:, a], sizes[a], modes[:, b], h[:, b],
-                                 sizes[b]).any(-1)
+    if pairs is None:
+        pairs = [(a, b) for a in range(modes.shape[1]) for b in range(a)]
+    for a, b in pairs:
+        hit |= boxes_overlap(modes[:, a], h[:, a], sizes[a], modes[:, b], h[:, b],
+                             sizes[b]).any(-1)
     return hit
 
 

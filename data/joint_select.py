@@ -127,9 +127,15 @@ def pooled_cover(modes: np.ndarray, probs: np.ndarray, scored: np.ndarray,
     (``modes [H, J, N, T, 2]``, ``probs [H, J]``) that cover their pooled law, ``D`` the
     mean over the ``scored`` agents of the final displacement; the chosen modes' probs
     renormalised. One predictor (``H = 1``) keeps its modes as they are."""
-    h, j = probs.shape
-    if h == 1:
+    if len(probs) == 1:
         return modes[0], probs[0]
-    pool, weight = modes.reshape(h * j, *modes.shape[2:]), probs.reshape(-1) / h
+    pool, weight = pooled(modes, probs)
     chosen = greedy_cover(weight, modes_distance(pool, scored), k)
     return pool[chosen], weight[chosen] / weight[chosen].sum()
+
+
+def pooled(modes: np.ndarray, probs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(modes [H J, N, T, 2], weight [H J])``: ``H`` predictors' joint modes (``modes
+    [H, J, N, T, 2]``, ``probs [H, J]``) as one law, each mode weighing its predictor's
+    probability over ``H``."""
+    return modes.reshape(-1, *modes.shape[2:]), probs.reshape(-1) / len(probs)

@@ -50,7 +50,7 @@ def scenario_lines(doc: dict) -> list[str]:
     out += ["", "| paired difference | " + " | ".join(METRICS) + " |",
             "| --- |" + " --- |" * len(METRICS)]
     for d, by in doc["differences"].items():
-        out.append(f"| {d} | " + " | ".join(f"{by[k]['mean']:+.3f} ± {by[k]['ci95']:.3f}"
+        out.append(f"| {d} | " + " | ".join(ci_text(by[k], ".3f", signed=True)
                                             for k in METRICS) + " |")
     if "where" in doc:
         out += where_lines(doc["where"])
@@ -66,8 +66,7 @@ def where_lines(where: dict) -> list[str]:
            + " |", "| --- | --- |" + " --- |" * len(games)]
     for g, by in where.items():
         out.append(f"| {g} | {by['cases']} | " + " | ".join(
-            " / ".join("–" if by[d][k]["mean"] is None else
-                       f"{by[d][k]['mean']:+.3f} ± {by[d][k]['ci95']:.3f}"
+            " / ".join(ci_text(by[d][k], ".3f", signed=True)
                        for k in ("minJointFDE", "consistent_minJointMR"))
             for d in games) + " |")
     return out

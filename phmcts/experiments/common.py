@@ -93,9 +93,12 @@ def run_jobs(fn, jobs: list[dict], workers: int, desc: str, on_done=None) -> lis
                        desc, on_done)
 
 
-def ci_text(c: dict, fmt: str = ".2f") -> str:
-    """A :func:`mean_ci` cell as ``mean ± half-width`` (``–`` without values)."""
-    return "–" if not c["n"] else f"{c['mean']:{fmt}} ± {c['ci95']:{fmt}}"
+def ci_text(c: dict, fmt: str = ".2f", signed: bool = False) -> str:
+    """A :func:`mean_ci` cell (or a paired difference's ``{mean, ci95}``) as ``mean ±
+    half-width``, the mean with its sign if ``signed`` (``–`` without values)."""
+    if c["mean"] is None:
+        return "–"
+    return f"{c['mean']:{'+' if signed else ''}{fmt}} ± {c['ci95']:{fmt}}"
 
 
 def mean_ci(values) -> dict:

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from data.cases import Case
-from data.joint_select import Marginals, joint_of, pooled_cover
+from data.joint_select import Marginals, joint_of, pooled, pooled_cover
 
 _JOINT: dict = {}
 
@@ -122,9 +122,7 @@ def game_pooled(case: Case, heads: tuple) -> np.ndarray:
     the choice ``learned`` makes by the heads' law alone, made by the game's."""
     from planner.game.config import PlannerConfig
     from planner.joint.rescore import game_select
-    modes, probs = heads
-    pool = modes.reshape(-1, *modes.shape[2:])
-    prior = probs.reshape(-1) / len(probs)
+    pool, prior = pooled(*heads)
     return pool[game_select(pool, prior, case.present, case.scored, PlannerConfig())]
 
 

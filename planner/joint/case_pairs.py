@@ -29,12 +29,12 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from data.joint_metrics import boxes_overlap, mode_headings
+from data.joint_metrics import boxes_overlap, mode_headings, modes_overlap
 from data.joint_select import greedy_cover, modes_distance
 
 from ..game.config import PlannerConfig
-from .modes import RATIONALITY, ModeScores, game_law, grown, points_egoism
-from .rescore import STEP_S
+from .modes import RATIONALITY, ModeScores, game_law, grown
+from .rescore import grid_egoism
 
 
 def _pair_unsafe(modes, h, sizes, a: int, b: int) -> np.ndarray:
@@ -83,22 +83,15 @@ def mode_readings(modes: np.ndarray, probs: np.ndarray, present: tuple,
     """``[N, 2 K]``: what the game reads of every driver's marginal modes, for a joint
     predictor to learn from: each mode's expected number of unsafe encounters, ``sum_{j
     != i} sum_l p_jl unsafe(i k, j l)`` (the game's safety under the product), then its
-    egoism (:func:`planner.joint.modes.points_egoism`, the game's reward)."""
+    egoism (:func:`planner.joint.rescore.grid_egoism`, the game's reward)."""
     n, k = probs.shape
     conflict = np.zeros((n, k))
     for (a, b), bad in unsafe_pairs(modes, present, cfg).items():
         conflict[a] += bad @ probs[b]
         conflict[b] += bad.T @ probs[a]
-    eg = np.stack([_egoism(modes, present, i, cfg) for i in range(n)])
-    return np.concatenate([conflict, eg], 1)
-
-
-def _egoism(modes: np.ndarray, present: tuple, i: int, cfg: PlannerConfig) -> np.ndarray:
-    """``[K]``: driver ``i``'s modes' egoism on the planner's grid."""
     start, _, v0, _ = present
-    every = round(cfg.dt / STEP_S)
-    return points_egoism(modes[i][:, every - 1::every][:, :cfg.horizon], start[i],
-                         float(v0[i]), cfg)
+    eg = np.stack([grid_egoism(modes[i], start[i], v0[i], cfg) for i in range(n)])
+    return np.concatenate([conflict, eg], 1)
 
 
 def leader_first(modes: np.ndarray, probs: np.ndarray, a: int, b: int) -> bool:
@@ -116,7 +109,8 @@ def pair_modes(modes: np.ndarray, probs: np.ndarray, present: tuple, lead: int,
     """``[k', 2, T, 2]`` (leader, follower; ``k' <= k``): the mode pairs that cover the
     game's law over the pair's safe ones of its ``K x K`` (all, if none is safe;
     ``unsafe [K_lead, K_follow]``)."""
-    eg = [_egoism(modes, present, i, cfg) for i in (lead, follow)]
+    start, _, v0, _ = present
+    eg = [grid_egoism(modes[i], start[i], v0[i], cfg) for i in (lead, follow)]
     scores = ModeScores(None, probs[lead], probs[follow], ~unsafe, eg[0], eg[1])
     law = game_law(scores, rationality=rationality)  # [K_L K_F], the leader slowest
     safe = ~unsafe.reshape(-1)
@@ -157,12 +151,7 @@ def _clashes(scene: np.ndarray, game: np.ndarray, pair: tuple, present: tuple,
     j, n = len(scene), scene.shape[1]
     put = np.repeat(scene[:, None], len(game), 1)  # [J, G, N, T, 2]
     put[:, :, list(pair)] = game[None]
-    flat = put.reshape(-1, n, *scene.shape[2:])
-    h = mode_headings(flat, start, heading0)
-    box = grown(sizes, cfg)
-    hit = np.zeros(len(flat), bool)
-    for a in pair:
-        for b in set(range(n)) - set(pair):
-            hit |= boxes_overlap(flat[:, a], h[:, a], box[a], flat[:, b], h[:, b],
-                                 box[b]).any(-1)
+    across = [(a, b) for a in pair for b in sorted(set(range(n)) - set(pair))]
+    hit = modes_overlap(put.reshape(-1, n, *scene.shape[2:]), start, heading0,
+                        grown(sizes, cfg), across)
     return hit.reshape(j, len(game))

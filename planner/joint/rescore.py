@@ -49,9 +49,7 @@ def game_weights(modes: np.ndarray, prior: np.ndarray, present: tuple, cfg: Plan
     """``[C]``: the law of the module docstring over the candidates (``present = (start
     [N, 2], heading0 [N], v0 [N], sizes [N, 2])``, the drivers' present states)."""
     start, heading0, v0, sizes = present
-    every = round(cfg.dt / STEP_S)
-    pts = modes[:, :, every - 1::every][:, :, :cfg.horizon]  # [C, N, H, 2]
-    eg = np.stack([points_egoism(pts[:, i], start[i], float(v0[i]), cfg)
+    eg = np.stack([grid_egoism(modes[:, i], start[i], v0[i], cfg)
                    for i in range(modes.shape[1])], 1)  # [C, N]
     others = (eg.sum(1, keepdims=True) - eg) / max(eg.shape[1] - 1, 1)
     reward = (gamma * eg + (1 - gamma) * others).mean(1)
@@ -60,6 +58,16 @@ def game_weights(modes: np.ndarray, prior: np.ndarray, present: tuple, cfg: Plan
     if safe.any():
         w = w * safe
     return w / w.sum()
+
+
+def grid_egoism(traj: np.ndarray, start: np.ndarray, v0: float,
+                cfg: PlannerConfig) -> np.ndarray:
+    """``[C]``: the egoism of one driver's trajectories ``traj [C, T, 2]`` (steps of
+    :data:`STEP_S`) read on the planner's grid (every ``cfg.dt``, ``cfg.horizon`` steps)
+    from its present ``start [2]`` and speed ``v0``
+    (:func:`planner.joint.modes.points_egoism`)."""
+    every = round(cfg.dt / STEP_S)
+    return points_egoism(traj[:, every - 1::every][:, :cfg.horizon], start, float(v0), cfg)
 
 
 def game_select(modes: np.ndarray, prior: np.ndarray, present: tuple, scored: np.ndarray,
