@@ -42,6 +42,7 @@ the one nearest its truth (a direct signal for which agents' modes go together);
 
 from __future__ import annotations
 
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -50,10 +51,13 @@ from torch import nn
 
 from data.cases import HISTORY
 
+from .joint_pairs import PairBias, exact_attention
+
 SCALE = 0.1
 FUTURE = 30
 SUB = np.arange(4, FUTURE, 5)  # the marginal modes' points every 0.5 s
 N_FEATURES = HISTORY * 2 + 6 * len(SUB) * 2 + 6 + 5 + 1
+PROBS = slice(HISTORY * 2 + 6 * len(SUB) * 2, HISTORY * 2 + 6 * len(SUB) * 2 + 6)  # in feat
 
 
 @dataclass(frozen=True)
@@ -66,6 +70,7 @@ class JointConfig:
     dropout: float = 0.0  # in the transformer layers, while training
     context: int = 0  # E: the ensemble's encodings of each agent (0: not read)
     game: int = 0  # G: the game's readings of each agent's modes (0: not read)
+    pairs: bool = False  # the game's unsafe mode pairs between agents, as attention biases
 
     def __post_init__(self) -> None:
         if not (1 <= self.modes <= 64 and self.hidden % self.heads == 0
@@ -95,12 +100,14 @@ def from_frame(xy: np.ndarray, origin: np.ndarray, heading: np.ndarray) -> np.nd
 
 
 def case_inputs(case, modes: np.ndarray, probs: np.ndarray, anchor: np.ndarray,
-                context: np.ndarray | None = None, game: np.ndarray | None = None) -> dict:
+                context: np.ndarray | None = None, game: np.ndarray | None = None,
+                pairs: np.ndarray | None = None) -> dict:
     """The network's inputs of a :class:`data.cases.Case`, its agents' marginals (``modes
     [N, 6, 30, 2]`` world, ``probs [N, 6]``, ``context [N, E]`` or None), the game's
-    readings ``game [N, G]`` or None, and the anchors ``anchor [J, N]``: ``feat [N,
-    104]``, ``marg [N, 6, 30, 2]`` (agent frame, scaled), ``anchor [N, J]``, ``origin [N,
-    2]``, ``heading [N]``, and ``ctx [N, E]``, ``game [N, G]`` if given."""
+    readings ``game [N, G]`` and unsafe mode pairs ``pairs [N, N, 6, 6]`` (or None), and
+    the anchors ``anchor [J, N]``: ``feat [N, 104]``, ``marg [N, 6, 30, 2]`` (agent
+    frame, scaled), ``anchor [N, J]``, ``origin [N, 2]``, ``heading [N]``, and ``ctx [N,
+    E]``, ``game [N, G]``, ``pairs [N, N, 6, 6]`` (uint8) if given."""
     now = HISTORY - 1
     origin, heading = case.xy[:, now], case.psi[:, now]
     past = to_frame(case.xy[:, :HISTORY], origin, heading) * SCALE
@@ -119,6 +126,8 @@ def case_inputs(case, modes: np.ndarray, probs: np.ndarray, anchor: np.ndarray,
     for key, a in (("ctx", context), ("game", game)):
         if a is not None:
             out[key] = np.asarray(a, np.float32)
+    if pairs is not None:
+        out["pairs"] = np.asarray(pairs, np.uint8)
     return out
 
 
@@ -135,6 +144,8 @@ class JointNet(nn.Module):
             self.context = nn.Sequential(nn.LayerNorm(cfg.context), nn.Linear(cfg.context, d))
         if cfg.game:
             self.game = nn.Sequential(nn.Linear(cfg.game, d), nn.ReLU(), nn.Linear(d, d))
+        if cfg.pairs:
+            self.pair = PairBias(cfg.heads, d, cfg.marginal_modes)
         self.scene = nn.ModuleList([_layer(d, cfg.heads, cfg.dropout) for _ in range(2)])
         self.queries = nn.Parameter(torch.randn(cfg.modes, d) * 0.1)
         self.within = _layer(d, cfg.heads, cfg.dropout)
@@ -147,11 +158,16 @@ class JointNet(nn.Module):
         nn.init.zeros_(self.residual[2].bias)
         self.logit = nn.Sequential(nn.Linear(d, d), nn.ReLU(), nn.Linear(d, 1))
 
-    def forward(self, feat, marg, mask, anchor, ctx=None, game=None):
+    def forward(self, feat, marg, mask, anchor, ctx=None, game=None, pairs=None):
         """``feat [B, N, 104]``, ``marg [B, N, 6, 30, 2]``, ``mask [B, N]`` (True: an
-        agent), ``anchor [B, J, N]`` (marginal mode indices), ``ctx [B, N, E]`` and ``game
-        [B, N, G]`` (read if configured) -> ``traj [B, J, N, 30, 2]`` (agent frames,
-        scaled), ``logits [B, J]`` and the choices' logits ``pick [B, J, N, 6]``."""
+        agent), ``anchor [B, J, N]`` (marginal mode indices), ``ctx [B, N, E]``, ``game
+        [B, N, G]`` and ``pairs [B, N, N, 6, 6]`` (read if configured) -> ``traj [B, J,
+        N, 30, 2]`` (agent frames, scaled), ``logits [B, J]`` and the choices' logits
+        ``pick [B, J, N, 6]``."""
+        with exact_attention() if self.cfg.pairs else nullcontext():
+            return self._forward(feat, marg, mask, anchor, ctx, game, pairs)
+
+    def _forward(self, feat, marg, mask, anchor, ctx, game, pairs):
         b, n, _ = feat.shape
         j = self.cfg.modes
         h = self.embed(feat)
@@ -159,15 +175,24 @@ class JointNet(nn.Module):
             h = h + self.context(ctx)
         if self.cfg.game:
             h = h + self.game(game)
-        for layer in self.scene:
-            h = layer(h, src_key_padding_mask=~mask)
         onehot = nn.functional.one_hot(anchor, self.cfg.marginal_modes).float()
+        attend = {"src_key_padding_mask": ~mask}, {"src_key_padding_mask":
+                                                   ~mask.repeat_interleave(j, 0)}
+        if self.cfg.pairs:
+            pairs = pairs.float()
+            u, conflict = self.pair.anchored(pairs, onehot)
+            attend = ({"src_mask": self.pair.scene_mask(pairs, feat[..., PROBS], mask)},
+                      {"src_mask": self.pair.within_mask(u, mask)})
+        for layer in self.scene:
+            h = layer(h, **attend[0])
         z = h[:, None] + self.queries[None, :, None] + \
             (self.anchor(onehot) if self.cfg.anchor_gain > 0 else 0)
-        z = z.reshape(b * j, n, -1)
-        z = self.within(z, src_key_padding_mask=~mask.repeat_interleave(j, 0))
-        z = z.reshape(b, j, n, -1)
+        if self.cfg.pairs:
+            z = z + self.pair.conflict(conflict)
+        z = self.within(z.reshape(b * j, n, -1), **attend[1]).reshape(b, j, n, -1)
         pick = self.pick(z) + self.gain * onehot  # [B, J, N, 6]
+        if self.cfg.pairs:
+            pick = pick + self.pair.avoid * conflict
         traj = torch.einsum("bjnk,bnktc->bjntc", torch.softmax(pick, -1), marg) + \
             self.residual(z).reshape(b, j, n, FUTURE, 2)
         m = mask[:, None, :, None].float()
@@ -234,18 +259,20 @@ def load_joint(path) -> tuple[JointNet, dict]:
 @torch.inference_mode()
 def predict_joint(net: JointNet, case, modes: np.ndarray, probs: np.ndarray,
                   anchor: np.ndarray, context: np.ndarray | None = None,
-                  game: np.ndarray | None = None):
+                  game: np.ndarray | None = None, pairs: np.ndarray | None = None):
     """``(joint modes [J, N, 30, 2] world, probs [J])`` of a case from its agents'
     marginals (``modes [N, 6, 30, 2]`` world, ``probs [N, 6]``, ``context [N, E]``), the
-    game's readings ``game [N, G]`` (each needed if the net reads it) and anchors ``[J,
-    N]``."""
+    game's readings ``game [N, G]`` and unsafe mode pairs ``pairs [N, N, 6, 6]`` (each
+    needed if the net reads it) and anchors ``[J, N]``."""
     for name, a, want in (("the ensemble's encodings (Marginals.context)", context,
-                           net.cfg.context), ("the game's readings", game, net.cfg.game)):
+                           net.cfg.context), ("the game's readings", game, net.cfg.game),
+                          ("the game's unsafe mode pairs", pairs, 6 * net.cfg.pairs)):
         if want and (a is None or a.shape[-1] != want):
-            raise ValueError(f"this joint head reads {name} [N, {want}]: give them")
+            raise ValueError(f"this joint head reads {name} (last axis {want}): give them")
     x = case_inputs(case, modes, probs, anchor, context if net.cfg.context else None,
-                    game if net.cfg.game else None)
-    extra = [torch.from_numpy(x[k])[None] if k in x else None for k in ("ctx", "game")]
+                    game if net.cfg.game else None, pairs if net.cfg.pairs else None)
+    extra = [torch.from_numpy(x[k])[None] if k in x else None
+             for k in ("ctx", "game", "pairs")]
     traj, logits, _ = net(torch.from_numpy(x["feat"])[None], torch.from_numpy(x["marg"])[None],
                        torch.ones(1, case.n, dtype=torch.bool),
                        torch.from_numpy(x["anchor"].T.copy())[None], *extra)

@@ -157,8 +157,8 @@ def test_the_joint_head_starts_at_its_anchors_and_learns():
     x["gt"] = x["marg"][:, 0].copy()
     torch.manual_seed(0)
     net = JointNet(JointConfig(anchor_gain=30.0))
-    feat, marg, gt, mask, anc, ctx, game = collate([x])
-    assert ctx is None and game is None  # (no encodings, no readings given)
+    feat, marg, gt, mask, anc, ctx, game, pairs = collate([x])
+    assert ctx is None and game is None and pairs is None  # (no encodings, no readings)
     traj, logits, pick = net(feat, marg, mask, anc)
     assert traj.shape == (1, 6, 3, FUTURE, 2) and logits.shape == (1, 6)
     # a scene mode starts at its anchors' marginal modes (the residual starts at zero)
@@ -182,7 +182,7 @@ def test_the_joint_head_reads_the_encodings_when_configured():
     enc = np.random.default_rng(2).normal(size=(3, 16)).astype(np.float32)
     x = case_inputs(c, m.modes, m.probs, anchor, enc)
     x["gt"] = x["marg"][:, 0].copy()
-    feat, marg, gt, mask, anc, ctx, _ = collate([x])
+    feat, marg, gt, mask, anc, ctx, *_ = collate([x])
     assert ctx.shape == (1, 3, 16)
     torch.manual_seed(0)
     net = JointNet(JointConfig(context=16)).eval()
@@ -195,6 +195,67 @@ def test_the_joint_head_reads_the_encodings_when_configured():
         predict_joint(net, c, m.modes, m.probs, anchor)
     modes, probs = predict_joint(net, c, m.modes, m.probs, anchor, enc)
     assert modes.shape == (6, 3, FUTURE, 2) and np.isclose(probs.sum(), 1)
+
+
+def test_the_game_reads_every_two_drivers_unsafe_mode_pairs():
+    from planner.game.config import PlannerConfig
+    from planner.joint.case_pairs import mode_readings
+    modes, probs, present = _crossing()
+    single, unsafe = mode_readings(modes, probs, present, PlannerConfig(), pairs=True)
+    assert np.array_equal(single, mode_readings(modes, probs, present, PlannerConfig()))
+    assert unsafe.shape == (3, 3, 2, 2) and unsafe[0, 1].tolist() == [[True, False],
+                                                                       [False, False]]
+    assert np.array_equal(unsafe, unsafe.transpose(1, 0, 3, 2)) and not unsafe[2].any()
+    want = np.einsum("abkl,bl->ak", unsafe, probs)  # each mode's expected encounters
+    assert np.allclose(single[:, :2], want)
+
+
+def _pair_inputs(n: int, seed: int = 0):
+    """A case of ``n`` drivers' inputs with random unsafe mode pairs (symmetric)."""
+    from models.joint_net import case_inputs
+    c, m = _case(n), _marginals(n, seed=seed)
+    u = np.random.default_rng(seed).random((n, n, 6, 6)) < 0.3
+    u = u | u.transpose(1, 0, 3, 2)
+    u[np.arange(n), np.arange(n)] = False
+    x = case_inputs(c, m.modes, m.probs, product_top(m, 6), pairs=u)
+    x["gt"] = x["marg"][:, 0].copy()
+    return x
+
+
+def test_the_joint_head_starts_without_the_pairs_and_steers_its_choice_by_them():
+    import torch
+
+    from models.joint_net import JointConfig, JointNet
+    from training.joint import collate
+    feat, marg, gt, mask, anc, _, _, pairs = collate([_pair_inputs(3), _pair_inputs(5, 1)])
+    assert pairs.shape == (2, 5, 5, 6, 6) and not pairs[0, 3:].any()  # (padded)
+    torch.manual_seed(0)
+    plain = JointNet(JointConfig()).eval()
+    net = JointNet(JointConfig(pairs=True)).eval()
+    missing = net.load_state_dict(plain.state_dict(), strict=False).missing_keys
+    assert missing and all(k.startswith("pair.") for k in missing)
+    with torch.no_grad():
+        a, _, pick_a = plain(feat, marg, mask, anc)
+        b, _, pick_b = net(feat, marg, mask, anc, pairs=pairs)
+        assert torch.allclose(a, b, atol=1e-5) and torch.isfinite(b).all()
+        for w in (net.pair.scene.weight, net.pair.within.weight):
+            w.normal_()  # (biases that change the attention: eval as trained, finite)
+        c = net(feat, marg, mask, anc, pairs=pairs)[0]
+        assert torch.isfinite(c).all() and not torch.allclose(b, c)
+        assert torch.allclose(c, net.train()(feat, marg, mask, anc, pairs=pairs)[0],
+                              atol=1e-5)
+        net.eval()
+        net.pair.avoid.fill_(-20.0)  # a mode that meets the others' anchored ones: avoided
+        pick = torch.softmax(net(feat, marg, mask, anc, pairs=pairs)[2], -1)
+    onehot = torch.nn.functional.one_hot(anc, 6).float()
+    meets = torch.einsum("zabkl,zjbl->zjak", pairs, onehot) > 0  # [B, J, N, 6]
+    ok = mask[:, None, :, None] & (~meets).any(-1, keepdim=True)
+    assert pick[meets & ok].max() < 1e-3 and pick[meets & ok].max() < pick_b.softmax(-1)[
+        meets & ok].max()
+    with pytest.raises(ValueError, match="unsafe mode pairs"):
+        from models.joint_net import predict_joint
+        c, m = _case(3), _marginals(3)
+        predict_joint(net, c, m.modes, m.probs, product_top(m, 6))
 
 
 def test_evaluate_joint_multi_agent_json(busy_dataset, capsys):
@@ -324,7 +385,8 @@ def test_train_joint_writes_heads_that_evaluate_joint_reads(busy_dataset, tmp_pa
     from phmcts.commands.cli import main
     from models.joint_net import load_joint
     heads = {}
-    for name, extra in (("plain", ["--no-context"]), ("taught", ["--game-readings"])):
+    for name, extra in (("plain", ["--no-context"]), ("taught", ["--game-readings"]),
+                        ("paired", ["--game-readings", "--pair-readings"])):
         out = tmp_path / f"{name}.pt"
         code = main(["train-joint", "--data-root", str(busy_dataset), "--scenario",
                      "SYN_Roundabout", "--epochs", "1", "--stride", "40", "--out", str(out),
@@ -334,12 +396,15 @@ def test_train_joint_writes_heads_that_evaluate_joint_reads(busy_dataset, tmp_pa
         heads[name] = load_joint(out)[0].cfg
     assert heads["plain"].context == 0 and heads["plain"].game == 0
     assert heads["taught"].context == 384 and heads["taught"].game == 12
+    assert heads["paired"].pairs and not heads["taught"].pairs
     code = main(["evaluate-joint", "--protocol", "multi-agent", "--data-root",
                  str(busy_dataset), "--scenario", "SYN_Roundabout", "--split", "all",
                  "--cases", "2", "--joint-checkpoint", str(tmp_path / "plain.pt"),
-                 "--game-checkpoint", str(tmp_path / "taught.pt"), "--json"])
+                 "--game-checkpoint", f"{tmp_path / 'taught.pt'},{tmp_path / 'paired.pt'}",
+                 "--json"])
     doc = json.loads(capsys.readouterr().out)
     assert code == 0 and "game_taught_minus_learned" in doc["differences"]
+    assert doc["heads"]["game_taught"] == ["taught.pt", "paired.pt"]
     pair = ",".join([str(tmp_path / "plain.pt"), str(tmp_path / "taught.pt")])
     code = main(["evaluate-joint", "--protocol", "multi-agent", "--data-root",
                  str(busy_dataset), "--scenario", "SYN_Roundabout", "--split", "all",

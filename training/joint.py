@@ -41,9 +41,9 @@ class JointTrainConfig:
 
 def file_items(tracks, file: int, predictor, stride: int, readings=None) -> list[dict]:
     """Every case of one file (``stride`` frames apart) as the network's inputs (the
-    ensemble's encodings ``ctx`` among them, and ``game``, ``readings(case, marginals)
-    [N, G]``, if given) and its agents' recorded futures (agent frame, scaled): one batch
-    of the ensemble a file."""
+    ensemble's encodings ``ctx`` among them, and what ``readings(case, marginals)``
+    gives, if given: ``{"game": [N, G], "pairs": [N, N, 6, 6]}``, either) and its agents'
+    recorded futures (agent frame, scaled): one batch of the ensemble a file."""
     from models.features import frame_index, samples_at
     cases = cut_cases(tracks, file, CaseConfig(stride=stride))
     if not cases:
@@ -58,7 +58,7 @@ def file_items(tracks, file: int, predictor, stride: int, readings=None) -> list
         m = Marginals(modes[a:a + c.n, :, :30], probs[a:a + c.n], context[a:a + c.n])
         anchor = cover_choices(m, c.scored, np.random.default_rng([0, c.file, c.frame]))
         x = case_inputs(c, m.modes, m.probs, anchor, m.context,
-                        None if readings is None else readings(c, m))
+                        **({} if readings is None else readings(c, m)))
         x["gt"] = (to_frame(c.future, x["origin"], x["heading"]) * SCALE).astype(np.float32)
         out.append(x)
         a += c.n
@@ -67,15 +67,16 @@ def file_items(tracks, file: int, predictor, stride: int, readings=None) -> list
 
 def collate(items: list[dict]):
     """Padded tensors ``feat [B, N, F]``, ``marg [B, N, 6, 30, 2]``, ``gt [B, N, 30, 2]``,
-    ``mask [B, N]``, ``anchor [B, J, N]``, ``ctx [B, N, E]`` and ``game [B, N, G]`` (each
-    None if the items have none; N the batch's largest case)."""
+    ``mask [B, N]``, ``anchor [B, J, N]``, ``ctx [B, N, E]``, ``game [B, N, G]`` and
+    ``pairs [B, N, N, 6, 6]`` (each None if the items have none; N the batch's largest
+    case)."""
     n = max(len(x["feat"]) for x in items)
 
-    def pad(key):
+    def pad(key, axes=1):
         a = items[0][key]
-        out = np.zeros((len(items), n, *a.shape[1:]), np.float32)
+        out = np.zeros((len(items),) + (n,) * axes + a.shape[axes:], np.float32)
         for i, x in enumerate(items):
-            out[i, :len(x[key])] = x[key]
+            out[(i,) + (slice(0, len(x[key])),) * axes] = x[key]
         return torch.from_numpy(out)
     mask = torch.zeros(len(items), n, dtype=torch.bool)
     for i, x in enumerate(items):
@@ -83,7 +84,8 @@ def collate(items: list[dict]):
     anchor = torch.zeros(len(items), items[0]["anchor"].shape[1], n, dtype=torch.long)
     for i, x in enumerate(items):
         anchor[i, :, :len(x["anchor"])] = torch.from_numpy(x["anchor"].T.copy())
-    extra = tuple(pad(k) if k in items[0] else None for k in ("ctx", "game"))
+    extra = tuple(pad(k, 1 + (k == "pairs")) if k in items[0] else None
+                  for k in ("ctx", "game", "pairs"))
     return (pad("feat"), pad("marg"), pad("gt"), mask, anchor) + extra
 
 

@@ -36,6 +36,10 @@ def add_train_joint(sub, positive_int, non_negative_int) -> None:
                    help="the head also reads the game's readings of every agent's modes "
                    "(unsafe encounters with the others' modes, egoism): the game taught "
                    "to the predictor")
+    p.add_argument("--pair-readings", action="store_true",
+                   help="the head also reads the game's unsafe mode pairs between every "
+                   "two agents, as attention biases (who must yield to whom in which "
+                   "modes)")
     p.add_argument("--dropout", type=float, default=0.1)
     p.add_argument("--weight-decay", type=float, default=0.01)
     p.add_argument("--json", action="store_true")
@@ -55,6 +59,11 @@ def _items(args, scenarios) -> tuple[list, list, dict]:
     from ..wiring.sources import load_file
     ds = Dataset.open(args.data_root)
     train, dev, counts = [], [], {}
+    readings = None
+    if args.game_readings or args.pair_readings:
+        def readings(case, m):
+            out = game_readings(case, m, args.pair_readings)
+            return out if args.game_readings else {"pairs": out["pairs"]}
     for sc in scenarios:
         ds.check_scenario(sc)
         files = ds.split_files(sc, "train")
@@ -62,8 +71,7 @@ def _items(args, scenarios) -> tuple[list, list, dict]:
                                    file=sys.stderr)):
             fd = load_file(args.data_root, sc, f)
             pred = predictor_for(str(args.checkpoint or DEFAULT_CHECKPOINT), fd.road_map)
-            items = file_items(fd.tracks, f, pred, args.stride,
-                               game_readings if args.game_readings else None)
+            items = file_items(fd.tracks, f, pred, args.stride, readings)
             (dev if i % 10 == 9 else train).extend(items)
         counts[sc] = len(files)
     if not train:
@@ -91,7 +99,8 @@ def cmd_train_joint(args) -> int:
     t_data = time.perf_counter() - t0
     cfg = JointConfig(anchor_gain=args.anchor_gain, dropout=args.dropout,
                       context=train[0]["ctx"].shape[-1] if args.context else 0,
-                      game=train[0]["game"].shape[-1] if args.game_readings else 0)
+                      game=train[0]["game"].shape[-1] if args.game_readings else 0,
+                      pairs=args.pair_readings)
 
     def show(h):
         if not args.json:

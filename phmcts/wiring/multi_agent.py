@@ -81,12 +81,14 @@ def game_pairs(m: Marginals, case: Case, learned: np.ndarray) -> np.ndarray:
     return pairs(learned, m.modes, m.probs, case.present, PlannerConfig())
 
 
-def game_readings(case: Case, m: Marginals) -> np.ndarray:
-    """``[N, 12]``: the game's readings of every agent's marginal modes for a joint head
-    that reads them (:func:`planner.joint.case_pairs.mode_readings`)."""
+def game_readings(case: Case, m: Marginals, pairs: bool = False) -> dict:
+    """``{"game": [N, 12]}``: the game's readings of every agent's marginal modes for a
+    joint head that reads them, with ``pairs`` also ``"pairs": [N, N, 6, 6]``, its unsafe
+    mode pairs (:func:`planner.joint.case_pairs.mode_readings`)."""
     from planner.game.config import PlannerConfig
     from planner.joint.case_pairs import mode_readings
-    return mode_readings(m.modes, m.probs, case.present, PlannerConfig())
+    out = mode_readings(m.modes, m.probs, case.present, PlannerConfig(), pairs=pairs)
+    return dict(zip(("game", "pairs"), out)) if pairs else {"game": out}
 
 
 def learned_joint(checkpoint, case: Case, m: Marginals, anchor: np.ndarray,
@@ -109,8 +111,9 @@ def heads_modes(checkpoint, case: Case, m: Marginals, anchor: np.ndarray,
         if p not in _JOINT:
             _JOINT[p] = load_joint(p)[0]
     nets = [_JOINT[p] for p in paths]
-    game = game_readings(case, m) if any(net.cfg.game for net in nets) else None
-    out = [predict_joint(net, case, m.modes, m.probs, anchor, m.context, game)
+    read = game_readings(case, m, any(net.cfg.pairs for net in nets)) \
+        if any(net.cfg.game or net.cfg.pairs for net in nets) else {}
+    out = [predict_joint(net, case, m.modes, m.probs, anchor, m.context, **read)
            for net in nets]
     return np.stack([o[0] for o in out]), np.stack([o[1] for o in out])
 

@@ -79,19 +79,26 @@ def interacting_pairs(modes: np.ndarray, probs: np.ndarray, present: tuple,
 
 
 def mode_readings(modes: np.ndarray, probs: np.ndarray, present: tuple,
-                  cfg: PlannerConfig) -> np.ndarray:
+                  cfg: PlannerConfig, *, pairs: bool = False):
     """``[N, 2 K]``: what the game reads of every driver's marginal modes, for a joint
     predictor to learn from: each mode's expected number of unsafe encounters, ``sum_{j
     != i} sum_l p_jl unsafe(i k, j l)`` (the game's safety under the product), then its
-    egoism (:func:`planner.joint.rescore.grid_egoism`, the game's reward)."""
+    egoism (:func:`planner.joint.rescore.grid_egoism`, the game's reward). With
+    ``pairs``, ``(that, unsafe [N, N, K, K] bool)``: the game's safety of every two
+    drivers' mode pairs, ``unsafe[a, b, k, l]`` = mode ``k`` of ``a`` meets mode ``l`` of
+    ``b`` (grown boxes overlapping at some step; symmetric, ``False`` on the diagonal):
+    who must yield to whom in which modes, which one driver's readings cannot carry."""
     n, k = probs.shape
     conflict = np.zeros((n, k))
+    unsafe = np.zeros((n, n, k, k), bool)
     for (a, b), bad in unsafe_pairs(modes, present, cfg).items():
         conflict[a] += bad @ probs[b]
         conflict[b] += bad.T @ probs[a]
+        unsafe[a, b], unsafe[b, a] = bad, bad.T
     start, _, v0, _ = present
     eg = np.stack([grid_egoism(modes[i], start[i], v0[i], cfg) for i in range(n)])
-    return np.concatenate([conflict, eg], 1)
+    single = np.concatenate([conflict, eg], 1)
+    return (single, unsafe) if pairs else single
 
 
 def leader_first(modes: np.ndarray, probs: np.ndarray, a: int, b: int) -> bool:
