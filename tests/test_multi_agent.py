@@ -272,6 +272,10 @@ def test_evaluate_joint_multi_agent_json(busy_dataset, capsys):
         assert {"mean", "ci95", "n"} <= set(doc["methods"][method]["minJointFDE"])
     assert set(doc["differences"]["learned_minus_cover_only"]["minJointFDE"]) == {"mean",
                                                                                   "ci95"}
+    from models.joint_net import load_joint
+    from phmcts.wiring.adapters import DEFAULT_GAME_JOINT
+    assert doc["heads"]["game_taught"] == [p.name for p in DEFAULT_GAME_JOINT]
+    assert all(load_joint(p)[0].cfg.pairs for p in DEFAULT_GAME_JOINT)  # (taught the pairs)
 
 
 def test_the_game_filters_unsafe_candidates_and_prefers_progress():
