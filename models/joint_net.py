@@ -13,8 +13,11 @@ of the agent's scene, ``[E]`` (its history fused with its neighbours and lane pi
 marginal modes show only through where they go. With ``game = G > 0``, also what the game
 reads of the agent's modes, ``[G]``, given by the caller (the planner's
 :func:`planner.joint.case_pairs.mode_readings`: each mode's expected unsafe encounters
-with the others' modes and its egoism): the game's law taught to the predictor. The
-ensemble (encoder and decoder) is frozen: what is trained is this head alone.
+with the others' modes and its egoism): the game's law taught to the predictor. With
+``pairs``, also the game's unsafe mode pairs between every two agents ``[N, N, 6, 6]``
+(the same function's), read as attention biases and in each agent's choice
+(:mod:`models.joint_pairs`). The ensemble (encoder and decoder) is frozen: what is
+trained is this head alone.
 
 **Network** (``d`` = ``hidden``): each agent's inputs through an MLP to ``d`` (the
 context, layer-normalised, through a linear map, and the game's readings through an MLP,
