@@ -59,8 +59,9 @@ from .joint_pairs import PairBias, exact_attention
 SCALE = 0.1
 FUTURE = 30
 SUB = np.arange(4, FUTURE, 5)  # the marginal modes' points every 0.5 s
-N_FEATURES = HISTORY * 2 + 6 * len(SUB) * 2 + 6 + 5 + 1
-PROBS = slice(HISTORY * 2 + 6 * len(SUB) * 2, HISTORY * 2 + 6 * len(SUB) * 2 + 6)  # in feat
+_MODES_END = HISTORY * 2 + 6 * len(SUB) * 2  # feat: the past, then the modes' points
+PROBS = slice(_MODES_END, _MODES_END + 6)  # then their probabilities
+N_FEATURES = _MODES_END + 6 + 5 + 1
 
 
 @dataclass(frozen=True)
@@ -269,7 +270,8 @@ def predict_joint(net: JointNet, case, modes: np.ndarray, probs: np.ndarray,
     needed if the net reads it) and anchors ``[J, N]``."""
     for name, a, want in (("the ensemble's encodings (Marginals.context)", context,
                            net.cfg.context), ("the game's readings", game, net.cfg.game),
-                          ("the game's unsafe mode pairs", pairs, 6 * net.cfg.pairs)):
+                          ("the game's unsafe mode pairs", pairs,
+                           net.cfg.marginal_modes if net.cfg.pairs else 0)):
         if want and (a is None or a.shape[-1] != want):
             raise ValueError(f"this joint head reads {name} (last axis {want}): give them")
     x = case_inputs(case, modes, probs, anchor, context if net.cfg.context else None,

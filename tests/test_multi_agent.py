@@ -252,9 +252,9 @@ def test_the_joint_head_starts_without_the_pairs_and_steers_its_choice_by_them()
     ok = mask[:, None, :, None] & (~meets).any(-1, keepdim=True)
     assert pick[meets & ok].max() < 1e-3 and pick[meets & ok].max() < pick_b.softmax(-1)[
         meets & ok].max()
+    from models.joint_net import predict_joint
+    c, m = _case(3), _marginals(3)
     with pytest.raises(ValueError, match="unsafe mode pairs"):
-        from models.joint_net import predict_joint
-        c, m = _case(3), _marginals(3)
         predict_joint(net, c, m.modes, m.probs, product_top(m, 6))
 
 
@@ -395,7 +395,7 @@ def test_train_joint_writes_heads_that_evaluate_joint_reads(busy_dataset, tmp_pa
         code = main(["train-joint", "--data-root", str(busy_dataset), "--scenario",
                      "SYN_Roundabout", "--epochs", "1", "--stride", "40", "--out", str(out),
                      "--json", *extra])
-        doc = json.loads(capsys.readouterr().out)
+        doc = json.loads(capsys.readouterr().out, parse_constant=pytest.fail)  # (no NaN)
         assert code == 0 and out.exists() and doc["train_cases"] >= 1
         heads[name] = load_joint(out)[0].cfg
     assert heads["plain"].context == 0 and heads["plain"].game == 0

@@ -122,10 +122,11 @@ def fit(train: list[dict], dev: list[dict], cfg: JointConfig, tc: JointTrainConf
 
 
 @torch.inference_mode()
-def dev_fde(net: JointNet, dev: list[dict], batch: int = 64) -> float:
-    """The mean over dev cases of minJointFDE over all their agents (m)."""
+def dev_fde(net: JointNet, dev: list[dict], batch: int = 64) -> float | None:
+    """The mean over dev cases of minJointFDE over all their agents (m; None without dev
+    cases)."""
     if not dev:
-        return float("nan")
+        return None
     net.eval()
     out = []
     for a in range(0, len(dev), batch):

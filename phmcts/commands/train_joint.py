@@ -105,7 +105,7 @@ def cmd_train_joint(args) -> int:
     def show(h):
         if not args.json:
             print(f"epoch {h['epoch']:>3}: loss {h['train_loss']:.4f}, dev minJointFDE "
-                  f"{h['dev_minJointFDE']:.3f} m", file=sys.stderr)
+                  f"{_metres(h['dev_minJointFDE'])}", file=sys.stderr)
     net, history = fit(train, dev, cfg, tc, show)
     wall = time.perf_counter() - t0
     meta = {"scenarios": scenarios, "training_files": files, "train_cases": len(train),
@@ -121,5 +121,9 @@ def cmd_train_joint(args) -> int:
     print(json.dumps(doc) if args.json else
           f"wrote {args.out}: {doc['train_cases']} cases ({doc['agents']} agents), "
           f"{doc['trained_parameters']} parameters trained, {wall / 60:.1f} min; dev "
-          f"minJointFDE {history[-1]['dev_minJointFDE']:.3f} m")
+          f"minJointFDE {_metres(history[-1]['dev_minJointFDE'])}")
     return 0
+
+
+def _metres(value) -> str:
+    return "– (no dev case)" if value is None else f"{value:.3f} m"
