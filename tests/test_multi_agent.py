@@ -427,3 +427,33 @@ def test_train_joint_refuses_a_bad_option_at_once(busy_dataset, tmp_path, capsys
     err = capsys.readouterr().err
     assert code == 2 and "final_weight" in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_train_joint_fine_tunes_a_head_on_chosen_files(busy_dataset, tmp_path, capsys):
+    """--init starts from a trained head (its readings), --files picks the files."""
+    import torch
+
+    from phmcts.commands.cli import main
+    from models.joint_net import load_joint
+    base, tuned = tmp_path / "base.pt", tmp_path / "tuned.pt"
+    common = ["train-joint", "--data-root", str(busy_dataset), "--scenario",
+              "SYN_Roundabout", "--epochs", "1", "--stride", "40", "--json"]
+    assert main(common + ["--files", "0", "--no-context", "--pair-readings",
+                          "--out", str(base)]) == 0
+    capsys.readouterr()
+    assert main(common + ["--files", "1", "--init", str(base), "--lr", "1e-4",
+                          "--out", str(tuned)]) == 0
+    assert json.loads(capsys.readouterr().out)["train_cases"] >= 1
+    (a, _), (b, meta) = load_joint(base), load_joint(tuned)
+    assert b.cfg == a.cfg and b.cfg.pairs and b.cfg.context == 0
+    assert meta["files"] == [1] and meta["init"] == str(base)
+    assert meta["train_config"]["lr"] == 1e-4
+    assert any(not torch.equal(a.state_dict()[k], v) for k, v in b.state_dict().items())
+    for bad, says in ((["--files", "1", "--init", str(tuned), "--game-readings"], "readings"),
+                      (["--files", "9"], "9"),
+                      (["--files", "1", "--scenario", "SYN_Roundabout,SYN_Roundabout"],
+                       "exactly one")):
+        out = tmp_path / "bad.pt"
+        assert main(common + bad + ["--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert says in err and len(err.strip().splitlines()) == 1 and not out.exists()

@@ -90,11 +90,15 @@ def collate(items: list[dict]):
 
 
 def fit(train: list[dict], dev: list[dict], cfg: JointConfig, tc: JointTrainConfig,
-        progress=None) -> tuple[JointNet, list[dict]]:
-    """The trained head and its per-epoch ``{epoch, train_loss, dev_minJointFDE}``."""
+        progress=None, init: JointNet | None = None) -> tuple[JointNet, list[dict]]:
+    """The trained head and its per-epoch ``{epoch, train_loss, dev_minJointFDE}``: a new
+    head of ``cfg``, or ``init`` (a trained head, its own config; fine-tuned in place)
+    trained further on ``train``."""
     torch.manual_seed(tc.seed)
     rng = np.random.default_rng(tc.seed)
-    net = JointNet(cfg)
+    if init is not None and init.cfg != cfg:
+        raise ValueError("fit: init's config is not cfg")
+    net = JointNet(cfg) if init is None else init
     opt = torch.optim.AdamW(net.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, tc.epochs)
     history = []

@@ -18,11 +18,19 @@ def add_train_joint(sub, positive_int, non_negative_int) -> None:
     p.add_argument("--data-root", required=True, metavar="DIR")
     p.add_argument("--scenario", default="DR_USA_Roundabout_FT,DR_USA_Intersection_MA",
                    metavar="LIST", help="the scenarios whose training files it learns from")
+    p.add_argument("--files", metavar="LIST",
+                   help="with one scenario: the files it learns from, e.g. 1,2 (default: "
+                   "its training split)")
     p.add_argument("--checkpoint", metavar="PATH", help="the ensemble (default: shipped)")
+    p.add_argument("--init", metavar="PATH",
+                   help="fine-tune this trained head (its configuration and readings; "
+                   "--anchor-gain, --dropout and --no-context are then its own)")
     p.add_argument("--out", default=DEFAULT_OUT, metavar="PATH")
     p.add_argument("--epochs", type=positive_int, default=20)
     p.add_argument("--stride", type=positive_int, default=10, metavar="FRAMES")
     p.add_argument("--seed", type=non_negative_int, default=0)
+    p.add_argument("--lr", type=float, default=5e-4, help="Adam's learning rate, annealed "
+                   "to 0 over the epochs")
     p.add_argument("--anchor-gain", type=float, default=2.0, metavar="G",
                    help="how firmly a scene mode starts at the cover's choice (0: no anchor)")
     p.add_argument("--fde-weight", type=float, default=1.0, metavar="W",
@@ -66,7 +74,7 @@ def _items(args, scenarios) -> tuple[list, list, dict]:
             return out if args.game_readings else {"pairs": out["pairs"]}
     for sc in scenarios:
         ds.check_scenario(sc)
-        files = ds.split_files(sc, "train")
+        files = ds.split_files(sc, "train") if args.files is None else args.files
         for i, f in enumerate(tqdm(files, desc=sc, unit="file", disable=None,
                                    file=sys.stderr)):
             fd = load_file(args.data_root, sc, f)
@@ -79,36 +87,62 @@ def _items(args, scenarios) -> tuple[list, list, dict]:
     return train, dev, counts
 
 
-def cmd_train_joint(args) -> int:
+def _checked(args) -> tuple:
+    """``(scenarios, train config, head to fine-tune or None)`` of the options, a bad one
+    refused in one line before any case is cut."""
+    from data.dataset import Dataset, parse_file_list
     from data.outputs import check_file
-    from models.joint_net import JointConfig, save_joint
-    from training.joint import JointTrainConfig, fit, n_parameters
-
-    from ..wiring.provenance import environment
+    from models.joint_net import JointConfig, load_joint
+    from training.joint import JointTrainConfig
     check_file(args.out, suffixes=(".pt",), what="checkpoint")
     scenarios = tuple(s.strip() for s in args.scenario.split(",") if s.strip())
-    try:  # bad options: one line now, not after the cases are cut
+    try:
         tc = JointTrainConfig(epochs=args.epochs, stride=args.stride, seed=args.seed,
-                              fde_weight=args.fde_weight, weight_decay=args.weight_decay,
-                              final_weight=args.final_weight)
+                              lr=args.lr, fde_weight=args.fde_weight,
+                              weight_decay=args.weight_decay, final_weight=args.final_weight)
         JointConfig(anchor_gain=args.anchor_gain, dropout=args.dropout)
     except ValueError as e:
         raise DataError(str(e)) from None
+    if args.files is not None:
+        if len(scenarios) != 1:
+            raise DataError("--files needs exactly one --scenario")
+        args.files = parse_file_list(args.files)
+        ds = Dataset.open(args.data_root)
+        for f in args.files:
+            ds.track_file(scenarios[0], f)  # a missing file: one line now
+    init = None if args.init is None else load_joint(args.init)[0]
+    if init is not None:
+        if args.game_readings > (init.cfg.game > 0) or args.pair_readings > init.cfg.pairs:
+            raise DataError(f"{args.init} does not read what --game-readings / "
+                            "--pair-readings ask; its readings are its own")
+        init.train()
+        args.game_readings, args.pair_readings = init.cfg.game > 0, init.cfg.pairs
+    return scenarios, tc, init
+
+
+def cmd_train_joint(args) -> int:
+    from models.joint_net import JointConfig, save_joint
+    from training.joint import fit, n_parameters
+
+    from ..wiring.provenance import environment
+    scenarios, tc, init = _checked(args)
     t0 = time.perf_counter()
     train, dev, files = _items(args, scenarios)
     t_data = time.perf_counter() - t0
-    cfg = JointConfig(anchor_gain=args.anchor_gain, dropout=args.dropout,
-                      context=train[0]["ctx"].shape[-1] if args.context else 0,
-                      game=train[0]["game"].shape[-1] if args.game_readings else 0,
-                      pairs=args.pair_readings)
+    cfg = init.cfg if init is not None else JointConfig(
+        anchor_gain=args.anchor_gain, dropout=args.dropout,
+        context=train[0]["ctx"].shape[-1] if args.context else 0,
+        game=train[0]["game"].shape[-1] if args.game_readings else 0,
+        pairs=args.pair_readings)
 
     def show(h):
         if not args.json:
             print(f"epoch {h['epoch']:>3}: loss {h['train_loss']:.4f}, dev minJointFDE "
                   f"{_metres(h['dev_minJointFDE'])}", file=sys.stderr)
-    net, history = fit(train, dev, cfg, tc, show)
+    net, history = fit(train, dev, cfg, tc, show, init)
     wall = time.perf_counter() - t0
     meta = {"scenarios": scenarios, "training_files": files, "train_cases": len(train),
+            "files": args.files, "init": args.init,
             "dev_cases": len(dev), "agents": int(sum(len(x["feat"]) for x in train)),
             "train_config": tc.__dict__, "trained_parameters": n_parameters(net),
             "ensemble": str(args.checkpoint or "shipped (checkpoints/ensemble_ft_ma.pt)"),
