@@ -262,11 +262,15 @@ def test_evaluate_joint_multi_agent_json(busy_dataset, capsys):
     from phmcts.commands.cli import main
     code = main(["evaluate-joint", "--protocol", "multi-agent", "--data-root",
                  str(busy_dataset), "--scenario", "SYN_Roundabout", "--split", "all",
-                 "--cases", "3", "--json"])
+                 "--cases", "3", "--json", "--per-case"])
     out, err = capsys.readouterr()
     assert code == 0, err
     doc = json.loads(out)
     assert doc["protocol"] == "multi-agent" and doc["cases"] >= 1
+    assert len(doc["per_case"]) == doc["cases"]
+    each = [c["scores"]["learned"]["minJointFDE"] for c in doc["per_case"]]
+    assert np.isclose(np.mean(each), doc["methods"]["learned"]["minJointFDE"]["mean"])
+    _check_the_folds_pooling(doc)
     for method in ("product", "cover_only", "learned"):
         assert set(doc["methods"][method]) >= {"minJointFDE", "consistent_minJointMR"}
         assert {"mean", "ci95", "n"} <= set(doc["methods"][method]["minJointFDE"])
@@ -276,6 +280,28 @@ def test_evaluate_joint_multi_agent_json(busy_dataset, capsys):
     from phmcts.wiring.adapters import DEFAULT_GAME_JOINT
     assert doc["heads"]["game_taught"] == [p.name for p in DEFAULT_GAME_JOINT]
     assert all(load_joint(p)[0].cfg.pairs for p in DEFAULT_GAME_JOINT)  # (taught the pairs)
+
+
+def _check_the_folds_pooling(doc):
+    """docs/results/adapt_folds.py: one run pooled is that run's paired difference; two
+    runs over the same cases pool to their per-case average."""
+    import importlib.util
+    from pathlib import Path
+    path = Path(__file__).parents[1] / "docs" / "results" / "adapt_folds.py"
+    spec = importlib.util.spec_from_file_location("adapt_folds", path)
+    folds = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(folds)
+    one = folds.pooled([doc], "learned", "cover_only", "minJointFDE")
+    assert np.isclose(one["mean"], doc["differences"]["learned_minus_cover_only"][
+        "minJointFDE"]["mean"]) and one["n"] == doc["cases"]
+    other = json.loads(json.dumps(doc))
+    for c in other["per_case"]:
+        c["scores"]["learned"]["minJointFDE"] += 1.0
+    two = folds.pooled([doc, other], "learned", "cover_only", "minJointFDE")
+    assert np.isclose(two["mean"], one["mean"] + 0.5) and two["n"] == doc["cases"]
+    file = doc["per_case"][0]["case"]["file"]
+    some = folds.pooled([doc], "learned", "cover_only", "minJointFDE", {file})
+    assert some["n"] == sum(c["case"]["file"] == file for c in doc["per_case"])
 
 
 def test_the_game_filters_unsafe_candidates_and_prefers_progress():

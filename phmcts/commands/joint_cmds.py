@@ -9,7 +9,9 @@ method's six joint modes (:mod:`phmcts.wiring.multi_agent`) are scored by
 paired mean and 95% interval over the same cases; ``time_per_case_s`` each method's
 wall time a case beyond the shared marginals; ``changed_cases`` in how many cases each
 game that starts from the learned modes (``game_rescored``, ``game_pooled``,
-``game_pairs``) gives another set of modes.
+``game_pairs``) gives another set of modes; with ``--per-case``, ``per_case`` every
+case's ``{case, scores.<method>.<metric>}``, so that runs over the same cases (other
+heads, say) can be paired.
 """
 
 from __future__ import annotations
@@ -42,6 +44,9 @@ def add_protocol_args(p, positive_int) -> None:
     p.add_argument("--game-checkpoint", metavar="PATH[,PATH...]", type=path_list,
                    help="multi-agent: the joint predictor taught the game's readings, "
                         "game_taught, one head or several (default: shipped)")
+    p.add_argument("--per-case", action="store_true",
+                   help="multi-agent: the JSON also lists every case's scores per method "
+                        "(per_case), to pair runs over the same cases")
 
 
 def path_list(text: str) -> list[str]:
@@ -204,6 +209,8 @@ def cmd_multi_agent(args) -> int:
            "truth_cross_collision_rate": float(np.mean([r["truth_collides"] for r in records])),
            **summary(records), "seed": args.seed, "heads": heads_used(args),
            "wall_time_s": round(time.perf_counter() - t0, 2)}
+    if args.per_case:
+        doc["per_case"] = [{"case": r["case"], "scores": r["scores"]} for r in records]
     if args.json:
         print(json.dumps(doc))
         return 0
