@@ -294,6 +294,8 @@ def _check_the_folds_pooling(doc):
     one = folds.pooled([doc], "learned", "cover_only", "minJointFDE")
     assert np.isclose(one["mean"], doc["differences"]["learned_minus_cover_only"][
         "minJointFDE"]["mean"]) and one["n"] == doc["cases"]
+    level = folds.pooled([doc], "learned", None, "minJointFDE")["mean"]
+    assert np.isclose(level, doc["methods"]["learned"]["minJointFDE"]["mean"])
     other = json.loads(json.dumps(doc))
     for c in other["per_case"]:
         c["scores"]["learned"]["minJointFDE"] += 1.0

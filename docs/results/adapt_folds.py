@@ -41,13 +41,14 @@ PAIRS = (("game_taught", "learned"), ("learned", "cover_only"))
 METRICS = ("minJointFDE", "consistent_minJointMR", "cross_collision_rate")
 
 
-def case_differences(doc: dict, a: str, b: str, metric: str) -> dict:
-    """``{(file, frame): a's score minus b's}`` of one run's ``per_case``."""
-    return {(c["case"]["file"], c["case"]["frame"]):
-            c["scores"][a][metric] - c["scores"][b][metric] for c in doc["per_case"]}
+def case_differences(doc: dict, a: str, b: str | None, metric: str) -> dict:
+    """``{(file, frame): a's score minus b's}`` of one run's ``per_case`` (``b`` None:
+    a's score)."""
+    return {(c["case"]["file"], c["case"]["frame"]): c["scores"][a][metric]
+            - (0.0 if b is None else c["scores"][b][metric]) for c in doc["per_case"]}
 
 
-def pooled(docs: list[dict], a: str, b: str, metric: str, files=None) -> dict:
+def pooled(docs: list[dict], a: str, b: str | None, metric: str, files=None) -> dict:
     """``{mean, ci95, n}`` over cases of each case's difference averaged over the runs
     that hold it (only the cases of ``files``, if given)."""
     by_case: dict = {}
@@ -59,18 +60,19 @@ def pooled(docs: list[dict], a: str, b: str, metric: str, files=None) -> dict:
 
 
 def rows(docs: list[dict], names: list[str], files=None) -> list[list[str]]:
-    """One row a fold and one pooled, a cell a (pair, metric)."""
-    out = []
-    for doc, name in zip(docs, names):
-        out.append([name] + [ci_text(pooled([doc], a, b, m, files), ".3f", signed=True)
-                             for a, b in PAIRS for m in METRICS])
-    out.append(["pooled"] + [ci_text(pooled(docs, a, b, m, files), ".3f", signed=True)
-                             for a, b in PAIRS for m in METRICS])
-    return out
+    """One row a fold and one pooled: learned's minJointFDE, then a cell a (pair,
+    metric)."""
+    def cells(group):
+        level = ci_text(pooled(group, "learned", None, "minJointFDE", files), ".3f")
+        return [level] + [ci_text(pooled(group, a, b, m, files), ".3f", signed=True)
+                          for a, b in PAIRS for m in METRICS]
+    return [[name] + cells([doc]) for doc, name in zip(docs, names)] + [
+        ["pooled"] + cells(docs)]
 
 
 def table(docs: list[dict], names: list[str], files=None) -> str:
-    head = ["adapted on"] + [f"{a} − {b}, {m}" for a, b in PAIRS for m in METRICS]
+    head = ["adapted on", "learned, minJointFDE"] + [f"{a} − {b}, {m}" for a, b in PAIRS
+                                                     for m in METRICS]
     lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows(docs, names, files)])
 
@@ -84,7 +86,7 @@ def plot(docs: list[dict], names: list[str], files, ax=None):
     if ax is None:
         ax = plt.subplots(figsize=(6, 3.2))[1]
     labels = names + ["pooled"]
-    for k, (sel, what) in enumerate(((None, "held-out files"), (files, "validation files"))):
+    for k, (sel, what) in enumerate(((None, "all held-out files"), (files, "validation files"))):
         cells = [pooled([d], "game_taught", "learned", "minJointFDE", sel) for d in docs]
         cells.append(pooled(docs, "game_taught", "learned", "minJointFDE", sel))
         x = np.arange(len(labels)) + 0.18 * (2 * k - 1)
@@ -92,7 +94,7 @@ def plot(docs: list[dict], names: list[str], files, ax=None):
                     fmt="o", capsize=3, label=what)
     ax.axhline(0, color="k", lw=0.8)
     ax.set_xticks(np.arange(len(labels)), labels)
-    ax.set_xlabel("the two files the heads were adapted on")
+    ax.set_xlabel("the files the heads were adapted on")
     ax.set_ylabel("game_taught − learned,\nminJointFDE (m)")
     ax.legend(fontsize=8)
     return ax
@@ -109,7 +111,7 @@ def main(argv=None) -> int:
     val = {int(v) for v in args.val.split(",") if v}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    text = [f"# {docs[0]['scenario']}: the heads adapted on two of its files", "",
+    text = [f"# {docs[0]['scenario']}: the joint heads adapted on some of its files, fold by fold", "",
             "On every held-out case (each case averaged over the folds that held it out):",
             "", table(docs, names)]
     if val:
