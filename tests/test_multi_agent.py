@@ -485,3 +485,13 @@ def test_train_joint_fine_tunes_a_head_on_chosen_files(busy_dataset, tmp_path, c
         assert main(common + bad + ["--out", str(out)]) == 2
         err = capsys.readouterr().err
         assert says in err and len(err.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_the_pairs_protocol_refuses_the_multi_agent_options(busy_dataset, capsys):
+    from phmcts.commands.cli import main
+    for extra in (["--per-case"], ["--joint-checkpoint", "checkpoints/joint_ft_ma.pt"]):
+        code = main(["evaluate-joint", "--data-root", str(busy_dataset), "--scenario",
+                     "SYN_Roundabout", "--heuristic", "noisy-gt", *extra])
+        err = capsys.readouterr().err
+        assert code == 2 and extra[0] in err and "multi-agent" in err
+        assert len(err.strip().splitlines()) == 1

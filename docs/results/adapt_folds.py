@@ -1,9 +1,10 @@
 """The joint heads adapted to a new layout with a few recordings, pooled over the ways
 to choose them (issue 47).
 
-A layout's training files are split into folds of two consecutive files; for each fold
-both shipped ensembles (plain and taught the game) are fine-tuned alike on its two files
-and evaluated on every other file of the layout, with ``--per-case``:
+A layout's training files are split into folds of two consecutive files (or their
+complements of four); for each fold both shipped ensembles (plain and taught the game)
+are fine-tuned alike on its files and evaluated on every other file of the layout, with
+``--per-case``:
 
     for F in 1,2 3,5 6,7; do  # DR_USA_Roundabout_EP's training files, two by two
       for S in 0 1 2; do N=$([ $S = 0 ] || echo _s$S)
@@ -111,7 +112,8 @@ def main(argv=None) -> int:
     val = {int(v) for v in args.val.split(",") if v}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    text = [f"# {docs[0]['scenario']}: the joint heads adapted on some of its files, fold by fold", "",
+    title = f"# {docs[0]['scenario']}: the joint heads adapted on some of its files, fold by fold"
+    text = [title, "",
             "On every held-out case (each case averaged over the folds that held it out):",
             "", table(docs, names)]
     if val:

@@ -251,6 +251,10 @@ def cmd_evaluate_joint(args) -> int:
     if args.protocol == "multi-agent":
         from .joint_cmds import cmd_multi_agent
         return cmd_multi_agent(args)
+    given = [f for f, v in (("--per-case", args.per_case), ("--joint-checkpoint",
+             args.joint_checkpoint), ("--game-checkpoint", args.game_checkpoint)) if v]
+    if given:
+        raise DataError(f"{given[0]} is for --protocol multi-agent")
     if args.plot:
         check_file(args.plot, what="figure")
     pairs = _joint_pairs(args)

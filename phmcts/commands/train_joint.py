@@ -115,7 +115,6 @@ def _checked(args) -> tuple:
         if args.game_readings > (init.cfg.game > 0) or args.pair_readings > init.cfg.pairs:
             raise DataError(f"{args.init} does not read what --game-readings / "
                             "--pair-readings ask; its readings are its own")
-        init.train()
         args.game_readings, args.pair_readings = init.cfg.game > 0, init.cfg.pairs
     return scenarios, tc, init
 
