@@ -111,6 +111,15 @@ class Dataset:
                             f"(files: {format_file_list(files)})")
         return files[index]
 
+    def chosen_files(self, scenario: str, text: str) -> list[int]:
+        """The file indices a ``--files`` value such as ``0,3,5-7`` names
+        (:func:`parse_file_list`), each checked to be one of the scenario's track files:
+        a missing one is one line before any work."""
+        files = parse_file_list(text)
+        for f in files:
+            self.track_file(scenario, f)
+        return files
+
     def map_path(self, scenario: str) -> Path | None:
         """The scenario's map, ``None`` if absent (a folder in its place is an error)."""
         return _optional_file(self.root / "maps" / f"{scenario}.osm", "map")

@@ -57,3 +57,7 @@ def test_real_split(interaction_root):
         assert val and set(val) < set(files)
         assert set(ds.split_files(scenario, "train")) == set(files) - set(val)
         assert ds.map_path(scenario) is not None
+    scenario = ds.scenarios()[0]
+    assert ds.chosen_files(scenario, "1,0-1") == [0, 1]
+    with pytest.raises(DataError, match="vehicle_tracks_999"):
+        ds.chosen_files(scenario, "0,999")

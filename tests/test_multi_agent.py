@@ -495,3 +495,15 @@ def test_the_pairs_protocol_refuses_the_multi_agent_options(busy_dataset, capsys
         err = capsys.readouterr().err
         assert code == 2 and extra[0] in err and "multi-agent" in err
         assert len(err.strip().splitlines()) == 1
+
+
+def test_evaluate_joint_multi_agent_names_the_files_it_scored(busy_dataset, capsys):
+    from phmcts.commands.cli import main
+    common = ["evaluate-joint", "--protocol", "multi-agent", "--data-root",
+              str(busy_dataset), "--scenario", "SYN_Roundabout", "--cases", "1", "--json"]
+    assert main(common + ["--files", "0"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["files"] == [0] and doc["split"] is None
+    assert main(common + ["--files", "0,7"]) == 2  # (no file 7: one line, no work)
+    err = capsys.readouterr().err
+    assert "vehicle_tracks_007" in err and len(err.strip().splitlines()) == 1

@@ -34,8 +34,11 @@ SHORT = {"DR_USA_Roundabout_FT": "FT", "DR_USA_Roundabout_EP": "EP",
 
 
 def label(doc: dict) -> str:
-    """The scenario's short name, with its split where it is not the validation files."""
+    """The scenario's short name, with its files or its split where it is not the
+    validation files."""
     name = SHORT.get(doc["scenario"], doc["scenario"])
+    if doc.get("files"):
+        return f"{name} files {','.join(map(str, doc['files']))}"
     return name if doc.get("split", "val") == "val" else f"{name} {doc['split']}"
 
 

@@ -159,16 +159,14 @@ def _file_data(args):
 def _cmd_scenes(args) -> int:
     from tqdm import tqdm
 
-    from data.dataset import Dataset, parse_file_list
+    from data.dataset import Dataset
 
     from ..wiring import sources
     if not args.scenario:
         raise UsageError("--scenario is required")
     ds = Dataset.open(args.data_root)
     available = ds.track_files(args.scenario)
-    files = parse_file_list(args.files) if args.files else list(available)
-    for f in files:
-        ds.track_file(args.scenario, f)  # fail before any work on a missing file
+    files = ds.chosen_files(args.scenario, args.files) if args.files else list(available)
     if args.agents not in (2, 3):
         raise UsageError(f"--agents must be 2 (pairs) or 3 (groups), got {args.agents}")
     cfg = sources.mining_of(args.kinds, ego=args.ego_role)

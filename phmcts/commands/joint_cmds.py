@@ -62,7 +62,7 @@ def select_cases(data_root: str, scenario: str, split: str, n: int, files=None) 
     """``[(file data, case)]``: up to ``n`` cases round-robin over the files (at least one,
     else one line saying so)."""
     from data.cases import cut_cases
-    from data.dataset import Dataset
+    from data.dataset import Dataset, format_file_list
 
     from ..wiring.pairs import round_robin
     from ..wiring.sources import load_file
@@ -75,8 +75,9 @@ def select_cases(data_root: str, scenario: str, split: str, n: int, files=None) 
         per_file.append([(fd, c) for c in cut_cases(fd.tracks, f)])
     chosen = round_robin(per_file, n)
     if not chosen:
-        raise DataError(f"no case of three or more fully observed vehicles in the {split} "
-                        f"split of {scenario}")
+        where = f"the {split} split" if files is None else f"files {format_file_list(names)}"
+        raise DataError(f"no case of three or more fully observed vehicles in {where} of "
+                        f"{scenario}")
     return chosen
 
 
@@ -194,9 +195,10 @@ def heads_used(args) -> dict:
 def cmd_multi_agent(args) -> int:
     from tqdm import tqdm
 
-    from data.dataset import parse_file_list
+    from data.dataset import Dataset
     from models.features import frame_index
-    files = parse_file_list(args.files) if args.files else None
+    files = Dataset.open(args.data_root).chosen_files(args.scenario, args.files) \
+        if args.files else None
     cases = select_cases(args.data_root, args.scenario, args.split, args.cases, files)
     t0, records, index = time.perf_counter(), [], {}
     for i, (fd, case) in enumerate(tqdm(cases, desc="cases", unit="case", disable=None,
@@ -204,7 +206,8 @@ def cmd_multi_agent(args) -> int:
         ix = index.setdefault(case.file, frame_index(fd.tracks))
         rng = np.random.default_rng([args.seed, case.file, case.frame])
         records.append(case_record(fd, case, ix, args, rng))
-    doc = {"protocol": "multi-agent", "scenario": args.scenario, "split": args.split,
+    doc = {"protocol": "multi-agent", "scenario": args.scenario,
+           "split": args.split if files is None else None, "files": files,
            "cases": len(records), "agents_per_case": float(np.mean([r["agents"] for r in records])),
            "truth_cross_collision_rate": float(np.mean([r["truth_collides"] for r in records])),
            **summary(records), "seed": args.seed, "heads": heads_used(args),
@@ -214,7 +217,8 @@ def cmd_multi_agent(args) -> int:
     if args.json:
         print(json.dumps(doc))
         return 0
-    print(f"{doc['cases']} cases of {args.scenario} ({args.split}), "
+    where = args.split if files is None else f"files {args.files}"
+    print(f"{doc['cases']} cases of {args.scenario} ({where}), "
           f"{doc['agents_per_case']:.1f} agents a case")
     for m, by in doc["methods"].items():
         print(f"  {m:>12}: " + "  ".join(f"{k} {v['mean']:.3f} ± {v['ci95']:.3f}"

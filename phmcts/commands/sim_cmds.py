@@ -286,7 +286,7 @@ def cmd_evaluate_joint(args) -> int:
 def _joint_pairs(args) -> list[dict]:
     """The pairs ``evaluate-joint`` scores: every pair of ``--kinds`` of ``--files`` (up to
     ``--pairs``), else ``--pairs`` validation pairs round-robin over the files."""
-    from data.dataset import Dataset, parse_file_list
+    from data.dataset import Dataset
 
     from ..wiring import sources
     from ..wiring.pairs import select_pairs
@@ -296,8 +296,7 @@ def _joint_pairs(args) -> list[dict]:
     if not args.files:
         return select_pairs(args.data_root, args.scenario, "val", args.pairs, mining=mining)
     pairs = []
-    for f in parse_file_list(args.files):
-        ds.track_file(args.scenario, f)
+    for f in ds.chosen_files(args.scenario, args.files):
         fd = sources.load_file(args.data_root, args.scenario, f)
         pairs += [p.to_json() | {"scenario": args.scenario, "case_id": p.case_id}
                   for p in sources.mined(fd, mining)]

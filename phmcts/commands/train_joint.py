@@ -90,7 +90,7 @@ def _items(args, scenarios) -> tuple[list, list, dict]:
 def _checked(args) -> tuple:
     """``(scenarios, train config, head to fine-tune or None)`` of the options, a bad one
     refused in one line before any case is cut."""
-    from data.dataset import Dataset, parse_file_list
+    from data.dataset import Dataset
     from data.outputs import check_file
     from models.joint_net import JointConfig, load_joint
     from training.joint import JointTrainConfig
@@ -106,10 +106,7 @@ def _checked(args) -> tuple:
     if args.files is not None:
         if len(scenarios) != 1:
             raise DataError("--files needs exactly one --scenario")
-        args.files = parse_file_list(args.files)
-        ds = Dataset.open(args.data_root)
-        for f in args.files:
-            ds.track_file(scenarios[0], f)  # a missing file: one line now
+        args.files = Dataset.open(args.data_root).chosen_files(scenarios[0], args.files)
     init = None if args.init is None else load_joint(args.init)[0]
     if init is not None:
         if args.game_readings > (init.cfg.game > 0) or args.pair_readings > init.cfg.pairs:
