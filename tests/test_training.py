@@ -344,3 +344,36 @@ def test_an_unwritable_feature_cache_is_skipped(synthetic_dataset, tmp_path):
     ws = build_windows(synthetic_dataset, {"SYN_Roundabout": [0]}, FeatureConfig(), 5,
                        blocker / "cache", False)
     assert len(ws) > 0
+
+
+def test_fine_tune_an_ensemble_on_chosen_files(tiny_checkpoint, synthetic_dataset, tmp_path,
+                                              capsys):
+    """``train --init E --files F``: member m starts from E's member m (at a vanishing
+    learning rate it stays there), the network is E's own, no dev share is cut from the
+    few files and E's covariance calibration is kept; bad combinations are one line."""
+    out = tmp_path / "ft.pt"
+    rest = ["--init", str(tiny_checkpoint), "--files", "2", "--members", "2"]
+    assert _train(synthetic_dataset, out, tmp_path / "c", *rest, "--lr", "1e-12",
+                  "--hidden", "32") == 0
+    init, doc = read_checkpoint(tiny_checkpoint), read_checkpoint(out)
+    assert doc["config"] == init["config"]  # --hidden 32 is not asked of a fine-tune
+    assert doc["meta"]["train_files"] == {"SYN_Roundabout": [2]}
+    assert doc["meta"]["dev_files"] == {}
+    assert doc["meta"]["cov_calibration"] == init["meta"]["cov_calibration"]
+    assert doc["meta"]["train_config"]["init"] == str(tiny_checkpoint)
+    for a, b in zip(init["members"], doc["members"]):
+        assert all(torch.allclose(a[k].float(), b[k].float(), atol=1e-6) for k in a)
+    moved = tmp_path / "moved.pt"
+    assert _train(synthetic_dataset, moved, tmp_path / "c", *rest) == 0
+    assert not all(torch.equal(a[k], b[k]) for a, b in
+                   zip(init["members"], read_checkpoint(moved)["members"]) for k in a)
+    capsys.readouterr()
+    for extra, says in ((["--init", str(tiny_checkpoint), "--members", "3"],
+                         "holds 2 members, --members asks 3"),
+                        (["--init", str(tmp_path / "none.pt")], "no such checkpoint"),
+                        (["--files", "2", "--max-files", "1"], "exactly one --scenario"),
+                        (["--files", "9"], "9")):
+        bad = tmp_path / "bad.pt"
+        assert _train(synthetic_dataset, bad, tmp_path / "c", *extra) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and says in err[0] and not bad.exists(), err

@@ -1,7 +1,8 @@
 """One ensemble member's training loop, resumable, runnable in a worker process.
 
 Member ``m`` is trained with seed ``cfg.seed + m`` (initialisation, batch order and
-augmentation): Adam, cosine learning-rate decay over all its steps, the winner-takes-all
+augmentation; with ``cfg.init``, an ensemble checkpoint, it starts from that ensemble's
+member ``m`` instead of a random draw): Adam, cosine learning-rate decay over all its steps, the winner-takes-all
 loss of :func:`models.net.loss`, reflection (:mod:`training.augment`). After every epoch
 its progress is written atomically to its own *part* file (the weights, optimiser and
 scheduler state), so a stopped run resumes at the member's next epoch; the last epoch's
@@ -135,8 +136,7 @@ def train_member(train: WindowSet, dev: WindowSet | None, net_cfg: NetConfig, cf
     """Trains member ``m`` on ``device`` (resuming from its part file); returns
     ``(state_dict, row)`` with ``row`` its last epoch's log row."""
     rank, wsize = world()
-    torch.manual_seed(cfg.seed + m)
-    net = TrajectoryNet(net_cfg)
+    net = _member_net(net_cfg, cfg, m)
     model = torch.nn.parallel.DistributedDataParallel(net) if wsize > 1 else net
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     steps = cfg.epochs * len(epoch_order(len(train), 0, 0, cfg.batch_size, 0, wsize))
@@ -179,6 +179,16 @@ def train_member(train: WindowSet, dev: WindowSet | None, net_cfg: NetConfig, cf
         if wsize > 1:
             dist.barrier()
     return _cpu_state(net), row
+
+
+def _member_net(net_cfg: NetConfig, cfg, m: int) -> TrajectoryNet:
+    """Member ``m``'s network before its first epoch: drawn with seed ``cfg.seed + m``,
+    or, fine-tuning (``cfg.init``), member ``m`` of that ensemble."""
+    torch.manual_seed(cfg.seed + m)
+    net = TrajectoryNet(net_cfg)
+    if cfg.init:
+        net.load_state_dict(read_checkpoint(cfg.init)["members"][m])
+    return net
 
 
 def _resume_member(part: Path, net_cfg: NetConfig, net, opt, sched) -> tuple[int, dict]:
