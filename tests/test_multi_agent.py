@@ -279,6 +279,7 @@ def test_evaluate_joint_multi_agent_json(busy_dataset, capsys):
     from models.joint_net import load_joint
     from phmcts.wiring.adapters import DEFAULT_GAME_JOINT
     assert doc["heads"]["game_taught"] == [p.name for p in DEFAULT_GAME_JOINT]
+    assert doc["heads"]["ensemble"] == "ensemble_ft_ma.pt"  # (the marginals' provenance)
     assert all(load_joint(p)[0].cfg.pairs for p in DEFAULT_GAME_JOINT)  # (taught the pairs)
 
 

@@ -7,16 +7,17 @@ are fine-tuned alike on its files and evaluated on every other file of the layou
 ``--per-case``:
 
     for F in 1,2 3,5 6,7; do  # DR_USA_Roundabout_EP's training files, two by two
+      T=OUT/f${F//,/_}  # (no comma in the folder: the head lists are comma-separated)
       for S in 0 1 2; do N=$([ $S = 0 ] || echo _s$S)
         for H in joint joint_pairs; do
           phmcts train-joint --data-root $D --scenario DR_USA_Roundabout_EP --files $F \\
-            --init checkpoints/${H}_ft_ma$N.pt --lr 1e-4 --seed $S --out OUT/$F/$H$N.pt
+            --init checkpoints/${H}_ft_ma$N.pt --lr 1e-4 --seed $S --out $T/$H$N.pt
         done
       done
       phmcts evaluate-joint --protocol multi-agent --data-root $D \\
         --scenario DR_USA_Roundabout_EP --files <the other six> --cases 1000 --per-case \\
-        --joint-checkpoint OUT/$F/joint.pt,OUT/$F/joint_s1.pt,OUT/$F/joint_s2.pt \\
-        --game-checkpoint OUT/$F/joint_pairs.pt,... --json > OUT/fold_$F.json
+        --joint-checkpoint $T/joint.pt,$T/joint_s1.pt,$T/joint_s2.pt \\
+        --game-checkpoint $T/joint_pairs.pt,... --json > OUT/fold_$F.json
     done
     python docs/results/adapt_folds.py OUT/fold_*.json --val 0,4 --out DIR
 
@@ -106,13 +107,16 @@ def main(argv=None) -> int:
     p.add_argument("runs", nargs="+", help="evaluate-joint --per-case --json runs, a fold each")
     p.add_argument("--val", default="", help="the layout's validation files, e.g. 0,4")
     p.add_argument("--out", required=True)
+    p.add_argument("--adapted", default="the joint heads",
+                   help="what the folds adapted, for the title (e.g. 'the ensemble and the "
+                   "joint heads')")
     args = p.parse_args(argv)
     docs = [json.loads(Path(f).read_text()) for f in args.runs]
     names = [Path(f).stem.removeprefix("fold_") for f in args.runs]
     val = {int(v) for v in args.val.split(",") if v}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    title = f"# {docs[0]['scenario']}: the joint heads adapted on some of its files, fold by fold"
+    title = f"# {docs[0]['scenario']}: {args.adapted} adapted on some of its files, fold by fold"
     text = [title, "",
             "On every held-out case (each case averaged over the folds that held it out):",
             "", table(docs, names)]

@@ -184,12 +184,15 @@ def breakdown(records: list[dict]) -> dict:
 
 
 def heads_used(args) -> dict:
-    """The joint heads behind ``learned`` and ``game_taught`` (file names)."""
+    """The joint heads behind ``learned`` and ``game_taught`` (file names), and the
+    marginal ensemble under every method (its path as given; the shipped one by name)."""
     from pathlib import Path
 
+    from ..wiring.adapters import DEFAULT_CHECKPOINT
     from ..wiring.multi_agent import head_paths
     return {"learned": [Path(p).name for p in head_paths(args.joint_checkpoint)],
-            "game_taught": [Path(p).name for p in head_paths(args.game_checkpoint, "game")]}
+            "game_taught": [Path(p).name for p in head_paths(args.game_checkpoint, "game")],
+            "ensemble": str(args.checkpoint or DEFAULT_CHECKPOINT.name)}
 
 
 def cmd_multi_agent(args) -> int:
