@@ -2,11 +2,11 @@
 
 Member ``m`` is trained with seed ``cfg.seed + m`` (initialisation, batch order and
 augmentation; with ``cfg.init``, an ensemble checkpoint, it starts from that ensemble's
-member ``m`` instead of a random draw): Adam, cosine learning-rate decay over all its steps, the winner-takes-all
-loss of :func:`models.net.loss`, reflection (:mod:`training.augment`). After every epoch
-its progress is written atomically to its own *part* file (the weights, optimiser and
-scheduler state), so a stopped run resumes at the member's next epoch; the last epoch's
-weights are kept.
+member ``m`` instead of a random draw): Adam, cosine learning-rate decay over all its
+steps, the winner-takes-all loss of :func:`models.net.loss`, reflection
+(:mod:`training.augment`). After every epoch its progress is written atomically to its
+own *part* file (the weights, optimiser and scheduler state), so a stopped run resumes
+at the member's next epoch; the last epoch's weights are kept.
 
 :class:`WindowSpec` names the windows instead of holding them, so that a worker process
 (``train --jobs J``) rebuilds them from the feature cache rather than receiving them

@@ -61,7 +61,7 @@ class TrainConfig:
     max_windows: int = 0  # 0: all; else a seeded random subset (for quick runs)
     fde_weight: float = 0.0  # the winner minimises ADE + fde_weight x FDE
     reflect: float = 0.0  # share of each batch mirrored (training.augment.reflect)
-    init: str = ""  # an ensemble checkpoint whose member m member m starts from ("": none)
+    init: str = ""  # fine-tuning: the ensemble whose member m starts member m ("": none)
 
     def __post_init__(self) -> None:
         if self.members < 1 or self.epochs < 1 or self.batch_size < 2 or self.stride < 1:

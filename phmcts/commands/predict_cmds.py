@@ -165,14 +165,13 @@ def _train_files(ds, scenarios: list[str], cfg, args) -> tuple[dict, dict]:
             raise DataError("--files names the files of exactly one --scenario, without "
                             "--max-files")
         return {scenarios[0]: ds.chosen_files(scenarios[0], args.files)}, {}
-    max_files = args.max_files
     train_files, dev_files = split_train_dev(ds, scenarios, cfg.dev_fraction)
     empty = [name for name in scenarios if not train_files.get(name)]
     if empty:
         raise DataError(f"{', '.join(empty)}: no training files (every file is listed for "
                         "validation, or the folder holds none)")
-    if max_files:
-        train_files = {s: f[:max_files] for s, f in train_files.items()}
+    if args.max_files:
+        train_files = {s: f[:args.max_files] for s, f in train_files.items()}
         dev_files = {s: f[:1] for s, f in dev_files.items()}
     return train_files, dev_files
 
