@@ -79,7 +79,7 @@ def table(docs: list[dict], names: list[str], files=None) -> str:
     return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows(docs, names, files)])
 
 
-def plot(docs: list[dict], names: list[str], files, ax=None):
+def plot(docs: list[dict], names: list[str], files, ax=None, adapted: str = "the joint heads"):
     """game_taught − learned in minJointFDE per fold and pooled, on all held-out cases
     and on the validation files' (m, 95% intervals)."""
     import matplotlib
@@ -96,7 +96,7 @@ def plot(docs: list[dict], names: list[str], files, ax=None):
                     fmt="o", capsize=3, label=what)
     ax.axhline(0, color="k", lw=0.8)
     ax.set_xticks(np.arange(len(labels)), labels)
-    ax.set_xlabel("the files the heads were adapted on")
+    ax.set_xlabel(f"the files {adapted} were adapted on")
     ax.set_ylabel("game_taught − learned,\nminJointFDE (m)")
     ax.legend(fontsize=8)
     return ax
@@ -124,7 +124,7 @@ def main(argv=None) -> int:
         text += ["", f"On the validation files ({args.val}) alone:", "",
                  table(docs, names, val)]
     (out / "report.md").write_text("\n".join(text) + "\n")
-    ax = plot(docs, names, val or None)
+    ax = plot(docs, names, val or None, adapted=args.adapted)
     ax.figure.tight_layout()
     ax.figure.savefig(out / "folds.png", dpi=120)
     print(f"wrote {out / 'report.md'} and {out / 'folds.png'}")
