@@ -120,6 +120,13 @@ class Dataset:
             self.track_file(scenario, f)
         return files
 
+    def files_of_one(self, scenarios, text: str) -> list[int]:
+        """:meth:`chosen_files` of the one scenario a ``--files`` value names files of
+        (``scenarios`` holding more or fewer than one: one line)."""
+        if len(scenarios) != 1:
+            raise DataError("--files names the files of exactly one --scenario")
+        return self.chosen_files(scenarios[0], text)
+
     def map_path(self, scenario: str) -> Path | None:
         """The scenario's map, ``None`` if absent (a folder in its place is an error)."""
         return _optional_file(self.root / "maps" / f"{scenario}.osm", "map")

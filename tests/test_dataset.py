@@ -61,3 +61,6 @@ def test_real_split(interaction_root):
     assert ds.chosen_files(scenario, "1,0-1") == [0, 1]
     with pytest.raises(DataError, match="vehicle_tracks_999"):
         ds.chosen_files(scenario, "0,999")
+    assert ds.files_of_one([scenario], "0") == [0]
+    with pytest.raises(DataError, match="exactly one --scenario"):
+        ds.files_of_one(ds.scenarios()[:2], "0")

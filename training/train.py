@@ -97,6 +97,7 @@ def train_ensemble(train: WindowSet, dev: WindowSet | None, net_cfg: NetConfig,
     last dev metrics in ``member_metrics``); with ``resume`` the members already in it
     are kept and the others continue from their part files."""
     rank, wsize = world()
+    meta = meta | _kept_calibration(cfg, dev)
     done, prior_wall = _resumed(out, net_cfg, cfg) if resume else ({}, 0.0)
     if not resume and rank == 0:  # a fresh run never continues an old run's members
         for m in range(cfg.members):
@@ -132,6 +133,16 @@ def train_ensemble(train: WindowSet, dev: WindowSet | None, net_cfg: NetConfig,
         final["train_wall_s"] = round(time.perf_counter() - t_all, 1)
         save_checkpoint(out, net_cfg, [done[i][0] for i in sorted(done)], final)
     return final
+
+
+def _kept_calibration(cfg: TrainConfig, dev: WindowSet | None) -> dict:
+    """Fine-tuning without dev windows (``cfg.init``; a few recordings spare none): the
+    init ensemble's covariance calibration, which nothing here can fit anew; else none
+    (with dev windows :func:`calibrate` fits one)."""
+    if not cfg.init or (dev is not None and len(dev)):
+        return {}
+    kept = read_checkpoint(cfg.init)["meta"]
+    return {k: kept[k] for k in ("cov_calibration", "cov_scale") if k in kept}
 
 
 def _in_workers(todo: list[int], spec: WindowSpec, net_cfg: NetConfig, cfg: TrainConfig,

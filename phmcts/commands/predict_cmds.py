@@ -127,14 +127,6 @@ def _init_doc(args) -> dict | None:
     return read_checkpoint(args.init)
 
 
-def _inherited(init: dict | None, dev_files: dict) -> dict:
-    """The meta a fine-tuned ensemble takes from ``init``: its covariance calibration,
-    where no dev files are left to fit one anew (a few recordings spare none)."""
-    if init is None or dev_files:
-        return {}
-    return {k: init["meta"][k] for k in ("cov_calibration", "cov_scale") if k in init["meta"]}
-
-
 def _train_outputs(args) -> Path:
     """The checkpoint path, after checking every output ``train`` writes (before any
     work): writable files and folders, tensorboard importable, no unasked overwrite."""
@@ -161,10 +153,10 @@ def _train_files(ds, scenarios: list[str], cfg, args) -> tuple[dict, dict]:
     files is bad input, before any window is built."""
     from training.train import split_train_dev
     if args.files is not None:
-        if len(scenarios) != 1 or args.max_files:
+        if args.max_files:
             raise DataError("--files names the files of exactly one --scenario, without "
                             "--max-files")
-        return {scenarios[0]: ds.chosen_files(scenarios[0], args.files)}, {}
+        return {scenarios[0]: ds.files_of_one(scenarios, args.files)}, {}
     train_files, dev_files = split_train_dev(ds, scenarios, cfg.dev_fraction)
     empty = [name for name in scenarios if not train_files.get(name)]
     if empty:
@@ -212,8 +204,7 @@ def cmd_train(args) -> int:
             "scenarios": scenarios, "train_files": train_files, "dev_files": dev_files,
             "train_windows": len(train), "torch": str(torch.__version__),
             "threads": torch.get_num_threads(), "jobs": args.jobs, "device": args.device,
-            "world_size": torch.distributed.get_world_size() if distributed else 1,
-            } | _inherited(init, dev_files)
+            "world_size": torch.distributed.get_world_size() if distributed else 1}
     log = Path(args.log) if args.log else out.with_suffix(".csv")
     result = train_ensemble(train, dev, net_cfg, cfg, out, meta, args.resume, log,
                             tensorboard_dir=Path(args.tensorboard) if args.tensorboard else None,

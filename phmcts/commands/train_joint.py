@@ -104,9 +104,7 @@ def _checked(args) -> tuple:
     except ValueError as e:
         raise DataError(str(e)) from None
     if args.files is not None:
-        if len(scenarios) != 1:
-            raise DataError("--files needs exactly one --scenario")
-        args.files = Dataset.open(args.data_root).chosen_files(scenarios[0], args.files)
+        args.files = Dataset.open(args.data_root).files_of_one(scenarios, args.files)
     init = None if args.init is None else load_joint(args.init)[0]
     if init is not None:
         if args.game_readings > (init.cfg.game > 0) or args.pair_readings > init.cfg.pairs:
