@@ -271,6 +271,7 @@ def test_evaluate_joint_multi_agent_json(busy_dataset, capsys):
     each = [c["scores"]["learned"]["minJointFDE"] for c in doc["per_case"]]
     assert np.isclose(np.mean(each), doc["methods"]["learned"]["minJointFDE"]["mean"])
     _check_the_folds_pooling(doc)
+    _check_the_heads_pairing(doc)
     for method in ("product", "cover_only", "learned"):
         assert set(doc["methods"][method]) >= {"minJointFDE", "consistent_minJointMR"}
         assert {"mean", "ci95", "n"} <= set(doc["methods"][method]["minJointFDE"])
@@ -281,17 +282,47 @@ def test_evaluate_joint_multi_agent_json(busy_dataset, capsys):
     assert doc["heads"]["game_taught"] == [p.name for p in DEFAULT_GAME_JOINT]
     assert doc["heads"]["ensemble"] == "ensemble_ft_ma.pt"  # (the marginals' provenance)
     assert all(load_joint(p)[0].cfg.pairs for p in DEFAULT_GAME_JOINT)  # (taught the pairs)
+    from models.checkpoint import read_checkpoint
+    from phmcts.wiring.adapters import DEFAULT_CHECKPOINT, DEFAULT_JOINT
+    marginal = set(read_checkpoint(DEFAULT_CHECKPOINT)["meta"]["scenarios"])
+    for p in DEFAULT_JOINT + DEFAULT_GAME_JOINT:  # both alike, on a layout the marginals never saw
+        learned_on = set(load_joint(p)[1]["scenarios"])
+        assert learned_on > marginal and learned_on == set(load_joint(DEFAULT_JOINT[0])[1]["scenarios"])
+
+
+def _script(name):
+    import importlib.util
+    from pathlib import Path
+    path = Path(__file__).parents[1] / "docs" / "results" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _check_the_heads_pairing(doc):
+    """docs/results/heads_compare.py: a run against itself differs by 0; against a copy
+    whose learned scores are 1 higher, by -1 on learned and 0 on game_taught; each run's
+    own game_taught − learned is its summary's."""
+    pair = _script("heads_compare")
+    other = json.loads(json.dumps(doc))
+    for c in other["per_case"]:
+        c["scores"]["learned"]["minJointFDE"] += 1.0
+    f = "minJointFDE"
+    across = pair.paired(pair.scores(doc, "learned", f), pair.scores(other, "learned", f))
+    assert np.isclose(across["mean"], -1.0) and across["n"] == doc["cases"]
+    same = pair.paired(pair.scores(doc, "game_taught", f), pair.scores(other, "game_taught", f))
+    assert same["mean"] == 0.0
+    within = pair.paired(pair.scores(doc, "game_taught", f), pair.scores(doc, "learned", f))
+    assert np.isclose(within["mean"], doc["differences"]["game_taught_minus_learned"][f]["mean"])
+    text = pair.report([(doc, other)], ("a", "b"))
+    assert "-1.000 ± 0.000" in text and "## consistent_minJointMR" in text
 
 
 def _check_the_folds_pooling(doc):
     """docs/results/adapt_folds.py: one run pooled is that run's paired difference; two
     runs over the same cases pool to their per-case average."""
-    import importlib.util
-    from pathlib import Path
-    path = Path(__file__).parents[1] / "docs" / "results" / "adapt_folds.py"
-    spec = importlib.util.spec_from_file_location("adapt_folds", path)
-    folds = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(folds)
+    folds = _script("adapt_folds")
     one = folds.pooled([doc], "learned", "cover_only", "minJointFDE")
     assert np.isclose(one["mean"], doc["differences"]["learned_minus_cover_only"][
         "minJointFDE"]["mean"]) and one["n"] == doc["cases"]

@@ -10,7 +10,11 @@
       phmcts evaluate-joint --protocol multi-agent --data-root $D --scenario $S \
         --split all --cases 1000 --json > OUT/${S}_all.json
     done
-    python docs/results/multi_agent_table.py OUT/*.json --out docs/results/joint_multi_agent
+    python docs/results/multi_agent_table.py OUT/*.json --out docs/results/joint_three
+
+(the default heads; ``docs/results/joint_multi_agent`` is the same with the two-layout
+heads named, ``--joint-checkpoint checkpoints/joint_ft_ma.pt,...`` and
+``--game-checkpoint checkpoints/joint_pairs_ft_ma.pt,...``.)
 
 Writes ``report.md`` (per scenario, each method's metrics, mean ± 95% over cases, the
 paired differences and the time a case), ``min_joint_fde.png`` and
@@ -128,8 +132,9 @@ def main(argv=None) -> None:
              "Commands: the module docstring of `docs/results/multi_agent_table.py`. "
              "Mean ± 95% over cases; differences paired over the same cases.", ""]
     if "heads" in docs[0]:
-        lines += ["Joint heads: " + "; ".join(f"{k} {', '.join(v)}"
-                                              for k, v in docs[0]["heads"].items()), ""]
+        lines += ["Joint heads: " + "; ".join(
+            f"{k} {v if isinstance(v, str) else ', '.join(v)}"  # (the ensemble: one path)
+            for k, v in docs[0]["heads"].items()), ""]
     for d in docs:
         lines += scenario_lines(d)
     lines += ["![minJointFDE](min_joint_fde.png)", "",

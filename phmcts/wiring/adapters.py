@@ -16,10 +16,14 @@ from data.constants import FRAME_DT
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "ensemble_ft_ma.pt"
 
 # The learned joint predictor and it taught the game (each agent's readings and the unsafe
-# mode pairs between agents): three heads each, seeds 0, 1, 2.
+# mode pairs between agents): three heads each, seeds 0, 1, 2, trained on the ensemble's
+# two layouts and on EP0, which the ensemble never saw, so that the heads learned what to
+# make of marginals that err as they do on a new layout (JOINT_CARD.md). The heads of the
+# ensemble's two layouts alone are `joint_ft_ma*.pt`, `joint_pairs_ft_ma*.pt`.
 SEEDS = ("", "_s1", "_s2")
-DEFAULT_JOINT = tuple(DEFAULT_CHECKPOINT.parent / f"joint_ft_ma{s}.pt" for s in SEEDS)
-DEFAULT_GAME_JOINT = tuple(DEFAULT_CHECKPOINT.parent / f"joint_pairs_ft_ma{s}.pt" for s in SEEDS)
+DEFAULT_JOINT = tuple(DEFAULT_CHECKPOINT.parent / f"joint_ft_ma_ep0{s}.pt" for s in SEEDS)
+DEFAULT_GAME_JOINT = tuple(DEFAULT_CHECKPOINT.parent / f"joint_pairs_ft_ma_ep0{s}.pt"
+                           for s in SEEDS)
 DEFAULT_LAW = DEFAULT_CHECKPOINT.parent / "law_multi.pt"  # FT, MA and six synthetic layouts
 
 _PREDICTORS: dict = {}
