@@ -49,7 +49,7 @@ def label(doc: dict) -> str:
     heads its learned predictor pools."""
     where = doc.get("split") or ",".join(map(str, doc.get("files") or []))
     heads = len(doc.get("heads", {}).get("learned") or [])
-    return f"{doc['scenario']} ({where}, {doc['cases']} cases, {heads} heads)"
+    return f"{doc['scenario']} ({where}, {doc['cases']} cases, {heads} head{'s' * (heads != 1)})"
 
 
 def row(doc_a: dict, doc_b: dict, metric: str) -> list[str]:
