@@ -285,9 +285,10 @@ def test_evaluate_joint_multi_agent_json(busy_dataset, capsys):
     from models.checkpoint import read_checkpoint
     from phmcts.wiring.adapters import DEFAULT_CHECKPOINT, DEFAULT_JOINT
     marginal = set(read_checkpoint(DEFAULT_CHECKPOINT)["meta"]["scenarios"])
-    for p in DEFAULT_JOINT + DEFAULT_GAME_JOINT:  # both alike, on a layout the marginals never saw
+    first = set(load_joint(DEFAULT_JOINT[0])[1]["scenarios"])
+    for p in DEFAULT_JOINT + DEFAULT_GAME_JOINT:  # alike, and on a layout the marginals never saw
         learned_on = set(load_joint(p)[1]["scenarios"])
-        assert learned_on > marginal and learned_on == set(load_joint(DEFAULT_JOINT[0])[1]["scenarios"])
+        assert learned_on > marginal and learned_on == first
 
 
 def _script(name):
